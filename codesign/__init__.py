@@ -1,0 +1,25 @@
+"""codesign — optimization-based co-design of hydro-elastic actuators.
+
+The model is Robinson & Pratt, "Force Controllable Hydro-Elastic Actuator"
+(ICRA 2000).  Public API:
+
+* :func:`load_problem` — a YAML task file into a frozen :class:`Problem`.
+* :func:`analyze` — metrics and requirement margins of one design.
+"""
+
+from .metrics import Analysis, Design, Margin, analyze, evaluate
+from .spec import Problem, SpecError, load_problem, parse_problem
+
+__all__ = [
+    "Analysis",
+    "Design",
+    "Margin",
+    "Problem",
+    "SpecError",
+    "analyze",
+    "evaluate",
+    "load_problem",
+    "parse_problem",
+]
+
+__version__ = "0.1.0"

@@ -1,0 +1,298 @@
+"""Analysis of one design: every metric of DESIGN.md and each requirement's margin.
+
+Frequencies are located exactly rather than by sampling: on ``S = jΩ`` the
+squared magnitudes of eqs 13 and 14 are ratios of polynomials in ``x = Ω²``
+(:func:`codesign.plant.magnitude_polynomials`), so the −3 dB point, the
+resonance peak and the impedance peak are roots of polynomials, polished by
+Newton steps, and the unit-gain crossover is the single positive root of a
+cubic.  Values at those frequencies come from the plant's own expressions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from types import MappingProxyType
+from typing import Mapping
+
+import numpy as np
+
+from . import plant
+from .spec import DESIGN_KEYS, Problem, Requirement
+
+__all__ = ["Design", "Margin", "Analysis", "METRIC_KEYS", "analyze", "evaluate", "margin_of"]
+
+METRIC_KEYS = (
+    "omega_o",
+    "kappa",
+    "I",
+    "V",
+    "stable",
+    "closed_loop_bandwidth",
+    "resonance_peak_db",
+    "phase_margin_deg",
+    "impedance_peak",
+    "max_force",
+    "no_load_speed",
+    "speed_at_power_point",
+    "max_power",
+    "hydraulic_power",
+    "force_resolution",
+    "spring_travel",
+)
+
+
+@dataclass(frozen=True)
+class Design:
+    """One actuator, every value SI.
+
+    Attributes
+    ----------
+    spring_rate : float
+        ``k_s``, N/m.
+    piston_area : float
+        ``A``, m².
+    supply_pressure : float
+        ``P_s``, Pa.
+    valve_rated_flow : float
+        ``Q_o``, the valve's no-load flow at ``P_s``, m³/s.
+    valve_time_constant : float
+        ``τ_v``, s.
+    kappa : float
+        Dimensionless loop gain, eq 12.
+    I : float
+        Dimensionless integral zero ``K_i/ω_o``, eq 12.
+    sensor_resolution : float or None
+        Deflection resolution of the spring sensor, m.
+    """
+
+    spring_rate: float
+    piston_area: float
+    supply_pressure: float
+    valve_rated_flow: float
+    valve_time_constant: float
+    kappa: float
+    I: float
+    sensor_resolution: float | None = None
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, float]) -> "Design":
+        """Build from a mapping with the keys of :data:`codesign.spec.DESIGN_KEYS`."""
+        return cls(**{k: float(values[k]) for k in DESIGN_KEYS if values.get(k) is not None})
+
+    def to_dict(self) -> dict[str, float]:
+        """Design keys to SI values, leaving out ``sensor_resolution`` when unknown."""
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+
+@dataclass(frozen=True)
+class Margin:
+    """One requirement checked against one design.
+
+    ``margin`` is achieved/required for a floor and required/achieved for a
+    ceiling (for decibels, the ratio of the linear magnitudes), so
+    ``margin >= 1`` means met.
+    """
+
+    required: float
+    achieved: float | None
+    margin: float | None
+    met: bool
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """Metrics and requirement margins of one design.
+
+    Attributes
+    ----------
+    problem : str
+        Task name.
+    design : Design
+    metrics : Mapping[str, float | bool | None]
+        Keys :data:`METRIC_KEYS`, SI units, angular frequencies in rad/s.
+    requirements : Mapping[str, Margin]
+        By requirement name, in task-file order.
+    """
+
+    problem: str
+    design: Design
+    metrics: Mapping[str, float | bool | None]
+    requirements: Mapping[str, Margin]
+
+    @property
+    def feasible(self) -> bool:
+        """True when every requirement is met."""
+        return all(m.met for m in self.requirements.values())
+
+    def to_json(self) -> dict:
+        """The JSON object of DESIGN.md (non-finite numbers become ``null``)."""
+        return {
+            "problem": self.problem,
+            "design": {k: _finite(v) for k, v in self.design.to_dict().items()},
+            "metrics": {k: _finite(v) for k, v in self.metrics.items()},
+            "requirements": {
+                name: {k: _finite(v) for k, v in asdict(m).items()} for name, m in self.requirements.items()
+            },
+        }
+
+
+def _finite(value):
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def _polish(poly: np.polynomial.Polynomial, x: float) -> float:
+    d = poly.deriv()
+    for _ in range(3):
+        slope = d(x)
+        if slope == 0.0:
+            break
+        step = poly(x) / slope
+        if not math.isfinite(step) or abs(step) > 0.1 * abs(x):
+            break
+        x -= step
+    return x
+
+
+def _positive_roots(poly: np.polynomial.Polynomial, upper: float = math.inf) -> list[float]:
+    if poly.degree() < 1:
+        return []
+    out = []
+    for r in poly.roots():
+        if abs(r.imag) <= 1e-7 * max(1.0, abs(r.real)) and r.real > 0.0:
+            x = _polish(poly, float(r.real))
+            if 0.0 < x < upper:
+                out.append(x)
+    return sorted(out)
+
+
+def _closed_loop_bandwidth(N_T, D) -> float:
+    """Lowest Ω where |T|² falls below 1/2: the first sign change of 2N_T − D."""
+    h = 2.0 * N_T - D
+    for x in _positive_roots(h):
+        if h(x * (1.0 + 1e-7)) < 0.0:
+            return math.sqrt(x)
+    return math.inf
+
+
+def _peak(N, D, upper: float = math.inf) -> float:
+    """max N/D over 0 ≤ x ≤ upper, from the end points and the stationary points."""
+    candidates = [0.0] + _positive_roots(N.deriv() * D - N * D.deriv(), upper)
+    if math.isfinite(upper):
+        candidates.append(upper)
+    best = 0.0
+    for x in candidates:
+        den = D(x)
+        value = N(x) / den if den > 0.0 else math.inf
+        best = max(best, value)
+    return best
+
+
+def _response(kappa, I, V, W):
+    return plant.response_expressions(kappa, I, V, np.asarray(W, dtype=float))
+
+
+def evaluate(problem: Problem, design: Design) -> Analysis:
+    """Every metric of ``design`` and its margin against each requirement of ``problem``.
+
+    Parameters
+    ----------
+    problem : Problem
+        Supplies the requirements, the power point's force and the band of
+        the impedance requirement.  Without an impedance requirement the
+        impedance peak is taken up to ``omega_o`` (the paper's Fig 5 remark).
+    design : Design
+
+    Returns
+    -------
+    Analysis
+    """
+    power = problem.requirement("power")
+    impedance = problem.requirement("impedance")
+    static = plant.static_expressions(
+        design.spring_rate, design.piston_area, design.supply_pressure, design.valve_rated_flow,
+        design.valve_time_constant, power.point_force if power else 0.0,
+        design.sensor_resolution if design.sensor_resolution is not None else math.nan,
+    )
+    omega_o, V = float(static["omega_o"]), float(static["V"])
+    kappa, I = design.kappa, design.I
+
+    poles = np.roots(plant.characteristic_polynomial(kappa, I, V))
+    N_T, N_Z, D = plant.magnitude_polynomials(kappa, I, V)
+
+    x_c = _positive_roots(plant.crossover_polynomial(kappa, I, V))[0]
+    L = _response(kappa, I, V, math.sqrt(x_c))
+    phase = 180.0 + math.degrees(math.atan2(float(L["L_im"]), float(L["L_re"])))
+    phase_margin = (phase + 180.0) % 360.0 - 180.0
+
+    band = (impedance.band if impedance else omega_o) / omega_o
+    metrics = {
+        "omega_o": omega_o,
+        "kappa": kappa,
+        "I": I,
+        "V": V,
+        "stable": bool(np.all(poles.real < 0.0)),
+        "closed_loop_bandwidth": _closed_loop_bandwidth(N_T, D) * omega_o,
+        "resonance_peak_db": 10.0 * math.log10(_peak(N_T, D)),
+        "phase_margin_deg": phase_margin,
+        "impedance_peak": design.spring_rate * math.sqrt(_peak(N_Z, D, band**2)),
+        "max_force": float(static["max_force"]),
+        "no_load_speed": float(static["no_load_speed"]),
+        "speed_at_power_point": float(static["speed_at_power_point"]) if power else None,
+        "max_power": float(static["max_power"]),
+        "hydraulic_power": float(static["hydraulic_power"]),
+        "force_resolution": float(static["force_resolution"]) if design.sensor_resolution is not None else None,
+        "spring_travel": float(static["spring_travel"]),
+    }
+    margins = {r.name: margin_of(r, metrics[r.metric]) for r in problem.requirements}
+    return Analysis(problem.name, design, MappingProxyType(metrics), MappingProxyType(margins))
+
+
+def margin_of(requirement: Requirement, achieved: float | None) -> Margin:
+    """The margin of one requirement at an achieved metric value (see :class:`Margin`)."""
+    req = requirement.required
+    if achieved is None or (isinstance(achieved, float) and math.isnan(achieved)):
+        return Margin(req, None, None, False)
+    achieved = float(achieved)
+    if requirement.dimension == "decibel":
+        margin = 10.0 ** ((req - achieved) / 20.0)
+        if requirement.sense == "min":
+            margin = 1.0 / margin
+    elif requirement.sense == "min":
+        margin = achieved / req
+    else:
+        margin = req / achieved if achieved > 0.0 else math.inf
+    return Margin(req, achieved, margin, bool(margin >= 1.0))
+
+
+def analyze(problem: Problem, design: Design | Mapping[str, float] | None = None) -> Analysis:
+    """Analyse a design of ``problem``: its baseline (or fixed design) by default.
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design or mapping, optional
+        Values for the design keys; missing keys take the baseline's.
+
+    Returns
+    -------
+    Analysis
+
+    Raises
+    ------
+    SpecError
+        No design given and the problem has free parameters the baseline
+        does not fix.
+    """
+    if isinstance(design, Design):
+        return evaluate(problem, design)
+    if design is not None and all(design.get(p.name) is not None for p in problem.parameters):
+        values = dict(design)
+    else:
+        values = problem.baseline_values()
+        values.update(design or {})
+    return evaluate(problem, Design.from_mapping(values))

@@ -1,0 +1,98 @@
+"""Plain-text tables for the terminal.  Reads results; computes nothing."""
+
+from __future__ import annotations
+
+import math
+
+from ..metrics import Analysis
+from ..spec import DESIGN_KEYS, Problem
+from ..units import format_quantity
+
+__all__ = ["analysis_table", "design_line", "requirements_table", "metrics_table"]
+
+_METRIC_DIMENSIONS = {
+    "omega_o": "frequency",
+    "closed_loop_bandwidth": "frequency",
+    "impedance_peak": "stiffness",
+    "max_force": "force",
+    "no_load_speed": "speed",
+    "speed_at_power_point": "speed",
+    "force_resolution": "force",
+    "spring_travel": "length",
+    "phase_margin_deg": "angle",
+    "resonance_peak_db": "decibel",
+    "kappa": "dimensionless",
+    "I": "dimensionless",
+    "V": "dimensionless",
+}
+
+
+def _power(value: float | None) -> str:
+    return "—" if value is None else f"{value:.4g} W"
+
+
+def design_line(design: dict[str, float]) -> str:
+    """``spring_rate 315 kN/m · piston_area 1.29 cm^2 · …``."""
+    parts = []
+    for key, dim in DESIGN_KEYS.items():
+        if key in design:
+            shown = format_quantity(design[key], dim, "um" if key == "sensor_resolution" else None)
+            if key == "valve_time_constant":
+                shown += f" ({design[key] and 1.0 / (2 * math.pi * design[key]):.4g} Hz)"
+            parts.append(f"{key} {shown}")
+    return " · ".join(parts)
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+    lines = ["  ".join(str(c).ljust(w) for c, w in zip(row, widths)).rstrip() for row in [header, *rows]]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def requirements_table(problem: Problem, analysis: Analysis) -> str:
+    """Requirement, required, achieved, margin, met; in the units the task file used."""
+    rows = []
+    for req in problem.requirements:
+        m = analysis.requirements[req.name]
+        bound = "≥" if req.sense == "min" else "≤"
+        required = f"{bound} {format_quantity(req.required, req.dimension, req.unit)}"
+        if req.name == "power":
+            required += f" at {format_quantity(req.point_force, 'force')}"
+        if req.name == "impedance":
+            required += f" up to {format_quantity(req.band, 'frequency')}"
+        if req.default:
+            required += " (default)"
+        achieved = format_quantity(m.achieved, req.dimension, req.unit)
+        margin = "—" if m.margin is None else f"{m.margin:.3f}"
+        rows.append([req.name, required, achieved, margin, "yes" if m.met else "NO"])
+    return _table(["requirement", "required", "achieved", "margin", "met"], rows)
+
+
+def metrics_table(analysis: Analysis) -> str:
+    """Every metric, SI value and a readable unit."""
+    rows = []
+    for key, value in analysis.metrics.items():
+        if key == "stable":
+            shown = "yes" if value else "NO"
+        elif key in ("max_power", "hydraulic_power"):
+            shown = _power(value)
+        else:
+            shown = format_quantity(value, _METRIC_DIMENSIONS[key])
+            if key in ("omega_o", "closed_loop_bandwidth") and value is not None and math.isfinite(value):
+                shown += f" ({value:.4g} rad/s)"
+        rows.append([key, shown])
+    return _table(["metric", "value"], rows)
+
+
+def analysis_table(problem: Problem, analysis: Analysis, title: str = "design") -> str:
+    """The full terminal summary of one analysis."""
+    verdict = "meets every requirement" if analysis.feasible else "does NOT meet every requirement"
+    return "\n".join([
+        f"{problem.name} — {title}: {verdict}",
+        design_line(analysis.design.to_dict()),
+        "",
+        requirements_table(problem, analysis),
+        "",
+        metrics_table(analysis),
+    ])

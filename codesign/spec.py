@@ -1,0 +1,597 @@
+"""Task files: YAML in, a frozen, unit-checked :class:`Problem` out.
+
+The structure (which keys exist, which are mappings, which are required) is a
+pydantic schema with unknown keys forbidden; each physical value is parsed by
+:func:`codesign.units.parse_quantity` and checked for its dimension, sign and
+finiteness.  Every problem found is reported, one ``path: message`` line each,
+through :class:`SpecError`; nothing is checked with ``assert``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+import yaml
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema
+from pydantic_core import PydanticCustomError
+
+from .units import DIMENSIONS, QuantityError, parse_quantity, unit_of
+
+__all__ = [
+    "SpecError",
+    "Parameter",
+    "Requirement",
+    "Problem",
+    "REQUIREMENTS",
+    "DESIGN_KEYS",
+    "PARETO_OBJECTIVES",
+    "load_problem",
+    "parse_problem",
+    "task_file_schema",
+]
+
+
+class SpecError(ValueError):
+    """A task file that cannot be used; ``errors`` holds ``(path, message)`` pairs.
+
+    ``str(error)`` gives one line per problem, ``FILE: path: message``.
+    """
+
+    def __init__(self, source: str, errors: list[tuple[str, str]]):
+        self.source = source
+        self.errors = list(errors)
+        super().__init__("\n".join(self.lines()))
+
+    def lines(self) -> list[str]:
+        """The error lines, each ``FILE: path: message`` (or ``FILE: message``)."""
+        out = []
+        for path, message in self.errors:
+            out.append(f"{self.source}: {path}: {message}" if path else f"{self.source}: {message}")
+        return out
+
+
+# ---------------------------------------------------------------------------
+# What a task file may say.  Requirements: name -> (metric, sense, dimension);
+# sense "min" is a floor on the metric (achieved >= required), "max" a ceiling.
+# ---------------------------------------------------------------------------
+
+REQUIREMENTS: dict[str, tuple[str, str, str]] = {
+    "force": ("max_force", "min", "force"),
+    "speed": ("no_load_speed", "min", "speed"),
+    "power": ("speed_at_power_point", "min", "speed"),
+    "large_force_bandwidth": ("omega_o", "min", "frequency"),
+    "force_bandwidth": ("closed_loop_bandwidth", "min", "frequency"),
+    "impedance": ("impedance_peak", "max", "stiffness"),
+    "force_resolution": ("force_resolution", "max", "force"),
+    "spring_travel": ("spring_travel", "max", "length"),
+    "phase_margin": ("phase_margin_deg", "min", "angle"),
+    "resonance_peak": ("resonance_peak_db", "max", "decibel"),
+}
+
+#: Defaults applied when the task file leaves these requirements out.
+DEFAULT_REQUIREMENTS = {"phase_margin": "45 deg", "resonance_peak": "3 dB"}
+
+#: Design parameters, in the order results list them, with their dimensions.
+DESIGN_KEYS: dict[str, str] = {
+    "spring_rate": "stiffness",
+    "piston_area": "area",
+    "supply_pressure": "pressure",
+    "valve_rated_flow": "flow",
+    "valve_time_constant": "time",
+    "kappa": "dimensionless",
+    "I": "dimensionless",
+    "sensor_resolution": "length",
+}
+
+PARETO_OBJECTIVES = ("large_force_bandwidth", "impedance", "hydraulic_power", "force_bandwidth")
+
+
+# ---------------------------------------------------------------------------
+# Parsed values keep the text the engineer wrote, for tables and reports.
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Given:
+    value: float
+    text: str
+
+
+@dataclass(frozen=True)
+class _Range:
+    lower: float
+    upper: float
+    text: str
+
+
+def _fail(message: str, sub: str = "") -> PydanticCustomError:
+    return PydanticCustomError("codesign", "{message}", {"message": message, "sub": sub})
+
+
+def _positive(raw: Any, dimension: str, sub: str = "", allow_zero: bool = False) -> _Given:
+    try:
+        value = parse_quantity(raw, dimension)
+    except QuantityError as exc:
+        raise _fail(str(exc), sub) from None
+    kind = "number" if dimension == "dimensionless" else DIMENSIONS[dimension].name
+    if not math.isfinite(value):
+        raise _fail(f"expected a finite {kind}, got '{raw}'", sub)
+    if value < 0 or (value == 0 and not allow_zero):
+        raise _fail(f"expected a positive {kind}, got '{raw}'", sub)
+    return _Given(value, str(raw))
+
+
+def _quantity(dimension: str, allow_zero: bool = False):
+    def parse(raw: Any) -> _Given:
+        return _positive(raw, dimension, allow_zero=allow_zero)
+
+    described = DIMENSIONS[dimension]
+    schema = {
+        "anyOf": [{"type": "number"}, {"type": "string"}],
+        "description": f"a {described.name}: a number in SI units or a string with units",
+    }
+    return Annotated[_Given, BeforeValidator(parse), WithJsonSchema(schema)]
+
+
+def _parameter(dimension: str):
+    def parse(raw: Any) -> _Range:
+        if isinstance(raw, dict):
+            extra = sorted(set(map(str, raw)) - {"min", "max"})
+            if extra:
+                raise _fail("unknown key (expected min and max)", extra[0])
+            for bound in ("min", "max"):
+                if bound not in raw:
+                    raise _fail("missing (a range needs both min and max)", bound)
+            lower = _positive(raw["min"], dimension, "min")
+            upper = _positive(raw["max"], dimension, "max")
+            if lower.value > upper.value:
+                raise _fail(f"min ({lower.text}) is greater than max ({upper.text})")
+            return _Range(lower.value, upper.value, f"{lower.text} … {upper.text}")
+        given = _positive(raw, dimension)
+        return _Range(given.value, given.value, given.text)
+
+    described = DIMENSIONS[dimension]
+    number = {"anyOf": [{"type": "number"}, {"type": "string"}]}
+    schema = {
+        "anyOf": [
+            number,
+            {
+                "type": "object",
+                "properties": {"min": number, "max": number},
+                "required": ["min", "max"],
+                "additionalProperties": False,
+            },
+        ],
+        "description": f"a {described.name}: a value (fixed) or {{min, max}} (chosen)",
+    }
+    return Annotated[_Range, BeforeValidator(parse), WithJsonSchema(schema)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+
+
+class _Power(_Strict):
+    force: _quantity("force")
+    speed: _quantity("speed")
+
+
+class _Impedance(_Strict):
+    max: _quantity("stiffness")
+    up_to: _quantity("frequency")
+
+
+class _Requirements(_Strict):
+    force: _quantity("force") | None = None
+    speed: _quantity("speed") | None = None
+    power: _Power | None = None
+    large_force_bandwidth: _quantity("frequency") | None = None
+    force_bandwidth: _quantity("frequency") | None = None
+    impedance: _Impedance | None = None
+    force_resolution: _quantity("force") | None = None
+    spring_travel: _quantity("length") | None = None
+    phase_margin: _quantity("angle") | None = None
+    resonance_peak: _quantity("decibel", allow_zero=True) | None = None
+
+
+class _Design(_Strict):
+    supply_pressure: _parameter("pressure")
+    valve_rated_flow: _parameter("flow")
+    valve_bandwidth: _parameter("frequency") | None = None
+    valve_time_constant: _parameter("time") | None = None
+    valve_rated_current: _quantity("current") | None = None
+    sensor_resolution: _parameter("length") | None = None
+    spring_rate: _parameter("stiffness")
+    piston_area: _parameter("area")
+    kappa: _parameter("dimensionless")
+    I: _parameter("dimensionless")
+
+
+class _Objective(_Strict):
+    weights: dict[str, Annotated[float, Field(gt=0, allow_inf_nan=False)]]
+
+
+class _Pareto(_Strict):
+    objectives: list[str] = Field(default_factory=lambda: ["large_force_bandwidth", "impedance"])
+    points: Annotated[int, Field(ge=2, le=2000)] = 40
+
+
+class _Baseline(_Strict):
+    spring_rate: _quantity("stiffness") | None = None
+    piston_area: _quantity("area") | None = None
+    supply_pressure: _quantity("pressure") | None = None
+    valve_rated_flow: _quantity("flow") | None = None
+    valve_bandwidth: _quantity("frequency") | None = None
+    valve_time_constant: _quantity("time") | None = None
+    sensor_resolution: _quantity("length") | None = None
+    kappa: _quantity("dimensionless") | None = None
+    I: _quantity("dimensionless") | None = None
+
+
+class _TaskFile(_Strict):
+    name: str | None = None
+    requirements: _Requirements = Field(default_factory=_Requirements)
+    design: _Design
+    objective: _Objective | None = None
+    pareto: _Pareto = Field(default_factory=_Pareto)
+    baseline: _Baseline | None = None
+
+
+_SECTIONS: dict[tuple[str, ...], type[BaseModel]] = {
+    (): _TaskFile,
+    ("requirements",): _Requirements,
+    ("requirements", "power"): _Power,
+    ("requirements", "impedance"): _Impedance,
+    ("design",): _Design,
+    ("objective",): _Objective,
+    ("pareto",): _Pareto,
+    ("baseline",): _Baseline,
+}
+
+
+def task_file_schema() -> dict:
+    """The JSON Schema of a task file, for editors that complete and check YAML."""
+    schema = _TaskFile.model_json_schema()
+    schema["title"] = "codesign task file"
+    return schema
+
+
+# ---------------------------------------------------------------------------
+# The frozen problem the rest of the package reads.
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One design parameter: fixed when ``lower == upper``.
+
+    Attributes
+    ----------
+    name : str
+        A key of :data:`DESIGN_KEYS`.
+    lower, upper : float
+        Bounds in SI units (equal for a fixed value).
+    text : str
+        The value as written in the task file.
+    """
+
+    name: str
+    lower: float
+    upper: float
+    text: str
+
+    @property
+    def fixed(self) -> bool:
+        """True when the task file gives a single value."""
+        return self.lower == self.upper
+
+    @property
+    def value(self) -> float:
+        """The fixed value (SI); raises for a free parameter."""
+        if not self.fixed:
+            raise ValueError(f"design.{self.name} is free ({self.text}), it has no single value")
+        return self.lower
+
+
+@dataclass(frozen=True)
+class Requirement:
+    """One requirement: a bound on one metric.
+
+    Attributes
+    ----------
+    name : str
+        Task-file key (``"impedance"``).
+    metric : str
+        The metric it bounds (``"impedance_peak"``).
+    sense : {"min", "max"}
+        ``"min"``: achieved ≥ required (a floor); ``"max"``: achieved ≤ required.
+    required : float
+        The bound in SI units (rad/s for frequencies, deg, dB).
+    dimension : str
+        Key of :data:`codesign.units.DIMENSIONS`.
+    text : str
+        As written, for tables.
+    unit : str or None
+        The unit the engineer wrote the bound in, for display.
+    band : float or None
+        ``impedance`` only: the upper end of the frequency band, rad/s.
+    point_force : float or None
+        ``power`` only: the force of the power point, N.
+    default : bool
+        True for a requirement the file left out and that took its default.
+    """
+
+    name: str
+    metric: str
+    sense: str
+    required: float
+    dimension: str
+    text: str
+    unit: str | None = None
+    band: float | None = None
+    point_force: float | None = None
+    default: bool = False
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A task file, parsed and checked.  All values SI.
+
+    Attributes
+    ----------
+    name : str
+        Title of the task.
+    source : str
+        Path of the file it came from (``"<string>"`` otherwise).
+    requirements : tuple of Requirement
+        In task-file order, defaults last.
+    parameters : tuple of Parameter
+        One per design key present, in :data:`DESIGN_KEYS` order.
+    weights : tuple of (str, float)
+        Objective weights by requirement name.
+    pareto_objectives : tuple of str
+    pareto_points : int
+    baseline : tuple of (str, float) or None
+        Values for the design keys the baseline gives.
+    valve_rated_current : float or None
+        A, for the physical PI gains.
+    """
+
+    name: str
+    source: str
+    requirements: tuple[Requirement, ...]
+    parameters: tuple[Parameter, ...]
+    weights: tuple[tuple[str, float], ...]
+    pareto_objectives: tuple[str, ...]
+    pareto_points: int
+    baseline: tuple[tuple[str, float], ...] | None = None
+    valve_rated_current: float | None = None
+
+    def requirement(self, name: str) -> Requirement | None:
+        """The requirement called ``name``, or ``None``."""
+        return next((r for r in self.requirements if r.name == name), None)
+
+    def parameter(self, name: str) -> Parameter | None:
+        """The design parameter called ``name``, or ``None``."""
+        return next((p for p in self.parameters if p.name == name), None)
+
+    @property
+    def free(self) -> tuple[Parameter, ...]:
+        """The parameters the optimizer chooses."""
+        return tuple(p for p in self.parameters if not p.fixed)
+
+    def baseline_values(self) -> dict[str, float]:
+        """Every design value of the baseline: its own, else the fixed design value.
+
+        Raises
+        ------
+        SpecError
+            A parameter is free in the design and the baseline does not give it.
+        """
+        given = dict(self.baseline or ())
+        values, errors = {}, []
+        for p in self.parameters:
+            if p.name in given:
+                values[p.name] = given[p.name]
+            elif p.fixed:
+                values[p.name] = p.value
+            else:
+                errors.append(
+                    (f"baseline.{p.name}", f"missing (design.{p.name} is a range, so analyze needs a value)")
+                )
+        if errors:
+            raise SpecError(self.source, errors)
+        return values
+
+
+def _pydantic_errors(exc: ValidationError) -> list[tuple[str, str]]:
+    out = []
+    for err in exc.errors():
+        loc = [str(part) for part in err["loc"] if not isinstance(part, int)]
+        # A field typed "X | None" reports under the branch name; drop it.
+        loc = [part for part in loc if not part.startswith(("function-", "union["))]
+        kind = err["type"]
+        ctx = err.get("ctx") or {}
+        if kind == "codesign":
+            if ctx.get("sub"):
+                loc.append(ctx["sub"])
+            message = ctx["message"]
+        elif kind == "extra_forbidden":
+            section = _SECTIONS.get(tuple(loc[:-1]))
+            keys = ", ".join(section.model_fields) if section else ""
+            message = f"unknown key (expected one of: {keys})" if keys else "unknown key"
+        elif kind == "missing":
+            message = "missing (required)"
+        elif kind in ("model_type", "model_attributes_type", "dict_type"):
+            message = f"expected a mapping, got '{err['input']}'"
+        else:
+            message = f"{err['msg'][0].lower()}{err['msg'][1:]}, got '{err['input']}'"
+        out.append((".".join(loc), message))
+    return out
+
+
+def _build(task: _TaskFile, source: str, stem: str) -> Problem:
+    errors: list[tuple[str, str]] = []
+    req_model = task.requirements
+    requirements = []
+    for name in _Requirements.model_fields:
+        metric, sense, dimension = REQUIREMENTS[name]
+        given = getattr(req_model, name)
+        default = given is None and name in DEFAULT_REQUIREMENTS
+        if given is None and not default:
+            continue
+        if default:
+            given = _positive(DEFAULT_REQUIREMENTS[name], dimension, allow_zero=True)
+        if name == "power":
+            requirements.append(
+                Requirement(name, metric, sense, given.speed.value, dimension,
+                            f"{given.force.text} at {given.speed.text}", unit_of(given.speed.text),
+                            point_force=given.force.value)
+            )
+        elif name == "impedance":
+            requirements.append(
+                Requirement(name, metric, sense, given.max.value, dimension,
+                            f"{given.max.text} up to {given.up_to.text}", unit_of(given.max.text),
+                            band=given.up_to.value)
+            )
+        else:
+            requirements.append(
+                Requirement(name, metric, sense, given.value, dimension, given.text,
+                            unit_of(given.text), default=default)
+            )
+    # Written requirements first, in file order; defaults after them.
+    requirements.sort(key=lambda r: r.default)
+
+    design = task.design
+    if (design.valve_bandwidth is None) == (design.valve_time_constant is None):
+        errors.append(("design.valve_bandwidth", "give exactly one of valve_bandwidth and valve_time_constant"))
+    parameters = []
+    for name, dimension in DESIGN_KEYS.items():
+        if name == "valve_time_constant" and design.valve_bandwidth is not None:
+            bw = design.valve_bandwidth
+            # tau_v = 1/omega: the bounds swap.
+            parameters.append(Parameter(name, 1.0 / bw.upper, 1.0 / bw.lower, bw.text))
+            continue
+        given = getattr(design, name)
+        if given is not None:
+            parameters.append(Parameter(name, given.lower, given.upper, given.text))
+    if req_model.force_resolution is not None and design.sensor_resolution is None:
+        errors.append(("design.sensor_resolution", "missing (requirements.force_resolution needs it)"))
+
+    present = {r.name for r in requirements}
+    if task.objective is not None:
+        for name in task.objective.weights:
+            if name not in present:
+                known = ", ".join(r.name for r in requirements)
+                errors.append((f"objective.weights.{name}", f"not a requirement of this task (expected one of: {known})"))
+        weights = tuple(task.objective.weights.items())
+    else:
+        weights = tuple((r.name, 1.0) for r in requirements if not r.default)
+    if task.objective is not None and not task.objective.weights:
+        errors.append(("objective.weights", "expected at least one weighted requirement"))
+
+    objectives = tuple(task.pareto.objectives)
+    for obj in objectives:
+        if obj not in PARETO_OBJECTIVES:
+            errors.append(("pareto.objectives", f"unknown objective '{obj}' (expected some of: {', '.join(PARETO_OBJECTIVES)})"))
+    if not 2 <= len(objectives) <= 3 or len(set(objectives)) != len(objectives):
+        errors.append(("pareto.objectives", f"expected two or three different objectives, got {list(objectives)}"))
+
+    baseline = None
+    if task.baseline is not None:
+        values = {}
+        for name in _Baseline.model_fields:
+            given = getattr(task.baseline, name)
+            if given is None:
+                continue
+            if name == "valve_bandwidth":
+                values["valve_time_constant"] = 1.0 / given.value
+            else:
+                values[name] = given.value
+        if "sensor_resolution" in values and design.sensor_resolution is None:
+            errors.append(("baseline.sensor_resolution", "design.sensor_resolution is not given"))
+        if task.baseline.valve_bandwidth is not None and task.baseline.valve_time_constant is not None:
+            errors.append(("baseline.valve_bandwidth", "give at most one of valve_bandwidth and valve_time_constant"))
+        baseline = tuple((k, values[k]) for k in DESIGN_KEYS if k in values)
+
+    if errors:
+        raise SpecError(source, errors)
+    return Problem(
+        name=task.name or stem,
+        source=source,
+        requirements=tuple(requirements),
+        parameters=tuple(parameters),
+        weights=weights,
+        pareto_objectives=objectives,
+        pareto_points=task.pareto.points,
+        baseline=baseline,
+        valve_rated_current=design.valve_rated_current.value if design.valve_rated_current else None,
+    )
+
+
+def parse_problem(data: Any, source: str = "<string>", stem: str = "problem") -> Problem:
+    """Check an already-loaded task mapping and build the :class:`Problem`.
+
+    Parameters
+    ----------
+    data : Any
+        What ``yaml.safe_load`` gave.
+    source : str
+        Name used at the start of every error line.
+    stem : str
+        Default name of the task.
+
+    Raises
+    ------
+    SpecError
+        With one entry per problem found.
+    """
+    if data is None:
+        raise SpecError(source, [("", "the file is empty (expected a mapping with requirements and design)")])
+    if not isinstance(data, dict):
+        kind = type(data).__name__
+        raise SpecError(source, [("", f"expected a mapping at the top level, got a {kind}")])
+    try:
+        task = _TaskFile.model_validate(data)
+    except ValidationError as exc:
+        raise SpecError(source, _pydantic_errors(exc)) from None
+    return _build(task, source, stem)
+
+
+def load_problem(path: str | Path) -> Problem:
+    """Read and check a task file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A YAML task file (see DESIGN.md for its format).
+
+    Returns
+    -------
+    Problem
+        Frozen; every value in SI units.
+
+    Raises
+    ------
+    SpecError
+        The file is missing, unreadable, not YAML, or not a valid task.
+    """
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError(source, [("", "no such file")]) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(source, [("", f"cannot read the file ({exc.__class__.__name__})")]) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = getattr(exc, "problem", None) or "cannot be parsed"
+        raise SpecError(source, [("", f"{where}malformed YAML ({problem})")]) from None
+    return parse_problem(data, source, path.stem)
