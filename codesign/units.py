@@ -141,6 +141,9 @@ def parse_quantity(raw: object, dimension: str) -> float:
         if dim.name == "frequency":
             return 2.0 * math.pi * value
         if dim.name == "angle":
+            # SI makes a bare number radians; 45 meant as degrees would be 2578 deg.
+            if abs(value) > 2.0 * math.pi:
+                raise QuantityError(f"expected an angle (a bare number is radians; write '{raw} deg'), got '{raw}'")
             return math.degrees(value)
         return value
     ureg = _registry()

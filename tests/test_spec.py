@@ -1,0 +1,226 @@
+"""Task files: units, defaults, and every kind of bad file refused with its one line."""
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from codesign import SpecError, load_problem, parse_problem
+
+GOOD = {
+    "name": "t",
+    "requirements": {"force": "2000 N", "impedance": {"max": "30 kN/m", "up_to": "3 Hz"}},
+    "design": {
+        "supply_pressure": "20 MPa",
+        "valve_rated_flow": "9.7 L/min",
+        "valve_bandwidth": "107 Hz",
+        "sensor_resolution": "1.6 um",
+        "spring_rate": {"min": "20 kN/m", "max": "2 MN/m"},
+        "piston_area": {"min": "0.5 cm^2", "max": "5 cm^2"},
+        "kappa": {"min": 0.1, "max": 100},
+        "I": {"min": 0.01, "max": 10},
+    },
+}
+
+
+def _with(path: str, value):
+    data = yaml.safe_load(yaml.safe_dump(GOOD))
+    keys = path.split(".")
+    node = data
+    for key in keys[:-1]:
+        node = node.setdefault(key, {})
+    if value is _DELETE:
+        del node[keys[-1]]
+    else:
+        node[keys[-1]] = value
+    return data
+
+
+_DELETE = object()
+
+
+def test_units_are_converted_to_si():
+    p = parse_problem(GOOD)
+    assert math.isclose(p.parameter("supply_pressure").value, 20e6)
+    assert math.isclose(p.parameter("valve_rated_flow").value, 9.7e-3 / 60)
+    assert math.isclose(p.parameter("valve_time_constant").value, 1 / (2 * math.pi * 107))
+    assert math.isclose(p.parameter("sensor_resolution").value, 1.6e-6)
+    assert (p.parameter("spring_rate").lower, p.parameter("spring_rate").upper) == (20e3, 2e6)
+    assert math.isclose(p.parameter("piston_area").upper, 5e-4)
+    imp = p.requirement("impedance")
+    assert (imp.required, imp.band) == (30e3, 2 * math.pi * 3)
+    # Defaults the task file left out.
+    assert p.requirement("phase_margin").required == 45.0 and p.requirement("phase_margin").default
+    assert p.requirement("resonance_peak").required == 3.0
+
+
+@pytest.mark.parametrize("written,expected", [
+    ("20 Hz", 2 * math.pi * 20),
+    (20, 2 * math.pi * 20),  # a bare number is SI: Hz
+    ("0.02 kHz", 2 * math.pi * 20),
+    ("125.66 rad/s", 125.66),
+    ("1200 rpm", 1200 * 2 * math.pi / 60),
+])
+def test_frequencies_are_angular(written, expected):
+    p = parse_problem(_with("requirements.large_force_bandwidth", written))
+    assert math.isclose(p.requirement("large_force_bandwidth").required, expected, rel_tol=1e-12)
+
+
+def test_valve_time_constant_and_angles_and_decibels():
+    data = _with("design.valve_bandwidth", _DELETE)
+    data["design"]["valve_time_constant"] = "1.5 ms"
+    data["requirements"]["phase_margin"] = "0.5 rad"
+    data["requirements"]["resonance_peak"] = "2 dB"
+    p = parse_problem(data)
+    assert math.isclose(p.parameter("valve_time_constant").value, 1.5e-3)
+    assert math.isclose(p.requirement("phase_margin").required, math.degrees(0.5))
+    assert p.requirement("resonance_peak").required == 2.0
+
+
+def test_problem_is_frozen():
+    p = parse_problem(GOOD)
+    with pytest.raises(AttributeError):
+        p.name = "x"
+
+
+BAD = [
+    ("unknown top-level key", _with("colour", "red"),
+     "F: colour: unknown key (expected one of: name, requirements, design, objective, pareto, baseline)"),
+    ("unknown requirement", _with("requirements.torque", "3 N"),
+     "F: requirements.torque: unknown key (expected one of: force, speed, power, large_force_bandwidth, "
+     "force_bandwidth, impedance, force_resolution, spring_travel, phase_margin, resonance_peak)"),
+    ("wrong dimension", _with("requirements.impedance.max", "30 MPa"),
+     "F: requirements.impedance.max: expected a stiffness (N/m), got '30 MPa'"),
+    ("unknown unit", _with("design.supply_pressure", "20 bananas"),
+     "F: design.supply_pressure: expected a pressure (Pa), got '20 bananas'"),
+    ("not a number", _with("requirements.force", [1, 2]),
+     "F: requirements.force: expected a force (N), got '[1, 2]'"),
+    ("negative", _with("requirements.force", "-5 N"),
+     "F: requirements.force: expected a positive force, got '-5 N'"),
+    ("zero", _with("design.spring_rate", 0),
+     "F: design.spring_rate: expected a positive stiffness, got '0'"),
+    ("infinite", _with("design.kappa", float("inf")),
+     "F: design.kappa: expected a finite number, got 'inf'"),
+    ("nan", _with("design.I", {"min": float("nan"), "max": 3}),
+     "F: design.I.min: expected a finite number, got 'nan'"),
+    ("min above max", _with("design.spring_rate", {"min": "2 MN/m", "max": "20 kN/m"}),
+     "F: design.spring_rate: min (2 MN/m) is greater than max (20 kN/m)"),
+    ("range without max", _with("design.piston_area", {"min": "1 cm^2"}),
+     "F: design.piston_area.max: missing (a range needs both min and max)"),
+    ("range with a stray key", _with("design.piston_area", {"min": "1 cm^2", "max": "2 cm^2", "mean": 1}),
+     "F: design.piston_area.mean: unknown key (expected min and max)"),
+    ("power without speed", _with("requirements.power", {"force": "2000 N"}),
+     "F: requirements.power.speed: missing (required)"),
+    ("power without force", _with("requirements.power", {"speed": "0.5 m/s"}),
+     "F: requirements.power.force: missing (required)"),
+    ("missing design key", _with("design.piston_area", _DELETE),
+     "F: design.piston_area: missing (required)"),
+    ("missing design", _with("design", _DELETE), "F: design: missing (required)"),
+    ("section not a mapping", _with("requirements", "fast"),
+     "F: requirements: expected a mapping, got 'fast'"),
+    ("both valve forms", _with("design.valve_time_constant", "1 ms"),
+     "F: design.valve_bandwidth: give exactly one of valve_bandwidth and valve_time_constant"),
+    ("no valve dynamics", _with("design.valve_bandwidth", _DELETE),
+     "F: design.valve_bandwidth: give exactly one of valve_bandwidth and valve_time_constant"),
+    ("resolution without sensor", _with("design.sensor_resolution", _DELETE) | {
+        "requirements": {"force_resolution": "1 N"}},
+     "F: design.sensor_resolution: missing (requirements.force_resolution needs it)"),
+    ("weight on an absent requirement", _with("objective", {"weights": {"speed": 1}}),
+     "F: objective.weights.speed: not a requirement of this task (expected one of: force, impedance, "
+     "phase_margin, resonance_peak)"),
+    ("non-positive weight", _with("objective", {"weights": {"force": 0}}),
+     "F: objective.weights.force: input should be greater than 0, got '0'"),
+    ("one pareto objective", _with("pareto", {"objectives": ["impedance"]}),
+     "F: pareto.objectives: expected two or three different objectives, got ['impedance']"),
+    ("unknown pareto objective", _with("pareto", {"objectives": ["impedance", "mass"]}),
+     "F: pareto.objectives: unknown objective 'mass' (expected some of: large_force_bandwidth, impedance, "
+     "hydraulic_power, force_bandwidth)"),
+    ("bare-number angle above 2π", _with("requirements.phase_margin", 45),
+     "F: requirements.phase_margin: expected an angle (a bare number is radians; write '45 deg'), got '45'"),
+]
+
+
+@pytest.mark.parametrize("label,data,line", BAD, ids=[b[0] for b in BAD])
+def test_bad_task_files_are_refused_with_one_line(label, data, line):
+    with pytest.raises(SpecError) as info:
+        parse_problem(data, source="F")
+    assert info.value.lines() == [line]
+
+
+def test_every_error_of_a_file_is_reported():
+    data = _with("requirements.force", "3 kg")
+    data["design"]["spring_rate"] = "stiff"
+    data["extra"] = 1
+    with pytest.raises(SpecError) as info:
+        parse_problem(data, source="F")
+    assert len(info.value.lines()) == 3
+
+
+FILE_CASES = [
+    ("empty", "", "P.yaml: the file is empty (expected a mapping with requirements and design)"),
+    ("comment only", "# nothing\n", "P.yaml: the file is empty (expected a mapping with requirements and design)"),
+    ("a list", "- 1\n- 2\n", "P.yaml: expected a mapping at the top level, got a list"),
+    ("a scalar", "hello\n", "P.yaml: expected a mapping at the top level, got a str"),
+    ("malformed", "name: x\nrequirements: {force: 2000 N\n",
+     "P.yaml: line 3, column 1: malformed YAML (expected ',' or '}', but got '<stream end>')"),
+]
+
+
+@pytest.mark.parametrize("label,text,line", FILE_CASES, ids=[c[0] for c in FILE_CASES])
+def test_bad_files_on_the_command_line(tmp_path, label, text, line):
+    path = tmp_path / "P.yaml"
+    path.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "codesign.cli", "validate", "P.yaml"], cwd=tmp_path,
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stdout == ""
+    assert proc.stderr.splitlines() == [line]
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(SpecError) as info:
+        load_problem(tmp_path / "nope.yaml")
+    assert info.value.lines() == [f"{tmp_path / 'nope.yaml'}: no such file"]
+
+
+def test_cli_prints_each_error_and_no_traceback(tmp_path):
+    data = _with("requirements.impedance.max", "30 MPa")
+    data["design"]["kappa"] = -1
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    proc = subprocess.run([sys.executable, "-m", "codesign.cli", "analyze", str(path), "--json"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.splitlines() == [
+        f"{path}: requirements.impedance.max: expected a stiffness (N/m), got '30 MPa'",
+        f"{path}: design.kappa: expected a positive number, got '-1'",
+    ]
+    assert "Traceback" not in proc.stderr
+
+
+def test_analyze_needs_a_value_for_each_free_parameter(tmp_path):
+    path = tmp_path / "free.yaml"
+    path.write_text(yaml.safe_dump(GOOD | {"baseline": {"spring_rate": "315 kN/m", "kappa": 2, "I": 0.3}}))
+    proc = subprocess.run([sys.executable, "-m", "codesign.cli", "analyze", str(path)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.splitlines() == [
+        f"{path}: baseline.piston_area: missing (design.piston_area is a range, so analyze needs a value)"]
+
+
+def test_shipped_problems_validate():
+    for path in sorted(Path("problems").glob("*.yaml")):
+        proc = subprocess.run([sys.executable, "-m", "codesign.cli", "validate", str(path)],
+                              capture_output=True, text=True)
+        assert (proc.returncode, proc.stdout) == (0, "ok\n"), proc.stderr
+
+
+def test_json_schema_knows_every_section():
+    from codesign.spec import task_file_schema
+
+    schema = task_file_schema()
+    assert set(schema["properties"]) == {"name", "requirements", "design", "objective", "pareto", "baseline"}
+    assert schema["additionalProperties"] is False
