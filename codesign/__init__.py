@@ -5,9 +5,13 @@ The model is Robinson & Pratt, "Force Controllable Hydro-Elastic Actuator"
 
 * :func:`load_problem` — a YAML task file into a frozen :class:`Problem`.
 * :func:`analyze` — metrics and requirement margins of one design.
+* :func:`solve` — the recommended design (GP sizing, then the leximin NLP).
+* :func:`size` — the static sizing alone: parameter windows, a global certificate.
 """
 
 from .metrics import Analysis, Design, Margin, analyze, evaluate
+from .optimize import Solution, SolveError, solve
+from .sizing import Sizing, size
 from .spec import Problem, SpecError, load_problem, parse_problem
 
 __all__ = [
@@ -15,11 +19,16 @@ __all__ = [
     "Design",
     "Margin",
     "Problem",
+    "Sizing",
+    "Solution",
+    "SolveError",
     "SpecError",
     "analyze",
     "evaluate",
     "load_problem",
     "parse_problem",
+    "size",
+    "solve",
 ]
 
 __version__ = "0.1.0"

@@ -11,6 +11,7 @@ import argparse
 import json
 import os
 import sys
+from pathlib import Path
 
 __all__ = ["main"]
 
@@ -33,6 +34,11 @@ def _build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("analyze", help="metrics and requirement margins of the baseline design")
     p.add_argument("problem", help="task file (YAML)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+    p = sub.add_parser("solve", help="recommend a design: spring rate, piston area and PI gains")
+    p.add_argument("problem", help="task file (YAML)")
+    p.add_argument("-o", "--output", metavar="DIR", help="results folder (default: results/<task file stem>/)")
+    p.add_argument("--json", action="store_true", help="print design.json on stdout instead of the summary")
 
     sub.add_parser("schema", help="print the JSON Schema of task files (for editors)")
     return parser
@@ -65,6 +71,25 @@ def _cmd_analyze(args) -> int:
     return EXIT_OK
 
 
+def _output_dir(args) -> Path:
+    return Path(args.output) if args.output else Path("results") / Path(args.problem).stem
+
+
+def _cmd_solve(args) -> int:
+    from . import load_problem, solve
+    from .report import solution_summary, write_solution
+
+    problem = load_problem(args.problem)
+    solution = solve(problem)
+    out = write_solution(solution, _output_dir(args))
+    if args.json:
+        print(json.dumps(solution.to_json(), indent=2, allow_nan=False))
+    else:
+        print(solution_summary(solution))
+        print(f"\nwritten: {out / 'design.json'}")
+    return EXIT_OK if solution.status == "optimal" else EXIT_INFEASIBLE
+
+
 def _cmd_schema(args) -> int:
     from .spec import task_file_schema
 
@@ -77,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     from .spec import SpecError
 
     args = _build_parser().parse_args(argv)
-    handler = {"validate": _cmd_validate, "analyze": _cmd_analyze, "schema": _cmd_schema}[args.command]
+    handler = {"validate": _cmd_validate, "analyze": _cmd_analyze, "solve": _cmd_solve,
+               "schema": _cmd_schema}[args.command]
     try:
         return handler(args)
     except SpecError as exc:

@@ -82,8 +82,8 @@ def static_expressions(k_s, A, P_s, Q_o, tau_v, F_p, delta):
     dict
         Keys of :data:`STATIC_OUTPUTS`, SI units (``omega_o`` in rad/s).
     """
-    fmax = ca.fmax if isinstance(k_s, (ca.SX, ca.MX)) else np.fmax
-    sqrt = ca.sqrt if isinstance(k_s, (ca.SX, ca.MX)) else np.sqrt
+    symbolic = any(isinstance(v, (ca.SX, ca.MX, ca.DM)) for v in (k_s, A, P_s, Q_o, tau_v, F_p, delta))
+    fmax, sqrt = (ca.fmax, ca.sqrt) if symbolic else (np.fmax, np.sqrt)
     stall = P_s * A
     v_nl = Q_o / A
     # eq 11 with C_l = Q_o/P_s (the linearised saturation of eq 8).

@@ -9,9 +9,9 @@ requirements:
   large_force_bandwidth: 20 Hz             # below the prototype's 25 Hz (IV-C), kept as the floor a review
                                            # would accept for legged-robot stance forces
   force_bandwidth: 30 Hz                   # small-signal force loop above the large-force break (Fig 7 shows more)
-  impedance: {max: 30 kN/m, up_to: 3 Hz}   # gait band <= 3 Hz; <= a tenth of the 315 kN/m spring ("backdrivable
-                                           # with finger force", V-C)
-  force_resolution: 1 N                    # 0.05 % of the 2000 N rating; the prototype resolves 0.5 N (Table I)
+  impedance: {max: 10 kN/m, up_to: 3 Hz}   # gait band <= 3 Hz; a 10 N finger push moves the output 1 mm
+                                           # ("backdrivable with finger force", V-C); the prototype gives 7.5 kN/m
+  force_resolution: 2 N                    # 0.1 % of the 2000 N rating; the prototype resolves 0.5 N (Table I)
   # phase_margin (45 deg) and resonance_peak (3 dB) take their defaults
 design:
   supply_pressure: 20 MPa                  # Fig 1 / V-C: 20 MPa source

@@ -8,7 +8,7 @@ from ..metrics import Analysis
 from ..spec import DESIGN_KEYS, Problem
 from ..units import format_quantity
 
-__all__ = ["analysis_table", "design_line", "requirements_table", "metrics_table"]
+__all__ = ["analysis_table", "design_line", "requirements_table", "metrics_table", "solution_summary"]
 
 _METRIC_DIMENSIONS = {
     "omega_o": "frequency",
@@ -96,3 +96,44 @@ def analysis_table(problem: Problem, analysis: Analysis, title: str = "design") 
         "",
         metrics_table(analysis),
     ])
+
+
+def _bore_mm(area: float) -> float:
+    return 2.0 * math.sqrt(area / math.pi) * 1e3
+
+
+def solution_summary(solution) -> str:
+    """The terminal summary of :func:`codesign.solve`'s answer."""
+    problem = solution.problem
+    lines = []
+    if solution.status != "optimal":
+        lines.append(f"{problem.name} — INFEASIBLE: no design meets every requirement")
+        if solution.infeasibility is not None:
+            lines += [f"  {s}" for s in solution.infeasibility.sentences()]
+        return "\n".join(lines)
+    analysis = solution.analysis
+    d = analysis.design
+    lines.append(f"{problem.name} — recommended design (status: {solution.status})")
+    lines.append(design_line(d.to_dict()))
+    lines.append(f"piston bore {_bore_mm(d.piston_area):.2f} mm · spring travel at stall "
+                 f"{format_quantity(analysis.metrics['spring_travel'], 'length')}")
+    if solution.gains:
+        g = solution.gains
+        lines.append(f"PI gains (eq 3): K = {g['K'] * 1e3:.4g} mA/N, K_i = {g['K_i']:.4g} rad/s")
+    lines += ["", requirements_table(problem, analysis), ""]
+    order = sorted(solution.levels.items(), key=lambda kv: kv[1])
+    lines.append("leximin (ln margin / weight, smallest first): "
+                 + ", ".join(f"{n} {v:.4f}" for n, v in order))
+    dims = {p.name: p for p in problem.parameters}
+    for key in ("spring_rate", "piston_area"):
+        if key in dims and not dims[key].fixed:
+            lo, hi = solution.sizing.windows[key]
+            dim = DESIGN_KEYS[key]
+            lines.append(f"{key} window of the static requirements (GP): "
+                         f"{format_quantity(lo, dim)} … {format_quantity(hi, dim)}")
+    if solution.sensitivities:
+        lines.append("sensitivities (1 % looser requirement → margin gained at its leximin level):")
+        for name, s in sorted(solution.sensitivities.items(), key=lambda kv: (kv[1].stage, -kv[1].level_gain)):
+            lines.append(f"  {name:<22} +{s.margin_gain_percent:.3g} % at level {s.stage} "
+                         f"({', '.join(s.holds)})")
+    return "\n".join(lines)

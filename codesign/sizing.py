@@ -1,0 +1,241 @@
+"""The paper's sizing steps 1–3 as a geometric program (cvxpy, ``gp=True``).
+
+The static requirements are monomial or posynomial in the physical parameters:
+
+* force ``P_s A ≥ F``; speed ``Q_o/A ≥ v``;
+* the power point on eq 7's curve, ``F_p/(P_s A) + v_p² A²/Q_o² ≤ 1``;
+* the large-force bandwidth floor ``k_s Q_o/(P_s A²) ≥ ω`` (eq 11) — the lower
+  bound on the spring of step 2;
+* force resolution ``k_s δ ≤ F_res`` — an upper bound on the spring;
+* spring travel ``P_s A/k_s ≤ x``.
+
+Over the free parameters among ``k_s, A, P_s, Q_o, δ`` this is a GP, so its
+answers are global: the feasible window of each parameter (a certificate that
+the static requirements can be met at all, or that they cannot), and the
+leximin of the weighted static margins, which starts the NLP of
+:mod:`codesign.optimize`.  The dynamic requirements (bandwidth, impedance,
+phase margin, peak) are not geometric and are left to the NLP.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping
+
+from .leximin import LEVEL_CAP, Stage, leximin
+from .spec import Problem
+
+__all__ = ["GP_KEYS", "MONOMIAL_REQUIREMENTS", "Sizing", "SizingError", "size", "spring_bounds"]
+
+#: Design keys that appear in the static requirements, and their model symbols.
+GP_KEYS = {
+    "spring_rate": "k_s",
+    "piston_area": "A",
+    "supply_pressure": "P_s",
+    "valve_rated_flow": "Q_o",
+    "sensor_resolution": "delta",
+}
+
+MONOMIAL_REQUIREMENTS = ("force", "speed", "power", "large_force_bandwidth", "force_resolution", "spring_travel")
+
+# The paper's prototype loop (section IV-C), a stable start for the controller.
+_PAPER_KAPPA, _PAPER_I = 2.0, 0.3
+
+
+class SizingError(RuntimeError):
+    """The GP solver failed in a way that is not an answer (not 'infeasible')."""
+
+
+@dataclass(frozen=True)
+class Sizing:
+    """Result of the static sizing.
+
+    Attributes
+    ----------
+    feasible : bool
+        Whether the static requirements can all be met within the bounds
+        (a global certificate either way).
+    status : str
+        The solver's status of the feasibility check.
+    windows : Mapping[str, tuple[float, float]]
+        For each design key, the range of values found in some design meeting
+        every static requirement (SI); for the controller and valve
+        parameters, which the static requirements do not involve, their bounds.
+    start : Mapping[str, float]
+        A design: the GP's leximin of the weighted static margins, with the
+        paper's ``κ = 2, I = 0.3`` clipped to their bounds.
+    levels : Mapping[str, float]
+        ``ln(margin)/weight`` of each weighted static requirement at ``start``.
+    """
+
+    feasible: bool
+    status: str
+    windows: Mapping[str, tuple[float, float]]
+    start: Mapping[str, float]
+    levels: Mapping[str, float]
+
+
+def _exprs(v):
+    k_s, A, P_s, Q_o, delta = (v[s] for s in ("k_s", "A", "P_s", "Q_o", "delta"))
+    return {
+        "force": P_s * A,
+        "speed": Q_o / A,
+        "large_force_bandwidth": k_s * Q_o / (P_s * A**2),
+        "force_resolution": k_s * delta if delta is not None else None,
+        "spring_travel": P_s * A / k_s,
+    }
+
+
+def _constraint(problem: Problem, name: str, v, scale):
+    """``margin_name ≥ scale`` as a DGP constraint (``scale`` ≥ 1 pushes the margin)."""
+    req = problem.requirement(name)
+    if name == "power":
+        P_s, A, Q_o = v["P_s"], v["A"], v["Q_o"]
+        return req.point_force / (P_s * A) + (req.required * scale) ** 2 * A**2 / Q_o**2 <= 1
+    achieved = _exprs(v)[name]
+    if req.sense == "min":
+        return achieved >= req.required * scale
+    return achieved * scale <= req.required
+
+
+def _values(problem: Problem, variables) -> dict:
+    out = {}
+    for key, sym in GP_KEYS.items():
+        p = problem.parameter(key)
+        if p is None:
+            out[sym] = None
+        elif p.fixed:
+            out[sym] = p.value
+        else:
+            out[sym] = variables[key]
+    return out
+
+
+def _solve(prob, what: str) -> str:
+    import cvxpy as cp
+
+    if not prob.is_dgp():
+        raise SizingError(f"{what}: the static model is not a geometric program")
+    try:
+        prob.solve(gp=True)
+    except cp.SolverError as exc:
+        raise SizingError(f"{what}: the GP solver failed ({exc})") from None
+    return prob.status
+
+
+def size(problem: Problem) -> Sizing:
+    """Feasible windows and the static leximin start for ``problem``.
+
+    Parameters
+    ----------
+    problem : Problem
+
+    Returns
+    -------
+    Sizing
+
+    Raises
+    ------
+    SizingError
+        The solver failed without an answer.
+    """
+    import cvxpy as cp
+
+    present = [n for n in MONOMIAL_REQUIREMENTS if problem.requirement(n) is not None]
+    free = [k for k in GP_KEYS if problem.parameter(k) is not None and not problem.parameter(k).fixed]
+    variables = {k: cp.Variable(pos=True, name=k) for k in free}
+    bounds = []
+    for key in free:
+        p = problem.parameter(key)
+        bounds += [variables[key] >= p.lower, variables[key] <= p.upper]
+    v = _values(problem, variables)
+
+    def hard(names):
+        return [_constraint(problem, n, v, 1.0) for n in names]
+
+    windows: dict[str, tuple[float, float]] = {}
+    if free:
+        check = cp.Problem(cp.Minimize(1), bounds + hard(present))
+        status = _solve(check, "feasibility")
+    else:
+        status = "optimal" if all(_constant_ok(c) for c in hard(present)) else "infeasible"
+    feasible = status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+    if not feasible and status != cp.INFEASIBLE:
+        raise SizingError(f"feasibility: unexpected GP status '{status}'")
+
+    for p in problem.parameters:
+        windows[p.name] = (p.lower, p.upper)
+    if feasible:
+        for key in free:
+            ends = []
+            for sense in (cp.Minimize, cp.Maximize):
+                prob = cp.Problem(sense(variables[key]), bounds + hard(present))
+                st = _solve(prob, f"window of {key}")
+                if st not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+                    raise SizingError(f"window of {key}: unexpected GP status '{st}'")
+                ends.append(float(variables[key].value))
+            windows[key] = (min(ends), max(ends))
+
+    weights = {n: w for n, w in problem.weights if n in present}
+    if not weights:
+        weights = {n: 1.0 for n in present}
+    levels: dict[str, float] = {}
+    start = {p.name: (p.value if p.fixed else math.sqrt(p.lower * p.upper)) for p in problem.parameters}
+    if feasible and free and weights:
+
+        def stage(fixed, active, warm):
+            tau = cp.Variable(pos=True, name="tau")
+            cons = bounds + [tau >= math.exp(-LEVEL_CAP), tau <= math.exp(LEVEL_CAP)]
+            cons += hard([n for n in present if n not in weights])
+            cons += [_constraint(problem, n, v, math.exp(weights[n] * lvl)) for n, lvl in fixed.items()]
+            pushed = {n: _constraint(problem, n, v, tau ** weights[n]) for n in active}
+            prob = cp.Problem(cp.Maximize(tau), cons + list(pushed.values()))
+            st = _solve(prob, "static leximin")
+            if st not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+                raise SizingError(f"static leximin: unexpected GP status '{st}'")
+            lam = {n: float(c.dual_value) for n, c in pushed.items()}
+            sol = {k: float(variables[k].value) for k in free}
+            return Stage(math.log(float(tau.value)), lam, sol)
+
+        result = leximin(stage, weights)
+        levels = dict(result.levels)
+        start.update(result.solution)
+    for name, default in (("kappa", _PAPER_KAPPA), ("I", _PAPER_I)):
+        p = problem.parameter(name)
+        if not p.fixed:
+            start[name] = min(max(default, p.lower), p.upper)
+    return Sizing(feasible, status, windows, start, levels)
+
+
+def _constant_ok(constraint) -> bool:
+    return bool(constraint.value())
+
+
+def spring_bounds(problem: Problem, values: Mapping[str, float]) -> dict[str, tuple[str, float]]:
+    """The static bounds each requirement puts on the spring rate, the others held at ``values``.
+
+    This is the paper's spring window (steps 2–3): the large-force bandwidth
+    floor and the spring travel give lower bounds, the force resolution an
+    upper bound.
+
+    Parameters
+    ----------
+    problem : Problem
+    values : mapping
+        Design keys to SI values.
+
+    Returns
+    -------
+    dict
+        Requirement name → (``"lower"`` or ``"upper"``, spring rate in N/m).
+    """
+    A, P_s, Q_o = values["piston_area"], values["supply_pressure"], values["valve_rated_flow"]
+    out = {}
+    if (r := problem.requirement("large_force_bandwidth")) is not None:
+        out[r.name] = ("lower", r.required * P_s * A**2 / Q_o)
+    if (r := problem.requirement("spring_travel")) is not None:
+        out[r.name] = ("lower", P_s * A / r.required)
+    if (r := problem.requirement("force_resolution")) is not None and values.get("sensor_resolution"):
+        out[r.name] = ("upper", r.required / values["sensor_resolution"])
+    return out
