@@ -70,6 +70,9 @@ _DENSE = 4000  # points of the dense check
 #: within IPOPT's tolerance still meets every requirement strictly.
 BACKOFF = 1e-6
 
+#: How far below its own stage's level a requirement may be held later.
+_HOLD_TOL = 1e-9
+
 _N_STARTS = 8  # Latin hypercube starts besides the GP's
 _SEED = 20000  # fixed: the same task gives the same answer
 _OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -529,9 +532,9 @@ def _lhs(n: int, dim: int, seed: int) -> np.ndarray:
     return qmc.LatinHypercube(d=dim, seed=seed).random(n)
 
 
-def _starts(nlp: CoDesignNLP, sizing: Sizing) -> list[np.ndarray]:
+def _starts(nlp: CoDesignNLP, sizing: Sizing, seed: int = _SEED) -> list[np.ndarray]:
     starts = [nlp.x0(sizing.start)]
-    for row in _lhs(_N_STARTS, nlp.n_free, _SEED):
+    for row in _lhs(_N_STARTS, nlp.n_free, seed):
         values = dict(sizing.start)
         for p, ui in zip(nlp.free, row):
             values[p.name] = math.exp(math.log(p.lower) + ui * (math.log(p.upper) - math.log(p.lower)))
@@ -553,7 +556,10 @@ class _Stager:
             if req.name in active:
                 a[j] = self.weights[req.name]
             elif req.name in fixed:
-                b[j] = self.weights[req.name] * fixed[req.name] + BACKOFF
+                # Held at the log-margin its stage reached (w t + BACKOFF, the
+                # push rows' own form) to within the solver's accuracy: a hold
+                # any looser lets a flat optimum drift and the next level gain.
+                b[j] = self.weights[req.name] * fixed[req.name] + BACKOFF - _HOLD_TOL
         return a, b
 
     def __call__(self, fixed, active, warm):
@@ -642,12 +648,15 @@ def _levels(problem: Problem, analysis: Analysis, weights) -> dict[str, float]:
     return {n: math.log(analysis.requirements[n].margin) / w for n, w in weights.items()}
 
 
-def solve(problem: Problem, *, refine_rounds: int = 4) -> Solution:
+def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 4) -> Solution:
     """Recommend a design: the leximin of weighted log-margins with every requirement met.
 
     Parameters
     ----------
     problem : Problem
+    seed : int
+        Seed of the Latin hypercube of starting points (fixed by default, so
+        the same task gives the same answer; the answer should not depend on it).
     refine_rounds : int
         How many times the frequency grids may be refined after the dense check.
 
@@ -664,7 +673,7 @@ def solve(problem: Problem, *, refine_rounds: int = 4) -> Solution:
     """
     sizing = size(problem)
     nlp = CoDesignNLP(problem)
-    starts = _starts(nlp, sizing)
+    starts = _starts(nlp, sizing, seed)
     weights = dict(problem.weights)
 
     def infeasible(static):

@@ -20,6 +20,7 @@ phase margin, peak) are not geometric and are left to the NLP.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Mapping
 
@@ -38,6 +39,8 @@ GP_KEYS = {
 }
 
 MONOMIAL_REQUIREMENTS = ("force", "speed", "power", "large_force_bandwidth", "force_resolution", "spring_travel")
+
+_HOLD_TOL = 1e-8
 
 # The paper's prototype loop (section IV-C), a stable start for the controller.
 _PAPER_KAPPA, _PAPER_I = 2.0, 0.3
@@ -118,7 +121,10 @@ def _solve(prob, what: str) -> str:
     if not prob.is_dgp():
         raise SizingError(f"{what}: the static model is not a geometric program")
     try:
-        prob.solve(gp=True)
+        with warnings.catch_warnings():
+            # cvxpy warns of inaccurate solutions; the status is checked instead.
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(gp=True)
     except cp.SolverError as exc:
         raise SizingError(f"{what}: the GP solver failed ({exc})") from None
     return prob.status
@@ -188,7 +194,10 @@ def size(problem: Problem) -> Sizing:
             tau = cp.Variable(pos=True, name="tau")
             cons = bounds + [tau >= math.exp(-LEVEL_CAP), tau <= math.exp(LEVEL_CAP)]
             cons += hard([n for n in present if n not in weights])
-            cons += [_constraint(problem, n, v, math.exp(weights[n] * lvl)) for n, lvl in fixed.items()]
+            # Held just below the level reached: held exactly at a flat optimum
+            # (the power point's, in A) the set has no interior for the solver.
+            cons += [_constraint(problem, n, v, math.exp(weights[n] * lvl - _HOLD_TOL))
+                     for n, lvl in fixed.items()]
             pushed = {n: _constraint(problem, n, v, tau ** weights[n]) for n in active}
             prob = cp.Problem(cp.Maximize(tau), cons + list(pushed.values()))
             st = _solve(prob, "static leximin")
@@ -209,7 +218,8 @@ def size(problem: Problem) -> Sizing:
 
 
 def _constant_ok(constraint) -> bool:
-    return bool(constraint.value())
+    # With nothing free the comparisons are plain numbers, hence plain bools.
+    return constraint if isinstance(constraint, bool) else bool(constraint.value())
 
 
 def spring_bounds(problem: Problem, values: Mapping[str, float]) -> dict[str, tuple[str, float]]:

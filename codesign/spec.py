@@ -489,7 +489,9 @@ def _build(task: _TaskFile, source: str, stem: str) -> Problem:
                 errors.append((f"objective.weights.{name}", f"not a requirement of this task (expected one of: {known})"))
         weights = tuple(task.objective.weights.items())
     else:
-        weights = tuple((r.name, 1.0) for r in requirements if not r.default)
+        # Every requirement the file states, or, when it states none, the defaults.
+        weights = tuple((r.name, 1.0) for r in requirements if not r.default) or tuple(
+            (r.name, 1.0) for r in requirements)
     if task.objective is not None and not task.objective.weights:
         errors.append(("objective.weights", "expected at least one weighted requirement"))
 

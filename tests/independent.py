@@ -82,3 +82,141 @@ def routh_stable(kappa, I, V):
     """Routh–Hurwitz on s³ + V s² + κV s + κIV: all coefficients positive and V·κV > κIV."""
     a2, a1, a0 = V, kappa * V, kappa * I * V
     return a2 > 0 and a1 > 0 and a0 > 0 and a2 * a1 > a0
+
+
+# ---------------------------------------------------------------------------
+# Requirement margins of a design, computed from the paper's formulas alone.
+# ---------------------------------------------------------------------------
+
+_COARSE = np.logspace(-4, 4, 1601)
+
+
+def _first_crossing(f, grid):
+    vals = f(grid)
+    idx = np.nonzero(vals < 0)[0]
+    if len(idx) == 0:
+        return math.inf
+    k = idx[0]
+    if k == 0:
+        return grid[0]
+    return brentq(lambda w: f(np.array([w]))[0], grid[k - 1], grid[k], xtol=1e-14, rtol=1e-12)
+
+
+def design_metrics(d, power_force=None, band=None):
+    """Metrics of a design dict (SI keys as in design.json) from eqs 7, 11–14."""
+    k_s, A, P_s, Q_o, tau = (d["spring_rate"], d["piston_area"], d["supply_pressure"],
+                             d["valve_rated_flow"], d["valve_time_constant"])
+    kappa, I = d["kappa"], d["I"]
+    w_o = omega_o(k_s, A, P_s, Q_o)
+    V = 1 / (tau * w_o)
+    out = {"omega_o": w_o, "V": V, "max_force": P_s * A, "no_load_speed": Q_o / A,
+           "spring_travel": P_s * A / k_s}
+    if d.get("sensor_resolution"):
+        out["force_resolution"] = k_s * d["sensor_resolution"]
+    if power_force is not None:
+        out["speed_at_power_point"] = Q_o / A * math.sqrt(max(0.0, 1 - power_force / (P_s * A)))
+    magT = lambda w: np.abs(T(1j * w, kappa, I, V))
+    out["closed_loop_bandwidth"] = w_o * _first_crossing(lambda w: magT(w) - 1 / math.sqrt(2), _COARSE)
+    out["resonance_peak_db"] = 20 * math.log10(max(1.0, _refine_max(magT, _COARSE)))
+    out["phase_margin_deg"] = phase_margin_deg(kappa, I, V)
+    b = (band if band is not None else w_o) / w_o
+    grid = np.concatenate([[0.0], np.logspace(-5, 0, 801) * b])
+    out["impedance_peak"] = k_s * _refine_max(lambda w: np.abs(Z_over_ks(1j * w, kappa, I, V)), grid)
+    return out
+
+
+def log_margins(problem, d):
+    """ln(margin) of every requirement of a codesign Problem at design dict ``d``."""
+    power = problem.requirement("power")
+    imp = problem.requirement("impedance")
+    m = design_metrics(d, power.point_force if power else None, imp.band if imp else None)
+    out = {}
+    for r in problem.requirements:
+        achieved = m[r.metric]
+        if r.dimension == "decibel":
+            lm = (r.required - achieved) * math.log(10) / 20
+        elif achieved <= 0:
+            lm = -50.0
+        elif r.sense == "min":
+            lm = math.log(achieved / r.required)
+        else:
+            lm = math.log(r.required / achieved)
+        out[r.name] = lm
+    return out
+
+
+# ---------------------------------------------------------------------------
+# An independent leximin: the textbook sequential algorithm (Ogryczak) with scipy
+# SLSQP.  Each stage maximises the common level t; each remaining requirement is
+# then probed — can it rise above t* with the others held at t*? — and those
+# that cannot are fixed.  No multipliers: a different route from codesign's.
+# ---------------------------------------------------------------------------
+
+
+def independent_leximin(problem, n_starts=4, seed=3, tol=1e-7):
+    from scipy.optimize import minimize
+
+    free = [p for p in problem.parameters if not p.fixed]
+    fixed_values = {p.name: p.value for p in problem.parameters if p.fixed}
+    lo = np.array([math.log(p.lower) for p in free])
+    hi = np.array([math.log(p.upper) for p in free])
+    weights = dict(problem.weights)
+    nz = len(free)
+    cache = {}
+
+    def y(z):
+        key = tuple(np.round(z, 13))
+        if key not in cache:
+            d = dict(fixed_values)
+            d.update({p.name: math.exp(v) for p, v in zip(free, z)})
+            m = log_margins(problem, d)
+            cache[key] = {r: m[r] / weights[r] if r in weights else m[r] for r in m}
+        return cache[key]
+
+    hard = [r.name for r in problem.requirements if r.name not in weights]
+    rng = np.random.default_rng(seed)
+    starts = [lo + rng.uniform(0.1, 0.9, nz) * (hi - lo) for _ in range(n_starts)]
+    bounds = [(a, b) for a, b in zip(lo, hi)] + [(-20.0, 10.0)]
+
+    def best_of(objective, constraints, candidates):
+        best = None
+        for z0 in candidates:
+            yy = y(z0)
+            x0 = np.concatenate([z0, [min(yy.values())]])
+            res = minimize(objective, x0, method="SLSQP", bounds=bounds,
+                           constraints=[{"type": "ineq", "fun": constraints}],
+                           options={"maxiter": 400, "ftol": 1e-13})
+            if np.all(constraints(res.x) > -1e-7) and (best is None or res.fun < best.fun):
+                best = res
+        return best
+
+    levels: dict[str, float] = {}
+    z_best = None
+    remaining = list(weights)
+    while remaining:
+        def stage_cons(x, remaining=tuple(remaining)):
+            yy = y(x[:nz])
+            return np.array([yy[r] - x[nz] for r in remaining] + [yy[r] - levels[r] + tol for r in levels]
+                            + [yy[r] for r in hard])
+
+        candidates = ([z_best] if z_best is not None else []) + starts
+        res = best_of(lambda x: -x[nz], stage_cons, candidates)
+        if res is None:
+            raise RuntimeError("independent leximin: a stage failed from every start")
+        t_star, z_best = res.x[nz], res.x[:nz]
+        blocking = []
+        for r in remaining:
+            def probe_cons(x, r=r, remaining=tuple(remaining)):
+                yy = y(x[:nz])
+                return np.array([yy[q] - t_star + tol for q in remaining if q != r]
+                                + [yy[q] - levels[q] + tol for q in levels] + [yy[q] for q in hard])
+
+            probe = best_of(lambda x, r=r: -y(x[:nz])[r], probe_cons, [z_best])
+            if probe is None or -probe.fun <= t_star + 1e-5:
+                blocking.append(r)
+        if not blocking:
+            blocking = list(remaining)
+        for r in blocking:
+            levels[r] = t_star
+        remaining = [r for r in remaining if r not in blocking]
+    return np.array(sorted(levels.values())), z_best
