@@ -99,6 +99,9 @@ def _cmd_schema(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
+    # cvxpy is imported only inside sizing's functions, so these imports stay light.
+    from .optimize import SolveError
+    from .sizing import SizingError
     from .spec import SpecError
 
     args = _build_parser().parse_args(argv)
@@ -110,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
         for line in exc.lines():
             print(line, file=sys.stderr)
         return EXIT_BAD_INPUT
+    except (SolveError, SizingError) as exc:
+        print(f"codesign: the solver failed: {exc}", file=sys.stderr)
+        return EXIT_INTERNAL
     except KeyboardInterrupt:
         print("codesign: interrupted", file=sys.stderr)
         return 130

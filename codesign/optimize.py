@@ -159,7 +159,9 @@ class Solution:
     problem : Problem
     status : {"optimal", "infeasible"}
     analysis : Analysis or None
-        The recommended design, re-analysed by :mod:`codesign.metrics`.
+        The recommended design, re-analysed by :mod:`codesign.metrics`; for an
+        infeasible task, the closest design (the largest smallest log-margin
+        over all requirements), which fails some requirement.
     levels : Mapping[str, float]
         ``ln(margin)/weight`` of each weighted requirement at the
         recommendation (from the analysis, not the solver).
@@ -326,7 +328,7 @@ class CoDesignNLP:
             return r[f"{which}_re"] ** 2 + r[f"{which}_im"] ** 2
 
         rows, g, lbg, ubg = [], [], [], []
-        self._grids: dict[str, tuple[np.ndarray, str]] = {}
+        self._grids: dict[str, str] = {}  # requirement -> its grid's refinement slots
 
         def add(name, exprs):
             start = len(g)
@@ -359,18 +361,18 @@ class CoDesignNLP:
                 ratios = ca.vertcat(ca.DM(_PEAK_GRID), extra["peak"])
                 ceiling = req.required * math.log(10.0) / 10.0
                 add(name, [ceiling - 2.0 * lvl - ca.log(mag2(W_c * ratios[k], "T")) for k in range(ratios.numel())])
-                self._grids[name] = ("peak", j)
+                self._grids[name] = "peak"
             elif name == "force_bandwidth":
                 target = req.required * ca.exp(lvl) / omega_o
                 ratios = ca.vertcat(ca.DM(_BW_GRID), extra["bw"])
                 add(name, [ca.log(2.0 * mag2(target * ratios[k], "T")) for k in range(ratios.numel())])
-                self._grids[name] = ("bw", j)
+                self._grids[name] = "bw"
             elif name == "impedance":
                 band = req.band / omega_o
                 ratios = ca.vertcat(ca.DM(_IMP_GRID), extra["imp"])
                 add(name, [ln_req - ca.log(k_s) - 0.5 * ca.log(mag2(band * ratios[k], "Z")) - lvl
                            for k in range(ratios.numel())])
-                self._grids[name] = ("imp", j)
+                self._grids[name] = "imp"
             else:  # pragma: no cover - the spec admits no other requirement
                 raise SolveError(f"no NLP form for requirement '{name}'")
         # The unit-gain crossover: ln|L(jΩ_c)|² = 0 (unique, |L| falls monotonically).
@@ -399,7 +401,6 @@ class CoDesignNLP:
         self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
         self._design_of = ca.Function("design", [x], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
                                                                      for k in DESIGN_KEYS])])
-        self._g = ca.Function("g", [x, p], [g])
         self.rows = rows
         self.lbg, self.ubg = np.array(lbg), np.array(ubg)
         self.crossover_row = crossover_row
@@ -478,7 +479,7 @@ class CoDesignNLP:
         """
         refined = False
         values = self.design(x)
-        for name, (grid, j) in self._grids.items():
+        for name, grid in self._grids.items():
             worst_ratio, worst = self._dense_worst(name, values, x, params)
             if worst < -1e-9:
                 k = self._extra_next[grid] % _EXTRA
@@ -492,7 +493,6 @@ class CoDesignNLP:
         """Smallest row value of a grid requirement on a dense grid, and where (as a ratio)."""
         j = self.index(name)
         req = self.requirements[j]
-        rows = next(r for r in self.rows if r.name == name)
         a, b = params[j], params[self.n_req + j]
         t, w_c, s_j = x[self.n_free], x[self.n_free + 1], x[self.n_free + 2 + j]
         lvl = a * t + b - s_j
@@ -515,7 +515,6 @@ class CoDesignNLP:
             vals = (math.log(req.required) - math.log(values["spring_rate"])
                     - 0.5 * np.log(r["Z_re"] ** 2 + r["Z_im"] ** 2) - lvl)
         k = int(np.argmin(vals))
-        del rows
         return float(ratios[k]), float(vals[k])
 
 
@@ -600,7 +599,8 @@ def _feasibility(nlp: CoDesignNLP, starts, push: str | None = None):
     return (None, None) if best is None else (float(best[nlp.n_free]), best)
 
 
-def _diagnose(nlp: CoDesignNLP, starts, static: bool) -> Infeasibility:
+def _diagnose(nlp: CoDesignNLP, starts, static: bool) -> tuple[Infeasibility, dict | None]:
+    """The diagnosis, and the closest design (largest smallest log-margin of all requirements)."""
     reqs = nlp.requirements
     _, closest = _feasibility(nlp, starts)
     # The relaxations start from the design closest to feasible and a few others.
@@ -632,7 +632,8 @@ def _diagnose(nlp: CoDesignNLP, starts, static: bool) -> Infeasibility:
     for r in joint + alone:
         if r.requirement not in names:
             names.append(r.requirement)
-    return Infeasibility(tuple(alone), tuple(joint), tuple(names), static)
+    closest_design = nlp.design(closest) if closest is not None else None
+    return Infeasibility(tuple(alone), tuple(joint), tuple(names), static), closest_design
 
 
 def _gains(problem: Problem, analysis: Analysis) -> dict[str, float]:
@@ -677,8 +678,10 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 4) -> Sol
     weights = dict(problem.weights)
 
     def infeasible(static):
-        return Solution(problem, "infeasible", None, {}, {}, sizing,
-                        infeasibility=_diagnose(nlp, starts, static=static), solves=nlp.solves)
+        diagnosis, closest = _diagnose(nlp, starts, static=static)
+        analysis = evaluate(problem, Design.from_mapping(closest)) if closest is not None else None
+        return Solution(problem, "infeasible", analysis, {}, {}, sizing, infeasibility=diagnosis,
+                        solves=nlp.solves)
 
     if not sizing.feasible:
         return infeasible(static=True)

@@ -130,6 +130,22 @@ def test_spring_lands_in_the_geometric_middle_of_its_window():
     assert abs(math.log(d["spring_rate"]) - 0.5 * (math.log(k_floor) + math.log(k_ceiling))) < 1e-5
 
 
+def test_spring_bounds_are_where_each_margin_reaches_one():
+    """ω_o ∝ k_s and resolution ∝ k_s: each bound is k_s moved by its own margin."""
+    from codesign.sizing import spring_bounds
+
+    solution = solved(PROTOTYPE)
+    d = solution.analysis.design.to_dict()
+    lm = ind.log_margins(solution.problem, d)
+    bounds = spring_bounds(solution.problem, d)
+    assert bounds["large_force_bandwidth"][0] == "lower"
+    assert math.isclose(bounds["large_force_bandwidth"][1], d["spring_rate"] * math.exp(-lm["large_force_bandwidth"]),
+                        rel_tol=1e-9)
+    assert bounds["force_resolution"][0] == "upper"
+    assert math.isclose(bounds["force_resolution"][1], d["spring_rate"] * math.exp(lm["force_resolution"]),
+                        rel_tol=1e-9)
+
+
 def test_same_input_same_output():
     a = solve(load_problem(PROTOTYPE))
     b = solve(load_problem(PROTOTYPE))
@@ -201,6 +217,8 @@ def test_issue_example_names_both_conflicting_requirements(tmp_path):
             continue
         assert solve(parse_problem(relaxed)).status == "optimal"
     assert (tmp_path / "out" / "design.json").exists()
+    # The closest design is reported, and it fails a requirement in conflict.
+    assert not all(r["met"] for r in out["requirements"].values())
 
 
 @pytest.mark.parametrize("changes", [

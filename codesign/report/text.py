@@ -110,6 +110,10 @@ def solution_summary(solution) -> str:
         lines.append(f"{problem.name} — INFEASIBLE: no design meets every requirement")
         if solution.infeasibility is not None:
             lines += [f"  {s}" for s in solution.infeasibility.sentences()]
+        if solution.analysis is not None:
+            lines += ["", "the closest design (largest smallest margin over all requirements):",
+                      design_line(solution.analysis.design.to_dict()), "",
+                      requirements_table(problem, solution.analysis)]
         return "\n".join(lines)
     analysis = solution.analysis
     d = analysis.design
