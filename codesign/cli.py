@@ -35,13 +35,60 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("problem", help="task file (YAML)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
-    p = sub.add_parser("solve", help="recommend a design: spring rate, piston area and PI gains")
+    p = sub.add_parser("solve", help="recommend a design: spring rate, piston area and PI gains; front and report")
     p.add_argument("problem", help="task file (YAML)")
     p.add_argument("-o", "--output", metavar="DIR", help="results folder (default: results/<task file stem>/)")
     p.add_argument("--json", action="store_true", help="print design.json on stdout instead of the summary")
+    p.add_argument("--no-report", action="store_true", help="write design.json only: no front, no report")
+
+    p = sub.add_parser("pareto", help="the Pareto front alone: pareto.csv, pareto.png")
+    p.add_argument("problem", help="task file (YAML)")
+    p.add_argument("--points", type=_points, metavar="N", help="points on the front (default: the task file's)")
+    p.add_argument("--objectives", type=_objectives, metavar="a,b[,c]",
+                   help="two or three of: large_force_bandwidth, impedance, hydraulic_power, force_bandwidth")
+    p.add_argument("-o", "--output", metavar="DIR", help="results folder (default: results/<task file stem>/)")
 
     sub.add_parser("schema", help="print the JSON Schema of task files (for editors)")
     return parser
+
+
+def _points(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of points, got '{text}'") from None
+    if not 2 <= value <= 2000:
+        raise argparse.ArgumentTypeError(f"expected 2 to 2000 points, got {value}")
+    return value
+
+
+def _objectives(text: str) -> tuple[str, ...]:
+    from .spec import PARETO_OBJECTIVES
+
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    bad = [n for n in names if n not in PARETO_OBJECTIVES]
+    if bad or not 2 <= len(names) <= 3 or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(
+            f"expected two or three different objectives of {', '.join(PARETO_OBJECTIVES)}, got '{text}'")
+    return names
+
+
+class _Progress:
+    """A one-line progress bar on stderr, shown only when stderr is a terminal."""
+
+    def __init__(self, what: str):
+        self.what = what
+        self.shown = sys.stderr.isatty()
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.shown or total <= 0:
+            return
+        width = 30
+        full = int(width * done / total)
+        sys.stderr.write(f"\r{self.what} [{'#' * full}{'.' * (width - full)}] {done}/{total}")
+        if done >= total:
+            sys.stderr.write("\r" + " " * (len(self.what) + width + 16) + "\r")
+        sys.stderr.flush()
 
 
 def _version() -> str:
@@ -81,13 +128,47 @@ def _cmd_solve(args) -> int:
 
     problem = load_problem(args.problem)
     solution = solve(problem)
-    out = write_solution(solution, _output_dir(args))
+    warnings = []
+    if args.no_report:
+        out = write_solution(solution, _output_dir(args))
+        written = [out / "design.json"]
+    else:
+        from .report import write_report
+        from .review import fronts, prepare
+
+        front, context = fronts(solution, progress=_Progress("Pareto front"))
+        review = prepare(solution, front, context)
+        out = write_report(review, _output_dir(args))
+        written = [out / "design.json", out / "report.html", out / "report.md"]
+        warnings = [c.text for c in review.checks if not c.passed]
     if args.json:
         print(json.dumps(solution.to_json(), indent=2, allow_nan=False))
     else:
         print(solution_summary(solution))
-        print(f"\nwritten: {out / 'design.json'}")
+        if warnings:
+            print("\ndesign-review warnings (rules of thumb, not requirements):")
+            print("\n".join(f"  {w}" for w in warnings))
+        print("\nwritten: " + ", ".join(str(w) for w in written))
     return EXIT_OK if solution.status == "optimal" else EXIT_INFEASIBLE
+
+
+def _cmd_pareto(args) -> int:
+    from . import load_problem, pareto_front
+    from .report import front_summary, write_pareto
+    from .spec import SpecError
+
+    problem = load_problem(args.problem)
+    front = pareto_front(problem, objectives=args.objectives, points=args.points, progress=_Progress("Pareto front"))
+    try:
+        from . import analyze
+
+        baseline = analyze(problem)
+    except SpecError:
+        baseline = None
+    out = write_pareto(front, problem, _output_dir(args), baseline=baseline)
+    print(front_summary(front))
+    print(f"\nwritten: {out / 'pareto.csv'}, {out / 'pareto.png'}")
+    return EXIT_OK if front.points else EXIT_INFEASIBLE
 
 
 def _cmd_schema(args) -> int:
@@ -106,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args = _build_parser().parse_args(argv)
     handler = {"validate": _cmd_validate, "analyze": _cmd_analyze, "solve": _cmd_solve,
-               "schema": _cmd_schema}[args.command]
+               "pareto": _cmd_pareto, "schema": _cmd_schema}[args.command]
     try:
         return handler(args)
     except SpecError as exc:

@@ -20,7 +20,8 @@ import numpy as np
 from . import plant
 from .spec import DESIGN_KEYS, Problem, Requirement
 
-__all__ = ["Design", "Margin", "Analysis", "METRIC_KEYS", "analyze", "evaluate", "margin_of"]
+__all__ = ["Design", "Margin", "Analysis", "METRIC_KEYS", "analyze", "evaluate", "margin_of",
+           "FrequencyResponse", "frequency_response", "ForceSpeedCurve", "force_speed_curve"]
 
 METRIC_KEYS = (
     "omega_o",
@@ -296,3 +297,67 @@ def analyze(problem: Problem, design: Design | Mapping[str, float] | None = None
         values = problem.baseline_values()
         values.update(design or {})
     return evaluate(problem, Design.from_mapping(values))
+
+
+@dataclass(frozen=True)
+class FrequencyResponse:
+    """Eqs 13 and 14 of one design on a grid of normalised frequencies (the paper's Figs 4–5).
+
+    Attributes
+    ----------
+    Omega : numpy.ndarray
+        Frequency over ``omega_o``.
+    T_db, T_deg : numpy.ndarray
+        Fixed-load force response ``F_l/F_d``: magnitude (dB) and phase (deg).
+    Z_db, Z_deg : numpy.ndarray
+        Free-load impedance over the spring rate ``F_l/(k_s x_l)``: magnitude (dB) and phase (deg).
+    omega_o : float
+        rad/s, to turn ``Omega`` into physical frequency.
+    """
+
+    Omega: np.ndarray
+    T_db: np.ndarray
+    T_deg: np.ndarray
+    Z_db: np.ndarray
+    Z_deg: np.ndarray
+    omega_o: float
+
+
+def frequency_response(design: Design, Omega: np.ndarray | None = None) -> FrequencyResponse:
+    """The force response and impedance of ``design`` in the paper's dimensionless form."""
+    Omega = np.logspace(-2, 2, 400) if Omega is None else np.asarray(Omega, dtype=float)
+    static = plant.static_expressions(design.spring_rate, design.piston_area, design.supply_pressure,
+                                      design.valve_rated_flow, design.valve_time_constant, 0.0, 1.0)
+    omega_o, V = float(static["omega_o"]), float(static["V"])
+    r = _response(design.kappa, design.I, V, Omega)
+    T = r["T_re"] + 1j * r["T_im"]
+    Z = r["Z_re"] + 1j * r["Z_im"]
+    return FrequencyResponse(Omega, 20 * np.log10(np.abs(T)), np.degrees(np.unwrap(np.angle(T))),
+                             20 * np.log10(np.abs(Z)), np.degrees(np.unwrap(np.angle(Z))), omega_o)
+
+
+@dataclass(frozen=True)
+class ForceSpeedCurve:
+    """Eq 7's square-root force–speed curve of the valve and piston.
+
+    Attributes
+    ----------
+    force, speed : numpy.ndarray
+        N and m/s, from zero force to stall.
+    max_power_force, max_power_speed : float
+        Where ``F·v`` is largest (``F = 2/3 P_s A``).
+    """
+
+    force: np.ndarray
+    speed: np.ndarray
+    max_power_force: float
+    max_power_speed: float
+
+
+def force_speed_curve(design: Design, n: int = 200) -> ForceSpeedCurve:
+    """The steady force–speed envelope of ``design`` (eq 7)."""
+    stall = design.supply_pressure * design.piston_area
+    v_nl = design.valve_rated_flow / design.piston_area
+    force = np.linspace(0.0, stall, n)
+    speed = v_nl * np.sqrt(np.clip(1.0 - force / stall, 0.0, None))
+    return ForceSpeedCurve(force, speed, 2.0 / 3.0 * stall, v_nl / math.sqrt(3.0))

@@ -23,7 +23,7 @@ frequency grid and the grids refined where the check fails.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Mapping
 
@@ -43,9 +43,13 @@ __all__ = [
     "Sensitivity",
     "Solution",
     "SolveError",
+    "SpringWindow",
+    "spring_window",
     "CoDesignNLP",
     "solve",
     "relaxed_bound",
+    "BACKOFF",
+    "INACTIVE",
 ]
 
 _SYMBOLS = {
@@ -69,6 +73,9 @@ _DENSE = 4000  # points of the dense check
 #: Every constraint holds with this much log-margin to spare, so a solution
 #: within IPOPT's tolerance still meets every requirement strictly.
 BACKOFF = 1e-6
+
+#: ``b`` of a row that must not bind: a log-margin of −50 always holds.
+INACTIVE = -50.0
 
 #: How far below its own stage's level a requirement may be held later.
 _HOLD_TOL = 1e-9
@@ -285,14 +292,27 @@ class CoDesignNLP:
     Parameters
     ----------
     problem : Problem
+    virtual : tuple of Requirement
+        Extra rows that are not requirements of the task: objectives of a
+        Pareto front or of a window, inactive unless a caller uses them.
     """
 
-    def __init__(self, problem: Problem):
+    def __init__(self, problem: Problem, virtual: tuple[Requirement, ...] = ()):
         self.problem = problem
         self.free = [p for p in problem.parameters if not p.fixed]
-        self.requirements = list(problem.requirements)
+        self.requirements = list(problem.requirements) + list(virtual)
+        self.virtual = frozenset(r.name for r in virtual)
         self.solves = 0
         self._build()
+
+    def base_ab(self) -> tuple[np.ndarray, np.ndarray]:
+        """Row parameters with every requirement hard and every virtual row inactive."""
+        a = np.zeros(self.n_req)
+        b = np.array([INACTIVE if r.name in self.virtual else BACKOFF for r in self.requirements])
+        return a, b
+
+    def real(self, j: int) -> bool:
+        return self.requirements[j].name not in self.virtual
 
     # -- construction -------------------------------------------------------
     def _build(self):
@@ -340,41 +360,45 @@ class CoDesignNLP:
         for j, req in enumerate(self.requirements):
             lvl = a[j] * t + b[j] - s[j]  # the log-margin this row must reach
             ln_req = math.log(req.required) if req.dimension != "decibel" else None
-            name = req.name
-            if name == "force":
+            name, metric = req.name, req.metric
+            if metric == "max_force":
                 add(name, [ca.log(P_s * A) - ln_req - lvl])
-            elif name == "speed":
+            elif metric == "no_load_speed":
                 add(name, [ca.log(Q_o / A) - ln_req - lvl])
-            elif name == "large_force_bandwidth":
+            elif metric == "omega_o":
                 add(name, [ca.log(omega_o) - ln_req - lvl])
-            elif name == "force_resolution":
+            elif metric == "force_resolution":
                 add(name, [ln_req - ca.log(k_s * delta) - lvl])
-            elif name == "spring_travel":
+            elif metric == "spring_travel":
                 add(name, [ln_req - ca.log(P_s * A / k_s) - lvl])
-            elif name == "power":
+            elif metric == "hydraulic_power":
+                add(name, [ln_req - ca.log(P_s * Q_o) - lvl])
+            elif metric == "spring_rate":
+                add(name, [ca.log(k_s) - ln_req - lvl])
+            elif metric == "speed_at_power_point":
                 # v(F_p) ≥ v_p e^lvl on eq 7's curve, squared: a posynomial ≤ 1.
                 add(name, [1.0 - req.point_force / (P_s * A) - (req.required * ca.exp(lvl) * A / Q_o) ** 2])
-            elif name == "phase_margin":
+            elif metric == "phase_margin_deg":
                 pm = ca.atan(W_c / I) - ca.atan(W_c / V)
                 add(name, [pm - math.radians(req.required) * ca.exp(lvl)])
-            elif name == "resonance_peak":
+            elif metric == "resonance_peak_db":
                 ratios = ca.vertcat(ca.DM(_PEAK_GRID), extra["peak"])
                 ceiling = req.required * math.log(10.0) / 10.0
                 add(name, [ceiling - 2.0 * lvl - ca.log(mag2(W_c * ratios[k], "T")) for k in range(ratios.numel())])
                 self._grids[name] = "peak"
-            elif name == "force_bandwidth":
+            elif metric == "closed_loop_bandwidth":
                 target = req.required * ca.exp(lvl) / omega_o
                 ratios = ca.vertcat(ca.DM(_BW_GRID), extra["bw"])
                 add(name, [ca.log(2.0 * mag2(target * ratios[k], "T")) for k in range(ratios.numel())])
                 self._grids[name] = "bw"
-            elif name == "impedance":
-                band = req.band / omega_o
+            elif metric == "impedance_peak":
+                band = (req.band / omega_o) if req.band is not None else 1.0  # default band: up to ω_o
                 ratios = ca.vertcat(ca.DM(_IMP_GRID), extra["imp"])
                 add(name, [ln_req - ca.log(k_s) - 0.5 * ca.log(mag2(band * ratios[k], "Z")) - lvl
                            for k in range(ratios.numel())])
                 self._grids[name] = "imp"
             else:  # pragma: no cover - the spec admits no other requirement
-                raise SolveError(f"no NLP form for requirement '{name}'")
+                raise SolveError(f"no NLP form for the metric '{metric}'")
         # The unit-gain crossover: ln|L(jΩ_c)|² = 0 (unique, |L| falls monotonically).
         crossover_row = len(g)
         g.append(ca.log(mag2(W_c, "L")))
@@ -500,18 +524,19 @@ class CoDesignNLP:
                                           values["valve_rated_flow"], values["valve_time_constant"], 0.0, 1.0)
         omega_o, V = float(static["omega_o"]), float(static["V"])
         kappa, I = values["kappa"], values["I"]
-        if name == "resonance_peak":
+        if req.metric == "resonance_peak_db":
             ratios = np.logspace(-3.0, 1.5, _DENSE)
             r = plant.response_expressions(kappa, I, V, math.exp(w_c) * ratios)
             vals = req.required * math.log(10.0) / 10.0 - 2.0 * lvl - np.log(r["T_re"] ** 2 + r["T_im"] ** 2)
-        elif name == "force_bandwidth":
+        elif req.metric == "closed_loop_bandwidth":
             ratios = np.linspace(1e-3, 1.0, _DENSE)
             target = req.required * math.exp(lvl) / omega_o
             r = plant.response_expressions(kappa, I, V, target * ratios)
             vals = np.log(2.0 * (r["T_re"] ** 2 + r["T_im"] ** 2))
         else:
             ratios = np.linspace(1e-3, 1.0, _DENSE)
-            r = plant.response_expressions(kappa, I, V, req.band / omega_o * ratios)
+            band = (req.band / omega_o) if req.band is not None else 1.0
+            r = plant.response_expressions(kappa, I, V, band * ratios)
             vals = (math.log(req.required) - math.log(values["spring_rate"])
                     - 0.5 * np.log(r["Z_re"] ** 2 + r["Z_im"] ** 2) - lvl)
         k = int(np.argmin(vals))
@@ -550,7 +575,7 @@ class _Stager:
 
     def ab(self, fixed, active):
         nlp = self.nlp
-        a, b = np.zeros(nlp.n_req), np.full(nlp.n_req, BACKOFF)
+        a, b = nlp.base_ab()
         for j, req in enumerate(nlp.requirements):
             if req.name in active:
                 a[j] = self.weights[req.name]
@@ -589,8 +614,10 @@ def _feasibility(nlp: CoDesignNLP, starts, push: str | None = None):
 
     Returns the level and the maximiser, or (None, None) when no start converged.
     """
-    a = np.ones(nlp.n_req) if push is None else np.array([1.0 if r.name == push else 0.0 for r in nlp.requirements])
-    b = np.where(a > 0, 0.0, BACKOFF)
+    a, b = nlp.base_ab()
+    for j, r in enumerate(nlp.requirements):
+        if nlp.real(j) and (push is None or r.name == push):
+            a[j], b[j] = 1.0, 0.0
     best = None
     for x0 in starts:
         ok, status, x, lam_g, fval, params = nlp.run(x0, a, b)
@@ -601,7 +628,7 @@ def _feasibility(nlp: CoDesignNLP, starts, push: str | None = None):
 
 def _diagnose(nlp: CoDesignNLP, starts, static: bool) -> tuple[Infeasibility, dict | None]:
     """The diagnosis, and the closest design (largest smallest log-margin of all requirements)."""
-    reqs = nlp.requirements
+    reqs = [r for j, r in enumerate(nlp.requirements) if nlp.real(j)]
     _, closest = _feasibility(nlp, starts)
     # The relaxations start from the design closest to feasible and a few others.
     starts = ([closest] if closest is not None else []) + starts[:3]
@@ -615,14 +642,15 @@ def _diagnose(nlp: CoDesignNLP, starts, static: bool) -> tuple[Infeasibility, di
     # Smallest joint relaxation: minimise the sum of log-relaxations, t held at 0.
     best = None
     for x0 in starts:
+        a, b = nlp.base_ab()
+        real = np.array([nlp.real(j) for j in range(nlp.n_req)], dtype=float)
         ok, status, x, lam_g, fval, params = nlp.run(
-            x0, np.zeros(nlp.n_req), np.full(nlp.n_req, BACKOFF), rho=np.ones(nlp.n_req), c_t=0.0,
-            t_bounds=(0.0, 0.0), slack_ub=np.full(nlp.n_req, 50.0))
+            x0, a, b, rho=real, c_t=0.0, t_bounds=(0.0, 0.0), slack_ub=50.0 * real)
         if ok and (best is None or fval < best[1]):
             best = (x, fval)
     joint = []
     if best is not None:
-        slacks = best[0][nlp.n_free + 2:]
+        slacks = [sl for j, sl in enumerate(best[0][nlp.n_free + 2:]) if nlp.real(j)]
         for req, sl in zip(reqs, slacks):
             if sl > 1e-6:
                 relaxed = relaxed_bound(req, float(sl))
@@ -723,3 +751,71 @@ def _sensitivities(problem: Problem, result, per_stage) -> dict[str, Sensitivity
             if name not in out and gain > 1e-6:
                 out[name] = Sensitivity(k + 1, gain, held)
     return out
+
+
+@dataclass(frozen=True)
+class SpringWindow:
+    """The spring rates the task allows around a design (the paper's steps 2–4).
+
+    Attributes
+    ----------
+    bounds : tuple of (str, str, float)
+        ``(requirement, "lower" or "upper", spring rate N/m)``: the static ones
+        (ω_o floor, spring travel, force resolution) with the other parameters
+        held, and the impedance ceiling with the PI gains re-tuned for each
+        spring (``κ, I`` free) and the piston, valve and supply held.
+    chosen : float
+        The design's spring rate, N/m.
+    limits : tuple of (float, float)
+        The task's own bounds on the spring rate.
+    """
+
+    bounds: tuple[tuple[str, str, float], ...]
+    chosen: float
+    limits: tuple[float, float]
+
+    @property
+    def lower(self) -> float:
+        return max([v for _, kind, v in self.bounds if kind == "lower"] + [self.limits[0]])
+
+    @property
+    def upper(self) -> float:
+        return min([v for _, kind, v in self.bounds if kind == "upper"] + [self.limits[1]])
+
+
+def spring_window(problem: Problem, analysis: Analysis) -> SpringWindow:
+    """The spring window at ``analysis``'s design.
+
+    The impedance ceiling is an NLP: the largest spring rate for which some PI
+    tuning meets the impedance requirement and every dynamic requirement.
+    """
+    from .sizing import spring_bounds
+
+    design = analysis.design.to_dict()
+    p = problem.parameter("spring_rate")
+    bounds = [(name, kind, value) for name, (kind, value) in spring_bounds(problem, design).items()]
+    imp = problem.requirement("impedance")
+    if imp is not None:
+        static = {"large_force_bandwidth", "spring_travel", "force_resolution"}
+        held = []
+        for q in problem.parameters:
+            if q.name in ("spring_rate", "kappa", "I"):
+                held.append(q)
+            else:
+                held.append(replace(q, lower=design[q.name], upper=design[q.name], text=str(design[q.name])))
+        sub = replace(problem, parameters=tuple(held),
+                      requirements=tuple(r for r in problem.requirements if r.name not in static))
+        if sub.parameter("spring_rate").fixed:
+            return SpringWindow(tuple(bounds), analysis.design.spring_rate, (p.lower, p.upper))
+        target = Requirement("window.spring_rate", "spring_rate", "min", analysis.design.spring_rate, "stiffness", "")
+        nlp = CoDesignNLP(sub, (target,))
+        a, b = nlp.base_ab()
+        j = nlp.index(target.name)
+        a[j], b[j] = 1.0, 0.0
+        x0 = nlp.x0(design)
+        ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, t_bounds=(INACTIVE, 40.0))
+        if ok:
+            k_max = nlp.design(x)["spring_rate"]
+            if k_max < p.upper * (1 - 1e-6):
+                bounds.append(("impedance", "upper", k_max))
+    return SpringWindow(tuple(bounds), analysis.design.spring_rate, (p.lower, p.upper))

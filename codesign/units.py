@@ -67,6 +67,7 @@ DIMENSIONS: dict[str, Dimension] = {
         Dimension("time", "s", "s"),
         Dimension("angle", "deg", "rad"),
         Dimension("current", "A", "A"),
+        Dimension("power", "W", "W"),
         Dimension("decibel", "dB", None),
         Dimension("dimensionless", "1", None),
     )
@@ -234,4 +235,5 @@ _DEFAULT_DISPLAY = {
     "frequency": "Hz",
     "time": "ms",
     "current": "mA",
+    "power": "W",
 }

@@ -220,3 +220,51 @@ def independent_leximin(problem, n_starts=4, seed=3, tol=1e-7):
             levels[r] = t_star
         remaining = [r for r in remaining if r not in blocking]
     return np.array(sorted(levels.values())), z_best
+
+
+def independent_max(problem, metric_key, sense, constraints=(), n_starts=4, seed=7):
+    """max (or min) one metric over the free parameters with every requirement met, by SLSQP.
+
+    ``constraints``: (metric key, "max" or "min", value) extra bounds, e.g. an
+    impedance ceiling for an ε-constraint point.  Returns the best value found.
+    """
+    from scipy.optimize import minimize
+
+    free = [p for p in problem.parameters if not p.fixed]
+    fixed_values = {p.name: p.value for p in problem.parameters if p.fixed}
+    lo = np.array([math.log(p.lower) for p in free])
+    hi = np.array([math.log(p.upper) for p in free])
+    power = problem.requirement("power")
+    imp = problem.requirement("impedance")
+    cache = {}
+
+    def evaluate(z):
+        key = tuple(np.round(z, 13))
+        if key not in cache:
+            d = dict(fixed_values)
+            d.update({p.name: math.exp(v) for p, v in zip(free, z)})
+            m = design_metrics(d, power.point_force if power else None, imp.band if imp else None)
+            m["hydraulic_power"] = d["supply_pressure"] * d["valve_rated_flow"]
+            cache[key] = (log_margins(problem, d), m)
+        return cache[key]
+
+    def objective(z):
+        value = math.log(evaluate(z)[1][metric_key])
+        return -value if sense == "max" else value
+
+    def cons(z):
+        lm, m = evaluate(z)
+        extra = [math.log(v / m[k]) if s == "max" else math.log(m[k] / v) for k, s, v in constraints]
+        return np.array(list(lm.values()) + extra)
+
+    rng = np.random.default_rng(seed)
+    best = None
+    for _ in range(n_starts):
+        z0 = lo + rng.uniform(0.1, 0.9, len(free)) * (hi - lo)
+        res = minimize(objective, z0, method="SLSQP", bounds=list(zip(lo, hi)),
+                       constraints=[{"type": "ineq", "fun": cons}], options={"maxiter": 500, "ftol": 1e-13})
+        if np.all(cons(res.x) > -1e-7) and (best is None or res.fun < best.fun):
+            best = res
+    if best is None:
+        return None
+    return evaluate(best.x)[1][metric_key]

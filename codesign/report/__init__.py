@@ -1,14 +1,95 @@
-"""Presentation of results: terminal tables now, the design-review report later.
+"""Presentation of results: terminal tables, files, figures and the design-review report.
 
-Reads results and computes nothing.
+Reads results and computes nothing.  Everything one command writes goes into
+its results folder whole or not at all (:func:`write_atomically`).
 """
 
-from .files import write_atomically, write_json
-from .text import analysis_table, solution_summary
+from __future__ import annotations
 
-__all__ = ["analysis_table", "solution_summary", "write_atomically", "write_json", "write_solution"]
+import csv
+from pathlib import Path
+
+from ..metrics import METRIC_KEYS
+from ..spec import DESIGN_KEYS
+from .files import write_atomically, write_json
+from .text import analysis_table, front_summary, solution_summary
+
+__all__ = ["analysis_table", "solution_summary", "front_summary", "write_atomically", "write_json",
+           "write_solution", "write_pareto", "write_report", "pareto_rows"]
+
+
+def pareto_rows(front) -> tuple[list[str], list[list]]:
+    """Header and rows of ``pareto.csv``: a column per design key and per metric key (SI)."""
+    keys = [k for k in DESIGN_KEYS if front.points and k in front.points[0].design]
+    header = keys + list(METRIC_KEYS)
+    rows = []
+    for p in front.points:
+        d, m = p.design, p.analysis.metrics
+        rows.append([d[k] for k in keys] + [m[k] if m[k] is not None else "" for k in METRIC_KEYS])
+    return header, rows
+
+
+def _write_front(tmp: Path, front, problem, recommended=None, baseline=None, context=None) -> None:
+    header, rows = pareto_rows(front)
+    with open(tmp / "pareto.csv", "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        writer.writerows(rows)
+    write_json(tmp / "pareto.json", {
+        "problem": front.problem, "objectives": list(front.objectives), "senses": list(front.senses),
+        "points": len(front.points), "hypervolume": front.hypervolume, "reference": list(front.reference),
+        "space": "y = +ln(metric) for objectives maximised, -ln(metric) for objectives minimised, SI units",
+        "slope": front.slope(), "solves": front.solves,
+    })
+    if front.points:
+        from .figures import front_figure, render
+
+        _, png = render(front_figure(front, problem, recommended, baseline, context), svg=False)
+        (tmp / "pareto.png").write_bytes(png)
 
 
 def write_solution(solution, out_dir):
     """Write ``design.json`` of a solve into ``out_dir``, whole or not at all."""
     return write_atomically(out_dir, lambda tmp: write_json(tmp / "design.json", solution.to_json()))
+
+
+def write_pareto(front, problem, out_dir, baseline=None):
+    """Write ``pareto.csv``, ``pareto.json`` and ``pareto.png`` into ``out_dir``, whole or not at all.
+
+    Other files already in ``out_dir`` (a solve's report) are kept.
+    """
+    return write_atomically(out_dir, lambda tmp: _write_front(tmp, front, problem, baseline=baseline), merge=True)
+
+
+def write_report(review, out_dir):
+    """Write a solve's results and its design-review report into ``out_dir``, whole or not at all.
+
+    Files: ``design.json``; ``pareto.csv``, ``pareto.json``, ``pareto.png`` (when
+    a front was computed); ``report.md`` with ``figures/*.png``; ``report.html``,
+    self-contained (figures inline as SVG).
+    """
+    from .document import build, to_html, to_markdown
+    from .figures import FIGURES, render
+
+    def fill(tmp: Path) -> None:
+        s = review.solution
+        write_json(tmp / "design.json", s.to_json())
+        if review.front is not None:
+            _write_front(tmp, review.front, s.problem, s.analysis, review.baseline, review.context_front)
+        svgs, paths = {}, {}
+        if s.status == "optimal":
+            (tmp / "figures").mkdir()
+            for name, (draw, _) in FIGURES.items():
+                if name == "pareto" and (review.front is None or not review.front.points):
+                    continue
+                if name == "spring_window" and review.window is None:
+                    continue
+                # One SVG serves both documents: inline in the HTML, a file for the Markdown.
+                svg = render(draw(review), png=False)[0]
+                (tmp / "figures" / f"{name}.svg").write_text(svg, encoding="utf-8")
+                svgs[name], paths[name] = svg, f"figures/{name}.svg"
+        doc = build(review, set(svgs))
+        (tmp / "report.md").write_text(to_markdown(doc, paths) + "\n", encoding="utf-8")
+        (tmp / "report.html").write_text(to_html(doc, svgs) + "\n", encoding="utf-8")
+
+    return write_atomically(out_dir, fill)

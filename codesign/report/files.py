@@ -23,15 +23,18 @@ def write_json(path: Path, data: dict) -> None:
     path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
-def write_atomically(out_dir: str | os.PathLike, fill: Callable[[Path], None]) -> Path:
+def write_atomically(out_dir: str | os.PathLike, fill: Callable[[Path], None], merge: bool = False) -> Path:
     """Call ``fill(tmp)`` to write into a temporary folder, then move it to ``out_dir``.
 
     Parameters
     ----------
     out_dir : path
-        The results folder; replaced whole if it exists.
+        The results folder; replaced whole if it exists (unless ``merge``).
     fill : callable
         Writes every file of the run into the folder it is given.
+    merge : bool
+        Keep the other files of an existing ``out_dir`` and replace only the
+        ones ``fill`` wrote, each by an atomic rename, after all are written.
 
     Returns
     -------
@@ -46,7 +49,11 @@ def write_atomically(out_dir: str | os.PathLike, fill: Callable[[Path], None]) -
     os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; results are not
     try:
         fill(tmp)
-        if out.exists():
+        if merge and out.is_dir():
+            for item in sorted(tmp.iterdir()):
+                os.replace(item, out / item.name)
+            shutil.rmtree(tmp, ignore_errors=True)
+        elif out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
             old.rmdir()
             out.rename(old)

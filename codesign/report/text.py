@@ -8,7 +8,8 @@ from ..metrics import Analysis
 from ..spec import DESIGN_KEYS, Problem
 from ..units import format_quantity
 
-__all__ = ["analysis_table", "design_line", "requirements_table", "metrics_table", "solution_summary"]
+__all__ = ["analysis_table", "design_line", "requirements_table", "metrics_table", "solution_summary",
+           "front_summary", "required_text", "achieved_cells"]
 
 _METRIC_DIMENSIONS = {
     "omega_o": "frequency",
@@ -50,22 +51,31 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
+def required_text(req) -> str:
+    """``≥ 0.5 m/s at 2000 N``: a requirement's bound in the units the task file used."""
+    bound = "≥" if req.sense == "min" else "≤"
+    text = f"{bound} {format_quantity(req.required, req.dimension, req.unit)}"
+    if req.name == "power":
+        text += f" at {format_quantity(req.point_force, 'force')}"
+    if req.name == "impedance":
+        text += f" up to {format_quantity(req.band, 'frequency')}"
+    if req.default:
+        text += " (default)"
+    return text
+
+
+def achieved_cells(req, analysis: Analysis) -> list[str]:
+    """Achieved value (in the task file's unit) and margin of ``req`` at ``analysis``."""
+    m = analysis.requirements[req.name]
+    return [format_quantity(m.achieved, req.dimension, req.unit), "—" if m.margin is None else f"{m.margin:.3f}"]
+
+
 def requirements_table(problem: Problem, analysis: Analysis) -> str:
     """Requirement, required, achieved, margin, met; in the units the task file used."""
     rows = []
     for req in problem.requirements:
-        m = analysis.requirements[req.name]
-        bound = "≥" if req.sense == "min" else "≤"
-        required = f"{bound} {format_quantity(req.required, req.dimension, req.unit)}"
-        if req.name == "power":
-            required += f" at {format_quantity(req.point_force, 'force')}"
-        if req.name == "impedance":
-            required += f" up to {format_quantity(req.band, 'frequency')}"
-        if req.default:
-            required += " (default)"
-        achieved = format_quantity(m.achieved, req.dimension, req.unit)
-        margin = "—" if m.margin is None else f"{m.margin:.3f}"
-        rows.append([req.name, required, achieved, margin, "yes" if m.met else "NO"])
+        met = analysis.requirements[req.name].met
+        rows.append([req.name, required_text(req), *achieved_cells(req, analysis), "yes" if met else "NO"])
     return _table(["requirement", "required", "achieved", "margin", "met"], rows)
 
 
@@ -140,4 +150,21 @@ def solution_summary(solution) -> str:
         for name, s in sorted(solution.sensitivities.items(), key=lambda kv: (kv[1].stage, -kv[1].level_gain)):
             lines.append(f"  {name:<22} +{s.margin_gain_percent:.3g} % at level {s.stage} "
                          f"({', '.join(s.holds)})")
+    return "\n".join(lines)
+
+
+def front_summary(front) -> str:
+    """A few lines on a Pareto front for the terminal."""
+    if not front.points:
+        return f"{front.problem} — no Pareto front: no design meets every requirement"
+    lines = [f"{front.problem} — Pareto front of {' vs '.join(front.objectives)}: {len(front.points)} points, "
+             f"{front.solves} NLP solves",
+             f"hypervolume {front.hypervolume:.4g} in y = ±ln(metric, SI) from the reference "
+             f"({', '.join(f'{v:.4g}' for v in front.reference)})"]
+    slope = front.slope()
+    if slope is not None:
+        lines.append(f"log–log slope of the front: {slope:.4f}")
+    first, last = front.points[0].values, front.points[-1].values
+    lines.append("ends: " + " … ".join(", ".join(f"{o} {v:.4g}" for o, v in zip(front.objectives, vals))
+                                       for vals in (first, last)) + " (SI)")
     return "\n".join(lines)

@@ -1,0 +1,334 @@
+"""Pareto fronts by the ε-constraint method on the co-design NLP.
+
+Each objective is a *virtual* row of :class:`codesign.optimize.CoDesignNLP`
+(a log-margin against a reference value, inactive unless used), so every
+requirement of the task stays a hard constraint and one solver serves every
+point.  Two objectives: the two ends are found first, each lexicographically
+(the best of one objective, then the best of the other at that value), and ε
+runs on a log grid between them, each point warm-started from its neighbour.
+Three objectives: a grid of ε pairs between the extremes of the payoff table.
+Every point is a KKT point of the NLP, checked on a dense frequency grid (and
+re-solved after refinement) and re-analysed by :mod:`codesign.metrics`; then a
+non-dominated filter.  Where another requirement stops the front (a resolution
+cap, an area bound) the lexicographic ends stop it there: no dominated tail.
+
+The hypervolume is measured in log space, ``y = ±ln(metric)`` (``+`` for an
+objective maximised), from a reference point stated with the front.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .metrics import Analysis, Design, evaluate
+from .optimize import INACTIVE, CoDesignNLP, SolveError, _starts
+from .sizing import size
+from .spec import PARETO_OBJECTIVES, Problem, Requirement
+
+__all__ = ["OBJECTIVES", "ParetoPoint", "ParetoFront", "pareto_front", "front_solver", "nondominated",
+           "hypervolume", "objective_value"]
+
+#: Objective → (metric key, "max" or "min", dimension of the metric).
+OBJECTIVES: dict[str, tuple[str, str, str]] = {
+    "large_force_bandwidth": ("omega_o", "max", "frequency"),
+    "impedance": ("impedance_peak", "min", "stiffness"),
+    "hydraulic_power": ("hydraulic_power", "min", "power"),
+    "force_bandwidth": ("closed_loop_bandwidth", "max", "frequency"),
+}
+
+_LEX_TOL = 1e-9  # how far the first objective may give at a lexicographic end
+
+
+@dataclass(frozen=True)
+class ParetoPoint:
+    """One point of a front: a design, its analysis and its objective values (SI)."""
+
+    analysis: Analysis
+    values: tuple[float, ...]
+
+    @property
+    def design(self) -> Mapping[str, float]:
+        return self.analysis.design.to_dict()
+
+
+@dataclass(frozen=True)
+class ParetoFront:
+    """A Pareto front.
+
+    Attributes
+    ----------
+    problem : str
+    objectives : tuple of str
+        Names from :data:`OBJECTIVES`.
+    senses : tuple of str
+        ``"max"`` or ``"min"`` per objective.
+    points : tuple of ParetoPoint
+        Non-dominated, ordered along the first objective (best last).
+    reference : tuple of float
+        The hypervolume's reference point, in ``y = ±ln(metric in SI)``.
+    hypervolume : float
+        Of ``points`` in ``y`` space from ``reference``.
+    solves : int
+        NLP solves used.
+    held : tuple of str
+        Requirements held above their bounds (see ``hold`` of :func:`pareto_front`).
+    """
+
+    problem: str
+    objectives: tuple[str, ...]
+    senses: tuple[str, ...]
+    points: tuple[ParetoPoint, ...]
+    reference: tuple[float, ...]
+    hypervolume: float
+    solves: int
+    held: tuple[str, ...] = ()
+
+    def y(self) -> np.ndarray:
+        """Points in log space, larger is better on every axis."""
+        return np.array([_to_y(p.values, self.senses) for p in self.points])
+
+    def slope(self) -> float | None:
+        """d ln(objective 2)/d ln(objective 1) along a two-objective front (least squares)."""
+        if len(self.objectives) != 2 or len(self.points) < 3:
+            return None
+        v = np.log(np.array([p.values for p in self.points]))
+        return float(np.polyfit(v[:, 0], v[:, 1], 1)[0])
+
+
+def objective_value(analysis: Analysis, objective: str) -> float:
+    """The value (SI) of one objective at an analysed design."""
+    return float(analysis.metrics[OBJECTIVES[objective][0]])
+
+
+def _to_y(values, senses) -> np.ndarray:
+    return np.array([math.log(v) if s == "max" else -math.log(v) for v, s in zip(values, senses)])
+
+
+def nondominated(y: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """Indices of the rows of ``y`` (larger is better) that no other row dominates."""
+    keep = []
+    for i in range(len(y)):
+        dominated = np.any(np.all(y >= y[i] - tol, axis=1) & np.any(y > y[i] + tol, axis=1))
+        if not dominated:
+            keep.append(i)
+    return np.array(keep, dtype=int)
+
+
+def hypervolume(y: np.ndarray, reference: Sequence[float]) -> float:
+    """Exact hypervolume (larger is better) of 2 or 3 objectives above ``reference``."""
+    ref = np.asarray(reference, dtype=float)
+    y = np.asarray(y, dtype=float)
+    y = y[np.all(y > ref, axis=1)]
+    if len(y) == 0:
+        return 0.0
+    if y.shape[1] == 2:
+        order = np.argsort(-y[:, 0])
+        area, top = 0.0, ref[1]
+        for i in order:
+            if y[i, 1] > top:
+                area += (y[i, 0] - ref[0]) * (y[i, 1] - top)
+                top = y[i, 1]
+        return float(area)
+    if y.shape[1] == 3:
+        levels = np.sort(np.unique(y[:, 2]))[::-1]
+        volume = 0.0
+        for k, z in enumerate(levels):
+            below = levels[k + 1] if k + 1 < len(levels) else ref[2]
+            volume += hypervolume(y[y[:, 2] >= z][:, :2], ref[:2]) * (z - below)
+        return float(volume)
+    raise ValueError("hypervolume: two or three objectives")
+
+
+class _FrontSolver:
+    """The NLP with one virtual row per objective, and ε-constraint solves on it."""
+
+    def __init__(self, problem: Problem, objectives: Sequence[str], hold: Mapping[str, float] | None = None):
+        self.problem = problem
+        self.hold = dict(hold or {})
+        self.objectives = tuple(objectives)
+        self.senses = tuple(OBJECTIVES[o][1] for o in objectives)
+        sizing = size(problem)
+        if not sizing.feasible:
+            raise _Infeasible()
+        impedance = problem.requirement("impedance")
+        start = evaluate(problem, Design.from_mapping(sizing.start))
+        virtual = []
+        for obj in self.objectives:
+            metric, sense, dimension = OBJECTIVES[obj]
+            # The reference only sets the zero of the row's log-margin.
+            ref = float(start.metrics[metric])
+            virtual.append(Requirement(f"objective.{obj}", metric, "min" if sense == "max" else "max", ref,
+                                       dimension, f"{ref}", band=impedance.band if impedance else None))
+        self.virtual = virtual
+        self.nlp = CoDesignNLP(problem, tuple(virtual))
+        self.rows = [self.nlp.index(v.name) for v in virtual]
+        self.starts = _starts(self.nlp, sizing)
+
+    def margin(self, k: int, analysis: Analysis) -> float:
+        """Objective k as the log-margin of its virtual row (larger is better)."""
+        v = self.virtual[k]
+        value = float(analysis.metrics[v.metric])
+        return math.log(value / v.required) if v.sense == "min" else math.log(v.required / value)
+
+    def maximise(self, k: int, holds: Mapping[int, float], x0s) -> tuple[np.ndarray, Analysis] | None:
+        """max objective k with objective j ≥ holds[j] (log-margins); every requirement hard."""
+        nlp = self.nlp
+        for _ in range(4):
+            a, b = nlp.base_ab()
+            for name, level in self.hold.items():
+                b[nlp.index(name)] = max(level, b[nlp.index(name)])
+            a[self.rows[k]], b[self.rows[k]] = 1.0, 0.0
+            for j, level in holds.items():
+                b[self.rows[j]] = level
+            best = None
+            for x0 in x0s:
+                ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, t_bounds=(INACTIVE, 40.0))
+                if ok and (best is None or x[nlp.n_free] > best[0][nlp.n_free]):
+                    best = (x, params)
+            if best is None:
+                return None
+            x, params = best
+            if not nlp.refine(x, params):
+                break
+            x0s = [x]
+        analysis = evaluate(self.problem, Design.from_mapping(nlp.design(x)))
+        if not analysis.feasible:
+            return None
+        return x, analysis
+
+
+def front_solver(problem: Problem, objectives: Sequence[str]) -> "_FrontSolver | None":
+    """The NLP for fronts of ``objectives``, to share between calls; None if the task is infeasible."""
+    try:
+        return _FrontSolver(problem, tuple(objectives))
+    except _Infeasible:
+        return None
+
+
+class _Infeasible(Exception):
+    pass
+
+
+def _end(fs: _FrontSolver, first: int, others: Sequence[int], x0s):
+    """Best of objective ``first``, then lexicographically the others at that value."""
+    got = fs.maximise(first, {}, x0s)
+    if got is None:
+        return None
+    x, analysis = got
+    holds = {first: fs.margin(first, analysis) - _LEX_TOL}
+    for j in others:
+        nxt = fs.maximise(j, holds, [x])
+        if nxt is None:
+            break
+        x, analysis = nxt
+        holds[j] = fs.margin(j, analysis) - _LEX_TOL
+    return x, analysis
+
+
+def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, points: int | None = None,
+                 progress=None, hold: Mapping[str, float] | None = None, start: Mapping[str, float] | None = None,
+                 solver: "_FrontSolver | None" = None) -> ParetoFront:
+    """The Pareto front of ``problem`` over two or three objectives.
+
+    Parameters
+    ----------
+    problem : Problem
+    objectives : sequence of str, optional
+        Names from :data:`OBJECTIVES`; the task file's ``pareto.objectives`` by default.
+    points : int, optional
+        ε values (two objectives) or ε pairs (three); ``pareto.points`` by default.
+    progress : callable, optional
+        Called with ``(done, total)`` after each point.
+    hold : mapping, optional
+        Requirement name → a log-margin it must keep (beyond merely being met):
+        the front *through* a design, at that design's margins of the weighted
+        requirements that are not objectives.
+    start : mapping, optional
+        A design to start the front's ends from before the multi-start (one
+        known to be on or near the front).
+    solver : optional
+        A front solver of an earlier call with the same problem and
+        objectives, reused so the NLP is built once (:func:`front_solver`).
+
+    Returns
+    -------
+    ParetoFront
+        Empty (no points) when no design meets every requirement.
+
+    Raises
+    ------
+    ValueError
+        An unknown objective, or not two or three.
+    SolveError
+        IPOPT failed at a front's end from every start.
+    """
+    objectives = tuple(objectives or problem.pareto_objectives)
+    points = int(points or problem.pareto_points)
+    unknown = [o for o in objectives if o not in PARETO_OBJECTIVES]
+    if unknown or not 2 <= len(objectives) <= 3 or len(set(objectives)) != len(objectives):
+        raise ValueError(f"objectives: expected two or three of {', '.join(PARETO_OBJECTIVES)}, got {list(objectives)}")
+    senses = tuple(OBJECTIVES[o][1] for o in objectives)
+    if solver is not None and solver.objectives == objectives:
+        fs = solver
+    else:
+        fs = front_solver(problem, objectives)
+        if fs is None:
+            return ParetoFront(problem.name, objectives, senses, (), (), 0.0, 0)
+    fs.hold = dict(hold or {})
+    solves_before = fs.nlp.solves
+    n = len(objectives)
+    ends = []
+    # A known design near the front is tried first; the multi-start only if it fails.
+    first = [fs.nlp.x0(start)] if start is not None else []
+    for k in range(n):
+        end = _end(fs, k, [j for j in range(n) if j != k], first) if first else None
+        if end is None:
+            end = _end(fs, k, [j for j in range(n) if j != k], fs.starts)
+        if end is None:
+            if k == 0:
+                return ParetoFront(problem.name, objectives, senses, (), (), 0.0, fs.nlp.solves - solves_before)
+            raise SolveError(f"the front's end for '{objectives[k]}' did not converge from any start")
+        ends.append(end)
+    found: list[Analysis] = [a for _, a in ends]
+    margins = np.array([[fs.margin(j, a) for j in range(n)] for a in found])
+    if n == 2:
+        lo, hi = margins[0, 1], margins[1, 1]
+        grid = np.linspace(lo, hi, points)[1:-1] if hi > lo + 1e-9 else np.array([])
+        x = ends[0][0]
+        for i, eps in enumerate(grid):
+            got = fs.maximise(0, {1: eps}, [x]) or fs.maximise(0, {1: eps}, fs.starts)
+            if got is not None:
+                x, analysis = got
+                found.append(analysis)
+            if progress:
+                progress(i + 1, len(grid))
+    else:
+        lo, hi = margins[:, 1:].min(axis=0), margins[:, 1:].max(axis=0)
+        side = max(2, int(round(math.sqrt(points))))
+        g1, g2 = np.linspace(lo[0], hi[0], side), np.linspace(lo[1], hi[1], side)
+        x = ends[0][0]
+        done, total = 0, side * side
+        for i, e1 in enumerate(g1):
+            row = g2 if i % 2 == 0 else g2[::-1]  # a snake, so each point starts beside the last
+            for e2 in row:
+                got = fs.maximise(0, {1: e1, 2: e2}, [x])
+                if got is not None:
+                    x, analysis = got
+                    found.append(analysis)
+                done += 1
+                if progress:
+                    progress(done, total)
+    values = [tuple(objective_value(a, o) for o in objectives) for a in found]
+    y = np.array([_to_y(v, senses) for v in values])
+    keep = nondominated(y)
+    order = sorted(keep, key=lambda i: y[i, 0])
+    pts = tuple(ParetoPoint(found[i], values[i]) for i in order)
+    yk = y[order]
+    span = yk.max(axis=0) - yk.min(axis=0)
+    reference = tuple(float(v) for v in yk.min(axis=0) - 0.1 * np.where(span > 0, span, 1.0))
+    return ParetoFront(problem.name, objectives, senses, pts, reference, hypervolume(yk, reference),
+                       fs.nlp.solves - solves_before, tuple(fs.hold))

@@ -1,0 +1,279 @@
+"""The design-review report: ``report.md`` and a self-contained ``report.html``.
+
+Both come from one list of sections (paragraphs, tables, lists, figures), in
+review order: the task, the recommendation, the figures, what the front says,
+the design-review checks, the model's assumptions and the software.  The HTML
+inlines every figure as SVG and loads nothing from outside; it prints well.
+Reads the :class:`codesign.review.Review`; computes nothing.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from dataclasses import dataclass, field
+
+from ..units import format_quantity
+from .figures import FIGURES
+from .text import achieved_cells, required_text
+
+__all__ = ["Document", "build", "to_markdown", "to_html"]
+
+
+@dataclass
+class Document:
+    title: str
+    sections: list = field(default_factory=list)  # (title, [blocks])
+
+    def section(self, title):
+        blocks = []
+        self.sections.append((title, blocks))
+        return blocks
+
+
+def _p(text):
+    return ("p", text)
+
+
+def _table(header, rows):
+    return ("table", header, rows)
+
+
+def _list(items):
+    return ("list", items)
+
+
+def _figure(name, caption):
+    return ("figure", name, caption)
+
+
+def _hz(w):
+    return f"{w / (2 * math.pi):.4g} Hz"
+
+
+def _task(doc, review):
+    problem = review.solution.problem
+    blocks = doc.section("1. The task")
+    blocks.append(_p(f"Task file `{problem.source}`. Requirements as written; each is a constraint, and the "
+                     f"weighted ones ({', '.join(f'{n} ×{w:g}' for n, w in problem.weights)}) are balanced by "
+                     "the lexicographic max–min of ln(margin)/weight."))
+    rows = []
+    for r in problem.requirements:
+        bound = "at least" if r.sense == "min" else "at most"
+        rows.append([r.name, f"{r.metric} {bound}", r.text + (" (default)" if r.default else "")])
+    blocks.append(_table(["requirement", "metric bounded", "as written"], rows))
+    # valve_time_constant is stored; the engineer may have written a bandwidth in Hz.
+    written = {"valve_time_constant": "valve_bandwidth"} if "Hz" in (problem.parameter(
+        "valve_time_constant").text or "") else {}
+    rows = [[written.get(p.name, p.name), "fixed" if p.fixed else "chosen", p.text] for p in problem.parameters]
+    blocks.append(_table(["design parameter", "", "as written"], rows))
+
+
+def _recommendation(doc, review):
+    s = review.solution
+    a = s.analysis
+    blocks = doc.section("2. The recommendation")
+    if s.status != "optimal":
+        blocks.append(_p("**No design meets every requirement.** " + " ".join(
+            x[0].upper() + x[1:] + "." for x in s.infeasibility.sentences())))
+        if a is not None:
+            blocks.append(_p("The closest design (the largest smallest margin over all requirements) for reference:"))
+            blocks.append(_margins(review))
+        return
+    d = a.design
+    sp = review.spring
+    rows = [
+        ["spring rate", format_quantity(sp["rate"], "stiffness")],
+        ["spring travel at stall force", format_quantity(sp["travel_at_stall"], "length")],
+        ["spring force at that travel", format_quantity(sp["force_at_travel"], "force")],
+        ["piston area", format_quantity(d.piston_area, "area")],
+        ["bore diameter", f"{review.bore_diameter * 1e3:.2f} mm"],
+        ["supply pressure", format_quantity(d.supply_pressure, "pressure")],
+        ["valve rated flow at supply", format_quantity(d.valve_rated_flow, "flow")],
+        ["valve bandwidth", _hz(1.0 / d.valve_time_constant)],
+        ["κ (loop gain, eq 12)", f"{d.kappa:.4g}"],
+        ["I (integral zero over ω_o, eq 12)", f"{d.I:.4g}"],
+        ["ω_o (large-force bandwidth, eq 11)", f"{a.metrics['omega_o']:.4g} rad/s ({_hz(a.metrics['omega_o'])})"],
+    ]
+    if s.gains:
+        rows.append(["PI gain K (eq 3)", f"{s.gains['K'] * 1e3:.4g} mA/N"])
+        rows.append(["PI integral gain K_i (eq 3)", f"{s.gains['K_i']:.4g} rad/s"])
+    else:
+        rows.append(["physical PI gains", "need the valve's rated current (design.valve_rated_current)"])
+    blocks.append(_p("The spring a supplier needs: its rate, a usable travel of at least the travel at stall "
+                     "force, and the force at that travel."))
+    blocks.append(_table(["", "value"], rows))
+    blocks.append(_margins(review))
+    if s.sensitivities:
+        items = []
+        for name, v in sorted(s.sensitivities.items(), key=lambda kv: (kv[1].stage, -kv[1].level_gain)):
+            req = s.problem.requirement(name)
+            looser = "lower" if req.sense == "min" else "higher"
+            field = {"power": "power.speed", "impedance": "impedance.max"}.get(name, name)
+            items.append(f"1 % {looser} {field} buys {v.margin_gain_percent:.3g} % more margin on "
+                         f"{', '.join(v.holds)} (leximin level {v.stage}).")
+        blocks.append(_p("Sensitivities (from the optimizer's multipliers):"))
+        blocks.append(_list(items))
+
+
+def _margins(review):
+    a, problem, base = review.solution.analysis, review.solution.problem, review.baseline
+    label = "recommended" if review.solution.status == "optimal" else "closest design"
+    header = ["requirement", "required", label, "margin", ""]
+    if base is not None:
+        header += ["baseline", "margin", ""]
+    rows = []
+    verdict = lambda an, r: "met" if an.requirements[r.name].met else "**NOT MET**"
+    for r in problem.requirements:
+        row = [r.name, required_text(r), *achieved_cells(r, a), verdict(a, r)]
+        if base is not None:
+            row += [*achieved_cells(r, base), verdict(base, r)]
+        rows.append(row)
+    return _table(header, rows)
+
+
+def _figures(doc, review, available):
+    blocks = doc.section("3. Figures")
+    for name, (_, caption) in FIGURES.items():
+        if name in available:
+            blocks.append(_figure(name, caption))
+
+
+def _front_words(doc, review):
+    s, front = review.solution, review.front
+    blocks = doc.section("4. What the front says")
+    if front is None or not front.points:
+        blocks.append(_p("No front was computed."))
+        return
+    o = front.objectives
+    held = (f", with {', '.join(front.held)} held at the recommendation's margin so that the recommended "
+            f"design lies on it (the grey line is the front with every requirement merely met)"
+            if front.held else "")
+    blocks.append(_p(f"{len(front.points)} non-dominated points of {' vs '.join(o)}, each a KKT point of the "
+                     f"co-design NLP with every requirement held{held}. Hypervolume {front.hypervolume:.4g} in "
+                     f"log space (y = ±ln of each objective in SI units, larger is better) from the reference "
+                     f"point ({', '.join(f'{v:.4g}' for v in front.reference)})."))
+    if review.front_slope is not None and o[:2] == ("large_force_bandwidth", "impedance"):
+        blocks.append(_p(f"Along the front the impedance rises as ω_o^{review.front_slope:.3f}: in this model "
+                         f"stiffness buys large-force bandwidth and costs impedance almost one for one, so a "
+                         f"weighted sum of log-margins would be flat along it; the leximin balances them instead."))
+    elif review.front_slope is not None:
+        blocks.append(_p(f"The front's log–log slope is {review.front_slope:.3f}."))
+    if review.window is not None:
+        w = review.window
+        parts = ", ".join(f"{n} {kind} {format_quantity(v, 'stiffness')}" for n, kind, v in w.bounds)
+        middle = math.sqrt(w.lower * w.upper)
+        blocks.append(_p(f"Spring window {format_quantity(w.lower, 'stiffness')} … "
+                         f"{format_quantity(w.upper, 'stiffness')} ({parts}); the recommendation "
+                         f"{format_quantity(w.chosen, 'stiffness')} is {math.log(w.chosen / middle):+.3f} in ln "
+                         f"from the window's geometric middle."))
+    first = min(s.levels.items(), key=lambda kv: kv[1])[0] if s.levels else None
+    binding = ", ".join(review.binding) or "none"
+    blocks.append(_p(f"Binding at the recommendation (margin 1): {binding}. The tightest weighted requirement, "
+                     f"which sets the first leximin level, is {first}."))
+
+
+def _checks(doc, review):
+    blocks = doc.section("5. Design-review checks")
+    if not review.checks:
+        blocks.append(_p("None (no recommendation)."))
+        return
+    blocks.append(_list([("OK — " if c.passed else "**WARNING** — ") + c.text for c in review.checks]))
+
+
+def _assumptions(doc, review):
+    blocks = doc.section("6. Model assumptions and software")
+    blocks.append(_list([
+        "Robinson & Pratt (ICRA 2000), section III: a first-order servo valve (eq 1), higher valve dynamics "
+        "an order of magnitude above the band of interest; equal piston areas on both sides; a linear spring "
+        "in both directions; the spring's deflection is the force measurement.",
+        "The large-force bandwidth uses the linearised saturation of eq 8 (a worse case than the square-root "
+        "orifice of eq 7); the force–speed curve and the power point use eq 7 with negligible return pressure.",
+        "The load is fixed for the force response (eq 13) and free at zero commanded force for the impedance "
+        "(eq 14). Friction, leakage, oil compressibility and sensor noise are not modelled.",
+        "Margins: achieved/required for a floor, required/achieved for a ceiling (ratio of linear "
+        "magnitudes for decibels); every metric is checked again by direct analysis of the design.",
+    ]))
+    blocks.append(_table(["software", "version"], [[k, v] for k, v in review.versions.items()]))
+
+
+def build(review, available_figures) -> Document:
+    """The report as sections of blocks."""
+    s = review.solution
+    doc = Document(f"Design review: {s.problem.name}")
+    _task(doc, review)
+    _recommendation(doc, review)
+    if s.status == "optimal":
+        _figures(doc, review, available_figures)
+        _front_words(doc, review)
+        _checks(doc, review)
+    _assumptions(doc, review)
+    return doc
+
+
+def _md_cell(x):
+    return str(x).replace("|", "\\|")
+
+
+def to_markdown(doc: Document, figure_paths: dict[str, str]) -> str:
+    out = [f"# {doc.title}", ""]
+    for title, blocks in doc.sections:
+        out += [f"## {title}", ""]
+        for b in blocks:
+            if b[0] == "p":
+                out += [b[1], ""]
+            elif b[0] == "list":
+                out += [f"- {item}" for item in b[1]] + [""]
+            elif b[0] == "table":
+                out.append("| " + " | ".join(_md_cell(h) for h in b[1]) + " |")
+                out.append("|" + "---|" * len(b[1]))
+                out += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in b[2]]
+                out.append("")
+            elif b[0] == "figure":
+                out += [f"![{b[2]}]({figure_paths[b[1]]})", "", f"*{b[2]}*", ""]
+    return "\n".join(out)
+
+
+_CSS = """
+body{font-family:system-ui,-apple-system,'Segoe UI',Helvetica,Arial,sans-serif;max-width:52rem;margin:2rem auto;
+padding:0 1rem;color:#222;line-height:1.45}
+h1{font-size:1.5rem;border-bottom:2px solid #333}h2{font-size:1.2rem;margin-top:2rem;border-bottom:1px solid #bbb}
+table{border-collapse:collapse;margin:.6rem 0}td,th{border:1px solid #ccc;padding:.2rem .5rem;text-align:left;
+vertical-align:top}th{background:#f2f2f2}figure{margin:1rem 0;page-break-inside:avoid;break-inside:avoid}
+figure svg{max-width:100%;height:auto}figcaption{font-size:.9rem;color:#444}
+.warn{color:#a00;font-weight:600}
+@media print{body{margin:0;max-width:none}h2{page-break-after:avoid;break-after:avoid}
+table,figure{page-break-inside:avoid;break-inside:avoid}}
+@page{size:A4;margin:15mm}
+"""
+
+
+def _inline(text: str) -> str:
+    """Escape, then the two Markdown marks the report uses: **bold** and `code`."""
+    out = html.escape(text)
+    parts = out.split("**")
+    out = "".join(f'<strong class="warn">{p}</strong>' if i % 2 else p for i, p in enumerate(parts))
+    parts = out.split("`")
+    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
+
+
+def to_html(doc: Document, svgs: dict[str, str]) -> str:
+    out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+           f"<title>{html.escape(doc.title)}</title>", f"<style>{_CSS}</style></head><body>",
+           f"<h1>{html.escape(doc.title)}</h1>"]
+    for title, blocks in doc.sections:
+        out.append(f"<h2>{html.escape(title)}</h2>")
+        for b in blocks:
+            if b[0] == "p":
+                out.append(f"<p>{_inline(b[1])}</p>")
+            elif b[0] == "list":
+                out.append("<ul>" + "".join(f"<li>{_inline(i)}</li>" for i in b[1]) + "</ul>")
+            elif b[0] == "table":
+                head = "".join(f"<th>{_inline(str(h))}</th>" for h in b[1])
+                rows = "".join("<tr>" + "".join(f"<td>{_inline(str(c))}</td>" for c in row) + "</tr>" for row in b[2])
+                out.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
+            elif b[0] == "figure":
+                out.append(f"<figure>{svgs[b[1]]}<figcaption>{_inline(b[2])}</figcaption></figure>")
+    out.append("</body></html>")
+    return "\n".join(out)
+

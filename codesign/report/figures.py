@@ -1,0 +1,216 @@
+"""The report's figures, drawn with matplotlib from a :class:`codesign.review.Review`.
+
+Draws only: every number comes from the review.  Each figure is returned as a
+matplotlib Figure; :func:`render` turns it into SVG text (for the HTML, fonts
+as paths, no external references) and PNG bytes.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only, never a window
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["front_figure", "window_figure", "bode_figure", "force_speed_figure", "render", "FIGURES"]
+
+plt.rcParams.update({"svg.fonttype": "path", "font.size": 9, "axes.grid": True, "grid.alpha": 0.3,
+                     "figure.dpi": 110})
+
+# objective -> (axis label, SI -> display factor, matching requirement)
+_AXES = {
+    "large_force_bandwidth": ("large-force bandwidth ω_o (Hz)", 1 / (2 * math.pi), "large_force_bandwidth"),
+    "impedance": ("impedance peak (kN/m)", 1e-3, "impedance"),
+    "hydraulic_power": ("hydraulic power P_s Q_o (kW)", 1e-3, None),
+    "force_bandwidth": ("closed-loop force bandwidth (Hz)", 1 / (2 * math.pi), "force_bandwidth"),
+}
+_METRIC = {"large_force_bandwidth": "omega_o", "impedance": "impedance_peak",
+           "hydraulic_power": "hydraulic_power", "force_bandwidth": "closed_loop_bandwidth"}
+_FORBIDDEN = dict(color="#d62728", alpha=0.12, lw=0)
+
+
+def render(fig, svg: bool = True, png: bool = True) -> tuple[str | None, bytes | None]:
+    """SVG text (without the XML prologue) and PNG bytes of ``fig``, each if asked; closes it."""
+    text = data = None
+    if svg:
+        buf = io.StringIO()
+        fig.savefig(buf, format="svg", bbox_inches="tight")
+        text = buf.getvalue()
+        text = text[text.index("<svg"):]
+    if png:
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", bbox_inches="tight", dpi=130)
+        data = buf.getvalue()
+    plt.close(fig)
+    return text, data
+
+
+def _plain_ticks(ax):
+    """Log axes labelled 20, 30, 50 rather than 2×10¹."""
+    from matplotlib.ticker import FuncFormatter, LogLocator
+
+    fmt = FuncFormatter(lambda v, _: f"{v:g}")
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(fmt)
+        axis.set_minor_locator(LogLocator(subs=(2.0, 3.0, 5.0)))
+        axis.set_minor_formatter(fmt)
+
+
+def _shade(ax, axis: str, requirement, factor: float):
+    """Shade the side of a requirement's bound that the requirement forbids."""
+    if requirement is None:
+        return
+    bound = requirement.required * factor
+    lo, hi = ax.get_xlim() if axis == "x" else ax.get_ylim()
+    span = (lo, bound) if requirement.sense == "min" else (bound, hi)
+    label = f"forbidden by {requirement.name}"
+    if axis == "x":
+        ax.axvspan(*span, **_FORBIDDEN, label=label)
+        ax.set_xlim(lo, hi)
+    else:
+        ax.axhspan(*span, **_FORBIDDEN, label=label)
+        ax.set_ylim(lo, hi)
+
+
+def front_figure(front, problem, recommended=None, baseline=None, context=None):
+    """The front in log–log, recommendation and baseline marked, forbidden regions shaded.
+
+    ``context``, when given, is a second front drawn faintly: the front of the
+    requirements alone, beside a front held at the recommendation's margins.
+    """
+    o = front.objectives
+    (xl, xf, xr), (yl, yf, yr) = _AXES[o[0]], _AXES[o[1]]
+    fig, ax = plt.subplots(figsize=(6.2, 4.4))
+    if context is not None and context.points and len(o) == 2:
+        cv = np.array([p.values for p in context.points])
+        ax.plot(cv[:, 0] * xf, cv[:, 1] * yf, "-", lw=1.0, color="0.6",
+                label="front with every requirement just met")
+    vals = np.array([p.values for p in front.points])
+    if len(o) == 3:
+        zl, zf, _ = _AXES[o[2]]
+        sc = ax.scatter(vals[:, 0] * xf, vals[:, 1] * yf, c=vals[:, 2] * zf, cmap="viridis", s=18,
+                        label="Pareto points")
+        fig.colorbar(sc, ax=ax, label=zl)
+    else:
+        label = ("Pareto front" if not front.held else
+                 f"front at the recommended margin of {', '.join(front.held)}")
+        ax.plot(vals[:, 0] * xf, vals[:, 1] * yf, "o-", ms=3, lw=1.2, color="#1f77b4", label=label)
+    marks = [("recommended", recommended, dict(marker="*", ms=14, color="#2ca02c")),
+             ("baseline", baseline, dict(marker="s", ms=8, color="#ff7f0e"))]
+    for label, analysis, style in marks:
+        if analysis is not None:
+            ax.plot(analysis.metrics[_METRIC[o[0]]] * xf, analysis.metrics[_METRIC[o[1]]] * yf, ls="none",
+                    label=label, mec="k", **style)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    _plain_ticks(ax)
+    ax.margins(0.15)
+    ax.autoscale_view()
+    _shade(ax, "x", problem.requirement(xr) if xr else None, xf)
+    _shade(ax, "y", problem.requirement(yr) if yr else None, yf)
+    ax.set_xlabel(xl)
+    ax.set_ylabel(yl)
+    slope = front.slope()
+    slope = f", slope {slope:.3f} in log–log" if slope is not None else ""
+    ax.set_title(f"Pareto front ({len(front.points)} points{slope})")
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def window_figure(review):
+    """The spring-rate axis: each requirement's bound, the window, the chosen spring."""
+    w = review.window
+    fig, ax = plt.subplots(figsize=(6.2, 2.4))
+    lo = min([v for *_, v in w.bounds] + [w.chosen, w.limits[0]]) / 2.0
+    hi = max([v for *_, v in w.bounds] + [w.chosen]) * 2.0
+    hi = min(hi, w.limits[1] * 2.0) if w.limits[1] > 0 else hi
+    ax.set_xscale("log")
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(0, 1)
+    ax.set_yticks([])
+    ax.axvspan(lo, w.lower, **_FORBIDDEN)
+    ax.axvspan(w.upper, hi, **_FORBIDDEN)
+    for k, (name, kind, value) in enumerate(w.bounds):
+        ax.axvline(value, color="#d62728" if kind == "upper" else "#9467bd", lw=1.2)
+        ax.text(value, 0.92 - 0.17 * (k % 5), f" {name} ({kind})\n {value / 1e3:.4g} kN/m", fontsize=7,
+                va="top", ha="left" if kind == "lower" else "right")
+    ax.plot([w.chosen], [0.25], marker="*", ms=16, color="#2ca02c", mec="k", ls="none",
+            label=f"recommended {w.chosen / 1e3:.4g} kN/m")
+    if review.baseline is not None:
+        k = review.baseline.design.spring_rate
+        ax.plot([k], [0.25], marker="s", ms=8, color="#ff7f0e", mec="k", ls="none",
+                label=f"baseline {k / 1e3:.4g} kN/m")
+    ax.set_xlabel("spring rate k_s (N/m)")
+    ax.set_title(f"Spring window: {w.lower / 1e3:.4g} … {w.upper / 1e3:.4g} kN/m")
+    ax.legend(loc="lower left", fontsize=7)
+    return fig
+
+
+def bode_figure(review, which: str):
+    """Fig 4 (``which="T"``) or Fig 5 (``"Z"``) of the paper, baseline and recommendation."""
+    fig, (mag, ph) = plt.subplots(2, 1, figsize=(6.2, 4.6), sharex=True)
+    for label, style in (("baseline", dict(color="#ff7f0e", ls="--")), ("recommended", dict(color="#2ca02c"))):
+        r = review.responses.get(label)
+        if r is None:
+            continue
+        db, deg = (r.T_db, r.T_deg) if which == "T" else (r.Z_db, r.Z_deg)
+        mag.semilogx(r.Omega, db, label=f"{label} (ω_o = {r.omega_o:.4g} rad/s)", **style)
+        ph.semilogx(r.Omega, deg, **style)
+    mag.axhline(-3.0 if which == "T" else 0.0, color="0.5", lw=0.8, ls=":")
+    title = ("Fixed-load force response F_l/F_d (eq 13, Fig 4 form)" if which == "T"
+             else "Free-load impedance F_l/(k_s x_l) (eq 14, Fig 5 form)")
+    mag.set_title(title)
+    mag.set_ylabel("magnitude (dB)")
+    ph.set_ylabel("phase (deg)")
+    ph.set_xlabel("frequency / ω_o")
+    mag.legend(fontsize=8)
+    return fig
+
+
+def force_speed_figure(review):
+    """Eq 7's force–speed curve with the force, speed and power requirements."""
+    problem = review.solution.problem
+    fig, ax = plt.subplots(figsize=(6.2, 3.8))
+    for label, style in (("baseline", dict(color="#ff7f0e", ls="--")), ("recommended", dict(color="#2ca02c"))):
+        c = review.force_speed.get(label)
+        if c is not None:
+            ax.plot(c.force, c.speed, label=f"{label} (eq 7)", **style)
+            ax.plot([c.max_power_force], [c.max_power_speed], "o", color=style["color"], ms=4)
+            ax.annotate("max F·v", (c.max_power_force, c.max_power_speed), textcoords="offset points",
+                        xytext=(4, 4), fontsize=7, color=style["color"])
+    force, speed, power = (problem.requirement(n) for n in ("force", "speed", "power"))
+    if power is not None:
+        ax.plot([power.point_force], [power.required], marker="D", color="k", ls="none",
+                label=f"power point {power.point_force * power.required:.4g} W")
+    if force is not None:
+        ax.axvline(force.required, color="0.4", ls=":", lw=1, label="required force")
+    if speed is not None:
+        ax.axhline(speed.required, color="0.4", ls="-.", lw=1, label="required speed")
+    ax.set_xlabel("force (N)")
+    ax.set_ylabel("speed (m/s)")
+    ax.set_xlim(left=0)
+    ax.set_ylim(bottom=0)
+    ax.set_title("Valve and piston: force–speed envelope (square-root orifice)")
+    ax.legend(fontsize=8)
+    return fig
+
+
+#: name -> (function, caption), in report order
+FIGURES = {
+    "pareto": (lambda r: front_figure(r.front, r.solution.problem, r.solution.analysis, r.baseline,
+                                      r.context_front),
+               "The Pareto front; the recommended design and the baseline; "
+                             "requirement floors and ceilings shaded as forbidden."),
+    "spring_window": (window_figure, "The spring window: lower bounds (purple) from the large-force "
+                                     "bandwidth and travel, upper bounds (red) from impedance (PI gains "
+                                     "re-tuned for each spring) and resolution."),
+    "bode_force": (lambda r: bode_figure(r, "T"), "Fixed-load force response in the paper's dimensionless "
+                                                  "form (its Fig 4)."),
+    "bode_impedance": (lambda r: bode_figure(r, "Z"), "Free-load impedance over the spring rate in the "
+                                                      "paper's dimensionless form (its Fig 5)."),
+    "force_speed": (force_speed_figure, "The valve's force–speed curve with the power point."),
+}

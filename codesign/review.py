@@ -1,0 +1,179 @@
+"""Everything a design review reads, computed once so the report only draws it.
+
+:func:`prepare` gathers, from a solve and its front: the baseline's analysis,
+the frequency responses (the paper's Figs 4–5) and force–speed curves of
+baseline and recommendation, the spring window, the front's log–log slope,
+the binding requirements, the supplier's spring specification, the
+design-review checks, and the software versions.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+from dataclasses import dataclass
+from importlib import metadata
+from typing import Mapping
+
+from .metrics import Analysis, ForceSpeedCurve, FrequencyResponse, analyze, force_speed_curve, frequency_response
+from .optimize import Solution, SpringWindow, spring_window
+from .pareto import ParetoFront
+from .spec import SpecError
+
+__all__ = ["Check", "Review", "prepare", "fronts", "BINDING_MARGIN"]
+
+#: A requirement with a margin below this binds the design.
+BINDING_MARGIN = 1.0 + 1e-4
+
+
+@dataclass(frozen=True)
+class Check:
+    """A design-review rule of thumb (not a requirement): passed or a warning."""
+
+    name: str
+    passed: bool
+    text: str
+
+
+@dataclass(frozen=True)
+class Review:
+    """What the report shows; see the module docstring.
+
+    Attributes
+    ----------
+    solution : Solution
+    front : ParetoFront or None
+        The front through the recommendation: its weighted requirements that
+        are not objectives held at their recommended margins.
+    context_front : ParetoFront or None
+        The front with every requirement merely met (drawn beside it).
+    baseline : Analysis or None
+    responses : Mapping[str, FrequencyResponse]
+        ``"recommended"`` and ``"baseline"``.
+    force_speed : Mapping[str, ForceSpeedCurve]
+    window : SpringWindow or None
+    front_slope : float or None
+        d ln(objective 2)/d ln(objective 1) along a two-objective front (least squares).
+    binding : tuple of str
+        Requirements whose margin is below :data:`BINDING_MARGIN`.
+    spring : Mapping[str, float]
+        ``rate`` (N/m), ``travel_at_stall`` (m), ``force_at_travel`` (N).
+    bore_diameter : float or None
+        m.
+    checks : tuple of Check
+    versions : Mapping[str, str]
+    """
+
+    solution: Solution
+    front: ParetoFront | None
+    context_front: ParetoFront | None
+    baseline: Analysis | None
+    responses: Mapping[str, FrequencyResponse]
+    force_speed: Mapping[str, ForceSpeedCurve]
+    window: SpringWindow | None
+    front_slope: float | None
+    binding: tuple[str, ...]
+    spring: Mapping[str, float]
+    bore_diameter: float | None
+    checks: tuple[Check, ...]
+    versions: Mapping[str, str]
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in ("codesign", "casadi", "cvxpy", "numpy", "scipy", "pint", "pydantic", "matplotlib"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def _checks(solution: Solution) -> tuple[Check, ...]:
+    problem, a = solution.problem, solution.analysis
+    m, d = a.metrics, a.design
+    out = []
+    force = problem.requirement("force") or problem.requirement("power")
+    if force is not None:
+        needed = force.required if force.name == "force" else force.point_force
+        ratio = m["max_force"] / needed
+        out.append(Check("stall force", ratio >= 1.3,
+                         f"stall force {m['max_force']:.4g} N is {ratio:.2f}× the required {needed:.4g} N "
+                         f"(rule of thumb: at least 1.3×)"))
+    power = problem.requirement("power")
+    if power is not None:
+        share = power.point_force / (d.supply_pressure * d.piston_area)
+        out.append(Check("load pressure at the power point", abs(share - 2 / 3) <= 0.1,
+                         f"load pressure at the power point is {100 * share:.0f} % of supply (valve drop "
+                         f"{100 * (1 - share):.0f} %; rule of thumb: about 67 %, a third across the valve)"))
+    valve = 1.0 / d.valve_time_constant
+    ratio = valve / m["closed_loop_bandwidth"]
+    out.append(Check("valve bandwidth", ratio >= 3.0,
+                     f"valve bandwidth {valve / (2 * math.pi):.4g} Hz is {ratio:.2f}× the closed-loop force "
+                     f"bandwidth {m['closed_loop_bandwidth'] / (2 * math.pi):.4g} Hz (rule of thumb: at least 3×)"))
+    return tuple(out)
+
+
+def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, ParetoFront | None]:
+    """The front through the recommendation and, when that differs, the plain front.
+
+    The weighted requirements that are not objectives of the front (the power
+    point, say) are held at the recommendation's margins, so the recommended
+    design lies on the first front; the second has every requirement merely met.
+    """
+    from .pareto import front_solver, pareto_front
+
+    if solution.status != "optimal":
+        return None, None
+    problem = solution.problem
+    objectives = set(problem.pareto_objectives)
+    weights = dict(problem.weights)
+    hold = {n: w * lvl - 1e-7 for n, lvl in solution.levels.items() if n not in objectives
+            for w in [weights[n]] if w * lvl > 1e-6}
+    solver = front_solver(problem, problem.pareto_objectives)
+    start = solution.analysis.design.to_dict()
+    through = pareto_front(problem, progress=progress, hold=hold, start=start, solver=solver)
+    # The plain front is context, drawn as a line: fewer points do.
+    plain = pareto_front(problem, points=12, solver=solver) if hold else None
+    return through, plain
+
+
+def prepare(solution: Solution, front: ParetoFront | None = None,
+            context_front: ParetoFront | None = None) -> Review:
+    """Gather what the report shows for ``solution`` (and its fronts, see :func:`fronts`)."""
+    problem = solution.problem
+    try:
+        baseline = analyze(problem) if problem.baseline is not None or not problem.free else None
+    except SpecError:
+        baseline = None
+    responses, curves = {}, {}
+    for label, analysis in (("recommended", solution.analysis), ("baseline", baseline)):
+        if analysis is not None:
+            responses[label] = frequency_response(analysis.design)
+            curves[label] = force_speed_curve(analysis.design)
+    slope = front.slope() if front is not None else None
+    optimal = solution.status == "optimal"
+    a = solution.analysis
+    binding = tuple(n for n, mm in a.requirements.items() if mm.margin is not None and mm.margin < BINDING_MARGIN) \
+        if a is not None else ()
+    spring, bore = {}, None
+    if a is not None:
+        d = a.design
+        travel = a.metrics["spring_travel"]
+        spring = {"rate": d.spring_rate, "travel_at_stall": travel, "force_at_travel": d.spring_rate * travel}
+        bore = 2.0 * math.sqrt(d.piston_area / math.pi)
+    return Review(
+        solution=solution,
+        front=front,
+        context_front=context_front,
+        baseline=baseline,
+        responses=responses,
+        force_speed=curves,
+        window=spring_window(problem, a) if optimal else None,
+        front_slope=slope,
+        binding=binding,
+        spring=spring,
+        bore_diameter=bore,
+        checks=_checks(solution) if optimal else (),
+        versions=_versions(),
+    )
