@@ -1,6 +1,6 @@
 """Wall time of whole ``codesign`` processes on the shipped problems (prints figures; asserts nothing).
 
-Usage: ``python benchmarks/solve_time.py [--runs N]``.  Each command runs as a
+Usage: ``python benchmarks/solve_time.py [--runs N] [--problem PATH]``.  Each command runs as a
 fresh process, as a user runs it, so imports and model building are counted.
 """
 
@@ -22,8 +22,8 @@ def wall(args: list[str], runs: int) -> tuple[float, float, int]:
     for _ in range(runs):
         with tempfile.TemporaryDirectory() as tmp:
             start = time.perf_counter()
-            proc = subprocess.run([sys.executable, "-m", "codesign", *args, "-o", tmp] if args[0] == "solve"
-                                  else [sys.executable, "-m", "codesign", *args],
+            writes = args[0] in ("solve", "pareto", "simulate")
+            proc = subprocess.run([sys.executable, "-m", "codesign", *args, *(["-o", tmp] if writes else [])],
                                   capture_output=True, text=True, cwd=ROOT)
             times.append(time.perf_counter() - start)
             code = proc.returncode
@@ -33,11 +33,14 @@ def wall(args: list[str], runs: int) -> tuple[float, float, int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--problem", action="append", help="task files (default: every shipped one)")
     args = parser.parse_args()
     rows = []
-    for problem in sorted((ROOT / "problems").glob("*.yaml")):
+    problems = [Path(p).resolve() for p in args.problem] if args.problem else sorted((ROOT / "problems").glob("*.yaml"))
+    for problem in problems:
         rel = str(problem.relative_to(ROOT))
-        for command in (["analyze", rel], ["solve", rel]):
+        for command in (["analyze", rel], ["solve", rel, "--no-report"], ["solve", rel], ["pareto", rel],
+                        ["simulate", rel]):
             median, worst, code = wall(command, args.runs)
             rows.append((" ".join(command), median, worst, code))
     width = max(len(r[0]) for r in rows)

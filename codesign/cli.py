@@ -40,6 +40,14 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", metavar="DIR", help="results folder (default: results/<task file stem>/)")
     p.add_argument("--json", action="store_true", help="print design.json on stdout instead of the summary")
     p.add_argument("--no-report", action="store_true", help="write design.json only: no front, no report")
+    p.add_argument("--simulate", action="store_true",
+                   help="add the nonlinear time-domain check of the recommendation to the report")
+
+    p = sub.add_parser("simulate", help="nonlinear time-domain check of the baseline or a solved design")
+    p.add_argument("problem", help="task file (YAML)")
+    p.add_argument("--design", metavar="design.json", help="a solve's design.json (default: the task's baseline)")
+    p.add_argument("--json", action="store_true", help="print the experiments as one JSON object")
+    p.add_argument("-o", "--output", metavar="DIR", help="results folder (default: results/<task file stem>/)")
 
     p = sub.add_parser("pareto", help="the Pareto front alone: pareto.csv, pareto.png")
     p.add_argument("problem", help="task file (YAML)")
@@ -137,7 +145,12 @@ def _cmd_solve(args) -> int:
         from .review import fronts, prepare
 
         front, context = fronts(solution, progress=_Progress("Pareto front"))
-        review = prepare(solution, front, context)
+        simulation = None
+        if args.simulate and solution.status == "optimal":
+            from .simulate import simulate
+
+            simulation = simulate(solution.analysis.design, progress=_Progress("nonlinear check"))
+        review = prepare(solution, front, context, simulation)
         out = write_report(review, _output_dir(args))
         written = [out / "design.json", out / "report.html", out / "report.md"]
         warnings = [c.text for c in review.checks if not c.passed]
@@ -150,6 +163,60 @@ def _cmd_solve(args) -> int:
             print("\n".join(f"  {w}" for w in warnings))
         print("\nwritten: " + ", ".join(str(w) for w in written))
     return EXIT_OK if solution.status == "optimal" else EXIT_INFEASIBLE
+
+
+def _design_file(path: str):
+    """The design of a solve's design.json; SpecError naming the field when it is not one."""
+    from .metrics import Design
+    from .spec import DESIGN_KEYS, SpecError
+
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SpecError(path, [("", "no such file")]) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SpecError(path, [("", f"not a JSON file ({exc.__class__.__name__})")]) from None
+    design = data.get("design") if isinstance(data, dict) else None
+    if not isinstance(design, dict):
+        raise SpecError(path, [("design", "missing (expected the design object of a solve's design.json)")])
+    errors = []
+    for key in DESIGN_KEYS:
+        value = design.get(key)
+        if key == "sensor_resolution" and value is None:
+            continue
+        if value is None:
+            errors.append((f"design.{key}", "missing (expected a positive number in SI units)"))
+        elif not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
+            errors.append((f"design.{key}", f"expected a positive number in SI units, got '{value}'"))
+    if errors:
+        raise SpecError(path, errors)
+    return Design.from_mapping(design)
+
+
+def _cmd_simulate(args) -> int:
+    from . import analyze, load_problem
+    from .report import write_simulation
+    from .simulate import simulate, summary
+
+    problem = load_problem(args.problem)
+    design = _design_file(args.design) if args.design else analyze(problem).design
+    sim = simulate(design, progress=_Progress("nonlinear check"))
+    out = write_simulation(sim, _output_dir(args))
+    if args.json:
+        print(json.dumps(sim.to_json() | {"summary": summary(sim)}, indent=2, allow_nan=False))
+        return EXIT_OK
+    s = summary(sim)
+    print(f"{problem.name} — nonlinear check of the {'design in ' + args.design if args.design else 'baseline'}")
+    print(f"small signal: gain within {100 * s['gain_error']:.2f} %, phase within {s['phase_error_deg']:.2f} deg "
+          "of eq 5 below the closed-loop bandwidth")
+    print(f"large force: {100 * s['low_frequency_share_of_stall']:.0f} % of stall at low frequency; slope above "
+          f"2 omega_o {s['slope_above_omega_o']:.2f} (slew limit -1)" if s["slope_above_omega_o"] is not None else "")
+    print(f"backdriven: within {100 * s['backdrive_error']:.2f} % of eq 6")
+    for st in s["step"]:
+        print(f"step to {100 * st['level']:.0f} % of stall: rise {1e3 * st['rise_time']:.3g} ms, overshoot "
+              f"{100 * st['overshoot']:.1f} %, settling {1e3 * st['settling_time']:.3g} ms")
+    print(f"\nwritten: {out / 'simulation.json'}, {out / 'simulation.png'}")
+    return EXIT_OK
 
 
 def _cmd_pareto(args) -> int:
@@ -187,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args = _build_parser().parse_args(argv)
     handler = {"validate": _cmd_validate, "analyze": _cmd_analyze, "solve": _cmd_solve,
-               "pareto": _cmd_pareto, "schema": _cmd_schema}[args.command]
+               "pareto": _cmd_pareto, "simulate": _cmd_simulate, "schema": _cmd_schema}[args.command]
     try:
         return handler(args)
     except SpecError as exc:

@@ -62,6 +62,10 @@ class Review:
         m.
     checks : tuple of Check
     versions : Mapping[str, str]
+    simulation : codesign.simulate.Simulation or None
+        The nonlinear check of the recommendation, when run.
+    simulation_summary : Mapping or None
+        Its figures (:func:`codesign.simulate.summary`).
     """
 
     solution: Solution
@@ -77,6 +81,8 @@ class Review:
     bore_diameter: float | None
     checks: tuple[Check, ...]
     versions: Mapping[str, str]
+    simulation: object | None = None
+    simulation_summary: Mapping | None = None
 
 
 def _versions() -> dict[str, str]:
@@ -139,7 +145,7 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
 
 
 def prepare(solution: Solution, front: ParetoFront | None = None,
-            context_front: ParetoFront | None = None) -> Review:
+            context_front: ParetoFront | None = None, simulation=None) -> Review:
     """Gather what the report shows for ``solution`` (and its fronts, see :func:`fronts`)."""
     problem = solution.problem
     try:
@@ -176,4 +182,14 @@ def prepare(solution: Solution, front: ParetoFront | None = None,
         bore_diameter=bore,
         checks=_checks(solution) if optimal else (),
         versions=_versions(),
+        simulation=simulation,
+        simulation_summary=_simulation_summary(simulation),
     )
+
+
+def _simulation_summary(simulation):
+    if simulation is None:
+        return None
+    from .simulate import summary
+
+    return summary(simulation)

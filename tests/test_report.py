@@ -52,6 +52,28 @@ def test_report_renders_self_contained(path, tmp_root):
     assert [h.split(". ", 1)[1] for h in heads] == [
         "The task", "The recommendation", "Figures", "What the front says", "Design-review checks",
         "Model assumptions and software"]
+    assert [h.split(". ", 1)[0] for h in heads] == [str(k) for k in range(1, 7)]
+
+
+def test_report_gains_a_nonlinear_check(tmp_path):
+    from codesign.simulate import Simulation, small_signal, large_force, step, backdrive, Actuator
+    import numpy as np
+
+    problem = load_problem("problems/mit_leglab_prototype.yaml")
+    solution = solve(problem)
+    d = solution.analysis.design
+    act = Actuator.of(d)
+    w = act.omega_o
+    # a quick set of experiments: the section needs data, not the default grids
+    sim = Simulation(d, small_signal(act, np.array([0.1, 0.5]) * w), large_force(act, np.array([0.05, 2, 4]) * w,
+                     levels=6), step(act), backdrive(act, np.array([0.1, 0.5]) * w))
+    out = write_report(prepare(solution, simulation=sim), tmp_path / "r")
+    md = (out / "report.md").read_text()
+    heads = re.findall(r"^## (.*)$", md, re.M)
+    assert heads[4] == "5. Nonlinear check" and heads[-1] == "7. Model assumptions and software"
+    ET.fromstring((out / "figures" / "simulation.svg").read_text())
+    data = json.loads((out / "simulation.json").read_text())
+    assert data["large_force"]["amplitude"] == sim.large_force.amplitude.tolist()
 
 
 @pytest.mark.parametrize("path", PROBLEMS)

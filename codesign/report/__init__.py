@@ -15,7 +15,7 @@ from .files import write_atomically, write_json
 from .text import analysis_table, front_summary, solution_summary
 
 __all__ = ["analysis_table", "solution_summary", "front_summary", "write_atomically", "write_json",
-           "write_solution", "write_pareto", "write_report", "pareto_rows"]
+           "write_solution", "write_pareto", "write_report", "write_simulation", "pareto_rows"]
 
 
 def pareto_rows(front) -> tuple[list[str], list[list]]:
@@ -88,8 +88,26 @@ def write_report(review, out_dir):
                 svg = render(draw(review), png=False)[0]
                 (tmp / "figures" / f"{name}.svg").write_text(svg, encoding="utf-8")
                 svgs[name], paths[name] = svg, f"figures/{name}.svg"
+            if review.simulation is not None:
+                from .figures import simulation_figure
+
+                svg = render(simulation_figure(review.simulation), png=False)[0]
+                (tmp / "figures" / "simulation.svg").write_text(svg, encoding="utf-8")
+                svgs["simulation"], paths["simulation"] = svg, "figures/simulation.svg"
+                write_json(tmp / "simulation.json", review.simulation.to_json())
         doc = build(review, set(svgs))
         (tmp / "report.md").write_text(to_markdown(doc, paths) + "\n", encoding="utf-8")
         (tmp / "report.html").write_text(to_html(doc, svgs) + "\n", encoding="utf-8")
 
     return write_atomically(out_dir, fill)
+
+
+def write_simulation(simulation, out_dir):
+    """Write ``simulation.json`` and ``simulation.png`` into ``out_dir`` (kept beside other results)."""
+    from .figures import render, simulation_figure
+
+    def fill(tmp: Path) -> None:
+        write_json(tmp / "simulation.json", simulation.to_json())
+        (tmp / "simulation.png").write_bytes(render(simulation_figure(simulation), svg=False)[1])
+
+    return write_atomically(out_dir, fill, merge=True)

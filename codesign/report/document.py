@@ -173,16 +173,43 @@ def _front_words(doc, review):
                      f"which sets the first leximin level, is {first}."))
 
 
-def _checks(doc, review):
-    blocks = doc.section("5. Design-review checks")
+def _nonlinear(doc, review, number):
+    blocks = doc.section(f"{number}. Nonlinear check")
+    sim, s = review.simulation, review.simulation_summary
+    from ..simulate import DISTORTION
+
+    blocks.append(_p("The recommendation simulated in the time domain with what the linear model leaves out: "
+                     "the command current clipped at the valve's rating, the square-root orifice of eq 7 in both "
+                     "directions, and a PI controller with anti-windup."))
+    slope = s["slope_above_omega_o"]
+    items = [
+        f"Small signal ({sim.small_signal.amplitude:.3g} N): gain within {100 * s['gain_error']:.2f} % and phase "
+        f"within {s['phase_error_deg']:.2f}° of eq 5 below the closed-loop bandwidth.",
+        f"Large force (output tracked within {100 * DISTORTION:.0f} % of the linear response): "
+        f"{100 * s['low_frequency_share_of_stall']:.0f} % of the stall force at "
+        f"{_hz(sim.large_force.frequency[0])}"
+        + (f"; above 2 ω_o the amplitude falls with log–log slope {slope:.2f} (the slew limit's is −1)."
+           if slope is not None else "."),
+        f"Backdriven at zero command: stiffness within {100 * s['backdrive_error']:.2f} % of eq 6.",
+    ]
+    for st in s["step"]:
+        items.append(f"Step to {100 * st['level']:.0f} % of stall: rise {1e3 * st['rise_time']:.3g} ms, overshoot "
+                     f"{100 * st['overshoot']:.1f} %, settled (2 %) in {1e3 * st['settling_time']:.3g} ms.")
+    blocks.append(_list(items))
+    blocks.append(_figure("simulation", "Nonlinear check: small signal against eq 5, the largest force tracked "
+                                        "against eq 10 and the slew limit, force steps, backdriving against eq 6."))
+
+
+def _checks(doc, review, number=5):
+    blocks = doc.section(f"{number}. Design-review checks")
     if not review.checks:
         blocks.append(_p("None (no recommendation)."))
         return
     blocks.append(_list([("OK — " if c.passed else "**WARNING** — ") + c.text for c in review.checks]))
 
 
-def _assumptions(doc, review):
-    blocks = doc.section("6. Model assumptions and software")
+def _assumptions(doc, review, number=6):
+    blocks = doc.section(f"{number}. Model assumptions and software")
     blocks.append(_list([
         "Robinson & Pratt (ICRA 2000), section III: a first-order servo valve (eq 1), higher valve dynamics "
         "an order of magnitude above the band of interest; equal piston areas on both sides; a linear spring "
@@ -203,11 +230,16 @@ def build(review, available_figures) -> Document:
     doc = Document(f"Design review: {s.problem.name}")
     _task(doc, review)
     _recommendation(doc, review)
+    number = 5
     if s.status == "optimal":
         _figures(doc, review, available_figures)
         _front_words(doc, review)
-        _checks(doc, review)
-    _assumptions(doc, review)
+        if review.simulation is not None and "simulation" in available_figures:
+            _nonlinear(doc, review, number)
+            number += 1
+        _checks(doc, review, number)
+        number += 1
+    _assumptions(doc, review, number)
     return doc
 
 

@@ -16,7 +16,8 @@ matplotlib.use("Agg")  # files only, never a window
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["front_figure", "window_figure", "bode_figure", "force_speed_figure", "render", "FIGURES"]
+__all__ = ["front_figure", "window_figure", "bode_figure", "force_speed_figure", "simulation_figure", "render",
+           "FIGURES"]
 
 plt.rcParams.update({"svg.fonttype": "path", "font.size": 9, "axes.grid": True, "grid.alpha": 0.3,
                      "figure.dpi": 110})
@@ -196,6 +197,57 @@ def force_speed_figure(review):
     ax.set_ylim(bottom=0)
     ax.set_title("Valve and piston: force–speed envelope (square-root orifice)")
     ax.legend(fontsize=8)
+    return fig
+
+
+def simulation_figure(sim):
+    """The nonlinear check: small signal vs eq 5, large force vs eq 10 and the slew limit,
+    steps at 10 % and 80 % of stall, backdriving vs eq 6."""
+    from ..simulate import Actuator, linear_T, linear_Z
+
+    act = Actuator.of(sim.design)
+    fig, axes = plt.subplots(2, 2, figsize=(7.6, 6.0))
+    hz = 1 / (2 * math.pi)
+    w = np.geomspace(sim.small_signal.frequency.min() / 2, sim.small_signal.frequency.max() * 2, 300)
+    ax = axes[0, 0]
+    ax.semilogx(w * hz, 20 * np.log10(np.abs(linear_T(act, w))), color="0.3", label="eq 5 (linear)")
+    ax.semilogx(sim.small_signal.frequency * hz, 20 * np.log10(sim.small_signal.gain), "o", color="#2ca02c",
+                label=f"simulated, {sim.small_signal.amplitude:.3g} N")
+    ax.set_title("small-signal force response")
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("|F_l/F_d| (dB)")
+    ax.legend(fontsize=7)
+    ax = axes[0, 1]
+    lf = sim.large_force
+    wl = np.geomspace(lf.frequency.min() / 2, lf.frequency.max() * 2, 300)
+    ax.loglog(wl * hz, act.stall / np.abs(1 + 1j * wl / act.omega_o), color="0.3", label="eq 10 (first order)")
+    ax.loglog(wl * hz, np.minimum(act.omega_o * act.stall / wl, act.stall * 3), ":", color="#d62728",
+              label="slew limit ω_o P_s A/ω")
+    ax.loglog(lf.frequency * hz, lf.amplitude, "o-", color="#2ca02c", ms=4,
+              label=f"simulated, ≤ {100 * lf.distortion:.0f} % distortion")
+    ax.set_ylim(act.stall / 40, act.stall * 2)
+    ax.set_title("largest force amplitude tracked")
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("amplitude (N)")
+    ax.legend(fontsize=7)
+    ax = axes[1, 0]
+    for k, level in enumerate(sim.step.level):
+        ax.plot(sim.step.t * 1e3, sim.step.F_l[k] / sim.step.force[k], label=f"{100 * level:.0f} % of stall")
+    ax.axhline(1.0, color="0.5", lw=0.8)
+    ax.set_title("force steps (normalised)")
+    ax.set_xlabel("time (ms)")
+    ax.set_ylabel("F_l / F_d")
+    ax.legend(fontsize=7)
+    ax = axes[1, 1]
+    bd = sim.backdrive
+    wb = np.geomspace(bd.frequency.min() / 2, bd.frequency.max() * 2, 300)
+    ax.loglog(wb * hz, np.abs(linear_Z(act, wb)) / 1e3, color="0.3", label="eq 6 (linear)")
+    ax.loglog(bd.frequency * hz, bd.stiffness / 1e3, "o", color="#2ca02c", label="simulated, imposed motion")
+    ax.set_title("backdriven at zero command")
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("|F_l/x_l| (kN/m)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
     return fig
 
 
