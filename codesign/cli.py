@@ -107,8 +107,10 @@ def _version() -> str:
 
 def _cmd_validate(args) -> int:
     from . import load_problem
+    from .catalog import load_catalogs
 
-    load_problem(args.problem)
+    problem = load_problem(args.problem)
+    load_catalogs(problem)
     print("ok")
     return EXIT_OK
 
@@ -135,7 +137,14 @@ def _cmd_solve(args) -> int:
     from .report import solution_summary, write_solution
 
     problem = load_problem(args.problem)
-    solution = solve(problem)
+    continuous = None
+    if problem.catalog:
+        from .catalog import choose_parts
+
+        choice = choose_parts(problem, progress=_Progress("catalog combinations"))
+        solution, continuous = choice.solution(), choice.continuous
+    else:
+        solution = solve(problem)
     warnings = []
     if args.no_report:
         out = write_solution(solution, _output_dir(args))
@@ -144,7 +153,8 @@ def _cmd_solve(args) -> int:
         from .report import write_report
         from .review import fronts, prepare
 
-        front, context = fronts(solution, progress=_Progress("Pareto front"))
+        # With catalogs the front is the continuous one, the parts' design marked on it.
+        front, context = fronts(continuous or solution, progress=_Progress("Pareto front"))
         simulation = None
         if args.simulate and solution.status == "optimal":
             from .simulate import simulate

@@ -140,10 +140,12 @@ class Infeasibility:
     joint: tuple[Relaxation, ...]
     conflicting: tuple[str, ...]
     static: bool
+    note: str | None = None
 
     def sentences(self) -> list[str]:
         """Readable lines for the terminal."""
-        out = [f"the requirements in conflict: {', '.join(self.conflicting)}"]
+        out = [self.note] if self.note else []
+        out.append(f"the requirements in conflict: {', '.join(self.conflicting)}")
         if self.alone:
             out.append("any one of these alone would do: " + ", or ".join(r.sentence for r in self.alone))
         if self.joint:
@@ -154,7 +156,7 @@ class Infeasibility:
         row = lambda r: {"requirement": r.requirement, "field": r.field, "required": r.required,
                          "relaxed": r.relaxed, "sentence": r.sentence}
         return {"conflicting": list(self.conflicting), "alone": [row(r) for r in self.alone],
-                "joint": [row(r) for r in self.joint], "static": self.static}
+                "joint": [row(r) for r in self.joint], "static": self.static, "note": self.note}
 
 
 @dataclass(frozen=True)
@@ -183,6 +185,8 @@ class Solution:
     infeasibility : Infeasibility or None
     solves : int
         NLP solves used.
+    parts : codesign.catalog.PartsChoice or None
+        The catalog search that chose this design, when the task has catalogs.
     """
 
     problem: Problem
@@ -194,6 +198,7 @@ class Solution:
     gains: Mapping[str, float] = field(default_factory=dict)
     infeasibility: Infeasibility | None = None
     solves: int = 0
+    parts: object | None = None
 
     @property
     def leximin(self) -> tuple[float, ...]:
@@ -217,6 +222,9 @@ class Solution:
             out["gains"] = dict(self.gains)
         if self.infeasibility is not None:
             out["infeasibility"] = self.infeasibility.to_json()
+        if self.parts is not None:
+            out.update(self.parts.parts_json())
+            out["catalog"] = self.parts.catalog_json()
         return out
 
 

@@ -137,6 +137,8 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
     hold = {n: w * lvl - 1e-7 for n, lvl in solution.levels.items() if n not in objectives
             for w in [weights[n]] if w * lvl > 1e-6}
     solver = front_solver(problem, problem.pareto_objectives)
+    if solver is None:
+        return None, None
     start = solution.analysis.design.to_dict()
     through = pareto_front(problem, progress=progress, hold=hold, start=start, solver=solver)
     # The plain front is context, drawn as a line: fewer points do.

@@ -130,12 +130,15 @@ def _solve(prob, what: str) -> str:
     return prob.status
 
 
-def size(problem: Problem) -> Sizing:
+def size(problem: Problem, windows: bool = True) -> Sizing:
     """Feasible windows and the static leximin start for ``problem``.
 
     Parameters
     ----------
     problem : Problem
+    windows : bool
+        Compute the window of each free parameter (two GPs each); without,
+        ``windows`` holds the parameters' own bounds.
 
     Returns
     -------
@@ -157,11 +160,18 @@ def size(problem: Problem) -> Sizing:
         bounds += [variables[key] >= p.lower, variables[key] <= p.upper]
     v = _values(problem, variables)
 
-    def hard(names):
-        return [_constraint(problem, n, v, 1.0) for n in names]
+    # A requirement over fixed parameters only is a plain comparison, not a
+    # constraint: it holds or it makes the task infeasible, and cvxpy never sees it.
+    constant = [c for c in (_constraint(problem, n, v, 1.0) for n in present) if isinstance(c, bool)]
 
+    def hard(names):
+        return [c for c in (_constraint(problem, n, v, 1.0) for n in names) if not isinstance(c, bool)]
+
+    want_windows = windows
     windows: dict[str, tuple[float, float]] = {}
-    if free:
+    if not all(constant):
+        status = "infeasible"
+    elif free:
         check = cp.Problem(cp.Minimize(1), bounds + hard(present))
         status = _solve(check, "feasibility")
     else:
@@ -172,7 +182,7 @@ def size(problem: Problem) -> Sizing:
 
     for p in problem.parameters:
         windows[p.name] = (p.lower, p.upper)
-    if feasible:
+    if feasible and want_windows:
         for key in free:
             ends = []
             for sense in (cp.Minimize, cp.Maximize):
@@ -196,8 +206,8 @@ def size(problem: Problem) -> Sizing:
             cons += hard([n for n in present if n not in weights])
             # Held just below the level reached: held exactly at a flat optimum
             # (the power point's, in A) the set has no interior for the solver.
-            cons += [_constraint(problem, n, v, math.exp(weights[n] * lvl - _HOLD_TOL))
-                     for n, lvl in fixed.items()]
+            cons += [c for c in (_constraint(problem, n, v, math.exp(weights[n] * lvl - _HOLD_TOL))
+                                 for n, lvl in fixed.items()) if not isinstance(c, bool)]
             pushed = {n: _constraint(problem, n, v, tau ** weights[n]) for n in active}
             prob = cp.Problem(cp.Maximize(tau), cons + list(pushed.values()))
             st = _solve(prob, "static leximin")

@@ -231,8 +231,15 @@ class _Baseline(_Strict):
     I: _quantity("dimensionless") | None = None
 
 
+class _Catalog(_Strict):
+    springs: str | None = None
+    max_in_parallel: Annotated[int, Field(ge=1, le=16)] = 1
+    valves: str | None = None
+
+
 class _TaskFile(_Strict):
     name: str | None = None
+    catalog: _Catalog | None = None
     requirements: _Requirements = Field(default_factory=_Requirements)
     design: _Design
     objective: _Objective | None = None
@@ -249,6 +256,7 @@ _SECTIONS: dict[tuple[str, ...], type[BaseModel]] = {
     ("objective",): _Objective,
     ("pareto",): _Pareto,
     ("baseline",): _Baseline,
+    ("catalog",): _Catalog,
 }
 
 
@@ -358,6 +366,9 @@ class Problem:
         Values for the design keys the baseline gives.
     valve_rated_current : float or None
         A, for the physical PI gains.
+    catalog : dict or None
+        ``springs`` and ``valves`` (paths, resolved against the task file's
+        folder) and ``max_in_parallel``, when the task chooses real parts.
     """
 
     name: str
@@ -369,6 +380,7 @@ class Problem:
     pareto_points: int
     baseline: tuple[tuple[str, float], ...] | None = None
     valve_rated_current: float | None = None
+    catalog: dict | None = None
 
     def requirement(self, name: str) -> Requirement | None:
         """The requirement called ``name``, or ``None``."""
@@ -433,7 +445,7 @@ def _pydantic_errors(exc: ValidationError) -> list[tuple[str, str]]:
     return out
 
 
-def _build(task: _TaskFile, source: str, stem: str) -> Problem:
+def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) -> Problem:
     errors: list[tuple[str, str]] = []
     req_model = task.requirements
     requirements = []
@@ -519,6 +531,19 @@ def _build(task: _TaskFile, source: str, stem: str) -> Problem:
             errors.append(("baseline.valve_bandwidth", "give at most one of valve_bandwidth and valve_time_constant"))
         baseline = tuple((k, values[k]) for k in DESIGN_KEYS if k in values)
 
+    catalog = None
+    if task.catalog is not None:
+        catalog = {"max_in_parallel": task.catalog.max_in_parallel}
+        for key in ("springs", "valves"):
+            given = getattr(task.catalog, key)
+            if given is None:
+                continue
+            path = Path(given) if Path(given).is_absolute() else (base or Path(".")) / given
+            if not path.is_file():
+                errors.append((f"catalog.{key}", f"no such file '{given}' (paths are relative to the task file)"))
+            catalog[key] = str(path)
+        if not task.catalog.springs and not task.catalog.valves:
+            errors.append(("catalog", "expected springs, valves or both"))
     if errors:
         raise SpecError(source, errors)
     return Problem(
@@ -531,10 +556,11 @@ def _build(task: _TaskFile, source: str, stem: str) -> Problem:
         pareto_points=task.pareto.points,
         baseline=baseline,
         valve_rated_current=design.valve_rated_current.value if design.valve_rated_current else None,
+        catalog=catalog,
     )
 
 
-def parse_problem(data: Any, source: str = "<string>", stem: str = "problem") -> Problem:
+def parse_problem(data: Any, source: str = "<string>", stem: str = "problem", base: Path | None = None) -> Problem:
     """Check an already-loaded task mapping and build the :class:`Problem`.
 
     Parameters
@@ -545,6 +571,8 @@ def parse_problem(data: Any, source: str = "<string>", stem: str = "problem") ->
         Name used at the start of every error line.
     stem : str
         Default name of the task.
+    base : Path, optional
+        The folder catalog paths are relative to (the task file's).
 
     Raises
     ------
@@ -560,7 +588,7 @@ def parse_problem(data: Any, source: str = "<string>", stem: str = "problem") ->
         task = _TaskFile.model_validate(data)
     except ValidationError as exc:
         raise SpecError(source, _pydantic_errors(exc)) from None
-    return _build(task, source, stem)
+    return _build(task, source, stem, base)
 
 
 def load_problem(path: str | Path) -> Problem:
@@ -596,4 +624,4 @@ def load_problem(path: str | Path) -> Problem:
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         problem = getattr(exc, "problem", None) or "cannot be parsed"
         raise SpecError(source, [("", f"{where}malformed YAML ({problem})")]) from None
-    return parse_problem(data, source, path.stem)
+    return parse_problem(data, source, path.stem, path.parent)

@@ -68,6 +68,7 @@ DIMENSIONS: dict[str, Dimension] = {
         Dimension("angle", "deg", "rad"),
         Dimension("current", "A", "A"),
         Dimension("power", "W", "W"),
+        Dimension("mass", "kg", "kg"),
         Dimension("decibel", "dB", None),
         Dimension("dimensionless", "1", None),
     )
@@ -236,4 +237,5 @@ _DEFAULT_DISPLAY = {
     "time": "ms",
     "current": "mA",
     "power": "W",
+    "mass": "kg",
 }

@@ -88,7 +88,7 @@ def test_problem_is_frozen():
 
 BAD = [
     ("unknown top-level key", _with("colour", "red"),
-     "F: colour: unknown key (expected one of: name, requirements, design, objective, pareto, baseline)"),
+     "F: colour: unknown key (expected one of: name, catalog, requirements, design, objective, pareto, baseline)"),
     ("unknown requirement", _with("requirements.torque", "3 N"),
      "F: requirements.torque: unknown key (expected one of: force, speed, power, large_force_bandwidth, "
      "force_bandwidth, impedance, force_resolution, spring_travel, phase_margin, resonance_peak)"),
@@ -222,5 +222,6 @@ def test_json_schema_knows_every_section():
     from codesign.spec import task_file_schema
 
     schema = task_file_schema()
-    assert set(schema["properties"]) == {"name", "requirements", "design", "objective", "pareto", "baseline"}
+    assert set(schema["properties"]) == {"name", "catalog", "requirements", "design", "objective", "pareto",
+                                         "baseline"}
     assert schema["additionalProperties"] is False

@@ -104,6 +104,8 @@ def _recommendation(doc, review):
                      "force, and the force at that travel."))
     blocks.append(_table(["", "value"], rows))
     blocks.append(_margins(review))
+    if s.parts is not None:
+        _parts(blocks, s.parts)
     if s.sensitivities:
         items = []
         for name, v in sorted(s.sensitivities.items(), key=lambda kv: (kv[1].stage, -kv[1].level_gain)):
@@ -114,6 +116,41 @@ def _recommendation(doc, review):
                          f"{', '.join(v.holds)} (leximin level {v.stage}).")
         blocks.append(_p("Sensitivities (from the optimizer's multipliers):"))
         blocks.append(_list(items))
+
+
+def _parts(blocks, choice):
+    c = choice.best.candidate
+    blocks.append(_p("Parts chosen from the catalogs (an exact search: every combination solved in full or "
+                     "skipped for a stated reason). Check that the catalogs hold your supplier's data."))
+    rows = []
+    if c.spring is not None:
+        sp = c.spring
+        rows.append(["springs", f"{c.count} × {sp.part} in parallel" + (f" ({sp.standard})" if sp.standard else "")])
+        rows.append(["rate", f"{c.count} × {format_quantity(sp.rate, 'stiffness')} = "
+                             f"{format_quantity(c.rate, 'stiffness')}"])
+        rows.append(["part's usable travel", format_quantity(sp.max_travel, "length")])
+        if sp.outer_diameter:
+            rows.append(["outer diameter, free length", f"{format_quantity(sp.outer_diameter, 'length')}, "
+                                                        f"{format_quantity(sp.free_length, 'length')}"])
+    if c.valve is not None:
+        v = c.valve
+        rows.append(["servo valve", v.part])
+        rows.append(["rated flow", f"{format_quantity(v.rated_flow, 'flow')} at "
+                                   f"{format_quantity(v.rated_pressure_drop, 'pressure')}"])
+        rows.append(["valve bandwidth", _hz(v.bandwidth)])
+    blocks.append(_table(["part", ""], rows))
+    ranked = [o for o in choice.outcomes if o.feasible]
+    cont = choice.continuous
+    rows = [[o.candidate.label(), ", ".join(f"{x:.4f}" for x in o.solution.leximin)] for o in ranked[:6]]
+    if cont.status == "optimal":
+        rows.append(["continuous optimum (no catalog)", ", ".join(f"{x:.4f}" for x in cont.leximin)])
+    blocks.append(_p("The best combinations by their sorted weighted log-margins (the leximin, smallest first):"))
+    blocks.append(_table(["combination", "ln(margin)/weight, smallest first"], rows))
+    skipped = [o for o in choice.outcomes if o.solution is None]
+    if skipped:
+        blocks.append(_p(f"{len(skipped)} combinations were skipped without a full solve, each for a reason that "
+                         f"is certain; the first few:"))
+        blocks.append(_list([f"{o.candidate.label()}: {o.reason}" for o in skipped[:8]]))
 
 
 def _margins(review):

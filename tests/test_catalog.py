@@ -1,0 +1,116 @@
+"""Catalog parts: the pruned search against brute force, the chosen rate and travel, the files."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+import independent as ind
+from codesign import load_problem, solve
+from codesign.catalog import Candidate, _variant, choose_parts, load_springs, load_valves
+
+TASK = yaml.safe_load(Path("problems/mit_leglab_parts.yaml").read_text())
+
+SPRINGS = {"standard": "ISO 10243", "springs": [
+    {"part": "S-soft", "rate": "60 N/mm", "max_travel": "22 mm"},
+    {"part": "S-mid", "rate": "180 N/mm", "max_travel": "14 mm"},
+    {"part": "S-stiff", "rate": "400 N/mm", "max_travel": "5 mm"},
+]}
+VALVES = {"valves": [
+    {"part": "V-a", "rated_flow": "5.7 L/min", "rated_pressure_drop": "7 MPa", "bandwidth": "107 Hz"},
+    {"part": "V-b", "rated_flow": "9.5 L/min", "rated_pressure_drop": "7 MPa", "bandwidth": "90 Hz",
+     "rated_current": "40 mA"},
+]}
+
+
+def _task(tmp_path, springs=SPRINGS, valves=VALVES, n=2):
+    (tmp_path / "springs.yaml").write_text(yaml.safe_dump(springs))
+    (tmp_path / "valves.yaml").write_text(yaml.safe_dump(valves))
+    data = dict(TASK)
+    data["catalog"] = {"springs": "springs.yaml", "valves": "valves.yaml", "max_in_parallel": n}
+    path = tmp_path / "task.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _lex_better(a, b, tol=1e-6):
+    for x, y in zip(a, b):
+        if abs(x - y) > tol:
+            return x > y
+    return False
+
+
+def test_pruned_search_agrees_with_brute_force(tmp_path):
+    problem = load_problem(_task(tmp_path))
+    choice = choose_parts(problem)
+    springs, valves = load_springs(tmp_path / "springs.yaml"), load_valves(tmp_path / "valves.yaml")
+    best = None
+    for s in springs:
+        for n in (1, 2):
+            for v in valves:
+                sol = solve(_variant(problem, Candidate(s, n, v)))
+                if sol.status == "optimal" and (best is None or _lex_better(sol.leximin, best[1])):
+                    best = ((s.part, n, v.part), sol.leximin)
+    assert best is not None and choice.best is not None
+    c = choice.best.candidate
+    # ties (same rate and travel) may pick either; the leximin vectors must agree
+    assert all(abs(x - y) < 1e-6 for x, y in zip(choice.best.solution.leximin, best[1]))
+    assert (c.spring.part, c.count, c.valve.part) == best[0] or choice.best.solution.leximin == best[1]
+
+
+def test_chosen_combination_is_built_from_the_parts(tmp_path):
+    path = _task(tmp_path)
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "codesign", "solve", str(path), "-o", str(out), "--no-report"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    design = json.loads((out / "design.json").read_text())
+    spring, valve = design["spring"], design["valve"]
+    parts = {p["part"]: p for p in SPRINGS["springs"]}
+    rate_each = float(parts[spring["part"]]["rate"].split()[0]) * 1e3
+    assert design["design"]["spring_rate"] == spring["count"] * rate_each
+    d = design["design"]
+    travel = d["supply_pressure"] * d["piston_area"] / d["spring_rate"]
+    assert travel <= float(parts[spring["part"]]["max_travel"].split()[0]) * 1e-3
+    flow = {"V-a": 5.7, "V-b": 9.5}[valve["part"]] * 1e-3 / 60 * math.sqrt(20e6 / 7e6)
+    assert math.isclose(d["valve_rated_flow"], flow, rel_tol=1e-12)
+    assert min(ind.log_margins(load_problem(path), d).values()) >= -1e-12
+    assert any(r["status"] == "skipped" for r in design["catalog"]["combinations"])
+
+
+def test_no_feasible_combination_is_infeasible_and_names_the_closest(tmp_path):
+    soft = {"springs": [{"part": "S-tiny", "rate": "1 N/mm", "max_travel": "50 mm"}]}
+    path = _task(tmp_path, springs=soft, n=1)
+    proc = subprocess.run([sys.executable, "-m", "codesign", "solve", str(path), "-o", str(tmp_path / "o"),
+                           "--no-report"], capture_output=True, text=True)
+    assert proc.returncode == 3, proc.stderr
+    assert "S-tiny" in proc.stdout and "below the static window" in proc.stdout
+
+
+def test_bad_catalog_files_are_refused(tmp_path):
+    bad = {"springs": [{"part": "S", "rate": "3 MPa", "max_travel": "5 mm"}, {"part": "T", "rate": "1 N/mm"}]}
+    path = _task(tmp_path, springs=bad)
+    proc = subprocess.run([sys.executable, "-m", "codesign", "validate", str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    cat = tmp_path / "springs.yaml"
+    assert proc.stderr.splitlines() == [f"{cat}: springs[0].rate: expected a stiffness (N/m), got '3 MPa'",
+                                        f"{cat}: springs[1].max_travel: missing (required)"]
+
+
+def test_missing_catalog_file_names_the_field(tmp_path):
+    data = dict(TASK)
+    data["catalog"] = {"springs": "nope.yaml"}
+    path = tmp_path / "t.yaml"
+    path.write_text(yaml.safe_dump(data))
+    proc = subprocess.run([sys.executable, "-m", "codesign", "validate", str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == f"{path}: catalog.springs: no such file 'nope.yaml' (paths are relative to the task file)"
+
+
+def test_shipped_catalogs_parse():
+    assert len(load_springs("problems/catalogs/die_springs_iso10243.yaml")) == 8
+    assert {v.part for v in load_valves("problems/catalogs/servo_valves.yaml")} >= {"SV-medium-9.5"}
