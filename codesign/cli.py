@@ -49,6 +49,15 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the experiments as one JSON object")
     p.add_argument("-o", "--output", metavar="DIR", help="results folder (default: results/<task file stem>/)")
 
+    p = sub.add_parser("sweep", help="re-solve over a grid of changes, on dask.distributed")
+    p.add_argument("problem", help="task file (YAML)")
+    p.add_argument("--vary", action="append", required=True, type=_vary, metavar="PATH=START:STOP:N",
+                   help="a dotted path into the task file, two quantities with units, a count (repeatable)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_workers, metavar="N", help="worker processes of a local cluster (default 2)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="an existing dask scheduler, tcp://host:port")
+    p.add_argument("-o", "--output", metavar="DIR", help="results folder (default: results/<task file stem>/sweep/)")
+
     p = sub.add_parser("pareto", help="the Pareto front alone: pareto.csv, pareto.png")
     p.add_argument("problem", help="task file (YAML)")
     p.add_argument("--points", type=_points, metavar="N", help="points on the front (default: the task file's)")
@@ -67,6 +76,25 @@ def _points(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a whole number of points, got '{text}'") from None
     if not 2 <= value <= 2000:
         raise argparse.ArgumentTypeError(f"expected 2 to 2000 points, got {value}")
+    return value
+
+
+def _vary(text: str):
+    from .sweep import parse_vary
+
+    try:
+        return parse_vary(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of workers, got '{text}'") from None
+    if not 1 <= value <= 256:
+        raise argparse.ArgumentTypeError(f"expected 1 to 256 workers, got {value}")
     return value
 
 
@@ -229,6 +257,30 @@ def _cmd_simulate(args) -> int:
     return EXIT_OK
 
 
+def _cmd_sweep(args) -> int:
+    from . import load_problem
+    from .report import write_sweep
+    from .sweep import DaskMissing, run_sweep
+
+    problem = load_problem(args.problem)
+    paths = [a.path for a in args.vary]
+    if len(set(paths)) != len(paths):
+        print(f"codesign sweep: error: --vary names a path twice", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    out = Path(args.output) if args.output else Path("results") / Path(args.problem).stem / "sweep"
+    try:
+        rows = run_sweep(args.problem, args.vary, out, workers=args.workers, scheduler=args.scheduler,
+                         progress=_Progress("sweep points"))
+    except DaskMissing as exc:
+        print(f"codesign: {exc}", file=sys.stderr)
+        return EXIT_INTERNAL
+    write_sweep(rows, args.vary, problem.name, out)
+    ok = sum(r["status"] == "optimal" for r in rows)
+    print(f"{problem.name} — sweep of {len(rows)} points: {ok} feasible, {len(rows) - ok} infeasible")
+    print(f"\nwritten: {out / 'sweep.csv'}, {out / 'sweep.png'}, {out / 'sweep.md'}")
+    return EXIT_OK
+
+
 def _cmd_pareto(args) -> int:
     from . import load_problem, pareto_front
     from .report import front_summary, write_pareto
@@ -264,7 +316,8 @@ def main(argv: list[str] | None = None) -> int:
 
     args = _build_parser().parse_args(argv)
     handler = {"validate": _cmd_validate, "analyze": _cmd_analyze, "solve": _cmd_solve,
-               "pareto": _cmd_pareto, "simulate": _cmd_simulate, "schema": _cmd_schema}[args.command]
+               "pareto": _cmd_pareto, "simulate": _cmd_simulate, "sweep": _cmd_sweep,
+               "schema": _cmd_schema}[args.command]
     try:
         return handler(args)
     except SpecError as exc:

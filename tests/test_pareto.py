@@ -137,7 +137,8 @@ def test_pareto_command_writes_csv_png_and_keeps_other_results(tmp_path):
     from codesign.metrics import METRIC_KEYS
 
     header = rows[0]
-    assert header[-len(METRIC_KEYS):] == list(METRIC_KEYS)
+    assert len(set(header)) == len(header)
+    assert set(METRIC_KEYS) <= set(header)
     assert {"spring_rate", "piston_area", "kappa", "I"} <= set(header)
     meta = json.loads((out / "pareto.json").read_text())
     assert len(rows) - 1 == meta["points"] >= 5

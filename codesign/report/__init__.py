@@ -15,17 +15,19 @@ from .files import write_atomically, write_json
 from .text import analysis_table, front_summary, solution_summary
 
 __all__ = ["analysis_table", "solution_summary", "front_summary", "write_atomically", "write_json",
-           "write_solution", "write_pareto", "write_report", "write_simulation", "pareto_rows"]
+           "write_solution", "write_pareto", "write_report", "write_simulation", "write_sweep", "pareto_rows"]
 
 
 def pareto_rows(front) -> tuple[list[str], list[list]]:
-    """Header and rows of ``pareto.csv``: a column per design key and per metric key (SI)."""
+    """Header and rows of ``pareto.csv``: a column per design key and per metric key (SI; ``kappa`` and
+    ``I``, both, once)."""
     keys = [k for k in DESIGN_KEYS if front.points and k in front.points[0].design]
-    header = keys + list(METRIC_KEYS)
+    metrics = [k for k in METRIC_KEYS if k not in keys]  # kappa and I are both; one column each
+    header = keys + metrics
     rows = []
     for p in front.points:
         d, m = p.design, p.analysis.metrics
-        rows.append([d[k] for k in keys] + [m[k] if m[k] is not None else "" for k in METRIC_KEYS])
+        rows.append([d[k] for k in keys] + [m[k] if m[k] is not None else "" for k in metrics])
     return header, rows
 
 
@@ -109,5 +111,42 @@ def write_simulation(simulation, out_dir):
     def fill(tmp: Path) -> None:
         write_json(tmp / "simulation.json", simulation.to_json())
         (tmp / "simulation.png").write_bytes(render(simulation_figure(simulation), svg=False)[1])
+
+    return write_atomically(out_dir, fill, merge=True)
+
+
+def write_sweep(rows, axes, problem_name, out_dir):
+    """Write ``sweep.csv``, ``sweep.png`` and ``sweep.md`` beside the sweep's ``points/``."""
+    from ..sweep import sweep_columns
+    from .figures import render, sweep_figure
+
+    columns = sweep_columns([a.path for a in axes])
+
+    def cell(row, key):
+        value = row.get(key, "")
+        if key == "leximin":
+            return ";".join(f"{v!r}" for v in value)
+        return "" if value is None else value
+
+    def fill(tmp: Path) -> None:
+        with open(tmp / "sweep.csv", "w", newline="", encoding="utf-8") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(columns)
+            for row in rows:
+                writer.writerow([cell(row, k) for k in columns])
+        (tmp / "sweep.png").write_bytes(render(sweep_figure(rows, axes), svg=False)[1])
+        ok = sum(r["status"] == "optimal" for r in rows)
+        lines = [f"# Sweep: {problem_name}", "",
+                 f"{len(rows)} points ({' × '.join(str(len(a.values)) for a in axes)}), {ok} feasible, "
+                 f"{len(rows) - ok} infeasible. Varied: " + ", ".join(
+                     f"`{a.path}` from {a.texts[0]} to {a.texts[-1]}" for a in axes) + ".", "",
+                 "| " + " | ".join([a.path for a in axes] + ["status", "spring_rate (N/m)", "leximin"]) + " |",
+                 "|" + "---|" * (len(axes) + 3)]
+        for r in rows:
+            lex = ", ".join(f"{v:.4f}" for v in r["leximin"])
+            k_s = f"{r['spring_rate']:.4g}" if r.get("spring_rate") else "—"
+            lines.append("| " + " | ".join([f"{r[a.path]:.4g}" for a in axes] + [r["status"], k_s, lex]) + " |")
+        lines += ["", "![sweep](sweep.png)", ""]
+        (tmp / "sweep.md").write_text("\n".join(lines), encoding="utf-8")
 
     return write_atomically(out_dir, fill, merge=True)

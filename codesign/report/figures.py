@@ -16,8 +16,8 @@ matplotlib.use("Agg")  # files only, never a window
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["front_figure", "window_figure", "bode_figure", "force_speed_figure", "simulation_figure", "render",
-           "FIGURES"]
+__all__ = ["front_figure", "window_figure", "bode_figure", "force_speed_figure", "simulation_figure",
+           "sweep_figure", "render", "FIGURES"]
 
 plt.rcParams.update({"svg.fonttype": "path", "font.size": 9, "axes.grid": True, "grid.alpha": 0.3,
                      "figure.dpi": 110})
@@ -248,6 +248,52 @@ def simulation_figure(sim):
     ax.set_ylabel("|F_l/x_l| (kN/m)")
     ax.legend(fontsize=7)
     fig.tight_layout()
+    return fig
+
+
+def sweep_figure(rows, axes):
+    """Recommended spring rate and the weighted log-margins against the varied values;
+    a heat map of the spring rate for two varied values."""
+    ok = [r for r in rows if r["status"] == "optimal"]
+    if len(axes) == 1:
+        a = axes[0]
+        fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.2, 5.4), sharex=True)
+        x = np.array([r[a.path] for r in ok])
+        top.loglog(x, [r["spring_rate"] / 1e3 for r in ok], "o-", color="#2ca02c")
+        bad = [r[a.path] for r in rows if r["status"] != "optimal"]
+        if bad:
+            top.plot(bad, [top.get_ylim()[0]] * len(bad), "x", color="#d62728", ms=9, ls="none",
+                     label="infeasible")
+            top.legend(fontsize=8)
+        top.set_ylabel("recommended spring rate (kN/m)")
+        names = sorted({n for r in ok for n in r["levels"]})
+        for n in names:
+            bottom.semilogx(x, [r["levels"].get(n, np.nan) for r in ok], "o-", ms=3, label=n)
+        bottom.axhline(0.0, color="0.4", lw=0.8)
+        _plain_ticks(top)
+        bottom.xaxis.set_major_formatter(top.xaxis.get_major_formatter())
+        bottom.set_ylabel("ln(margin)/weight")
+        bottom.set_xlabel(a.path + " (SI)")
+        bottom.legend(fontsize=7)
+        top.set_title("Sweep: the recommendation against " + a.path)
+        return fig
+    a, b = axes[0], axes[1]
+    fig, ax = plt.subplots(figsize=(6.2, 4.8))
+    xs, ys = np.array(a.values), np.array(b.values)
+    z = np.full((len(ys), len(xs)), np.nan)
+    for r in rows:
+        if r["status"] == "optimal":
+            i = int(np.argmin(np.abs(np.log(ys / r[b.path]))))
+            j = int(np.argmin(np.abs(np.log(xs / r[a.path]))))
+            z[i, j] = r["spring_rate"] / 1e3
+    mesh = ax.pcolormesh(xs, ys, np.ma.masked_invalid(z), shading="nearest", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="recommended spring rate (kN/m)")
+    ax.set_facecolor("#dddddd")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(a.path + " (SI)")
+    ax.set_ylabel(b.path + " (SI)")
+    ax.set_title("Sweep: recommended spring rate (grey: infeasible)")
     return fig
 
 
