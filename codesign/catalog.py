@@ -368,7 +368,7 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
         raise SpecError(problem.source, [("catalog.valves", "needs a fixed design.supply_pressure "
                                                             "(a valve's no-load flow depends on it)")])
     continuous = solve(problem)
-    sizing = size(problem)
+    sizing = continuous.sizing
     spring_options = [(s, n) for s in springs for n in range(1, n_max + 1)] if springs else [(None, 1)]
     valve_options = list(valves) if valves else [None]
     candidates = [Candidate(s, n, v) for s, n in spring_options for v in valve_options]

@@ -685,7 +685,7 @@ def _levels(problem: Problem, analysis: Analysis, weights) -> dict[str, float]:
     return {n: math.log(analysis.requirements[n].margin) / w for n, w in weights.items()}
 
 
-def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 4) -> Solution:
+def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 4, sizing: Sizing | None = None) -> Solution:
     """Recommend a design: the leximin of weighted log-margins with every requirement met.
 
     Parameters
@@ -696,6 +696,8 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 4) -> Sol
         the same task gives the same answer; the answer should not depend on it).
     refine_rounds : int
         How many times the frequency grids may be refined after the dense check.
+    sizing : Sizing, optional
+        The GP sizing of this very problem, when the caller has it already.
 
     Returns
     -------
@@ -708,7 +710,7 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 4) -> Sol
     SolveError
         IPOPT failed from every start (not an infeasibility).
     """
-    sizing = size(problem)
+    sizing = sizing if sizing is not None else size(problem)
     nlp = CoDesignNLP(problem)
     starts = _starts(nlp, sizing, seed)
     weights = dict(problem.weights)

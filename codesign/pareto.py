@@ -146,12 +146,13 @@ def hypervolume(y: np.ndarray, reference: Sequence[float]) -> float:
 class _FrontSolver:
     """The NLP with one virtual row per objective, and ε-constraint solves on it."""
 
-    def __init__(self, problem: Problem, objectives: Sequence[str], hold: Mapping[str, float] | None = None):
+    def __init__(self, problem: Problem, objectives: Sequence[str], hold: Mapping[str, float] | None = None,
+                 sizing=None):
         self.problem = problem
         self.hold = dict(hold or {})
         self.objectives = tuple(objectives)
         self.senses = tuple(OBJECTIVES[o][1] for o in objectives)
-        sizing = size(problem)
+        sizing = sizing if sizing is not None else size(problem)
         if not sizing.feasible:
             raise _Infeasible()
         impedance = problem.requirement("impedance")
@@ -201,10 +202,13 @@ class _FrontSolver:
         return x, analysis
 
 
-def front_solver(problem: Problem, objectives: Sequence[str]) -> "_FrontSolver | None":
-    """The NLP for fronts of ``objectives``, to share between calls; None if the task is infeasible."""
+def front_solver(problem: Problem, objectives: Sequence[str], sizing=None) -> "_FrontSolver | None":
+    """The NLP for fronts of ``objectives``, to share between calls; None if the task is infeasible.
+
+    ``sizing``: the problem's GP sizing when the caller has it (a solve's).
+    """
     try:
-        return _FrontSolver(problem, tuple(objectives))
+        return _FrontSolver(problem, tuple(objectives), sizing=sizing)
     except _Infeasible:
         return None
 

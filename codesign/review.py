@@ -136,7 +136,7 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
     weights = dict(problem.weights)
     hold = {n: w * lvl - 1e-7 for n, lvl in solution.levels.items() if n not in objectives
             for w in [weights[n]] if w * lvl > 1e-6}
-    solver = front_solver(problem, problem.pareto_objectives)
+    solver = front_solver(problem, problem.pareto_objectives, sizing=solution.sizing)
     if solver is None:
         return None, None
     start = solution.analysis.design.to_dict()
