@@ -19,8 +19,9 @@ import numpy as np  # noqa: E402
 __all__ = ["front_figure", "window_figure", "bode_figure", "force_speed_figure", "simulation_figure",
            "sweep_figure", "render", "FIGURES"]
 
-plt.rcParams.update({"svg.fonttype": "path", "font.size": 9, "axes.grid": True, "grid.alpha": 0.3,
-                     "figure.dpi": 110})
+# A fixed salt and no date: the same results draw the same bytes, so reports can be diffed.
+plt.rcParams.update({"svg.fonttype": "path", "svg.hashsalt": "codesign", "font.size": 9, "axes.grid": True,
+                     "grid.alpha": 0.3, "figure.dpi": 110})
 
 # objective -> (axis label, SI -> display factor, matching requirement)
 _AXES = {
@@ -39,12 +40,12 @@ def render(fig, svg: bool = True, png: bool = True) -> tuple[str | None, bytes |
     text = data = None
     if svg:
         buf = io.StringIO()
-        fig.savefig(buf, format="svg", bbox_inches="tight")
+        fig.savefig(buf, format="svg", bbox_inches="tight", metadata={"Date": None})
         text = buf.getvalue()
         text = text[text.index("<svg"):]
     if png:
         buf = io.BytesIO()
-        fig.savefig(buf, format="png", bbox_inches="tight", dpi=130)
+        fig.savefig(buf, format="png", bbox_inches="tight", dpi=130, metadata={"Software": None})
         data = buf.getvalue()
     plt.close(fig)
     return text, data
