@@ -23,11 +23,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from .optimize import Solution, solve
 from .sizing import size
-from .spec import Parameter, Problem, Requirement, SpecError
+from .spec import Parameter, Problem, Requirement, SpecError, read_yaml
 from .units import QuantityError, format_quantity, parse_quantity
 
 __all__ = ["SpringPart", "ValvePart", "Candidate", "Outcome", "PartsChoice", "load_springs", "load_valves",
@@ -193,25 +191,20 @@ _VALVE_FIELDS = {"part": None, "rated_flow": "flow", "rated_pressure_drop": "pre
 _VALVE_REQUIRED = ("part", "rated_flow", "rated_pressure_drop", "bandwidth")
 
 
-def _read_list(path: Path, key: str) -> tuple[list, list[tuple[str, str]]]:
+def _read_list(path: Path, key: str) -> tuple[list, list[tuple[str, str]], str | None]:
+    """The entries under ``key``, the file's own key errors, and its ``standard``."""
     source = str(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SpecError(source, [("", "no such file")]) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        raise SpecError(source, [("", f"{where}malformed YAML")]) from None
+    data = read_yaml(path)
     if not isinstance(data, dict) or not isinstance(data.get(key), list) or not data[key]:
         raise SpecError(source, [(key, f"expected a non-empty list of parts under '{key}'")])
     extra = sorted(set(data) - {key, "name", "note", "standard"})
     errors = [(k, f"unknown key (expected {key}, name, note, standard)") for k in extra]
-    return data[key], errors
+    standard = data.get("standard")
+    return data[key], errors, (str(standard) if standard is not None else None)
 
 
-def _parse_parts(path: Path, key: str, fields: dict, required: tuple, cls, default_standard=None):
-    entries, errors = _read_list(path, key)
+def _parse_parts(path: Path, key: str, fields: dict, required: tuple, cls):
+    entries, errors, default_standard = _read_list(path, key)
     parts, names = [], set()
     for i, entry in enumerate(entries):
         where = f"{key}[{i}]"
@@ -254,13 +247,7 @@ def _parse_parts(path: Path, key: str, fields: dict, required: tuple, cls, defau
 
 def load_springs(path: str | Path) -> tuple[SpringPart, ...]:
     """Read a spring catalog (``springs: [{part, rate, max_travel, …}]``)."""
-    path = Path(path)
-    standard = None
-    try:
-        standard = (yaml.safe_load(path.read_text(encoding="utf-8")) or {}).get("standard")
-    except Exception:
-        pass
-    return _parse_parts(path, "springs", _SPRING_FIELDS, _SPRING_REQUIRED, SpringPart, standard)
+    return _parse_parts(Path(path), "springs", _SPRING_FIELDS, _SPRING_REQUIRED, SpringPart)
 
 
 def load_valves(path: str | Path) -> tuple[ValvePart, ...]:
@@ -408,12 +395,14 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
     bounded = []
     for c in keep.values():
         vs = size(_variant(problem, c), windows=False)
-        bound = min(vs.levels.values()) if vs.levels and set(vs.levels) == set(dict(problem.weights)) & set(
-            vs.levels) and vs.feasible else math.inf
         if not vs.feasible:
             outcomes.append(Outcome(c, None, "the static requirements cannot be met with this combination "
                                              "(the part's travel at the stall force)"))
             continue
+        # A bound only when the GP's levels are of weighted requirements (it falls back to
+        # all static ones, unweighted, when none is weighted).
+        weighted = set(dict(problem.weights))
+        bound = min(vs.levels.values()) if vs.levels and set(vs.levels) <= weighted else math.inf
         bounded.append((bound, c))
     bounded.sort(key=lambda bc: -bc[0])
     solved = []

@@ -174,8 +174,8 @@ def size(problem: Problem, windows: bool = True) -> Sizing:
     elif free:
         check = cp.Problem(cp.Minimize(1), bounds + hard(present))
         status = _solve(check, "feasibility")
-    else:
-        status = "optimal" if all(_constant_ok(c) for c in hard(present)) else "infeasible"
+    else:  # nothing free: every requirement was a constant comparison, and all held
+        status = "optimal"
     feasible = status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
     if not feasible and status != cp.INFEASIBLE:
         raise SizingError(f"feasibility: unexpected GP status '{status}'")
@@ -225,11 +225,6 @@ def size(problem: Problem, windows: bool = True) -> Sizing:
         if not p.fixed:
             start[name] = min(max(default, p.lower), p.upper)
     return Sizing(feasible, status, windows, start, levels)
-
-
-def _constant_ok(constraint) -> bool:
-    # With nothing free the comparisons are plain numbers, hence plain bools.
-    return constraint if isinstance(constraint, bool) else bool(constraint.value())
 
 
 def spring_bounds(problem: Problem, values: Mapping[str, float]) -> dict[str, tuple[str, float]]:

@@ -30,6 +30,7 @@ __all__ = [
     "PARETO_OBJECTIVES",
     "load_problem",
     "parse_problem",
+    "read_yaml",
     "task_file_schema",
 ]
 
@@ -610,6 +611,12 @@ def load_problem(path: str | Path) -> Problem:
         The file is missing, unreadable, not YAML, or not a valid task.
     """
     path = Path(path)
+    return parse_problem(read_yaml(path), str(path), path.stem, path.parent)
+
+
+def read_yaml(path: str | Path) -> Any:
+    """The YAML data of a file; SpecError (one line, naming the file) if it cannot be read or parsed."""
+    path = Path(path)
     source = str(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -618,10 +625,9 @@ def load_problem(path: str | Path) -> Problem:
     except (OSError, UnicodeDecodeError) as exc:
         raise SpecError(source, [("", f"cannot read the file ({exc.__class__.__name__})")]) from None
     try:
-        data = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         problem = getattr(exc, "problem", None) or "cannot be parsed"
         raise SpecError(source, [("", f"{where}malformed YAML ({problem})")]) from None
-    return parse_problem(data, source, path.stem, path.parent)

@@ -39,7 +39,7 @@ def design_line(design: dict[str, float]) -> str:
         if key in design:
             shown = format_quantity(design[key], dim, "um" if key == "sensor_resolution" else None)
             if key == "valve_time_constant":
-                shown += f" ({design[key] and 1.0 / (2 * math.pi * design[key]):.4g} Hz)"
+                shown += f" ({1.0 / (2 * math.pi * design[key]):.4g} Hz)"
             parts.append(f"{key} {shown}")
     return " · ".join(parts)
 
