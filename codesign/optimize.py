@@ -1,19 +1,7 @@
-"""The co-design NLP: every requirement as a constraint, the leximin objective, IPOPT.
+"""The co-design driver: leximin stages, feasibility phase and relaxations on one NLP.
 
-One parametric CasADi NLP is built per problem and reused for every solve:
-
-* variables — each free parameter as a scaled logarithm ``u ∈ [0, 1]``
-  (``ln p = ln lo + u (ln hi − ln lo)``), the level ``t``, the log of the
-  unit-gain crossover ``ln Ω_c`` and one slack ``s_r ≥ 0`` per requirement;
-* one row (or a frequency grid of rows) per requirement,
-  ``ln margin_r + s_r ≥ a_r t + b_r``, written so that it is smooth everywhere:
-  the power point as eq 7's posynomial, the phase margin at an explicit
-  crossover (``|L(jΩ_c)| = 1``, margin ``atan(Ω_c/I) − atan(Ω_c/V)``), the
-  resonance peak, the force bandwidth and the impedance on grids scaled to
-  ``Ω_c``, the target bandwidth and the impedance band;
-* objective ``−c t + Σ ρ_r s_r``.
-
-The parameters ``a, b, c, ρ`` and the slack bounds turn the same solver into a
+The NLP itself (variables, rows, IPOPT) is built by :mod:`codesign.nlp`; its
+parameters ``a, b, c, ρ`` and the slack bounds turn the same solver into a
 leximin stage (push the weighted requirements, hold the rest), the
 feasibility phase, a single requirement's relaxation and the joint relaxation
 of an infeasible task.  After each leximin the design is checked on a dense
@@ -27,14 +15,14 @@ from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Mapping
 
-import casadi as ca
 import numpy as np
 
 from . import plant
 from .leximin import LEVEL_CAP, Stage, leximin
 from .metrics import Analysis, Design, evaluate
+from .nlp import BACKOFF, INACTIVE, CoDesignNLP, SolveError
 from .sizing import Sizing, size
-from .spec import DESIGN_KEYS, Problem, Requirement
+from .spec import Problem, Requirement
 from .units import format_quantity
 
 __all__ = [
@@ -52,41 +40,11 @@ __all__ = [
     "INACTIVE",
 ]
 
-_SYMBOLS = {
-    "spring_rate": "k_s",
-    "piston_area": "A",
-    "supply_pressure": "P_s",
-    "valve_rated_flow": "Q_o",
-    "valve_time_constant": "tau_v",
-    "kappa": "kappa",
-    "I": "I",
-    "sensor_resolution": "delta",
-}
-
-# Frequency grids, as ratios to the frequency each is scaled to.
-_PEAK_GRID = np.logspace(-2.0, 0.8, 36)  # × Ω_c
-_BW_GRID = np.logspace(-2.0, 0.0, 16)  # × the target bandwidth
-_IMP_GRID = np.logspace(-2.0, 0.0, 12)  # × the impedance band
-_EXTRA = 4  # refinement slots per grid
-_DENSE = 4000  # points of the dense check
-
-#: Every constraint holds with this much log-margin to spare, so a solution
-#: within IPOPT's tolerance still meets every requirement strictly.
-BACKOFF = 1e-6
-
-#: ``b`` of a row that must not bind: a log-margin of −50 always holds.
-INACTIVE = -50.0
-
 #: How far below its own stage's level a requirement may be held later.
 _HOLD_TOL = 1e-9
 
 _N_STARTS = 8  # Latin hypercube starts besides the GP's
 _SEED = 20000  # fixed: the same task gives the same answer
-_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-
-
-class SolveError(RuntimeError):
-    """The optimizer failed without an answer (not an infeasible task)."""
 
 
 class _StageFailed(Exception):
@@ -280,275 +238,6 @@ def _sentence(req: Requirement, relaxed: float) -> str:
     verb = "rise" if relaxed > req.required else "fall"
     shown = lambda v: format_quantity(v, req.dimension, req.unit)
     return f"{_FIELDS.get(req.name, req.name)} would have to {verb} from {shown(req.required)} to {shown(relaxed)}"
-
-
-# ---------------------------------------------------------------------------
-# The NLP.
-# ---------------------------------------------------------------------------
-
-
-@dataclass
-class _Rows:
-    name: str
-    start: int
-    stop: int
-
-
-class CoDesignNLP:
-    """The parametric NLP of one problem, built once (see the module docstring).
-
-    Parameters
-    ----------
-    problem : Problem
-    virtual : tuple of Requirement
-        Extra rows that are not requirements of the task: objectives of a
-        Pareto front or of a window, inactive unless a caller uses them.
-    """
-
-    def __init__(self, problem: Problem, virtual: tuple[Requirement, ...] = ()):
-        self.problem = problem
-        self.free = [p for p in problem.parameters if not p.fixed]
-        self.requirements = list(problem.requirements) + list(virtual)
-        self.virtual = frozenset(r.name for r in virtual)
-        self.solves = 0
-        self._build()
-
-    def base_ab(self) -> tuple[np.ndarray, np.ndarray]:
-        """Row parameters with every requirement hard and every virtual row inactive."""
-        a = np.zeros(self.n_req)
-        b = np.array([INACTIVE if r.name in self.virtual else BACKOFF for r in self.requirements])
-        return a, b
-
-    def real(self, j: int) -> bool:
-        return self.requirements[j].name not in self.virtual
-
-    # -- construction -------------------------------------------------------
-    def _build(self):
-        problem = self.problem
-        n_free, n_req = len(self.free), len(self.requirements)
-        u = ca.SX.sym("u", n_free)
-        t = ca.SX.sym("t")
-        w_c = ca.SX.sym("w_c")
-        s = ca.SX.sym("s", n_req)
-        a = ca.SX.sym("a", n_req)
-        b = ca.SX.sym("b", n_req)
-        rho = ca.SX.sym("rho", n_req)
-        c_t = ca.SX.sym("c_t")
-        extra = {k: ca.SX.sym(f"extra_{k}", _EXTRA) for k in ("peak", "bw", "imp")}
-
-        sym: dict[str, ca.SX] = {}
-        for i, p in enumerate(self.free):
-            lo, hi = math.log(p.lower), math.log(p.upper)
-            sym[p.name] = ca.exp(lo + u[i] * (hi - lo))
-        for p in problem.parameters:
-            if p.fixed:
-                sym[p.name] = ca.DM(p.value)
-        k_s, A, P_s, Q_o = (sym[k] for k in ("spring_rate", "piston_area", "supply_pressure", "valve_rated_flow"))
-        tau_v, kappa, I = sym["valve_time_constant"], sym["kappa"], sym["I"]
-        delta = sym.get("sensor_resolution", ca.DM(1.0))
-        power = problem.requirement("power")
-        static = plant.static_expressions(k_s, A, P_s, Q_o, tau_v, power.point_force if power else 0.0, delta)
-        omega_o, V = static["omega_o"], static["V"]
-        W_c = ca.exp(w_c)
-
-        def mag2(W, which):
-            r = plant.response_expressions(kappa, I, V, W)
-            return r[f"{which}_re"] ** 2 + r[f"{which}_im"] ** 2
-
-        rows, g, lbg, ubg = [], [], [], []
-        self._grids: dict[str, str] = {}  # requirement -> its grid's refinement slots
-
-        def add(name, exprs):
-            start = len(g)
-            g.extend(exprs)
-            lbg.extend([0.0] * len(exprs))
-            ubg.extend([ca.inf] * len(exprs))
-            rows.append(_Rows(name, start, len(g)))
-
-        for j, req in enumerate(self.requirements):
-            lvl = a[j] * t + b[j] - s[j]  # the log-margin this row must reach
-            ln_req = math.log(req.required) if req.dimension != "decibel" else None
-            name, metric = req.name, req.metric
-            if metric == "max_force":
-                add(name, [ca.log(P_s * A) - ln_req - lvl])
-            elif metric == "no_load_speed":
-                add(name, [ca.log(Q_o / A) - ln_req - lvl])
-            elif metric == "omega_o":
-                add(name, [ca.log(omega_o) - ln_req - lvl])
-            elif metric == "force_resolution":
-                add(name, [ln_req - ca.log(k_s * delta) - lvl])
-            elif metric == "spring_travel":
-                add(name, [ln_req - ca.log(P_s * A / k_s) - lvl])
-            elif metric == "hydraulic_power":
-                add(name, [ln_req - ca.log(P_s * Q_o) - lvl])
-            elif metric == "spring_rate":
-                add(name, [ca.log(k_s) - ln_req - lvl])
-            elif metric == "speed_at_power_point":
-                # v(F_p) ≥ v_p e^lvl on eq 7's curve, squared: a posynomial ≤ 1.
-                add(name, [1.0 - req.point_force / (P_s * A) - (req.required * ca.exp(lvl) * A / Q_o) ** 2])
-            elif metric == "phase_margin_deg":
-                pm = ca.atan(W_c / I) - ca.atan(W_c / V)
-                add(name, [pm - math.radians(req.required) * ca.exp(lvl)])
-            elif metric == "resonance_peak_db":
-                ratios = ca.vertcat(ca.DM(_PEAK_GRID), extra["peak"])
-                ceiling = req.required * math.log(10.0) / 10.0
-                add(name, [ceiling - 2.0 * lvl - ca.log(mag2(W_c * ratios[k], "T")) for k in range(ratios.numel())])
-                self._grids[name] = "peak"
-            elif metric == "closed_loop_bandwidth":
-                target = req.required * ca.exp(lvl) / omega_o
-                ratios = ca.vertcat(ca.DM(_BW_GRID), extra["bw"])
-                add(name, [ca.log(2.0 * mag2(target * ratios[k], "T")) for k in range(ratios.numel())])
-                self._grids[name] = "bw"
-            elif metric == "impedance_peak":
-                band = (req.band / omega_o) if req.band is not None else 1.0  # default band: up to ω_o
-                ratios = ca.vertcat(ca.DM(_IMP_GRID), extra["imp"])
-                add(name, [ln_req - ca.log(k_s) - 0.5 * ca.log(mag2(band * ratios[k], "Z")) - lvl
-                           for k in range(ratios.numel())])
-                self._grids[name] = "imp"
-            else:  # pragma: no cover - the spec admits no other requirement
-                raise SolveError(f"no NLP form for the metric '{metric}'")
-        # The unit-gain crossover: ln|L(jΩ_c)|² = 0 (unique, |L| falls monotonically).
-        crossover_row = len(g)
-        g.append(ca.log(mag2(W_c, "L")))
-        lbg.append(0.0)
-        ubg.append(0.0)
-
-        x = ca.vertcat(u, t, w_c, s)
-        p = ca.vertcat(a, b, rho, c_t, extra["peak"], extra["bw"], extra["imp"])
-        g = ca.vertcat(*g)
-        f = -c_t * t + ca.dot(rho, s)
-        opts = {
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "print_time": False,
-            "ipopt.tol": 1e-10,
-            "ipopt.constr_viol_tol": 1e-10,
-            "ipopt.acceptable_tol": 1e-8,
-            "ipopt.max_iter": 250,
-            "ipopt.mu_strategy": "adaptive",
-            "error_on_fail": False,
-        }
-        self.solver = ca.nlpsol("codesign", "ipopt", {"x": x, "f": f, "g": g, "p": p}, opts)
-        self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
-        self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
-        self._design_of = ca.Function("design", [x], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
-                                                                     for k in DESIGN_KEYS])])
-        self.rows = rows
-        self.lbg, self.ubg = np.array(lbg), np.array(ubg)
-        self.crossover_row = crossover_row
-        self.n_free, self.n_req = n_free, n_req
-        self.nx = n_free + 2 + n_req
-        self.extra = {"peak": np.array([0.3, 0.7, 1.5, 2.5]), "bw": np.array([0.2, 0.5, 0.8, 0.95]),
-                      "imp": np.array([0.2, 0.5, 0.8, 0.95])}
-        self._extra_next = {"peak": 0, "bw": 0, "imp": 0}
-
-    # -- helpers ------------------------------------------------------------
-    def index(self, name: str) -> int:
-        return next(j for j, r in enumerate(self.requirements) if r.name == name)
-
-    def to_u(self, values: Mapping[str, float]) -> np.ndarray:
-        """Scaled log coordinates of a design (clipped into the bounds)."""
-        out = []
-        for p in self.free:
-            lo, hi = math.log(p.lower), math.log(p.upper)
-            out.append(min(max((math.log(values[p.name]) - lo) / (hi - lo), 0.0), 1.0))
-        return np.array(out)
-
-    def design(self, x: np.ndarray) -> dict[str, float]:
-        vals = np.array(self._design_of(x)).ravel()
-        return {k: float(v) for k, v in zip(DESIGN_KEYS, vals) if not math.isnan(v)}
-
-    def x0(self, values: Mapping[str, float]) -> np.ndarray:
-        """A full starting vector: the design, t = 0, the true crossover, zero slacks."""
-        static = plant.static_expressions(values["spring_rate"], values["piston_area"], values["supply_pressure"],
-                                          values["valve_rated_flow"], values["valve_time_constant"], 0.0, 1.0)
-        V = float(static["V"])
-        roots = plant.crossover_polynomial(values["kappa"], values["I"], V).roots()
-        x_c = max(float(r.real) for r in roots if abs(r.imag) < 1e-9 * max(1.0, abs(r.real)))
-        return np.concatenate([self.to_u(values), [0.0, 0.5 * math.log(x_c)], np.zeros(self.n_req)])
-
-    def _params(self, a, b, rho, c_t):
-        return np.concatenate([a, b, rho, [c_t], self.extra["peak"], self.extra["bw"], self.extra["imp"]])
-
-    def _bounds(self, t_bounds, slack_ub):
-        lbx = np.concatenate([np.zeros(self.n_free), [t_bounds[0], math.log(1e-4)], np.zeros(self.n_req)])
-        ubx = np.concatenate([np.ones(self.n_free), [t_bounds[1], math.log(1e4)], slack_ub])
-        return lbx, ubx
-
-    def run(self, x0, a, b, *, rho=None, c_t=1.0, t_bounds=(-50.0, LEVEL_CAP), slack_ub=None, lam=None):
-        """One IPOPT solve.  Returns (ok, status, x, lam_g, objective, params)."""
-        rho = np.zeros(self.n_req) if rho is None else rho
-        slack_ub = np.zeros(self.n_req) if slack_ub is None else slack_ub
-        params = self._params(a, b, rho, c_t)
-        lbx, ubx = self._bounds(t_bounds, slack_ub)
-        x0 = np.clip(x0, lbx, ubx)
-        args = dict(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
-        if lam is not None:
-            args["lam_g0"] = lam
-        sol = self.solver(**args)
-        self.solves += 1
-        status = self.solver.stats()["return_status"]
-        x = np.array(sol["x"]).ravel()
-        return status in _OK, status, x, np.array(sol["lam_g"]).ravel(), float(sol["f"]), params
-
-    def requirement_multipliers(self, x, lam_g, params) -> tuple[dict[str, float], dict[str, float]]:
-        """Per requirement: its share ``λ·|∂g/∂t|`` and ``dV/d(relaxation)`` = ``λ·∂g/∂s``."""
-        lam = np.maximum(-lam_g, 0.0)  # CasADi: lower-bound multipliers are negative
-        dt = np.array(self._dg_dt(x, params)).ravel()
-        ds = np.array(self._dg_ds(x, params))
-        share, sens = {}, {}
-        for j, rows in enumerate(self.rows):
-            sl = slice(rows.start, rows.stop)
-            share[rows.name] = float(np.sum(lam[sl] * np.abs(dt[sl])))
-            sens[rows.name] = float(np.sum(lam[sl] * ds[sl, j]))
-        return share, sens
-
-    # -- dense check and refinement -----------------------------------------
-    def refine(self, x, params) -> bool:
-        """Check the grid requirements on a dense grid; add the worst point where one fails.
-
-        Returns True when a grid was refined (and the solve must be repeated).
-        """
-        refined = False
-        values = self.design(x)
-        for name, grid in self._grids.items():
-            worst_ratio, worst = self._dense_worst(name, values, x, params)
-            if worst < -1e-9:
-                k = self._extra_next[grid] % _EXTRA
-                self.extra[grid] = self.extra[grid].copy()
-                self.extra[grid][k] = worst_ratio
-                self._extra_next[grid] += 1
-                refined = True
-        return refined
-
-    def _dense_worst(self, name, values, x, params):
-        """Smallest row value of a grid requirement on a dense grid, and where (as a ratio)."""
-        j = self.index(name)
-        req = self.requirements[j]
-        a, b = params[j], params[self.n_req + j]
-        t, w_c, s_j = x[self.n_free], x[self.n_free + 1], x[self.n_free + 2 + j]
-        lvl = a * t + b - s_j
-        static = plant.static_expressions(values["spring_rate"], values["piston_area"], values["supply_pressure"],
-                                          values["valve_rated_flow"], values["valve_time_constant"], 0.0, 1.0)
-        omega_o, V = float(static["omega_o"]), float(static["V"])
-        kappa, I = values["kappa"], values["I"]
-        if req.metric == "resonance_peak_db":
-            ratios = np.logspace(-3.0, 1.5, _DENSE)
-            r = plant.response_expressions(kappa, I, V, math.exp(w_c) * ratios)
-            vals = req.required * math.log(10.0) / 10.0 - 2.0 * lvl - np.log(r["T_re"] ** 2 + r["T_im"] ** 2)
-        elif req.metric == "closed_loop_bandwidth":
-            ratios = np.linspace(1e-3, 1.0, _DENSE)
-            target = req.required * math.exp(lvl) / omega_o
-            r = plant.response_expressions(kappa, I, V, target * ratios)
-            vals = np.log(2.0 * (r["T_re"] ** 2 + r["T_im"] ** 2))
-        else:
-            ratios = np.linspace(1e-3, 1.0, _DENSE)
-            band = (req.band / omega_o) if req.band is not None else 1.0
-            r = plant.response_expressions(kappa, I, V, band * ratios)
-            vals = (math.log(req.required) - math.log(values["spring_rate"])
-                    - 0.5 * np.log(r["Z_re"] ** 2 + r["Z_im"] ** 2) - lvl)
-        k = int(np.argmin(vals))
-        return float(ratios[k]), float(vals[k])
 
 
 # ---------------------------------------------------------------------------

@@ -25,7 +25,8 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .metrics import Analysis, Design, evaluate
-from .optimize import INACTIVE, CoDesignNLP, SolveError, _starts
+from .nlp import INACTIVE, CoDesignNLP, SolveError
+from .optimize import _starts
 from .sizing import size
 from .spec import PARETO_OBJECTIVES, Problem, Requirement
 
