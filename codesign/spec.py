@@ -2,23 +2,28 @@
 
 The structure (which keys exist, which are mappings, which are required) is a
 pydantic schema with unknown keys forbidden; each physical value is parsed by
-:func:`codesign.units.parse_quantity` and checked for its dimension, sign and
-finiteness.  Every problem found is reported, one ``path: message`` line each,
-through :class:`SpecError`; nothing is checked with ``assert``.
+:func:`codesign.units.parse_in_span`: units required (bare numbers only where
+the value is dimensionless), the dimension checked, and the value held to its
+dimension's span (:data:`codesign.units.SPANS`), so that whatever is accepted
+here the model can evaluate.  Files are read by :mod:`codesign.yamlfile`
+(regular files only, size, depth and alias limits, YAML 1.2 numbers, duplicated
+keys refused).  Every problem found is reported, one ``path: message`` line
+each, through :class:`SpecError`; nothing is checked with ``assert``.
 """
 
 from __future__ import annotations
 
-import math
+import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
-import yaml
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema
 from pydantic_core import PydanticCustomError
 
-from .units import DIMENSIONS, QuantityError, parse_quantity, unit_of
+from .errors import SpecError, shown
+from .units import DIMENSIONS, SPANS, QuantityError, parse_in_span, unit_of
+from .yamlfile import read_yaml
 
 __all__ = [
     "SpecError",
@@ -27,31 +32,13 @@ __all__ = [
     "Problem",
     "REQUIREMENTS",
     "DESIGN_KEYS",
+    "LOOP_SHAPE_REQUIREMENTS",
     "PARETO_OBJECTIVES",
     "load_problem",
     "parse_problem",
     "read_yaml",
     "task_file_schema",
 ]
-
-
-class SpecError(ValueError):
-    """A task file that cannot be used; ``errors`` holds ``(path, message)`` pairs.
-
-    ``str(error)`` gives one line per problem, ``FILE: path: message``.
-    """
-
-    def __init__(self, source: str, errors: list[tuple[str, str]]):
-        self.source = source
-        self.errors = list(errors)
-        super().__init__("\n".join(self.lines()))
-
-    def lines(self) -> list[str]:
-        """The error lines, each ``FILE: path: message`` (or ``FILE: message``)."""
-        out = []
-        for path, message in self.errors:
-            out.append(f"{self.source}: {path}: {message}" if path else f"{self.source}: {message}")
-        return out
 
 
 # ---------------------------------------------------------------------------
@@ -74,6 +61,9 @@ REQUIREMENTS: dict[str, tuple[str, str, str]] = {
 
 #: Defaults applied when the task file leaves these requirements out.
 DEFAULT_REQUIREMENTS = {"phase_margin": "45 deg", "resonance_peak": "3 dB"}
+
+#: Constraints on the loop's shape: never weighted by default (DESIGN.md).
+LOOP_SHAPE_REQUIREMENTS = ("phase_margin", "resonance_peak", "gain_margin", "passive")
 
 #: Design parameters, in the order results list them, with their dimensions.
 DESIGN_KEYS: dict[str, str] = {
@@ -113,27 +103,29 @@ def _fail(message: str, sub: str = "") -> PydanticCustomError:
 
 
 def _positive(raw: Any, dimension: str, sub: str = "", allow_zero: bool = False) -> _Given:
+    # allow_zero is kept for callers; the dimension's span says whether 0 is a value (0 dB is).
     try:
-        value = parse_quantity(raw, dimension)
+        value = parse_in_span(raw, dimension)
     except QuantityError as exc:
         raise _fail(str(exc), sub) from None
-    kind = "number" if dimension == "dimensionless" else DIMENSIONS[dimension].name
-    if not math.isfinite(value):
-        raise _fail(f"expected a finite {kind}, got '{raw}'", sub)
-    if value < 0 or (value == 0 and not allow_zero):
-        raise _fail(f"expected a positive {kind}, got '{raw}'", sub)
-    return _Given(value, str(raw))
+    return _Given(value, " ".join(str(raw).split()))
+
+
+def _described(dimension: str) -> str:
+    span = SPANS.get(dimension)
+    within = f", from {span.text}" if span else ""
+    if dimension == "dimensionless":
+        return f"a number{within}"
+    dim = DIMENSIONS[dimension]
+    return f"a {dim.name}: a string with units (e.g. '1 {dim.si}'){within}"
 
 
 def _quantity(dimension: str, allow_zero: bool = False):
     def parse(raw: Any) -> _Given:
         return _positive(raw, dimension, allow_zero=allow_zero)
 
-    described = DIMENSIONS[dimension]
-    schema = {
-        "anyOf": [{"type": "number"}, {"type": "string"}],
-        "description": f"a {described.name}: a number in SI units or a string with units",
-    }
+    value = {"type": "number"} if dimension == "dimensionless" else {"type": "string"}
+    schema = value | {"description": _described(dimension)}
     return Annotated[_Given, BeforeValidator(parse), WithJsonSchema(schema)]
 
 
@@ -154,8 +146,7 @@ def _parameter(dimension: str):
         given = _positive(raw, dimension)
         return _Range(given.value, given.value, given.text)
 
-    described = DIMENSIONS[dimension]
-    number = {"anyOf": [{"type": "number"}, {"type": "string"}]}
+    number = {"type": "number"} if dimension == "dimensionless" else {"type": "string"}
     schema = {
         "anyOf": [
             number,
@@ -166,9 +157,22 @@ def _parameter(dimension: str):
                 "additionalProperties": False,
             },
         ],
-        "description": f"a {described.name}: a value (fixed) or {{min, max}} (chosen)",
+        "description": f"{_described(dimension)}; a value (fixed) or {{min, max}} (chosen)",
     }
     return Annotated[_Range, BeforeValidator(parse), WithJsonSchema(schema)]
+
+
+def _text(longest: int):
+    """A one-line string: it is printed in reports and on the terminal as it is."""
+
+    def check(text: str) -> str:
+        if any(unicodedata.category(ch) in ("Cc", "Cf", "Zl", "Zp") for ch in text):
+            raise _fail(f"expected one line without control characters, got '{shown(text)}'")
+        if len(text) > longest:
+            raise _fail(f"expected at most {longest} characters, got {len(text)}")
+        return text
+
+    return Annotated[str, AfterValidator(check)]
 
 
 class _Strict(BaseModel):
@@ -212,7 +216,7 @@ class _Design(_Strict):
 
 
 class _Objective(_Strict):
-    weights: dict[str, Annotated[float, Field(gt=0, allow_inf_nan=False)]]
+    weights: dict[str, _quantity("dimensionless")]
 
 
 class _Pareto(_Strict):
@@ -233,13 +237,13 @@ class _Baseline(_Strict):
 
 
 class _Catalog(_Strict):
-    springs: str | None = None
+    springs: _text(4096) | None = None
     max_in_parallel: Annotated[int, Field(ge=1, le=16)] = 1
-    valves: str | None = None
+    valves: _text(4096) | None = None
 
 
 class _TaskFile(_Strict):
-    name: str | None = None
+    name: _text(200) | None = None
     catalog: _Catalog | None = None
     requirements: _Requirements = Field(default_factory=_Requirements)
     design: _Design
@@ -439,9 +443,9 @@ def _pydantic_errors(exc: ValidationError) -> list[tuple[str, str]]:
         elif kind == "missing":
             message = "missing (required)"
         elif kind in ("model_type", "model_attributes_type", "dict_type"):
-            message = f"expected a mapping, got '{err['input']}'"
+            message = f"expected a mapping, got '{shown(err['input'])}'"
         else:
-            message = f"{err['msg'][0].lower()}{err['msg'][1:]}, got '{err['input']}'"
+            message = f"{err['msg'][0].lower()}{err['msg'][1:]}, got '{shown(err['input'])}'"
         out.append((".".join(loc), message))
     return out
 
@@ -500,11 +504,14 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
             if name not in present:
                 known = ", ".join(r.name for r in requirements)
                 errors.append((f"objective.weights.{name}", f"not a requirement of this task (expected one of: {known})"))
-        weights = tuple(task.objective.weights.items())
+        weights = tuple((name, given.value) for name, given in task.objective.weights.items())
     else:
-        # Every requirement the file states, or, when it states none, the defaults.
-        weights = tuple((r.name, 1.0) for r in requirements if not r.default) or tuple(
-            (r.name, 1.0) for r in requirements)
+        # Every requirement the file states but the loop-shape constraints, which would trade
+        # bandwidth for a phase margin nobody asked for; a task that states nothing else
+        # balances its loop-shape margins (never passivity, a constraint only).
+        weights = tuple((r.name, 1.0) for r in requirements
+                        if not r.default and r.name not in LOOP_SHAPE_REQUIREMENTS) or tuple(
+            (r.name, 1.0) for r in requirements if r.name != "passive")
     if task.objective is not None and not task.objective.weights:
         errors.append(("objective.weights", "expected at least one weighted requirement"))
 
@@ -612,22 +619,3 @@ def load_problem(path: str | Path) -> Problem:
     """
     path = Path(path)
     return parse_problem(read_yaml(path), str(path), path.stem, path.parent)
-
-
-def read_yaml(path: str | Path) -> Any:
-    """The YAML data of a file; SpecError (one line, naming the file) if it cannot be read or parsed."""
-    path = Path(path)
-    source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SpecError(source, [("", "no such file")]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpecError(source, [("", f"cannot read the file ({exc.__class__.__name__})")]) from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        problem = getattr(exc, "problem", None) or "cannot be parsed"
-        raise SpecError(source, [("", f"{where}malformed YAML ({problem})")]) from None

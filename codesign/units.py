@@ -1,16 +1,18 @@
 """Physical quantities of the task file: parsing, dimension checks and display.
 
-Every value in a task file is either a bare number in SI base units or a string
-with units (``"20 MPa"``, ``"9.7 L/min"``).  This module turns such a value into
-an SI float after checking its dimension, and formats SI floats back in the unit
-the engineer wrote.
+Every physical value in a task file is a string with units (``"20 MPa"``,
+``"9.7 L/min"``); a bare number is accepted only for a dimensionless value (κ, I,
+weights).  This module turns such a value into an SI float after checking its
+dimension and its span (:data:`SPANS`), and formats SI floats back in the unit
+the engineer wrote.  Nothing is evaluated: the number is read by ``float`` from a
+bounded decimal, the unit is a product of names pint looks up.
 
 Two conventions need care because pint, like SI, treats the radian as
 dimensionless:
 
 * frequencies are returned as *angular* frequencies (rad/s).  A unit that
   carries an angle (``rad/s``, ``rpm``, ``deg/s``) is already angular; one that
-  does not (``Hz``, ``kHz``, ``1/s``, a bare number) counts cycles and is
+  does not (``Hz``, ``kHz``, ``1/s``) counts cycles and is
   multiplied by 2π.  pint alone would turn ``20 Hz`` into ``20 rad/s``.
 * decibels are parsed here, not by pint, whose logarithmic units do not mix
   with plain arithmetic.
@@ -23,11 +25,17 @@ import re
 from dataclasses import dataclass
 from functools import lru_cache
 
+from .errors import shown
+
 __all__ = [
     "Dimension",
     "DIMENSIONS",
     "QuantityError",
+    "Span",
+    "SPANS",
+    "MAX_TEXT",
     "parse_quantity",
+    "parse_in_span",
     "format_quantity",
     "unit_of",
 ]
@@ -92,19 +100,102 @@ def _registry():
         return pint.UnitRegistry()
 
 
-_DB = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*dB\s*$")
-_NUMBER = re.compile(r"^\s*[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s*$")
+#: Longest quantity text read, in characters: "9.7 L/min" needs 9.
+MAX_TEXT = 64
+
+# A number: at most 30 digits before and after the point and a 3-digit exponent,
+# read by float() only, never evaluated.  The unit is a product of unit names
+# with small integer powers, looked up by pint, never evaluated either: pint's
+# Quantity("10**10**10 N") would compute the power.
+_NUMBER_TEXT = r"[-+]?(?:\d{1,30}(?:\.\d{0,30})?|\.\d{1,30})(?:[eE][-+]?\d{1,3})?"
+_SPLIT = re.compile(rf"({_NUMBER_TEXT})\s*(.*)")
+_NAME = r"[A-Za-zµμΩ°%²³]{1,24}"
+_FACTOR = rf"{_NAME}(?:(?:\^|\*\*)[-+]?\d{{1,2}})?"
+_UNIT = re.compile(rf"(?:1/)?{_FACTOR}(?:[*/·⋅ ]{_FACTOR})*")
+_NUMBER = re.compile(rf"\s*{_NUMBER_TEXT}\s*")
+
+
+@dataclass(frozen=True)
+class Span:
+    """The values of one dimension a task file may give: wide for real actuators, finite for the numerics.
+
+    Attributes
+    ----------
+    lower, upper : float
+        SI bounds (rad/s for frequencies, degrees, dB).
+    text : str
+        The bounds as people read them, for error messages and the schema.
+    open : bool
+        True when the bounds themselves are excluded (angles).
+    """
+
+    lower: float
+    upper: float
+    text: str
+    open: bool = False
+
+    def __contains__(self, value: float) -> bool:
+        if self.open:
+            return self.lower < value < self.upper
+        return self.lower <= value <= self.upper
+
+
+_TWO_PI = 2.0 * math.pi
+
+#: The span of each dimension.  Every value outside it is refused: it is no real
+#: actuator's, and values like 1e-300 or 1e300 overflow the model's arithmetic.
+SPANS: dict[str, Span] = {
+    "force": Span(1e-6, 1e9, "from 1 uN to 1 GN"),
+    "speed": Span(1e-6, 1e3, "from 1 um/s to 1 km/s"),
+    "length": Span(1e-9, 1e2, "from 1 nm to 100 m"),
+    "area": Span(1e-10, 10.0, "from 1e-10 m^2 (100 um^2) to 10 m^2"),
+    "stiffness": Span(1.0, 1e12, "from 1 N/m to 1e12 N/m"),
+    "pressure": Span(1e2, 1e9, "from 100 Pa to 1 GPa"),
+    "flow": Span(1e-12, 1.0, "from 1e-12 m^3/s (6e-8 L/min) to 1 m^3/s"),
+    "frequency": Span(_TWO_PI * 1e-4, _TWO_PI * 1e6, "from 0.0001 Hz to 1 MHz"),
+    "time": Span(1e-9, 1e4, "from 1 ns to 10000 s"),
+    "current": Span(1e-9, 1e3, "from 1 nA to 1 kA"),
+    "power": Span(1e-6, 1e9, "from 1 uW to 1 GW"),
+    "mass": Span(1e-9, 1e6, "from 1 ug to 1000 t"),
+    "angle": Span(0.0, 180.0, "above 0 deg and below 180 deg", open=True),
+    "decibel": Span(0.0, 100.0, "from 0 dB to 100 dB"),
+    "dimensionless": Span(1e-6, 1e6, "from 1e-6 to 1e6"),
+}
+
+
+def _a(word: str) -> str:
+    return f"{'an' if word[0] in 'aeiou' else 'a'} {word}"
 
 
 def _expected(dim: Dimension, raw: object) -> QuantityError:
-    shown = raw if isinstance(raw, str) else repr(raw)
     if dim.name == "dimensionless":
-        return QuantityError(f"expected a dimensionless number, got '{shown}'")
-    return QuantityError(f"expected a {dim.name} ({dim.si}), got '{shown}'")
+        return QuantityError(f"expected a dimensionless number, got '{shown(raw)}'")
+    return QuantityError(f"expected {_a(dim.name)} ({dim.si}), got '{shown(raw)}'")
+
+
+def _needs_unit(dim: Dimension, raw: object) -> QuantityError:
+    text = shown(raw)
+    why = " (Hz and rad/s differ by 2 pi)" if dim.name == "frequency" else ""
+    return QuantityError(f"expected {_a(dim.name)} with units, e.g. '{text} {dim.si}'{why}, got '{text}'")
 
 
 def _angular(quantity) -> bool:
     return "radian" in dict(quantity.to_base_units()._units)
+
+
+def _split(raw: str, dim: Dimension) -> tuple[float, str]:
+    """The number and the unit text of a quantity string, without evaluating either."""
+    text = " ".join(raw.split())
+    if len(text) > MAX_TEXT:
+        raise QuantityError(f"expected {_a(dim.name)} of at most {MAX_TEXT} characters, got '{shown(raw)}'")
+    match = _SPLIT.fullmatch(text)
+    if not match:
+        raise _expected(dim, raw)
+    # Spaces around operators carry no meaning; a space between names is a product.
+    unit = re.sub(r"\s*([*/·⋅^])\s*", r"\1", match.group(2))
+    if unit and not _UNIT.fullmatch(unit):
+        raise _expected(dim, raw)
+    return float(match.group(1)), unit
 
 
 def parse_quantity(raw: object, dimension: str) -> float:
@@ -113,8 +204,11 @@ def parse_quantity(raw: object, dimension: str) -> float:
     Parameters
     ----------
     raw : float, int or str
-        A bare number in SI units (Hz for frequencies, dB for decibels) or a
-        string with units.
+        A string with units (``"20 MPa"``, ``"9.7 L/min"``): a decimal number
+        (at most 30 digits each side of the point, an exponent of at most 3
+        digits) and a unit pint knows, of at most :data:`MAX_TEXT` characters
+        in all.  A bare number (or a string holding only one) only for a
+        dimensionless value.
     dimension : str
         A key of :data:`DIMENSIONS`.
 
@@ -122,65 +216,100 @@ def parse_quantity(raw: object, dimension: str) -> float:
     -------
     float
         The value in SI base units; frequencies in rad/s, angles in degrees,
-        decibels in dB.
+        decibels in dB.  Possibly infinite (``1e999 N``): the span is checked
+        by :func:`parse_in_span`.
 
     Raises
     ------
     QuantityError
-        The value is not a number or string, does not parse, or has the
-        wrong dimension.  Finiteness and sign are checked by the caller.
+        The value is not a number or string, does not parse, has no unit
+        where one is needed, or has the wrong dimension.
     """
     dim = DIMENSIONS[dimension]
     if isinstance(raw, bool) or not isinstance(raw, (int, float, str)):
         raise _expected(dim, raw)
+    if isinstance(raw, int):
+        # Whole numbers beyond any float: float() would raise OverflowError.
+        number, unit = (float(raw) if abs(raw) < 1e308 else math.copysign(math.inf, raw)), ""
+    elif isinstance(raw, float):
+        number, unit = raw, ""
+    else:
+        number, unit = _split(raw, dim)
+    if not unit:
+        if dim.name != "dimensionless":
+            raise _needs_unit(dim, raw)
+        return number
     if dim.name == "decibel":
-        if isinstance(raw, str):
-            match = _DB.match(raw) or _NUMBER.match(raw)
-            if not match:
-                raise _expected(dim, raw)
-            return float(match.group(1) if match.re is _DB else raw)
-        return float(raw)
-    if isinstance(raw, str) and _NUMBER.match(raw):
-        raw = float(raw)
-    if not isinstance(raw, str):
-        value = float(raw)
-        if dim.name == "frequency":
-            return 2.0 * math.pi * value
-        if dim.name == "angle":
-            # SI makes a bare number radians; 45 meant as degrees would be 2578 deg.
-            if abs(value) > 2.0 * math.pi:
-                raise QuantityError(f"expected an angle (a bare number is radians; write '{raw} deg'), got '{raw}'")
-            return math.degrees(value)
-        return value
+        if unit != "dB":
+            raise _expected(dim, raw)
+        return number
     ureg = _registry()
     try:
-        quantity = ureg.Quantity(raw)
-    except Exception as exc:  # pint raises many kinds for unparsable text
+        quantity = ureg.Quantity(number, ureg.parse_units(unit))
+    except Exception as exc:  # pint raises many kinds for unknown units
         raise _expected(dim, raw) from exc
-    if not isinstance(quantity, ureg.Quantity):
-        raise _expected(dim, raw)
-    if dim.name == "dimensionless":
-        if not quantity.dimensionless or _angular(quantity):
+    try:
+        if dim.name == "dimensionless":
+            if not quantity.dimensionless or _angular(quantity):
+                raise _expected(dim, raw)
+            return float(quantity.to("").magnitude)
+        if dim.name == "angle":
+            if not quantity.dimensionless or not _angular(quantity):
+                raise _expected(dim, raw)
+            return float(quantity.to("deg").magnitude)
+        if quantity.dimensionality != ureg.Quantity(1, dim.pint_dim).dimensionality:
             raise _expected(dim, raw)
-        return float(quantity.to("").magnitude)
-    if dim.name == "angle":
-        if not quantity.dimensionless or not _angular(quantity):
-            raise _expected(dim, raw)
-        return float(quantity.to("deg").magnitude)
-    if quantity.dimensionality != ureg.Quantity(1, dim.pint_dim).dimensionality:
-        raise _expected(dim, raw)
-    if dim.name == "frequency":
-        per_second = float(quantity.to("1/s").magnitude)
-        return per_second if _angular(quantity) else 2.0 * math.pi * per_second
-    return float(quantity.to(dim.pint_dim).magnitude)
+        if dim.name == "frequency":
+            per_second = float(quantity.to("1/s").magnitude)
+            return per_second if _angular(quantity) else 2.0 * math.pi * per_second
+        return float(quantity.to(dim.pint_dim).magnitude)
+    except QuantityError:
+        raise
+    except Exception as exc:  # logarithmic or offset units pint will not convert
+        raise _expected(dim, raw) from exc
+
+
+def parse_in_span(raw: object, dimension: str, span: Span | None = None) -> float:
+    """:func:`parse_quantity`, then the value checked finite and within its span.
+
+    Parameters
+    ----------
+    raw : float, int or str
+    dimension : str
+        A key of :data:`DIMENSIONS`.
+    span : Span, optional
+        Default :data:`SPANS` ``[dimension]``.
+
+    Returns
+    -------
+    float
+        SI value inside the span.
+
+    Raises
+    ------
+    QuantityError
+        As :func:`parse_quantity`, or the value is not finite, not positive
+        (for a span above zero) or outside the span.
+    """
+    value = parse_quantity(raw, dimension)
+    # A dimension without a span of its own is held to finite and positive.
+    span = span or SPANS.get(dimension) or Span(0.0, math.inf, "above 0", open=True)
+    kind = "number" if dimension == "dimensionless" else DIMENSIONS[dimension].name
+    if not math.isfinite(value):
+        raise QuantityError(f"expected a finite {kind}, got '{shown(raw)}'")
+    if value not in span:
+        if value <= 0.0 and (span.lower > 0.0 or span.open):
+            raise QuantityError(f"expected a positive {kind}, got '{shown(raw)}'")
+        raise QuantityError(f"expected {_a(kind)} {span.text}, got '{shown(raw)}'")
+    return value
 
 
 def unit_of(raw: object) -> str | None:
     """The unit text of a task-file value (``"20 MPa"`` gives ``"MPa"``), or ``None``."""
-    if not isinstance(raw, str) or _NUMBER.match(raw):
+    if not isinstance(raw, str) or len(raw) > MAX_TEXT:
         return None
-    match = re.match(r"^\s*[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s*(.*?)\s*$", raw)
-    return match.group(1) if match and match.group(1) else None
+    match = _SPLIT.fullmatch(" ".join(raw.split()))
+    return match.group(2) if match and match.group(2) else None
 
 
 def format_quantity(value: float | None, dimension: str, unit: str | None = None) -> str:

@@ -1,5 +1,6 @@
 """Task files: units, defaults, and every kind of bad file refused with its one line."""
 
+import fnmatch
 import math
 import subprocess
 import sys
@@ -59,7 +60,6 @@ def test_units_are_converted_to_si():
 
 @pytest.mark.parametrize("written,expected", [
     ("20 Hz", 2 * math.pi * 20),
-    (20, 2 * math.pi * 20),  # a bare number is SI: Hz
     ("0.02 kHz", 2 * math.pi * 20),
     ("125.66 rad/s", 125.66),
     ("1200 rpm", 1200 * 2 * math.pi / 60),
@@ -100,8 +100,8 @@ BAD = [
      "F: requirements.force: expected a force (N), got '[1, 2]'"),
     ("negative", _with("requirements.force", "-5 N"),
      "F: requirements.force: expected a positive force, got '-5 N'"),
-    ("zero", _with("design.spring_rate", 0),
-     "F: design.spring_rate: expected a positive stiffness, got '0'"),
+    ("zero", _with("design.spring_rate", "0 N/m"),
+     "F: design.spring_rate: expected a positive stiffness, got '0 N/m'"),
     ("infinite", _with("design.kappa", float("inf")),
      "F: design.kappa: expected a finite number, got 'inf'"),
     ("nan", _with("design.I", {"min": float("nan"), "max": 3}),
@@ -132,14 +132,17 @@ BAD = [
      "F: objective.weights.speed: not a requirement of this task (expected one of: force, impedance, "
      "phase_margin, resonance_peak)"),
     ("non-positive weight", _with("objective", {"weights": {"force": 0}}),
-     "F: objective.weights.force: input should be greater than 0, got '0'"),
+     "F: objective.weights.force: expected a positive number, got '0'"),
     ("one pareto objective", _with("pareto", {"objectives": ["impedance"]}),
      "F: pareto.objectives: expected two or three different objectives, got ['impedance']"),
     ("unknown pareto objective", _with("pareto", {"objectives": ["impedance", "mass"]}),
      "F: pareto.objectives: unknown objective 'mass' (expected some of: large_force_bandwidth, impedance, "
      "hydraulic_power, force_bandwidth)"),
-    ("bare-number angle above 2π", _with("requirements.phase_margin", 45),
-     "F: requirements.phase_margin: expected an angle (a bare number is radians; write '45 deg'), got '45'"),
+    ("bare-number angle", _with("requirements.phase_margin", 45),
+     "F: requirements.phase_margin: expected an angle with units, e.g. '45 deg', got '45'"),
+    ("bare-number frequency", _with("requirements.large_force_bandwidth", 20),
+     "F: requirements.large_force_bandwidth: expected a frequency with units, e.g. '20 Hz' "
+     "(Hz and rad/s differ by 2 pi), got '20'"),
 ]
 
 
@@ -165,7 +168,8 @@ FILE_CASES = [
     ("a list", "- 1\n- 2\n", "P.yaml: expected a mapping at the top level, got a list"),
     ("a scalar", "hello\n", "P.yaml: expected a mapping at the top level, got a str"),
     ("malformed", "name: x\nrequirements: {force: 2000 N\n",
-     "P.yaml: line 3, column 1: malformed YAML (expected ',' or '}', but got '<stream end>')"),
+     # libyaml words it "did not find expected ',' or '}'", PyYAML "expected ',' or '}', but got ..."
+     "P.yaml: line 3, column 1: malformed YAML (*expected ',' or '}'*)"),
 ]
 
 
@@ -177,7 +181,8 @@ def test_bad_files_on_the_command_line(tmp_path, label, text, line):
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stdout == ""
-    assert proc.stderr.splitlines() == [line]
+    assert len(proc.stderr.splitlines()) == 1
+    assert fnmatch.fnmatchcase(proc.stderr.splitlines()[0], line)
 
 
 def test_missing_file(tmp_path):
