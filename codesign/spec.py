@@ -22,7 +22,7 @@ from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Fie
 from pydantic_core import PydanticCustomError
 
 from .errors import SpecError, shown
-from .units import DIMENSIONS, SPANS, QuantityError, parse_in_span, unit_of
+from .units import DIMENSIONS, SPANS, QuantityError, Span, parse_in_span, unit_of
 from .yamlfile import read_yaml
 
 __all__ = [
@@ -450,6 +450,38 @@ def _pydantic_errors(exc: ValidationError) -> list[tuple[str, str]]:
     return out
 
 
+#: The span of V = 1/(τ_v ω_o) (eq 12) within which the model's metrics are sound: far
+#: outside it no actuator is meant (the valve 10⁶ times faster or slower than the
+#: large-force bandwidth) and the crossover cubic loses its positive root in floating point.
+V_SPAN = Span(1e-6, 1e6, "from 1e-6 to 1e6")
+
+
+def _valve_ratio(k_s: float, A: float, P_s: float, Q_o: float, tau_v: float) -> float:
+    return P_s * A * A / (tau_v * k_s * Q_o)  # 1/(τ_v ω_o), ω_o = k_s Q_o/(P_s A²)
+
+
+def _check_valve_ratio(parameters: list, baseline, errors: list) -> None:
+    """Refuse a design box, or a baseline, whose V lies wholly outside :data:`V_SPAN`."""
+    keys = ("spring_rate", "piston_area", "supply_pressure", "valve_rated_flow", "valve_time_constant")
+    box = {p.name: (p.lower, p.upper) for p in parameters}
+    if not all(k in box for k in keys):
+        return  # a missing key is reported on its own
+    k, A, P, Q, tau = (box[key] for key in keys)
+    lowest = _valve_ratio(k[1], A[0], P[0], Q[1], tau[1])
+    highest = _valve_ratio(k[0], A[1], P[1], Q[0], tau[0])
+    why = ("the valve's bandwidth over the large-force bandwidth, V = 1/(τ_v ω_o) with ω_o = k_s Q_o/(P_s A²), "
+           f"expected {V_SPAN.text}: check the units")
+    if highest < V_SPAN.lower or lowest > V_SPAN.upper:
+        shown_v = f"{lowest:.3g}" if lowest == highest else f"{lowest:.3g} … {highest:.3g}"
+        errors.append(("design", f"V is {shown_v} over the design ({why})"))
+        return
+    values = {key: lo for key, (lo, hi) in box.items() if lo == hi} | dict(baseline or ())
+    if baseline is not None and all(key in values for key in keys):
+        v = _valve_ratio(*(values[key] for key in keys))
+        if v not in V_SPAN:
+            errors.append(("baseline", f"V is {v:.3g} at the baseline ({why})"))
+
+
 def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) -> Problem:
     errors: list[tuple[str, str]] = []
     req_model = task.requirements
@@ -538,6 +570,8 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
         if task.baseline.valve_bandwidth is not None and task.baseline.valve_time_constant is not None:
             errors.append(("baseline.valve_bandwidth", "give at most one of valve_bandwidth and valve_time_constant"))
         baseline = tuple((k, values[k]) for k in DESIGN_KEYS if k in values)
+
+    _check_valve_ratio(parameters, baseline, errors)
 
     catalog = None
     if task.catalog is not None:

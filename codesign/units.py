@@ -230,7 +230,7 @@ def parse_quantity(raw: object, dimension: str) -> float:
         raise _expected(dim, raw)
     if isinstance(raw, int):
         # Whole numbers beyond any float: float() would raise OverflowError.
-        number, unit = (float(raw) if abs(raw) < 1e308 else math.copysign(math.inf, raw)), ""
+        number, unit = (float(raw) if abs(raw) < 1e308 else (math.inf if raw > 0 else -math.inf)), ""
     elif isinstance(raw, float):
         number, unit = raw, ""
     else:

@@ -141,9 +141,11 @@ else:  # pragma: no cover - pure-Python PyYAML
 
 
 class _Refused(Exception):
-    def __init__(self, message: str, mark=None):
-        where = f"line {mark.line + 1}: " if mark is not None else ""
-        super().__init__(where + message)
+    def __init__(self, message: str, mark=None, path: str = ""):
+        self.path = path
+        where = f" (line {mark.line + 1})" if mark is not None and path else (
+            f"line {mark.line + 1}: " if mark is not None else "")
+        super().__init__(message + where if path else where + message)
 
 
 def _kind(mode: int) -> str:
@@ -196,45 +198,79 @@ def _read_bytes(path: Path) -> bytes:
     return b"".join(chunks)
 
 
+class _Frame:
+    """An open mapping or list of the event stream, and where in it the parser is."""
+
+    __slots__ = ("mapping", "anchor", "start", "depth", "deepest", "key", "at_key", "index")
+
+    def __init__(self, mapping: bool, anchor, start: int, depth: int):
+        self.mapping, self.anchor, self.start, self.depth, self.deepest = mapping, anchor, start, depth, depth
+        self.key, self.at_key, self.index = "?", True, 0
+
+
+def _path(frames: list[_Frame]) -> str:
+    """The dotted path of the value being read (keys as written, list items as [i])."""
+    out = ""
+    for frame in frames:
+        if frame.mapping:
+            if not frame.at_key:
+                out += f".{frame.key}" if out else frame.key
+        else:
+            out += f"[{frame.index}]"
+    return out
+
+
 def _check_events(text: str) -> None:
     """Bound depth and size, aliases expanded, from the event stream alone."""
     anchors: dict[str, tuple[int, int]] = {}  # anchor -> (values, height)
-    open_: list[list] = []  # per open collection: [anchor, count at start, depth, deepest inside]
-    count = depth = 0
+    frames: list[_Frame] = []
+    count = 0
+
+    def done(frames: list[_Frame]) -> None:  # a whole node was read in the innermost frame
+        if frames:
+            top = frames[-1]
+            if top.mapping:
+                top.at_key = not top.at_key
+            else:
+                top.index += 1
+
     for event in yaml.parse(text, Loader=_Loader):
+        depth = len(frames)
         if isinstance(event, yaml.ScalarEvent):
             count += 1
+            if frames and frames[-1].mapping and frames[-1].at_key:
+                frames[-1].key = event.value if len(event.value) <= 80 else event.value[:79] + "…"
             if event.anchor:
                 anchors[event.anchor] = (1, 0)
+            done(frames)
         elif isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
             count += 1
-            depth += 1
-            if depth > MAX_DEPTH:
-                raise _Refused(f"nested deeper than {MAX_DEPTH} levels", event.start_mark)
-            open_.append([event.anchor, count, depth, depth])
+            if depth + 1 > MAX_DEPTH:
+                raise _Refused(f"nested deeper than {MAX_DEPTH} levels", event.start_mark, _path(frames))
+            frames.append(_Frame(isinstance(event, yaml.MappingStartEvent), event.anchor, count, depth + 1))
         elif isinstance(event, yaml.CollectionEndEvent):
-            anchor, start, level, deepest = open_.pop()
-            depth -= 1
-            if open_:
-                open_[-1][3] = max(open_[-1][3], deepest)
-            if anchor:
-                anchors[anchor] = (count - start + 1, deepest - level + 1)
+            frame = frames.pop()
+            if frames:
+                frames[-1].deepest = max(frames[-1].deepest, frame.deepest)
+            if frame.anchor:
+                anchors[frame.anchor] = (count - frame.start + 1, frame.deepest - frame.depth + 1)
+            done(frames)
         elif isinstance(event, yaml.AliasEvent):
-            if any(entry[0] == event.anchor for entry in open_):
-                raise _Refused(f"the alias *{event.anchor} is inside its own anchor (a structure without end)",
-                               event.start_mark)
-            if event.anchor not in anchors:
-                continue  # the composer names the undefined alias
-            values, height = anchors[event.anchor]
-            count += values
-            if depth + height > MAX_DEPTH:
-                raise _Refused(f"nested deeper than {MAX_DEPTH} levels (through the alias *{event.anchor})",
-                               event.start_mark)
-            if open_:
-                open_[-1][3] = max(open_[-1][3], depth + height)
+            if any(frame.anchor == event.anchor for frame in frames):
+                raise _Refused(f"the alias *{event.anchor} is inside its own anchor, a structure without end",
+                               event.start_mark, _path(frames))
+            if event.anchor in anchors:  # else the composer names the undefined alias
+                values, height = anchors[event.anchor]
+                count += values
+                if depth + height > MAX_DEPTH:
+                    raise _Refused(f"nested deeper than {MAX_DEPTH} levels (through the alias *{event.anchor})",
+                                   event.start_mark, _path(frames))
+                if frames:
+                    frames[-1].deepest = max(frames[-1].deepest, depth + height)
+            done(frames)
         if count > MAX_VALUES:
-            raise _Refused(f"more than {MAX_VALUES} values (each alias counted as what it stands for)",
-                           event.start_mark)
+            raise _Refused(f"more than {MAX_VALUES} values, each alias counted as what it stands for",
+                           event.start_mark, _path(frames))
 
 
 def _duplicates(node, path: str, seen: set, errors: list[tuple[str, str]]) -> None:
@@ -315,6 +351,6 @@ def read_yaml(path: str | Path) -> Any:
         finally:
             loader.dispose()
     except _Refused as exc:
-        raise SpecError(source, [("", str(exc))]) from None
+        raise SpecError(source, [(exc.path, str(exc))]) from None
     except yaml.YAMLError as exc:
         raise SpecError(source, [("", _yaml_message(exc))]) from None
