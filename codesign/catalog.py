@@ -25,8 +25,9 @@ from typing import Any
 
 from .optimize import Solution, solve
 from .sizing import size
+from .errors import printable
 from .spec import Parameter, Problem, Requirement, SpecError, read_yaml
-from .units import QuantityError, format_quantity, parse_quantity
+from .units import QuantityError, format_quantity, parse_in_span
 
 __all__ = ["SpringPart", "ValvePart", "Candidate", "Outcome", "PartsChoice", "load_springs", "load_valves",
            "load_catalogs", "choose_parts", "better", "shortfall"]
@@ -221,15 +222,14 @@ def _parse_parts(path: Path, key: str, fields: dict, required: tuple, cls):
                     errors.append((f"{where}.{name}", "missing (required)"))
                 continue
             if dim is None:
+                if printable(str(raw)) != str(raw):  # part names are printed as they are
+                    errors.append((f"{where}.{name}", f"expected one line without control characters, got '{raw}'"))
                 values[name] = str(raw)
                 continue
             try:
-                value = parse_quantity(raw, dim)
+                value = parse_in_span(raw, dim)  # units required, finite, within the dimension's span
             except QuantityError as exc:
                 errors.append((f"{where}.{name}", str(exc)))
-                continue
-            if not math.isfinite(value) or value <= 0:
-                errors.append((f"{where}.{name}", f"expected a positive value, got '{raw}'"))
                 continue
             values[name] = value
         if "part" in values:

@@ -102,17 +102,22 @@ def _fail(message: str, sub: str = "") -> PydanticCustomError:
     return PydanticCustomError("codesign", "{message}", {"message": message, "sub": sub})
 
 
-def _positive(raw: Any, dimension: str, sub: str = "", allow_zero: bool = False) -> _Given:
+#: Objective weights: only their ratios matter; beyond 1e-3..1e3 the GP's power ``τ**w``
+#: is rounded by cvxpy to a zero exponent (1e-6 ended in ZeroDivisionError).
+WEIGHT_SPAN = Span(1e-3, 1e3, "from 1e-3 to 1e3")
+
+
+def _positive(raw: Any, dimension: str, sub: str = "", allow_zero: bool = False, span: Span | None = None) -> _Given:
     # allow_zero is kept for callers; the dimension's span says whether 0 is a value (0 dB is).
     try:
-        value = parse_in_span(raw, dimension)
+        value = parse_in_span(raw, dimension, span)
     except QuantityError as exc:
         raise _fail(str(exc), sub) from None
     return _Given(value, " ".join(str(raw).split()))
 
 
-def _described(dimension: str) -> str:
-    span = SPANS.get(dimension)
+def _described(dimension: str, span: Span | None = None) -> str:
+    span = span or SPANS.get(dimension)
     within = f", from {span.text}" if span else ""
     if dimension == "dimensionless":
         return f"a number{within}"
@@ -120,12 +125,12 @@ def _described(dimension: str) -> str:
     return f"a {dim.name}: a string with units (e.g. '1 {dim.si}'){within}"
 
 
-def _quantity(dimension: str, allow_zero: bool = False):
+def _quantity(dimension: str, allow_zero: bool = False, span: Span | None = None):
     def parse(raw: Any) -> _Given:
-        return _positive(raw, dimension, allow_zero=allow_zero)
+        return _positive(raw, dimension, allow_zero=allow_zero, span=span)
 
     value = {"type": "number"} if dimension == "dimensionless" else {"type": "string"}
-    schema = value | {"description": _described(dimension)}
+    schema = value | {"description": _described(dimension, span)}
     return Annotated[_Given, BeforeValidator(parse), WithJsonSchema(schema)]
 
 
@@ -216,7 +221,7 @@ class _Design(_Strict):
 
 
 class _Objective(_Strict):
-    weights: dict[str, _quantity("dimensionless")]
+    weights: dict[str, _quantity("dimensionless", span=WEIGHT_SPAN)]
 
 
 class _Pareto(_Strict):

@@ -24,10 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-import yaml
-
-from .spec import DESIGN_KEYS, REQUIREMENTS, parse_problem
-from .units import QuantityError, parse_quantity
+from .spec import DESIGN_KEYS, REQUIREMENTS, parse_problem, read_yaml
+from .units import DIMENSIONS, QuantityError, parse_quantity
 
 __all__ = ["Axis", "parse_vary", "grid", "point_key", "solve_point", "run_sweep", "read_points", "sweep_columns",
            "DaskMissing"]
@@ -68,14 +66,12 @@ class Axis:
 
 
 def _text(value: float, dimension: str) -> str:
-    # Written with explicit units where a bare number would mean something else (Hz, rad).
+    # Written with SI units: a task file refuses a bare number for a dimensional value.
     if dimension == "frequency":
         return f"{value!r} rad/s"
-    if dimension == "angle":
-        return f"{value!r} deg"
-    if dimension == "decibel":
-        return f"{value!r} dB"
-    return repr(value)
+    if dimension == "dimensionless":
+        return repr(value)
+    return f"{value!r} {DIMENSIONS[dimension].si}"
 
 
 def parse_vary(spec: str) -> Axis:
@@ -211,11 +207,10 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     except ImportError:
         raise DaskMissing("codesign sweep runs on dask.distributed: pip install 'codesign[distributed]'") from None
     task_path = Path(task_path)
-    text = task_path.read_text(encoding="utf-8") if task_path.is_file() else None
     from .spec import load_problem
 
     load_problem(task_path)  # every error of the file itself, before any work
-    task = yaml.safe_load(text)
+    task = read_yaml(task_path)  # the same reader as load_problem's: YAML 1.2 numbers, limits
     points = grid(axes)
     # each point must be a valid task too: check them all here, not on the workers
     for p in points:

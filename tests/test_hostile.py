@@ -72,7 +72,7 @@ def _refused(path: Path, cwd: Path, *fields: str) -> list[str]:
     assert proc.returncode == 2, proc.stderr
     assert proc.stdout == ""
     assert len(lines) == len(fields), lines
-    for line, field in zip(lines, fields):
+    for line, field in zip(lines, fields, strict=True):
         assert line.startswith(f"{path}: "), line
         assert field in line, (field, line)
     assert cpu < CPU_BOUND
@@ -286,7 +286,7 @@ def test_a_subnormal_piston_area(tmp_path):
     _refused(_task(tmp_path, text), tmp_path, "baseline.piston_area")
 
 
-@pytest.mark.parametrize("weight", ["1e308", "1e-308"])
+@pytest.mark.parametrize("weight", ["1e308", "1e-308", "1e-6"])  # 1e-6: ZeroDivisionError in the GP
 def test_weights_beyond_any_preference(tmp_path, weight):
     text = _replace(WEIGHTS, f"weights: {{large_force_bandwidth: {weight}, impedance: 1, power: 1}}")
     _refused(_task(tmp_path, text), tmp_path, "objective.weights.large_force_bandwidth")
