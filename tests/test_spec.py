@@ -1,6 +1,7 @@
 """Task files: units, defaults, and every kind of bad file refused with its one line."""
 
 import fnmatch
+import json
 import math
 import subprocess
 import sys
@@ -230,3 +231,128 @@ def test_json_schema_knows_every_section():
     assert set(schema["properties"]) == {"name", "catalog", "requirements", "design", "objective", "pareto",
                                          "baseline"}
     assert schema["additionalProperties"] is False
+
+
+# ---------------------------------------------------------------------------
+# Reading (issue 11): YAML 1.2 scalars, units required, spans; default weights (issue 12).
+# ---------------------------------------------------------------------------
+
+
+def test_yaml_is_read_with_1_2_scalars(tmp_path):
+    from codesign.spec import read_yaml
+
+    path = tmp_path / "s.yaml"
+    path.write_text("a: 017\nb: 1e3\nc: yes\nd: 0o17\ne: 190:20:30\nf: 2001-12-14\ng: -.inf\nh: ~\ni: true\n"
+                    "j: off\nk: 0x1f\nl: 1_000\nm: .5\n")
+    # Expected values from the YAML 1.2 core schema (decimal only), not from the reader.
+    assert read_yaml(path) == {"a": 17, "b": 1000.0, "c": "yes", "d": "0o17", "e": "190:20:30", "f": "2001-12-14",
+                               "g": -math.inf, "h": None, "i": True, "j": "off", "k": "0x1f", "l": "1_000",
+                               "m": 0.5}
+
+
+def test_merge_keys_are_not_yaml_1_2(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_text("base: &b {x: 1}\nother:\n  <<: *b\n")
+    from codesign.spec import read_yaml
+
+    # In YAML 1.2 "<<" is an ordinary key, so the alias is its value, not merged in.
+    assert read_yaml(path) == {"base": {"x": 1}, "other": {"<<": {"x": 1}}}
+
+
+@pytest.mark.parametrize("written,dimension,expected", [
+    ("2 kN", "force", 2000.0),
+    ("1.5e+3 N", "force", 1500.0),
+    ("1.29 cm^2", "area", 1.29e-4),
+    ("1.29 cm²", "area", 1.29e-4),
+    ("1.29 cm**2", "area", 1.29e-4),
+    ("9.7 L/min", "flow", 9.7e-3 / 60),
+    ("35 N/mm", "stiffness", 35e3),
+    ("1.6 um", "length", 1.6e-6),
+    ("1.6 µm", "length", 1.6e-6),
+    ("1200 rpm", "frequency", 1200 * 2 * math.pi / 60),
+    ("10 1/s", "frequency", 2 * math.pi * 10),
+    ("45 deg", "angle", 45.0),
+    ("3 dB", "decibel", 3.0),
+    (2, "dimensionless", 2.0),
+    ("0.3", "dimensionless", 0.3),
+])
+def test_quantities_with_units(written, dimension, expected):
+    from codesign.units import parse_quantity
+
+    assert math.isclose(parse_quantity(written, dimension), expected, rel_tol=1e-12)
+
+
+@pytest.mark.parametrize("written,dimension", [
+    ("10**10**10 N", "force"), ("2*3 N", "force"), ("2000", "force"), (2000, "force"), ("3", "decibel"),
+    ("(2000) N", "force"), ("2000 N; import os", "force"), ("2000 N/", "force"), ("1e1234 N", "force"),
+    ("2,000 N", "force"), ("9" * 100_000 + " N", "force"), ("2 kN", "dimensionless"), ("3 rad", "dimensionless"),
+    ("20 Hz", "angle"), (True, "dimensionless"), ("0x10", "dimensionless"),
+])
+def test_values_that_are_not_quantities(written, dimension):
+    from codesign.units import QuantityError, parse_quantity
+
+    with pytest.raises(QuantityError):
+        parse_quantity(written, dimension)
+
+
+@pytest.mark.parametrize("path,value,accepted", [
+    ("requirements.force", "1 GN", True),
+    ("requirements.force", "1.01 GN", False),
+    ("requirements.force", "1 uN", True),
+    ("requirements.force", "0.9 uN", False),
+    ("design.spring_rate", "1 N/m", True),
+    ("design.spring_rate", "0.5 N/m", False),
+    ("design.spring_rate", "1e13 N/m", False),
+    ("requirements.phase_margin", "179.9 deg", True),
+    ("requirements.phase_margin", "180 deg", False),
+    ("requirements.phase_margin", "0.01 deg", True),
+    ("requirements.phase_margin", "0 deg", False),
+    ("requirements.resonance_peak", "0 dB", True),
+    ("requirements.resonance_peak", "-1 dB", False),
+    ("requirements.resonance_peak", "101 dB", False),
+    ("design.kappa", 1e6, True),
+    ("design.kappa", 2e6, False),
+    ("design.I", {"min": 1e-7, "max": 1}, False),
+    ("design.supply_pressure", "10 GPa", False),
+    ("design.piston_area", "5e-324 m^2", False),
+    ("objective", {"weights": {"force": 1e3, "impedance": 1e-3}}, True),
+    ("objective", {"weights": {"force": 1e4}}, False),
+    ("objective", {"weights": {"force": 1e-308}}, False),
+])
+def test_every_value_is_held_to_its_span(path, value, accepted):
+    data = _with(path, value)
+    if accepted:
+        parse_problem(data)
+    else:
+        with pytest.raises(SpecError) as info:
+            parse_problem(data, source="F")
+        (line,) = info.value.lines()
+        assert line.startswith(f"F: {path}")
+
+
+def test_the_schema_states_units_and_spans():
+    from codesign.spec import task_file_schema
+
+    text = json.dumps(task_file_schema())
+    assert "from 1 N/m to 1e12 N/m" in text and "above 0 deg and below 180 deg" in text
+    assert "a number in SI units" not in text
+
+
+def test_default_weights_leave_out_the_loop_shape():
+    data = _with("requirements.phase_margin", "50 deg")
+    data["requirements"]["resonance_peak"] = "2 dB"
+    p = parse_problem(data)
+    # DESIGN.md: every stated requirement but phase_margin, resonance_peak, gain_margin, passive.
+    assert dict(p.weights) == {"force": 1.0, "impedance": 1.0}
+    only_loop = parse_problem(_with("requirements", {"phase_margin": "50 deg"}))
+    assert set(dict(only_loop.weights)) == {"phase_margin", "resonance_peak"}
+
+
+def test_one_line_per_error_whatever_the_value_holds():
+    data = _with("requirements.force", "20\n00 \x1b[31mN")
+    data["name"] = "a\u202eb"
+    with pytest.raises(SpecError) as info:
+        parse_problem(data, source="F\nG")
+    lines = info.value.lines()
+    assert len(lines) == 2 and len(str(info.value).splitlines()) == 2
+    assert all(ch.isprintable() for line in lines for ch in line)

@@ -45,7 +45,7 @@ def test_local_cluster_sweep_equals_plain_solves(local):
     for k, row in enumerate(local):
         z = 5e3 * 4 ** (k / 3)  # geometric from 5 to 20 kN/m, computed here
         assert math.isclose(float(row["requirements.impedance.max"]), z, rel_tol=1e-12)
-        data["requirements"]["impedance"]["max"] = z
+        data["requirements"]["impedance"]["max"] = f"{z!r} N/m"  # units required (issue 11)
         sol = solve(parse_problem(data, base=PROTOTYPE.parent))
         assert row["status"] == sol.status
         for key, value in sol.analysis.design.to_dict().items():
