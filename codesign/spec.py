@@ -118,11 +118,12 @@ def _positive(raw: Any, dimension: str, sub: str = "", allow_zero: bool = False,
 
 def _described(dimension: str, span: Span | None = None) -> str:
     span = span or SPANS.get(dimension)
-    within = f", from {span.text}" if span else ""
+    within = f", {span.text}" if span else ""
     if dimension == "dimensionless":
         return f"a number{within}"
     dim = DIMENSIONS[dimension]
-    return f"a {dim.name}: a string with units (e.g. '1 {dim.si}'){within}"
+    article = "an" if dim.name[0] in "aeiou" else "a"
+    return f"{article} {dim.name}: a string with units (e.g. '1 {dim.si}'){within}"
 
 
 def _quantity(dimension: str, allow_zero: bool = False, span: Span | None = None):
@@ -474,17 +475,18 @@ def _check_valve_ratio(parameters: list, baseline, errors: list) -> None:
     k, A, P, Q, tau = (box[key] for key in keys)
     lowest = _valve_ratio(k[1], A[0], P[0], Q[1], tau[1])
     highest = _valve_ratio(k[0], A[1], P[1], Q[0], tau[0])
-    why = ("the valve's bandwidth over the large-force bandwidth, V = 1/(τ_v ω_o) with ω_o = k_s Q_o/(P_s A²), "
-           f"expected {V_SPAN.text}: check the units")
+    ratio = "V = 1/(τ_v ω_o), the valve's bandwidth over the large-force bandwidth ω_o = k_s Q_o/(P_s A²),"
+    check = (f"expected {V_SPAN.text} (check the units of spring_rate, piston_area, supply_pressure, "
+             "valve_rated_flow and the valve's bandwidth)")
     if highest < V_SPAN.lower or lowest > V_SPAN.upper:
         shown_v = f"{lowest:.3g}" if lowest == highest else f"{lowest:.3g} … {highest:.3g}"
-        errors.append(("design", f"V is {shown_v} over the design ({why})"))
+        errors.append(("design", f"{ratio} is {shown_v} over the design; {check}"))
         return
     values = {key: lo for key, (lo, hi) in box.items() if lo == hi} | dict(baseline or ())
     if baseline is not None and all(key in values for key in keys):
         v = _valve_ratio(*(values[key] for key in keys))
         if v not in V_SPAN:
-            errors.append(("baseline", f"V is {v:.3g} at the baseline ({why})"))
+            errors.append(("baseline", f"{ratio} is {v:.3g} at the baseline; {check}"))
 
 
 def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) -> Problem:

@@ -112,7 +112,6 @@ _SPLIT = re.compile(rf"({_NUMBER_TEXT})\s*(.*)")
 _NAME = r"[A-Za-zµμΩ°%²³]{1,24}"
 _FACTOR = rf"{_NAME}(?:(?:\^|\*\*)[-+]?\d{{1,2}})?"
 _UNIT = re.compile(rf"(?:1/)?{_FACTOR}(?:[*/·⋅ ]{_FACTOR})*")
-_NUMBER = re.compile(rf"\s*{_NUMBER_TEXT}\s*")
 
 
 @dataclass(frozen=True)
