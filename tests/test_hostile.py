@@ -139,15 +139,15 @@ def test_a_bare_number_for_a_frequency_is_refused_with_the_unit(tmp_path):
     assert "'20 Hz'" in line
 
 
-@pytest.mark.parametrize("field,old,new", [
-    ("requirements.force", "force: 2000 N ", "force: 2000 "),
-    ("design.supply_pressure", "supply_pressure: 20 MPa", "supply_pressure: 20000000"),
-    ("baseline.spring_rate", "spring_rate: 315 kN/m,", "spring_rate: 315000,"),
-    ("requirements.impedance.up_to", "up_to: 3 Hz", "up_to: 3"),
-    ("design.piston_area.min", "min: 0.5 cm^2", "min: 0.00005"),
-])
-def test_every_dimensional_value_needs_its_unit(tmp_path, field, old, new):
-    _refused(_task(tmp_path, _replace(old, new)), tmp_path, field)
+def test_every_dimensional_value_needs_its_unit(tmp_path):
+    text = PROTOTYPE
+    for old, new in [("force: 2000 N ", "force: 2000 "), ("supply_pressure: 20 MPa", "supply_pressure: 20000000"),
+                     ("up_to: 3 Hz", "up_to: 3"), ("min: 0.5 cm^2", "min: 0.00005"),
+                     ("spring_rate: 315 kN/m,", "spring_rate: 315000,")]:
+        text = _replace(old, new, text)
+    # One line per error, in file order.
+    _refused(_task(tmp_path, text), tmp_path, "requirements.force", "requirements.impedance.up_to",
+             "design.supply_pressure", "design.piston_area.min", "baseline.spring_rate")
 
 
 def test_yaml_1_1_base_60_is_not_a_number(tmp_path):
@@ -205,11 +205,12 @@ def test_a_hundred_thousand_nines(tmp_path):
     _refused(_task(tmp_path, text), tmp_path, "requirements.force")
 
 
-@pytest.mark.parametrize("digits", [310, 400, 5000, 100_000])
-def test_whole_numbers_beyond_any_float(tmp_path, digits):
-    # A bare whole number: for kappa, a number is allowed, and 10**309 is beyond float range.
-    text = _replace("  kappa: {min: 0.1, max: 100}", "  kappa: 1" + "0" * digits)
-    _refused(_task(tmp_path, text), tmp_path, "design.kappa")
+def test_whole_numbers_beyond_any_float(tmp_path):
+    # Bare whole numbers where a number is allowed; 10**309 is beyond any float.
+    text = _replace("  kappa: {min: 0.1, max: 100}", "  kappa: 1" + "0" * 310)
+    text = _replace("  I: {min: 0.01, max: 10}", "  I: {min: 1" + "0" * 400 + ", max: 1" + "0" * 5000 + "}", text)
+    text = _replace("kappa: 2, I: 0.3}", "kappa: 2, I: 1" + "0" * 100_000 + "}", text)
+    _refused(_task(tmp_path, text), tmp_path, "design.kappa", "design.I.min", "baseline.I")
 
 
 def test_a_named_pipe_does_not_hang(tmp_path):
