@@ -35,7 +35,7 @@ from yaml.resolver import BaseResolver
 
 from .errors import SpecError
 
-__all__ = ["read_yaml", "MAX_BYTES", "MAX_DEPTH", "MAX_VALUES"]
+__all__ = ["read_yaml", "read_text", "MAX_BYTES", "MAX_DEPTH", "MAX_VALUES"]
 
 #: Largest file read, in bytes (a task file is a few kB; a catalog of ten thousand parts, ~1.5 MB).
 MAX_BYTES = 4 * 1024 * 1024
@@ -309,6 +309,29 @@ def _yaml_message(exc: yaml.YAMLError) -> str:
     return f"{where}malformed YAML ({problem})"
 
 
+def _decode(raw: bytes) -> str:
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise _Refused(f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
+
+
+def read_text(path: str | Path) -> str:
+    """The text of a user's file (a design.json, a CSV), read within this module's limits.
+
+    Raises
+    ------
+    SpecError
+        One line naming the file: missing, not a regular file (a named pipe,
+        a device, a folder: refused without blocking), larger than
+        :data:`MAX_BYTES`, or not UTF-8.
+    """
+    try:
+        return _decode(_read_bytes(Path(path)))
+    except _Refused as exc:
+        raise SpecError(str(path), [(exc.path, str(exc))]) from None
+
+
 def read_yaml(path: str | Path) -> Any:
     """The data of a YAML file, read within the limits of this module.
 
@@ -332,11 +355,7 @@ def read_yaml(path: str | Path) -> Any:
     path = Path(path)
     source = str(path)
     try:
-        raw = _read_bytes(path)
-        try:
-            text = raw.decode("utf-8-sig")
-        except UnicodeDecodeError as exc:
-            raise _Refused(f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
+        text = _decode(_read_bytes(path))
         _check_events(text)
         loader = _Loader(text)
         try:

@@ -120,17 +120,12 @@ def test_a_catalog_with_a_part_field_twice_is_refused(tmp_path):
     (tmp_path / "catalogs" / "servo_valves.yaml").write_text(
         (ROOT / "problems" / "catalogs" / "servo_valves.yaml").read_text(encoding="utf-8"), encoding="utf-8")
     path = _task(tmp_path, task)
-    # validate reads the catalogs through the same reader (it loads the parts it would choose from).
-    proc = subprocess.run([sys.executable, "-m", "codesign", "validate", str(path)], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=GUARD)
-    assert proc.returncode in (0, 2) and "Traceback" not in proc.stderr
-    from codesign.catalog import load_springs
-    from codesign.spec import SpecError
-
-    with pytest.raises(SpecError) as info:
-        load_springs(tmp_path / "catalogs" / "springs.yaml")
-    (line,) = info.value.lines()
-    assert "springs[1].rate" in line and "duplicated key" in line
+    # validate reads the catalogs too, through the same reader; the line names the catalog.
+    proc, _, _ = _validate(path, tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    (line,) = proc.stderr.splitlines()
+    line_no = _line_of(springs, "  - {part: ISO10243-25x64-blue")
+    assert line.startswith(f"{tmp_path / 'catalogs' / 'springs.yaml'}: springs[1].rate: duplicated key (line {line_no}")
 
 
 def test_a_bare_number_for_a_frequency_is_refused_with_the_unit(tmp_path):
@@ -406,3 +401,18 @@ def test_yaml_round_trip_of_a_task_is_unchanged(tmp_path):
 
     path = _task(tmp_path, PROTOTYPE)
     assert read_yaml(path) == yaml.safe_load(PROTOTYPE)
+
+
+def test_any_user_file_is_read_without_blocking(tmp_path):
+    """read_text, for the other files a user points codesign at (design.json, a cycle CSV)."""
+    from codesign.spec import SpecError
+    from codesign.yamlfile import read_text
+
+    os.mkfifo(tmp_path / "design.json")
+    start = time.perf_counter()
+    with pytest.raises(SpecError) as info:
+        read_text(tmp_path / "design.json")
+    assert time.perf_counter() - start < GUARD
+    assert info.value.lines() == [f"{tmp_path / 'design.json'}: not a regular file (a named pipe)"]
+    (tmp_path / "ok.json").write_text('{"design": {}}')
+    assert read_text(tmp_path / "ok.json") == '{"design": {}}'
