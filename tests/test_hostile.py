@@ -18,6 +18,7 @@ import math
 import os
 import random
 import resource
+import signal
 import stat
 import subprocess
 import sys
@@ -409,10 +410,18 @@ def test_any_user_file_is_read_without_blocking(tmp_path):
     from codesign.yamlfile import read_text
 
     os.mkfifo(tmp_path / "design.json")
-    start = time.perf_counter()
-    with pytest.raises(SpecError) as info:
-        read_text(tmp_path / "design.json")
-    assert time.perf_counter() - start < GUARD
+
+    def hung(signum, frame):
+        raise TimeoutError("read_text blocked on a named pipe")
+
+    previous = signal.signal(signal.SIGALRM, hung)  # a guard: a blocking open would wait forever
+    signal.alarm(int(GUARD))
+    try:
+        with pytest.raises(SpecError) as info:
+            read_text(tmp_path / "design.json")
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
     assert info.value.lines() == [f"{tmp_path / 'design.json'}: not a regular file (a named pipe)"]
     (tmp_path / "ok.json").write_text('{"design": {}}')
     assert read_text(tmp_path / "ok.json") == '{"design": {}}'
