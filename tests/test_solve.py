@@ -210,9 +210,9 @@ def test_issue_example_names_both_conflicting_requirements(tmp_path):
     for name, row in alone.items():
         relaxed = yaml.safe_load(path.read_text())
         if name == "impedance":
-            relaxed["requirements"]["impedance"]["max"] = row["relaxed"] * 1.001
+            relaxed["requirements"]["impedance"]["max"] = f"{row['relaxed'] * 1.001!r} N/m"  # units required
         elif name == "large_force_bandwidth":
-            relaxed["requirements"]["large_force_bandwidth"] = row["relaxed"] / (2 * math.pi) * 0.999
+            relaxed["requirements"]["large_force_bandwidth"] = f"{row['relaxed'] / (2 * math.pi) * 0.999!r} Hz"
         else:
             continue
         assert solve(parse_problem(relaxed)).status == "optimal"
