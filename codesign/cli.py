@@ -1,26 +1,49 @@
 """The ``codesign`` command: parses arguments and calls the public API.
 
 Exit codes: 0 success, 2 bad input (one line per error on stderr, never a
-traceback), 3 an infeasible task, 1 an internal error (set ``CODESIGN_DEBUG=1``
-for its traceback).
+traceback; a bad ``-o`` is found before any work), 3 an infeasible task, 1 an
+internal error (set ``CODESIGN_DEBUG=1`` for its traceback), 130 interrupted
+(Ctrl-C: one line, nothing half-written), 141 stdout closed early (``| head``,
+quietly).  ``sweep``: 1 when a point failed (its row says why; the others
+finish), 3 when no point is feasible, else 0.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import math
 import os
 import sys
+import unicodedata
 from pathlib import Path
 
 __all__ = ["main"]
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_INFEASIBLE = 0, 1, 2, 3
+EXIT_INTERRUPTED, EXIT_PIPE = 130, 141
+
+
+def _clean(text: str) -> str:
+    """``text`` with control characters escaped (``\\n``, ``\\x1b``): an error line stays one line
+    and cannot recolour the terminal, whatever input it echoes."""
+    out = []
+    for ch in str(text):
+        if ch in "\t" or unicodedata.category(ch) not in ("Cc", "Cf", "Zl", "Zp"):
+            out.append(ch)
+        else:
+            out.append(ch.encode("unicode_escape").decode("ascii"))
+    return "".join(out)
+
+
+def _err(line: str) -> None:
+    print(_clean(line), file=sys.stderr)
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2, as for a bad task file
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+        self.exit(EXIT_BAD_INPUT, _clean(f"{self.prog}: error: {message} (see '{self.prog} --help')") + "\n")
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -49,13 +72,19 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the experiments as one JSON object")
     p.add_argument("-o", "--output", metavar="DIR", help="results folder (default: results/<task file stem>/)")
 
-    p = sub.add_parser("sweep", help="re-solve over a grid of changes, on dask.distributed")
+    p = sub.add_parser("sweep", help="re-solve over a grid of changes, on dask.distributed",
+                       description="Re-solve the task at every point of a grid, on dask.distributed. Exit 0 when "
+                                   "every point was solved (feasible or certified infeasible) and one is "
+                                   "feasible; 3 when none is feasible; 1 when a point failed (its row in "
+                                   "sweep.csv has status 'failed' and the reason; the other points finish); "
+                                   "2 for bad input, before any work.")
     p.add_argument("problem", help="task file (YAML)")
     p.add_argument("--vary", action="append", required=True, type=_vary, metavar="PATH=START:STOP:N",
                    help="a dotted path into the task file, two quantities with units, a count (repeatable)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=_workers, metavar="N", help="worker processes of a local cluster (default 2)")
-    where.add_argument("--scheduler", metavar="ADDRESS", help="an existing dask scheduler, tcp://host:port")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="an existing dask scheduler, tcp://host:port (exit 2 if it does not answer in 3 s)")
     p.add_argument("-o", "--output", metavar="DIR", help="results folder (default: results/<task file stem>/sweep/)")
 
     p = sub.add_parser("pareto", help="the Pareto front alone: pareto.csv, pareto.png")
@@ -110,21 +139,44 @@ def _objectives(text: str) -> tuple[str, ...]:
 
 
 class _Progress:
-    """A one-line progress bar on stderr, shown only when stderr is a terminal."""
+    """A tqdm bar on stderr, only when stderr is a terminal and the run lasts over a second.
+
+    Called as ``progress(done, total)`` by the compute functions.
+    """
+
+    _open: list["_Progress"] = []
 
     def __init__(self, what: str):
         self.what = what
+        self.bar = None
         self.shown = sys.stderr.isatty()
 
     def __call__(self, done: int, total: int) -> None:
         if not self.shown or total <= 0:
             return
-        width = 30
-        full = int(width * done / total)
-        sys.stderr.write(f"\r{self.what} [{'#' * full}{'.' * (width - full)}] {done}/{total}")
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=self.what, file=sys.stderr, delay=1.0, leave=False,
+                            dynamic_ncols=True, unit="")
+            _Progress._open.append(self)
+        if self.bar.total != total:
+            self.bar.total = total
+        self.bar.update(done - self.bar.n)
         if done >= total:
-            sys.stderr.write("\r" + " " * (len(self.what) + width + 16) + "\r")
-        sys.stderr.flush()
+            self.close()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+            if self in _Progress._open:
+                _Progress._open.remove(self)
+
+    @classmethod
+    def close_all(cls) -> None:
+        for bar in list(cls._open):
+            bar.close()
 
 
 def _version() -> str:
@@ -160,12 +212,54 @@ def _output_dir(args) -> Path:
     return Path(args.output) if args.output else Path("results") / Path(args.problem).stem
 
 
+_FRONT_FILES = ("pareto.csv", "pareto.json", "pareto.png")
+
+
+def _checked_output(args, names) -> Path:
+    """The results folder, checked before any work (exit 2 in one line when it cannot be used)."""
+    from .report.files import check_output_dir
+
+    return check_output_dir(_output_dir(args), names)
+
+
+def _report_files() -> list[str]:
+    from .report.figures import FIGURES
+
+    return (["design.json", *_FRONT_FILES, "report.md", "report.html", "simulation.json"]
+            + [f"figures/{name}.svg" for name in [*FIGURES, "simulation"]])
+
+
+def _parts_lines(choice) -> list[str]:
+    """The catalog parts a solve chose, for the terminal."""
+    from .units import format_quantity
+
+    if choice.best is None:
+        return []
+    c = choice.best.candidate
+    lines = ["parts chosen from the catalogs:"]
+    if c.spring is not None:
+        s = c.spring
+        each = f" (each {format_quantity(s.rate, 'stiffness')})" if c.count > 1 else ""
+        lines.append(f"  spring: {c.count} × {s.part} in parallel, {format_quantity(c.rate, 'stiffness')}{each}, "
+                     f"travel {format_quantity(s.max_travel, 'length')}" + (f", {s.standard}" if s.standard else ""))
+    if c.valve is not None:
+        v = c.valve
+        lines.append(f"  valve: {v.part}, {format_quantity(v.rated_flow, 'flow')} at "
+                     f"{format_quantity(v.rated_pressure_drop, 'pressure')}, bandwidth "
+                     f"{v.bandwidth / (2 * math.pi):.4g} Hz")
+    solved = sum(o.solution is not None for o in choice.outcomes)
+    lines.append(f"  ({len(choice.outcomes)} combinations: {solved} solved, {len(choice.outcomes) - solved} "
+                 "skipped for a certain reason)")
+    return lines
+
+
 def _cmd_solve(args) -> int:
     from . import load_problem, solve
     from .report import solution_summary, write_solution
 
     problem = load_problem(args.problem)
-    continuous = None
+    out = _checked_output(args, ["design.json"] if args.no_report else _report_files())
+    continuous = choice = None
     if problem.catalog:
         from .catalog import choose_parts
 
@@ -175,7 +269,7 @@ def _cmd_solve(args) -> int:
         solution = solve(problem)
     warnings = []
     if args.no_report:
-        out = write_solution(solution, _output_dir(args))
+        out = write_solution(solution, out)
         written = [out / "design.json"]
     else:
         from .report import write_report
@@ -189,13 +283,15 @@ def _cmd_solve(args) -> int:
 
             simulation = simulate(solution.analysis.design, progress=_Progress("nonlinear check"))
         review = prepare(solution, front, context, simulation)
-        out = write_report(review, _output_dir(args))
+        out = write_report(review, out)
         written = [out / "design.json", out / "report.html", out / "report.md"]
         warnings = [c.text for c in review.checks if not c.passed]
     if args.json:
         print(json.dumps(solution.to_json(), indent=2, allow_nan=False))
     else:
         print(solution_summary(solution))
+        if choice is not None and choice.best is not None:
+            print("\n" + "\n".join(_parts_lines(choice)))
         if warnings:
             print("\ndesign-review warnings (rules of thumb, not requirements):")
             print("\n".join(f"  {w}" for w in warnings))
@@ -203,13 +299,25 @@ def _cmd_solve(args) -> int:
     return EXIT_OK if solution.status == "optimal" else EXIT_INFEASIBLE
 
 
-def _design_file(path: str):
-    """The design of a solve's design.json; SpecError naming the field when it is not one."""
+def _task_sha256(path: str) -> str | None:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def _design_file(path: str, problem=None, task_path: str | None = None):
+    """The design of a solve's design.json; SpecError naming the field when it is not one, or when it
+    was solved for another task than ``problem`` (another name, another task file's SHA-256, or a
+    fixed parameter of the task it does not have)."""
     from .metrics import Design
     from .spec import DESIGN_KEYS, SpecError
 
+    path_obj = Path(path)
+    if path_obj.exists() and not path_obj.is_file():
+        raise SpecError(path, [("", "not a regular file (expected a solve's design.json)")])
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        data = json.loads(path_obj.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise SpecError(path, [("", "no such file")]) from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -228,7 +336,30 @@ def _design_file(path: str):
             errors.append((f"design.{key}", f"expected a positive number in SI units, got '{value}'"))
     if errors:
         raise SpecError(path, errors)
+    if problem is not None:
+        _same_task(path, data, design, problem, task_path)
     return Design.from_mapping(design)
+
+
+def _same_task(path: str, data: dict, design: dict, problem, task_path: str | None) -> None:
+    from .spec import SpecError
+
+    name = data.get("problem")
+    if name != problem.name:
+        raise SpecError(path, [("problem", f"the design was solved for another task ('{name}'), not for "
+                                           f"'{problem.name}' of {task_path} (simulate it with its own task file)")])
+    recorded = data.get("task_sha256")
+    if isinstance(recorded, str) and task_path is not None:
+        actual = _task_sha256(task_path)
+        if actual is not None and recorded.lower() != actual:
+            raise SpecError(path, [("task_sha256", f"the design was solved for another version of the task file "
+                                                   f"(sha256 {recorded[:12]}…, {task_path} is {actual[:12]}…); "
+                                                   "solve it again")])
+    for p in problem.parameters:  # the task's fixed values must be the design's
+        value = design.get(p.name)
+        if p.fixed and isinstance(value, (int, float)) and not math.isclose(value, p.value, rel_tol=1e-9):
+            raise SpecError(path, [(f"design.{p.name}", f"{value!r} differs from the task's fixed value "
+                                                         f"{p.value!r} (SI): the design is of another task")])
 
 
 def _cmd_simulate(args) -> int:
@@ -237,9 +368,10 @@ def _cmd_simulate(args) -> int:
     from .simulate import simulate, summary
 
     problem = load_problem(args.problem)
-    design = _design_file(args.design) if args.design else analyze(problem).design
+    design = _design_file(args.design, problem, args.problem) if args.design else analyze(problem).design
+    out = _checked_output(args, ["simulation.json", "simulation.png"])
     sim = simulate(design, progress=_Progress("nonlinear check"))
-    out = write_simulation(sim, _output_dir(args))
+    out = write_simulation(sim, out)
     if args.json:
         print(json.dumps(sim.to_json() | {"summary": summary(sim)}, indent=2, allow_nan=False))
         return EXIT_OK
@@ -262,23 +394,33 @@ def _cmd_sweep(args) -> int:
     from .report import write_sweep
     from .sweep import DaskMissing, run_sweep
 
+    from .report.files import check_output_dir
+
     problem = load_problem(args.problem)
     paths = [a.path for a in args.vary]
     if len(set(paths)) != len(paths):
-        print(f"codesign sweep: error: --vary names a path twice", file=sys.stderr)
+        _err("codesign sweep: error: --vary names a path twice")
         return EXIT_BAD_INPUT
     out = Path(args.output) if args.output else Path("results") / Path(args.problem).stem / "sweep"
+    check_output_dir(out, ["sweep.csv", "sweep.png", "sweep.md", "points/x"])
     try:
         rows = run_sweep(args.problem, args.vary, out, workers=args.workers, scheduler=args.scheduler,
                          progress=_Progress("sweep points"))
     except DaskMissing as exc:
-        print(f"codesign: {exc}", file=sys.stderr)
+        _err(f"codesign: {exc}")
         return EXIT_INTERNAL
     write_sweep(rows, args.vary, problem.name, out)
     ok = sum(r["status"] == "optimal" for r in rows)
-    print(f"{problem.name} — sweep of {len(rows)} points: {ok} feasible, {len(rows) - ok} infeasible")
+    failed = [r for r in rows if r["status"] == "failed"]
+    print(f"{problem.name} — sweep of {len(rows)} points: {ok} feasible, {len(rows) - ok - len(failed)} infeasible"
+          + (f", {len(failed)} failed" if failed else ""))
+    for r in failed:
+        where = ", ".join(f"{a.path}={r[a.path]:.6g}" for a in args.vary)
+        print(f"  failed at {where}: {r['diagnosis']}")
     print(f"\nwritten: {out / 'sweep.csv'}, {out / 'sweep.png'}, {out / 'sweep.md'}")
-    return EXIT_OK
+    if failed:
+        return EXIT_INTERNAL
+    return EXIT_OK if ok else EXIT_INFEASIBLE
 
 
 def _cmd_pareto(args) -> int:
@@ -287,6 +429,7 @@ def _cmd_pareto(args) -> int:
     from .spec import SpecError
 
     problem = load_problem(args.problem)
+    out = _checked_output(args, _FRONT_FILES)
     front = pareto_front(problem, objectives=args.objectives, points=args.points, progress=_Progress("Pareto front"))
     try:
         from . import analyze
@@ -294,7 +437,7 @@ def _cmd_pareto(args) -> int:
         baseline = analyze(problem)
     except SpecError:
         baseline = None
-    out = write_pareto(front, problem, _output_dir(args), baseline=baseline)
+    out = write_pareto(front, problem, out, baseline=baseline)
     print(front_summary(front))
     print(f"\nwritten: {out / 'pareto.csv'}, {out / 'pareto.png'}")
     return EXIT_OK if front.points else EXIT_INFEASIBLE
@@ -309,7 +452,38 @@ def _cmd_schema(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
+    from . import interrupt
+
+    interrupt.install()  # Ctrl-C sets a flag the solver calls check (see codesign.interrupt)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as exc:  # also one that came during argument parsing or imports
+        _Progress.close_all()
+        from .report.files import InterruptedAfterWrite
+
+        if isinstance(exc, InterruptedAfterWrite):
+            _err(f"codesign: interrupted (the results in {exc.out_dir} had been written whole)")
+        else:
+            _err("codesign: interrupted")
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return _broken_pipe()
+
+
+def _broken_pipe() -> int:
+    # The reader went away (``| head``): nothing more to say, and no error at exit either.
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+    return EXIT_PIPE
+
+
+def _main(argv):
     # cvxpy is imported only inside sizing's functions, so these imports stay light.
+    from . import interrupt
     from .optimize import SolveError
     from .sizing import SizingError
     from .spec import SpecError
@@ -319,22 +493,29 @@ def main(argv: list[str] | None = None) -> int:
                "pareto": _cmd_pareto, "simulate": _cmd_simulate, "sweep": _cmd_sweep,
                "schema": _cmd_schema}[args.command]
     try:
-        return handler(args)
+        code = handler(args)
+        sys.stdout.flush()  # a closed pipe shows here, not at exit
+        return code
     except SpecError as exc:
+        _Progress.close_all()
         for line in exc.lines():
-            print(line, file=sys.stderr)
+            _err(line)
         return EXIT_BAD_INPUT
     except (SolveError, SizingError) as exc:
-        print(f"codesign: the solver failed: {exc}", file=sys.stderr)
+        _Progress.close_all()
+        if interrupt.requested():
+            raise KeyboardInterrupt from None
+        _err(f"codesign: the solver failed: {exc}")
         return EXIT_INTERNAL
-    except KeyboardInterrupt:
-        print("codesign: interrupted", file=sys.stderr)
-        return 130
+    except (KeyboardInterrupt, BrokenPipeError):
+        raise
     except Exception as exc:  # a bug of ours: say so in one line unless debugging
+        _Progress.close_all()
+        if interrupt.requested():  # an error that the interrupt itself caused on its way out
+            raise KeyboardInterrupt from None
         if os.environ.get("CODESIGN_DEBUG"):
             raise
-        print(f"codesign: internal error: {exc.__class__.__name__}: {exc} "
-              "(set CODESIGN_DEBUG=1 for the traceback)", file=sys.stderr)
+        _err(f"codesign: internal error: {exc.__class__.__name__}: {exc} (set CODESIGN_DEBUG=1 for the traceback)")
         return EXIT_INTERNAL
 
 

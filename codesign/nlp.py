@@ -256,6 +256,9 @@ class CoDesignNLP:
         sol = self.solver(**args)
         self.solves += 1
         status = self.solver.stats()["return_status"]
+        from .interrupt import check
+
+        check(status)  # CasADi turns Ctrl-C inside IPOPT into a return status: raise it again
         x = np.array(sol["x"]).ravel()
         return status in SOLVED, status, x, np.array(sol["lam_g"]).ravel(), float(sol["f"]), params
 

@@ -7,30 +7,40 @@ with units and a count; the ``N`` values are spaced geometrically, and several
 submitted as a task to a ``dask.distributed`` Client: a ``LocalCluster`` of
 worker processes by default, or an existing scheduler — the same code path.
 
-Each finished point is written at once to ``DIR/points/<key>.json`` (whole, by
-rename), so an interrupted sweep resumes where it stopped: points already there
-are not recomputed.  Nothing here plots.
+Each finished point is written at once to ``DIR/points/<key>.json`` (whole:
+fsynced, then renamed), so an interrupted sweep resumes where it stopped.  The
+key is the SHA-256 of the whole resolved task — the task file's mapping with the
+point's values applied, as canonical JSON, the bytes of every file it refers to
+(catalogs, cycles) and the codesign version — so an edited task, catalog or a
+new release recomputes, and no stale point is ever reused.  A point whose solve
+fails becomes a row with status ``failed`` and the reason (not kept, so a rerun
+tries it again); the others finish.  Nothing here plots.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import json
+import logging
 import math
 import os
+import re
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-import yaml
 
-from .spec import DESIGN_KEYS, REQUIREMENTS, parse_problem
-from .units import QuantityError, parse_quantity
+from .spec import DESIGN_KEYS, REQUIREMENTS, SpecError, parse_problem, read_yaml
+from .units import DIMENSIONS, QuantityError, parse_quantity
 
-__all__ = ["Axis", "parse_vary", "grid", "point_key", "solve_point", "run_sweep", "read_points", "sweep_columns",
-           "DaskMissing"]
+__all__ = ["Axis", "parse_vary", "grid", "point_key", "resolved_task", "solve_point", "run_sweep", "read_points",
+           "sweep_columns", "DaskMissing", "SchedulerError", "CONNECT_TIMEOUT"]
+
+#: Seconds to wait for an external scheduler before giving up (exit 2).
+CONNECT_TIMEOUT = 3.0
 
 _REQUIREMENT_LEAVES = {
     "power.force": "force", "power.speed": "speed", "impedance.max": "stiffness", "impedance.up_to": "frequency",
@@ -39,6 +49,13 @@ _REQUIREMENT_LEAVES = {
 
 class DaskMissing(RuntimeError):
     """dask.distributed is not installed."""
+
+
+class SchedulerError(SpecError):
+    """``--scheduler`` names no scheduler that answers (bad input: exit 2)."""
+
+    def __init__(self, message: str):
+        super().__init__("codesign sweep", [("--scheduler", message)])
 
 
 def _dimension(path: str) -> str | None:
@@ -68,14 +85,26 @@ class Axis:
 
 
 def _text(value: float, dimension: str) -> str:
-    # Written with explicit units where a bare number would mean something else (Hz, rad).
+    # Always with units: the task file requires them on dimensional values (20 rad/s ≠ 20 Hz).
     if dimension == "frequency":
         return f"{value!r} rad/s"
-    if dimension == "angle":
-        return f"{value!r} deg"
-    if dimension == "decibel":
-        return f"{value!r} dB"
-    return repr(value)
+    if dimension == "dimensionless":
+        return repr(value)
+    return f"{value!r} {DIMENSIONS[dimension].si}"
+
+
+_BARE = re.compile(r"^\s*[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s*$")
+
+
+def _bound(text: str, path: str, dim: str) -> float:
+    text = text.strip()
+    if dim != "dimensionless" and _BARE.match(text):
+        unit = DIMENSIONS[dim].si
+        raise ValueError(f"{path}: expected a {dim} with its unit (e.g. '{text} {unit}'), got '{text}'")
+    try:
+        return parse_quantity(text, dim)
+    except QuantityError as exc:
+        raise ValueError(f"{path}: {exc}") from None
 
 
 def parse_vary(spec: str) -> Axis:
@@ -96,10 +125,7 @@ def parse_vary(spec: str) -> Axis:
     fields = rng.split(":")
     if len(fields) != 3:
         raise ValueError(f"{path}: expected START:STOP:N, got '{rng}'")
-    try:
-        start, stop = parse_quantity(fields[0].strip(), dim), parse_quantity(fields[1].strip(), dim)
-    except QuantityError as exc:
-        raise ValueError(f"{path}: {exc}") from None
+    start, stop = _bound(fields[0], path, dim), _bound(fields[1], path, dim)
     try:
         n = int(fields[2])
     except ValueError:
@@ -118,10 +144,53 @@ def grid(axes: Sequence[Axis]) -> list[tuple[tuple[str, float, str], ...]]:
             for idx in itertools.product(*(range(len(a.values)) for a in axes))]
 
 
-def point_key(point) -> str:
-    """A stable file name for a point."""
-    text = ";".join(f"{p}={t}" for p, _, t in point)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+def resolved_task(task: dict, point) -> dict:
+    """The task mapping with the point's values applied (a new mapping; ``task`` is left alone)."""
+    data = task
+    for path, _, text in point:
+        data = _assign(data, path, text)
+    return data
+
+
+_FILE_KEYS = ("file", "springs", "valves")
+
+
+def _referenced_files(data, base: Path) -> dict[str, str]:
+    """SHA-256 of every file the task refers to (catalogs, cycles, spring tables), by the path written."""
+    found: dict[str, str] = {}
+
+    def walk(node, key=None):
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(v, k)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v, key)
+        elif isinstance(node, str) and key in _FILE_KEYS:
+            f = base / node
+            if f.is_file():
+                found[node] = hashlib.sha256(f.read_bytes()).hexdigest()
+
+    walk(data)
+    return found
+
+
+def point_key(resolved: dict, base: str | Path = ".") -> str:
+    """The file name of a point: SHA-256 of the whole resolved task, the files it names and the version.
+
+    Parameters
+    ----------
+    resolved : dict
+        The task mapping with the point's values applied (:func:`resolved_task`).
+    base : path
+        The folder the task's file references are relative to.
+    """
+    from . import __version__
+
+    canonical = json.dumps({"codesign": __version__, "task": resolved,
+                            "files": _referenced_files(resolved, Path(base))},
+                           sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=str)
+    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()[:32]
 
 
 def _assign(task: dict, path: str, text: str) -> dict:
@@ -145,15 +214,25 @@ def sweep_columns(paths: Sequence[str]) -> list[str]:
     return list(paths) + ["status"] + keys + ["leximin", "diagnosis"]
 
 
+def _failed_row(point, reason: str) -> dict:
+    row: dict[str, Any] = {path: value for path, value, _ in point}
+    row.update(status="failed", leximin=[], levels={}, diagnosis=" ".join(reason.split()))
+    return row
+
+
 def solve_point(task: dict, base_dir: str, source: str, point) -> dict:
-    """Solve one point of a sweep and return its row (run on a worker)."""
+    """Solve one point of a sweep and return its row (run on a worker).
+
+    A solve that raises becomes a row with status ``failed`` and the reason, so
+    that one point cannot end the sweep.
+    """
     from .optimize import solve
 
-    data = task
-    for path, _, text in point:
-        data = _assign(data, path, text)
-    problem = parse_problem(data, source=source, base=Path(base_dir))
-    sol = solve(problem)
+    problem = parse_problem(resolved_task(task, point), source=source, base=Path(base_dir))
+    try:
+        sol = solve(problem)
+    except Exception as exc:  # noqa: BLE001 - any failure of one point is that point's row
+        return _failed_row(point, f"the solver failed: {exc.__class__.__name__}: {exc}")
     row: dict[str, Any] = {path: value for path, value, _ in point}
     row["status"] = sol.status
     if sol.analysis is not None:
@@ -168,18 +247,89 @@ def solve_point(task: dict, base_dir: str, source: str, point) -> dict:
 
 def _write_point(points_dir: Path, key: str, row: dict) -> None:
     fd, tmp = tempfile.mkstemp(dir=points_dir, prefix=f".{key}.", suffix=".tmp")
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        json.dump(row, fh, allow_nan=True)
-    os.replace(tmp, points_dir / f"{key}.json")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(row, fh, allow_nan=True)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, points_dir / f"{key}.json")
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
-def read_points(out_dir: Path, points) -> list[dict | None]:
-    """The rows already computed, in grid order (None where missing)."""
+def read_points(out_dir: Path, keys: Sequence[str]) -> list[dict | None]:
+    """The rows already computed, in grid order (None where missing or unreadable)."""
     rows = []
-    for p in points:
-        f = Path(out_dir) / "points" / f"{point_key(p)}.json"
-        rows.append(json.loads(f.read_text(encoding="utf-8")) if f.exists() else None)
+    for key in keys:
+        f = Path(out_dir) / "points" / f"{key}.json"
+        try:
+            rows.append(json.loads(f.read_text(encoding="utf-8")))
+        except (OSError, ValueError):
+            rows.append(None)
     return rows
+
+
+_SCHEME = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+$")
+
+
+def _connect(address: str):
+    """A Client of an external scheduler, or SchedulerError within a few seconds."""
+    from dask.distributed import Client
+
+    if not _SCHEME.match(address) and not re.match(r"^[A-Za-z0-9.\-\[\]:]+:\d+$", address):
+        raise SchedulerError(f"expected a scheduler address like tcp://host:8786, got '{address}'")
+    try:
+        with _quiet_dask():
+            return Client(address, timeout=CONNECT_TIMEOUT)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SchedulerError(f"no dask scheduler answered at '{address}' within {CONNECT_TIMEOUT:g} s "
+                             f"({exc.__class__.__name__})") from None
+
+
+@contextlib.contextmanager
+def _quiet_dask():
+    """dask.distributed's own log lines off (a sweep reports in its own words)."""
+    logger = logging.getLogger("distributed")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+@contextlib.contextmanager
+def _stderr_to_devnull():
+    """The worker processes started here inherit /dev/null as stderr: a Ctrl-C, which the terminal
+    sends to them too, must not print their tracebacks over the one line of ours."""
+    import sys
+
+    with contextlib.suppress(Exception):
+        sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _close_quietly(client, cluster) -> None:
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    with contextlib.suppress(BaseException):
+        client.close(timeout=5)
+    if cluster is not None:
+        with contextlib.suppress(BaseException), _stderr_to_devnull():
+            cluster.close(timeout=5)
 
 
 def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, workers: int | None = None,
@@ -199,60 +349,75 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
         Address of an existing scheduler (``tcp://host:port``); no cluster is started.
     progress : callable, optional
 
+    Returns
+    -------
+    list of dict
+        One row per point; ``status`` is ``optimal``, ``infeasible`` or ``failed`` (with the
+        reason in ``diagnosis``).
+
     Raises
     ------
     DaskMissing
         dask.distributed is not installed.
     SpecError
-        The task file, or a point of the grid, is not a valid task.
+        The task file, or a point of the grid, is not a valid task; SchedulerError (a
+        SpecError) when ``scheduler`` does not answer within :data:`CONNECT_TIMEOUT`.
     """
     try:
-        from dask.distributed import Client, LocalCluster, as_completed
+        from dask.distributed import LocalCluster, as_completed
     except ImportError:
         raise DaskMissing("codesign sweep runs on dask.distributed: pip install 'codesign[distributed]'") from None
     task_path = Path(task_path)
-    text = task_path.read_text(encoding="utf-8") if task_path.is_file() else None
     from .spec import load_problem
 
     load_problem(task_path)  # every error of the file itself, before any work
-    task = yaml.safe_load(text)
+    task = read_yaml(task_path)  # the same reader, so the same mapping as the one just checked
     points = grid(axes)
     # each point must be a valid task too: check them all here, not on the workers
+    resolved = []
     for p in points:
-        data = task
-        for path, _, t in p:
-            data = _assign(data, path, t)
+        data = resolved_task(task, p)
         parse_problem(data, source=f"{task_path} with {', '.join(f'{q}={t}' for q, _, t in p)}",
                       base=task_path.parent)
+        resolved.append(data)
+    keys = [point_key(data, task_path.parent) for data in resolved]
     out = Path(out_dir)
     points_dir = out / "points"
     points_dir.mkdir(parents=True, exist_ok=True)
-    done = read_points(out, points)
-    todo = [p for p, r in zip(points, done) if r is None]
+    rows = read_points(out, keys)
+    todo = [k for k, r in enumerate(rows) if r is None]
     total, finished = len(points), len(points) - len(todo)
     if progress:
         progress(finished, total)
     if todo:
         cluster = None
         if scheduler:
-            client = Client(scheduler)
+            client = _connect(scheduler)
         else:
-            cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
-            client = Client(cluster)
+            from dask.distributed import Client
+
+            with _quiet_dask(), _stderr_to_devnull():
+                cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=logging.CRITICAL)
+                client = Client(cluster)
         try:
-            futures = {client.submit(solve_point, task, str(task_path.parent), str(task_path), p, pure=False): p
-                       for p in todo}
+            futures = {client.submit(solve_point, task, str(task_path.parent), str(task_path), points[k],
+                                     pure=False): k for k in todo}
             for future in as_completed(futures):
-                p = futures[future]
-                _write_point(points_dir, point_key(p), future.result())
+                k = futures[future]
+                try:
+                    row = future.result()
+                except Exception as exc:  # noqa: BLE001 - a worker lost or a point's own error
+                    row = _failed_row(points[k], f"the point could not be computed: "
+                                                 f"{exc.__class__.__name__}: {exc}")
+                if row["status"] != "failed":
+                    _write_point(points_dir, keys[k], row)  # failed points are tried again next time
+                rows[k] = row
                 finished += 1
                 if progress:
                     progress(finished, total)
         finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-    return [r for r in read_points(out, points)]
+            _close_quietly(client, cluster)
+    return rows
 
 

@@ -1,0 +1,53 @@
+"""Ctrl-C that always stops a run.
+
+CasADi's Python binding checks for Ctrl-C inside IPOPT by calling
+``PyErr_CheckSignals`` from its ``InterruptHandler``; when that finds the
+signal, CasADi throws its own ``KeyboardInterruptException`` in C++, which
+IPOPT turns into a return status (``User_Requested_Stop`` from the iteration
+callback, ``NonIpopt_Exception_Thrown`` from a function evaluation) and the
+Python ``KeyboardInterrupt`` is lost on the way back.  With
+``error_on_fail=False`` the solve then simply returns, and the driver goes on
+as if one start had failed.  The command line therefore installs a SIGINT
+handler that also sets a flag, and every solver call checks it
+(:func:`check`), so the interrupt is raised again where CasADi dropped it.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+__all__ = ["install", "requested", "check", "reset"]
+
+_requested = False
+
+
+def _handler(signum, frame):
+    global _requested
+    _requested = True
+    raise KeyboardInterrupt
+
+
+def install() -> None:
+    """Route SIGINT through the flag (main thread only; elsewhere a no-op)."""
+    reset()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _handler)
+
+
+def reset() -> None:
+    """Forget an earlier interrupt."""
+    global _requested
+    _requested = False
+
+
+def requested() -> bool:
+    """True once SIGINT arrived through :func:`install`'s handler."""
+    return _requested
+
+
+def check(status: str | None = None) -> None:
+    """Raise KeyboardInterrupt if an interrupt came, or ``status`` is IPOPT's ``User_Requested_Stop``
+    (this package sets no iteration callback, so only Ctrl-C stops IPOPT that way)."""
+    if _requested or status == "User_Requested_Stop":
+        raise KeyboardInterrupt
