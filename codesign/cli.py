@@ -520,7 +520,26 @@ def _main(argv):
 
 
 def _entry() -> None:
-    sys.exit(main())
+    import signal
+
+    try:
+        code = main()
+        # The run is over: a late Ctrl-C, or the KeyboardInterrupt CasADi left pending and
+        # Python raises at the next chance, changes nothing.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        code = EXIT_INTERRUPTED
+    if code == EXIT_INTERRUPTED:
+        # Stop now: every results folder was left whole by the finally blocks on the way here,
+        # and tearing down CasADi's and matplotlib's state at exit takes seconds on a busy machine.
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

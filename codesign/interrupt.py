@@ -15,6 +15,7 @@ handler that also sets a flag, and every solver call checks it
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 
 __all__ = ["install", "requested", "check", "reset"]
@@ -22,9 +23,37 @@ __all__ = ["install", "requested", "check", "reset"]
 _requested = False
 
 
+class _QuietCasadi:
+    """sys.stderr without CasADi's warning lines (``CasADi - … WARNING("KeyboardInterruptException")``,
+    written in pieces): after Ctrl-C the command says "interrupted" once, in its own words."""
+
+    def __init__(self, stream):
+        self._stream = stream
+        self._line = ""
+
+    def write(self, text):
+        self._line += text
+        *lines, self._line = self._line.split("\n")
+        for line in lines:
+            if not line.startswith("CasADi - "):
+                self._stream.write(line + "\n")
+        return len(text)
+
+    def flush(self):
+        if self._line and not self._line.startswith("CasADi"):
+            self._stream.write(self._line)
+            self._line = ""
+        self._stream.flush()
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def _handler(signum, frame):
     global _requested
     _requested = True
+    if not isinstance(sys.stderr, _QuietCasadi) and sys.stderr is not None:
+        sys.stderr = _QuietCasadi(sys.stderr)
     raise KeyboardInterrupt
 
 
