@@ -98,7 +98,8 @@ def _fsync_dir(path: Path) -> None:
 
 
 def _write_file_atomically(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    # The temporary name is a staging name: a run killed here leaves nothing the next run keeps.
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f"{_STAGING}{os.getpid()}-")
     try:
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; results are not
         with os.fdopen(fd, "wb") as fh:
@@ -238,8 +239,12 @@ def _recover(out: Path) -> None:
         _fsync_dir(out)
     for item in out.iterdir():
         m = _STAGING_RE.match(item.name)
-        if m and item.is_dir() and not item.is_symlink() and not _pid_alive(int(m.group(1))):
-            shutil.rmtree(item, ignore_errors=True)
+        if m and not item.is_symlink() and not _pid_alive(int(m.group(1))):
+            if item.is_dir():
+                shutil.rmtree(item, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    item.unlink()
 
 
 # -- checking the folder ------------------------------------------------------
