@@ -271,7 +271,7 @@ def read_points(out_dir: Path, keys: Sequence[str]) -> list[dict | None]:
     return rows
 
 
-_SCHEME = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+$")
+_SCHEME = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://\S+$")
 
 
 def _connect(address: str):

@@ -65,3 +65,130 @@ def test_readme_commands_and_ci_agree():
     ci = Path(".ci/run").read_text()
     assert commands[1] in ci.splitlines()
     assert "pytest" in commands[1] and "codesign" in commands[0]
+
+
+# -- signals, pipes, echoed input (issue 11) -----------------------------------------------
+import hashlib  # noqa: E402
+import os  # noqa: E402
+import signal  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+
+import pytest  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+
+
+@pytest.mark.parametrize("delay", [1.5, 2.5, 3.5])
+def test_ctrl_c_during_the_solve_is_exit_130_at_once_and_writes_nothing(tmp_path, delay):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "codesign", "solve", PROTOTYPE, "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    time.sleep(delay)  # by then it is in IPOPT: the solve or the fronts
+    assert proc.poll() is None, "the run ended before the interrupt"
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=10)
+    finally:
+        proc.kill()
+    took = time.monotonic() - sent
+    assert proc.returncode == 130, err
+    assert err == "codesign: interrupted\n"
+    assert took < 2.0, took
+    assert not out.exists() or [p.name for p in out.iterdir()] == []  # nothing half-written
+
+
+def test_ctrl_c_inside_ipopt_is_not_swallowed():
+    """CasADi turns a SIGINT that lands inside IPOPT into a return status; a run must stop anyway.
+
+    Solves back to back for up to 3 s with SIGINT sent after 0.5 s: nearly all of that time is
+    inside IPOPT, where the swallowed interrupt used to let the loop run on to the end.
+    """
+    from codesign import interrupt, load_problem
+    from codesign.nlp import CoDesignNLP
+
+    problem = load_problem(PROTOTYPE)
+    nlp = CoDesignNLP(problem)
+    values = {p.name: (p.value if p.fixed else (p.lower * p.upper) ** 0.5) for p in problem.parameters}
+    x0 = nlp.x0(values)
+    a, b = nlp.base_ab()
+    previous = signal.getsignal(signal.SIGINT)
+    interrupt.install()
+    try:
+        for _ in range(3):
+            interrupt.reset()
+            timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
+            start = time.monotonic()
+            timer.start()
+            with pytest.raises(KeyboardInterrupt):
+                while time.monotonic() - start < 3.0:
+                    nlp.run(x0, a, b, c_t=1.0)
+            assert time.monotonic() - start < 1.5
+            timer.join()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        interrupt.reset()
+
+
+def test_a_closed_stdout_ends_quietly():
+    proc = subprocess.Popen([sys.executable, "-m", "codesign", "analyze", PROTOTYPE], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=ENV)
+    proc.stdout.close()  # the reader is gone before anything is written
+    err = proc.stderr.read()
+    proc.wait(timeout=60)
+    assert err == ""
+    assert proc.returncode in (0, 141)
+    piped = subprocess.run(f"'{sys.executable}' -m codesign analyze {PROTOTYPE} | head -1", shell=True,
+                           capture_output=True, text=True, env=ENV)
+    assert piped.stderr == "" and len(piped.stdout.splitlines()) == 1
+
+
+def test_error_lines_escape_control_characters(tmp_path):
+    bad = tmp_path / "a\nb\x1b[31mred.txt"
+    bad.write_text("a file, not a folder\n")
+    for args in (["solve", PROTOTYPE, "-o", str(bad)], ["pareto", PROTOTYPE, "--points", "4\n\x1b[31m"],
+                 ["sweep", PROTOTYPE, "--vary", "requirements.force=1 N:\x1b[2J2 N:2"]):
+        proc = run(*args)
+        assert proc.returncode == 2
+        assert len(proc.stderr.splitlines()) == 1, proc.stderr
+        assert "\x1b" not in proc.stderr and "\\x1b" in proc.stderr
+
+
+def _design_of(problem_path, tmp_path, **extra):
+    """A design.json of the task's baseline (``analyze --json`` has the same shape)."""
+    data = json.loads(run("analyze", str(problem_path), "--json").stdout) | extra
+    f = tmp_path / "design.json"
+    f.write_text(json.dumps(data))
+    return f
+
+
+def test_simulate_refuses_the_design_of_another_task(tmp_path):
+    design = _design_of(PROTOTYPE, tmp_path)
+    proc = run("simulate", "problems/quadruped_knee.yaml", "--design", str(design), "-o", str(tmp_path / "o"))
+    assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1, proc.stderr
+    assert str(design) in proc.stderr and "another task" in proc.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_simulate_refuses_a_design_of_another_version_of_the_task(tmp_path, monkeypatch, capsys):
+    from codesign.cli import main
+    import codesign.simulate as simulate_module
+
+    edited = tmp_path / "task.yaml"
+    edited.write_text(Path(PROTOTYPE).read_text().replace("2000 N", "2100 N", 1))  # same name, other task
+    sha = hashlib.sha256(Path(PROTOTYPE).read_bytes()).hexdigest()
+    design = _design_of(PROTOTYPE, tmp_path, task_sha256=sha)
+    assert main(["simulate", str(edited), "--design", str(design), "-o", str(tmp_path / "o")]) == 2
+    assert "task_sha256" in capsys.readouterr().err
+
+    class Ran(BaseException):  # not caught as an internal error
+        pass
+
+    def stop(*a, **k):
+        raise Ran
+
+    monkeypatch.setattr(simulate_module, "simulate", stop)
+    with pytest.raises(Ran):  # its own task passes the check and goes on to simulate
+        main(["simulate", PROTOTYPE, "--design", str(design), "-o", str(tmp_path / "o")])

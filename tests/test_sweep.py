@@ -110,3 +110,97 @@ def test_bad_vary_is_refused_in_one_line():
                            "requirements.impedance.max=5 MPa:20 kN/m:4"], capture_output=True, text=True)
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     assert "expected a stiffness" in proc.stderr
+
+
+# -- issue 11/12: staleness, failed points, units, a bad scheduler ------------------------
+def test_an_edited_task_is_recomputed_not_resumed(tmp_path):
+    task = tmp_path / "task.yaml"
+    task.write_text(PROTOTYPE.read_text())
+    out = tmp_path / "res"
+    vary = "requirements.impedance.max=12 kN/m:12 kN/m:1"
+
+    def sweep():
+        proc = subprocess.run([sys.executable, "-m", "codesign", "sweep", str(task), "--vary", vary, "--workers", "1",
+                               "-o", str(out)], capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        return _rows(out / "sweep.csv")
+
+    assert float(sweep()[0]["supply_pressure"]) == 20e6
+    text = task.read_text()
+    assert "supply_pressure: 20 MPa" in text
+    task.write_text(text.replace("supply_pressure: 20 MPa", "supply_pressure: 28 MPa"))
+    rows = sweep()
+    assert float(rows[0]["supply_pressure"]) == 28e6
+    assert math.isclose(float(rows[0]["max_force"]), 28e6 * float(rows[0]["piston_area"]), rel_tol=1e-9)
+    assert len(list((out / "points").glob("*.json"))) == 2  # the old point is not reused
+
+
+def test_the_point_key_covers_the_whole_task_and_the_files_it_names(tmp_path):
+    from codesign.sweep import parse_vary, grid, point_key, resolved_task
+
+    task = yaml.safe_load(PROTOTYPE.read_text())
+    point = grid([parse_vary("requirements.impedance.max=12 kN/m:12 kN/m:1")])[0]
+    base = point_key(resolved_task(task, point), tmp_path)
+    other = json.loads(json.dumps(task))
+    other["design"]["supply_pressure"] = "28 MPa"
+    assert point_key(resolved_task(other, point), tmp_path) != base
+    assert resolved_task(task, point) != task and task == yaml.safe_load(PROTOTYPE.read_text())  # input left alone
+    cat = dict(task, catalog={"springs": "springs.yaml"})
+    (tmp_path / "springs.yaml").write_text("springs: []\n")
+    k1 = point_key(resolved_task(cat, point), tmp_path)
+    (tmp_path / "springs.yaml").write_text("springs: [{part: a, rate: 1 N/m, max_travel: 1 m}]\n")
+    assert point_key(resolved_task(cat, point), tmp_path) != k1
+
+
+def test_a_failing_point_is_a_row_and_the_others_finish(tmp_path, monkeypatch, capsys):
+    from dask.distributed import LocalCluster
+
+    import codesign.optimize as optimize
+    from codesign.cli import main
+
+    real = optimize.solve
+
+    def solve(problem):
+        if problem.requirement("impedance").required > 15e3:
+            raise optimize.SolveError("IPOPT said Restoration_Failed")
+        return real(problem)
+
+    monkeypatch.setattr(optimize, "solve", solve)
+    # Threads, not processes: the workers see the patched solve.
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster:
+        code = main(["sweep", str(PROTOTYPE), "--vary", "requirements.impedance.max=10 kN/m:20 kN/m:2",
+                     "--scheduler", cluster.scheduler_address, "-o", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 1
+    rows = _rows(tmp_path / "sweep.csv")
+    assert [r["status"] for r in rows] == ["optimal", "failed"]
+    assert "Restoration_Failed" in rows[1]["diagnosis"] and "1 failed" in out
+    assert len(list((tmp_path / "points").glob("*.json"))) == 1  # the failed point is tried again next time
+
+
+def test_dimensional_vary_values_need_units():
+    proc = subprocess.run([sys.executable, "-m", "codesign", "sweep", str(PROTOTYPE), "--vary",
+                           "requirements.impedance.max=5:20:3"], capture_output=True, text=True)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "N/m" in proc.stderr and "stiffness" in proc.stderr
+
+
+def test_a_bad_scheduler_is_a_quick_exit_2(tmp_path):
+    start = time.monotonic()
+    proc = subprocess.run([sys.executable, "-m", "codesign", "sweep", str(PROTOTYPE), "--vary", VARY,
+                           "--scheduler", "tcp://127.0.0.1:9", "-o", str(tmp_path)], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "--scheduler" in proc.stderr
+    assert time.monotonic() - start < 15
+
+
+def test_ctrl_c_on_a_sweep_is_one_line(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "codesign", "sweep", str(PROTOTYPE), "--vary", VARY,
+                             "--workers", "2", "-o", str(tmp_path)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    time.sleep(6)  # the cluster is up and solving
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: to the workers too
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert err == "codesign: interrupted\n"
