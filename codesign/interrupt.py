@@ -14,11 +14,12 @@ handler that also sets a flag, and every solver call checks it
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import sys
 import threading
 
-__all__ = ["install", "requested", "check", "reset"]
+__all__ = ["install", "watch", "requested", "check", "reset"]
 
 _requested = False
 
@@ -64,6 +65,21 @@ def install() -> None:
         signal.signal(signal.SIGINT, _handler)
 
 
+@contextlib.contextmanager
+def watch():
+    """Around one solver call: SIGINT sets the flag even when the command line did not
+    :func:`install` it (Python's default handler in place; any other handler is left alone)."""
+    if threading.current_thread() is not threading.main_thread() \
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield
+        return
+    signal.signal(signal.SIGINT, _handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def reset() -> None:
     """Forget an earlier interrupt."""
     global _requested
@@ -76,7 +92,10 @@ def requested() -> bool:
 
 
 def check(status: str | None = None) -> None:
-    """Raise KeyboardInterrupt if an interrupt came, or ``status`` is IPOPT's ``User_Requested_Stop``
-    (this package sets no iteration callback, so only Ctrl-C stops IPOPT that way)."""
+    """Raise KeyboardInterrupt if an interrupt came (and forget it: it is raised once), or
+    ``status`` is IPOPT's ``User_Requested_Stop`` (this package sets no iteration callback, so
+    only Ctrl-C stops IPOPT that way)."""
+    global _requested
     if _requested or status == "User_Requested_Stop":
+        _requested = False
         raise KeyboardInterrupt

@@ -253,12 +253,13 @@ class CoDesignNLP:
         args = dict(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
         if lam is not None:
             args["lam_g0"] = lam
-        sol = self.solver(**args)
+        from . import interrupt
+
+        with interrupt.watch():
+            sol = self.solver(**args)
         self.solves += 1
         status = self.solver.stats()["return_status"]
-        from .interrupt import check
-
-        check(status)  # CasADi turns Ctrl-C inside IPOPT into a return status: raise it again
+        interrupt.check(status)  # CasADi turns Ctrl-C inside IPOPT into a return status: raise it again
         x = np.array(sol["x"]).ravel()
         return status in SOLVED, status, x, np.array(sol["lam_g"]).ravel(), float(sol["f"]), params
 

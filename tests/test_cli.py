@@ -106,7 +106,7 @@ def test_ctrl_c_inside_ipopt_is_not_swallowed():
     Solves back to back for up to 3 s with SIGINT sent after 0.5 s: nearly all of that time is
     inside IPOPT, where the swallowed interrupt used to let the loop run on to the end.
     """
-    from codesign import interrupt, load_problem
+    from codesign import load_problem
     from codesign.nlp import CoDesignNLP
 
     problem = load_problem(PROTOTYPE)
@@ -115,10 +115,9 @@ def test_ctrl_c_inside_ipopt_is_not_swallowed():
     x0 = nlp.x0(values)
     a, b = nlp.base_ab()
     previous = signal.getsignal(signal.SIGINT)
-    interrupt.install()
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # as in any Python program
     try:
         for _ in range(3):
-            interrupt.reset()
             timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
             start = time.monotonic()
             timer.start()
@@ -129,7 +128,6 @@ def test_ctrl_c_inside_ipopt_is_not_swallowed():
             timer.join()
     finally:
         signal.signal(signal.SIGINT, previous)
-        interrupt.reset()
 
 
 def test_a_closed_stdout_ends_quietly():

@@ -17,7 +17,9 @@ import pytest
 
 import codesign
 from codesign.cli import main
-from codesign.report.files import MANIFEST, check_output_dir, write_atomically
+from codesign.report.files import write_atomically
+
+MANIFEST = ".codesign-manifest.json"  # README: what codesign wrote in a folder
 
 ROOT = Path(__file__).resolve().parent.parent
 PROTOTYPE = ROOT / "problems" / "mit_leglab_prototype.yaml"
@@ -228,6 +230,8 @@ def test_a_failure_between_renames_leaves_the_old_complete_set(tmp_path, monkeyp
             monkeypatch.setattr(os, "rename", real_rename)
         state = _state(root)
         assert state == {**user, **(NEW if not failed else OLD)}, (k, state)
+        from codesign.report.files import check_output_dir
+
         check_output_dir(root)  # the next run finds nothing to finish
         assert _state(root) == state
         assert not [p for p in root.iterdir() if p.name.startswith(".codesign-staging")]
@@ -263,6 +267,8 @@ def test_a_kill_during_the_commit_leaves_one_complete_set(tmp_path):
         proc = subprocess.run([sys.executable, str(script), str(root), str(k)], capture_output=True, text=True,
                               env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=60)
         assert proc.returncode in (0, -signal.SIGKILL), proc.stderr
+        from codesign.report.files import check_output_dir
+
         check_output_dir(root)  # what the next codesign run does first
         state = _state(root)
         assert state in ({"notes.md": "mine\n", **OLD}, {"notes.md": "mine\n", **NEW}), (k, state)
