@@ -136,9 +136,10 @@ def write_sweep(rows, axes, problem_name, out_dir):
                 writer.writerow([cell(row, k) for k in columns])
         (tmp / "sweep.png").write_bytes(render(sweep_figure(rows, axes), svg=False)[1])
         ok = sum(r["status"] == "optimal" for r in rows)
+        failed = sum(r["status"] == "failed" for r in rows)  # the solve raised: the reason is the row's diagnosis
         lines = [f"# Sweep: {problem_name}", "",
                  f"{len(rows)} points ({' × '.join(str(len(a.values)) for a in axes)}), {ok} feasible, "
-                 f"{len(rows) - ok} infeasible. Varied: " + ", ".join(
+                 f"{len(rows) - ok - failed} infeasible" + (f", {failed} failed" if failed else "") + ". Varied: " + ", ".join(
                      f"`{a.path}` from {a.texts[0]} to {a.texts[-1]}" for a in axes) + ".", "",
                  "| " + " | ".join([a.path for a in axes] + ["status", "spring_rate (N/m)", "leximin"]) + " |",
                  "|" + "---|" * (len(axes) + 3)]
