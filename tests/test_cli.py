@@ -190,3 +190,41 @@ def test_simulate_refuses_a_design_of_another_version_of_the_task(tmp_path, monk
     monkeypatch.setattr(simulate_module, "simulate", stop)
     with pytest.raises(Ran):  # its own task passes the check and goes on to simulate
         main(["simulate", PROTOTYPE, "--design", str(design), "-o", str(tmp_path / "o")])
+
+
+def test_a_catalog_solve_prints_the_parts_it_chose():
+    from types import SimpleNamespace
+
+    from codesign.catalog import Candidate, SpringPart, ValvePart
+    from codesign.cli import _parts_lines
+
+    spring = SpringPart("DS-32-blue", 110e3, 0.019, standard="ISO 10243")
+    valve = ValvePart("SV-9", 9.5 / 60e3, 7e6, 2 * math.pi * 90)
+    best = SimpleNamespace(candidate=Candidate(spring, 4, valve))
+    outcomes = (best, SimpleNamespace(solution=None), SimpleNamespace(solution=object()))
+    best.solution = object()
+    lines = _parts_lines(SimpleNamespace(best=best, outcomes=outcomes))
+    text = "\n".join(lines)
+    assert "4 × DS-32-blue" in text and "440 kN/m" in text and "each 110 kN/m" in text  # 4 × 110 kN/m in parallel
+    assert "SV-9" in text and "9.5 L/min" in text and "90 Hz" in text
+    assert "3 combinations: 2 solved, 1 skipped" in text
+
+
+def test_progress_shows_only_on_a_terminal_and_on_long_runs(monkeypatch):
+    import io
+
+    from codesign.cli import _Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    for stream, long_run, shown in ((io.StringIO(), True, False), (Terminal(), False, False), (Terminal(), True, True)):
+        monkeypatch.setattr(sys, "stderr", stream)
+        bar = _Progress("points")
+        bar(0, 3)
+        if long_run:
+            time.sleep(1.2)
+        bar(1, 3)
+        bar.close()
+        assert ("1/3" in stream.getvalue()) == shown, stream.getvalue()
