@@ -345,10 +345,13 @@ def _same_task(path: str, data: dict, design: dict, problem, task_path: str | No
     from .spec import SpecError
 
     name = data.get("problem")
+    if not isinstance(name, str):
+        raise SpecError(path, [("problem", "missing (expected the name of the task the design was solved for)")])
     if name != problem.name:
         raise SpecError(path, [("problem", f"the design was solved for another task ('{name}'), not for "
                                            f"'{problem.name}' of {task_path} (simulate it with its own task file)")])
-    recorded = data.get("task_sha256")
+    recorded = data.get("task_sha256") or (data.get("provenance") or {}).get("task_sha256") \
+        if isinstance(data.get("provenance", {}), dict) else data.get("task_sha256")
     if isinstance(recorded, str) and task_path is not None:
         actual = _task_sha256(task_path)
         if actual is not None and recorded.lower() != actual:

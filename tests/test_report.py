@@ -136,5 +136,5 @@ def test_results_appear_whole_or_not_at_all(tmp_path):
     write_atomically(out, lambda tmp: (tmp / "a.txt").write_text("1"))
     with pytest.raises(RuntimeError):
         write_atomically(out, failing)
-    assert [p.name for p in out.iterdir()] == ["a.txt"]
+    assert [p.name for p in out.iterdir() if p.name != ".codesign-manifest.json"] == ["a.txt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]

@@ -248,13 +248,32 @@ def _recover(out: Path) -> None:
 
 
 # -- checking the folder ------------------------------------------------------
-def check_output_dir(out_dir: str | os.PathLike, names: Iterable[str] = ()) -> Path:
+def _missing_parents(out: Path) -> list[Path]:
+    """The folders of ``out``'s path that do not exist yet, deepest first."""
+    missing = []
+    p = out
+    while not p.exists() and not p.is_symlink() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    return missing
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    for d in folders:  # deepest first; only folders this run created, only when empty
+        try:
+            d.rmdir()
+        except OSError:
+            break
+
+
+def check_output_dir(out_dir: str | os.PathLike, names: Iterable[str] = (), keep: bool = False) -> Path:
     """Make sure codesign can write its results into ``out_dir`` — before any work.
 
-    Creates the folder if needed, proves it writable with a probe file (created
-    and removed), finishes a commit a killed run left half-done, and refuses a
-    folder where one of ``names`` (relative paths) is a file or folder codesign
-    did not write.
+    Creates the folder to prove it can (and removes it again unless ``keep``: a
+    run that fails later leaves nothing behind), proves it writable with a probe
+    file (created and removed), finishes a commit a killed run left half-done,
+    and refuses a folder where one of ``names`` (relative paths) is a file or
+    folder codesign did not write.
 
     Raises
     ------
@@ -264,6 +283,7 @@ def check_output_dir(out_dir: str | os.PathLike, names: Iterable[str] = ()) -> P
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise OutputError(out, "-o expected a folder, but this is a file (choose another folder)")
+    created = _missing_parents(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
@@ -271,19 +291,25 @@ def check_output_dir(out_dir: str | os.PathLike, names: Iterable[str] = ()) -> P
     except OSError as exc:
         raise OutputError(out, f"cannot create the results folder ({exc.strerror or exc.__class__.__name__})") from None
     try:
-        fd, probe = tempfile.mkstemp(dir=out, prefix=".codesign-probe-", suffix=".tmp")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise OutputError(out, f"the results folder is not writable ({exc.strerror or exc.__class__.__name__})") \
-            from None
-    with _locked(out):
-        _recover(out)
-    manifest = read_manifest(out)
-    for rel in names:
-        conflict = _conflict(out, rel, manifest)
-        if conflict:
-            raise OutputError(out, conflict)
+        try:
+            fd, probe = tempfile.mkstemp(dir=out, prefix=f"{_STAGING}{os.getpid()}-probe")
+            os.close(fd)
+            os.unlink(probe)
+        except OSError as exc:
+            raise OutputError(out, "the results folder is not writable "
+                                   f"({exc.strerror or exc.__class__.__name__})") from None
+        with _locked(out):
+            _recover(out)
+        manifest = read_manifest(out)
+        for rel in names:
+            conflict = _conflict(out, rel, manifest)
+            if conflict:
+                raise OutputError(out, conflict)
+    except BaseException:
+        _remove_empty(created)
+        raise
+    if not keep:
+        _remove_empty(created)
     return out
 
 
@@ -342,8 +368,10 @@ def write_atomically(out_dir: str | os.PathLike, fill: Callable[[Path], None], m
     InterruptedAfterWrite
         Ctrl-C came during the commit: the results were committed whole first.
     """
-    out = check_output_dir(out_dir)
+    created = _missing_parents(Path(out_dir))
+    out = check_output_dir(out_dir, keep=True)
     staging = Path(tempfile.mkdtemp(prefix=f"{_STAGING}{os.getpid()}-", dir=out))
+    committed = False
     keep: list[Path] = []  # the staging folder, when a failed commit could not be undone
     umask = _umask()
     try:
@@ -363,9 +391,12 @@ def write_atomically(out_dir: str | os.PathLike, fill: Callable[[Path], None], m
         with _locked(out):
             _recover(out)
             _commit(out, staging, files, merge, keep)
+        committed = True
     finally:
         if not keep:
             shutil.rmtree(staging, ignore_errors=True)
+        if not committed and not keep:
+            _remove_empty(created)  # a folder this run made for results it never wrote
     return out
 
 
