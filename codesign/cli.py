@@ -395,9 +395,8 @@ def _cmd_simulate(args) -> int:
 def _cmd_sweep(args) -> int:
     from . import load_problem
     from .report import write_sweep
-    from .sweep import DaskMissing, run_sweep
-
     from .report.files import check_output_dir
+    from .sweep import SWEEP_FILES, DaskMissing, run_sweep
 
     problem = load_problem(args.problem)
     paths = [a.path for a in args.vary]
@@ -405,7 +404,7 @@ def _cmd_sweep(args) -> int:
         _err("codesign sweep: error: --vary names a path twice")
         return EXIT_BAD_INPUT
     out = Path(args.output) if args.output else Path("results") / Path(args.problem).stem / "sweep"
-    check_output_dir(out, ["sweep.csv", "sweep.png", "sweep.md", "points/x"])
+    check_output_dir(out, [*SWEEP_FILES, "points/x"])
     try:
         rows = run_sweep(args.problem, args.vary, out, workers=args.workers, scheduler=args.scheduler,
                          progress=_Progress("sweep points"))

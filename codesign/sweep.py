@@ -37,7 +37,10 @@ from .spec import DESIGN_KEYS, REQUIREMENTS, SpecError, parse_problem, read_yaml
 from .units import DIMENSIONS, QuantityError, parse_quantity
 
 __all__ = ["Axis", "parse_vary", "grid", "point_key", "resolved_task", "solve_point", "run_sweep", "read_points",
-           "sweep_columns", "DaskMissing", "SchedulerError", "CONNECT_TIMEOUT"]
+           "sweep_columns", "DaskMissing", "SchedulerError", "CONNECT_TIMEOUT", "SWEEP_FILES"]
+
+#: The files a sweep writes beside ``points/``.
+SWEEP_FILES = ("sweep.csv", "sweep.png", "sweep.md")
 
 #: Seconds to wait for an external scheduler before giving up (exit 2).
 CONNECT_TIMEOUT = 3.0
@@ -381,9 +384,11 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
                       base=task_path.parent)
         resolved.append(data)
     keys = [point_key(data, task_path.parent) for data in resolved]
-    out = Path(out_dir)
+    from .report.files import check_output_dir
+
+    out = check_output_dir(out_dir, SWEEP_FILES + ("points/x",), keep=True)  # exit 2 before any work
     points_dir = out / "points"
-    points_dir.mkdir(parents=True, exist_ok=True)
+    points_dir.mkdir(exist_ok=True)
     rows = read_points(out, keys)
     todo = [k for k, r in enumerate(rows) if r is None]
     total, finished = len(points), len(points) - len(todo)

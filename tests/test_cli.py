@@ -80,12 +80,21 @@ ROOT = Path(__file__).resolve().parent.parent
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
 
 
-@pytest.mark.parametrize("delay", [1.5, 2.5, 3.5])
-def test_ctrl_c_during_the_solve_is_exit_130_at_once_and_writes_nothing(tmp_path, delay):
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to see how far the run is")
+@pytest.mark.parametrize("cpu", [2.5, 3.5, 4.5])
+def test_ctrl_c_during_the_solve_is_exit_130_at_once_and_writes_nothing(tmp_path, cpu):
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "codesign", "solve", PROTOTYPE, "-o", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
-    time.sleep(delay)  # by then it is in IPOPT: the solve or the fronts
+    # Wait by the run's own CPU time, not the clock (the machine may be busy): after about
+    # 2 s of CPU the imports and the GP are done, and the solve and the fronts are in IPOPT.
+    while proc.poll() is None and _cpu_seconds(proc.pid) < cpu:
+        time.sleep(0.02)
     assert proc.poll() is None, "the run ended before the interrupt"
     sent = time.monotonic()
     proc.send_signal(signal.SIGINT)

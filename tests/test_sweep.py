@@ -199,7 +199,17 @@ def test_ctrl_c_on_a_sweep_is_one_line(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "codesign", "sweep", str(PROTOTYPE), "--vary", VARY,
                              "--workers", "2", "-o", str(tmp_path)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    time.sleep(6)  # the cluster is up and solving
+    # By the main process's own CPU time (the machine may be busy): past the imports and the
+    # checks of every point, the cluster starting or solving.
+    stat = Path(f"/proc/{proc.pid}/stat")
+    deadline = time.monotonic() + 60
+    while proc.poll() is None and time.monotonic() < deadline:
+        fields = stat.read_text().rsplit(")", 1)[1].split()
+        if (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK") > 2.0:
+            break
+        time.sleep(0.05)
+    time.sleep(1.0)
+    assert proc.poll() is None
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: to the workers too
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
