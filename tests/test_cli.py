@@ -65,3 +65,175 @@ def test_readme_commands_and_ci_agree():
     ci = Path(".ci/run").read_text()
     assert commands[1] in ci.splitlines()
     assert "pytest" in commands[1] and "codesign" in commands[0]
+
+
+# -- signals, pipes, echoed input (issue 11) -----------------------------------------------
+import hashlib  # noqa: E402
+import os  # noqa: E402
+import signal  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+
+import pytest  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+
+
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to see how far the run is")
+@pytest.mark.parametrize("cpu", [2.5, 3.5, 4.5])
+def test_ctrl_c_during_the_solve_is_exit_130_at_once_and_writes_nothing(tmp_path, cpu):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "codesign", "solve", PROTOTYPE, "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    # Wait by the run's own CPU time, not the clock (the machine may be busy): after about
+    # 2 s of CPU the imports and the GP are done, and the solve and the fronts are in IPOPT.
+    while proc.poll() is None and _cpu_seconds(proc.pid) < cpu:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the run ended before the interrupt"
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=10)
+    finally:
+        proc.kill()
+    took = time.monotonic() - sent
+    assert proc.returncode == 130, err
+    assert err == "codesign: interrupted\n"
+    assert took < 2.0, took
+    assert not out.exists() or [p.name for p in out.iterdir()] == []  # nothing half-written
+
+
+def test_ctrl_c_inside_ipopt_is_not_swallowed():
+    """CasADi turns a SIGINT that lands inside IPOPT into a return status; a run must stop anyway.
+
+    Solves back to back for up to 3 s with SIGINT sent after 0.5 s: nearly all of that time is
+    inside IPOPT, where the swallowed interrupt used to let the loop run on to the end.
+    """
+    from codesign import load_problem
+    from codesign.nlp import CoDesignNLP
+
+    problem = load_problem(PROTOTYPE)
+    nlp = CoDesignNLP(problem)
+    values = {p.name: (p.value if p.fixed else (p.lower * p.upper) ** 0.5) for p in problem.parameters}
+    x0 = nlp.x0(values)
+    a, b = nlp.base_ab()
+    previous = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # as in any Python program
+    try:
+        for _ in range(3):
+            timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
+            start = time.monotonic()
+            timer.start()
+            with pytest.raises(KeyboardInterrupt):
+                while time.monotonic() - start < 3.0:
+                    nlp.run(x0, a, b, c_t=1.0)
+            assert time.monotonic() - start < 1.5
+            timer.join()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def test_a_closed_stdout_ends_quietly():
+    proc = subprocess.Popen([sys.executable, "-m", "codesign", "analyze", PROTOTYPE], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=ENV)
+    proc.stdout.close()  # the reader is gone before anything is written
+    err = proc.stderr.read()
+    proc.wait(timeout=60)
+    assert err == ""
+    assert proc.returncode in (0, 141)
+    piped = subprocess.run(f"'{sys.executable}' -m codesign analyze {PROTOTYPE} | head -1", shell=True,
+                           capture_output=True, text=True, env=ENV)
+    assert piped.stderr == "" and len(piped.stdout.splitlines()) == 1
+
+
+def test_error_lines_escape_control_characters(tmp_path):
+    bad = tmp_path / "a\nb\x1b[31mred.txt"
+    bad.write_text("a file, not a folder\n")
+    for args in (["solve", PROTOTYPE, "-o", str(bad)], ["pareto", PROTOTYPE, "--points", "4\n\x1b[31m"],
+                 ["sweep", PROTOTYPE, "--vary", "requirements.force=1 N:\x1b[2J2 N:2"]):
+        proc = run(*args)
+        assert proc.returncode == 2
+        assert len(proc.stderr.splitlines()) == 1, proc.stderr
+        assert "\x1b" not in proc.stderr and "\\x1b" in proc.stderr
+
+
+def _design_of(problem_path, tmp_path, **extra):
+    """A design.json of the task's baseline (``analyze --json`` has the same shape)."""
+    data = json.loads(run("analyze", str(problem_path), "--json").stdout) | extra
+    f = tmp_path / "design.json"
+    f.write_text(json.dumps(data))
+    return f
+
+
+def test_simulate_refuses_the_design_of_another_task(tmp_path):
+    design = _design_of(PROTOTYPE, tmp_path)
+    proc = run("simulate", "problems/quadruped_knee.yaml", "--design", str(design), "-o", str(tmp_path / "o"))
+    assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1, proc.stderr
+    assert str(design) in proc.stderr and "another task" in proc.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_simulate_refuses_a_design_of_another_version_of_the_task(tmp_path, monkeypatch, capsys):
+    from codesign.cli import main
+    import codesign.simulate as simulate_module
+
+    edited = tmp_path / "task.yaml"
+    edited.write_text(Path(PROTOTYPE).read_text().replace("2000 N", "2100 N", 1))  # same name, other task
+    sha = hashlib.sha256(Path(PROTOTYPE).read_bytes()).hexdigest()
+    design = _design_of(PROTOTYPE, tmp_path, task_sha256=sha)
+    assert main(["simulate", str(edited), "--design", str(design), "-o", str(tmp_path / "o")]) == 2
+    assert "task_sha256" in capsys.readouterr().err
+
+    class Ran(BaseException):  # not caught as an internal error
+        pass
+
+    def stop(*a, **k):
+        raise Ran
+
+    monkeypatch.setattr(simulate_module, "simulate", stop)
+    with pytest.raises(Ran):  # its own task passes the check and goes on to simulate
+        main(["simulate", PROTOTYPE, "--design", str(design), "-o", str(tmp_path / "o")])
+
+
+def test_a_catalog_solve_prints_the_parts_it_chose():
+    from types import SimpleNamespace
+
+    from codesign.catalog import Candidate, SpringPart, ValvePart
+    from codesign.cli import _parts_lines
+
+    spring = SpringPart("DS-32-blue", 110e3, 0.019, standard="ISO 10243")
+    valve = ValvePart("SV-9", 9.5 / 60e3, 7e6, 2 * math.pi * 90)
+    best = SimpleNamespace(candidate=Candidate(spring, 4, valve))
+    outcomes = (best, SimpleNamespace(solution=None), SimpleNamespace(solution=object()))
+    best.solution = object()
+    lines = _parts_lines(SimpleNamespace(best=best, outcomes=outcomes))
+    text = "\n".join(lines)
+    assert "4 × DS-32-blue" in text and "440 kN/m" in text and "each 110 kN/m" in text  # 4 × 110 kN/m in parallel
+    assert "SV-9" in text and "9.5 L/min" in text and "90 Hz" in text
+    assert "3 combinations: 2 solved, 1 skipped" in text
+
+
+def test_progress_shows_only_on_a_terminal_and_on_long_runs(monkeypatch):
+    import io
+
+    from codesign.cli import _Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    for stream, long_run, shown in ((io.StringIO(), True, False), (Terminal(), False, False), (Terminal(), True, True)):
+        monkeypatch.setattr(sys, "stderr", stream)
+        bar = _Progress("points")
+        bar(0, 3)
+        if long_run:
+            time.sleep(1.2)
+        bar(1, 3)
+        bar.close()
+        assert ("1/3" in stream.getvalue()) == shown, stream.getvalue()
