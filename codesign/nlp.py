@@ -149,8 +149,9 @@ class CoDesignNLP:
                 add(name, [ln_req - ca.log(P_s * A / k_s) - lvl])
             elif metric == "hydraulic_power":
                 add(name, [ln_req - ca.log(P_s * Q_o) - lvl])
-            elif metric == "spring_rate":
-                add(name, [ca.log(k_s) - ln_req - lvl])
+            elif metric == "spring_rate":  # a window's end: "min" pushes the spring up, "max" down
+                sign = 1.0 if req.sense == "min" else -1.0
+                add(name, [sign * (ca.log(k_s) - ln_req) - lvl])
             elif metric == "speed_at_power_point":
                 # v(F_p) ≥ v_p e^lvl on eq 7's curve, squared: a posynomial ≤ 1.
                 add(name, [1.0 - req.point_force / (P_s * A) - (req.required * ca.exp(lvl) * A / Q_o) ** 2])

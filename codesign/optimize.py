@@ -176,6 +176,9 @@ class Solution:
             for name, v in self.sensitivities.items()
         }
         out["window"] = {k: {"min": lo, "max": hi} for k, (lo, hi) in self.sizing.windows.items()}
+        if self.status == "optimal" and "spring_rate" in out["window"]:
+            # The one spring window (every requirement), as the report and the CLI show it.
+            out["window"]["spring_rate"] = spring_window(self.problem, self.analysis, self.sizing).to_json()
         if self.gains:
             out["gains"] = dict(self.gains)
         if self.infeasibility is not None:
@@ -452,69 +455,124 @@ def _sensitivities(problem: Problem, result, per_stage) -> dict[str, Sensitivity
     return out
 
 
+#: A requirement whose margin is below this at a window's end binds that end.
+_WINDOW_BINDING = 1.0 + 1e-4
+
+
 @dataclass(frozen=True)
 class SpringWindow:
-    """The spring rates the task allows around a design (the paper's steps 2–4).
+    """The spring rates for which the task can be met at all (the paper's steps 2–4, completed).
+
+    The window is the projection of the feasible set onto ``k_s``: a spring
+    rate is inside when *some* design with that spring — every other free
+    parameter within its bounds, the PI gains re-tuned — meets every
+    requirement, static and dynamic.  It depends on the task alone, not on
+    the recommendation, so a design that meets every requirement (the
+    baseline, say) always lies inside it.
 
     Attributes
     ----------
-    bounds : tuple of (str, str, float)
-        ``(requirement, "lower" or "upper", spring rate N/m)``: the static ones
-        (ω_o floor, spring travel, force resolution) with the other parameters
-        held, and the impedance ceiling with the PI gains re-tuned for each
-        spring (``κ, I`` free) and the piston, valve and supply held.
+    lower, upper : float
+        The ends, N/m: each the spring rate of a design found by the NLP and
+        verified by direct analysis (so the window certainly reaches them).
+    binding : Mapping[str, tuple of str]
+        ``"lower"``/``"upper"`` → the requirements at margin 1 in the design at
+        that end (what ends the window), or ``("spring_rate bound",)`` when the
+        task's own bound on the spring ends it.
+    ends : Mapping[str, Mapping[str, float]]
+        The design (SI) at each end.
+    static : tuple of (float, float) or None
+        The static requirements' window of the GP (other parameters free): an
+        outer bound, since it leaves the dynamic requirements out.
     chosen : float
-        The design's spring rate, N/m.
+        The recommendation's spring rate, N/m.
     limits : tuple of (float, float)
-        The task's own bounds on the spring rate.
+        The task's own bounds on the spring rate, N/m.
     """
 
-    bounds: tuple[tuple[str, str, float], ...]
+    lower: float
+    upper: float
+    binding: Mapping[str, tuple[str, ...]]
+    ends: Mapping[str, Mapping[str, float]]
+    static: tuple[float, float] | None
     chosen: float
     limits: tuple[float, float]
 
     @property
-    def lower(self) -> float:
-        return max([v for _, kind, v in self.bounds if kind == "lower"] + [self.limits[0]])
+    def bounds(self) -> tuple[tuple[str, str, float], ...]:
+        """``(requirement, "lower" or "upper", spring rate N/m)`` for each requirement binding an end."""
+        return tuple((name, kind, self.lower if kind == "lower" else self.upper)
+                     for kind in ("lower", "upper") for name in self.binding[kind])
 
     @property
-    def upper(self) -> float:
-        return min([v for _, kind, v in self.bounds if kind == "upper"] + [self.limits[1]])
+    def exact(self) -> bool:
+        """Both ends meet the GP's outer bound (or the task's bounds): the window is exact."""
+        if self.static is None:
+            return False
+        return (math.isclose(self.lower, self.static[0], rel_tol=1e-4)
+                and math.isclose(self.upper, self.static[1], rel_tol=1e-4))
+
+    def to_json(self) -> dict:
+        return {"min": self.lower, "max": self.upper, "binding": {k: list(v) for k, v in self.binding.items()},
+                "static_min": self.static[0] if self.static else None,
+                "static_max": self.static[1] if self.static else None, "exact": self.exact}
 
 
-def spring_window(problem: Problem, analysis: Analysis) -> SpringWindow:
-    """The spring window at ``analysis``'s design.
+# key -> (problem, sizing, window); holding the objects keeps their ids from being reused.
+_WINDOW_CACHE: dict[tuple, tuple] = {}
 
-    The impedance ceiling is an NLP: the largest spring rate for which some PI
-    tuning meets the impedance requirement and every dynamic requirement.
+
+def spring_window(problem: Problem, analysis: Analysis, sizing: Sizing | None = None) -> SpringWindow:
+    """The spring window of ``problem`` (see :class:`SpringWindow`).
+
+    Each end is an NLP: the smallest (largest) spring rate subject to every
+    requirement, started from the recommendation and from the GP's start, each
+    answer re-analysed by :func:`codesign.metrics.evaluate`; the best verified
+    design gives the end.  Cached per (problem, recommendation), so the CLI,
+    ``design.json`` and the report compute it once and show the same one.
     """
-    from .sizing import spring_bounds
-
     design = analysis.design.to_dict()
+    key = (id(problem), tuple(sorted(design.items())), id(sizing))
+    hit = _WINDOW_CACHE.get(key)
+    if hit is not None and hit[0] is problem and hit[1] is sizing:
+        return hit[2]
     p = problem.parameter("spring_rate")
-    bounds = [(name, kind, value) for name, (kind, value) in spring_bounds(problem, design).items()]
-    imp = problem.requirement("impedance")
-    if imp is not None:
-        static = {"large_force_bandwidth", "spring_travel", "force_resolution"}
-        held = []
-        for q in problem.parameters:
-            if q.name in ("spring_rate", "kappa", "I"):
-                held.append(q)
+    static = tuple(sizing.windows["spring_rate"]) if sizing is not None else None
+    if p.fixed:
+        k = p.value
+        window = SpringWindow(k, k, MappingProxyType({"lower": ("spring_rate bound",), "upper": ("spring_rate bound",)}),
+                              MappingProxyType({"lower": design, "upper": design}), static, k, (k, k))
+    else:
+        starts = [design] + ([dict(sizing.start)] if sizing is not None and sizing.feasible else [])
+        ends, binding, values = {}, {}, {}
+        refs = static if static else (design["spring_rate"], design["spring_rate"])
+        # One NLP, two virtual rows (push the spring down / up); the unused one stays inactive.
+        targets = (Requirement("window.lower", "spring_rate", "max", refs[0], "stiffness", ""),
+                   Requirement("window.upper", "spring_rate", "min", refs[1], "stiffness", ""))
+        nlp = CoDesignNLP(problem, targets)
+        for kind, target, better in (("lower", targets[0], min), ("upper", targets[1], max)):
+            a, b = nlp.base_ab()
+            j = nlp.index(target.name)
+            a[j], b[j] = 1.0, 0.0
+            found = [design]  # the recommendation meets every requirement: the window reaches it
+            for start in starts:
+                ok, _, x, *_ = nlp.run(nlp.x0(start), a, b, t_bounds=(INACTIVE, 40.0))
+                if ok:
+                    cand = nlp.design(x)
+                    if evaluate(problem, Design.from_mapping(cand)).feasible:
+                        found.append(cand)
+            end = better(found, key=lambda d: d["spring_rate"])
+            values[kind], ends[kind] = end["spring_rate"], MappingProxyType(dict(end))
+            limit = p.lower if kind == "lower" else p.upper
+            if math.isclose(end["spring_rate"], limit, rel_tol=1e-5):
+                binding[kind] = ("spring_rate bound",)
             else:
-                held.append(replace(q, lower=design[q.name], upper=design[q.name], text=str(design[q.name])))
-        sub = replace(problem, parameters=tuple(held),
-                      requirements=tuple(r for r in problem.requirements if r.name not in static))
-        if sub.parameter("spring_rate").fixed:
-            return SpringWindow(tuple(bounds), analysis.design.spring_rate, (p.lower, p.upper))
-        target = Requirement("window.spring_rate", "spring_rate", "min", analysis.design.spring_rate, "stiffness", "")
-        nlp = CoDesignNLP(sub, (target,))
-        a, b = nlp.base_ab()
-        j = nlp.index(target.name)
-        a[j], b[j] = 1.0, 0.0
-        x0 = nlp.x0(design)
-        ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, t_bounds=(INACTIVE, 40.0))
-        if ok:
-            k_max = nlp.design(x)["spring_rate"]
-            if k_max < p.upper * (1 - 1e-6):
-                bounds.append(("impedance", "upper", k_max))
-    return SpringWindow(tuple(bounds), analysis.design.spring_rate, (p.lower, p.upper))
+                an = evaluate(problem, Design.from_mapping(end))
+                binding[kind] = tuple(n for n, m in an.requirements.items()
+                                      if m.margin is not None and m.margin < _WINDOW_BINDING)
+        window = SpringWindow(values["lower"], values["upper"], MappingProxyType(binding), MappingProxyType(ends),
+                              static, analysis.design.spring_rate, (p.lower, p.upper))
+    if len(_WINDOW_CACHE) > 32:
+        _WINDOW_CACHE.clear()
+    _WINDOW_CACHE[key] = (problem, sizing, window)
+    return window

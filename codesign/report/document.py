@@ -198,12 +198,20 @@ def _front_words(doc, review):
         blocks.append(_p(f"The front's log–log slope is {review.front_slope:.3f}."))
     if review.window is not None:
         w = review.window
-        parts = ", ".join(f"{n} {kind} {format_quantity(v, 'stiffness')}" for n, kind, v in w.bounds)
+        ends = "; ".join(f"the {side} end is set by {', '.join(w.binding[side]) or 'the requirements'}"
+                         for side in ("lower", "upper"))
         middle = math.sqrt(w.lower * w.upper)
+        exact = (" It equals the static requirements' window of the geometric program, so the dynamic "
+                 "requirements narrow it nowhere and the window is exact." if w.exact else
+                 f" The static requirements alone (the geometric program) would allow "
+                 f"{format_quantity(w.static[0], 'stiffness')} … {format_quantity(w.static[1], 'stiffness')}; "
+                 f"the dynamic requirements narrow it." if w.static else "")
         blocks.append(_p(f"Spring window {format_quantity(w.lower, 'stiffness')} … "
-                         f"{format_quantity(w.upper, 'stiffness')} ({parts}); the recommendation "
-                         f"{format_quantity(w.chosen, 'stiffness')} is {math.log(w.chosen / middle):+.3f} in ln "
-                         f"from the window's geometric middle."))
+                         f"{format_quantity(w.upper, 'stiffness')}: the spring rates for which some design — every "
+                         f"other free parameter within its bounds, the PI gains re-tuned — meets every requirement, "
+                         f"static and dynamic (each end is a design found by the optimizer and checked by direct "
+                         f"analysis); {ends}.{exact} The recommendation {format_quantity(w.chosen, 'stiffness')} "
+                         f"is {math.log(w.chosen / middle):+.3f} in ln from the window's geometric middle."))
     first = min(s.levels.items(), key=lambda kv: kv[1])[0] if s.levels else None
     binding = ", ".join(review.binding) or "none"
     blocks.append(_p(f"Binding at the recommendation (margin 1): {binding}. The tightest weighted requirement, "

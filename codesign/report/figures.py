@@ -32,7 +32,9 @@ _AXES = {
 }
 _METRIC = {"large_force_bandwidth": "omega_o", "impedance": "impedance_peak",
            "hydraulic_power": "hydraulic_power", "force_bandwidth": "closed_loop_bandwidth"}
-_FORBIDDEN = dict(color="#d62728", alpha=0.12, lw=0)
+_FORBIDDEN = dict(alpha=0.14, lw=0)
+#: One colour per forbidden region (colour-blind safe pairs), so two shaded regions never read as one.
+_REGION_COLOURS = ("#7b3294", "#d95f02", "#1b9e77", "#e7298a")
 
 
 def render(fig, svg: bool = True, png: bool = True) -> tuple[str | None, bytes | None]:
@@ -62,8 +64,8 @@ def _plain_ticks(ax):
         axis.set_minor_formatter(fmt)
 
 
-def _shade(ax, axis: str, requirement, factor: float):
-    """Shade the side of a requirement's bound that the requirement forbids."""
+def _shade(ax, axis: str, requirement, factor: float, colour: str = _REGION_COLOURS[0]):
+    """Shade the side of a requirement's bound that the requirement forbids, in its own colour."""
     if requirement is None:
         return
     bound = requirement.required * factor
@@ -71,10 +73,10 @@ def _shade(ax, axis: str, requirement, factor: float):
     span = (lo, bound) if requirement.sense == "min" else (bound, hi)
     label = f"forbidden by {requirement.name}"
     if axis == "x":
-        ax.axvspan(*span, **_FORBIDDEN, label=label)
+        ax.axvspan(*span, color=colour, **_FORBIDDEN, label=label)
         ax.set_xlim(lo, hi)
     else:
-        ax.axhspan(*span, **_FORBIDDEN, label=label)
+        ax.axhspan(*span, color=colour, **_FORBIDDEN, label=label)
         ax.set_ylim(lo, hi)
 
 
@@ -112,8 +114,8 @@ def front_figure(front, problem, recommended=None, baseline=None, context=None):
     _plain_ticks(ax)
     ax.margins(0.15)
     ax.autoscale_view()
-    _shade(ax, "x", problem.requirement(xr) if xr else None, xf)
-    _shade(ax, "y", problem.requirement(yr) if yr else None, yf)
+    _shade(ax, "x", problem.requirement(xr) if xr else None, xf, _REGION_COLOURS[0])
+    _shade(ax, "y", problem.requirement(yr) if yr else None, yf, _REGION_COLOURS[1])
     ax.set_xlabel(xl)
     ax.set_ylabel(yl)
     slope = front.slope()
@@ -123,53 +125,125 @@ def front_figure(front, problem, recommended=None, baseline=None, context=None):
     return fig
 
 
+def _names(names) -> str:
+    names = list(names)
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
 def window_figure(review):
-    """The spring-rate axis: each requirement's bound, the window, the chosen spring."""
+    """The spring-rate axis: the window (every requirement, the other parameters free), what ends it on
+    each side, the recommended and the baseline spring."""
     w = review.window
-    fig, ax = plt.subplots(figsize=(6.2, 2.4))
-    lo = min([v for *_, v in w.bounds] + [w.chosen, w.limits[0]]) / 2.0
-    hi = max([v for *_, v in w.bounds] + [w.chosen]) * 2.0
-    hi = min(hi, w.limits[1] * 2.0) if w.limits[1] > 0 else hi
+    fig, ax = plt.subplots(figsize=(6.2, 2.6))
+    marks = [w.chosen, w.lower, w.upper] + ([review.baseline.design.spring_rate] if review.baseline else [])
+    lo = max(min(marks + [w.limits[0]]) / 2.0, min(marks) / 4.0)
+    hi = min(max(marks + [w.limits[1]]) * 2.0, max(marks) * 4.0)
     ax.set_xscale("log")
     ax.set_xlim(lo, hi)
     ax.set_ylim(0, 1)
     ax.set_yticks([])
-    ax.axvspan(lo, w.lower, **_FORBIDDEN)
-    ax.axvspan(w.upper, hi, **_FORBIDDEN)
-    for k, (name, kind, value) in enumerate(w.bounds):
-        ax.axvline(value, color="#d62728" if kind == "upper" else "#9467bd", lw=1.2)
-        ax.text(value, 0.92 - 0.17 * (k % 5), f" {name} ({kind})\n {value / 1e3:.4g} kN/m", fontsize=7,
-                va="top", ha="left" if kind == "lower" else "right")
-    ax.plot([w.chosen], [0.25], marker="*", ms=16, color="#2ca02c", mec="k", ls="none",
+    for side, (a, b), colour in (("lower", (lo, w.lower), _REGION_COLOURS[0]),
+                                 ("upper", (w.upper, hi), _REGION_COLOURS[1])):
+        if b <= a:
+            continue
+        ax.axvspan(a, b, color=colour, alpha=0.15, lw=0)
+        ax.axvline(w.lower if side == "lower" else w.upper, color=colour, lw=1.4)
+        why = _names(w.binding[side]) or "the requirements"
+        # The label sits inside its own region, centred in log space, clear of the end line.
+        ax.text(math.sqrt(a * b), 0.86, f"no design meets\n{why}", fontsize=7, ha="center", va="top",
+                color=colour, wrap=True)
+    for x, ha in ((w.lower, "left"), (w.upper, "right")):
+        ax.text(x, 0.06, f" {x / 1e3:.4g} kN/m ", fontsize=7, ha=ha, va="bottom")
+    ax.plot([w.chosen], [0.42], marker="*", ms=15, color="#2ca02c", mec="k", ls="none",
             label=f"recommended {w.chosen / 1e3:.4g} kN/m")
     if review.baseline is not None:
         k = review.baseline.design.spring_rate
-        ax.plot([k], [0.25], marker="s", ms=8, color="#ff7f0e", mec="k", ls="none",
-                label=f"baseline {k / 1e3:.4g} kN/m")
+        met = "meets every requirement" if review.baseline.feasible else "fails a requirement"
+        ax.plot([k], [0.28], marker="s", ms=8, color="#ff7f0e", mec="k", ls="none",
+                label=f"baseline {k / 1e3:.4g} kN/m ({met})")
     ax.set_xlabel("spring rate k_s (N/m)")
-    ax.set_title(f"Spring window: {w.lower / 1e3:.4g} … {w.upper / 1e3:.4g} kN/m")
-    ax.legend(loc="lower left", fontsize=7)
+    ax.set_title(f"Spring window: {w.lower / 1e3:.4g} … {w.upper / 1e3:.4g} kN/m "
+                 "(every requirement met by some design)")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.32), ncol=2, fontsize=7, frameon=False)
     return fig
 
 
+def _box(ax, x0, x1, y0, y1, colour, label):
+    """A forbidden box on log–log or semilog axes, labelled inside its corner on a white ground."""
+    from matplotlib.patches import Rectangle
+
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color=colour, **_FORBIDDEN, label=label))
+
+
 def bode_figure(review, which: str):
-    """Fig 4 (``which="T"``) or Fig 5 (``"Z"``) of the paper, baseline and recommendation."""
-    fig, (mag, ph) = plt.subplots(2, 1, figsize=(6.2, 4.6), sharex=True)
+    """The force response (``which="T"``, eq 13, the paper's Fig 4) or the impedance (``"Z"``, eq 14,
+    Fig 5 times k_s) of baseline and recommendation against frequency in Hz, with each requirement's
+    frequency marked and its forbidden region shaded in its own colour."""
+    problem = review.solution.problem
+    springs = {"recommended": review.solution.analysis.design.spring_rate,
+               "baseline": review.baseline.design.spring_rate if review.baseline is not None else None}
+    fig, (mag, ph) = plt.subplots(2, 1, figsize=(6.2, 4.9), sharex=True)
+    hz = 1 / (2 * math.pi)
+    f_all = []
     for label, style in (("baseline", dict(color="#ff7f0e", ls="--")), ("recommended", dict(color="#2ca02c"))):
         r = review.responses.get(label)
         if r is None:
             continue
-        db, deg = (r.T_db, r.T_deg) if which == "T" else (r.Z_db, r.Z_deg)
-        mag.semilogx(r.Omega, db, label=f"{label} (ω_o = {r.omega_o:.4g} rad/s)", **style)
-        ph.semilogx(r.Omega, deg, **style)
-    mag.axhline(-3.0 if which == "T" else 0.0, color="0.5", lw=0.8, ls=":")
-    title = ("Fixed-load force response F_l/F_d (eq 13, Fig 4 form)" if which == "T"
-             else "Free-load impedance F_l/(k_s x_l) (eq 14, Fig 5 form)")
-    mag.set_title(title)
-    mag.set_ylabel("magnitude (dB)")
+        f = r.Omega * r.omega_o * hz
+        f_all += [f[0], f[-1]]
+        if which == "T":
+            y, deg = r.T_db, r.T_deg
+        else:  # |Z| in kN/m: eq 14 is F_l/(k_s x_l)
+            y, deg = springs[label] * 10 ** (r.Z_db / 20) / 1e3, r.Z_deg
+        plot = mag.semilogx if which == "T" else mag.loglog
+        plot(f, y, label=f"{label} (ω_o = {r.omega_o * hz:.4g} Hz)", **style)
+        ph.semilogx(f, deg, **style)
+    f_lo, f_hi = min(f_all), max(f_all)
+    mag.set_xlim(f_lo, f_hi)
+    y_lo, y_hi = mag.get_ylim()
+    if which == "T":
+        y_lo = max(y_lo, -40.0)  # the roll-off far above the band says nothing a review needs
+    marks = []  # (frequency Hz, text)
+    colours = iter(_REGION_COLOURS)
+    if which == "T":
+        mag.axhline(-3.0, color="0.5", lw=0.8, ls=":")
+        if (bw := problem.requirement("force_bandwidth")) is not None:
+            _box(mag, f_lo, bw.required * hz, y_lo, -3.0, next(colours), f"forbidden by force_bandwidth "
+                                                                         f"(below −3 dB under {bw.required * hz:.4g} Hz)")
+            marks.append((bw.required * hz, "force_bandwidth"))
+        if (pk := problem.requirement("resonance_peak")) is not None:
+            y_hi = max(y_hi, pk.required + 6.0)
+            _box(mag, f_lo, f_hi, pk.required, y_hi, next(colours),
+                 f"forbidden by resonance_peak (above {pk.required:.3g} dB)")
+        mag.set_ylabel("|F_l/F_d| (dB)")
+        mag.set_title("Fixed-load force response F_l/F_d (eq 13, the paper's Fig 4)")
+    else:
+        if (imp := problem.requirement("impedance")) is not None:
+            top = max(y_hi, imp.required / 1e3 * 3.0)
+            band = imp.band * hz if imp.band is not None else f_hi
+            _box(mag, f_lo, band, imp.required / 1e3, top, next(colours),
+                 f"forbidden by impedance (above {imp.required / 1e3:.4g} kN/m up to {band:.4g} Hz)")
+            marks.append((band, "impedance band"))
+            y_hi = top
+        mag.set_ylabel("|F_l/x_l| (kN/m)")
+        mag.set_title("Free-load impedance F_l/x_l (eq 14 × k_s, the paper's Fig 5)")
+    if (lf := problem.requirement("large_force_bandwidth")) is not None:
+        marks.append((lf.required * hz, "ω_o floor"))
+    mag.set_ylim(y_lo, y_hi)
+    for k, (f, text) in enumerate(sorted(marks)):
+        for ax in (mag, ph):
+            ax.axvline(f, color="0.25", lw=0.8, ls="-.")
+        # Labels at the phase plot's bottom edge, staggered, on a white ground: the phase is near 0°
+        # there at these frequencies (below the roll-off), so the text stays clear of the curves.
+        ph.annotate(f"{text} {f:.4g} Hz", (f, 0.0), xycoords=("data", "axes fraction"), xytext=(3, 4 + 11 * k),
+                    textcoords="offset points", fontsize=7, ha="left", va="bottom",
+                    bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85))
     ph.set_ylabel("phase (deg)")
-    ph.set_xlabel("frequency / ω_o")
-    mag.legend(fontsize=8)
+    ph.set_xlabel("frequency (Hz)")
+    # The legend below the axes: inside, it would hide a curve or a forbidden region.
+    handles, labels = mag.get_legend_handles_labels()
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=7, frameon=False)
     return fig
 
 
@@ -304,12 +378,13 @@ FIGURES = {
                                       r.context_front),
                "The Pareto front; the recommended design and the baseline; "
                              "requirement floors and ceilings shaded as forbidden."),
-    "spring_window": (window_figure, "The spring window: lower bounds (purple) from the large-force "
-                                     "bandwidth and travel, upper bounds (red) from impedance (PI gains "
-                                     "re-tuned for each spring) and resolution."),
-    "bode_force": (lambda r: bode_figure(r, "T"), "Fixed-load force response in the paper's dimensionless "
-                                                  "form (its Fig 4)."),
-    "bode_impedance": (lambda r: bode_figure(r, "Z"), "Free-load impedance over the spring rate in the "
-                                                      "paper's dimensionless form (its Fig 5)."),
+    "spring_window": (window_figure, "The spring window: the spring rates for which some design (every other "
+                                     "free parameter within its bounds, the PI gains re-tuned) meets every "
+                                     "requirement; each shaded side names the requirements that end it."),
+    "bode_force": (lambda r: bode_figure(r, "T"), "Fixed-load force response (the paper's Fig 4) in Hz; the "
+                                                  "force-bandwidth and large-force-bandwidth frequencies marked, "
+                                                  "the regions the requirements forbid shaded."),
+    "bode_impedance": (lambda r: bode_figure(r, "Z"), "Free-load impedance (the paper's Fig 5 times the spring "
+                                                      "rate) in Hz; the impedance band and ceiling marked."),
     "force_speed": (force_speed_figure, "The valve's force–speed curve with the power point."),
 }
