@@ -33,7 +33,8 @@ from . import plant
 from .metrics import Design
 
 __all__ = ["Actuator", "SmallSignal", "LargeForce", "StepResult", "Backdrive", "Simulation",
-           "small_signal", "large_force", "step", "backdrive", "simulate", "summary", "DISTORTION", "linear_T",
+           "small_signal", "large_force", "step", "backdrive", "simulate", "summary", "DISTORTION", "RESOLUTION",
+           "linear_T",
            "linear_Z"]
 
 #: A force amplitude is tracked when the output's fundamental is within this share
@@ -201,7 +202,8 @@ class LargeForce:
 
     ``frequency`` rad/s; ``amplitude`` N (the output's fundamental); ``first_order`` eq 10's profile
     ``P_s A/|1 + jω/ω_o|``; ``slew_limit`` ``ω_o P_s A/ω`` (the no-load speed
-    turned into a force rate through the spring).
+    turned into a force rate through the spring); ``commanded`` the largest
+    commanded amplitude found tracked, N (within :data:`RESOLUTION` of one that is not).
     """
 
     frequency: np.ndarray
@@ -209,6 +211,7 @@ class LargeForce:
     first_order: np.ndarray
     slew_limit: np.ndarray
     distortion: float
+    commanded: np.ndarray | None = None
 
 
 def _tracking(act, omega: float, amps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -237,33 +240,59 @@ def _tracking(act, omega: float, amps: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return out_amp, distortion
 
 
-def large_force(act: Actuator, omegas: np.ndarray, levels: int = 12) -> LargeForce:
+#: The amplitude search stops when the commanded amplitudes tracked and not tracked are this close
+#: (relative).
+RESOLUTION = 0.005
+
+
+def _tracked(act, omega: float, amp: float) -> tuple[bool, float]:
+    out, dist = _tracking(act, omega, np.array([amp]))
+    return bool(dist[0] <= DISTORTION), float(out[0])
+
+
+def large_force(act: Actuator, omegas: np.ndarray, resolution: float = RESOLUTION) -> LargeForce:
     """For each frequency, the largest output force amplitude tracked within :data:`DISTORTION`.
 
-    Commanded amplitudes on a log grid (up to what would ask for twice the slew
-    limit at the output) are simulated at once as lanes, then refined once between
-    the last tracked and the first not; the answer is the output's amplitude.
+    A bisection in log space on the commanded amplitude, to ``resolution``
+    (relative), between one that is tracked and one that is not; the answer is
+    the output's fundamental amplitude at the largest tracked command. The
+    bracket starts from physics, not a cap: the output can exceed neither the
+    stall force ``P_s A`` (the flow reverses beyond it) nor ``√2`` times the
+    slew limit (the piston's fastest, with the load aiding the flow), so twice
+    that over ``|T(jω)|`` cannot be tracked; a quarter of it is tried as the
+    tracked end, halved until it is.  The bracket is checked, never assumed.
     """
     omegas = np.asarray(omegas, dtype=float)
-    best = np.zeros(len(omegas))
+    best, commanded = np.zeros(len(omegas)), np.zeros(len(omegas))
     for k, w in enumerate(omegas):
         gain = abs(linear_T(act, np.array([w]))[0])
-        top = min(act.stall, 2.0 * act.omega_o * act.stall / w) / gain
-        amps = top * np.geomspace(0.02, 1.0, levels)
-        out, dist = _tracking(act, w, amps)
-        ok = np.nonzero(dist <= DISTORTION)[0]
-        if len(ok) == 0:
-            continue
-        i = ok[-1]
-        if i + 1 < len(amps):
-            fine = np.linspace(amps[i], amps[i + 1], 8)
-            out_f, dist_f = _tracking(act, w, fine)
-            okf = np.nonzero(dist_f <= DISTORTION)[0]
-            best[k] = out_f[okf[-1]] if len(okf) else out[i]
+        ceiling = min(act.stall, math.sqrt(2.0) * act.omega_o * act.stall / w) / gain
+        hi = 2.0 * ceiling
+        for _ in range(6):  # the physical argument says one pass; the check keeps it honest
+            ok, _ = _tracked(act, w, hi)
+            if not ok:
+                break
+            hi *= 2.0
         else:
-            best[k] = out[i]
+            raise RuntimeError(f"no untracked amplitude found at {w:.4g} rad/s")
+        lo = hi / 8.0
+        for _ in range(30):
+            ok, out_lo = _tracked(act, w, lo)
+            if ok:
+                break
+            hi, lo = lo, lo / 2.0
+        else:  # nothing tracked down to a millionth of the ceiling: report zero
+            continue
+        while hi / lo > 1.0 + resolution:
+            mid = math.sqrt(lo * hi)
+            ok, out_mid = _tracked(act, w, mid)
+            if ok:
+                lo, out_lo = mid, out_mid
+            else:
+                hi = mid
+        best[k], commanded[k] = out_lo, lo
     first = act.stall / np.abs(1 + 1j * omegas / act.omega_o)
-    return LargeForce(omegas, best, first, act.omega_o * act.stall / omegas, DISTORTION)
+    return LargeForce(omegas, best, first, act.omega_o * act.stall / omegas, DISTORTION, commanded)
 
 
 @dataclass(frozen=True)
@@ -348,7 +377,8 @@ class Simulation:
                              "linear_phase_deg": ss.linear_phase_deg.tolist(), "amplitude": ss.amplitude},
             "large_force": {"frequency": lf.frequency.tolist(), "amplitude": lf.amplitude.tolist(),
                             "first_order": lf.first_order.tolist(), "slew_limit": lf.slew_limit.tolist(),
-                            "distortion": lf.distortion},
+                            "distortion": lf.distortion,
+                            "commanded": None if lf.commanded is None else lf.commanded.tolist()},
             "step": {"level": st.level.tolist(), "force": st.force.tolist(), "rise_time": st.rise_time.tolist(),
                      "overshoot": st.overshoot.tolist(), "settling_time": st.settling_time.tolist()},
             "backdrive": {"frequency": bd.frequency.tolist(), "stiffness": bd.stiffness.tolist(),
@@ -373,7 +403,8 @@ def simulate(design: Design, progress=None) -> Simulation:
         report(2 + k, total)
     lf = LargeForce(ratios_lf * w_o, np.concatenate([p.amplitude for p in lf_parts]),
                     np.concatenate([p.first_order for p in lf_parts]),
-                    np.concatenate([p.slew_limit for p in lf_parts]), DISTORTION)
+                    np.concatenate([p.slew_limit for p in lf_parts]), DISTORTION,
+                    np.concatenate([p.commanded for p in lf_parts]))
     st = step(act)
     report(total - 1, total)
     bd = backdrive(act, ratios_bd * w_o)

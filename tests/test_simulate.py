@@ -50,12 +50,82 @@ def prototype_large_force():
     return act, large_force(act, np.array([0.05, 2.0, 4.0, 8.0]) * act.omega_o)
 
 
+def _clipped_fundamental_bound(distortion=0.10):
+    """A sine of amplitude a clipped at ±c·a has the fundamental a·(2/π)(asin c + c√(1−c²)). At the
+    tracking limit (fundamental (1 − distortion)·a) its fundamental over its peak c·a is the largest
+    output a valve that cannot push past stall gives, as a share of the stall force."""
+    from scipy.optimize import brentq
+
+    share = lambda c: 2 / math.pi * (math.asin(c) + c * math.sqrt(1 - c * c))
+    c = brentq(lambda c: share(c) - (1 - distortion), 0.1, 1.0)
+    return (1 - distortion) / c
+
+
 def test_large_force_tends_to_stall_at_low_frequency():
     act, lf = prototype_large_force()
     stall = 20e6 * 1.29e-4  # P_s A of Table I
-    # The fundamental of a slightly flattened sine may exceed its peak a little (a square
-    # wave's is 4/π of it); within 10 % distortion it stays within 1 % of the stall force.
-    assert 0.95 * stall <= lf.amplitude[0] <= stall * 1.01
+    # The fundamental of a sine flattened at the stall force exceeds the stall force (a square
+    # wave's is 4/π of its peak); at 10 % distortion, by the clipped sine's closed form (≈ 1.12).
+    assert 0.95 * stall <= lf.amplitude[0] <= stall * _clipped_fundamental_bound() * 1.01
+
+
+def _independent_tracking(design, omega, amp):
+    """The same equations as codesign.simulate, written again: spool lag, command clipped at the rated
+    current, square-root orifice (laminar below 0.1 % of supply), incompressible piston, spring, PI of
+    eq 3 with back-calculation anti-windup; Radau at tight tolerances. Returns (tracked, output amplitude,
+    largest |F_l|) by the criterion of the docstring: the fundamental within 10 % of amp·T(jω) and the
+    harmonics at most 10 % RMS of it."""
+    from scipy.integrate import solve_ivp
+
+    k, A, P, Q = design.spring_rate, design.piston_area, design.supply_pressure, design.valve_rated_flow
+    tau = design.valve_time_constant
+    w_o = ind.omega_o(k, A, P, Q)
+    V = 1 / (tau * w_o)
+    G = design.kappa * w_o * A / (k * Q)  # eq 3's K over the rated current
+    Ki = design.I * w_o
+    stall = P * A
+
+    def rhs(t, y):
+        xv, xp, z = y
+        F = k * xp
+        e = amp * math.sin(omega * t) - F
+        raw = G * (e + Ki * z)
+        u = min(1.0, max(-1.0, raw))
+        drop = 1 - math.copysign(1.0, xv) * F / stall
+        root = math.copysign(math.sqrt(abs(drop)), drop) if abs(drop) >= 1e-3 else drop / math.sqrt(1e-3)
+        return [(u - xv) / tau, Q * xv * root / A, e + (u - raw) / (G * Ki * tau)]
+
+    poles = np.roots([1 / V, 1, design.kappa, design.kappa * design.I]) * w_o  # eq 12's denominator × V
+    slow = 1 / np.min(np.abs(poles.real))
+    period = 2 * math.pi / omega
+    t_end = max(4 * period, 8 * slow + 2 * period)
+    t = np.linspace(t_end - 2 * period, t_end, 2000)
+    sol = solve_ivp(rhs, (0, t_end), [0.0, 0.0, 0.0], method="Radau", rtol=1e-9, atol=[1e-10, 1e-13, 1e-12],
+                    t_eval=t, max_step=period / 50)
+    assert sol.success
+    F = k * sol.y[1]
+    M = np.column_stack([np.cos(omega * t), -np.sin(omega * t), np.ones_like(t)])
+    (a, b, c0), *_ = np.linalg.lstsq(M, F, rcond=None)
+    P_out = complex(a, b)
+    expected = -1j * amp * ind.T(1j * omega / w_o, design.kappa, design.I, V)
+    residual = F - (a * np.cos(omega * t) - b * np.sin(omega * t)) - c0
+    dist = max(abs(P_out - expected) / abs(expected), np.sqrt(np.mean(residual**2)) / (abs(P_out) / math.sqrt(2)))
+    return dist <= 0.10, abs(P_out), float(np.max(np.abs(F)))
+
+
+def test_large_force_search_finds_the_edge_an_independent_simulation_sees():
+    """The largest tracked command is tracked by an independent integration, and 1 % more is not;
+    the old search (capped at stall/|T|, ×1.43 steps) stopped short of the edge."""
+    design = analyze(load_problem(PROTOTYPE)).design
+    act = Actuator.of(design)
+    omegas = np.array([0.5, 2.0]) * act.omega_o
+    lf = large_force(act, omegas)
+    for w, amp, out in zip(omegas, lf.commanded, lf.amplitude):
+        tracked, out_ind, peak = _independent_tracking(design, w, amp)
+        assert tracked
+        assert math.isclose(out, out_ind, rel_tol=2e-3)
+        assert peak <= 1.01 * design.supply_pressure * design.piston_area  # never past stall
+        assert not _independent_tracking(design, w, 1.01 * amp)[0]
 
 
 def test_large_force_falls_at_least_as_fast_as_the_slew_limit():

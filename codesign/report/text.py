@@ -139,7 +139,14 @@ def solution_summary(solution) -> str:
     lines.append("leximin (ln margin / weight, smallest first): "
                  + ", ".join(f"{n} {v:.4f}" for n, v in order))
     dims = {p.name: p for p in problem.parameters}
-    for key in ("spring_rate", "piston_area"):
+    if "spring_rate" in dims and not dims["spring_rate"].fixed:
+        from ..optimize import spring_window  # cached: the same window design.json and the report show
+
+        w = spring_window(problem, analysis, solution.sizing)
+        lines.append(f"spring_rate window (every requirement, other parameters free): "
+                     f"{format_quantity(w.lower, 'stiffness')} … {format_quantity(w.upper, 'stiffness')} "
+                     f"(lower end: {', '.join(w.binding['lower'])}; upper end: {', '.join(w.binding['upper'])})")
+    for key in ("piston_area",):
         if key in dims and not dims[key].fixed:
             lo, hi = solution.sizing.windows[key]
             dim = DESIGN_KEYS[key]
