@@ -179,6 +179,9 @@ class Solution:
         if self.status == "optimal" and "spring_rate" in out["window"]:
             # The one spring window (every requirement), as the report and the CLI show it.
             out["window"]["spring_rate"] = spring_window(self.problem, self.analysis, self.sizing).to_json()
+        from .review import provenance  # the version and the task's SHA-256 travel with every result
+
+        out["provenance"] = provenance(self.problem)
         if self.gains:
             out["gains"] = dict(self.gains)
         if self.infeasibility is not None:

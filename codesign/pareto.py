@@ -77,6 +77,9 @@ class ParetoFront:
         NLP solves used.
     held : tuple of str
         Requirements held above their bounds (see ``hold`` of :func:`pareto_front`).
+    recommended : int or None
+        Index in ``points`` of the design offered as ``include`` (the
+        recommendation), when it is on the front.
     """
 
     problem: str
@@ -87,6 +90,7 @@ class ParetoFront:
     hypervolume: float
     solves: int
     held: tuple[str, ...] = ()
+    recommended: int | None = None
 
     def y(self) -> np.ndarray:
         """Points in log space, larger is better on every axis."""
@@ -236,7 +240,7 @@ def _end(fs: _FrontSolver, first: int, others: Sequence[int], x0s):
 
 def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, points: int | None = None,
                  progress=None, hold: Mapping[str, float] | None = None, start: Mapping[str, float] | None = None,
-                 solver: "_FrontSolver | None" = None) -> ParetoFront:
+                 solver: "_FrontSolver | None" = None, include: Analysis | None = None) -> ParetoFront:
     """The Pareto front of ``problem`` over two or three objectives.
 
     Parameters
@@ -258,6 +262,10 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
     solver : optional
         A front solver of an earlier call with the same problem and
         objectives, reused so the NLP is built once (:func:`front_solver`).
+    include : Analysis, optional
+        A design that meets every requirement (the recommendation) to offer
+        to the front as a point; it is kept if nothing found dominates it, and
+        :attr:`ParetoFront.recommended` then gives its index.
 
     Returns
     -------
@@ -327,6 +335,10 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
                 done += 1
                 if progress:
                     progress(done, total)
+    offered = None
+    if include is not None and include.feasible:
+        offered = len(found)
+        found.append(include)
     values = [tuple(objective_value(a, o) for o in objectives) for a in found]
     y = np.array([_to_y(v, senses) for v in values])
     keep = nondominated(y)
@@ -335,5 +347,6 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
     yk = y[order]
     span = yk.max(axis=0) - yk.min(axis=0)
     reference = tuple(float(v) for v in yk.min(axis=0) - 0.1 * np.where(span > 0, span, 1.0))
+    recommended = order.index(offered) if offered is not None and offered in order else None
     return ParetoFront(problem.name, objectives, senses, pts, reference, hypervolume(yk, reference),
-                       fs.nlp.solves - solves_before, tuple(fs.hold))
+                       fs.nlp.solves - solves_before, tuple(fs.hold), recommended)

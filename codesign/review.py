@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import platform
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Mapping
 
@@ -20,7 +20,7 @@ from .optimize import Solution, SpringWindow, spring_window
 from .pareto import ParetoFront
 from .spec import SpecError
 
-__all__ = ["Check", "Review", "prepare", "fronts", "BINDING_MARGIN"]
+__all__ = ["Check", "Review", "prepare", "fronts", "provenance", "BINDING_MARGIN"]
 
 #: A requirement with a margin below this binds the design.
 BINDING_MARGIN = 1.0 + 1e-4
@@ -66,6 +66,10 @@ class Review:
         The nonlinear check of the recommendation, when run.
     simulation_summary : Mapping or None
         Its figures (:func:`codesign.simulate.summary`).
+    provenance : Mapping
+        :func:`provenance` of the task.
+    front_ends : tuple of FrontEnd
+        What stops the front at each of its two ends.
     """
 
     solution: Solution
@@ -83,6 +87,31 @@ class Review:
     versions: Mapping[str, str]
     simulation: object | None = None
     simulation_summary: Mapping | None = None
+    provenance: Mapping = field(default_factory=dict)
+    front_ends: tuple = ()
+
+
+def provenance(problem) -> dict:
+    """What a result was made from: the codesign version, the task file's SHA-256 and a date.
+
+    The date comes only from ``SOURCE_DATE_EPOCH`` (seconds since 1970, UTC), the
+    reproducible-builds convention: without it there is no date, so the same
+    task and version write the same bytes.
+    """
+    import hashlib
+    import os
+    from datetime import datetime, timezone
+    from pathlib import Path
+
+    from . import __version__
+
+    path = Path(problem.source)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+    epoch = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
+    date = None
+    if epoch.isdigit():
+        date = datetime.fromtimestamp(int(epoch), tz=timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
+    return {"codesign": __version__, "task": problem.source, "task_sha256": digest, "date": date}
 
 
 def _versions() -> dict[str, str]:
@@ -140,7 +169,8 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
     if solver is None:
         return None, None
     start = solution.analysis.design.to_dict()
-    through = pareto_front(problem, progress=progress, hold=hold, start=start, solver=solver)
+    through = pareto_front(problem, progress=progress, hold=hold, start=start, solver=solver,
+                           include=solution.analysis)
     # The plain front is context, drawn as a line: fewer points do.
     plain = pareto_front(problem, points=12, solver=solver) if hold else None
     return through, plain
@@ -186,7 +216,55 @@ def prepare(solution: Solution, front: ParetoFront | None = None,
         versions=_versions(),
         simulation=simulation,
         simulation_summary=_simulation_summary(simulation),
+        provenance=provenance(problem),
+        front_ends=front_ends(problem, front) if front is not None else (),
     )
+
+
+@dataclass(frozen=True)
+class FrontEnd:
+    """One end of a two-objective front and what stops it there.
+
+    ``objective`` the front's first objective and ``value`` its value (SI) at
+    the end; ``requirements`` those at margin 1 at the end but not in the
+    front's middle (so they, not the trade itself, end it); ``parameters``
+    ``(name, "lower" or "upper", value)`` for free parameters at a bound there
+    and not in the middle.
+    """
+
+    side: str
+    objective: str
+    value: float
+    requirements: tuple[str, ...]
+    parameters: tuple[tuple[str, str, float], ...]
+
+
+def _at_bounds(problem, design) -> set[tuple[str, str]]:
+    out = set()
+    for p in problem.parameters:
+        if not p.fixed and p.name in design:
+            if math.isclose(design[p.name], p.lower, rel_tol=1e-5):
+                out.add((p.name, "lower"))
+            elif math.isclose(design[p.name], p.upper, rel_tol=1e-5):
+                out.add((p.name, "upper"))
+    return out
+
+
+def front_ends(problem, front) -> tuple[FrontEnd, ...]:
+    """What ends a two-objective front at each end: the requirements (and bounds) binding there
+    that do not bind in its middle."""
+    if len(front.objectives) != 2 or len(front.points) < 3:
+        return ()
+    binding = lambda pt: {n for n, m in pt.analysis.requirements.items()
+                          if m.margin is not None and m.margin < BINDING_MARGIN}
+    middle = front.points[len(front.points) // 2]
+    mid_binding, mid_bounds = binding(middle), _at_bounds(problem, middle.design)
+    out = []
+    for side, pt in (("low", front.points[0]), ("high", front.points[-1])):
+        reqs = tuple(sorted(binding(pt) - mid_binding))
+        bounds = tuple((n, kind, pt.design[n]) for n, kind in sorted(_at_bounds(problem, pt.design) - mid_bounds))
+        out.append(FrontEnd(side, front.objectives[0], pt.values[0], reqs, bounds))
+    return tuple(out)
 
 
 def _simulation_summary(simulation):

@@ -66,7 +66,7 @@ def test_report_gains_a_nonlinear_check(tmp_path):
     w = act.omega_o
     # a quick set of experiments: the section needs data, not the default grids
     sim = Simulation(d, small_signal(act, np.array([0.1, 0.5]) * w), large_force(act, np.array([0.05, 2, 4]) * w,
-                     levels=6), step(act), backdrive(act, np.array([0.1, 0.5]) * w))
+                     resolution=0.05), step(act), backdrive(act, np.array([0.1, 0.5]) * w))
     out = write_report(prepare(solution, simulation=sim), tmp_path / "r")
     md = (out / "report.md").read_text()
     heads = re.findall(r"^## (.*)$", md, re.M)

@@ -18,21 +18,27 @@ __all__ = ["analysis_table", "solution_summary", "front_summary", "write_atomica
            "write_solution", "write_pareto", "write_report", "write_simulation", "write_sweep", "pareto_rows"]
 
 
-def pareto_rows(front) -> tuple[list[str], list[list]]:
+def pareto_rows(front, problem=None) -> tuple[list[str], list[list]]:
     """Header and rows of ``pareto.csv``: a column per design key and per metric key (SI; ``kappa`` and
-    ``I``, both, once)."""
+    ``I``, both, once), then ``margin_<requirement>`` per requirement of ``problem`` (achieved/required
+    for a floor, required/achieved for a ceiling: ≥ 1 is met) and ``recommended`` (1 on the
+    recommendation's row, else 0)."""
     keys = [k for k in DESIGN_KEYS if front.points and k in front.points[0].design]
     metrics = [k for k in METRIC_KEYS if k not in keys]  # kappa and I are both; one column each
-    header = keys + metrics
+    names = [r.name for r in problem.requirements] if problem is not None else []
+    header = keys + metrics + [f"margin_{n}" for n in names] + ["recommended"]
     rows = []
-    for p in front.points:
+    for i, p in enumerate(front.points):
         d, m = p.design, p.analysis.metrics
-        rows.append([d[k] for k in keys] + [m[k] if m[k] is not None else "" for k in metrics])
+        margins = [p.analysis.requirements[n].margin for n in names]
+        rows.append([d[k] for k in keys] + [m[k] if m[k] is not None else "" for k in metrics]
+                    + ["" if v is None else v for v in margins] + [int(i == front.recommended)])
     return header, rows
 
 
-def _write_front(tmp: Path, front, problem, recommended=None, baseline=None, context=None) -> None:
-    header, rows = pareto_rows(front)
+def _write_front(tmp: Path, front, problem, recommended=None, baseline=None, context=None, png=None) -> None:
+    """``pareto.csv``, ``pareto.json`` and ``pareto.png`` (``png``: its bytes when already rendered)."""
+    header, rows = pareto_rows(front, problem)
     with open(tmp / "pareto.csv", "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh)
         writer.writerow(header)
@@ -44,9 +50,10 @@ def _write_front(tmp: Path, front, problem, recommended=None, baseline=None, con
         "slope": front.slope(), "solves": front.solves,
     })
     if front.points:
-        from .figures import front_figure, render
+        if png is None:
+            from .figures import front_figure, render
 
-        _, png = render(front_figure(front, problem, recommended, baseline, context), svg=False)
+            _, png = render(front_figure(front, problem, recommended, baseline, context), svg=False)
         (tmp / "pareto.png").write_bytes(png)
 
 
@@ -76,9 +83,7 @@ def write_report(review, out_dir):
     def fill(tmp: Path) -> None:
         s = review.solution
         write_json(tmp / "design.json", s.to_json())
-        if review.front is not None:
-            _write_front(tmp, review.front, s.problem, s.analysis, review.baseline, review.context_front)
-        svgs, paths = {}, {}
+        svgs, paths, front_png = {}, {}, None
         if s.status == "optimal":
             (tmp / "figures").mkdir()
             for name, (draw, _) in FIGURES.items():
@@ -86,8 +91,11 @@ def write_report(review, out_dir):
                     continue
                 if name == "spring_window" and review.window is None:
                     continue
-                # One SVG serves both documents: inline in the HTML, a file for the Markdown.
-                svg = render(draw(review), png=False)[0]
+                # Each figure drawn once. One SVG serves both documents (inline in the HTML, a file
+                # for the Markdown); the front's PNG comes from the same drawing.
+                svg, png = render(draw(review), png=name == "pareto")
+                if name == "pareto":
+                    front_png = png
                 (tmp / "figures" / f"{name}.svg").write_text(svg, encoding="utf-8")
                 svgs[name], paths[name] = svg, f"figures/{name}.svg"
             if review.simulation is not None:
@@ -97,9 +105,13 @@ def write_report(review, out_dir):
                 (tmp / "figures" / "simulation.svg").write_text(svg, encoding="utf-8")
                 svgs["simulation"], paths["simulation"] = svg, "figures/simulation.svg"
                 write_json(tmp / "simulation.json", review.simulation.to_json())
+        if review.front is not None:
+            _write_front(tmp, review.front, s.problem, s.analysis, review.baseline, review.context_front, front_png)
         doc = build(review, set(svgs))
         (tmp / "report.md").write_text(to_markdown(doc, paths) + "\n", encoding="utf-8")
-        (tmp / "report.html").write_text(to_html(doc, svgs) + "\n", encoding="utf-8")
+        pv = review.provenance
+        footer = f"codesign {pv.get('codesign', '')} · {s.problem.name}" if pv else s.problem.name
+        (tmp / "report.html").write_text(to_html(doc, svgs, footer) + "\n", encoding="utf-8")
 
     return write_atomically(out_dir, fill)
 

@@ -13,6 +13,7 @@ import html
 import math
 from dataclasses import dataclass, field
 
+from ..spec import DESIGN_KEYS as _DIMS
 from ..units import format_quantity
 from .figures import FIGURES
 from .text import achieved_cells, required_text
@@ -54,6 +55,12 @@ def _hz(w):
 def _task(doc, review):
     problem = review.solution.problem
     blocks = doc.section("1. The task")
+    pv = review.provenance
+    if pv:
+        date = f", {pv['date']}" if pv.get("date") else ""
+        sha = pv.get("task_sha256")
+        blocks.append(_p(f"codesign {pv.get('codesign')}{date}; task file SHA-256 "
+                         f"`{sha if sha else 'not a file'}`."))
     blocks.append(_p(f"Task file `{problem.source}`. Requirements as written; each is a constraint, and the "
                      f"weighted ones ({', '.join(f'{n} ×{w:g}' for n, w in problem.weights)}) are balanced by "
                      "the lexicographic max–min of ln(margin)/weight."))
@@ -212,10 +219,30 @@ def _front_words(doc, review):
                          f"static and dynamic (each end is a design found by the optimizer and checked by direct "
                          f"analysis); {ends}.{exact} The recommendation {format_quantity(w.chosen, 'stiffness')} "
                          f"is {math.log(w.chosen / middle):+.3f} in ln from the window's geometric middle."))
+    if review.front_ends:
+        blocks.append(_p(_ends_words(review)))
     first = min(s.levels.items(), key=lambda kv: kv[1])[0] if s.levels else None
     binding = ", ".join(review.binding) or "none"
     blocks.append(_p(f"Binding at the recommendation (margin 1): {binding}. The tightest weighted requirement, "
                      f"which sets the first leximin level, is {first}."))
+
+
+_SHOW = {"large_force_bandwidth": ("ω_o", lambda v: _hz(v)), "impedance": ("the impedance peak",
+          lambda v: format_quantity(v, "stiffness")), "hydraulic_power": ("the hydraulic power",
+          lambda v: f"{v / 1e3:.4g} kW"), "force_bandwidth": ("the force bandwidth", lambda v: _hz(v))}
+
+
+def _ends_words(review) -> str:
+    """"The front ends at ω_o = … where force_resolution's margin reaches 1", for each end."""
+    parts = []
+    for end in review.front_ends:
+        what, show = _SHOW.get(end.objective, (end.objective, lambda v: f"{v:.4g}"))
+        why = [f"{n}'s margin reaches 1" for n in end.requirements]
+        why += [f"{n} reaches its {kind} bound {format_quantity(v, _DIMS.get(n, 'dimensionless'))}"
+                for n, kind, v in end.parameters]
+        reason = " and ".join(why) if why else "no further requirement binds (the other objective's best)"
+        parts.append(f"at {what} = {show(end.value)} where {reason}")
+    return "The front ends " + "; and ".join(parts) + "."
 
 
 def _nonlinear(doc, review, number):
@@ -233,6 +260,8 @@ def _nonlinear(doc, review, number):
         f"Large force (output tracked within {100 * DISTORTION:.0f} % of the linear response): "
         f"{100 * s['low_frequency_share_of_stall']:.0f} % of the stall force at "
         f"{_hz(sim.large_force.frequency[0])}"
+        + (" (the fundamental of a force flattened at stall exceeds the stall force, as a square wave's is "
+           "4/π of its peak)" if s["low_frequency_share_of_stall"] > 1.0 else "")
         + (f"; above 2 ω_o the amplitude falls with log–log slope {slope:.2f} (the slew limit's is −1)."
            if slope is not None else "."),
         f"Backdriven at zero command: stiffness within {100 * s['backdrive_error']:.2f} % of eq 6.",
@@ -257,8 +286,11 @@ def _assumptions(doc, review, number=6):
     blocks = doc.section(f"{number}. Model assumptions and software")
     blocks.append(_list([
         "Robinson & Pratt (ICRA 2000), section III: a first-order servo valve (eq 1), higher valve dynamics "
-        "an order of magnitude above the band of interest; equal piston areas on both sides; a linear spring "
-        "in both directions; the spring's deflection is the force measurement.",
+        "an order of magnitude above the band of interest; a linear spring in both directions; the spring's "
+        "deflection is the force measurement.",
+        "The cylinder is double-rod (a rod through both ends): equal piston areas A on both sides, so the "
+        "same force per pressure and the same speed per flow in both directions. A single-rod cylinder "
+        "differs by its area ratio in one direction and is not what this model designs.",
         "The large-force bandwidth uses the linearised saturation of eq 8 (a worse case than the square-root "
         "orifice of eq 7); the force–speed curve and the power point use eq 7 with negligible return pressure.",
         "The load is fixed for the force response (eq 13) and free at zero commanded force for the impedance "
@@ -267,6 +299,13 @@ def _assumptions(doc, review, number=6):
         "magnitudes for decibels); every metric is checked again by direct analysis of the design.",
     ]))
     blocks.append(_table(["software", "version"], [[k, v] for k, v in review.versions.items()]))
+    pv = review.provenance
+    if pv:
+        rows = [["codesign", pv.get("codesign")], ["task file", f"`{pv.get('task')}`"],
+                ["task file SHA-256", f"`{pv.get('task_sha256') or 'not a file'}`"]]
+        if pv.get("date"):
+            rows.append(["date (SOURCE_DATE_EPOCH)", pv["date"]])
+        blocks.append(_table(["provenance", ""], rows))
 
 
 def build(review, available_figures) -> Document:
@@ -319,9 +358,14 @@ table{border-collapse:collapse;margin:.6rem 0}td,th{border:1px solid #ccc;paddin
 vertical-align:top}th{background:#f2f2f2}figure{margin:1rem 0;page-break-inside:avoid;break-inside:avoid}
 figure svg{max-width:100%;height:auto}figcaption{font-size:.9rem;color:#444}
 .warn{color:#a00;font-weight:600}
-@media print{body{margin:0;max-width:none}h2{page-break-after:avoid;break-after:avoid}
-table,figure{page-break-inside:avoid;break-inside:avoid}}
-@page{size:A4;margin:15mm}
+.keep{break-inside:avoid;page-break-inside:avoid}
+h1,h2{break-after:avoid;page-break-after:avoid}
+@media print{body{margin:0;max-width:none;font-size:10pt}h2{margin-top:1.2rem}
+table,figure,li{page-break-inside:avoid;break-inside:avoid}thead{display:table-header-group}
+figure svg{max-height:120mm}p{orphans:3;widows:3}}
+@page{size:A4;margin:15mm 15mm 18mm 15mm;
+@bottom-center{content:"page " counter(page) " of " counter(pages);font-size:8pt;color:#555}
+@bottom-right{content:"FOOTER";font-size:8pt;color:#555}}
 """
 
 
@@ -334,23 +378,40 @@ def _inline(text: str) -> str:
     return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
 
 
-def to_html(doc: Document, svgs: dict[str, str]) -> str:
+def _css_string(text: str) -> str:
+    """Text safe inside a CSS string literal (the footer)."""
+    return "".join(c if c.isalnum() or c in " .:-_/()," else " " for c in text)
+
+
+def _html_block(b, svgs) -> str:
+    if b[0] == "p":
+        return f"<p>{_inline(b[1])}</p>"
+    if b[0] == "list":
+        return "<ul>" + "".join(f"<li>{_inline(i)}</li>" for i in b[1]) + "</ul>"
+    if b[0] == "table":
+        head = "".join(f"<th>{_inline(str(h))}</th>" for h in b[1])
+        rows = "".join("<tr>" + "".join(f"<td>{_inline(str(c))}</td>" for c in row) + "</tr>" for row in b[2])
+        return f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>"
+    return f"<figure>{svgs[b[1]]}<figcaption>{_inline(b[2])}</figcaption></figure>"
+
+
+def to_html(doc: Document, svgs: dict[str, str], footer: str = "") -> str:
+    """The self-contained HTML. In print: A4 pages numbered "page n of N" (CSS page counters),
+    ``footer`` at the bottom right, and each heading kept on one page with the block after it."""
+    css = _CSS.replace("FOOTER", _css_string(footer))
     out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-           f"<title>{html.escape(doc.title)}</title>", f"<style>{_CSS}</style></head><body>",
+           f"<title>{html.escape(doc.title)}</title>", f"<style>{css}</style></head><body>",
            f"<h1>{html.escape(doc.title)}</h1>"]
     for title, blocks in doc.sections:
-        out.append(f"<h2>{html.escape(title)}</h2>")
-        for b in blocks:
-            if b[0] == "p":
-                out.append(f"<p>{_inline(b[1])}</p>")
-            elif b[0] == "list":
-                out.append("<ul>" + "".join(f"<li>{_inline(i)}</li>" for i in b[1]) + "</ul>")
-            elif b[0] == "table":
-                head = "".join(f"<th>{_inline(str(h))}</th>" for h in b[1])
-                rows = "".join("<tr>" + "".join(f"<td>{_inline(str(c))}</td>" for c in row) + "</tr>" for row in b[2])
-                out.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
-            elif b[0] == "figure":
-                out.append(f"<figure>{svgs[b[1]]}<figcaption>{_inline(b[2])}</figcaption></figure>")
+        # A heading and its first block in one unbreakable box: no heading alone at a page's foot.
+        # A first paragraph that leads into a table or list ("...:") keeps that block with it too.
+        n = 1 if blocks else 0
+        if len(blocks) > 1 and blocks[0][0] == "p" and blocks[1][0] in ("table", "list"):
+            n = 2
+        first = "".join(_html_block(b, svgs) for b in blocks[:n])
+        out.append(f'<section><div class="keep"><h2>{html.escape(title)}</h2>{first}</div>')
+        out += [_html_block(b, svgs) for b in blocks[n:]]
+        out.append("</section>")
     out.append("</body></html>")
     return "\n".join(out)
 

@@ -136,8 +136,9 @@ def window_figure(review):
     w = review.window
     fig, ax = plt.subplots(figsize=(6.2, 2.6))
     marks = [w.chosen, w.lower, w.upper] + ([review.baseline.design.spring_rate] if review.baseline else [])
-    lo = max(min(marks + [w.limits[0]]) / 2.0, min(marks) / 4.0)
-    hi = min(max(marks + [w.limits[1]]) * 2.0, max(marks) * 4.0)
+    # Room on each side for its region and its label: a factor 6 beyond each end.
+    lo = min(marks) / 6.0
+    hi = max(marks) * 6.0
     ax.set_xscale("log")
     ax.set_xlim(lo, hi)
     ax.set_ylim(0, 1)
@@ -148,10 +149,10 @@ def window_figure(review):
             continue
         ax.axvspan(a, b, color=colour, alpha=0.15, lw=0)
         ax.axvline(w.lower if side == "lower" else w.upper, color=colour, lw=1.4)
-        why = _names(w.binding[side]) or "the requirements"
+        why = "\n".join(w.binding[side]) or "the requirements"
         # The label sits inside its own region, centred in log space, clear of the end line.
-        ax.text(math.sqrt(a * b), 0.86, f"no design meets\n{why}", fontsize=7, ha="center", va="top",
-                color=colour, wrap=True)
+        ax.text(math.sqrt(a * b), 0.9, f"forbidden:\nno design meets\n{why}", fontsize=7, ha="center",
+                va="top", color=colour)
     for x, ha in ((w.lower, "left"), (w.upper, "right")):
         ax.text(x, 0.06, f" {x / 1e3:.4g} kN/m ", fontsize=7, ha=ha, va="bottom")
     ax.plot([w.chosen], [0.42], marker="*", ms=15, color="#2ca02c", mec="k", ls="none",
