@@ -156,3 +156,35 @@ def test_pareto_command_refuses_bad_objectives():
                           capture_output=True, text=True)
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     assert "mass" in proc.stderr
+
+
+def test_pareto_csv_has_a_margin_per_requirement_and_flags_the_recommendation(tmp_path):
+    """Each margin column is the row's design re-analysed independently (eqs 7, 11–14 of
+    tests/independent.py); exactly one row is flagged recommended, and it is the recommended design,
+    which lies on the front through it (nothing on the front dominates it)."""
+    from codesign import prepare, solve, write_report
+    from codesign.review import fronts
+
+    problem = load_problem(PROTOTYPE)
+    solution = solve(problem)
+    front, context = fronts(solution)
+    write_report(prepare(solution, front, context), tmp_path / "r")
+    with open(tmp_path / "r" / "pareto.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    names = [r.name for r in problem.requirements]
+    assert [k for k in rows[0] if k.startswith("margin_")] == [f"margin_{n}" for n in names]
+    design_keys = ("spring_rate", "piston_area", "supply_pressure", "valve_rated_flow", "valve_time_constant",
+                   "kappa", "I", "sensor_resolution")
+    for row in rows:
+        d = {k: float(row[k]) for k in design_keys}
+        ref = ind.log_margins(problem, d)
+        for n in names:
+            assert math.isclose(math.log(float(row[f"margin_{n}"])), ref[n], abs_tol=1e-6), (n, row[f"margin_{n}"])
+            assert float(row[f"margin_{n}"]) >= 1 - 1e-7  # every point of the front meets every requirement
+    flagged = [r for r in rows if r["recommended"] == "1"]
+    assert len(flagged) == 1 and all(r["recommended"] in ("0", "1") for r in rows)
+    rec = solution.analysis.design.to_dict()
+    assert all(math.isclose(float(flagged[0][k]), rec[k], rel_tol=1e-12) for k in design_keys)
+    # on the front: no other row is better on both objectives (ω_o up, impedance down)
+    w, z = float(flagged[0]["omega_o"]), float(flagged[0]["impedance_peak"])
+    assert not any(float(r["omega_o"]) > w * (1 + 1e-6) and float(r["impedance_peak"]) < z * (1 - 1e-6) for r in rows)

@@ -138,3 +138,216 @@ def test_results_appear_whole_or_not_at_all(tmp_path):
         write_atomically(out, failing)
     assert [p.name for p in out.iterdir()] == ["a.txt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+
+
+# ---------------------------------------------------------------------------
+# Issue 12 (report side): one spring window, forbidden regions that agree with the margins,
+# Bode axes in Hz, the printed report, provenance, what ends the front.
+# ---------------------------------------------------------------------------
+
+PROTOTYPE = "problems/mit_leglab_prototype.yaml"
+
+
+@lru_cache(maxsize=None)
+def prototype(tmp_root):
+    """The prototype solved, its fronts, its review and its report written (as `codesign solve` does)."""
+    from codesign.review import fronts
+
+    problem = load_problem(PROTOTYPE)
+    solution = solve(problem)
+    front, context = fronts(solution)
+    review = prepare(solution, front, context)
+    out = Path(tmp_root) / "prototype-full"
+    write_report(review, out)
+    return solution, review, out
+
+
+def _power_area_min(F_p, v_p, P_s, Q_o):
+    """The smallest piston area on eq 7's curve through the power point: F_p/(P_s A) + v_p² A²/Q_o² = 1."""
+    from scipy.optimize import brentq
+
+    f = lambda A: F_p / (P_s * A) + (v_p * A / Q_o) ** 2 - 1
+    A_stall = F_p / P_s
+    A_vertex = (F_p * Q_o**2 / (2 * P_s * v_p**2)) ** (1 / 3)  # where f is smallest
+    return brentq(f, A_stall, A_vertex, xtol=1e-16, rtol=1e-14)
+
+
+def test_one_spring_window_from_closed_forms(tmp_root):
+    """The window of springs for which some design meets every requirement: the lower end from
+    ω_o = k_s Q_o/(P_s A²) at the smallest area the force and power point allow (A up to its bound),
+    the upper end from the resolution k_s δ ≤ F_res; the CLI's line, design.json and the report say
+    the same, and the baseline (meeting every requirement) lies inside it (the old report's window
+    349.8 kN/m … 1250 kN/m excluded it)."""
+    from codesign.report.text import solution_summary
+
+    solution, review, out = prototype(tmp_root)
+    w = review.window
+    P_s, Q_o = 20e6, 9.7e-3 / 60
+    A_min = max(2000 / P_s, _power_area_min(2000, 0.5, P_s, Q_o), 0.5e-4)
+    lower = 2 * math.pi * 20 * P_s * A_min**2 / Q_o
+    upper = 2 / 1.6e-6
+    assert math.isclose(w.lower, lower, rel_tol=1e-5)
+    assert math.isclose(w.upper, upper, rel_tol=1e-5)
+    # each end is a design meeting every requirement on the independent metrics
+    for side in ("lower", "upper"):
+        assert min(ind.log_margins(solution.problem, dict(w.ends[side])).values()) >= -1e-7
+    assert set(w.binding["lower"]) == {"power", "large_force_bandwidth"}
+    assert w.binding["upper"] == ("force_resolution",)
+    # everywhere the same window
+    design = json.loads((out / "design.json").read_text())
+    assert math.isclose(design["window"]["spring_rate"]["min"], w.lower, rel_tol=1e-12)
+    assert math.isclose(design["window"]["spring_rate"]["max"], w.upper, rel_tol=1e-12)
+    md = (out / "report.md").read_text()
+    assert f"Spring window {w.lower / 1e3:.4g} kN/m … {w.upper / 1e3:.4g} kN/m" in md
+    assert f"window (every requirement, other parameters free): {w.lower / 1e3:.4g} kN/m … " \
+           f"{w.upper / 1e3:.4g} kN/m" in solution_summary(solution)
+    # the baseline meets every requirement (independently), so it is inside the window
+    base = review.baseline.design.to_dict()
+    assert min(ind.log_margins(solution.problem, base).values()) >= 0
+    assert w.lower <= base["spring_rate"] <= w.upper
+
+
+def _display_points(ax, line):
+    import numpy as np
+
+    xy = np.column_stack([line.get_xdata(), line.get_ydata()]).astype(float)
+    return ax.transData.transform(xy[np.all(np.isfinite(xy), axis=1)])
+
+
+def _inside(bbox, pts, pad=1.0):
+    """Points strictly inside a display-space box (by more than ``pad`` pixels)."""
+    return [(x, y) for x, y in pts if bbox.x0 + pad < x < bbox.x1 - pad and bbox.y0 + pad < y < bbox.y1 - pad]
+
+
+def test_forbidden_regions_agree_with_the_margins(tmp_root):
+    """In every figure, a design drawn inside a region shaded 'forbidden by R' fails R; a design
+    meeting R (by the independent metrics) is never drawn there. The window's forbidden sides hold no
+    design that meets every requirement. Each figure's regions have distinct colours."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_hex
+
+    from codesign.report.figures import FIGURES
+
+    solution, review, _ = prototype(tmp_root)
+    problem = solution.problem
+    designs = {"recommended": solution.analysis.design.to_dict(), "baseline": review.baseline.design.to_dict()}
+    met = {label: {n for n, lm in ind.log_margins(problem, d).items() if lm >= -1e-9} for label, d in designs.items()}
+    assert "large_force_bandwidth" in met["baseline"]  # the old window drew it inside a forbidden band
+    every = {r.name for r in problem.requirements}
+    checked = 0
+    for name in ("pareto", "spring_window", "bode_force", "bode_impedance"):
+        fig = FIGURES[name][0](review)
+        fig.canvas.draw()
+        colours = []
+        for ax in fig.axes:
+            regions = [p for p in ax.patches if p.get_alpha() is not None and p.get_alpha() < 0.5
+                       and p.get_label().startswith("forbidden")] if name != "spring_window" else \
+                [p for p in ax.patches if p.get_alpha() is not None and p.get_alpha() < 0.5]
+            colours += [to_hex(p.get_facecolor(), keep_alpha=False) for p in regions]
+            for patch in regions:
+                box = patch.get_window_extent()
+                req = patch.get_label().removeprefix("forbidden by ").split(" ")[0] if name != "spring_window" \
+                    else None
+                for line in ax.get_lines():
+                    label = line.get_label().split(" ")[0]
+                    if label in designs:
+                        needed = every if req is None else {req}
+                        if needed <= met[label]:
+                            assert not _inside(box, _display_points(ax, line)), (name, label, req)
+                            checked += 1
+                    elif label == "Pareto":  # every point of the front meets every requirement
+                        assert not _inside(box, _display_points(ax, line)), (name, req)
+        assert len(colours) == len(set(colours)), (name, colours)
+        plt.close(fig)
+    assert checked >= 8
+
+
+def test_bode_figures_are_in_hz_with_the_requirement_frequencies_marked(tmp_root):
+    import matplotlib.pyplot as plt
+
+    from codesign.report.figures import bode_figure
+
+    solution, review, _ = prototype(tmp_root)
+    d = solution.analysis.design
+    w_o = ind.omega_o(d.spring_rate, d.piston_area, d.supply_pressure, d.valve_rated_flow)
+    for which, marked in (("T", {30.0, 20.0}), ("Z", {3.0, 20.0})):
+        fig = bode_figure(review, which)
+        mag = fig.axes[0]
+        assert "Hz" in fig.axes[1].get_xlabel()
+        rec = next(l for l in mag.get_lines() if l.get_label().startswith("recommended"))
+        Omega = review.responses["recommended"].Omega
+        assert max(abs(rec.get_xdata() / (Omega * w_o / (2 * math.pi)) - 1)) < 1e-9
+        verticals = {round(float(l.get_xdata()[0]), 6) for l in mag.get_lines()
+                     if len(set(l.get_xdata())) == 1 and l.get_label().startswith("_")}
+        assert marked <= verticals
+        plt.close(fig)
+
+
+def test_printed_report_has_page_numbers_and_no_orphaned_heading(tmp_root):
+    """CSS page counters and a footer; every heading in one unbreakable box with its next block. With
+    headless Chromium at hand, the PDF itself: 'page k of N' on every page and no page ending on a
+    heading."""
+    import shutil
+    import subprocess
+
+    _, _, out = prototype(tmp_root)
+    html = (out / "report.html").read_text()
+    assert re.search(r"@page\s*\{[^}]*@bottom-center\s*\{[^}]*counter\(page\)[^}]*counter\(pages\)", html)
+    heads = re.findall(r'<div class="keep"><h2>[^<]*</h2>(<(p|table|ul|figure)\b)', html)
+    assert len(heads) == len(re.findall(r"<h2>", html)) == 6
+    assert re.search(r"\.keep\{[^}]*break-inside:avoid", html)
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if not (chromium and shutil.which("pdftotext")):
+        pytest.skip("no headless Chromium / pdftotext to print with")
+    pdf = out.parent / "prototype.pdf"
+    subprocess.run([chromium, "--headless", "--no-sandbox", "--disable-gpu", "--no-pdf-header-footer",
+                    f"--print-to-pdf={pdf}", (out / "report.html").as_uri()], capture_output=True, timeout=120)
+    text = subprocess.run(["pdftotext", "-layout", str(pdf), "-"], capture_output=True, text=True).stdout
+    pages = [p for p in text.split("\f") if p.strip()]
+    assert len(pages) >= 3
+    titles = re.findall(r"<h2>(.*?)</h2>", html)
+    for k, page in enumerate(pages, 1):
+        assert f"page {k} of {len(pages)}" in page
+        body = [l.strip() for l in page.splitlines() if l.strip() and "page " not in l]
+        assert body[-1] not in titles, (k, body[-1])
+
+
+def test_report_and_design_json_carry_version_and_task_hash(tmp_path, monkeypatch):
+    import hashlib
+    from datetime import datetime, timezone
+
+    from codesign import __version__
+    from codesign.pareto import pareto_front as _pf
+
+    problem = load_problem("problems/rehab_exoskeleton.yaml")
+    solution = solve(problem)
+    sha = hashlib.sha256(Path("problems/rehab_exoskeleton.yaml").read_bytes()).hexdigest()
+    monkeypatch.delenv("SOURCE_DATE_EPOCH", raising=False)
+    undated = solution.to_json()["provenance"]
+    assert undated == {"codesign": __version__, "task": "problems/rehab_exoskeleton.yaml", "task_sha256": sha,
+                       "date": None}
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+    write_report(prepare(solution, _pf(problem, points=4)), tmp_path / "r")
+    design = json.loads((tmp_path / "r" / "design.json").read_text())
+    assert design["provenance"]["task_sha256"] == sha
+    assert design["provenance"]["date"] == datetime(2023, 11, 14, 22, 13, 20, tzinfo=timezone.utc).strftime(
+        "%Y-%m-%d %H:%M:%S UTC")
+    for doc in ("report.md", "report.html"):
+        text = (tmp_path / "r" / doc).read_text()
+        assert sha in text and f"codesign {__version__}" in text and "2023-11-14 22:13:20 UTC" in text
+
+
+def test_report_states_the_double_rod_cylinder_and_what_ends_the_front(tmp_root):
+    solution, review, out = prototype(tmp_root)
+    md = (out / "report.md").read_text()
+    model = md.split("Model assumptions")[1]
+    assert "double-rod" in model and "equal piston areas" in model
+    front = review.front
+    low, high = front.points[0], front.points[-1]
+    # independently: at the low end ω_o is at its floor, at the high end k_s δ at the resolution
+    assert math.isclose(low.values[0], 2 * math.pi * 20, rel_tol=1e-5)
+    assert math.isclose(high.design["spring_rate"] * 1.6e-6, 2.0, rel_tol=1e-5)
+    sentence = next(l for l in md.splitlines() if l.startswith("The front ends"))
+    assert (f"at ω_o = {low.values[0] / (2 * math.pi):.4g} Hz where large_force_bandwidth's margin reaches 1"
+            in sentence)
+    assert f"at ω_o = {high.values[0] / (2 * math.pi):.4g} Hz where force_resolution's margin reaches 1" in sentence
