@@ -205,9 +205,8 @@ def _front_words(doc, review):
         blocks.append(_p(f"The front's log–log slope is {review.front_slope:.3f}."))
     if review.window is not None:
         w = review.window
-        ends = "; ".join(f"the {side} end is set by {', '.join(w.binding[side]) or 'the requirements'}"
+        ends = "; ".join(f"the {side} end is set by {' and '.join(w.binding[side]) or 'the requirements'}"
                          for side in ("lower", "upper"))
-        middle = math.sqrt(w.lower * w.upper)
         exact = (" It equals the static requirements' window of the geometric program, so the dynamic "
                  "requirements narrow it nowhere and the window is exact." if w.exact else
                  f" The static requirements alone (the geometric program) would allow "
@@ -217,14 +216,25 @@ def _front_words(doc, review):
                          f"{format_quantity(w.upper, 'stiffness')}: the spring rates for which some design — every "
                          f"other free parameter within its bounds, the PI gains re-tuned — meets every requirement, "
                          f"static and dynamic (each end is a design found by the optimizer and checked by direct "
-                         f"analysis); {ends}.{exact} The recommendation {format_quantity(w.chosen, 'stiffness')} "
-                         f"is {math.log(w.chosen / middle):+.3f} in ln from the window's geometric middle."))
+                         f"analysis); {ends}.{exact} {_balance(s, w)}"))
     if review.front_ends:
         blocks.append(_p(_ends_words(review)))
     first = min(s.levels.items(), key=lambda kv: kv[1])[0] if s.levels else None
     binding = ", ".join(review.binding) or "none"
     blocks.append(_p(f"Binding at the recommendation (margin 1): {binding}. The tightest weighted requirement, "
                      f"which sets the first leximin level, is {first}."))
+
+
+def _balance(s, w) -> str:
+    """Where in the window the recommendation sits, in the margins' words (no second window)."""
+    text = f"The recommendation {format_quantity(w.chosen, 'stiffness')} lies inside it"
+    for level in sorted(set(round(v, 4) for v in s.levels.values())):
+        tied = [n for n, v in s.levels.items() if abs(v - level) < 1e-4]
+        if len(tied) > 1:  # the first level the leximin shares between requirements
+            margins = ", ".join(f"{n} {s.analysis.requirements[n].margin:.3f}" for n in tied)
+            text += f", where the leximin balances {' and '.join(tied)} (margins {margins})"
+            break
+    return text + "."
 
 
 _SHOW = {"large_force_bandwidth": ("ω_o", lambda v: _hz(v)), "impedance": ("the impedance peak",

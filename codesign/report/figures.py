@@ -149,7 +149,7 @@ def window_figure(review):
             continue
         ax.axvspan(a, b, color=colour, alpha=0.15, lw=0)
         ax.axvline(w.lower if side == "lower" else w.upper, color=colour, lw=1.4)
-        why = "\n".join(w.binding[side]) or "the requirements"
+        why = "\nand ".join(w.binding[side]) or "the requirements"
         # The label sits inside its own region, centred in log space, clear of the end line.
         ax.text(math.sqrt(a * b), 0.9, f"forbidden:\nno design meets\n{why}", fontsize=7, ha="center",
                 va="top", color=colour)
@@ -183,7 +183,7 @@ def bode_figure(review, which: str):
     problem = review.solution.problem
     springs = {"recommended": review.solution.analysis.design.spring_rate,
                "baseline": review.baseline.design.spring_rate if review.baseline is not None else None}
-    fig, (mag, ph) = plt.subplots(2, 1, figsize=(6.2, 4.9), sharex=True)
+    fig, (mag, ph) = plt.subplots(2, 1, figsize=(6.2, 5.2), sharex=True)
     hz = 1 / (2 * math.pi)
     f_all = []
     for label, style in (("baseline", dict(color="#ff7f0e", ls="--")), ("recommended", dict(color="#2ca02c"))):
@@ -243,7 +243,8 @@ def bode_figure(review, which: str):
     ph.set_xlabel("frequency (Hz)")
     # The legend below the axes: inside, it would hide a curve or a forbidden region.
     handles, labels = mag.get_legend_handles_labels()
-    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    # Fixed margins, not tight_layout: its extra draw was the most expensive step of the report.
+    fig.subplots_adjust(left=0.12, right=0.97, top=0.94, bottom=0.2, hspace=0.12)
     fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=7, frameon=False)
     return fig
 
