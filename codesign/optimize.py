@@ -558,16 +558,25 @@ def spring_window(problem: Problem, analysis: Analysis, sizing: Sizing | None = 
             j = nlp.index(target.name)
             a[j], b[j] = 1.0, 0.0
             found = [design]  # the recommendation meets every requirement: the window reaches it
-            for start in starts:
-                ok, _, x, *_ = nlp.run(nlp.x0(start), a, b, t_bounds=(INACTIVE, 40.0))
-                if ok:
-                    cand = nlp.design(x)
-                    if evaluate(problem, Design.from_mapping(cand)).feasible:
-                        found.append(cand)
+            # and, should neither start converge, the recommendation moved to the GP's end of the window
+            extra = [dict(design, spring_rate=target.required)] if static else []
+            converged = False
+            for group in (starts, extra):
+                for start in group:
+                    ok, _, x, *_ = nlp.run(nlp.x0(start), a, b, t_bounds=(INACTIVE, 40.0))
+                    if ok:
+                        cand = nlp.design(x)
+                        if evaluate(problem, Design.from_mapping(cand)).feasible:
+                            found.append(cand)
+                            converged = True
+                if converged:
+                    break
             end = better(found, key=lambda d: d["spring_rate"])
             values[kind], ends[kind] = end["spring_rate"], MappingProxyType(dict(end))
             limit = p.lower if kind == "lower" else p.upper
-            if math.isclose(end["spring_rate"], limit, rel_tol=1e-5):
+            if not converged:
+                binding[kind] = ("unknown: the optimizer found no design beyond the recommendation",)
+            elif math.isclose(end["spring_rate"], limit, rel_tol=1e-5):
                 binding[kind] = ("spring_rate bound",)
             else:
                 an = evaluate(problem, Design.from_mapping(end))

@@ -351,3 +351,28 @@ def test_report_states_the_double_rod_cylinder_and_what_ends_the_front(tmp_root)
     assert (f"at ω_o = {low.values[0] / (2 * math.pi):.4g} Hz where large_force_bandwidth's margin reaches 1"
             in sentence)
     assert f"at ω_o = {high.values[0] / (2 * math.pi):.4g} Hz where force_resolution's margin reaches 1" in sentence
+
+
+def test_spring_window_narrowed_by_a_dynamic_requirement():
+    """Without the resolution cap and with a 3 kN/m impedance ceiling, the dynamic requirements end
+    the window below the static one (the GP's, an outer bound): both ends against an independent
+    SLSQP over every free parameter with every requirement met (k_s = force_resolution/δ, δ fixed)."""
+    import yaml
+
+    from codesign import parse_problem
+    from codesign.optimize import spring_window
+
+    data = yaml.safe_load(Path(PROTOTYPE).read_text())
+    del data["requirements"]["force_resolution"]
+    data["requirements"]["impedance"] = {"max": "3 kN/m", "up_to": "3 Hz"}
+    problem = parse_problem(data, source="<narrowed>")
+    solution = solve(problem)
+    w = spring_window(problem, solution.analysis, solution.sizing)
+    delta = 1.6e-6
+    upper = ind.independent_max(problem, "force_resolution", "max") / delta
+    lower = ind.independent_max(problem, "force_resolution", "min") / delta
+    assert math.isclose(w.upper, upper, rel_tol=1e-4)
+    assert math.isclose(w.lower, lower, rel_tol=1e-4)
+    assert "impedance" in w.binding["upper"]
+    assert not w.exact and w.static[1] > 2 * w.upper  # the static window alone would say far more
+    assert w.lower <= solution.analysis.design.spring_rate <= w.upper
