@@ -47,7 +47,8 @@ def test_small_signal_matches_eq5_below_the_bandwidth(design):
 def prototype_large_force():
     design = analyze(load_problem(PROTOTYPE)).design
     act = Actuator.of(design)
-    return act, large_force(act, np.array([0.05, 2.0, 4.0, 8.0]) * act.omega_o)
+    # 2 % is fine enough for bounds from physics (the 0.5 % default is tested against an independent run)
+    return act, large_force(act, np.array([0.05, 2.0, 4.0, 8.0]) * act.omega_o, resolution=0.02)
 
 
 def _clipped_fundamental_bound(distortion=0.10):
