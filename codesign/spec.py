@@ -127,6 +127,8 @@ def _described(dimension: str, span: Span | None = None) -> str:
 
 
 def _quantity(dimension: str, allow_zero: bool = False, span: Span | None = None):
+    """A single value within ``span`` (default the dimension's; pass one that starts at 0 for a delay)."""
+
     def parse(raw: Any) -> _Given:
         return _positive(raw, dimension, allow_zero=allow_zero, span=span)
 
@@ -135,7 +137,9 @@ def _quantity(dimension: str, allow_zero: bool = False, span: Span | None = None
     return Annotated[_Given, BeforeValidator(parse), WithJsonSchema(schema)]
 
 
-def _parameter(dimension: str):
+def _parameter(dimension: str, span: Span | None = None):
+    """A design key: a value (fixed) or ``{min, max}`` (chosen), each within ``span`` (default the dimension's)."""
+
     def parse(raw: Any) -> _Range:
         if isinstance(raw, dict):
             extra = sorted(set(map(str, raw)) - {"min", "max"})
@@ -144,12 +148,12 @@ def _parameter(dimension: str):
             for bound in ("min", "max"):
                 if bound not in raw:
                     raise _fail("missing (a range needs both min and max)", bound)
-            lower = _positive(raw["min"], dimension, "min")
-            upper = _positive(raw["max"], dimension, "max")
+            lower = _positive(raw["min"], dimension, "min", span=span)
+            upper = _positive(raw["max"], dimension, "max", span=span)
             if lower.value > upper.value:
                 raise _fail(f"min ({lower.text}) is greater than max ({upper.text})")
             return _Range(lower.value, upper.value, f"{lower.text} … {upper.text}")
-        given = _positive(raw, dimension)
+        given = _positive(raw, dimension, span=span)
         return _Range(given.value, given.value, given.text)
 
     number = {"type": "number"} if dimension == "dimensionless" else {"type": "string"}
@@ -163,7 +167,7 @@ def _parameter(dimension: str):
                 "additionalProperties": False,
             },
         ],
-        "description": f"{_described(dimension)}; a value (fixed) or {{min, max}} (chosen)",
+        "description": f"{_described(dimension, span)}; a value (fixed) or {{min, max}} (chosen)",
     }
     return Annotated[_Range, BeforeValidator(parse), WithJsonSchema(schema)]
 
