@@ -25,6 +25,7 @@ import sys
 import time
 from pathlib import Path
 
+import independent as ind
 import pytest
 import yaml
 
@@ -279,7 +280,7 @@ def test_baseline_kappa_and_i_beyond_any_actuator(tmp_path, value):
 
 
 def test_a_subnormal_piston_area(tmp_path):
-    text = _replace("piston_area: 1.29 cm^2", "piston_area: 5e-324 m^2", _replace(BASELINE, BASELINE))
+    text = _replace("piston_area: 1.29 cm^2", "piston_area: 5e-324 m^2")  # the baseline's (Table I) area
     _refused(_task(tmp_path, text), tmp_path, "baseline.piston_area")
 
 
@@ -389,10 +390,14 @@ def test_everything_accepted_can_be_analyzed():
                 continue
             accepted += 1
             out = analyze(problem).to_json()
+            d, m = out["design"], out["metrics"]
             for key in ("omega_o", "V", "max_force", "hydraulic_power"):
-                assert out["metrics"][key] is not None and out["metrics"][key] > 0, (key, task)
-    # Independent of the code: ω_o, V etc. from their closed forms are in range for a share of
-    # the draws; many are refused (V outside its span), but not nearly all.
+                assert m[key] is not None and m[key] > 0, (key, task)
+            # eq 11 and eq 12 in closed form, however extreme the values.
+            w_o = ind.omega_o(d["spring_rate"], d["piston_area"], d["supply_pressure"], d["valve_rated_flow"])
+            assert math.isclose(m["omega_o"], w_o, rel_tol=1e-9)
+            assert math.isclose(m["V"], 1.0 / (d["valve_time_constant"] * w_o), rel_tol=1e-9)
+    # Many draws are refused (V outside its span), but not so many that this checks nothing.
     assert accepted > 100
 
 
