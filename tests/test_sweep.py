@@ -113,23 +113,26 @@ def test_bad_vary_is_refused_in_one_line():
 
 
 # -- issue 11/12: staleness, failed points, units, a bad scheduler ------------------------
-def test_an_edited_task_is_recomputed_not_resumed(tmp_path):
+def test_an_edited_task_is_recomputed_not_resumed(tmp_path, capsys):
+    from dask.distributed import LocalCluster
+
+    from codesign.cli import main
+
     task = tmp_path / "task.yaml"
     task.write_text(PROTOTYPE.read_text())
     out = tmp_path / "res"
     vary = "requirements.impedance.max=12 kN/m:12 kN/m:1"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster:
+        def sweep():
+            assert main(["sweep", str(task), "--vary", vary, "--scheduler", cluster.scheduler_address,
+                         "-o", str(out)]) == 0, capsys.readouterr().err
+            return _rows(out / "sweep.csv")
 
-    def sweep():
-        proc = subprocess.run([sys.executable, "-m", "codesign", "sweep", str(task), "--vary", vary, "--workers", "1",
-                               "-o", str(out)], capture_output=True, text=True, timeout=600)
-        assert proc.returncode == 0, proc.stderr
-        return _rows(out / "sweep.csv")
-
-    assert float(sweep()[0]["supply_pressure"]) == 20e6
-    text = task.read_text()
-    assert "supply_pressure: 20 MPa" in text
-    task.write_text(text.replace("supply_pressure: 20 MPa", "supply_pressure: 28 MPa"))
-    rows = sweep()
+        assert float(sweep()[0]["supply_pressure"]) == 20e6
+        text = task.read_text()
+        assert "supply_pressure: 20 MPa" in text
+        task.write_text(text.replace("supply_pressure: 20 MPa", "supply_pressure: 28 MPa"))
+        rows = sweep()
     assert float(rows[0]["supply_pressure"]) == 28e6
     assert math.isclose(float(rows[0]["max_force"]), 28e6 * float(rows[0]["piston_area"]), rel_tol=1e-9)
     assert len(list((out / "points").glob("*.json"))) == 2  # the old point is not reused
@@ -199,16 +202,11 @@ def test_ctrl_c_on_a_sweep_is_one_line(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "codesign", "sweep", str(PROTOTYPE), "--vary", VARY,
                              "--workers", "2", "-o", str(tmp_path)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    # By the main process's own CPU time (the machine may be busy): past the imports and the
-    # checks of every point, the cluster starting or solving.
-    stat = Path(f"/proc/{proc.pid}/stat")
-    deadline = time.monotonic() + 60
-    while proc.poll() is None and time.monotonic() < deadline:
-        fields = stat.read_text().rsplit(")", 1)[1].split()
-        if (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK") > 2.0:
-            break
+    # points/ appears once every point is checked, just before the cluster starts.
+    deadline = time.monotonic() + 120
+    while proc.poll() is None and not (tmp_path / "points").exists() and time.monotonic() < deadline:
         time.sleep(0.05)
-    time.sleep(1.0)
+    time.sleep(1.5)
     assert proc.poll() is None
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: to the workers too
     _, err = proc.communicate(timeout=60)
