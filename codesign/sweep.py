@@ -289,6 +289,9 @@ def _connect(address: str):
     except (OSError, TimeoutError, ValueError) as exc:
         raise SchedulerError(f"no dask scheduler answered at '{address}' within {CONNECT_TIMEOUT:g} s "
                              f"({exc.__class__.__name__})") from None
+    except Exception as exc:  # noqa: BLE001 - something answered, but not a scheduler's handshake
+        raise SchedulerError(f"what answers at '{address}' is not a dask scheduler "
+                             f"({exc.__class__.__name__} in the handshake)") from None
 
 
 @contextlib.contextmanager
