@@ -11,16 +11,16 @@ cubic.  Values at those frequencies come from the plant's own expressions.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from types import MappingProxyType
 from typing import Mapping
 
 import numpy as np
 
-from . import plant
-from .spec import DESIGN_KEYS, Problem, Requirement
+from . import loopshape, plant, scenarios
+from .spec import DESIGN_KEYS, PLANT_KEYS, Problem, Requirement
 
-__all__ = ["Design", "Margin", "Analysis", "METRIC_KEYS", "analyze", "evaluate", "margin_of",
+__all__ = ["Design", "Margin", "Analysis", "METRIC_KEYS", "PLANT_METRIC_KEYS", "analyze", "evaluate", "margin_of",
            "FrequencyResponse", "frequency_response", "ForceSpeedCurve", "force_speed_curve"]
 
 METRIC_KEYS = (
@@ -41,6 +41,21 @@ METRIC_KEYS = (
     "force_resolution",
     "spring_travel",
 )
+
+#: Metrics of the completed plant (DESIGN.md Part 2), present when a task uses it.
+PLANT_METRIC_KEYS = (
+    "gain_margin_db",
+    "hydraulic_stiffness",
+    "oil_resonance",
+    "passivity_index",
+    "max_force_retract",
+    "no_load_speed_retract",
+    "omega_o_retract",
+)
+
+#: How each dynamic metric is combined over plant instances: the worse one.
+_WORST = {"closed_loop_bandwidth": min, "resonance_peak_db": max, "phase_margin_deg": min,
+          "impedance_peak": max, "gain_margin_db": min, "passivity_index": min}
 
 
 @dataclass(frozen=True)
@@ -65,6 +80,11 @@ class Design:
         Dimensionless integral zero ``K_i/ω_o``, eq 12.
     sensor_resolution : float or None
         Deflection resolution of the spring sensor, m.
+    rod_diameter, bulk_modulus, oil_volume, piston_mass, hydraulic_damping,
+    valve_natural_frequency, valve_damping, control_rate, control_delay : float or None
+        The completed plant's terms (:data:`codesign.spec.PLANT_KEYS`; SI,
+        ``valve_natural_frequency`` and ``control_rate`` in rad/s); None when
+        the term is left out.
     """
 
     spring_rate: float
@@ -75,11 +95,20 @@ class Design:
     kappa: float
     I: float
     sensor_resolution: float | None = None
+    rod_diameter: float | None = None
+    bulk_modulus: float | None = None
+    oil_volume: float | None = None
+    piston_mass: float | None = None
+    hydraulic_damping: float | None = None
+    valve_natural_frequency: float | None = None
+    valve_damping: float | None = None
+    control_rate: float | None = None
+    control_delay: float | None = None
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, float]) -> "Design":
         """Build from a mapping with the keys of :data:`codesign.spec.DESIGN_KEYS`."""
-        return cls(**{k: float(values[k]) for k in DESIGN_KEYS if values.get(k) is not None})
+        return cls(**{k: float(values[k]) for k in (*DESIGN_KEYS, *PLANT_KEYS) if values.get(k) is not None})
 
     def to_dict(self) -> dict[str, float]:
         """Design keys to SI values, leaving out ``sensor_resolution`` when unknown."""
@@ -114,12 +143,16 @@ class Analysis:
         Keys :data:`METRIC_KEYS`, SI units, angular frequencies in rad/s.
     requirements : Mapping[str, Margin]
         By requirement name, in task-file order.
+    directions : Mapping[str, str]
+        For a design of several plant instances (a single-rod cylinder): by
+        requirement name, the instance whose margin is the worse (empty otherwise).
     """
 
     problem: str
     design: Design
     metrics: Mapping[str, float | bool | None]
     requirements: Mapping[str, Margin]
+    directions: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
 
     @property
     def feasible(self) -> bool:
@@ -128,7 +161,7 @@ class Analysis:
 
     def to_json(self) -> dict:
         """The JSON object of DESIGN.md (non-finite numbers become ``null``)."""
-        return {
+        out = {
             "problem": self.problem,
             "design": {k: _finite(v) for k, v in self.design.to_dict().items()},
             "metrics": {k: _finite(v) for k, v in self.metrics.items()},
@@ -136,6 +169,9 @@ class Analysis:
                 name: {k: _finite(v) for k, v in asdict(m).items()} for name, m in self.requirements.items()
             },
         }
+        if self.directions:
+            out["directions"] = dict(self.directions)
+        return out
 
 
 def _finite(value):
@@ -200,6 +236,19 @@ def _response(kappa, I, V, W):
 def evaluate(problem: Problem, design: Design) -> Analysis:
     """Every metric of ``design`` and its margin against each requirement of ``problem``.
 
+    The paper's model (no term of the completed plant, no gain-margin or
+    passivity requirement) is analysed exactly by polynomial roots; the
+    completed plant on each of its instances (:mod:`codesign.scenarios`),
+    each margin the worse over them.
+    """
+    if scenarios.is_extended(problem, design.to_dict()):
+        return _evaluate_full(problem, design)
+    return _evaluate_ideal(problem, design)
+
+
+def _evaluate_ideal(problem: Problem, design: Design) -> Analysis:
+    """Every metric of ``design`` and its margin against each requirement of ``problem``.
+
     Parameters
     ----------
     problem : Problem
@@ -253,16 +302,83 @@ def evaluate(problem: Problem, design: Design) -> Analysis:
     return Analysis(problem.name, design, MappingProxyType(metrics), MappingProxyType(margins))
 
 
+def _instance_metrics(problem: Problem, values: Mapping[str, float]) -> dict:
+    """Every metric of one plant instance (physical values of :class:`codesign.scenarios.Instance`)."""
+    power = problem.requirement("power")
+    impedance = problem.requirement("impedance")
+    passive = problem.requirement("passive")
+    k_s, A = values["spring_rate"], values["piston_area"]
+    delta = values.get("sensor_resolution")
+    static = plant.static_expressions(k_s, A, values["supply_pressure"], values["valve_rated_flow"],
+                                      values["valve_time_constant"], power.point_force if power else 0.0,
+                                      delta if delta is not None else math.nan)
+    omega_o, V = float(static["omega_o"]), float(static["V"])
+    kappa, I = values["kappa"], values["I"]
+    k_h = values.get("oil_stiffness")
+    groups = plant.extended_groups(values, omega_o, k_s, k_h)
+    band = (impedance.band if impedance else omega_o) / omega_o
+    shape = loopshape.loop_shape(kappa, I, V, groups, band, passive.band / omega_o if passive else None)
+    out = {
+        "omega_o": omega_o, "kappa": kappa, "I": I, "V": V,
+        "stable": shape.stable,
+        "closed_loop_bandwidth": shape.bandwidth * omega_o,
+        "resonance_peak_db": shape.resonance_peak_db,
+        "phase_margin_deg": shape.phase_margin_deg,
+        "impedance_peak": k_s * shape.impedance_peak,
+        "max_force": float(static["max_force"]),
+        "no_load_speed": float(static["no_load_speed"]),
+        "speed_at_power_point": float(static["speed_at_power_point"]) if power else None,
+        "max_power": float(static["max_power"]),
+        "hydraulic_power": float(static["hydraulic_power"]),
+        "force_resolution": float(static["force_resolution"]) if delta is not None else None,
+        "spring_travel": float(static["spring_travel"]),
+        "gain_margin_db": shape.gain_margin_db,
+        "hydraulic_stiffness": float(k_h) if k_h is not None else math.inf,
+        "oil_resonance": float(groups["Wh"] * omega_o) if "Wh" in groups else None,
+        "passivity_index": shape.passivity_index,
+    }
+    if not groups:
+        # The paper's loop: the exact polynomial figures, the first wave's numbers.
+        ideal = _evaluate_ideal(problem, Design.from_mapping(values)).metrics
+        for key in ("stable", "closed_loop_bandwidth", "resonance_peak_db", "phase_margin_deg", "impedance_peak"):
+            out[key] = ideal[key]
+    return out
+
+
+def _evaluate_full(problem: Problem, design: Design) -> Analysis:
+    insts = scenarios.instances(problem, design.to_dict())
+    per = [(inst.name, _instance_metrics(problem, inst.values)) for inst in insts]
+    metrics = dict(per[0][1])
+    for key, worst in _WORST.items():
+        vals = [m[key] for _, m in per if m[key] is not None]
+        metrics[key] = worst(vals) if vals else None
+    metrics["stable"] = all(m["stable"] for _, m in per)
+    retract = dict(per).get("retract")
+    for key in ("max_force", "no_load_speed", "omega_o"):
+        metrics[f"{key}_retract"] = retract[key] if retract else None
+    margins, directions = {}, {}
+    for r in problem.requirements:
+        checked = [(margin_of(r, m[r.metric]), name) for name, m in per]
+        worst = min(checked, key=lambda c: -math.inf if c[0].margin is None else c[0].margin)
+        margins[r.name] = worst[0]
+        if len(per) > 1:
+            directions[r.name] = worst[1]
+    ordered = {k: metrics[k] for k in (*METRIC_KEYS, *PLANT_METRIC_KEYS)}
+    return Analysis(problem.name, design, MappingProxyType(ordered), MappingProxyType(margins),
+                    MappingProxyType(directions))
+
+
 def margin_of(requirement: Requirement, achieved: float | None) -> Margin:
     """The margin of one requirement at an achieved metric value (see :class:`Margin`)."""
     req = requirement.required
     if achieved is None or (isinstance(achieved, float) and math.isnan(achieved)):
         return Margin(req, None, None, False)
     achieved = float(achieved)
-    if requirement.dimension == "decibel":
-        margin = 10.0 ** ((req - achieved) / 20.0)
-        if requirement.sense == "min":
-            margin = 1.0 / margin
+    if requirement.metric == "passivity_index":
+        # A floor at zero: the margin is one plus the index, so ≥ 1 means passive.
+        margin = 1.0 + achieved
+    elif requirement.dimension == "decibel":
+        margin = 10.0 ** (((achieved - req) if requirement.sense == "min" else (req - achieved)) / 20.0)
     elif requirement.sense == "min":
         margin = achieved / req
     else:

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import math
+
 import casadi as ca
 import numpy as np
 
@@ -38,6 +40,15 @@ __all__ = [
     "crossover_polynomial",
     "physical_gains",
     "MAX_POWER_FACTOR",
+    "EXTENDED_GROUPS",
+    "PADE_ORDER",
+    "extra_factors",
+    "full_response_expressions",
+    "loop_phase",
+    "oil_stiffness",
+    "extended_groups",
+    "pade",
+    "rational_loop",
 ]
 
 #: ``max F·v`` on the square-root force–speed curve is this times ``P_s Q_o``
@@ -213,3 +224,200 @@ def physical_gains(kappa: float, I: float, omega_o: float, k_s: float, A: float,
         ``K`` in A/N (current per newton of force error), ``K_i`` in rad/s.
     """
     return kappa * omega_o * A / (k_s * K_v), I * omega_o
+
+
+# ---------------------------------------------------------------------------
+# The completed plant (DESIGN.md Part 2): oil column, piston mass, the valve's
+# second-order stage and the digital PI, as factors of the loop gain.
+#
+# With the oil column a spring k_h between the "ideal" piston position
+# x_q = Q/(A s) and the piston, and the piston's mass m_p damped by c,
+#     m_p s² x_p = k_h (x_q − x_p) − k_s (x_p − x_l) − c s x_p,
+# the spring force at a fixed load is F = k_s k_h x_q / M(s) with
+# M = m_p s² + c s + k_h + k_s = (k_s + k_h) N_h(s),
+# N_h = s²/ω_h² + 2ζ_h s/ω_h + 1, ω_h² = (k_s + k_h)/m_p.  So the loop is the
+# paper's times H = D·W_v·r/N_h, r = k_h/(k_s + k_h), and with x_l free
+#     Z/k_s = −(1 − (1 − r)/N_h)/(1 + L).
+# Every factor is 1 in its limit (β → ∞, m_p → 0, ω_v → ∞, T → 0).
+# ---------------------------------------------------------------------------
+
+#: Dimensionless groups of the completed plant beyond eq 12's, each absent when
+#: its term is: ``r`` = k_h/(k_s + k_h); ``Wh``, ``zh`` the oil-column resonance
+#: over ω_o and its damping; ``Wv``, ``zv`` the valve's second-order stage;
+#: ``th`` = T ω_o (sample period) and ``td`` = T_d ω_o (computation delay).
+EXTENDED_GROUPS = ("r", "Wh", "zh", "Wv", "zv", "th", "td")
+
+
+def _cmul(a_re, a_im, b_re, b_im):
+    return a_re * b_re - a_im * b_im, a_re * b_im + a_im * b_re
+
+
+def _is_symbolic(*values) -> bool:
+    return any(isinstance(v, (ca.SX, ca.MX, ca.DM)) for v in values)
+
+
+def extra_factors(groups: dict, W):
+    """The completed plant's loop factor ``H(jW)`` and oil factor ``1/N_h(jW)``, each (re, im).
+
+    Parameters
+    ----------
+    groups : dict
+        Some keys of :data:`EXTENDED_GROUPS` (a missing key is the term's limit).
+    W : frequency over ω_o (> 0), numpy array or CasADi expression.
+
+    Returns
+    -------
+    (H_re, H_im, Nh_re, Nh_im)
+        ``H`` = digital · valve stage · ``r/N_h``; ``1/N_h`` (1 without a piston mass).
+    """
+    symbolic = _is_symbolic(W, *groups.values())
+    sin, cos = (ca.sin, ca.cos) if symbolic else (np.sin, np.cos)
+    one = 1.0 + 0.0 * W
+    H_re, H_im = one, 0.0 * W
+    if "Wv" in groups:
+        x = W / groups["Wv"]
+        H_re, H_im = _cdiv(H_re, H_im, 1.0 - x**2, 2.0 * groups["zv"] * x)
+    n_re, n_im = one, 0.0 * W
+    if "Wh" in groups:
+        x = W / groups["Wh"]
+        n_re, n_im = _cdiv(one, 0.0 * W, 1.0 - x**2, 2.0 * groups["zh"] * x)
+    r = groups.get("r", 1.0)
+    H_re, H_im = _cmul(H_re, H_im, r * n_re, r * n_im)
+    if "th" in groups:
+        # Zero-order hold (1 − e^{−jWθ})/(jWθ) = e^{−jWθ/2}·sin(Wθ/2)/(Wθ/2).
+        half = 0.5 * W * groups["th"]
+        sinc = sin(half) / half
+        H_re, H_im = _cmul(H_re, H_im, sinc * cos(half), -sinc * sin(half))
+    if "td" in groups:
+        phi = W * groups["td"]
+        H_re, H_im = _cmul(H_re, H_im, cos(phi), -sin(phi))
+    return H_re, H_im, n_re, n_im
+
+
+def full_response_expressions(kappa, I, V, groups: dict, W):
+    """``T``, ``Z/k_s`` and ``L`` of the completed plant at ``S = jW``, in real and imaginary parts.
+
+    With ``groups`` empty this is :func:`response_expressions` (the same
+    numbers up to rounding); the first wave keeps that function.
+
+    Returns
+    -------
+    dict
+        Keys of :data:`RESPONSE_OUTPUTS`.
+    """
+    base = response_expressions(kappa, I, V, W)
+    H_re, H_im, n_re, n_im = extra_factors(groups, W)
+    L_re, L_im = _cmul(base["L_re"], base["L_im"], H_re, H_im)
+    T_re, T_im = _cdiv(L_re, L_im, 1.0 + L_re, L_im)
+    r = groups.get("r", 1.0)
+    # Z/k_s = −(1 − (1 − r)/N_h)/(1 + L)
+    z_re, z_im = -(1.0 - (1.0 - r) * n_re), (1.0 - r) * n_im
+    Z_re, Z_im = _cdiv(z_re, z_im, 1.0 + L_re, L_im)
+    return {"T_re": T_re, "T_im": T_im, "Z_re": Z_re, "Z_im": Z_im, "L_re": L_re, "L_im": L_im}
+
+
+def loop_phase(kappa, I, V, groups: dict, W):
+    """Continuous phase of ``L(jW)`` in rad (no wrapping): the sum of its factors' phases.
+
+    Valid while ``Wθ < 2π`` (below the hold's first notch), which covers every
+    crossover a sane loop has.
+    """
+    symbolic = _is_symbolic(W, I, V, *groups.values())
+    atan, atan2 = (ca.atan, ca.atan2) if symbolic else (np.arctan, np.arctan2)
+    phase = -math.pi + atan(W / I) - atan(W / V)
+    if "Wv" in groups:
+        x = W / groups["Wv"]
+        phase = phase - atan2(2.0 * groups["zv"] * x, 1.0 - x**2)
+    if "Wh" in groups:
+        x = W / groups["Wh"]
+        phase = phase - atan2(2.0 * groups["zh"] * x, 1.0 - x**2)
+    if "th" in groups:
+        phase = phase - 0.5 * W * groups["th"]
+    if "td" in groups:
+        phase = phase - W * groups["td"]
+    return phase
+
+
+def oil_stiffness(bulk_modulus, oil_volume, area, annulus=None):
+    """``k_h`` of the oil column, N/m: both chambers at mid-stroke, ``β(A_1² + A_2²)/V``.
+
+    For a double-rod cylinder (``annulus`` None, both sides ``A``) this is
+    DESIGN.md's ``2βA²/V``.
+    """
+    A2 = area if annulus is None else annulus
+    return bulk_modulus * (area**2 + A2**2) / oil_volume
+
+
+def extended_groups(values: dict, omega_o: float, k_s: float, k_h=None) -> dict:
+    """The :data:`EXTENDED_GROUPS` of one plant instance from its physical values (SI).
+
+    Parameters
+    ----------
+    values : dict
+        Optional keys ``piston_mass``, ``hydraulic_damping``,
+        ``valve_natural_frequency`` (rad/s), ``valve_damping``,
+        ``control_rate`` (rad/s, of the sampling), ``control_delay`` (s).
+    omega_o : eq 11 of the instance, rad/s
+    k_s : N/m
+    k_h : oil-column stiffness, N/m, or None for incompressible oil
+    """
+    out = {}
+    if k_h is not None:
+        out["r"] = k_h / (k_s + k_h)
+        if values.get("piston_mass") is not None:
+            sqrt = ca.sqrt if _is_symbolic(k_h, k_s, values["piston_mass"]) else np.sqrt
+            out["Wh"] = sqrt((k_s + k_h) / values["piston_mass"]) / omega_o
+            out["zh"] = values.get("hydraulic_damping", 0.1)
+    if values.get("valve_natural_frequency") is not None:
+        out["Wv"] = values["valve_natural_frequency"] / omega_o
+        out["zv"] = values.get("valve_damping", 0.7)
+    if values.get("control_rate") is not None:
+        out["th"] = 2.0 * math.pi / values["control_rate"] * omega_o
+    if values.get("control_delay") is not None:
+        out["td"] = values["control_delay"] * omega_o
+    return out
+
+
+def pade(order: int) -> tuple[np.ndarray, np.ndarray]:
+    """(numerator, denominator) of the ``(n, n)`` Padé approximant of ``e^{−x}``, lowest power first."""
+    n = order
+    c = [math.factorial(2 * n - k) * math.factorial(n) / (math.factorial(2 * n) * math.factorial(k)
+                                                        * math.factorial(n - k)) for k in range(n + 1)]
+    den = np.array(c)
+    num = np.array([ck * (-1.0) ** k for k, ck in enumerate(c)])
+    return num, den
+
+
+#: Padé order of each delay in the rational model (poles only; never used in the metrics' responses).
+PADE_ORDER = 8
+
+
+def rational_loop(kappa: float, I: float, V: float, groups: dict, order: int = PADE_ORDER):
+    """``L(S)`` of the completed plant as (numerator, denominator) Polynomials in ``S``.
+
+    The delay and the hold's ``e^{−Sθ}`` are Padé approximants of ``order``;
+    the hold's ``(1 − e^{−Sθ})/(Sθ)`` becomes ``(d − n)/(Sθ d)`` with the odd
+    polynomial ``d − n`` divided by ``S`` exactly.
+    """
+    P = np.polynomial.Polynomial
+    num = P([kappa * V * I, kappa * V])
+    den = P([0.0, 0.0, V, 1.0])
+    if "Wv" in groups:
+        den = den * P([1.0, 2.0 * groups["zv"] / groups["Wv"], 1.0 / groups["Wv"] ** 2])
+    num = num * groups.get("r", 1.0)
+    if "Wh" in groups:
+        den = den * P([1.0, 2.0 * groups["zh"] / groups["Wh"], 1.0 / groups["Wh"] ** 2])
+    for key in ("th", "td"):
+        if key not in groups:
+            continue
+        theta = groups[key]
+        pn, pd = pade(order)
+        scale = theta ** np.arange(order + 1)
+        pn, pd = P(pn * scale), P(pd * scale)
+        if key == "td":
+            num, den = num * pn, den * pd
+        else:
+            diff = (pd - pn).coef  # only odd powers: divisible by S
+            num = num * P(diff[1:] / theta)
+            den = den * pd
+    return num, den

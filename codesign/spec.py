@@ -27,6 +27,8 @@ __all__ = [
     "Problem",
     "REQUIREMENTS",
     "DESIGN_KEYS",
+    "PLANT_KEYS",
+    "PLANT_DEFAULTS",
     "PARETO_OBJECTIVES",
     "load_problem",
     "parse_problem",
@@ -70,6 +72,8 @@ REQUIREMENTS: dict[str, tuple[str, str, str]] = {
     "spring_travel": ("spring_travel", "max", "length"),
     "phase_margin": ("phase_margin_deg", "min", "angle"),
     "resonance_peak": ("resonance_peak_db", "max", "decibel"),
+    "gain_margin": ("gain_margin_db", "min", "decibel"),
+    "passive": ("passivity_index", "min", "dimensionless"),
 }
 
 #: Defaults applied when the task file leaves these requirements out.
@@ -86,6 +90,26 @@ DESIGN_KEYS: dict[str, str] = {
     "I": "dimensionless",
     "sensor_resolution": "length",
 }
+
+#: The completed plant's optional design keys (DESIGN.md Part 2), with their dimensions.  A task
+#: without any of them is the paper's ideal model.
+PLANT_KEYS: dict[str, str] = {
+    "rod_diameter": "length",
+    "bulk_modulus": "pressure",
+    "oil_volume": "volume",
+    "piston_mass": "mass",
+    "hydraulic_damping": "dimensionless",
+    "valve_natural_frequency": "frequency",
+    "valve_damping": "dimensionless",
+    "control_rate": "frequency",
+    "control_delay": "time",
+}
+
+#: Damping ratios taken when the stage they damp is given without them.
+PLANT_DEFAULTS = {"hydraulic_damping": ("piston_mass", 0.1), "valve_damping": ("valve_natural_frequency", 0.7)}
+
+#: A computation delay longer than this many sample periods is taken as a typing error.
+MAX_DELAY_PERIODS = 5.0
 
 PARETO_OBJECTIVES = ("large_force_bandwidth", "impedance", "hydraulic_power", "force_bandwidth")
 
@@ -185,6 +209,10 @@ class _Impedance(_Strict):
     up_to: _quantity("frequency")
 
 
+class _Passive(_Strict):
+    up_to: _quantity("frequency")
+
+
 class _Requirements(_Strict):
     force: _quantity("force") | None = None
     speed: _quantity("speed") | None = None
@@ -196,6 +224,8 @@ class _Requirements(_Strict):
     spring_travel: _quantity("length") | None = None
     phase_margin: _quantity("angle") | None = None
     resonance_peak: _quantity("decibel", allow_zero=True) | None = None
+    gain_margin: _quantity("decibel", allow_zero=True) | None = None
+    passive: _Passive | None = None
 
 
 class _Design(_Strict):
@@ -209,6 +239,15 @@ class _Design(_Strict):
     piston_area: _parameter("area")
     kappa: _parameter("dimensionless")
     I: _parameter("dimensionless")
+    rod_diameter: _parameter("length") | None = None
+    bulk_modulus: _parameter("pressure") | None = None
+    oil_volume: _parameter("volume") | None = None
+    piston_mass: _parameter("mass") | None = None
+    hydraulic_damping: _parameter("dimensionless") | None = None
+    valve_natural_frequency: _parameter("frequency") | None = None
+    valve_damping: _parameter("dimensionless") | None = None
+    control_rate: _parameter("frequency") | None = None
+    control_delay: _parameter("time") | None = None
 
 
 class _Objective(_Strict):
@@ -230,6 +269,15 @@ class _Baseline(_Strict):
     sensor_resolution: _quantity("length") | None = None
     kappa: _quantity("dimensionless") | None = None
     I: _quantity("dimensionless") | None = None
+    rod_diameter: _quantity("length") | None = None
+    bulk_modulus: _quantity("pressure") | None = None
+    oil_volume: _quantity("volume") | None = None
+    piston_mass: _quantity("mass") | None = None
+    hydraulic_damping: _quantity("dimensionless") | None = None
+    valve_natural_frequency: _quantity("frequency") | None = None
+    valve_damping: _quantity("dimensionless") | None = None
+    control_rate: _quantity("frequency") | None = None
+    control_delay: _quantity("time") | None = None
 
 
 class _Catalog(_Strict):
@@ -253,6 +301,7 @@ _SECTIONS: dict[tuple[str, ...], type[BaseModel]] = {
     ("requirements",): _Requirements,
     ("requirements", "power"): _Power,
     ("requirements", "impedance"): _Impedance,
+    ("requirements", "passive"): _Passive,
     ("design",): _Design,
     ("objective",): _Objective,
     ("pareto",): _Pareto,
@@ -326,7 +375,7 @@ class Requirement:
     unit : str or None
         The unit the engineer wrote the bound in, for display.
     band : float or None
-        ``impedance`` only: the upper end of the frequency band, rad/s.
+        ``impedance`` and ``passive``: the upper end of the frequency band, rad/s.
     point_force : float or None
         ``power`` only: the force of the power point, N.
     default : bool
@@ -470,6 +519,11 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
                             f"{given.max.text} up to {given.up_to.text}", unit_of(given.max.text),
                             band=given.up_to.value)
             )
+        elif name == "passive":
+            requirements.append(
+                Requirement(name, metric, sense, 0.0, dimension, f"passive up to {given.up_to.text}",
+                            None, band=given.up_to.value)
+            )
         else:
             requirements.append(
                 Requirement(name, metric, sense, given.value, dimension, given.text,
@@ -491,6 +545,7 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
         given = getattr(design, name)
         if given is not None:
             parameters.append(Parameter(name, given.lower, given.upper, given.text))
+    parameters += _plant_parameters(design, errors)
     if req_model.force_resolution is not None and design.sensor_resolution is None:
         errors.append(("design.sensor_resolution", "missing (requirements.force_resolution needs it)"))
 
@@ -530,7 +585,14 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
             errors.append(("baseline.sensor_resolution", "design.sensor_resolution is not given"))
         if task.baseline.valve_bandwidth is not None and task.baseline.valve_time_constant is not None:
             errors.append(("baseline.valve_bandwidth", "give at most one of valve_bandwidth and valve_time_constant"))
-        baseline = tuple((k, values[k]) for k in DESIGN_KEYS if k in values)
+        given_keys = {p.name for p in parameters}
+        for name in PLANT_KEYS:
+            if name in values and name not in given_keys:
+                errors.append((f"baseline.{name}", f"design.{name} is not given"))
+        if "rod_diameter" in values and math.pi * values["rod_diameter"] ** 2 / 4.0 >= values.get(
+                "piston_area", design.piston_area.lower):
+            errors.append(("baseline.rod_diameter", "expected a rod thinner than the bore (π d²/4 below piston_area)"))
+        baseline = tuple((k, values[k]) for k in (*DESIGN_KEYS, *PLANT_KEYS) if k in values)
 
     catalog = None
     if task.catalog is not None:
@@ -559,6 +621,43 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
         valve_rated_current=design.valve_rated_current.value if design.valve_rated_current else None,
         catalog=catalog,
     )
+
+
+def _plant_parameters(design: _Design, errors: list[tuple[str, str]]) -> list[Parameter]:
+    """The completed plant's parameters (with their default damping ratios), and its consistency checks."""
+    out = []
+    for name in PLANT_KEYS:
+        given = getattr(design, name)
+        if given is not None:
+            out.append(Parameter(name, given.lower, given.upper, given.text))
+        elif name in PLANT_DEFAULTS and getattr(design, PLANT_DEFAULTS[name][0]) is not None:
+            value = PLANT_DEFAULTS[name][1]
+            out.append(Parameter(name, value, value, f"{value} (default)"))
+    rod, area = design.rod_diameter, design.piston_area
+    if rod is not None and math.pi * rod.upper**2 / 4.0 >= area.lower:
+        errors.append(("design.rod_diameter", f"expected a rod thinner than the bore: its section "
+                       f"π d²/4 must stay below piston_area ({area.text}), got '{rod.text}'"))
+    if (design.bulk_modulus is None) != (design.oil_volume is None):
+        errors.append(("design.bulk_modulus" if design.bulk_modulus is None else "design.oil_volume",
+                       "missing (bulk_modulus and oil_volume give the oil column's stiffness together)"))
+    if design.piston_mass is not None and design.bulk_modulus is None:
+        errors.append(("design.piston_mass", "needs bulk_modulus and oil_volume (on incompressible oil the "
+                       "piston's mass does not enter the force loop)"))
+    if design.hydraulic_damping is not None and design.piston_mass is None:
+        errors.append(("design.hydraulic_damping", "needs piston_mass (it damps the piston on the oil column)"))
+    if design.valve_damping is not None and design.valve_natural_frequency is None:
+        errors.append(("design.valve_damping", "needs valve_natural_frequency (it damps the valve's second-order stage)"))
+    for name in ("hydraulic_damping", "valve_damping"):
+        given = getattr(design, name)
+        if given is not None and given.upper > 10.0:
+            errors.append((f"design.{name}", f"expected a damping ratio (at most 10), got '{given.text}'"))
+    delay, rate = design.control_delay, design.control_rate
+    if delay is not None and rate is not None:
+        period = 2.0 * math.pi / rate.upper  # the shortest sample period
+        if delay.upper > MAX_DELAY_PERIODS * period:
+            errors.append(("design.control_delay", f"expected at most {MAX_DELAY_PERIODS:g} sample periods of "
+                           f"control_rate ({rate.text}), got '{delay.text}'"))
+    return out
 
 
 def parse_problem(data: Any, source: str = "<string>", stem: str = "problem", base: Path | None = None) -> Problem:

@@ -69,6 +69,7 @@ DIMENSIONS: dict[str, Dimension] = {
         Dimension("current", "A", "A"),
         Dimension("power", "W", "W"),
         Dimension("mass", "kg", "kg"),
+        Dimension("volume", "m^3", "m^3"),
         Dimension("decibel", "dB", None),
         Dimension("dimensionless", "1", None),
     )
@@ -238,4 +239,5 @@ _DEFAULT_DISPLAY = {
     "current": "mA",
     "power": "W",
     "mass": "kg",
+    "volume": "cm^3",
 }

@@ -91,7 +91,7 @@ BAD = [
      "F: colour: unknown key (expected one of: name, catalog, requirements, design, objective, pareto, baseline)"),
     ("unknown requirement", _with("requirements.torque", "3 N"),
      "F: requirements.torque: unknown key (expected one of: force, speed, power, large_force_bandwidth, "
-     "force_bandwidth, impedance, force_resolution, spring_travel, phase_margin, resonance_peak)"),
+     "force_bandwidth, impedance, force_resolution, spring_travel, phase_margin, resonance_peak, gain_margin, passive)"),
     ("wrong dimension", _with("requirements.impedance.max", "30 MPa"),
      "F: requirements.impedance.max: expected a stiffness (N/m), got '30 MPa'"),
     ("unknown unit", _with("design.supply_pressure", "20 bananas"),
