@@ -20,7 +20,7 @@ import numpy as np
 from . import loopshape, plant, scenarios
 from .spec import DESIGN_KEYS, PLANT_KEYS, Problem, Requirement
 
-__all__ = ["Design", "Margin", "Analysis", "METRIC_KEYS", "PLANT_METRIC_KEYS", "analyze", "evaluate", "margin_of",
+__all__ = ["Design", "Margin", "Analysis", "METRIC_KEYS", "PLANT_METRIC_KEYS", "PLANT_METRIC_DIMENSIONS", "analyze", "evaluate", "margin_of",
            "FrequencyResponse", "frequency_response", "ForceSpeedCurve", "force_speed_curve"]
 
 METRIC_KEYS = (
@@ -52,6 +52,17 @@ PLANT_METRIC_KEYS = (
     "no_load_speed_retract",
     "omega_o_retract",
 )
+
+#: Dimensions of :data:`PLANT_METRIC_KEYS` (keys of :data:`codesign.units.DIMENSIONS`), for tables.
+PLANT_METRIC_DIMENSIONS = {
+    "gain_margin_db": "decibel",
+    "hydraulic_stiffness": "stiffness",
+    "oil_resonance": "frequency",
+    "passivity_index": "dimensionless",
+    "max_force_retract": "force",
+    "no_load_speed_retract": "speed",
+    "omega_o_retract": "frequency",
+}
 
 #: How each dynamic metric is combined over plant instances: the worse one.
 _WORST = {"closed_loop_bandwidth": min, "resonance_peak_db": max, "phase_margin_deg": min,

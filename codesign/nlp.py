@@ -26,9 +26,9 @@ from typing import Mapping
 import casadi as ca
 import numpy as np
 
-from . import plant
+from . import plant, scenarios
 from .leximin import LEVEL_CAP
-from .spec import DESIGN_KEYS, Problem, Requirement
+from .spec import DESIGN_KEYS, PLANT_KEYS, Problem, Requirement
 
 __all__ = ["CoDesignNLP", "SolveError", "BACKOFF", "INACTIVE", "SOLVED"]
 
@@ -48,6 +48,19 @@ INACTIVE = -50.0
 
 #: IPOPT statuses taken as a solution.
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+_IPOPT = {
+    "ipopt.print_level": 0,
+    "ipopt.sb": "yes",
+    "print_time": False,
+    "ipopt.tol": 1e-10,
+    "ipopt.constr_viol_tol": 1e-10,
+    "ipopt.acceptable_tol": 1e-8,
+    "ipopt.max_iter": 250,
+    "ipopt.mu_strategy": "adaptive",
+    "error_on_fail": False,
+}
 
 
 class SolveError(RuntimeError):
@@ -92,6 +105,62 @@ class CoDesignNLP:
 
     # -- construction -------------------------------------------------------
     def _build(self):
+        """The paper's NLP, or the completed plant's on every instance (:mod:`codesign.nlp_full`)."""
+        self._full = scenarios.is_extended(self.problem, {p.name: 1.0 for p in self.problem.parameters})
+        self._design_keys = DESIGN_KEYS
+        self._n_extra = 0
+        if self._full:
+            self._build_full()
+        else:
+            self._build_ideal()
+
+    def _symbols(self, u):
+        sym: dict[str, ca.SX] = {}
+        for i, p in enumerate(self.free):
+            lo, hi = math.log(p.lower), math.log(p.upper)
+            sym[p.name] = ca.exp(lo + u[i] * (hi - lo))
+        for p in self.problem.parameters:
+            if p.fixed:
+                sym[p.name] = ca.DM(p.value)
+        return sym
+
+    def _build_full(self):
+        from .nlp_full import build_full
+
+        n_free, n_req = len(self.free), len(self.requirements)
+        u, t, w_c = ca.SX.sym("u", n_free), ca.SX.sym("t"), ca.SX.sym("w_c")
+        s, a, b, rho = (ca.SX.sym(n, n_req) for n in ("s", "a", "b", "rho"))
+        c_t = ca.SX.sym("c_t")
+        slots = ("peak", "bw", "imp", "stab", "gm", "pass")
+        extra = {k: ca.SX.sym(f"extra_{k}", _EXTRA) for k in slots}
+        sym = self._symbols(u)
+        built = build_full(self, sym, t, w_c, s, a, b, extra)
+        x = ca.vertcat(u, t, w_c, s, *built["extra_x"])
+        p = ca.vertcat(a, b, rho, c_t, *[extra[k] for k in slots])
+        g = ca.vertcat(*built["g"])
+        f = -c_t * t + ca.dot(rho, s)
+        self.solver = ca.nlpsol("codesign", "ipopt", {"x": x, "f": f, "g": g, "p": p}, _IPOPT)
+        self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
+        self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
+        self._design_keys = (*DESIGN_KEYS, *PLANT_KEYS)
+        self._design_of = ca.Function("design", [x], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
+                                                                     for k in self._design_keys])])
+        self._dense = {name: (ca.Function(f"dense_{name}", [x, p, r], [expr]), rng)
+                       for name, (expr, r, rng) in built["dense"].items()}
+        self._grids = built["grids"]
+        self._has_w180 = built["w_180"]
+        self.rows = built["rows"]
+        self.lbg, self.ubg = np.array(built["lbg"]), np.array(built["ubg"])
+        self.crossover_row = len(built["g"]) - 1
+        self.n_free, self.n_req = n_free, n_req
+        self._n_extra = len(built["extra_x"])
+        self.nx = n_free + 2 + n_req + self._n_extra
+        ratios = {"peak": [0.3, 0.7, 1.5, 2.5], "bw": [0.2, 0.5, 0.8, 0.95], "imp": [0.2, 0.5, 0.8, 0.95],
+                  "stab": [2.0, 5.0, 20.0, 100.0], "gm": [1.5, 3.0, 10.0, 50.0], "pass": [0.2, 0.5, 0.8, 0.95]}
+        self.extra = {k: np.array(ratios[k]) for k in slots}
+        self._extra_next = {k: 0 for k in slots}
+
+    def _build_ideal(self):
         problem = self.problem
         n_free, n_req = len(self.free), len(self.requirements)
         u = ca.SX.sym("u", n_free)
@@ -185,18 +254,7 @@ class CoDesignNLP:
         p = ca.vertcat(a, b, rho, c_t, extra["peak"], extra["bw"], extra["imp"])
         g = ca.vertcat(*g)
         f = -c_t * t + ca.dot(rho, s)
-        opts = {
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "print_time": False,
-            "ipopt.tol": 1e-10,
-            "ipopt.constr_viol_tol": 1e-10,
-            "ipopt.acceptable_tol": 1e-8,
-            "ipopt.max_iter": 250,
-            "ipopt.mu_strategy": "adaptive",
-            "error_on_fail": False,
-        }
-        self.solver = ca.nlpsol("codesign", "ipopt", {"x": x, "f": f, "g": g, "p": p}, opts)
+        self.solver = ca.nlpsol("codesign", "ipopt", {"x": x, "f": f, "g": g, "p": p}, _IPOPT)
         self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
         self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
         self._design_of = ca.Function("design", [x], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
@@ -224,10 +282,15 @@ class CoDesignNLP:
 
     def design(self, x: np.ndarray) -> dict[str, float]:
         vals = np.array(self._design_of(x)).ravel()
-        return {k: float(v) for k, v in zip(DESIGN_KEYS, vals) if not math.isnan(v)}
+        return {k: float(v) for k, v in zip(self._design_keys, vals) if not math.isnan(v)}
 
     def x0(self, values: Mapping[str, float]) -> np.ndarray:
         """A full starting vector: the design, t = 0, the true crossover, zero slacks."""
+        if self._full:
+            from .nlp_full import full_x0
+
+            w_c, w_180 = full_x0(self, values)
+            return np.concatenate([self.to_u(values), [0.0, w_c[0]], np.zeros(self.n_req), w_c[1:], w_180])
         static = plant.static_expressions(values["spring_rate"], values["piston_area"], values["supply_pressure"],
                                           values["valve_rated_flow"], values["valve_time_constant"], 0.0, 1.0)
         V = float(static["V"])
@@ -236,11 +299,14 @@ class CoDesignNLP:
         return np.concatenate([self.to_u(values), [0.0, 0.5 * math.log(x_c)], np.zeros(self.n_req)])
 
     def _params(self, a, b, rho, c_t):
-        return np.concatenate([a, b, rho, [c_t], self.extra["peak"], self.extra["bw"], self.extra["imp"]])
+        return np.concatenate([a, b, rho, [c_t], *self.extra.values()])
 
     def _bounds(self, t_bounds, slack_ub):
-        lbx = np.concatenate([np.zeros(self.n_free), [t_bounds[0], math.log(1e-4)], np.zeros(self.n_req)])
-        ubx = np.concatenate([np.ones(self.n_free), [t_bounds[1], math.log(1e4)], slack_ub])
+        # The completed plant's further crossovers (after the slacks) span more decades: its resonances.
+        n = self._n_extra
+        lbx = np.concatenate([np.zeros(self.n_free), [t_bounds[0], math.log(1e-4)], np.zeros(self.n_req),
+                              np.full(n, math.log(1e-4))])
+        ubx = np.concatenate([np.ones(self.n_free), [t_bounds[1], math.log(1e4)], slack_ub, np.full(n, math.log(1e6))])
         return lbx, ubx
 
     def run(self, x0, a, b, *, rho=None, c_t=1.0, t_bounds=(-50.0, LEVEL_CAP), slack_ub=None, lam=None):
@@ -291,6 +357,10 @@ class CoDesignNLP:
 
     def _dense_worst(self, name, values, x, params):
         """Smallest row value of a grid requirement on a dense grid, and where (as a ratio)."""
+        if self._full:  # the completed plant's rows have their own dense check
+            from .nlp_full import dense_worst_full
+
+            return dense_worst_full(self, name, x, params)
         j = self.index(name)
         req = self.requirements[j]
         a, b = params[j], params[self.n_req + j]

@@ -347,7 +347,7 @@ def _diagnose(nlp: CoDesignNLP, starts, static: bool) -> tuple[Infeasibility, di
             best = (x, fval)
     joint = []
     if best is not None:
-        slacks = [sl for j, sl in enumerate(best[0][nlp.n_free + 2:]) if nlp.real(j)]
+        slacks = [sl for j, sl in enumerate(best[0][nlp.n_free + 2:nlp.n_free + 2 + nlp.n_req]) if nlp.real(j)]
         for req, sl in zip(reqs, slacks):
             if sl > 1e-6:
                 relaxed = relaxed_bound(req, float(sl))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ..metrics import Analysis
+from ..metrics import PLANT_METRIC_DIMENSIONS, Analysis
 from ..spec import DESIGN_KEYS, Problem
 from ..units import format_quantity
 
@@ -25,6 +25,7 @@ _METRIC_DIMENSIONS = {
     "kappa": "dimensionless",
     "I": "dimensionless",
     "V": "dimensionless",
+    **PLANT_METRIC_DIMENSIONS,  # the completed plant's (issue 13)
 }
 
 

@@ -1,0 +1,245 @@
+"""The NLP rows of the completed plant, on every plant instance of the design.
+
+:class:`codesign.nlp.CoDesignNLP` builds the paper's model with
+:meth:`~codesign.nlp.CoDesignNLP._build_ideal` (the first wave's NLP, unchanged)
+and a task that uses the completed plant here.  The variables are those of
+the ideal NLP, ``[u, t, ln W_c, s]``, followed by the crossover of every
+further instance and, with a gain-margin requirement, each instance's phase
+crossover ``ln W_180`` (``∠L = −180°``).  Every requirement's rows are the
+rows of each instance in turn (contiguous), so its margin is the worst over
+instances.  Per instance:
+
+* the unit-gain crossover ``|L(jW_c)| = 1`` and the phase margin there from
+  the loop's continuous phase (:func:`codesign.plant.loop_phase`);
+* gain stabilisation: ``|L| < 1`` on a grid above the crossover and around
+  each resonance (the oil column's, the valve's), so the explicit crossover
+  is the only one and its margin is the smallest;
+* the gain margin: ``|L| ≤ 10^{−g/20}`` from ``W_180`` up, and at the
+  resonances above it (a lightly damped resonance whose phase has passed
+  −180° makes another phase crossover there);
+* passivity: ``ln(1 + Re Z_m/|Z_m|) ≥ 0`` on a grid over the passive band;
+* the resonance peak, force bandwidth and impedance on grids scaled as in the
+  ideal NLP, and the peak also around each resonance.
+
+Each grid requirement has a dense check (``dense_worst``) through a CasADi
+Function of the same row at one frequency ratio, so the refinement of
+:meth:`CoDesignNLP.refine` works unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from . import loopshape, plant, scenarios
+from .spec import DESIGN_KEYS, PLANT_KEYS
+
+__all__ = ["build_full", "full_x0", "dense_worst_full"]
+
+_PEAK_GRID = np.logspace(-2.0, 1.2, 40)  # × W_c
+_BW_GRID = np.logspace(-2.0, 0.0, 16)  # × the target bandwidth
+_IMP_GRID = np.logspace(-2.0, 0.0, 12)  # × the band
+_PASS_GRID = np.logspace(-3.0, 0.0, 20)  # × the passive band
+_STAB_GRID = np.logspace(math.log10(1.3), 3.0, 28)  # × W_c: no other crossover
+_GM_GRID = np.logspace(0.0, 3.0, 24)  # × W_180
+_RES_GRID = np.array([0.7, 0.85, 0.93, 0.97, 1.0, 1.03, 1.07, 1.15, 1.3])  # × each resonance
+_DENSE = 4000
+_LAG_KEYS = ("Wv", "Wh", "th", "td")
+
+
+def _softplus(x, sharp=30.0):
+    return ca.log(1.0 + ca.exp(sharp * x)) / sharp
+
+
+def _mag2(r, which):
+    return r[f"{which}_re"] ** 2 + r[f"{which}_im"] ** 2
+
+
+def _instances(values):
+    """Per instance: its name, eq 12's groups, the extended groups, ω_o and the static expressions."""
+    out = []
+    for inst in scenarios.instances(None, values):
+        v = inst.values
+        static = plant.static_expressions(v["spring_rate"], v["piston_area"], v["supply_pressure"],
+                                          v["valve_rated_flow"], v["valve_time_constant"], 0.0, 1.0)
+        omega_o, V = static["omega_o"], static["V"]
+        groups = plant.extended_groups(v, omega_o, v["spring_rate"], v.get("oil_stiffness"))
+        out.append((inst.name, v, v["kappa"], v["I"], V, groups, omega_o))
+    return out
+
+
+def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
+    """Rows, structural rows and extra variables of the completed plant (see the module docstring).
+
+    Returns
+    -------
+    dict
+        ``g, lbg, ubg`` (row expressions and bounds), ``rows`` (per requirement, contiguous),
+        ``extra_x`` (the variables after the slacks), ``grids`` (requirement → refinement slot),
+        ``dense`` (requirement → (row at ratio ``rho`` over the instances, ``rho``, dense range)).
+    """
+    from .nlp import _Rows  # the builder's row record
+
+    insts = _instances(dict(sym))
+    has_gm = any(r.metric == "gain_margin_db" for r in nlp.requirements)
+    lag = [any(k in inst[5] for k in _LAG_KEYS) for inst in insts]
+    w_cs = [w_c] + [ca.SX.sym(f"w_c{i}") for i in range(1, len(insts))]
+    w_180 = [ca.SX.sym(f"w_180_{i}") if has_gm and lag[i] else None for i in range(len(insts))]
+    extra_x = w_cs[1:] + [w for w in w_180 if w is not None]
+
+    g, lbg, ubg, rows = [], [], [], []
+    grids, dense = {}, {}
+    rho = ca.SX.sym("rho")
+
+    def add(name, exprs):
+        start = len(g)
+        g.extend(exprs)
+        lbg.extend([0.0] * len(exprs))
+        ubg.extend([ca.inf] * len(exprs))
+        rows.append(_Rows(name, start, len(g)))
+
+    def resp(i, W):
+        _, _, kappa, I, V, groups, _ = insts[i]
+        return plant.full_response_expressions(kappa, I, V, groups, W)
+
+    def grid(name, slot, base_grid, scale_of, row_of, which, res=False, dense_range=(1e-3, 1.0)):
+        """Rows of ``row_of(i, W, relax)`` at ``W = scale_of(i)·ρ`` on the grid and its refinement slots,
+        and around each resonance when ``res``, for the instances ``which``; records the dense check."""
+        ratios = ca.vertcat(ca.DM(base_grid), extra_syms[slot])
+        exprs = []
+        for i in which:
+            exprs += [row_of(i, scale_of(i) * ratios[k], False) for k in range(ratios.numel())]
+            if res:
+                for key in ("Wv", "Wh"):
+                    if key in insts[i][5]:
+                        exprs += [row_of(i, insts[i][5][key] * q, True) for q in _RES_GRID]
+        grids[name] = slot
+        dense[name] = (ca.vertcat(*[row_of(i, scale_of(i) * rho, False) for i in which]), rho, dense_range)
+        return exprs
+
+    every = range(len(insts))
+    for j, req in enumerate(nlp.requirements):
+        lvl = a[j] * t + b[j] - s[j]
+        ln_req = math.log(req.required) if req.dimension != "decibel" and req.required > 0 else None
+        name, metric = req.name, req.metric
+        if metric in ("max_force", "no_load_speed", "omega_o", "spring_travel", "speed_at_power_point"):
+            exprs = []
+            for _, v, *_rest in insts:
+                A, P_s, Q_o, k_s = v["piston_area"], v["supply_pressure"], v["valve_rated_flow"], v["spring_rate"]
+                if metric == "max_force":
+                    exprs.append(ca.log(P_s * A) - ln_req - lvl)
+                elif metric == "no_load_speed":
+                    exprs.append(ca.log(Q_o / A) - ln_req - lvl)
+                elif metric == "omega_o":
+                    exprs.append(ca.log(k_s * Q_o / (P_s * A**2)) - ln_req - lvl)
+                elif metric == "spring_travel":
+                    exprs.append(ln_req - ca.log(P_s * A / k_s) - lvl)
+                else:  # eq 7's power point, squared: a posynomial ≤ 1
+                    exprs.append(1.0 - req.point_force / (P_s * A) - (req.required * ca.exp(lvl) * A / Q_o) ** 2)
+            add(name, exprs)
+        elif metric in ("force_resolution", "hydraulic_power", "spring_rate"):
+            k_s, P_s, Q_o = sym["spring_rate"], sym["supply_pressure"], sym["valve_rated_flow"]
+            delta = sym.get("sensor_resolution", ca.DM(1.0))
+            achieved = {"force_resolution": k_s * delta, "hydraulic_power": P_s * Q_o, "spring_rate": k_s}[metric]
+            add(name, [(ca.log(achieved) - ln_req if req.sense == "min" else ln_req - ca.log(achieved)) - lvl])
+        elif metric == "phase_margin_deg":
+            exprs = []
+            for i in every:
+                _, _, kappa, I, V, groups, _ = insts[i]
+                pm = math.pi + plant.loop_phase(kappa, I, V, groups, ca.exp(w_cs[i]))
+                exprs.append(pm - math.radians(req.required) * ca.exp(lvl))
+
+            def stab(i, W, relax):
+                row = -ca.log(_mag2(resp(i, W), "L"))
+                if relax:  # a resonance below the crossover has |L| > 1 legitimately
+                    row = row + 20.0 * _softplus(ca.log(1.3 * ca.exp(w_cs[i])) - ca.log(W))
+                return row
+
+            exprs += grid(name, "stab", _STAB_GRID, lambda i: ca.exp(w_cs[i]), stab, every, res=True,
+                          dense_range=(1.3, 1e4))
+            add(name, exprs)
+        elif metric == "gain_margin_db":
+            floor = req.required * math.log(10.0) / 20.0
+            lagged = [i for i in every if lag[i]]
+            if not lagged:  # no lag beyond the paper's loop: no phase crossover, an infinite margin
+                add(name, [50.0 - lvl])
+                continue
+
+            def gm_row(i, W, relax):
+                row = -0.5 * ca.log(_mag2(resp(i, W), "L")) - floor - lvl
+                if relax:  # a resonance below the phase crossover is not bounded by the gain margin
+                    row = row + 20.0 * _softplus(w_180[i] - ca.log(W))
+                return row
+
+            add(name, grid(name, "gm", _GM_GRID, lambda i: ca.exp(w_180[i]), gm_row, lagged, res=True,
+                           dense_range=(1.0, 1e4)))
+        elif metric == "passivity_index":
+            def pass_row(i, W, relax):
+                r = resp(i, W)
+                return ca.log(1.0 + (-r["Z_im"]) / ca.sqrt(_mag2(r, "Z"))) - lvl
+
+            add(name, grid(name, "pass", _PASS_GRID, lambda i: req.band / insts[i][6], pass_row, every,
+                           dense_range=(1e-4, 1.0)))
+        elif metric == "resonance_peak_db":
+            ceiling = req.required * math.log(10.0) / 10.0
+            add(name, grid(name, "peak", _PEAK_GRID, lambda i: ca.exp(w_cs[i]),
+                           lambda i, W, relax: ceiling - 2.0 * lvl - ca.log(_mag2(resp(i, W), "T")), every,
+                           res=True, dense_range=(1e-3, 1e4)))
+        elif metric == "closed_loop_bandwidth":
+            add(name, grid(name, "bw", _BW_GRID, lambda i: req.required * ca.exp(lvl) / insts[i][6],
+                           lambda i, W, relax: ca.log(2.0 * _mag2(resp(i, W), "T")), every))
+        elif metric == "impedance_peak":
+            k_s = sym["spring_rate"]
+            add(name, grid(name, "imp", _IMP_GRID,
+                           lambda i: (req.band / insts[i][6]) if req.band is not None else 1.0,
+                           lambda i, W, relax: ln_req - ca.log(k_s) - 0.5 * ca.log(_mag2(resp(i, W), "Z")) - lvl,
+                           every))
+        else:  # pragma: no cover - the spec admits no other requirement
+            raise ValueError(f"no NLP form for the metric '{metric}'")
+
+    # Structural rows: each crossover; each phase crossover, above its crossover.
+    for i in every:
+        _, _, kappa, I, V, groups, _ = insts[i]
+        g.append(ca.log(_mag2(resp(i, ca.exp(w_cs[i])), "L")))
+        lbg.append(0.0)
+        ubg.append(0.0)
+        if w_180[i] is not None:
+            g.append(plant.loop_phase(kappa, I, V, groups, ca.exp(w_180[i])) + math.pi)
+            lbg.append(0.0)
+            ubg.append(0.0)
+            g.append(w_180[i] - w_cs[i])
+            lbg.append(0.0)
+            ubg.append(ca.inf)
+    return {"g": g, "lbg": lbg, "ubg": ubg, "rows": rows, "extra_x": extra_x, "grids": grids, "dense": dense,
+            "w_180": [w is not None for w in w_180]}
+
+
+def full_x0(nlp, values) -> np.ndarray:
+    """The extra variables' start for a design: each instance's crossover and phase crossover (log)."""
+    vals = {k: values[k] for k in (*DESIGN_KEYS, *PLANT_KEYS) if values.get(k) is not None}
+    out_c, out_180 = [], []
+    for k, (_, v, kappa, I, V, groups, omega_o) in enumerate(_instances(vals)):
+        kappa, I, V = float(kappa), float(I), float(V)
+        groups = {key: float(val) for key, val in groups.items()}
+        lo, hi = loopshape.frequency_span(kappa, I, V, groups)
+        W = np.geomspace(lo, hi, 4000)
+        _, _, L = loopshape.response(kappa, I, V, groups, W)
+        above = np.nonzero(np.abs(L) < 1.0)[0]
+        wc = W[above[0]] if len(above) else 1.0
+        out_c.append(math.log(wc))
+        if nlp._has_w180[k]:
+            ph = plant.loop_phase(kappa, I, V, groups, W)
+            cross = np.nonzero((ph < -math.pi) & (W > wc))[0]
+            out_180.append(math.log(W[cross[0]] if len(cross) else 10.0 * wc))
+    return np.array(out_c), np.array(out_180)
+
+
+def dense_worst_full(nlp, name, x, params):
+    """Smallest row value of a grid requirement on a dense grid of ratios, and where (the ratio)."""
+    fn, (lo, hi) = nlp._dense[name]
+    ratios = np.geomspace(lo, hi, _DENSE)
+    vals = np.array(fn.map(_DENSE)(x, params, ratios.reshape(1, -1))).reshape(-1, _DENSE).min(axis=0)
+    k = int(np.argmin(vals))
+    return float(ratios[k]), float(vals[k])
