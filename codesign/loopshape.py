@@ -78,17 +78,19 @@ def _grid(lo, hi):
     return np.geomspace(lo, hi, n)
 
 
+def _root(f, a, b):
+    """Root of ``f`` in log-frequency between ``a`` and ``b`` (the grid's bracket), as a frequency."""
+    fa, fb = f(math.exp(a)), f(math.exp(b))
+    if fa == 0.0 or fb == 0.0 or fa * fb > 0.0:  # the bracket is at rounding level: its middle
+        return math.exp(a) if fa == 0.0 else math.exp(b) if fb == 0.0 else math.exp(0.5 * (a + b))
+    return math.exp(brentq(lambda y: f(math.exp(y)), a, b, xtol=1e-13, rtol=1e-13))
+
+
 def _crossings(f, W, values):
     """Roots of ``f`` (in log W) between grid points where ``values`` changes sign."""
     out = []
     idx = np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)[0]
-    for k in idx:
-        a, b = math.log(W[k]), math.log(W[k + 1])
-        try:
-            out.append(math.exp(brentq(lambda y: f(math.exp(y)), a, b, xtol=1e-13, rtol=1e-13)))
-        except ValueError:  # pragma: no cover - a sign change always brackets
-            out.append(math.sqrt(W[k] * W[k + 1]))
-    return out
+    return [_root(f, math.log(W[k]), math.log(W[k + 1])) for k in idx]
 
 
 def _extremum(f, W, values, largest=True):
@@ -164,7 +166,7 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
         bandwidth = W[0]
     else:
         k = first[0]
-        bandwidth = math.exp(brentq(lambda y: T2(math.exp(y)) - 0.5, math.log(W[k - 1]), math.log(W[k]), xtol=1e-13))
+        bandwidth = _root(lambda w: T2(w) - 0.5, math.log(W[k - 1]), math.log(W[k]))
     peak = max(1.0, _extremum(T2, W, np.abs(T) ** 2))
 
     Wz = _grid(lo, impedance_band) if impedance_band > lo else np.array([impedance_band])
@@ -188,8 +190,7 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
     flips = np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & neg)[0]
     phase_x = []
     for k in flips:
-        a, b = math.log(W[k]), math.log(W[k + 1])
-        phase_x.append(math.exp(brentq(lambda y: imL(math.exp(y)), a, b, xtol=1e-13, rtol=1e-13)))
+        phase_x.append(_root(imL, math.log(W[k]), math.log(W[k + 1])))
     gms = [-10.0 * math.log10(float(abs(response(kappa, I, V, groups, w)[2]) ** 2)) for w in phase_x]
     gm = min(gms) if gms else math.inf
 
@@ -201,7 +202,9 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
             Zm = -response(kappa, I, V, groups, w)[1] / (1j * w)
             return np.real(Zm) / np.abs(Zm)
 
-        passivity = min(_extremum(lambda w: float(index(w)), Wp, index(Wp), largest=False),
+        # The index tends to 0 as W → 0 (the loop's integrators make Z_m mass-like there), so the
+        # infimum over the band is at most 0: 0 for a passive actuator, negative otherwise.
+        passivity = min(0.0, _extremum(lambda w: float(index(w)), Wp, index(Wp), largest=False),
                         float(index(passive_band)))
     return LoopShape(unstable == 0, unstable, nyq, bandwidth, 10.0 * math.log10(peak), imp,
                      crossovers, pm, tuple(phase_x), gm, passivity)

@@ -258,7 +258,13 @@ def evaluate(problem: Problem, design: Design) -> Analysis:
 
 
 def _evaluate_ideal(problem: Problem, design: Design) -> Analysis:
-    """Every metric of ``design`` and its margin against each requirement of ``problem``.
+    metrics = _ideal_metrics(problem, design)
+    margins = {r.name: margin_of(r, metrics[r.metric]) for r in problem.requirements}
+    return Analysis(problem.name, design, MappingProxyType(metrics), MappingProxyType(margins))
+
+
+def _ideal_metrics(problem: Problem, design: Design) -> dict:
+    """Every metric of ``design`` in the paper's model, exactly (polynomial roots).
 
     Parameters
     ----------
@@ -270,7 +276,8 @@ def _evaluate_ideal(problem: Problem, design: Design) -> Analysis:
 
     Returns
     -------
-    Analysis
+    dict
+        Keys :data:`METRIC_KEYS`.
     """
     power = problem.requirement("power")
     impedance = problem.requirement("impedance")
@@ -309,8 +316,7 @@ def _evaluate_ideal(problem: Problem, design: Design) -> Analysis:
         "force_resolution": float(static["force_resolution"]) if design.sensor_resolution is not None else None,
         "spring_travel": float(static["spring_travel"]),
     }
-    margins = {r.name: margin_of(r, metrics[r.metric]) for r in problem.requirements}
-    return Analysis(problem.name, design, MappingProxyType(metrics), MappingProxyType(margins))
+    return metrics
 
 
 def _instance_metrics(problem: Problem, values: Mapping[str, float]) -> dict:
@@ -350,7 +356,7 @@ def _instance_metrics(problem: Problem, values: Mapping[str, float]) -> dict:
     }
     if not groups:
         # The paper's loop: the exact polynomial figures, the first wave's numbers.
-        ideal = _evaluate_ideal(problem, Design.from_mapping(values)).metrics
+        ideal = _ideal_metrics(problem, Design.from_mapping(values))
         for key in ("stable", "closed_loop_bandwidth", "resonance_peak_db", "phase_margin_deg", "impedance_peak"):
             out[key] = ideal[key]
     return out

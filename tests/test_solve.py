@@ -16,7 +16,9 @@ import yaml
 import independent as ind
 from codesign import load_problem, parse_problem, size, solve
 
-PROBLEMS = sorted(str(p) for p in Path("problems").glob("*.yaml"))
+# The paper's model only: tasks of the completed plant (*_full.yaml) are checked against their own
+# oracle in tests/test_full_plant.py.
+PROBLEMS = sorted(str(p) for p in Path("problems").glob("*.yaml") if not p.stem.endswith("_full"))
 PROTOTYPE = "problems/mit_leglab_prototype.yaml"
 
 

@@ -1,0 +1,230 @@
+"""The completed plant (issue 13) against an oracle built from the physical equations (tests/oracle_full.py).
+
+Every combination of the new terms — oil column, piston mass, valve second-order
+stage, zero-order hold, computation delay, single rod — on random designs; the
+limits that give back the paper's model; mutations the checks must catch; the
+single rod's ratings by hand.
+"""
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+import independent as ind
+import oracle_full as orc
+from codesign import loopshape, plant
+from codesign.metrics import Design, evaluate
+from codesign.spec import SpecError, parse_problem
+
+IMP_BAND_HZ, PASS_BAND_HZ = 3.0, 100.0
+
+TASK = {
+    "requirements": {"impedance": {"max": "10 kN/m", "up_to": f"{IMP_BAND_HZ} Hz"},
+                     "passive": {"up_to": f"{PASS_BAND_HZ} Hz"}, "gain_margin": "6 dB"},
+    "design": {"supply_pressure": "20 MPa", "valve_rated_flow": "9.7 L/min", "valve_bandwidth": "107 Hz",
+               "spring_rate": {"min": "20 kN/m", "max": "2 MN/m"}, "piston_area": {"min": "0.5 cm^2", "max": "5 cm^2"},
+               "kappa": {"min": 0.1, "max": 100}, "I": {"min": 0.01, "max": 10}},
+}
+PROBLEM = parse_problem(TASK)
+
+# terms: oil (β, V), mass (needs oil), valve stage, hold, delay, rod
+COMBOS = [c for c in itertools.product([0, 1], repeat=6) if not (c[1] and not c[0])]
+
+
+def _random_design(combo, rng):
+    oil, mass, valve, hold, delay, rod = combo
+    A = rng.uniform(0.8e-4, 3e-4)
+    d = {"k_s": rng.uniform(5e4, 1e6), "A": A, "P_s": 20e6, "Q_o": rng.uniform(5, 20) / 60e3,
+         "tau_v": 1 / (2 * math.pi * rng.uniform(60, 200)), "kappa": rng.uniform(0.5, 4), "I": rng.uniform(0.05, 0.8)}
+    if oil:
+        d["beta"], d["V_oil"] = rng.uniform(0.5e9, 1.5e9), rng.uniform(2e-6, 20e-6)
+    if mass:
+        d["m_p"], d["z_h"] = rng.uniform(0.05, 1.0), rng.uniform(0.05, 0.3)
+    if valve:
+        d["w_v"], d["z_v"] = 2 * math.pi * rng.uniform(400, 1500), rng.uniform(0.1, 0.7)
+    if hold:
+        d["T"] = 1 / rng.uniform(1e3, 1e4)
+    if delay:
+        d["T_d"] = rng.uniform(0.1, 1.0) * d.get("T", 2e-4)
+    if rod:
+        d["rod"] = math.sqrt(4 / math.pi * A * rng.uniform(0.1, 0.5))
+    return d
+
+
+def _codesign(d):
+    values = {"spring_rate": d["k_s"], "piston_area": d["A"], "supply_pressure": d["P_s"],
+              "valve_rated_flow": d["Q_o"], "valve_time_constant": d["tau_v"], "kappa": d["kappa"], "I": d["I"]}
+    keys = {"beta": "bulk_modulus", "V_oil": "oil_volume", "m_p": "piston_mass", "z_h": "hydraulic_damping",
+            "w_v": "valve_natural_frequency", "z_v": "valve_damping", "T_d": "control_delay", "rod": "rod_diameter"}
+    values.update({v: d[k] for k, v in keys.items() if k in d})
+    if "T" in d:
+        values["control_rate"] = 2 * math.pi / d["T"]
+    return Design.from_mapping(values)
+
+
+def _designs():
+    rng = np.random.default_rng(13)
+    return [(combo, _random_design(combo, rng)) for combo in COMBOS]
+
+
+DESIGNS = _designs()
+
+
+def test_every_combination_of_terms_is_drawn():
+    assert len(DESIGNS) >= 40
+    assert len({c for c, _ in DESIGNS}) == len(COMBOS)
+
+
+@pytest.mark.parametrize("k", range(len(DESIGNS)))
+def test_completed_plant_matches_the_physical_oracle(k):
+    combo, d = DESIGNS[k]
+    analysis = evaluate(PROBLEM, _codesign(d))
+    m = analysis.metrics
+    directions = ["extend", "retract"] if d.get("rod") else ["extend"]
+    ref = [orc.figures(d, dr, 2 * math.pi * IMP_BAND_HZ, 2 * math.pi * PASS_BAND_HZ) for dr in directions]
+    stable = [orc.stable(d, dr) for dr in directions]
+    assert m["stable"] is all(stable), (combo, stable)
+    if not all(stable):
+        return  # margins of an unstable loop are not compared
+    assert math.isclose(m["closed_loop_bandwidth"], min(r["bandwidth"] for r in ref), rel_tol=5e-3)
+    assert math.isclose(m["impedance_peak"], max(r["impedance"] for r in ref), rel_tol=5e-3)
+    assert abs(m["resonance_peak_db"] - max(r["peak_db"] for r in ref)) < 0.05
+    assert abs(m["phase_margin_deg"] - min(r["pm"] for r in ref)) < 0.3
+    gm = min(r["gm"] for r in ref)
+    assert (math.isinf(gm) and math.isinf(m["gain_margin_db"])) or abs(m["gain_margin_db"] - gm) < 0.1
+    assert abs(m["passivity_index"] - min(r["passivity"] for r in ref)) < 1e-3
+
+
+@pytest.mark.parametrize("k", range(0, len(DESIGNS), 3))
+def test_nyquist_on_the_exact_loop_agrees_with_the_poles(k):
+    _, d = DESIGNS[k]
+    design = _codesign(d)
+    for inst_stable, unstable_nyq in _stability_routes(design):
+        assert inst_stable == (unstable_nyq == 0)
+
+
+def _stability_routes(design):
+    from codesign import scenarios
+
+    out = []
+    for inst in scenarios.instances(None, design.to_dict()):
+        v = inst.values
+        st = plant.static_expressions(v["spring_rate"], v["piston_area"], v["supply_pressure"],
+                                      v["valve_rated_flow"], v["valve_time_constant"], 0.0, 1.0)
+        w_o, V = float(st["omega_o"]), float(st["V"])
+        groups = plant.extended_groups(v, w_o, v["spring_rate"], v.get("oil_stiffness"))
+        p = loopshape.poles(v["kappa"], v["I"], V, groups)
+        out.append((bool(np.all(p.real < 0)), loopshape.nyquist_unstable(v["kappa"], v["I"], V, groups)))
+    return out
+
+
+def test_unstable_designs_are_found_unstable_by_every_route():
+    """A high loop gain with a slow hold and a delay is unstable: poles, Nyquist and python-control agree."""
+    d = {"k_s": 3e5, "A": 1.29e-4, "P_s": 20e6, "Q_o": 9.7 / 60e3, "tau_v": 1 / (2 * math.pi * 107),
+         "kappa": 30.0, "I": 0.3, "T": 1e-3, "T_d": 5e-4}
+    design = _codesign(d)
+    assert orc.stable(d, "extend") is False
+    assert evaluate(PROBLEM, design).metrics["stable"] is False
+    assert all(not s and n > 0 for s, n in _stability_routes(design))
+
+
+# -- the limits: the paper's model ------------------------------------------------------------
+
+PROTOTYPE = {"k_s": 315e3, "A": 1.29e-4, "P_s": 20e6, "Q_o": 9.7 / 60e3, "tau_v": 1 / (2 * math.pi * 107),
+             "kappa": 2.0, "I": 0.3}
+
+
+@pytest.mark.parametrize("limit", [
+    {"beta": 1e16, "V_oil": 1e-6},                                   # β → ∞
+    {"beta": 1e16, "V_oil": 1e-6, "m_p": 1e-12, "z_h": 0.1},         # m_p → 0 (and stiff oil)
+    {"w_v": 2 * math.pi * 1e7, "z_v": 0.5},                          # ω_v → ∞
+    {"T": 1e-9},                                                     # T → 0
+    {"T": 1e-9, "T_d": 1e-10},
+])
+def test_limits_recover_the_first_wave(limit):
+    d = dict(PROTOTYPE, **limit)
+    full = evaluate(PROBLEM, _codesign(d)).metrics
+    ideal_problem = parse_problem({"requirements": {"impedance": TASK["requirements"]["impedance"]},
+                                   "design": TASK["design"]})
+    ideal = evaluate(ideal_problem, _codesign(PROTOTYPE)).metrics
+    V = ideal["V"]
+    # the first wave's numbers, and the paper's closed forms
+    assert math.isclose(full["closed_loop_bandwidth"], ideal["closed_loop_bandwidth"], rel_tol=1e-5)
+    assert math.isclose(full["impedance_peak"], ideal["impedance_peak"], rel_tol=1e-5)
+    assert abs(full["resonance_peak_db"] - ideal["resonance_peak_db"]) < 1e-4
+    assert abs(full["phase_margin_deg"] - ind.phase_margin_deg(2.0, 0.3, V)) < 1e-3
+    assert full["stable"] is True
+
+
+def test_oil_column_in_series_with_the_spring():
+    """Incompressible piston, soft oil, no mass: the spring force sees k_s k_h/(k_s + k_h) at high
+    frequency (the impedance tends to the series stiffness)."""
+    d = dict(PROTOTYPE, beta=1e9, V_oil=10e-6)
+    kh = orc.k_h(d)
+    assert math.isclose(kh, 2 * 1e9 * d["A"] ** 2 / 10e-6, rel_tol=1e-12)  # DESIGN.md's 2βA²/V
+    m = evaluate(PROBLEM, _codesign(d)).metrics
+    assert math.isclose(m["hydraulic_stiffness"], kh, rel_tol=1e-12)
+    Zhigh = abs(orc.Z(d, "extend", np.array([1e6]))[0])
+    assert math.isclose(Zhigh, d["k_s"] * kh / (d["k_s"] + kh), rel_tol=1e-3)
+
+
+# -- single rod: the ratings by hand ------------------------------------------------------------
+
+def test_single_rod_ratings_by_hand():
+    """Table I: A1 = 1.29 cm², A2 = 0.97 cm² (rod 6.38 mm): retracting, the force is P_s A2, the
+    speed Q_o/A2 and ω_o = k_s Q_o/(P_s A2²)."""
+    A1, A2 = 1.29e-4, 0.97e-4
+    rod = math.sqrt(4 * (A1 - A2) / math.pi)
+    d = dict(PROTOTYPE, rod=rod)
+    m = evaluate(PROBLEM, _codesign(d)).metrics
+    assert math.isclose(m["max_force"], 20e6 * A1, rel_tol=1e-12)
+    assert math.isclose(m["max_force_retract"], 20e6 * A2, rel_tol=1e-12)  # 1940 N
+    assert math.isclose(m["no_load_speed_retract"], d["Q_o"] / A2, rel_tol=1e-12)
+    assert math.isclose(m["omega_o_retract"], 315e3 * d["Q_o"] / (20e6 * A2**2), rel_tol=1e-12)
+    task = dict(TASK, requirements={"force": "2000 N", "speed": "0.5 m/s"})
+    analysis = evaluate(parse_problem(task), _codesign(d))
+    assert analysis.directions["force"] == "retract" and not analysis.requirements["force"].met
+    assert analysis.directions["speed"] == "extend"
+    assert math.isclose(analysis.requirements["force"].achieved, 20e6 * A2, rel_tol=1e-12)
+
+
+def test_a_rod_as_thick_as_the_bore_is_refused():
+    task = {**TASK, "design": dict(TASK["design"], rod_diameter="8 mm")}  # π 8²/4 mm² = 0.503 cm² ≥ 0.5 cm²
+    with pytest.raises(SpecError) as info:
+        parse_problem(task)
+    assert any(path == "design.rod_diameter" for path, _ in info.value.errors)
+
+
+def test_a_delay_of_many_sample_periods_is_refused():
+    task = {**TASK, "design": dict(TASK["design"], control_rate="2 kHz", control_delay="10 ms")}
+    with pytest.raises(SpecError) as info:
+        parse_problem(task)
+    assert [p for p, _ in info.value.errors] == ["design.control_delay"]
+
+
+# -- mutations: the oracle comparison must catch a wrong model ------------------------------------
+
+@pytest.mark.parametrize("mutation", ["hold_without_half_sample", "oil_ratio_dropped"])
+def test_mutations_are_caught(monkeypatch, mutation):
+    _, d = next((c, d) for c, d in DESIGNS if c[0] and c[3] and not c[1])  # oil and hold, no mass
+    ref = orc.figures(d, "extend", 2 * math.pi * IMP_BAND_HZ, 2 * math.pi * PASS_BAND_HZ)
+    original = plant.extra_factors
+
+    def mutated(groups, W):
+        g = dict(groups)
+        if mutation == "hold_without_half_sample":
+            g["th"] = g["th"] * 0.5
+        else:
+            g["r"] = 1.0
+        return original(g, W)
+
+    monkeypatch.setattr(plant, "extra_factors", mutated)
+    d_no_rod = {k: v for k, v in d.items() if k != "rod"}
+    m = evaluate(PROBLEM, _codesign(d_no_rod)).metrics
+    ref = orc.figures(d_no_rod, "extend", 2 * math.pi * IMP_BAND_HZ, 2 * math.pi * PASS_BAND_HZ)
+    wrong = (abs(m["phase_margin_deg"] - ref["pm"]) >= 0.3
+             or not math.isclose(m["closed_loop_bandwidth"], ref["bandwidth"], rel_tol=5e-3)
+             or not math.isclose(m["impedance_peak"], ref["impedance"], rel_tol=5e-3))
+    assert wrong
