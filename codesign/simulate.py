@@ -53,11 +53,26 @@ class Actuator:
     tau_v: float
     kappa: float
     I: float
+    #: The completed plant's terms (keys of :data:`codesign.spec.PLANT_KEYS`, SI), empty for the
+    #: paper's model; with any, :mod:`codesign.simulate_full` integrates the completed model.
+    terms: tuple[tuple[str, float], ...] = ()
 
     @classmethod
     def of(cls, d: Design) -> "Actuator":
+        from .spec import PLANT_KEYS
+
+        terms = tuple((k, float(getattr(d, k))) for k in PLANT_KEYS if getattr(d, k) is not None)
         return cls(d.spring_rate, d.piston_area, d.supply_pressure, d.valve_rated_flow, d.valve_time_constant,
-                   d.kappa, d.I)
+                   d.kappa, d.I, terms)
+
+    @property
+    def groups(self) -> dict:
+        """The completed plant's groups (:data:`codesign.plant.EXTENDED_GROUPS`) of the cap side."""
+        from .scenarios import instance_values
+
+        values = instance_values({"spring_rate": self.k_s, "piston_area": self.A, "kappa": self.kappa,
+                                  "I": self.I, **dict(self.terms)}, None)
+        return plant.extended_groups(values, self.omega_o, self.k_s, values.get("oil_stiffness"))
 
     @property
     def omega_o(self) -> float:
@@ -82,19 +97,30 @@ class Actuator:
 
     def slowest(self) -> float:
         """Time constant of the slowest closed-loop pole of the linear model, s."""
+        if self.terms:
+            from .loopshape import poles as full_poles
+
+            poles = full_poles(self.kappa, self.I, self.V, self.groups) * self.omega_o
+            return 1.0 / max(1e-9, float(np.min(np.abs(poles.real))))
         poles = np.roots(plant.characteristic_polynomial(self.kappa, self.I, self.V)) * self.omega_o
         return 1.0 / max(1e-9, float(np.min(np.abs(poles.real))))
 
 
 def linear_T(act: Actuator, omega: np.ndarray) -> np.ndarray:
     """eq 13 at ``s = jω`` (complex), from the plant's expressions."""
-    r = plant.response_expressions(act.kappa, act.I, act.V, np.asarray(omega) / act.omega_o)
+    if act.terms:  # the completed plant (cap side)
+        r = plant.full_response_expressions(act.kappa, act.I, act.V, act.groups, np.asarray(omega) / act.omega_o)
+    else:
+        r = plant.response_expressions(act.kappa, act.I, act.V, np.asarray(omega) / act.omega_o)
     return r["T_re"] + 1j * r["T_im"]
 
 
 def linear_Z(act: Actuator, omega: np.ndarray) -> np.ndarray:
     """eq 6 at ``s = jω`` (complex), N/m."""
-    r = plant.response_expressions(act.kappa, act.I, act.V, np.asarray(omega) / act.omega_o)
+    if act.terms:
+        r = plant.full_response_expressions(act.kappa, act.I, act.V, act.groups, np.asarray(omega) / act.omega_o)
+    else:
+        r = plant.response_expressions(act.kappa, act.I, act.V, np.asarray(omega) / act.omega_o)
     return act.k_s * (r["Z_re"] + 1j * r["Z_im"])
 
 
@@ -117,6 +143,10 @@ def _run(act: Actuator, t_end: float, command: Callable, motion: Callable, n_out
     ``command(t)``/``motion(t)`` give F_d and x_l (arrays over lanes) at time ``t``.
     Returns the sample times and, per lane, F_l, x_p and the integrated valve flow.
     """
+    if act.terms:  # oil, piston mass, valve stage, digital PI: the completed model
+        from .simulate_full import run_full
+
+        return run_full(act, t_end, command, motion, n_out, n_lanes)
 
     def rhs(t, y):
         x_v, x_p, z, vol = y.reshape(4, n_lanes)

@@ -93,6 +93,11 @@ def _exprs(v):
 def _constraint(problem: Problem, name: str, v, scale):
     """``margin_name ≥ scale`` as a DGP constraint (``scale`` ≥ 1 pushes the margin)."""
     req = problem.requirement(name)
+    rod = problem.parameter("rod_diameter")
+    if name == "force" and rod is not None:
+        # A single rod retracts on the annulus: P_s (A − πd²/4) ≥ F, a posynomial ≤ 1 (the rod at its
+        # thinnest, so the certificate stays a necessary condition).
+        return req.required * scale / (v["P_s"] * v["A"]) + math.pi * rod.lower**2 / (4.0 * v["A"]) <= 1
     if name == "power":
         P_s, A, Q_o = v["P_s"], v["A"], v["Q_o"]
         return req.point_force / (P_s * A) + (req.required * scale) ** 2 * A**2 / Q_o**2 <= 1
