@@ -457,12 +457,21 @@ class FrequencyResponse:
 
 
 def frequency_response(design: Design, Omega: np.ndarray | None = None) -> FrequencyResponse:
-    """The force response and impedance of ``design`` in the paper's dimensionless form."""
+    """The force response and impedance of ``design`` in the paper's dimensionless form.
+
+    For a design with the completed plant's terms, the completed loop (extending, for a single rod).
+    """
     Omega = np.logspace(-2, 2, 400) if Omega is None else np.asarray(Omega, dtype=float)
     static = plant.static_expressions(design.spring_rate, design.piston_area, design.supply_pressure,
                                       design.valve_rated_flow, design.valve_time_constant, 0.0, 1.0)
     omega_o, V = float(static["omega_o"]), float(static["V"])
-    r = _response(design.kappa, design.I, V, Omega)
+    if scenarios.is_extended(None, design.to_dict()):
+        # The completed plant, on its first instance (the cap side of a single rod).
+        inst = scenarios.instances(None, design.to_dict())[0].values
+        groups = plant.extended_groups(inst, omega_o, design.spring_rate, inst.get("oil_stiffness"))
+        r = plant.full_response_expressions(design.kappa, design.I, V, groups, Omega)
+    else:
+        r = _response(design.kappa, design.I, V, Omega)
     T = r["T_re"] + 1j * r["T_im"]
     Z = r["Z_re"] + 1j * r["Z_im"]
     return FrequencyResponse(Omega, 20 * np.log10(np.abs(T)), np.degrees(np.unwrap(np.angle(T))),

@@ -145,13 +145,13 @@ class CoDesignNLP:
         self._design_keys = (*DESIGN_KEYS, *PLANT_KEYS)
         self._design_of = ca.Function("design", [x], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
                                                                      for k in self._design_keys])])
-        self._dense = {name: (ca.Function(f"dense_{name}", [x, p, r], [expr]), rng)
-                       for name, (expr, r, rng) in built["dense"].items()}
+        self._dense = {name: (ca.Function(f"dense_{k}", [x, p, r], [expr]), rng)
+                       for k, (name, (expr, r, rng)) in enumerate(built["dense"].items())}
         self._grids = built["grids"]
         self._has_w180 = built["w_180"]
         self.rows = built["rows"]
         self.lbg, self.ubg = np.array(built["lbg"]), np.array(built["ubg"])
-        self.crossover_row = len(built["g"]) - 1
+        self.crossover_row = len(built["lbg"]) - 1
         self.n_free, self.n_req = n_free, n_req
         self._n_extra = len(built["extra_x"])
         self.nx = n_free + 2 + n_req + self._n_extra

@@ -38,13 +38,13 @@ from .spec import DESIGN_KEYS, PLANT_KEYS
 
 __all__ = ["build_full", "full_x0", "dense_worst_full"]
 
-_PEAK_GRID = np.logspace(-2.0, 1.2, 40)  # × W_c
-_BW_GRID = np.logspace(-2.0, 0.0, 16)  # × the target bandwidth
-_IMP_GRID = np.logspace(-2.0, 0.0, 12)  # × the band
-_PASS_GRID = np.logspace(-3.0, 0.0, 20)  # × the passive band
-_STAB_GRID = np.logspace(math.log10(1.3), 3.0, 28)  # × W_c: no other crossover
-_GM_GRID = np.logspace(0.0, 3.0, 24)  # × W_180
-_RES_GRID = np.array([0.7, 0.85, 0.93, 0.97, 1.0, 1.03, 1.07, 1.15, 1.3])  # × each resonance
+_PEAK_GRID = np.logspace(-1.5, 1.0, 20)  # × W_c
+_BW_GRID = np.logspace(-2.0, 0.0, 10)  # × the target bandwidth
+_IMP_GRID = np.logspace(-2.0, 0.0, 8)  # × the band
+_PASS_GRID = np.logspace(-2.0, 0.0, 10)  # × the passive band
+_STAB_GRID = np.logspace(math.log10(1.3), 2.5, 12)  # × W_c: no other crossover
+_GM_GRID = np.logspace(0.0, 2.5, 10)  # × W_180
+_RES_GRID = np.array([0.8, 0.93, 0.98, 1.0, 1.02, 1.07, 1.2])  # × each resonance
 _DENSE = 4000
 _LAG_KEYS = ("Wv", "Wh", "th", "td")
 
@@ -93,12 +93,16 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
     grids, dense = {}, {}
     rho = ca.SX.sym("rho")
 
+    size = [0]  # rows so far (the entries of g may be vectors)
+
     def add(name, exprs):
-        start = len(g)
-        g.extend(exprs)
-        lbg.extend([0.0] * len(exprs))
-        ubg.extend([ca.inf] * len(exprs))
-        rows.append(_Rows(name, start, len(g)))
+        start = size[0]
+        for e in exprs:
+            g.append(e)
+            size[0] += e.numel() if hasattr(e, "numel") else 1
+        lbg.extend([0.0] * (size[0] - start))
+        ubg.extend([ca.inf] * (size[0] - start))
+        rows.append(_Rows(name, start, size[0]))
 
     def resp(i, W):
         _, _, kappa, I, V, groups, _ = insts[i]
@@ -107,14 +111,15 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
     def grid(name, slot, base_grid, scale_of, row_of, which, res=False, dense_range=(1e-3, 1.0)):
         """Rows of ``row_of(i, W, relax)`` at ``W = scale_of(i)·ρ`` on the grid and its refinement slots,
         and around each resonance when ``res``, for the instances ``which``; records the dense check."""
+        # Each grid is one vector expression: the response is elementwise in W.
         ratios = ca.vertcat(ca.DM(base_grid), extra_syms[slot])
         exprs = []
         for i in which:
-            exprs += [row_of(i, scale_of(i) * ratios[k], False) for k in range(ratios.numel())]
+            exprs.append(row_of(i, scale_of(i) * ratios, False))
             if res:
                 for key in ("Wv", "Wh"):
                     if key in insts[i][5]:
-                        exprs += [row_of(i, insts[i][5][key] * q, True) for q in _RES_GRID]
+                        exprs.append(row_of(i, insts[i][5][key] * ca.DM(_RES_GRID), True))
         grids[name] = slot
         dense[name] = (ca.vertcat(*[row_of(i, scale_of(i) * rho, False) for i in which]), rho, dense_range)
         return exprs
@@ -200,6 +205,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
             raise ValueError(f"no NLP form for the metric '{metric}'")
 
     # Structural rows: each crossover; each phase crossover, above its crossover.
+    g = [ca.vertcat(*g)] if g else []
     for i in every:
         _, _, kappa, I, V, groups, _ = insts[i]
         g.append(ca.log(_mag2(resp(i, ca.exp(w_cs[i])), "L")))

@@ -83,6 +83,7 @@ class Review:
     versions: Mapping[str, str]
     simulation: object | None = None
     simulation_summary: Mapping | None = None
+    plant: object | None = None  # codesign.plant_review.PlantReview of a completed-plant task (issue 13)
 
 
 def _versions() -> dict[str, str]:
@@ -186,7 +187,14 @@ def prepare(solution: Solution, front: ParetoFront | None = None,
         versions=_versions(),
         simulation=simulation,
         simulation_summary=_simulation_summary(simulation),
+        plant=_plant_review(solution),
     )
+
+
+def _plant_review(solution):
+    from .plant_review import prepare as plant_prepare  # issue 13: the completed plant's section
+
+    return plant_prepare(solution)
 
 
 def _simulation_summary(simulation):

@@ -228,3 +228,75 @@ def test_mutations_are_caught(monkeypatch, mutation):
              or not math.isclose(m["closed_loop_bandwidth"], ref["bandwidth"], rel_tol=5e-3)
              or not math.isclose(m["impedance_peak"], ref["impedance"], rel_tol=5e-3))
     assert wrong
+
+
+# -- solve: the recommendation meets every requirement on the oracle, in both directions ------------
+
+def _oracle_dict(design):
+    v = design.to_dict()
+    d = {"k_s": v["spring_rate"], "A": v["piston_area"], "P_s": v["supply_pressure"], "Q_o": v["valve_rated_flow"],
+         "tau_v": v["valve_time_constant"], "kappa": v["kappa"], "I": v["I"]}
+    keys = {"bulk_modulus": "beta", "oil_volume": "V_oil", "piston_mass": "m_p", "hydraulic_damping": "z_h",
+            "valve_natural_frequency": "w_v", "valve_damping": "z_v", "control_delay": "T_d", "rod_diameter": "rod"}
+    d.update({k2: v[k] for k, k2 in keys.items() if k in v})
+    if "control_rate" in v:
+        d["T"] = 2 * math.pi / v["control_rate"]
+    return d
+
+
+def _check_on_oracle(problem, design):
+    d = _oracle_dict(design)
+    req = {r.name: r for r in problem.requirements}
+    directions = ["extend", "retract"] if d.get("rod") else ["extend"]
+    for dr in directions:
+        A = orc.area(d, dr)
+        assert orc.stable(d, dr), dr
+        fig = orc.figures(d, dr, req["impedance"].band, req["passive"].band if "passive" in req else 1.0)
+        if "force" in req:
+            assert d["P_s"] * A >= req["force"].required * (1 - 1e-6), dr
+        if "speed" in req:
+            assert d["Q_o"] / A >= req["speed"].required * (1 - 1e-6), dr
+        if "power" in req:  # eq 7 on this direction's area
+            r = req["power"]
+            assert d["Q_o"] / A * math.sqrt(max(0.0, 1 - r.point_force / (d["P_s"] * A))) >= r.required * (1 - 1e-6)
+        if "large_force_bandwidth" in req:
+            assert d["k_s"] * d["Q_o"] / (d["P_s"] * A**2) >= req["large_force_bandwidth"].required * (1 - 1e-6)
+        assert fig["bandwidth"] >= req["force_bandwidth"].required * (1 - 1e-5), dr
+        assert fig["impedance"] <= req["impedance"].required * (1 + 1e-5), dr
+        assert fig["pm"] >= req["phase_margin"].required - 1e-3, dr
+        assert fig["peak_db"] <= req["resonance_peak"].required + 1e-4, dr
+        if "gain_margin" in req:
+            assert fig["gm"] >= req["gain_margin"].required - 1e-3, dr
+        if "passive" in req:
+            assert fig["passivity"] >= -1e-9, dr
+
+
+def test_solve_full_prototype_meets_every_requirement_on_the_oracle():
+    from codesign import load_problem
+    from codesign.optimize import solve
+
+    problem = load_problem("problems/mit_leglab_full.yaml")
+    solution = solve(problem)
+    assert solution.status == "optimal"
+    _check_on_oracle(problem, solution.analysis.design)
+    # the single rod's retraction is what limits the force, as the review names it
+    assert solution.analysis.directions["force"] == "retract"
+
+
+def test_solve_an_unseen_task_with_every_term():
+    """The quadruped knee (problems/quadruped_knee.yaml) made real: single rod, oil, piston mass, a
+    miniature valve's second stage, a 1 kHz digital PI; gain margin and passivity required."""
+    import yaml
+
+    from codesign.optimize import solve
+
+    with open("problems/quadruped_knee.yaml") as fh:
+        task = yaml.safe_load(fh)
+    task["requirements"].update({"gain_margin": "6 dB", "passive": {"up_to": "50 Hz"}})
+    task["design"].update({"rod_diameter": "6 mm", "bulk_modulus": "1.2 GPa", "oil_volume": "3 cm^3",
+                           "piston_mass": "0.08 kg", "valve_natural_frequency": "600 Hz", "valve_damping": 0.3,
+                           "control_rate": "1 kHz", "control_delay": "200 us"})
+    problem = parse_problem(task)
+    solution = solve(problem)
+    assert solution.status == "optimal"
+    _check_on_oracle(problem, solution.analysis.design)

@@ -90,6 +90,12 @@ def write_report(review, out_dir):
                 svg = render(draw(review), png=False)[0]
                 (tmp / "figures" / f"{name}.svg").write_text(svg, encoding="utf-8")
                 svgs[name], paths[name] = svg, f"figures/{name}.svg"
+            if getattr(review, "plant", None) is not None:  # issue 13: the completed plant's open loop
+                from .plant_section import FIGURE, open_loop_figure
+
+                svg = render(open_loop_figure(review), png=False)[0]
+                (tmp / "figures" / f"{FIGURE}.svg").write_text(svg, encoding="utf-8")
+                svgs[FIGURE], paths[FIGURE] = svg, f"figures/{FIGURE}.svg"
             if review.simulation is not None:
                 from .figures import simulation_figure
 

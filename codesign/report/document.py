@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, field
 
 from ..units import format_quantity
+from . import plant_section
 from .figures import FIGURES
 from .text import achieved_cells, required_text
 
@@ -271,6 +272,7 @@ def build(review, available_figures) -> Document:
     if s.status == "optimal":
         _figures(doc, review, available_figures)
         _front_words(doc, review)
+        number = plant_section.add_section(doc, review, available_figures, number)  # issue 13
         if review.simulation is not None and "simulation" in available_figures:
             _nonlinear(doc, review, number)
             number += 1

@@ -1,0 +1,119 @@
+"""What a design review of the completed plant reads (computed here; the report only shows it).
+
+* the model table: which of the completed plant's terms are in, their numbers
+  and what each does to the loop;
+* the hydraulic stiffness against the spring's (the paper's ``k_h ≫ k_s``
+  made explicit), the gain margin and the passivity verdict;
+* the open-loop response of valve, piston, spring and sensor (current to
+  spring force, the paper's Fig 6 form, in Hz) per plant instance;
+* how far the recommendation moves against the ideal model: the same task
+  solved without any of the new terms, spring, gains and bandwidth side by side.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Mapping
+
+import numpy as np
+
+from . import plant, scenarios
+from .spec import PLANT_KEYS, Problem
+
+__all__ = ["PlantReview", "prepare", "ideal_problem", "open_loop"]
+
+_EFFECT = {
+    "rod_diameter": "single-rod cylinder: retracting on the annulus (less force, more speed, faster ω_o)",
+    "bulk_modulus": "oil compressibility: the oil column k_h = β(A₁² + A₂²)/V in series with the spring",
+    "oil_volume": "oil per chamber incl. lines (sets k_h with β)",
+    "piston_mass": "piston mass between oil column and spring: the oil resonance √((k_s + k_h)/m_p)",
+    "hydraulic_damping": "damping ratio of the oil resonance (leakage, seal friction)",
+    "valve_natural_frequency": "servo valve's second-order stage (the paper's 'full third order' valve)",
+    "valve_damping": "damping ratio of the valve's second-order stage",
+    "control_rate": "digital PI: zero-order hold, (1 − e^{−sT})/(sT), a lag of half a sample",
+    "control_delay": "computation delay e^{−sT_d}",
+}
+
+
+@dataclass(frozen=True)
+class PlantReview:
+    """See the module docstring; frequencies in rad/s, stiffnesses N/m.
+
+    ``terms`` rows (key, SI value, effect); ``open_loop`` per instance name:
+    (frequency Hz, magnitude dB of N per unit of rated current, phase deg);
+    ``ideal`` the ideal model's recommendation (design dict, metrics) or None.
+    """
+
+    terms: tuple[tuple[str, float, str], ...]
+    hydraulic_stiffness: float | None
+    spring_rate: float
+    gain_margin_db: float | None
+    passivity_index: float | None
+    directions: Mapping[str, str]
+    open_loop: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
+    ideal_design: Mapping[str, float] | None
+    ideal_metrics: Mapping[str, object] | None
+
+
+def ideal_problem(problem: Problem) -> Problem:
+    """The same task in the paper's model: every completed-plant term and requirement dropped."""
+    keep = tuple(p for p in problem.parameters if p.name not in PLANT_KEYS)
+    reqs = tuple(r for r in problem.requirements if r.name not in ("gain_margin", "passive"))
+    weights = tuple((n, w) for n, w in problem.weights if n not in ("gain_margin", "passive"))
+    baseline = tuple((k, v) for k, v in problem.baseline if k not in PLANT_KEYS) if problem.baseline else None
+    return replace(problem, parameters=keep, requirements=reqs, weights=weights, baseline=baseline)
+
+
+def open_loop(values: Mapping[str, float], f_hz: np.ndarray | None = None):
+    """Valve, piston, spring and sensor: spring force per unit of rated current at a fixed load, per instance.
+
+    Returns
+    -------
+    dict
+        Instance name → (frequency Hz, magnitude dB re 1 N, phase deg (unwrapped)).
+    """
+    f_hz = np.geomspace(1.0, 3000.0, 600) if f_hz is None else np.asarray(f_hz, dtype=float)
+    out = {}
+    for inst in scenarios.instances(None, values):
+        v = inst.values
+        st = plant.static_expressions(v["spring_rate"], v["piston_area"], v["supply_pressure"],
+                                      v["valve_rated_flow"], v["valve_time_constant"], 0.0, 1.0)
+        w_o = float(st["omega_o"])
+        groups = plant.extended_groups(v, w_o, v["spring_rate"], v.get("oil_stiffness"))
+        groups = {k: g for k, g in groups.items() if k not in ("th", "td")}  # the controller is not in Fig 6
+        s = 2j * math.pi * f_hz
+        H_re, H_im, _, _ = plant.extra_factors(groups, s.imag / w_o)
+        P = (v["valve_rated_flow"] / (v["valve_time_constant"] * s + 1.0)) * v["spring_rate"] / (v["piston_area"] * s)
+        P = P * (H_re + 1j * H_im)
+        out[inst.name] = (f_hz, 20 * np.log10(np.abs(P)), np.degrees(np.unwrap(np.angle(P))))
+    return out
+
+
+def prepare(solution, ideal_solution=None) -> PlantReview | None:
+    """The plant review of a solve (None for a task in the paper's model).
+
+    Parameters
+    ----------
+    solution : codesign.optimize.Solution
+    ideal_solution : Solution, optional
+        The task solved in the ideal model; solved here when not given.
+    """
+    problem, a = solution.problem, solution.analysis
+    if a is None or not scenarios.is_extended(problem, a.design.to_dict()):
+        return None
+    values = a.design.to_dict()
+    terms = tuple((k, values[k], _EFFECT[k]) for k in PLANT_KEYS if k in values)
+    ideal_design = ideal_metrics = None
+    if solution.status == "optimal":
+        if ideal_solution is None:
+            from .optimize import solve
+
+            ideal_solution = solve(ideal_problem(problem))
+        if ideal_solution.status == "optimal":
+            ideal_design = dict(ideal_solution.analysis.design.to_dict())
+            ideal_metrics = dict(ideal_solution.analysis.metrics)
+    k_h = a.metrics.get("hydraulic_stiffness")
+    return PlantReview(terms, k_h if k_h is not None and math.isfinite(k_h) else None, values["spring_rate"],
+                       a.metrics.get("gain_margin_db"), a.metrics.get("passivity_index"), dict(a.directions),
+                       open_loop(values), ideal_design, ideal_metrics)
