@@ -300,3 +300,32 @@ def test_solve_an_unseen_task_with_every_term():
     solution = solve(problem)
     assert solution.status == "optimal"
     _check_on_oracle(problem, solution.analysis.design)
+
+
+# -- the nonlinear model: small signal against the completed linear model (and the oracle) ---------
+
+@pytest.mark.parametrize("terms", [
+    {"bulk_modulus": 1e9, "oil_volume": 4e-6, "piston_mass": 0.1, "hydraulic_damping": 0.1,
+     "valve_natural_frequency": 2 * math.pi * 800, "valve_damping": 0.15,
+     "control_rate": 2 * math.pi * 2000, "control_delay": 1e-4},                      # every term
+    {"bulk_modulus": 0.7e9, "oil_volume": 10e-6, "valve_natural_frequency": 2 * math.pi * 500,
+     "valve_damping": 0.4},                                                           # continuous PI, no mass
+], ids=["every-term", "continuous"])
+def test_nonlinear_small_signal_matches_the_completed_linear_model(terms):
+    from codesign.simulate import Actuator, small_signal
+
+    d = dict(PROTOTYPE, **{"beta": terms["bulk_modulus"], "V_oil": terms["oil_volume"]})
+    design = Design(315e3, 1.29e-4, 20e6, 9.7 / 60e3, 1 / (2 * math.pi * 107), 2.0, 0.3, **terms)
+    mapping = {"piston_mass": "m_p", "hydraulic_damping": "z_h", "valve_natural_frequency": "w_v",
+               "valve_damping": "z_v", "control_delay": "T_d"}
+    d.update({v: terms[k] for k, v in mapping.items() if k in terms})
+    if "control_rate" in terms:
+        d["T"] = 2 * math.pi / terms["control_rate"]
+    act = Actuator.of(design)
+    omegas = np.array([1.0, 2.5]) * act.omega_o
+    ss = small_signal(act, omegas)
+    ref = orc.T(d, "extend", omegas)  # the oracle's completed linear model
+    assert np.all(np.abs(ss.linear_gain / np.abs(ref) - 1) < 1e-9)  # the package's linear model is the oracle's
+    assert np.all(np.abs(ss.gain / np.abs(ref) - 1) < 0.03)
+    dphase = (ss.phase_deg - np.degrees(np.angle(ref)) + 180) % 360 - 180
+    assert np.all(np.abs(dphase) < 5.0)
