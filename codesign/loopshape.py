@@ -22,7 +22,7 @@ from scipy.optimize import brentq, minimize_scalar
 
 from . import plant
 
-__all__ = ["LoopShape", "loop_shape", "nyquist_unstable", "poles", "frequency_span", "response"]
+__all__ = ["LoopShape", "frequency_span", "loop_shape", "nyquist_unstable", "poles", "response"]
 
 _PER_DECADE = 400
 

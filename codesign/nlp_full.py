@@ -36,7 +36,7 @@ import numpy as np
 from . import loopshape, plant, scenarios
 from .spec import DESIGN_KEYS, PLANT_KEYS
 
-__all__ = ["build_full", "full_x0", "dense_worst_full"]
+__all__ = ["build_full", "dense_worst_full", "full_x0"]
 
 _PEAK_GRID = np.logspace(-1.5, 1.0, 20)  # × W_c
 _BW_GRID = np.logspace(-2.0, 0.0, 10)  # × the target bandwidth

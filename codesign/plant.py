@@ -20,35 +20,34 @@ evaluates them.  Inputs are SI; ``Omega`` is frequency over ``omega_o``.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import math
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
 __all__ = [
-    "PHYSICAL_INPUTS",
-    "STATIC_OUTPUTS",
-    "RESPONSE_OUTPUTS",
-    "static_function",
-    "response_function",
-    "static_expressions",
-    "response_expressions",
-    "characteristic_polynomial",
-    "magnitude_polynomials",
-    "crossover_polynomial",
-    "physical_gains",
-    "MAX_POWER_FACTOR",
     "EXTENDED_GROUPS",
+    "MAX_POWER_FACTOR",
     "PADE_ORDER",
+    "PHYSICAL_INPUTS",
+    "RESPONSE_OUTPUTS",
+    "STATIC_OUTPUTS",
+    "characteristic_polynomial",
+    "crossover_polynomial",
+    "extended_groups",
     "extra_factors",
     "full_response_expressions",
     "loop_phase",
+    "magnitude_polynomials",
     "oil_stiffness",
-    "extended_groups",
     "pade",
+    "physical_gains",
     "rational_loop",
+    "response_expressions",
+    "response_function",
+    "static_expressions",
+    "static_function",
 ]
 
 #: ``max F·v`` on the square-root force–speed curve is this times ``P_s Q_o``

@@ -13,15 +13,15 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
-from typing import Mapping
 
 import numpy as np
 
 from . import plant, scenarios
 from .spec import PLANT_KEYS, Problem
 
-__all__ = ["PlantReview", "prepare", "ideal_problem", "open_loop"]
+__all__ = ["PlantReview", "ideal_problem", "open_loop", "prepare"]
 
 _EFFECT = {
     "rod_diameter": "single-rod cylinder: retracting on the annulus (less force, more speed, faster ω_o)",
@@ -54,6 +54,40 @@ class PlantReview:
     open_loop: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
     ideal_design: Mapping[str, float] | None
     ideal_metrics: Mapping[str, object] | None
+    crossover: float | None = None
+    lag_at_crossover: Mapping[str, float] | None = None
+
+
+def _lags(values: Mapping[str, float]):
+    """The unit-gain crossover (rad/s) of the instance with the least phase margin, and the phase each
+    new term takes there (deg): the reason the completed loop needs a lower gain."""
+    from . import loopshape
+
+    worst = None
+    for inst in scenarios.instances(None, values):
+        v = inst.values
+        st = plant.static_expressions(v["spring_rate"], v["piston_area"], v["supply_pressure"],
+                                      v["valve_rated_flow"], v["valve_time_constant"], 0.0, 1.0)
+        w_o, V = float(st["omega_o"]), float(st["V"])
+        groups = plant.extended_groups(v, w_o, v["spring_rate"], v.get("oil_stiffness"))
+        shape = loopshape.loop_shape(v["kappa"], v["I"], V, groups, 1.0)
+        if shape.crossovers and (worst is None or shape.phase_margin_deg < worst[0]):
+            worst = (shape.phase_margin_deg, w_o, groups, max(shape.crossovers))
+    if worst is None:
+        return None, None
+    _, w_o, groups, W = worst
+    lags = {}
+    if "Wv" in groups:
+        x = W / groups["Wv"]
+        lags["valve stage"] = math.degrees(math.atan2(2 * groups["zv"] * x, 1 - x**2))
+    if "Wh" in groups:
+        x = W / groups["Wh"]
+        lags["oil resonance"] = math.degrees(math.atan2(2 * groups["zh"] * x, 1 - x**2))
+    if "th" in groups:
+        lags["zero-order hold"] = math.degrees(0.5 * W * groups["th"])
+    if "td" in groups:
+        lags["computation delay"] = math.degrees(W * groups["td"])
+    return W * w_o, lags
 
 
 def ideal_problem(problem: Problem) -> Problem:
@@ -114,6 +148,7 @@ def prepare(solution, ideal_solution=None) -> PlantReview | None:
             ideal_design = dict(ideal_solution.analysis.design.to_dict())
             ideal_metrics = dict(ideal_solution.analysis.metrics)
     k_h = a.metrics.get("hydraulic_stiffness")
+    crossover, lags = _lags(values)
     return PlantReview(terms, k_h if k_h is not None and math.isfinite(k_h) else None, values["spring_rate"],
                        a.metrics.get("gain_margin_db"), a.metrics.get("passivity_index"), dict(a.directions),
-                       open_loop(values), ideal_design, ideal_metrics)
+                       open_loop(values), ideal_design, ideal_metrics, crossover, lags)

@@ -20,14 +20,14 @@ cap side.  The arithmetic works on floats and on CasADi expressions alike.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Mapping
 
 from . import plant
 from .spec import PLANT_KEYS, Problem
 
-__all__ = ["Instance", "instances", "instance_values", "annulus_area", "is_extended", "DIRECTIONS"]
+__all__ = ["DIRECTIONS", "Instance", "annulus_area", "instance_values", "instances", "is_extended"]
 
 #: Names of the two directions of a single-rod cylinder, cap side first.
 DIRECTIONS = ("extend", "retract")

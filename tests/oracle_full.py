@@ -165,7 +165,6 @@ def figures(d, direction, impedance_band, passive_band):
 def stable(d, direction, pade_order=10):
     """Closed-loop stability from python-control's poles (time scaled to ms for conditioning)."""
     ws = 1e3  # s = ws·s'
-    s = control.tf([ws, 0], [1])
     A = area(d, direction)
     kh = k_h(d)
     K, K_i = gains(d)

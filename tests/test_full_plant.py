@@ -9,11 +9,11 @@ single rod's ratings by hand.
 import itertools
 import math
 
+import independent as ind
 import numpy as np
+import oracle_full as orc
 import pytest
 
-import independent as ind
-import oracle_full as orc
 from codesign import loopshape, plant
 from codesign.metrics import Design, evaluate
 from codesign.spec import SpecError, parse_problem
@@ -314,7 +314,7 @@ def test_solve_an_unseen_task_with_every_term():
 def test_nonlinear_small_signal_matches_the_completed_linear_model(terms):
     from codesign.simulate import Actuator, small_signal
 
-    d = dict(PROTOTYPE, **{"beta": terms["bulk_modulus"], "V_oil": terms["oil_volume"]})
+    d = dict(PROTOTYPE, beta=terms["bulk_modulus"], V_oil=terms["oil_volume"])
     design = Design(315e3, 1.29e-4, 20e6, 9.7 / 60e3, 1 / (2 * math.pi * 107), 2.0, 0.3, **terms)
     mapping = {"piston_mass": "m_p", "hydraulic_damping": "z_h", "valve_natural_frequency": "w_v",
                "valve_damping": "z_v", "control_delay": "T_d"}

@@ -13,9 +13,11 @@ import math
 
 from ..spec import PLANT_KEYS
 from ..units import format_quantity
-from .figures import plt  # the report's matplotlib set-up (backend, fonts, reproducible SVG)
+from .figures import (
+    plt,  # the report's matplotlib set-up (backend, fonts, reproducible SVG)
+)
 
-__all__ = ["add_section", "open_loop_figure", "FIGURE", "CAPTION"]
+__all__ = ["CAPTION", "FIGURE", "add_section", "open_loop_figure"]
 
 FIGURE = "open_loop"
 CAPTION = ("Open loop of servo valve, piston, spring and sensor (current to spring force at a fixed load, per unit "
@@ -86,5 +88,17 @@ def add_section(doc, review, available, number: int) -> int:
         blocks.append(("p", "How far the recommendation moves against the ideal model (the same task solved "
                             "without the terms above and without gain-margin and passivity requirements):"))
         blocks.append(("table", ["", "ideal model", "completed plant", "change"], rows))
+        why = []
+        if pr.lag_at_crossover:
+            total = sum(pr.lag_at_crossover.values())
+            parts = ", ".join(f"{k} {v:.3g}°" for k, v in pr.lag_at_crossover.items())
+            why.append(f"at the loop's crossover ({pr.crossover / (2 * math.pi):.4g} Hz) the new terms take "
+                       f"{total:.3g}° of phase ({parts}) that the paper's loop does not have, so the same phase "
+                       "margin needs a lower loop gain or an earlier integral zero, and the closed-loop bandwidth "
+                       "falls")
+        if pr.directions.get("force") == "retract":
+            why.append("retracting on the annulus, the force rating needs P_s (A − πd²/4) ≥ F, a larger bore")
+        if why:
+            blocks.append(("p", "Why: " + "; ".join(why) + "."))
     return number + 1
 
