@@ -68,8 +68,14 @@ def run_full(act, t_end, command, motion, n_out, n_lanes):
     k_series = act.k_s * k_h / (act.k_s + k_h) if k_h is not None else None
     dt_motion = 1e-7 * t_end
 
+    m = len(names)
+    # Lane-major state (each lane's states together): the lanes are independent, so the Jacobian is
+    # banded and LSODA estimates it with 2m − 1 evaluations instead of m·n.
+    band = {"lband": m - 1, "uband": m - 1}
+
     def split(y):
-        return {k: y[i * n:(i + 1) * n] for k, i in idx.items()}
+        y = y.reshape(n, m)
+        return {k: y[:, i] for k, i in idx.items()}
 
     def spring_force(st, t):
         x_l = motion(t)
@@ -112,16 +118,16 @@ def run_full(act, t_end, command, motion, n_out, n_lanes):
         # Back-calculation anti-windup, as the continuous model's.
         out["z"] = e + back / (G * K_i * tau)
         out["vol"] = Q
-        return np.concatenate([out[k] for k in names])
+        return np.stack([out[k] for k in names], axis=1).ravel()
 
     t_eval = np.linspace(0.0, t_end, n_out)
     scale = {"x1": 1e-8, "xv": 1e-8, "vv": 1e-8 * (w_v or 1.0), "xp": 1e-9 * act.stall / act.k_s,
              "vp": 1e-9 * act.stall / act.k_s * act.omega_o, "fh": 1e-9 * act.stall,
              "z": 1e-8 * act.stall * t_end, "vol": 1e-9 * act.stall / act.k_s * act.A}
-    atol = np.repeat([scale[k] for k in names], n)
+    atol = np.tile([scale[k] for k in names], n)
     y = np.zeros(len(names) * n)
     if T is None:
-        sol = solve_ivp(lambda t, y: rhs(t, y, None), (0.0, t_end), y, method="LSODA", t_eval=t_eval, rtol=1e-7,
+        sol = solve_ivp(lambda t, y: rhs(t, y, None), (0.0, t_end), y, method="LSODA", t_eval=t_eval, rtol=1e-7, **band,
                         atol=atol, max_step=t_end / 200)
         if not sol.success:
             raise RuntimeError(f"the integrator failed: {sol.message}")
@@ -145,7 +151,7 @@ def run_full(act, t_end, command, motion, n_out, n_lanes):
                 _, _, u, back = heapq.heappop(pending)
                 held = (u, back)
             t_next = min(k_next * T, pending[0][0] if pending else math.inf, t_end)
-            sol = solve_ivp(lambda tt, yy: rhs(tt, yy, held), (t, t_next), y, method="LSODA", rtol=1e-7,
+            sol = solve_ivp(lambda tt, yy: rhs(tt, yy, held), (t, t_next), y, method="LSODA", rtol=1e-7, **band,
                             atol=atol, dense_output=True)
             if not sol.success:
                 raise RuntimeError(f"the integrator failed: {sol.message}")
@@ -155,7 +161,8 @@ def run_full(act, t_end, command, motion, n_out, n_lanes):
                 Y[:, sel] = sol.sol(t_eval[sel])
             y = sol.y[:, -1]
             t = t_next
-    parts = {k: Y[i * n:(i + 1) * n] for k, i in idx.items()}
+    Y = Y.reshape(n, m, n_out)
+    parts = {k: Y[:, i, :] for k, i in idx.items()}
     x_l = np.stack([np.broadcast_to(motion(ti), (n,)) for ti in t_eval], axis=1)
     if "xp" in parts:
         x_p = parts["xp"]

@@ -271,7 +271,7 @@ def _check_on_oracle(problem, design):
             assert fig["passivity"] >= -1e-9, dr
 
 
-def test_solve_full_prototype_meets_every_requirement_on_the_oracle():
+def test_solve_full_prototype_meets_every_requirement_on_the_oracle(tmp_path):
     from codesign import load_problem
     from codesign.optimize import solve
 
@@ -281,6 +281,16 @@ def test_solve_full_prototype_meets_every_requirement_on_the_oracle():
     _check_on_oracle(problem, solution.analysis.design)
     # the single rod's retraction is what limits the force, as the review names it
     assert solution.analysis.directions["force"] == "retract"
+    # the report's section on the completed plant: the model table, k_h against k_s, the open loop
+    from codesign.report import write_report
+    from codesign.review import prepare
+
+    write_report(prepare(solution), tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert "The completed plant" in md and "figures/open_loop.svg" in md
+    k_h = solution.analysis.metrics["hydraulic_stiffness"]
+    assert f"k_h/k_s = {k_h / solution.analysis.design.spring_rate:.3g}" in md
+    assert "retract" in md and "ideal model" in md
 
 
 def test_solve_an_unseen_task_with_every_term():

@@ -15,7 +15,8 @@ from codesign import load_problem, prepare, solve, write_report
 from codesign.pareto import pareto_front
 from codesign.report.files import write_atomically
 
-PROBLEMS = sorted(str(p) for p in Path("problems").glob("*.yaml"))
+# The paper's model only: the completed plant's report (*_full.yaml) is checked in tests/test_full_plant.py.
+PROBLEMS = sorted(str(p) for p in Path("problems").glob("*.yaml") if not p.stem.endswith("_full"))
 
 
 @lru_cache(maxsize=None)
