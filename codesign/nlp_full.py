@@ -185,8 +185,9 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                 r = resp(i, W)
                 return ca.log(1.0 + (-r["Z_im"]) / ca.sqrt(_mag2(r, "Z"))) - lvl
 
+            # The index tends to 0 towards 0 Hz, so the check starts where the grid does.
             add(name, grid(name, "pass", _PASS_GRID, lambda i: req.band / insts[i][6], pass_row, every,
-                           dense_range=(1e-4, 1.0)))
+                           dense_range=(1e-2, 1.0)))
         elif metric == "resonance_peak_db":
             ceiling = req.required * math.log(10.0) / 10.0
             add(name, grid(name, "peak", _PEAK_GRID, lambda i: ca.exp(w_cs[i]),

@@ -339,3 +339,40 @@ def test_nonlinear_small_signal_matches_the_completed_linear_model(terms):
     assert np.all(np.abs(ss.gain / np.abs(ref) - 1) < 0.03)
     dphase = (ss.phase_deg - np.degrees(np.angle(ref)) + 180) % 360 - 180
     assert np.all(np.abs(dphase) < 5.0)
+
+
+# -- the task file: the new keys and requirements ---------------------------------------------------
+
+def test_gain_margin_of_the_paper_loop_is_infinite_and_null_in_json():
+    """The paper's loop never reaches −180° (its phase stays above it: V > I), so it has no gain margin."""
+    design = _codesign(PROTOTYPE)
+    analysis = evaluate(PROBLEM, design)
+    assert math.isinf(analysis.metrics["gain_margin_db"])
+    assert analysis.requirements["gain_margin"].met
+    assert analysis.to_json()["metrics"]["gain_margin_db"] is None
+
+
+@pytest.mark.parametrize("design,path", [
+    ({"piston_mass": "0.1 kg"}, "design.piston_mass"),                          # mass without oil
+    ({"bulk_modulus": "1 GPa"}, "design.oil_volume"),                           # β without its volume
+    ({"valve_damping": 0.3}, "design.valve_damping"),                           # damping of no stage
+    ({"oil_volume": "4 kg"}, "design.oil_volume"),                              # wrong dimension
+    ({"valve_natural_frequency": "-800 Hz"}, "design.valve_natural_frequency"),  # not positive
+])
+def test_inconsistent_plant_keys_are_refused_by_name(design, path):
+    task = {**TASK, "design": dict(TASK["design"], **design)}
+    with pytest.raises(SpecError) as info:
+        parse_problem(task)
+    assert path in [p for p, _ in info.value.errors]
+
+
+def test_baseline_takes_the_new_keys_and_refuses_absent_ones():
+    task = {**TASK, "design": dict(TASK["design"], rod_diameter="6 mm"),
+            "baseline": {"spring_rate": "315 kN/m", "piston_area": "1.29 cm^2", "kappa": 2, "I": 0.3,
+                         "rod_diameter": "5 mm"}}
+    problem = parse_problem(task)
+    assert math.isclose(problem.baseline_values()["rod_diameter"], 5e-3, rel_tol=1e-12)
+    task["baseline"]["piston_mass"] = "0.1 kg"
+    with pytest.raises(SpecError) as info:
+        parse_problem(task)
+    assert [p for p, _ in info.value.errors] == ["baseline.piston_mass"]

@@ -58,7 +58,7 @@ def required_text(req) -> str:
     text = f"{bound} {format_quantity(req.required, req.dimension, req.unit)}"
     if req.name == "power":
         text += f" at {format_quantity(req.point_force, 'force')}"
-    if req.name == "impedance":
+    if req.name in ("impedance", "passive"):  # passive: index ≥ 0 up to its band (issue 13)
         text += f" up to {format_quantity(req.band, 'frequency')}"
     if req.default:
         text += " (default)"
