@@ -16,8 +16,8 @@ hardware is:
   every ``T`` (``control_rate``) and applied ``T_d`` (``control_delay``)
   later, held in between (zero-order hold).
 
-The digital loop is integrated sample interval by sample interval (LSODA,
-stiff-capable: the oil column and the valve stage are fast), the held command
+The digital loop is integrated sample interval by sample interval (RK4 within the stability reach of
+the fastest mode, LSODA where the orifice turns stiff near stall), the held command
 a constant within each; the continuous one in one go.
 """
 
@@ -30,6 +30,28 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 __all__ = ["run_full"]
+
+#: Explicit steps keep ``h·λ_max`` below this (RK4 is stable to about 2.8 on both axes; 1 keeps the
+#: fastest mode accurate too), and give way to LSODA beyond this many steps in one interval.
+_RK4_REACH = 0.5
+_RK4_MAX_STEPS = 40
+
+
+def _rk4(f, t0, t1, y, n):
+    """``n`` classical Runge–Kutta steps from ``t0`` to ``t1``: the times and the states (rows)."""
+    h = (t1 - t0) / n
+    ts, ys = [t0], [y]
+    t = t0
+    for _ in range(n):
+        k1 = f(t, y)
+        k2 = f(t + 0.5 * h, y + 0.5 * h * k1)
+        k3 = f(t + 0.5 * h, y + 0.5 * h * k2)
+        k4 = f(t + h, y + h * k3)
+        y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        t += h
+        ts.append(t)
+        ys.append(y)
+    return np.array(ts), np.array(ys)
 
 
 def _terms(act):
@@ -84,9 +106,10 @@ def run_full(act, t_end, command, motion, n_out, n_lanes):
         return st["fh"]  # massless piston: the oil and the spring carry the same force
 
     def flow(x_v, f_h):
-        area = np.where(x_v >= 0.0, act.A, A_r)
+        area = np.where(x_v >= 0.0, act.A, A_r) if A_r != act.A else act.A
         drop = 1.0 - np.sign(x_v) * f_h / (act.P_s * area)
-        root = np.where(np.abs(drop) >= LAMINAR, np.sign(drop) * np.sqrt(np.abs(drop)), drop / math.sqrt(LAMINAR))
+        # the square root, laminar (linear, continuous with it) below LAMINAR: drop/√max(|drop|, LAMINAR)
+        root = drop / np.sqrt(np.maximum(np.abs(drop), LAMINAR))
         return act.Q_o * x_v * root, area
 
     def rhs(t, y, held):
@@ -118,7 +141,24 @@ def run_full(act, t_end, command, motion, n_out, n_lanes):
         # Back-calculation anti-windup, as the continuous model's.
         out["z"] = e + back / (G * K_i * tau)
         out["vol"] = Q
-        return np.stack([out[k] for k in names], axis=1).ravel()
+        dy = np.empty((n, m))
+        for k, i in idx.items():
+            dy[:, i] = out[k]
+        return dy.ravel()
+
+    def stiffness(st):
+        """The fastest rate of the model at this state, 1/s (for the explicit steps)."""
+        x_v = np.abs(st["xv"] if w_v else st["x1"])
+        f_h = st["fh"] if "fh" in st else spring_force(st, 0.0)
+        drop = np.maximum(np.abs(1.0 - np.sign(x_v) * f_h / act.stall), LAMINAR)
+        k_stiff = act.k_s if k_h is None else (k_h if m_p else k_series)
+        orifice = float(np.max(k_stiff * act.Q_o * (x_v + 1e-3) / (A_r**2 * act.P_s) / (2.0 * np.sqrt(drop))))
+        fast = [1.0 / tau, orifice]
+        if w_v:
+            fast.append(w_v * (1.0 + z_v))
+        if m_p:
+            fast.append(math.sqrt((act.k_s + k_h) / m_p) + c / m_p)
+        return max(fast)
 
     t_eval = np.linspace(0.0, t_end, n_out)
     scale = {"x1": 1e-8, "xv": 1e-8, "vv": 1e-8 * (w_v or 1.0), "xp": 1e-9 * act.stall / act.k_s,
@@ -151,15 +191,28 @@ def run_full(act, t_end, command, motion, n_out, n_lanes):
                 _, _, u, back = heapq.heappop(pending)
                 held = (u, back)
             t_next = min(k_next * T, pending[0][0] if pending else math.inf, t_end)
-            sol = solve_ivp(lambda tt, yy: rhs(tt, yy, held), (t, t_next), y, method="LSODA", rtol=1e-7, **band,
-                            atol=atol, dense_output=True)
-            if not sol.success:
-                raise RuntimeError(f"the integrator failed: {sol.message}")
             last = t_next >= t_end
             sel = np.nonzero((t_eval >= t) & ((t_eval <= t_next) if last else (t_eval < t_next)))[0]
-            if len(sel):
-                Y[:, sel] = sol.sol(t_eval[sel])
-            y = sol.y[:, -1]
+            f = lambda tt, yy: rhs(tt, yy, held)  # noqa: E731 - the held command of this interval
+            n_sub = math.ceil((t_next - t) * stiffness(split(y)) / _RK4_REACH)
+            ts = ys = None
+            if n_sub <= _RK4_MAX_STEPS:
+                ts, ys = _rk4(f, t, t_next, y, max(n_sub, 1))
+                if not np.all(np.isfinite(ys[-1])):  # the state ran into a stiffer region: LSODA
+                    ts = ys = None
+            if ys is not None:
+                # Classical RK4 within the stability reach of the fastest mode: a few evaluations per
+                # interval where LSODA's restart at every sample would take dozens.
+                if len(sel):
+                    Y[:, sel] = np.array([np.interp(t_eval[sel], ts, ys[:, k]) for k in range(len(y))])
+                y = ys[-1]
+            else:  # near stall the orifice is stiff: LSODA
+                sol = solve_ivp(f, (t, t_next), y, method="LSODA", rtol=1e-7, **band, atol=atol, dense_output=True)
+                if not sol.success:
+                    raise RuntimeError(f"the integrator failed: {sol.message}")
+                if len(sel):
+                    Y[:, sel] = sol.sol(t_eval[sel])
+                y = sol.y[:, -1]
             t = t_next
     Y = Y.reshape(n, m, n_out)
     parts = {k: Y[:, i, :] for k, i in idx.items()}
