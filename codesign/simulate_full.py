@@ -193,7 +193,7 @@ def run_full(act, t_end, command, motion, n_out, n_lanes):
             t_next = min(k_next * T, pending[0][0] if pending else math.inf, t_end)
             last = t_next >= t_end
             sel = np.nonzero((t_eval >= t) & ((t_eval <= t_next) if last else (t_eval < t_next)))[0]
-            f = lambda tt, yy: rhs(tt, yy, held)  # noqa: E731 - the held command of this interval
+            f = lambda tt, yy: rhs(tt, yy, held)  # the held command of this interval
             n_sub = math.ceil((t_next - t) * stiffness(split(y)) / _RK4_REACH)
             ts = ys = None
             if n_sub <= _RK4_MAX_STEPS:
