@@ -89,6 +89,7 @@ class Review:
     simulation_summary: Mapping | None = None
     provenance: Mapping = field(default_factory=dict)
     front_ends: tuple = ()
+    plant: object | None = None  # codesign.plant_review.PlantReview of a completed-plant task (issue 13)
 
 
 def provenance(problem) -> dict:
@@ -218,6 +219,7 @@ def prepare(solution: Solution, front: ParetoFront | None = None,
         simulation_summary=_simulation_summary(simulation),
         provenance=provenance(problem),
         front_ends=front_ends(problem, front) if front is not None else (),
+        plant=_plant_review(solution),
     )
 
 
@@ -265,6 +267,12 @@ def front_ends(problem, front) -> tuple[FrontEnd, ...]:
         bounds = tuple((n, kind, pt.design[n]) for n, kind in sorted(_at_bounds(problem, pt.design) - mid_bounds))
         out.append(FrontEnd(side, front.objectives[0], pt.values[0], reqs, bounds))
     return tuple(out)
+
+
+def _plant_review(solution):
+    from .plant_review import prepare as plant_prepare  # issue 13: the completed plant's section
+
+    return plant_prepare(solution)
 
 
 def _simulation_summary(simulation):

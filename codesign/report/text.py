@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ..metrics import Analysis
+from ..metrics import PLANT_METRIC_DIMENSIONS, Analysis
 from ..spec import DESIGN_KEYS, Problem
 from ..units import format_quantity
 
@@ -25,6 +25,7 @@ _METRIC_DIMENSIONS = {
     "kappa": "dimensionless",
     "I": "dimensionless",
     "V": "dimensionless",
+    **PLANT_METRIC_DIMENSIONS,  # the completed plant's (issue 13)
 }
 
 
@@ -57,7 +58,7 @@ def required_text(req) -> str:
     text = f"{bound} {format_quantity(req.required, req.dimension, req.unit)}"
     if req.name == "power":
         text += f" at {format_quantity(req.point_force, 'force')}"
-    if req.name == "impedance":
+    if req.name in ("impedance", "passive"):  # passive: index ≥ 0 up to its band (issue 13)
         text += f" up to {format_quantity(req.band, 'frequency')}"
     if req.default:
         text += " (default)"
