@@ -14,7 +14,6 @@ each, through :class:`SpecError`; nothing is checked with ``assert``.
 from __future__ import annotations
 
 import math
-
 import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
