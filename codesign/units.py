@@ -150,7 +150,7 @@ SPANS: dict[str, Span] = {
     "length": Span(1e-9, 1e2, "from 1 nm to 100 m"),
     "area": Span(1e-10, 10.0, "from 1e-10 m^2 (100 um^2) to 10 m^2"),
     "stiffness": Span(1.0, 1e12, "from 1 N/m to 1e12 N/m"),
-    "pressure": Span(1e2, 1e9, "from 100 Pa to 1 GPa"),
+    "pressure": Span(1e2, 1e10, "from 100 Pa to 10 GPa"),  # 10 GPa: room for an oil's bulk modulus (~1.5 GPa)
     "flow": Span(1e-12, 1.0, "from 1e-12 m^3/s (6e-8 L/min) to 1 m^3/s"),
     "frequency": Span(_TWO_PI * 1e-4, _TWO_PI * 1e6, "from 0.0001 Hz to 1 MHz"),
     "time": Span(1e-9, 1e4, "from 1 ns to 10000 s"),

@@ -313,7 +313,7 @@ def test_values_that_are_not_quantities(written, dimension):
     ("design.kappa", 1e6, True),
     ("design.kappa", 2e6, False),
     ("design.I", {"min": 1e-7, "max": 1}, False),
-    ("design.supply_pressure", "10 GPa", False),
+    ("design.supply_pressure", "20 GPa", False),
     ("design.piston_area", "5e-324 m^2", False),
     ("objective", {"weights": {"force": 1e3, "impedance": 1e-3}}, True),
     ("objective", {"weights": {"force": 1e4}}, False),
