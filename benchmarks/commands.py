@@ -1,14 +1,28 @@
-"""Whole-process wall time and peak memory of every command, and where solve's time goes.
+"""Whole-process wall time and peak memory of every command, the issue-17 ratios, and where solve's time goes.
 
-Usage: ``python benchmarks/commands.py [--runs N]``.  Prints figures; asserts nothing.  Each
-command runs as a fresh process on the shipped example (imports and model building
-included); peak memory is the child's maximum resident set size.  The breakdown times the
-stages of ``solve`` with its report inside one process.
+Usage: ``python benchmarks/commands.py [--runs N] [--task FILE] [--catalog-task FILE] [--tests]
+[--only ratios|commands|breakdown]``.  Prints figures; asserts nothing.
+
+* commands: each command as a fresh process on the task (imports and model building
+  included); peak memory is the child's maximum resident set size.
+* ratios: pairs of whole processes, run alternately ``--runs`` times so the load of a shared
+  machine falls on both alike; medians, each ratio beside its target (issue 17):
+
+  - ``pareto --points 100`` / pymoo NSGA-II (population 100, 400 generations, the model
+    vectorised in numpy; ``benchmarks/_nsga2_run.py``) — target ≤ 0.25;
+  - ``solve`` with its report / ``python -c "import casadi, numpy, scipy, cvxpy, yaml, pint,
+    matplotlib, pydantic"`` (the declared dependencies) — target ≤ 2;
+  - a catalog ``solve --no-report`` / the same task without its ``catalog:`` — target ≤ 1.5;
+  - a 16-point ``sweep --workers 1`` (4 impedance ceilings × 4 valve bandwidths) / one
+    ``solve --no-report`` — target ≤ 4;
+  - with ``--tests``: the whole test suite (``pytest -q -x -p no:cacheprovider``), target < 6 min.
+* breakdown: the stages of ``solve`` with its report inside one process.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -16,8 +30,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import yaml
+
 ROOT = Path(__file__).resolve().parents[1]
 TASK = "problems/mit_leglab_prototype.yaml"
+CATALOG_TASK = "problems/mit_leglab_parts.yaml"
+DEPENDENCIES = "import casadi, numpy, scipy, cvxpy, yaml, pint, matplotlib, pydantic"
+SWEEP = ["--vary", "requirements.impedance.max=5 kN/m:20 kN/m:4", "--vary", "design.valve_bandwidth=80 Hz:150 Hz:4"]
 
 # Runs the command in a child and reports its own peak RSS (kB on Linux) on the last stderr line.
 _WRAP = ("import resource, runpy, sys; sys.argv = ['codesign'] + sys.argv[1:]\n"
@@ -25,13 +44,18 @@ _WRAP = ("import resource, runpy, sys; sys.argv = ['codesign'] + sys.argv[1:]\n"
          "except SystemExit:\n    pass\n"
          "print('maxrss', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)")
 
-COMMANDS = [
-    ["analyze", TASK],
-    ["solve", TASK, "--no-report"],
-    ["solve", TASK],
-    ["pareto", TASK, "--points", "100"],
-    ["simulate", TASK],
-]
+
+def _env():
+    return {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+
+
+def _load():
+    return os.getloadavg()[0]
+
+
+def commands(task):
+    return [["analyze", task], ["solve", task, "--no-report"], ["solve", task], ["pareto", task, "--points", "100"],
+            ["simulate", task]]
 
 
 def measure(args, runs):
@@ -41,22 +65,87 @@ def measure(args, runs):
             writes = args[0] in ("solve", "pareto", "simulate")
             start = time.perf_counter()
             proc = subprocess.run([sys.executable, "-c", _WRAP, *args, *(["-o", tmp] if writes else [])],
-                                  capture_output=True, text=True, cwd=ROOT)
+                                  check=False, capture_output=True, text=True, cwd=ROOT, env=_env())
             times.append(time.perf_counter() - start)
             rss.append(int(proc.stderr.strip().splitlines()[-1].split()[1]) / 1024)
     return statistics.median(times), max(times), max(rss)
 
 
-def breakdown():
+def timed(cmd, out_flag=True):
+    """Wall time of one whole process (``-o`` a fresh folder when ``out_flag``) and the load around it."""
+    with tempfile.TemporaryDirectory() as tmp:
+        load = _load()
+        start = time.perf_counter()
+        proc = subprocess.run([*cmd, *(["-o", str(Path(tmp) / "out")] if out_flag else [])], check=False,
+                              capture_output=True, text=True, cwd=ROOT, env=_env())
+        wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)}: exit {proc.returncode}\n{proc.stderr[-2000:]}")
+    return wall, (load + _load()) / 2
+
+
+def pair(a, b, runs):
+    """Alternate two process makers ``runs`` times: (medians a, b, median load)."""
+    ta, tb, loads = [], [], []
+    for _ in range(runs):
+        for maker, acc in ((a, ta), (b, tb)):
+            wall, load = maker()
+            acc.append(wall)
+            loads.append(load)
+    return statistics.median(ta), statistics.median(tb), statistics.median(loads)
+
+
+def ratios(task, catalog_task, runs, tests):
+    py, cs = sys.executable, [sys.executable, "-m", "codesign"]
+    rows = []
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from pareto_vs_nsga2 import run_runner, task_numbers
+
+    from codesign import load_problem
+
+    with tempfile.TemporaryDirectory() as tmp:
+        numbers = Path(tmp) / "task.json"
+        numbers.write_text(__import__("json").dumps(task_numbers(load_problem(ROOT / task))))
+        seeds = iter(range(1, 1000))
+
+        def nsga():
+            r = run_runner(numbers, "--generations", 400, "--population", 100, "--seed", next(seeds))
+            return r["wall"], r["load"]
+
+        a, b, load = pair(lambda: timed([*cs, "pareto", task, "--points", "100"]), nsga, runs)
+        rows.append(("pareto --points 100 / NSGA-II (100 × 400, vectorised)", a, b, load, "≤ 0.25"))
+
+        a, b, load = pair(lambda: timed([*cs, "solve", task]), lambda: timed([py, "-c", DEPENDENCIES], False), runs)
+        rows.append(("solve with its report / bare import of the dependencies", a, b, load, "≤ 2"))
+
+        plain = Path(tmp) / "plain" / Path(catalog_task).name
+        plain.parent.mkdir()
+        data = yaml.safe_load((ROOT / catalog_task).read_text())
+        data.pop("catalog", None)
+        plain.write_text(yaml.safe_dump(data, sort_keys=False, allow_unicode=True))
+        a, b, load = pair(lambda: timed([*cs, "solve", catalog_task, "--no-report"]),
+                          lambda: timed([*cs, "solve", str(plain), "--no-report"]), runs)
+        rows.append((f"catalog solve / plain solve ({Path(catalog_task).name}, --no-report)", a, b, load, "≤ 1.5"))
+
+        a, b, load = pair(lambda: timed([*cs, "sweep", task, *SWEEP, "--workers", "1"]),
+                          lambda: timed([*cs, "solve", task, "--no-report"]), runs)
+        rows.append(("16-point sweep, 1 worker / one solve --no-report", a, b, load, "≤ 4"))
+    if tests:
+        wall, load = timed([py, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider"], False)
+        rows.append(("test suite (pytest -q -x), minutes", wall / 60.0, 1.0, load, "< 6"))
+    return rows
+
+
+def breakdown(task):
     t0 = time.perf_counter()
     import codesign  # noqa: F401
-    from codesign import load_problem, prepare, write_report
-    from codesign.optimize import CoDesignNLP, solve
+    from codesign import load_problem, prepare, solve, write_report
+    from codesign.nlp import CoDesignNLP
     from codesign.review import fronts
     from codesign.sizing import size
 
     t1 = time.perf_counter()
-    problem = load_problem(ROOT / TASK)
+    problem = load_problem(ROOT / task)
     t2 = time.perf_counter()
     size(problem)
     t3 = time.perf_counter()
@@ -71,7 +160,7 @@ def breakdown():
     with tempfile.TemporaryDirectory() as tmp:
         write_report(review, Path(tmp) / "r")
     t8 = time.perf_counter()
-    return [("import codesign (casadi, numpy, pydantic)", t1 - t0), ("load the task (pint)", t2 - t1),
+    return [("import codesign", t1 - t0), ("load the task (pint)", t2 - t1),
             ("GP sizing (cvxpy import and solves)", t3 - t2), ("build the NLP (CasADi SX, IPOPT)", t4 - t3),
             ("solve: GP + NLP build + leximin stages", t5 - t4), ("the two Pareto fronts", t6 - t5),
             ("review (spring window NLP, curves)", t7 - t6), ("report (matplotlib, SVG, files)", t8 - t7)]
@@ -80,15 +169,30 @@ def breakdown():
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--task", default=TASK, help="task file, relative to the repository (default: %(default)s)")
+    parser.add_argument("--catalog-task", default=CATALOG_TASK, help="a task with a catalog (default: %(default)s)")
+    parser.add_argument("--tests", action="store_true", help="also time the whole test suite (minutes)")
+    parser.add_argument("--only", choices=("commands", "ratios", "breakdown"), action="append",
+                        help="run only these parts (repeatable)")
     args = parser.parse_args()
-    print(f"whole processes, median of {args.runs} ({sys.platform}, Python {sys.version.split()[0]})")
-    print(f"{'command':<52} {'median s':>8} {'worst s':>8} {'peak MB':>8}")
-    for cmd in COMMANDS:
-        median, worst, mb = measure(cmd, args.runs)
-        print(f"{'codesign ' + ' '.join(cmd):<52} {median:8.2f} {worst:8.2f} {mb:8.0f}")
-    print("\nwhere solve's time goes (one process; the first cvxpy use includes its import):")
-    for name, t in breakdown():
-        print(f"  {name:<46} {t:6.2f} s")
+    parts = args.only or ["commands", "ratios", "breakdown"]
+    print(f"{sys.platform}, Python {sys.version.split()[0]}, {os.cpu_count()} cores, "
+          f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load at start {os.getloadavg()}")
+    if "commands" in parts:
+        print(f"\nwhole processes, median of {args.runs}")
+        print(f"{'command':<60} {'median s':>8} {'worst s':>8} {'peak MB':>8} {'load':>5}")
+        for cmd in commands(args.task):
+            median, worst, mb = measure(cmd, args.runs)
+            print(f"{'codesign ' + ' '.join(cmd):<60} {median:8.2f} {worst:8.2f} {mb:8.0f} {_load():5.2f}")
+    if "ratios" in parts:
+        print(f"\nratios of whole processes (issue 17), medians of {args.runs}, run alternately; printed, not asserted")
+        print(f"{'ratio':<64} {'a s':>6} {'b s':>6} {'a/b':>6} {'target':>7} {'load':>5}")
+        for name, a, b, load, target in ratios(args.task, args.catalog_task, args.runs, args.tests):
+            print(f"{name:<64} {a:6.2f} {b:6.2f} {a / b:6.2f} {target:>7} {load:5.2f}")
+    if "breakdown" in parts:
+        print("\nwhere solve's time goes (one process; the first cvxpy use includes its import):")
+        for name, t in breakdown(args.task):
+            print(f"  {name:<46} {t:6.2f} s")
 
 
 if __name__ == "__main__":

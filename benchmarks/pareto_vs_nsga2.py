@@ -1,12 +1,27 @@
-"""Our ε-constraint front against pymoo's NSGA-II and random sampling (prints a table; asserts nothing).
+"""Our ε-constraint front against pymoo's NSGA-II and random sampling, whole process against whole process.
 
-Usage: ``python benchmarks/pareto_vs_nsga2.py [--quick]`` (bench extra: pymoo).  All methods
-face the same problem: the shipped example's free parameters (in log coordinates scaled to
-[0, 1]), the objectives max ω_o and min impedance peak, and every requirement as a
-constraint, evaluated by :mod:`codesign.metrics`.  For each: wall time, evaluations,
-hypervolume (in y = ±ln metric, from our front's reference point) and the gap in ln ω_o to
-our front at equal impedance (median and worst over the method's non-dominated feasible
-points inside our front's span).  Writes ``benchmarks/results/pareto_vs_nsga2.md``.
+Usage: ``python benchmarks/pareto_vs_nsga2.py [--repeats 5] [--quick] [--task FILE]`` (bench extra:
+pymoo).  Prints a table, asserts nothing; a full run writes
+``benchmarks/results/pareto_vs_nsga2.md``.
+
+Both sides run as fresh processes in the same run, interleaved (ours, then each NSGA-II
+budget, repeat after repeat) so that the load of a shared machine falls on both alike; the
+table gives the median wall time, its range and the 1-minute load average around the runs.
+
+* ours: ``python -m codesign pareto TASK --points 100 -o DIR`` (parsing, GP sizing, NLP
+  build and solves, analysis, files and figure — the whole command);
+* NSGA-II: ``python benchmarks/_nsga2_run.py`` — pymoo's ``Problem`` with ``_evaluate(X, out)``
+  on whole populations, the model vectorised in numpy (exact metrics: batched polynomial
+  roots of eqs 13–14's magnitudes), every requirement a constraint, given the task's numbers
+  in SI so that it imports numpy and pymoo only.  Each repeat uses a new seed.
+* random sampling: the same vectorised model on uniform samples of the same unit cube.
+
+Scoring is independent of both solvers' own bookkeeping: every NSGA-II / random point is
+re-analysed one by one with :func:`codesign.metrics.evaluate` (points found infeasible
+there are counted and dropped), then the non-dominated set's hypervolume in
+``y = (ln ω_o, −ln Z)`` from our front's reference point, and the gap in ln ω_o to our
+front at equal impedance (interpolated in ln Z between our points; median and worst over
+the method's points inside our front's span; positive: the method falls short).
 """
 
 from __future__ import annotations
@@ -15,6 +30,8 @@ import argparse
 import csv
 import json
 import math
+import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -25,127 +42,181 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = ROOT / "problems" / "mit_leglab_prototype.yaml"
+RUNNER = ROOT / "benchmarks" / "_nsga2_run.py"
 
 
-class _Evaluator:
-    def __init__(self, problem):
-        from codesign.metrics import Design, evaluate
-
-        self.problem, self.evaluate, self.Design = problem, evaluate, Design
-        self.free = [p for p in problem.parameters if not p.fixed]
-        self.fixed = {p.name: p.value for p in problem.parameters if p.fixed}
-        self.lo = np.array([math.log(p.lower) for p in self.free])
-        self.hi = np.array([math.log(p.upper) for p in self.free])
-        self.count = 0
-
-    def __call__(self, u):
-        values = dict(self.fixed)
-        values.update({p.name: math.exp(v) for p, v in zip(self.free, self.lo + np.asarray(u) * (self.hi - self.lo))})
-        a = self.evaluate(self.problem, self.Design.from_mapping(values))
-        self.count += 1
-        f = np.array([-math.log(a.metrics["omega_o"]), math.log(a.metrics["impedance_peak"])])
-        g = []
-        for m in a.requirements.values():
-            g.append(-math.log(m.margin) if m.margin is not None and m.margin > 0 else 50.0)
-        return f, np.array(g)
+def task_numbers(problem) -> dict:
+    """What the NSGA-II process needs, in SI: free bounds, fixed values, requirements."""
+    power, impedance = problem.requirement("power"), problem.requirement("impedance")
+    return {
+        "free": [{"name": p.name, "lower": p.lower, "upper": p.upper} for p in problem.parameters if not p.fixed],
+        "fixed": {p.name: p.value for p in problem.parameters if p.fixed},
+        "requirements": [{"name": r.name, "metric": r.metric, "sense": r.sense, "required": r.required,
+                          "dimension": r.dimension} for r in problem.requirements],
+        "point_force": power.point_force if power else 0.0,
+        "band": impedance.band if impedance else None,
+    }
 
 
-def _our_front(points: int):
+def _env():
+    return {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+
+
+def _timed(cmd):
+    load = os.getloadavg()[0]
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, check=False, capture_output=True, text=True, cwd=ROOT, env=_env())
+    wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(map(str, cmd))}: exit {proc.returncode}\n{proc.stderr}")
+    return wall, (load + os.getloadavg()[0]) / 2
+
+
+def run_ours(task: Path, points: int):
     with tempfile.TemporaryDirectory() as tmp:
-        start = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "codesign", "pareto", str(TASK), "--points", str(points),
-                               "-o", tmp], capture_output=True, text=True, cwd=ROOT)
-        wall = time.perf_counter() - start
-        if proc.returncode != 0:
-            raise SystemExit(proc.stderr)
+        wall, load = _timed([sys.executable, "-m", "codesign", "pareto", str(task), "--points", str(points),
+                             "-o", tmp])
         meta = json.loads((Path(tmp) / "pareto.json").read_text())
         with open(Path(tmp) / "pareto.csv") as fh:
             rows = list(csv.DictReader(fh))
     y = np.array([[math.log(float(r["omega_o"])), -math.log(float(r["impedance_peak"]))] for r in rows])
-    return wall, meta, y
+    return {"wall": wall, "load": load, "evaluations": meta["solves"], "y": y, "reference": meta["reference"]}
 
 
-def _score(y, ours, reference):
-    from codesign.pareto import hypervolume, nondominated
+def run_runner(numbers: Path, *flags):
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "out.json"
+        wall, load = _timed([sys.executable, str(RUNNER), str(numbers), str(out), *map(str, flags)])
+        res = json.loads(out.read_text())
+    return {"wall": wall, "load": load, "evaluations": res["evaluations"], "X": res["X"],
+            "inside": res["seconds_after_imports"]}
 
+
+def exact_points(problem, X: dict):
+    """Re-analyse every point with codesign's per-design analysis; (y of the feasible, count infeasible)."""
+    from codesign.metrics import Design, evaluate
+
+    fixed = {p.name: p.value for p in problem.parameters if p.fixed}
+    names = list(X)
+    y, bad = [], 0
+    for row in zip(*(X[n] for n in names)):
+        a = evaluate(problem, Design.from_mapping({**fixed, **dict(zip(names, row))}))
+        if not a.feasible:
+            bad += 1
+            continue
+        y.append([math.log(a.metrics["omega_o"]), -math.log(a.metrics["impedance_peak"])])
+    return np.array(y).reshape(-1, 2), bad
+
+
+def nondominated(y):
+    keep = [i for i in range(len(y)) if not np.any(np.all(y >= y[i], axis=1) & np.any(y > y[i], axis=1))]
+    return y[keep]
+
+
+def hypervolume(y, ref):
+    y = y[np.all(y > ref, axis=1)]
+    area, top = 0.0, ref[1]
+    for i in np.argsort(-y[:, 0]):
+        if y[i, 1] > top:
+            area += (y[i, 0] - ref[0]) * (y[i, 1] - top)
+            top = y[i, 1]
+    return area
+
+
+def score(y, ours, reference):
+    """(hypervolume, median gap, worst gap, points scored) of a method's feasible points ``y``."""
     if len(y) == 0:
-        return 0.0, math.nan, math.nan
-    y = y[nondominated(y)]
-    hv = hypervolume(y, reference)
-    order = np.argsort(-ours[:, 1])  # by ln Z ascending
-    z_ours, w_ours = -ours[order, 1], ours[order, 0]
-    gaps = []
-    for w, nz in y:
-        z = -nz
-        if z_ours[0] <= z <= z_ours[-1]:
-            gaps.append(np.interp(z, z_ours, w_ours) - w)
-    gaps = np.array(gaps)
-    return hv, (float(np.median(gaps)) if len(gaps) else math.nan), (float(np.max(gaps)) if len(gaps) else math.nan)
+        return 0.0, math.nan, math.nan, 0
+    y = nondominated(y)
+    order = np.argsort(-ours[:, 1])  # ln Z ascending
+    lnz, lnw = -ours[order, 1], ours[order, 0]
+    gaps = np.array([np.interp(-nz, lnz, lnw) - w for w, nz in y if lnz[0] <= -nz <= lnz[-1]])
+    if len(gaps) == 0:
+        return hypervolume(y, np.asarray(reference)), math.nan, math.nan, 0
+    return hypervolume(y, np.asarray(reference)), float(np.median(gaps)), float(np.max(gaps)), len(gaps)
+
+
+def _range(values):
+    return f"{statistics.median(values):.2f} ({min(values):.2f}–{max(values):.2f})"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="a reduced run in under a minute")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--quick", action="store_true", help="a reduced run in about a minute; writes nothing")
+    parser.add_argument("--task", type=Path, default=TASK)
     args = parser.parse_args()
-    from pymoo.algorithms.moo.nsga2 import NSGA2
-    from pymoo.core.problem import Problem as PymooProblem
-    from pymoo.optimize import minimize
-
     from codesign import load_problem
 
-    problem = load_problem(TASK)
+    problem = load_problem(args.task)
     points = 30 if args.quick else 100
-    gens = [20, 50] if args.quick else [100, 400, 1000]
+    gens = [20, 100] if args.quick else [100, 400, 1000]
     pop = 50 if args.quick else 100
-    wall, meta, ours = _our_front(points)
-    reference = meta["reference"]
-    rows = [("ε-constraint (codesign pareto, whole process)", wall, meta["solves"], *_score(ours, ours, reference)[:1],
-             0.0, 0.0)]
+    repeats = 1 if args.quick else args.repeats
+    budget = 100 * pop
+    with tempfile.TemporaryDirectory() as tmp:
+        numbers = Path(tmp) / "task.json"
+        numbers.write_text(json.dumps(task_numbers(problem)))
+        ours, nsga, rand = [], {g: [] for g in gens}, []
+        for r in range(repeats):
+            ours.append(run_ours(args.task, points))
+            for g in gens:
+                nsga[g].append(run_runner(numbers, "--generations", g, "--population", pop, "--seed", r + 1))
+            rand.append(run_runner(numbers, "--random", budget, "--seed", r + 1))
+            print(f"repeat {r + 1}/{repeats}: ours {ours[-1]['wall']:.2f} s, "
+                  + ", ".join(f"NSGA-II {g} gen {nsga[g][-1]['wall']:.2f} s" for g in gens)
+                  + f" (load {ours[-1]['load']:.2f})", file=sys.stderr)
+    front = ours[len(ours) // 2]  # the fronts are deterministic; any repeat serves as the exact front
+    exact, reference = front["y"], front["reference"]
+    rows = []
+    ours_hv = hypervolume(nondominated(exact), np.asarray(reference))
+    rows.append((f"ε-constraint, `codesign pareto --points {points}`", [o["wall"] for o in ours], None,
+                 [o["load"] for o in ours], front["evaluations"], [ours_hv], [0.0], [0.0], [len(exact)], [0]))
 
-    class Bench(PymooProblem):
-        def __init__(self, ev):
-            self.ev = ev
-            super().__init__(n_var=len(ev.free), n_obj=2, n_ieq_constr=len(problem.requirements), xl=0.0, xu=1.0)
-
-        def _evaluate(self, X, out, *a, **k):
-            res = [self.ev(x) for x in X]
-            out["F"] = np.array([r[0] for r in res])
-            out["G"] = np.array([r[1] for r in res])
+    def method(name, runs):
+        hv, med, worst, n, bad = [], [], [], [], []
+        for run in runs:
+            y, b = exact_points(problem, run["X"])
+            s = score(y, exact, reference)
+            hv.append(s[0])
+            med.append(s[1])
+            worst.append(s[2])
+            n.append(s[3])
+            bad.append(b)
+        rows.append((name, [r["wall"] for r in runs], [r["inside"] for r in runs], [r["load"] for r in runs],
+                     runs[0]["evaluations"], hv, med, worst, n, bad))
 
     for g in gens:
-        ev = _Evaluator(problem)
-        start = time.perf_counter()
-        res = minimize(Bench(ev), NSGA2(pop_size=pop), ("n_gen", g), seed=1, verbose=False)
-        t = time.perf_counter() - start
-        y = np.empty((0, 2))
-        if res.F is not None:
-            F = np.atleast_2d(res.F)
-            G = np.atleast_2d(res.G) if res.G is not None else np.zeros((len(F), 1))
-            F = F[np.all(G <= 0, axis=1)]
-            y = np.column_stack([-F[:, 0], -F[:, 1]])
-        rows.append((f"NSGA-II, population {pop}, {g} generations", t, ev.count, *_score(y, ours, reference)))
-    budget = pop * gens[len(gens) // 2]
-    ev = _Evaluator(problem)
-    rng = np.random.default_rng(1)
-    start = time.perf_counter()
-    feas = []
-    for u in rng.uniform(0, 1, (budget, len(ev.free))):
-        f, g = ev(u)
-        if np.all(g <= 0):
-            feas.append([-f[0], -f[1]])
-    t = time.perf_counter() - start
-    rows.append((f"random sampling, {budget} designs", t, ev.count, *_score(np.array(feas).reshape(-1, 2), ours,
-                                                                            reference)))
-    lines = ["| method | wall s | evaluations | hypervolume | gap median (%) | gap worst (%) |",
-             "|---|---|---|---|---|---|"]
-    for name, t, n, hv, med, worst in rows:
-        lines.append(f"| {name} | {t:.2f} | {n} | {hv:.4f} | {100 * med:.3f} | {100 * worst:.3f} |")
-    head = (f"Pareto front of the shipped example (max ω_o, min impedance peak; every requirement a constraint).\n"
-            f"Hypervolume in y = (ln ω_o, −ln Z) from the reference point ({reference[0]:.4f}, {reference[1]:.4f}); "
-            f"gap = our ln ω_o minus the method's, at equal impedance (positive: the method falls short). "
-            f"Evaluations: model evaluations, or for the ε-constraint row NLP solves. "
-            f"{'Quick run. ' if args.quick else ''}Machine: {sys.platform}, Python {sys.version.split()[0]}.\n")
-    text = head + "\n" + "\n".join(lines) + "\n"
+        method(f"NSGA-II, population {pop}, {g} generations", nsga[g])
+    method(f"random sampling, {budget} designs", rand)
+
+    lines = [("| method | wall s, median (range) | s after imports | load | evaluations | hypervolume "
+              "| gap median (%) | gap worst (%) | points scored | exact-infeasible |"),
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, wall, inside, load, ev, hv, med, worst, n, bad in rows:
+        lines.append(f"| {name} | {_range(wall)} | {_range(inside) if inside else '—'} "
+                     f"| {statistics.median(load):.2f} | {ev} | {statistics.median(hv):.4f} "
+                     f"| {100 * statistics.median(med):.3f} | {100 * max(worst):.3f} | {int(statistics.median(n))} "
+                     f"| {max(bad)} |")
+    ours_wall = statistics.median(rows[0][1])
+    ratios = [f"- `codesign pareto --points {points}` / NSGA-II {g} generations (whole processes, medians): "
+              f"**{ours_wall / statistics.median(r[1]):.2f}×**" for g, r in zip(gens, rows[1:])]
+    target = gens[len(gens) // 2]
+    head = (f"Task: `{args.task.relative_to(ROOT) if args.task.is_relative_to(ROOT) else args.task}` — max ω_o, "
+            f"min impedance peak, every requirement a constraint. {repeats} repeats, interleaved, each NSGA-II "
+            f"repeat with a new seed; wall time = the whole process (Python start, imports, work, output). "
+            f"Machine: {os.cpu_count()} cores shared with other jobs (load = 1-minute load average around the "
+            f"runs), {sys.platform}, Python {sys.version.split()[0]}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}."
+            f"{' Quick run.' if args.quick else ''}\n\n"
+            f"Hypervolume in y = (ln ω_o, −ln Z) from our front's reference point ({reference[0]:.4f}, "
+            f"{reference[1]:.4f}), median over repeats. Gap = our ln ω_o minus the method's at equal impedance, "
+            f"over the method's non-dominated points inside our front's impedance span (\"points scored\"); "
+            f"median: the median over repeats of each run's median; worst: over all runs. Every NSGA-II and "
+            f"random point is re-analysed by `codesign.metrics.evaluate` before scoring (\"exact-infeasible\": "
+            f"points its vectorised model called feasible that the exact analysis does not). Evaluations: model "
+            f"evaluations, or for our row NLP solves.\n")
+    text = (head + "\n" + "\n".join(lines) + f"\n\nRatios (target: ours ≤ 0.25× NSGA-II at population {pop}, "
+            f"{target} generations, at a median gap ≤ 0.2 %):\n\n" + "\n".join(ratios) + "\n")
     print(text)
     if not args.quick:
         out = ROOT / "benchmarks" / "results"

@@ -24,7 +24,7 @@ def wall(args: list[str], runs: int) -> tuple[float, float, int]:
             start = time.perf_counter()
             writes = args[0] in ("solve", "pareto", "simulate")
             proc = subprocess.run([sys.executable, "-m", "codesign", *args, *(["-o", tmp] if writes else [])],
-                                  capture_output=True, text=True, cwd=ROOT)
+                                  check=False, capture_output=True, text=True, cwd=ROOT)
             times.append(time.perf_counter() - start)
             code = proc.returncode
     return statistics.median(times), max(times), code

@@ -32,7 +32,7 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             start = time.perf_counter()
             proc = subprocess.run([sys.executable, "-m", "codesign", "sweep", "problems/mit_leglab_prototype.yaml",
-                                   *vary, "--workers", str(n), "-o", tmp], cwd=ROOT, capture_output=True, text=True)
+                                   *vary, "--workers", str(n), "-o", tmp], cwd=ROOT, check=False, capture_output=True, text=True)
             rows.append((n, time.perf_counter() - start, proc.returncode))
     base = rows[0][1]
     print(f"sweep of {a} × {b} = {a * b} points (impedance ceiling × valve bandwidth), {sys.platform}, "
