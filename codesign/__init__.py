@@ -11,13 +11,33 @@ The model is Robinson & Pratt, "Force Controllable Hydro-Elastic Actuator"
 * :func:`prepare` and :func:`write_report` — the design-review report of a solve.
 """
 
-from .metrics import Analysis, Design, Margin, analyze, evaluate
-from .optimize import Solution, SolveError, solve
-from .pareto import ParetoFront, pareto_front
-from .report import write_report
-from .review import Review, prepare
-from .sizing import Sizing, size
-from .spec import Problem, SpecError, load_problem, parse_problem
+from importlib import import_module
+
+# Each name is imported on first use (PEP 562), so that a command pays only for the modules it
+# runs: `validate` needs no CasADi, `analyze` no optimizer, and nothing here pulls in cvxpy or
+# matplotlib (those stay inside the GP and the figures).
+_WHERE = {
+    "Analysis": "metrics", "Design": "metrics", "Margin": "metrics", "analyze": "metrics", "evaluate": "metrics",
+    "Solution": "optimize", "SolveError": "optimize", "solve": "optimize",
+    "ParetoFront": "pareto", "pareto_front": "pareto",
+    "write_report": "report",
+    "Review": "review", "prepare": "review",
+    "Sizing": "sizing", "size": "sizing",
+    "Problem": "spec", "SpecError": "spec", "load_problem": "spec", "parse_problem": "spec",
+}
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        value = getattr(import_module(f".{_WHERE[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_WHERE))
+
 
 __all__ = [
     "Analysis",
@@ -33,8 +53,8 @@ __all__ = [
     "analyze",
     "evaluate",
     "load_problem",
-    "parse_problem",
     "pareto_front",
+    "parse_problem",
     "prepare",
     "size",
     "solve",

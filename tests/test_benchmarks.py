@@ -1,0 +1,110 @@
+"""The benchmark's NSGA-II model and the package's lazy namespace.
+
+The vectorised model of ``benchmarks/_nsga2_run.py`` (batched companion-matrix eigenvalues
+over a population) is checked design by design against :func:`codesign.metrics.evaluate`
+(``np.roots`` and Newton per design), and its stability against the poles; its constraint
+values against :class:`codesign.metrics.Margin`.  The namespace test looks at
+``sys.modules`` of a fresh interpreter.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codesign import load_problem
+from codesign.metrics import Design, evaluate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _runner():
+    spec = importlib.util.spec_from_file_location("_nsga2_run", ROOT / "benchmarks" / "_nsga2_run.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _numbers(problem):
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from pareto_vs_nsga2 import task_numbers
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    return task_numbers(problem)
+
+
+@pytest.fixture(scope="module")
+def population():
+    problem = load_problem(ROOT / "problems" / "mit_leglab_prototype.yaml")
+    runner = _runner()
+    ev = runner.Evaluator(_numbers(problem))
+    # Random designs over the whole box and a corner (both loop shapes, mostly infeasible), and the
+    # designs of a larger sample that the vectorised model calls feasible (the exact analysis decides).
+    rng = np.random.default_rng(7)
+    big = rng.uniform(0.0, 1.0, (20000, len(ev.names)))
+    _, G = ev(big)
+    U = np.vstack([rng.uniform(0.0, 1.0, (300, len(ev.names))), np.zeros(len(ev.names)),
+                   big[np.all(G <= 0.0, axis=1)][:40]])
+    return problem, runner, ev, U
+
+
+def test_vectorised_metrics_match_the_per_design_analysis(population):
+    problem, runner, ev, U = population
+    values = ev.values(U)
+    m = runner.metrics(values, problem.requirement("power").point_force, problem.requirement("impedance").band)
+    fixed = {p.name: p.value for p in problem.parameters if p.fixed}
+    for i in range(len(U)):
+        a = evaluate(problem, Design.from_mapping({**fixed, **{n: values[n][i] for n in ev.names}}))
+        assert bool(m["stable"][i]) == a.metrics["stable"]
+        for key in ("omega_o", "closed_loop_bandwidth", "impedance_peak", "max_force", "no_load_speed",
+                    "speed_at_power_point", "force_resolution", "spring_travel"):
+            want = a.metrics[key]
+            if math.isinf(want):
+                assert math.isinf(m[key][i])
+            else:
+                assert m[key][i] == pytest.approx(want, rel=1e-8), key
+        assert m["phase_margin_deg"][i] == pytest.approx(a.metrics["phase_margin_deg"], abs=1e-8)
+        assert m["resonance_peak_db"][i] == pytest.approx(a.metrics["resonance_peak_db"], abs=1e-8)
+
+
+def test_constraints_are_minus_log_margins(population):
+    problem, runner, ev, U = population
+    _, G = ev(U)
+    fixed = {p.name: p.value for p in problem.parameters if p.fixed}
+    values = ev.values(U)
+    feasible = 0
+    for i in range(len(U)):
+        a = evaluate(problem, Design.from_mapping({**fixed, **{n: values[n][i] for n in ev.names}}))
+        for j, r in enumerate(problem.requirements):
+            margin = a.requirements[r.name].margin
+            want = min(-math.log(margin), runner.INFEASIBLE) if margin > 0.0 else runner.INFEASIBLE
+            assert G[i, j] == pytest.approx(want, abs=1e-9), r.name
+        assert bool(np.all(G[i] <= 0.0)) == a.feasible
+        feasible += a.feasible
+    assert 0 < feasible < len(U)  # the sample exercises both sides
+
+
+def test_stability_is_the_poles_sign(population):
+    _, runner, ev, U = population
+    m = runner.metrics(ev.values(U), 0.0, None)
+    for kappa, I, V, stable in zip(m["kappa"], m["I"], m["V"], m["stable"]):
+        poles = np.roots([1.0, V, kappa * V, kappa * I * V])
+        assert bool(np.all(poles.real < 0.0)) == bool(stable)
+
+
+def test_import_codesign_loads_no_heavy_dependency():
+    code = ("import sys, codesign; heavy = [m for m in ('casadi', 'cvxpy', 'matplotlib', 'dask', 'scipy', 'pint') "
+            "if m in sys.modules]; print(','.join(heavy)); "
+            "missing = [n for n in codesign.__all__ if not hasattr(codesign, n)]; print(','.join(missing))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}).stdout.splitlines()
+    assert out[0] == ""
+    assert out[1] == ""
