@@ -22,6 +22,7 @@ Usage: ``python benchmarks/commands.py [--runs N] [--task FILE] [--catalog-task 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -99,21 +100,27 @@ def ratios(task, catalog_task, runs, tests):
     py, cs = sys.executable, [sys.executable, "-m", "codesign"]
     rows = []
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from pareto_vs_nsga2 import run_runner, task_numbers
+    from pareto_vs_nsga2 import check_model, run_runner, task_numbers
 
     from codesign import load_problem
 
     with tempfile.TemporaryDirectory() as tmp:
         numbers = Path(tmp) / "task.json"
-        numbers.write_text(__import__("json").dumps(task_numbers(load_problem(ROOT / task))))
+        problem = load_problem(ROOT / task)
+        numbers.write_text(json.dumps(task_numbers(problem)))
         seeds = iter(range(1, 1000))
 
         def nsga():
             r = run_runner(numbers, "--generations", 400, "--population", 100, "--seed", next(seeds))
             return r["wall"], r["load"]
 
-        a, b, load = pair(lambda: timed([*cs, "pareto", task, "--points", "100"]), nsga, runs)
-        rows.append(("pareto --points 100 / NSGA-II (100 × 400, vectorised)", a, b, load, "≤ 0.25"))
+        try:
+            check_model(problem, task_numbers(problem))
+        except SystemExit as exc:
+            print(f"(pareto vs NSGA-II skipped: {exc})")
+        else:
+            a, b, load = pair(lambda: timed([*cs, "pareto", task, "--points", "100"]), nsga, runs)
+            rows.append(("pareto --points 100 / NSGA-II (100 × 400, vectorised)", a, b, load, "≤ 0.25"))
 
         a, b, load = pair(lambda: timed([*cs, "solve", task]), lambda: timed([py, "-c", DEPENDENCIES], False), runs)
         rows.append(("solve with its report / bare import of the dependencies", a, b, load, "≤ 2"))

@@ -58,6 +58,39 @@ def task_numbers(problem) -> dict:
     }
 
 
+def check_model(problem, numbers: dict, n: int = 200) -> None:
+    """Stop unless the vectorised model agrees with ``codesign.metrics.evaluate`` on this task.
+
+    The NSGA-II process models the first wave's plant (eqs 7, 11–14); a task using the
+    second wave's features (rod, oil column, valve dynamics, digital PI, tolerances, nonlinear
+    springs) has other metrics, and a baseline on the wrong model would be no baseline.
+    """
+    import importlib.util
+
+    from codesign.metrics import Design, evaluate
+
+    spec = importlib.util.spec_from_file_location("_nsga2_run", RUNNER)
+    runner = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(runner)
+    known = {"spring_rate", "piston_area", "supply_pressure", "valve_rated_flow", "valve_time_constant", "kappa",
+             "I", "sensor_resolution"}
+    extra = [p.name for p in problem.parameters if p.name not in known]
+    ev = runner.Evaluator(numbers)
+    U = np.random.default_rng(0).uniform(0.0, 1.0, (n, len(ev.names)))
+    values = ev.values(U)
+    m = runner.metrics(values, numbers["point_force"], numbers["band"])
+    bad = list(extra) + [r["metric"] for r in numbers["requirements"] if r["metric"] not in m]
+    for i in range(n if not bad else 0):
+        a = evaluate(problem, Design.from_mapping({**numbers["fixed"], **{k: values[k][i] for k in ev.names}}))
+        for r in numbers["requirements"]:
+            want, got = a.metrics[r["metric"]], m[r["metric"]][i]
+            if want is not None and math.isfinite(want) and not math.isclose(got, want, rel_tol=1e-6, abs_tol=1e-9):
+                bad.append(r["metric"])
+    if bad:
+        raise SystemExit(f"{problem.source}: the vectorised NSGA-II model (first-wave plant) does not cover "
+                         f"this task ({', '.join(sorted(set(bad)))}); no fair baseline here")
+
+
 def _env():
     return {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
 
@@ -153,10 +186,11 @@ def main() -> None:
     gens = [20, 100] if args.quick else [100, 400, 1000]
     pop = 50 if args.quick else 100
     repeats = 1 if args.quick else args.repeats
-    budget = 100 * pop
+    budget = pop * gens[len(gens) // 2]
     with tempfile.TemporaryDirectory() as tmp:
         numbers = Path(tmp) / "task.json"
         numbers.write_text(json.dumps(task_numbers(problem)))
+        check_model(problem, task_numbers(problem))
         ours, nsga, rand = [], {g: [] for g in gens}, []
         for r in range(repeats):
             ours.append(run_ours(args.task, points))
