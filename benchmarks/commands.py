@@ -32,6 +32,8 @@ import time
 from pathlib import Path
 
 import yaml
+from pareto_vs_nsga2 import check_model, run_runner, task_numbers
+from pareto_vs_nsga2 import timed as _timed
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = "problems/mit_leglab_prototype.yaml"
@@ -73,34 +75,26 @@ def measure(args, runs):
 
 
 def timed(cmd, out_flag=True):
-    """Wall time of one whole process (``-o`` a fresh folder when ``out_flag``) and the load around it."""
+    """(wall s, CPU s, load) of one whole process, ``-o`` a fresh folder when ``out_flag``."""
     with tempfile.TemporaryDirectory() as tmp:
-        load = _load()
-        start = time.perf_counter()
-        proc = subprocess.run([*cmd, *(["-o", str(Path(tmp) / "out")] if out_flag else [])], check=False,
-                              capture_output=True, text=True, cwd=ROOT, env=_env())
-        wall = time.perf_counter() - start
-    if proc.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd)}: exit {proc.returncode}\n{proc.stderr[-2000:]}")
-    return wall, (load + _load()) / 2
+        return _timed([*cmd, *(["-o", str(Path(tmp) / "out")] if out_flag else [])])
 
 
 def pair(a, b, runs):
-    """Alternate two process makers ``runs`` times: (medians a, b, median load)."""
-    ta, tb, loads = [], [], []
+    """Alternate two process makers ``runs`` times: medians (wall a, wall b, CPU a, CPU b, load)."""
+    out = {k: [] for k in ("wa", "wb", "ca", "cb", "load")}
     for _ in range(runs):
-        for maker, acc in ((a, ta), (b, tb)):
-            wall, load = maker()
-            acc.append(wall)
-            loads.append(load)
-    return statistics.median(ta), statistics.median(tb), statistics.median(loads)
+        for maker, w, c in ((a, "wa", "ca"), (b, "wb", "cb")):
+            wall, cpu, load = maker()
+            out[w].append(wall)
+            out[c].append(cpu)
+            out["load"].append(load)
+    return tuple(statistics.median(out[k]) for k in ("wa", "wb", "ca", "cb", "load"))
 
 
 def ratios(task, catalog_task, runs, tests):
     py, cs = sys.executable, [sys.executable, "-m", "codesign"]
     rows = []
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from pareto_vs_nsga2 import check_model, run_runner, task_numbers
 
     from codesign import load_problem
 
@@ -112,34 +106,34 @@ def ratios(task, catalog_task, runs, tests):
 
         def nsga():
             r = run_runner(numbers, "--generations", 400, "--population", 100, "--seed", next(seeds))
-            return r["wall"], r["load"]
+            return r["wall"], r["cpu"], r["load"]
 
         try:
             check_model(problem, task_numbers(problem))
         except SystemExit as exc:
             print(f"(pareto vs NSGA-II skipped: {exc})")
         else:
-            a, b, load = pair(lambda: timed([*cs, "pareto", task, "--points", "100"]), nsga, runs)
-            rows.append(("pareto --points 100 / NSGA-II (100 × 400, vectorised)", a, b, load, "≤ 0.25"))
+            *t, = pair(lambda: timed([*cs, "pareto", task, "--points", "100"]), nsga, runs)
+            rows.append(("pareto --points 100 / NSGA-II (100 × 400, vectorised)", *t, "≤ 0.25"))
 
-        a, b, load = pair(lambda: timed([*cs, "solve", task]), lambda: timed([py, "-c", DEPENDENCIES], False), runs)
-        rows.append(("solve with its report / bare import of the dependencies", a, b, load, "≤ 2"))
+        *t, = pair(lambda: timed([*cs, "solve", task]), lambda: timed([py, "-c", DEPENDENCIES], False), runs)
+        rows.append(("solve with its report / bare import of the dependencies", *t, "≤ 2"))
 
         plain = Path(tmp) / "plain" / Path(catalog_task).name
         plain.parent.mkdir()
         data = yaml.safe_load((ROOT / catalog_task).read_text())
         data.pop("catalog", None)
         plain.write_text(yaml.safe_dump(data, sort_keys=False, allow_unicode=True))
-        a, b, load = pair(lambda: timed([*cs, "solve", catalog_task, "--no-report"]),
+        *t, = pair(lambda: timed([*cs, "solve", catalog_task, "--no-report"]),
                           lambda: timed([*cs, "solve", str(plain), "--no-report"]), runs)
-        rows.append((f"catalog solve / plain solve ({Path(catalog_task).name}, --no-report)", a, b, load, "≤ 1.5"))
+        rows.append((f"catalog solve / plain solve ({Path(catalog_task).name}, --no-report)", *t, "≤ 1.5"))
 
-        a, b, load = pair(lambda: timed([*cs, "sweep", task, *SWEEP, "--workers", "1"]),
+        *t, = pair(lambda: timed([*cs, "sweep", task, *SWEEP, "--workers", "1"]),
                           lambda: timed([*cs, "solve", task, "--no-report"]), runs)
-        rows.append(("16-point sweep, 1 worker / one solve --no-report", a, b, load, "≤ 4"))
+        rows.append(("16-point sweep, 1 worker / one solve --no-report", *t, "≤ 4"))
     if tests:
-        wall, load = timed([py, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider"], False)
-        rows.append(("test suite (pytest -q -x), minutes", wall / 60.0, 1.0, load, "< 6"))
+        wall, cpu, load = timed([py, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider"], False)
+        rows.append(("test suite (pytest -q -x), minutes / 1 minute", wall / 60.0, 1.0, cpu / 60.0, 1.0, load, "< 6"))
     return rows
 
 
@@ -193,9 +187,13 @@ def main() -> None:
             print(f"{'codesign ' + ' '.join(cmd):<60} {median:8.2f} {worst:8.2f} {mb:8.0f} {_load():5.2f}")
     if "ratios" in parts:
         print(f"\nratios of whole processes (issue 17), medians of {args.runs}, run alternately; printed, not asserted")
-        print(f"{'ratio':<64} {'a s':>6} {'b s':>6} {'a/b':>6} {'target':>7} {'load':>5}")
-        for name, a, b, load, target in ratios(args.task, args.catalog_task, args.runs, args.tests):
-            print(f"{name:<64} {a:6.2f} {b:6.2f} {a / b:6.2f} {target:>7} {load:5.2f}")
+        print(f"{'ratio a / b':<66} {'wall a':>7} {'wall b':>7} {'a/b':>6} {'CPU a':>7} {'CPU b':>7} {'a/b':>6} "
+              f"{'target':>7} {'load':>5}")
+        for name, wa, wb, ca, cb, load, target in ratios(args.task, args.catalog_task, args.runs, args.tests):
+            print(f"{name:<66} {wa:7.2f} {wb:7.2f} {wa / wb:6.2f} {ca:7.2f} {cb:7.2f} {ca / cb:6.2f} "
+                  f"{target:>7} {load:5.2f}")
+        print("(wall: seconds of the whole process; CPU: its user + system seconds, children included; "
+              "targets apply to wall time on an idle machine)")
     if "breakdown" in parts:
         print("\nwhere solve's time goes (one process; the first cvxpy use includes its import):")
         for name, t in breakdown(args.task):

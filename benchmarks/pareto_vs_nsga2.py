@@ -31,6 +31,7 @@ import csv
 import json
 import math
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -95,33 +96,43 @@ def _env():
     return {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
 
 
-def _timed(cmd):
-    load = os.getloadavg()[0]
+def _cpu():
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def timed(cmd):
+    """(wall s, CPU s, load) of one whole process: CPU = user + system of it and the children it waited for.
+
+    On a shared machine the wall time grows with the others' load; the CPU time much less so.
+    """
+    load, cpu = os.getloadavg()[0], _cpu()
     start = time.perf_counter()
     proc = subprocess.run(cmd, check=False, capture_output=True, text=True, cwd=ROOT, env=_env())
     wall = time.perf_counter() - start
     if proc.returncode != 0:
-        raise SystemExit(f"{' '.join(map(str, cmd))}: exit {proc.returncode}\n{proc.stderr}")
-    return wall, (load + os.getloadavg()[0]) / 2
+        raise SystemExit(f"{' '.join(map(str, cmd))}: exit {proc.returncode}\n{proc.stderr[-3000:]}")
+    return wall, _cpu() - cpu, (load + os.getloadavg()[0]) / 2
 
 
 def run_ours(task: Path, points: int):
     with tempfile.TemporaryDirectory() as tmp:
-        wall, load = _timed([sys.executable, "-m", "codesign", "pareto", str(task), "--points", str(points),
-                             "-o", tmp])
+        wall, cpu, load = timed([sys.executable, "-m", "codesign", "pareto", str(task), "--points", str(points),
+                                 "-o", tmp])
         meta = json.loads((Path(tmp) / "pareto.json").read_text())
         with open(Path(tmp) / "pareto.csv") as fh:
             rows = list(csv.DictReader(fh))
     y = np.array([[math.log(float(r["omega_o"])), -math.log(float(r["impedance_peak"]))] for r in rows])
-    return {"wall": wall, "load": load, "evaluations": meta["solves"], "y": y, "reference": meta["reference"]}
+    return {"wall": wall, "cpu": cpu, "load": load, "evaluations": meta["solves"], "y": y,
+            "reference": meta["reference"]}
 
 
 def run_runner(numbers: Path, *flags):
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "out.json"
-        wall, load = _timed([sys.executable, str(RUNNER), str(numbers), str(out), *map(str, flags)])
+        wall, cpu, load = timed([sys.executable, str(RUNNER), str(numbers), str(out), *map(str, flags)])
         res = json.loads(out.read_text())
-    return {"wall": wall, "load": load, "evaluations": res["evaluations"], "X": res["X"],
+    return {"wall": wall, "cpu": cpu, "load": load, "evaluations": res["evaluations"], "X": res["X"],
             "inside": res["seconds_after_imports"]}
 
 
@@ -204,8 +215,8 @@ def main() -> None:
     exact, reference = front["y"], front["reference"]
     rows = []
     ours_hv = hypervolume(nondominated(exact), np.asarray(reference))
-    rows.append((f"ε-constraint, `codesign pareto --points {points}`", [o["wall"] for o in ours], None,
-                 [o["load"] for o in ours], front["evaluations"], [ours_hv], [0.0], [0.0], [len(exact)], [0]))
+    rows.append((f"ε-constraint, `codesign pareto --points {points}`", [o["wall"] for o in ours],
+                 [o["cpu"] for o in ours], None, [o["load"] for o in ours], front["evaluations"], [ours_hv], [0.0], [0.0], [len(exact)], [0]))
 
     def method(name, runs):
         hv, med, worst, n, bad = [], [], [], [], []
@@ -217,28 +228,30 @@ def main() -> None:
             worst.append(s[2])
             n.append(s[3])
             bad.append(b)
-        rows.append((name, [r["wall"] for r in runs], [r["inside"] for r in runs], [r["load"] for r in runs],
+        rows.append((name, [r["wall"] for r in runs], [r["cpu"] for r in runs], [r["inside"] for r in runs],
+                     [r["load"] for r in runs],
                      runs[0]["evaluations"], hv, med, worst, n, bad))
 
     for g in gens:
         method(f"NSGA-II, population {pop}, {g} generations", nsga[g])
     method(f"random sampling, {budget} designs", rand)
 
-    lines = [("| method | wall s, median (range) | s after imports | load | evaluations | hypervolume "
-              "| gap median (%) | gap worst (%) | points scored | exact-infeasible |"),
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for name, wall, inside, load, ev, hv, med, worst, n, bad in rows:
-        lines.append(f"| {name} | {_range(wall)} | {_range(inside) if inside else '—'} "
+    lines = [("| method | wall s, median (range) | CPU s, median (range) | wall s after imports | load "
+              "| evaluations | hypervolume | gap median (%) | gap worst (%) | points scored | exact-infeasible |"),
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, wall, cpu, inside, load, ev, hv, med, worst, n, bad in rows:
+        lines.append(f"| {name} | {_range(wall)} | {_range(cpu)} | {_range(inside) if inside else '—'} "
                      f"| {statistics.median(load):.2f} | {ev} | {statistics.median(hv):.4f} "
                      f"| {100 * statistics.median(med):.3f} | {100 * max(worst):.3f} | {int(statistics.median(n))} "
                      f"| {max(bad)} |")
-    ours_wall = statistics.median(rows[0][1])
+    ours_wall, ours_cpu = statistics.median(rows[0][1]), statistics.median(rows[0][2])
     ratios = [f"- `codesign pareto --points {points}` / NSGA-II {g} generations (whole processes, medians): "
-              f"**{ours_wall / statistics.median(r[1]):.2f}×**" for g, r in zip(gens, rows[1:])]
+              f"wall **{ours_wall / statistics.median(r[1]):.2f}×**, CPU {ours_cpu / statistics.median(r[2]):.2f}×"
+              for g, r in zip(gens, rows[1:])]
     target = gens[len(gens) // 2]
     head = (f"Task: `{args.task.relative_to(ROOT) if args.task.is_relative_to(ROOT) else args.task}` — max ω_o, "
             f"min impedance peak, every requirement a constraint. {repeats} repeats, interleaved, each NSGA-II "
-            f"repeat with a new seed; wall time = the whole process (Python start, imports, work, output). "
+            f"repeat with a new seed; wall time = the whole process (Python start, imports, work, output); CPU = its user + system time. "
             f"Machine: {os.cpu_count()} cores shared with other jobs (load = 1-minute load average around the "
             f"runs), {sys.platform}, Python {sys.version.split()[0]}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}."
             f"{' Quick run.' if args.quick else ''}\n\n"

@@ -50,6 +50,7 @@ ROWS = [
     ("review: prepare (spring window, curves)", "codesign/review.py", "prepare"),
     ("write the report", "codesign/report/__init__.py", "write_report"),
     ("write the front (pareto.csv/json/png)", "codesign/report/__init__.py", "write_pareto"),
+    ("catalog search (choose_parts)", "codesign/catalog.py", "choose_parts"),
     ("  figures rendered (savefig)", "matplotlib/figure.py", "savefig"),
 ]
 
@@ -68,8 +69,7 @@ def _run(cmd):
     return wall, (load + os.getloadavg()[0]) / 2
 
 
-def profile(args, keep: Path):
-    name = args[0]
+def profile(args, keep: Path, name: str):
     with tempfile.TemporaryDirectory() as tmp:
         plain, load = _run([sys.executable, "-m", "codesign", *args, "-o", str(Path(tmp) / "a")])
         prof = keep / f"{name}.prof"
@@ -91,14 +91,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default=TASK)
     parser.add_argument("--keep", type=Path, help="keep the .prof files in this folder")
+    parser.add_argument("--command", action="append", metavar="ARGS",
+                        help="profile this command line instead, e.g. 'solve problems/X.yaml --no-report' (repeatable)")
     args = parser.parse_args()
     print(f"{sys.platform}, Python {sys.version.split()[0]}, {os.cpu_count()} cores, "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     with tempfile.TemporaryDirectory() as tmp:
         keep = args.keep or Path(tmp)
         keep.mkdir(parents=True, exist_ok=True)
-        for cmd in (["solve", args.task], ["pareto", args.task, "--points", "100"]):
-            plain, load, profiled, total, rows = profile(cmd, keep)
+        cmds = [c.split() for c in args.command] if args.command else [["solve", args.task],
+                                                                     ["pareto", args.task, "--points", "100"]]
+        for k, cmd in enumerate(cmds):
+            plain, load, profiled, total, rows = profile(cmd, keep, f"{k}_{cmd[0]}")
             print(f"\n`codesign {' '.join(cmd)}`: {plain:.2f} s plain (load {load:.2f}), "
                   f"{profiled:.2f} s under cProfile ({total:.2f} s profiled)\n")
             print("| where | calls | cumulative s | share of profiled |")
