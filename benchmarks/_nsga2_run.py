@@ -231,6 +231,10 @@ def main() -> None:
     with open(args.task) as fh:
         task = json.load(fh)
     ev = Evaluator(task)
+    if not args.random:
+        from pymoo.algorithms.moo.nsga2 import NSGA2
+        from pymoo.core.problem import Problem
+        from pymoo.optimize import minimize
     start = time.perf_counter()
     if args.random:
         U = np.random.default_rng(args.seed).uniform(0.0, 1.0, (args.random, len(ev.names)))
@@ -238,9 +242,6 @@ def main() -> None:
         keep = np.all(G <= 0.0, axis=1)
         X, F, G = U[keep], F[keep], G[keep]
     else:
-        from pymoo.algorithms.moo.nsga2 import NSGA2
-        from pymoo.core.problem import Problem
-        from pymoo.optimize import minimize
 
         class Task(Problem):
             def __init__(self):

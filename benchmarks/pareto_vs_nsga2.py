@@ -168,16 +168,17 @@ def hypervolume(y, ref):
 
 
 def score(y, ours, reference):
-    """(hypervolume, median gap, worst gap, points scored) of a method's feasible points ``y``."""
+    """(hypervolume, median gap, worst gap, best gap, points scored) of a method's feasible points ``y``."""
     if len(y) == 0:
-        return 0.0, math.nan, math.nan, 0
+        return 0.0, math.nan, math.nan, math.nan, 0
     y = nondominated(y)
     order = np.argsort(-ours[:, 1])  # ln Z ascending
     lnz, lnw = -ours[order, 1], ours[order, 0]
     gaps = np.array([np.interp(-nz, lnz, lnw) - w for w, nz in y if lnz[0] <= -nz <= lnz[-1]])
     if len(gaps) == 0:
-        return hypervolume(y, np.asarray(reference)), math.nan, math.nan, 0
-    return hypervolume(y, np.asarray(reference)), float(np.median(gaps)), float(np.max(gaps)), len(gaps)
+        return hypervolume(y, np.asarray(reference)), math.nan, math.nan, math.nan, 0
+    return (hypervolume(y, np.asarray(reference)), float(np.median(gaps)), float(np.max(gaps)), float(np.min(gaps)),
+            len(gaps))
 
 
 def _range(values):
@@ -216,33 +217,36 @@ def main() -> None:
     rows = []
     ours_hv = hypervolume(nondominated(exact), np.asarray(reference))
     rows.append((f"ε-constraint, `codesign pareto --points {points}`", [o["wall"] for o in ours],
-                 [o["cpu"] for o in ours], None, [o["load"] for o in ours], front["evaluations"], [ours_hv], [0.0], [0.0], [len(exact)], [0]))
+                 [o["cpu"] for o in ours], None, [o["load"] for o in ours], front["evaluations"], [ours_hv], [0.0], [0.0], [0.0], [len(exact)], [0]))
 
     def method(name, runs):
-        hv, med, worst, n, bad = [], [], [], [], []
+        hv, med, worst, best, n, bad = [], [], [], [], [], []
         for run in runs:
             y, b = exact_points(problem, run["X"])
             s = score(y, exact, reference)
             hv.append(s[0])
             med.append(s[1])
             worst.append(s[2])
-            n.append(s[3])
+            best.append(s[3])
+            n.append(s[4])
             bad.append(b)
         rows.append((name, [r["wall"] for r in runs], [r["cpu"] for r in runs], [r["inside"] for r in runs],
                      [r["load"] for r in runs],
-                     runs[0]["evaluations"], hv, med, worst, n, bad))
+                     runs[0]["evaluations"], hv, med, worst, best, n, bad))
 
     for g in gens:
         method(f"NSGA-II, population {pop}, {g} generations", nsga[g])
     method(f"random sampling, {budget} designs", rand)
 
     lines = [("| method | wall s, median (range) | CPU s, median (range) | wall s after imports | load "
-              "| evaluations | hypervolume | gap median (%) | gap worst (%) | points scored | exact-infeasible |"),
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for name, wall, cpu, inside, load, ev, hv, med, worst, n, bad in rows:
+              "| evaluations | hypervolume | gap median (%) | gap worst (%) | gap best (%) | points scored "
+              "| exact-infeasible |"),
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, wall, cpu, inside, load, ev, hv, med, worst, best, n, bad in rows:
         lines.append(f"| {name} | {_range(wall)} | {_range(cpu)} | {_range(inside) if inside else '—'} "
                      f"| {statistics.median(load):.2f} | {ev} | {statistics.median(hv):.4f} "
-                     f"| {100 * statistics.median(med):.3f} | {100 * max(worst):.3f} | {int(statistics.median(n))} "
+                     f"| {100 * statistics.median(med):.3f} | {100 * max(worst):.3f} | {100 * min(best):.3f} "
+                     f"| {int(statistics.median(n))} "
                      f"| {max(bad)} |")
     ours_wall, ours_cpu = statistics.median(rows[0][1]), statistics.median(rows[0][2])
     ratios = [f"- `codesign pareto --points {points}` / NSGA-II {g} generations (whole processes, medians): "
@@ -258,10 +262,12 @@ def main() -> None:
             f"Hypervolume in y = (ln ω_o, −ln Z) from our front's reference point ({reference[0]:.4f}, "
             f"{reference[1]:.4f}), median over repeats. Gap = our ln ω_o minus the method's at equal impedance, "
             f"over the method's non-dominated points inside our front's impedance span (\"points scored\"); "
-            f"median: the median over repeats of each run's median; worst: over all runs. Every NSGA-II and "
+            f"median: the median over repeats of each run's median; worst and best: over all runs (a negative best would be a point beyond our front). Every NSGA-II and "
             f"random point is re-analysed by `codesign.metrics.evaluate` before scoring (\"exact-infeasible\": "
             f"points its vectorised model called feasible that the exact analysis does not). Evaluations: model "
-            f"evaluations, or for our row NLP solves.\n")
+            f"evaluations, or for our row NLP solves. "
+            f"Until issue 17 this table's NSGA-II evaluated designs one at a time through codesign's per-design "
+            f"analysis (about 1 ms each, 40 s for 400 generations): an unfair baseline, replaced by this one.\n")
     text = (head + "\n" + "\n".join(lines) + f"\n\nRatios (target: ours ≤ 0.25× NSGA-II at population {pop}, "
             f"{target} generations, at a median gap ≤ 0.2 %):\n\n" + "\n".join(ratios) + "\n")
     print(text)
