@@ -93,8 +93,8 @@ def pair(a, b, runs):
 
 
 def ratios(task, catalog_task, runs, tests):
+    """Yield (name, wall a, wall b, CPU a, CPU b, load, target) as each pair is measured."""
     py, cs = sys.executable, [sys.executable, "-m", "codesign"]
-    rows = []
 
     from codesign import load_problem
 
@@ -114,10 +114,10 @@ def ratios(task, catalog_task, runs, tests):
             print(f"(pareto vs NSGA-II skipped: {exc})")
         else:
             *t, = pair(lambda: timed([*cs, "pareto", task, "--points", "100"]), nsga, runs)
-            rows.append(("pareto --points 100 / NSGA-II (100 × 400, vectorised)", *t, "≤ 0.25"))
+            yield ("pareto --points 100 / NSGA-II (100 × 400, vectorised)", *t, "≤ 0.25")
 
         *t, = pair(lambda: timed([*cs, "solve", task]), lambda: timed([py, "-c", DEPENDENCIES], False), runs)
-        rows.append(("solve with its report / bare import of the dependencies", *t, "≤ 2"))
+        yield ("solve with its report / bare import of the dependencies", *t, "≤ 2")
 
         plain = Path(tmp) / "plain" / Path(catalog_task).name
         plain.parent.mkdir()
@@ -126,15 +126,14 @@ def ratios(task, catalog_task, runs, tests):
         plain.write_text(yaml.safe_dump(data, sort_keys=False, allow_unicode=True))
         *t, = pair(lambda: timed([*cs, "solve", catalog_task, "--no-report"]),
                           lambda: timed([*cs, "solve", str(plain), "--no-report"]), runs)
-        rows.append((f"catalog solve / plain solve ({Path(catalog_task).name}, --no-report)", *t, "≤ 1.5"))
+        yield (f"catalog solve / plain solve ({Path(catalog_task).name}, --no-report)", *t, "≤ 1.5")
 
         *t, = pair(lambda: timed([*cs, "sweep", task, *SWEEP, "--workers", "1"]),
                           lambda: timed([*cs, "solve", task, "--no-report"]), runs)
-        rows.append(("16-point sweep, 1 worker / one solve --no-report", *t, "≤ 4"))
+        yield ("16-point sweep, 1 worker / one solve --no-report", *t, "≤ 4")
     if tests:
         wall, cpu, load = timed([py, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider"], False)
-        rows.append(("test suite (pytest -q -x), minutes / 1 minute", wall / 60.0, 1.0, cpu / 60.0, 1.0, load, "< 6"))
-    return rows
+        yield ("test suite (pytest -q -x), minutes / 1 minute", wall / 60.0, 1.0, cpu / 60.0, 1.0, load, "< 6")
 
 
 def breakdown(task):
@@ -191,7 +190,7 @@ def main() -> None:
               f"{'target':>7} {'load':>5}")
         for name, wa, wb, ca, cb, load, target in ratios(args.task, args.catalog_task, args.runs, args.tests):
             print(f"{name:<66} {wa:7.2f} {wb:7.2f} {wa / wb:6.2f} {ca:7.2f} {cb:7.2f} {ca / cb:6.2f} "
-                  f"{target:>7} {load:5.2f}")
+                  f"{target:>7} {load:5.2f}", flush=True)
         print("(wall: seconds of the whole process; CPU: its user + system seconds, children included; "
               "targets apply to wall time on an idle machine)")
     if "breakdown" in parts:
