@@ -174,10 +174,12 @@ def main() -> None:
     parser.add_argument("--tests", action="store_true", help="also time the whole test suite (minutes)")
     parser.add_argument("--only", choices=("commands", "ratios", "breakdown"), action="append",
                         help="run only these parts (repeatable)")
+    parser.add_argument("--breakdown-here", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    parts = args.only or ["commands", "ratios", "breakdown"]
-    print(f"{sys.platform}, Python {sys.version.split()[0]}, {os.cpu_count()} cores, "
-          f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load at start {os.getloadavg()}")
+    parts = [] if args.breakdown_here else args.only or ["commands", "ratios", "breakdown"]
+    if parts:
+        print(f"{sys.platform}, Python {sys.version.split()[0]}, {os.cpu_count()} cores, "
+              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load at start {os.getloadavg()}")
     if "commands" in parts:
         print(f"\nwhole processes, median of {args.runs}")
         print(f"{'command':<60} {'median s':>8} {'worst s':>8} {'peak MB':>8} {'load':>5}")
@@ -193,10 +195,15 @@ def main() -> None:
                   f"{target:>7} {load:5.2f}", flush=True)
         print("(wall: seconds of the whole process; CPU: its user + system seconds, children included; "
               "targets apply to wall time on an idle machine)")
-    if "breakdown" in parts:
-        print("\nwhere solve's time goes (one process; the first cvxpy use includes its import):")
+    if args.breakdown_here:
         for name, t in breakdown(args.task):
             print(f"  {name:<46} {t:6.2f} s")
+    elif "breakdown" in parts:
+        # In a fresh process: the parts above have imported much of what the stages would import.
+        print(f"\nwhere solve's time goes (one fresh process; the first cvxpy use includes its import; "
+              f"load {_load():.2f}):", flush=True)
+        subprocess.run([sys.executable, __file__, "--breakdown-here", "--task", args.task], check=True, cwd=ROOT,
+                       env=_env())
 
 
 if __name__ == "__main__":
