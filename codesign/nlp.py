@@ -49,6 +49,10 @@ INACTIVE = -50.0
 #: IPOPT statuses taken as a solution.
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
+#: IPOPT statuses worth one more run from the point it stopped at.
+_CONTINUE = ("Maximum_Iterations_Exceeded", "Restoration_Failed", "Error_In_Step_Computation",
+             "Not_Enough_Degrees_Of_Freedom", "Search_Direction_Becomes_Too_Small")
+
 
 class SolveError(RuntimeError):
     """The optimizer failed without an answer (not an infeasible task)."""
@@ -243,20 +247,37 @@ class CoDesignNLP:
         ubx = np.concatenate([np.ones(self.n_free), [t_bounds[1], math.log(1e4)], slack_ub])
         return lbx, ubx
 
-    def run(self, x0, a, b, *, rho=None, c_t=1.0, t_bounds=(-50.0, LEVEL_CAP), slack_ub=None, lam=None):
-        """One IPOPT solve.  Returns (ok, status, x, lam_g, objective, params)."""
+    def run(self, x0, a, b, *, rho=None, c_t=1.0, t_bounds=(-50.0, LEVEL_CAP), slack_ub=None, lam=None,
+            u_bounds=None):
+        """One IPOPT solve.  Returns (ok, status, x, lam_g, objective, params).
+
+        ``u_bounds`` (lower, upper arrays) replaces the box ``0 ≤ u ≤ 1`` of the
+        free parameters: beyond it the log-linear map extrapolates, which moves a
+        parameter past its task bounds (how a bound's relaxation is found).  An
+        iteration limit or a failed restoration is continued once from where
+        IPOPT stopped before the status is returned; the bound multipliers of
+        the last solve are left in ``last_lam_x``.
+        """
         rho = np.zeros(self.n_req) if rho is None else rho
         slack_ub = np.zeros(self.n_req) if slack_ub is None else slack_ub
         params = self._params(a, b, rho, c_t)
         lbx, ubx = self._bounds(t_bounds, slack_ub)
+        if u_bounds is not None:
+            lbx[:self.n_free], ubx[:self.n_free] = u_bounds
         x0 = np.clip(x0, lbx, ubx)
         args = dict(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
         if lam is not None:
             args["lam_g0"] = lam
-        sol = self.solver(**args)
-        self.solves += 1
-        status = self.solver.stats()["return_status"]
-        x = np.array(sol["x"]).ravel()
+        for attempt in range(2):
+            sol = self.solver(**args)
+            self.solves += 1
+            status = self.solver.stats()["return_status"]
+            x = np.array(sol["x"]).ravel()
+            if status in SOLVED or status not in _CONTINUE or not np.all(np.isfinite(x)):
+                break
+            args = dict(args, x0=np.clip(x, lbx, ubx))
+            args.pop("lam_g0", None)
+        self.last_lam_x = np.array(sol["lam_x"]).ravel()
         return status in SOLVED, status, x, np.array(sol["lam_g"]).ravel(), float(sol["f"]), params
 
     def requirement_multipliers(self, x, lam_g, params) -> tuple[dict[str, float], dict[str, float]]:
@@ -275,22 +296,36 @@ class CoDesignNLP:
     def refine(self, x, params) -> bool:
         """Check the grid requirements on a dense grid; add the worst point where one fails.
 
+        The point added is the local minimum of the row polished off the dense
+        grid, so a resonance peak is caught where it is, not next to it.  It
+        takes the slot whose row has the most slack at this design: the slots
+        gather around a peak that moves from round to round instead of leaving it.
+        ``deficits`` keeps, by requirement, how far its row fell short.
+
         Returns True when a grid was refined (and the solve must be repeated).
         """
         refined = False
         values = self.design(x)
+        self.deficits = {}
         for name, grid in self._grids.items():
-            worst_ratio, worst = self._dense_worst(name, values, x, params)
+            worst_ratio, worst, at_slots = self._dense_worst(name, values, x, params, self.extra[grid])
             if worst < -1e-9:
-                k = self._extra_next[grid] % _EXTRA
-                self.extra[grid] = self.extra[grid].copy()
-                self.extra[grid][k] = worst_ratio
-                self._extra_next[grid] += 1
+                self.deficits[name] = -worst
+                slots = self.extra[grid].copy()
+                slots[int(np.argmax(at_slots))] = worst_ratio
+                self.extra[grid] = slots
                 refined = True
         return refined
 
-    def _dense_worst(self, name, values, x, params):
-        """Smallest row value of a grid requirement on a dense grid, and where (as a ratio)."""
+    def _dense_worst(self, name, values, x, params, slots=None):
+        """Smallest row value of a grid requirement on a dense grid, and where (as a ratio).
+
+        The dense grid's minimum is polished by a bounded scalar search between
+        its neighbours, so the value is the row's true minimum to ~1e-12.  With
+        ``slots`` (ratios), the row's values there are returned third.
+        """
+        from scipy.optimize import minimize_scalar
+
         j = self.index(name)
         req = self.requirements[j]
         a, b = params[j], params[self.n_req + j]
@@ -302,19 +337,34 @@ class CoDesignNLP:
         kappa, I = values["kappa"], values["I"]
         if req.metric == "resonance_peak_db":
             ratios = np.logspace(-3.0, 1.5, _DENSE)
-            r = plant.response_expressions(kappa, I, V, math.exp(w_c) * ratios)
-            vals = req.required * math.log(10.0) / 10.0 - 2.0 * lvl - np.log(r["T_re"] ** 2 + r["T_im"] ** 2)
+
+            def row(r):
+                m = plant.response_expressions(kappa, I, V, math.exp(w_c) * r)
+                return req.required * math.log(10.0) / 10.0 - 2.0 * lvl - np.log(m["T_re"] ** 2 + m["T_im"] ** 2)
         elif req.metric == "closed_loop_bandwidth":
             ratios = np.linspace(1e-3, 1.0, _DENSE)
             target = req.required * math.exp(lvl) / omega_o
-            r = plant.response_expressions(kappa, I, V, target * ratios)
-            vals = np.log(2.0 * (r["T_re"] ** 2 + r["T_im"] ** 2))
+
+            def row(r):
+                m = plant.response_expressions(kappa, I, V, target * r)
+                return np.log(2.0 * (m["T_re"] ** 2 + m["T_im"] ** 2))
         else:
             ratios = np.linspace(1e-3, 1.0, _DENSE)
             band = (req.band / omega_o) if req.band is not None else 1.0
-            r = plant.response_expressions(kappa, I, V, band * ratios)
-            vals = (math.log(req.required) - math.log(values["spring_rate"])
-                    - 0.5 * np.log(r["Z_re"] ** 2 + r["Z_im"] ** 2) - lvl)
-        k = int(np.argmin(vals))
-        return float(ratios[k]), float(vals[k])
 
+            def row(r):
+                m = plant.response_expressions(kappa, I, V, band * r)
+                return (math.log(req.required) - math.log(values["spring_rate"])
+                        - 0.5 * np.log(m["Z_re"] ** 2 + m["Z_im"] ** 2) - lvl)
+        vals = row(ratios)
+        k = int(np.argmin(vals))
+        best_r, best_v = float(ratios[k]), float(vals[k])
+        if 0 < k < len(ratios) - 1:
+            res = minimize_scalar(lambda lr: float(row(np.array([math.exp(lr)]))[0]),
+                                  bounds=(math.log(ratios[k - 1]), math.log(ratios[k + 1])),
+                                  method="bounded", options={"xatol": 1e-10})
+            if res.success and res.fun < best_v:
+                best_r, best_v = math.exp(float(res.x)), float(res.fun)
+        if slots is not None:
+            return best_r, best_v, row(np.asarray(slots, dtype=float))
+        return best_r, best_v

@@ -20,10 +20,10 @@ import numpy as np
 from . import plant
 from .leximin import LEVEL_CAP, Stage, leximin
 from .metrics import Analysis, Design, evaluate
+from .diagnosis import Infeasibility, Relaxation, relaxed_bound
 from .nlp import BACKOFF, INACTIVE, CoDesignNLP, SolveError
 from .sizing import Sizing, size
 from .spec import Problem, Requirement
-from .units import format_quantity
 
 __all__ = [
     "Relaxation",
@@ -42,6 +42,8 @@ __all__ = [
 
 #: How far below its own stage's level a requirement may be held later.
 _HOLD_TOL = 1e-9
+#: Looser holds tried when a warm stage fails at ``_HOLD_TOL`` (log-margin).
+_HOLD_RETRY = (1e-7, 1e-5)
 
 _N_STARTS = 8  # Latin hypercube starts besides the GP's
 _SEED = 20000  # fixed: the same task gives the same answer
@@ -49,72 +51,6 @@ _SEED = 20000  # fixed: the same task gives the same answer
 
 class _StageFailed(Exception):
     """A leximin stage found no design: either the task is infeasible or IPOPT failed."""
-
-
-@dataclass(frozen=True)
-class Relaxation:
-    """How far one requirement must move for the task to become feasible.
-
-    Attributes
-    ----------
-    requirement : str
-    field : str
-        Task-file field that moves (``"impedance.max"``).
-    required : float
-        The bound now (SI).
-    relaxed : float
-        The bound that would be feasible (SI).
-    sentence : str
-        ``"impedance.max would have to rise from 500 N/m to 4.1 kN/m"``.
-    """
-
-    requirement: str
-    field: str
-    required: float
-    relaxed: float
-    sentence: str
-
-
-@dataclass(frozen=True)
-class Infeasibility:
-    """Diagnosis of an infeasible task.
-
-    Attributes
-    ----------
-    alone : tuple of Relaxation
-        Each requirement that, relaxed alone, makes the task feasible.
-    joint : tuple of Relaxation
-        The smallest joint relaxation (least total log-relaxation), the
-        requirements that move in it.
-    conflicting : tuple of str
-        The requirements in conflict (those the joint relaxation moves, and
-        any that fixes the task alone).
-    static : bool
-        True when the static requirements alone conflict (the GP's
-        certificate).
-    """
-
-    alone: tuple[Relaxation, ...]
-    joint: tuple[Relaxation, ...]
-    conflicting: tuple[str, ...]
-    static: bool
-    note: str | None = None
-
-    def sentences(self) -> list[str]:
-        """Readable lines for the terminal."""
-        out = [self.note] if self.note else []
-        out.append(f"the requirements in conflict: {', '.join(self.conflicting)}")
-        if self.alone:
-            out.append("any one of these alone would do: " + ", or ".join(r.sentence for r in self.alone))
-        if self.joint:
-            out.append("the smallest joint change: " + "; ".join(r.sentence for r in self.joint))
-        return out
-
-    def to_json(self) -> dict:
-        row = lambda r: {"requirement": r.requirement, "field": r.field, "required": r.required,
-                         "relaxed": r.relaxed, "sentence": r.sentence}
-        return {"conflicting": list(self.conflicting), "alone": [row(r) for r in self.alone],
-                "joint": [row(r) for r in self.joint], "static": self.static, "note": self.note}
 
 
 @dataclass(frozen=True)
@@ -179,7 +115,11 @@ class Solution:
         if self.gains:
             out["gains"] = dict(self.gains)
         if self.infeasibility is not None:
-            out["infeasibility"] = self.infeasibility.to_json()
+            # DESIGN.md's infeasible object at the top level, the whole diagnosis beside it.
+            diagnosis = self.infeasibility.to_json()
+            out["relaxations"] = diagnosis["relaxations"]
+            out["closest_design"] = diagnosis["closest_design"]
+            out["infeasibility"] = diagnosis
         if self.parts is not None:
             out.update(self.parts.parts_json())
             out["catalog"] = self.parts.catalog_json()
@@ -212,32 +152,14 @@ class Sensitivity:
 
 
 # ---------------------------------------------------------------------------
-# Bounds moved by a log-relaxation, for sentences and tests.
+# Sensitivities: a 1 % move of a requirement's bound, in log-margin.
 # ---------------------------------------------------------------------------
-
-_FIELDS = {"power": "power.speed", "impedance": "impedance.max"}
-
-
-def relaxed_bound(req: Requirement, delta: float) -> float:
-    """The bound of ``req`` after relaxing its log-margin by ``delta`` (> 0 loosens)."""
-    if req.dimension == "decibel":
-        return req.required + 20.0 * delta / math.log(10.0)
-    if req.sense == "min":
-        return req.required * math.exp(-delta)
-    return req.required * math.exp(delta)
-
 
 def _percent_delta(req: Requirement) -> float:
     """The log-margin gained by relaxing ``req``'s bound by 1 % of its value."""
     if req.dimension == "decibel":
         return 0.01 * abs(req.required) * math.log(10.0) / 20.0
     return -math.log(0.99) if req.sense == "min" else math.log(1.01)
-
-
-def _sentence(req: Requirement, relaxed: float) -> str:
-    verb = "rise" if relaxed > req.required else "fall"
-    shown = lambda v: format_quantity(v, req.dimension, req.unit)
-    return f"{_FIELDS.get(req.name, req.name)} would have to {verb} from {shown(req.required)} to {shown(relaxed)}"
 
 
 # ---------------------------------------------------------------------------
@@ -253,9 +175,9 @@ def _lhs(n: int, dim: int, seed: int) -> np.ndarray:
     return qmc.LatinHypercube(d=dim, seed=seed).random(n)
 
 
-def _starts(nlp: CoDesignNLP, sizing: Sizing, seed: int = _SEED) -> list[np.ndarray]:
+def _starts(nlp: CoDesignNLP, sizing: Sizing, seed: int = _SEED, n: int = _N_STARTS) -> list[np.ndarray]:
     starts = [nlp.x0(sizing.start)]
-    for row in _lhs(_N_STARTS, nlp.n_free, seed):
+    for row in _lhs(n, nlp.n_free, seed):
         values = dict(sizing.start)
         for p, ui in zip(nlp.free, row):
             values[p.name] = math.exp(math.log(p.lower) + ui * (math.log(p.upper) - math.log(p.lower)))
@@ -264,46 +186,72 @@ def _starts(nlp: CoDesignNLP, sizing: Sizing, seed: int = _SEED) -> list[np.ndar
 
 
 class _Stager:
-    """Leximin stages on the NLP: the first multi-started, the rest warm."""
+    """Leximin stages on the NLP: the first multi-started, the rest warm.
+
+    A warm stage that fails (IPOPT finding the holds of the earlier stages
+    infeasible, which they are not: the previous stage's point meets them) is
+    retried with the holds loosened a little and from the previous point; if
+    it still fails, the previous stage's point is the answer for the rest.
+    ``extra`` is a further per-row back-off, learned from the dense check.
+    """
 
     def __init__(self, nlp: CoDesignNLP, weights: Mapping[str, float], starts: list[np.ndarray]):
         self.nlp, self.weights, self.starts = nlp, dict(weights), starts
         self.stage_sensitivities: list[dict[str, float]] = []
+        self.extra = np.zeros(nlp.n_req)
 
-    def ab(self, fixed, active):
+    def ab(self, fixed, active, hold_tol=_HOLD_TOL):
         nlp = self.nlp
         a, b = nlp.base_ab()
         for j, req in enumerate(nlp.requirements):
+            if not nlp.real(j):
+                continue
+            b[j] += self.extra[j]
             if req.name in active:
                 a[j] = self.weights[req.name]
             elif req.name in fixed:
                 # Held at the log-margin its stage reached (w t + BACKOFF, the
                 # push rows' own form) to within the solver's accuracy: a hold
                 # any looser lets a flat optimum drift and the next level gain.
-                b[j] = self.weights[req.name] * fixed[req.name] + BACKOFF - _HOLD_TOL
+                b[j] += self.weights[req.name] * fixed[req.name] - hold_tol
         return a, b
 
-    def __call__(self, fixed, active, warm):
-        a, b = self.ab(fixed, active)
-        candidates = self.starts if warm is None else [warm[0]]
-        best = None
-        statuses = []
-        for x0 in candidates:
-            lam = warm[1] if warm is not None else None
+    def _best(self, candidates, a, b):
+        best, statuses = None, []
+        for x0, lam in candidates:
             ok, status, x, lam_g, fval, params = self.nlp.run(x0, a, b, lam=lam)
             statuses.append(status)
             if ok and (best is None or x[self.nlp.n_free] > best[0][self.nlp.n_free] + 1e-9):
                 best = (x, lam_g, params)
-        if best is None:
-            raise _StageFailed(", ".join(sorted(set(statuses))))
-        x, lam_g, params = best
-        if warm is None and x[self.nlp.n_free] < 0.0:
-            raise _StageFailed("a weighted requirement cannot be met")
-        share, sens = self.nlp.requirement_multipliers(x, lam_g, params)
+        return best, statuses
+
+    def __call__(self, fixed, active, warm):
+        nlp = self.nlp
+        a, b = self.ab(fixed, active)
         if warm is None:
+            best, statuses = self._best([(x0, None) for x0 in self.starts], a, b)
+            if best is None:
+                raise _StageFailed(", ".join(sorted(set(statuses))))
+            if best[0][nlp.n_free] < 0.0:
+                raise _StageFailed("a weighted requirement cannot be met")
             self.stage_sensitivities = []
+        else:
+            best, _ = self._best([(warm[0], warm[1])], a, b)
+            for tol in _HOLD_RETRY:
+                if best is not None:
+                    break
+                a, b = self.ab(fixed, active, hold_tol=tol)
+                best, _ = self._best([(warm[0], None)] + [(x0, None) for x0 in self.starts[:2]], a, b)
+            if best is None:
+                # The previous point meets every hold and puts each active row at
+                # or above the previous level: keep it, fixing the rest there.
+                x = warm[0]
+                self.stage_sensitivities.append({})
+                return Stage(float(x[nlp.n_free]), {r: 1.0 for r in active}, warm)
+        x, lam_g, params = best
+        share, sens = nlp.requirement_multipliers(x, lam_g, params)
         self.stage_sensitivities.append(sens)
-        return Stage(float(x[self.nlp.n_free]), {r: share[r] for r in active}, (x, lam_g, params))
+        return Stage(float(x[nlp.n_free]), {r: share[r] for r in active}, (x, lam_g, params))
 
 
 def _feasibility(nlp: CoDesignNLP, starts, push: str | None = None):
@@ -323,44 +271,6 @@ def _feasibility(nlp: CoDesignNLP, starts, push: str | None = None):
     return (None, None) if best is None else (float(best[nlp.n_free]), best)
 
 
-def _diagnose(nlp: CoDesignNLP, starts, static: bool) -> tuple[Infeasibility, dict | None]:
-    """The diagnosis, and the closest design (largest smallest log-margin of all requirements)."""
-    reqs = [r for j, r in enumerate(nlp.requirements) if nlp.real(j)]
-    _, closest = _feasibility(nlp, starts)
-    # The relaxations start from the design closest to feasible and a few others.
-    starts = ([closest] if closest is not None else []) + starts[:3]
-    alone = []
-    for req in reqs:
-        level, _ = _feasibility(nlp, starts, push=req.name)
-        if level is not None and level < 0.0:
-            relaxed = relaxed_bound(req, -level + BACKOFF)
-            alone.append(Relaxation(req.name, _FIELDS.get(req.name, req.name), req.required, relaxed,
-                                    _sentence(req, relaxed)))
-    # Smallest joint relaxation: minimise the sum of log-relaxations, t held at 0.
-    best = None
-    for x0 in starts:
-        a, b = nlp.base_ab()
-        real = np.array([nlp.real(j) for j in range(nlp.n_req)], dtype=float)
-        ok, status, x, lam_g, fval, params = nlp.run(
-            x0, a, b, rho=real, c_t=0.0, t_bounds=(0.0, 0.0), slack_ub=50.0 * real)
-        if ok and (best is None or fval < best[1]):
-            best = (x, fval)
-    joint = []
-    if best is not None:
-        slacks = [sl for j, sl in enumerate(best[0][nlp.n_free + 2:]) if nlp.real(j)]
-        for req, sl in zip(reqs, slacks):
-            if sl > 1e-6:
-                relaxed = relaxed_bound(req, float(sl))
-                joint.append(Relaxation(req.name, _FIELDS.get(req.name, req.name), req.required, relaxed,
-                                        _sentence(req, relaxed)))
-    names = []
-    for r in joint + alone:
-        if r.requirement not in names:
-            names.append(r.requirement)
-    closest_design = nlp.design(closest) if closest is not None else None
-    return Infeasibility(tuple(alone), tuple(joint), tuple(names), static), closest_design
-
-
 def _gains(problem: Problem, analysis: Analysis) -> dict[str, float]:
     if problem.valve_rated_current is None:
         return {}
@@ -374,8 +284,62 @@ def _levels(problem: Problem, analysis: Analysis, weights) -> dict[str, float]:
     return {n: math.log(analysis.requirements[n].margin) / w for n, w in weights.items()}
 
 
-def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 4, sizing: Sizing | None = None) -> Solution:
+def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int):
+    """The leximin, refined until the design passes the independent dense check.
+
+    Each round's design is analysed by :mod:`codesign.metrics`; a grid row the
+    dense check finds violated gets the missing point, and a requirement the
+    analysis still finds short after a refinement gets its shortfall (twice
+    over) as extra back-off, so the next round clears it.  A first stage that
+    fails from every start is the feasibility phase's question: a negative
+    level is the certificate of infeasibility, a non-negative one gives a point
+    meeting every requirement from which the leximin restarts.
+
+    Returns ``("optimal", analysis, result, stage sensitivities)``,
+    ``("infeasible", level, x)`` or None when IPOPT gave no answer.
+    """
+    stager = _Stager(nlp, weights, starts)
+    verified, restored = None, False
+    for rnd in range(rounds + 1):
+        try:
+            result = leximin(stager, weights)
+        except _StageFailed:
+            if verified is not None:
+                break
+            if restored:
+                return None
+            level, xf = _feasibility(nlp, list(starts) + stager.starts[:1])
+            if level is None:
+                return None
+            if level < 0.0:
+                return ("infeasible", level, xf)
+            stager.starts, restored = [xf] + list(starts), True
+            continue
+        x, lam_g, params = result.solution
+        analysis = evaluate(problem, Design.from_mapping(nlp.design(x)))
+        refined = nlp.refine(x, params)
+        if analysis.feasible:
+            verified = (analysis, result, list(stager.stage_sensitivities))
+            if not refined:
+                break
+        elif rnd >= 1:
+            for name, m in analysis.requirements.items():
+                if not m.met:
+                    short = -math.log(m.margin) if m.margin and m.margin > 0 else 1e-3
+                    stager.extra[nlp.index(name)] += 2.0 * short + 1e-9
+        stager.starts = [x]
+    return ("optimal",) + verified if verified is not None else None
+
+
+def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing: Sizing | None = None,
+          diagnose: bool = True) -> Solution:
     """Recommend a design: the leximin of weighted log-margins with every requirement met.
+
+    The answer is always optimal (the design passing the independent dense
+    check of :mod:`codesign.metrics`) or infeasible with a certificate: the
+    GP's, or a feasibility phase whose largest smallest log-margin is negative.
+    When a round fails, the grids are refined; then the leximin restarts from
+    other starts; then from the feasibility phase's point.
 
     Parameters
     ----------
@@ -387,6 +351,9 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 4, sizing
         How many times the frequency grids may be refined after the dense check.
     sizing : Sizing, optional
         The GP sizing of this very problem, when the caller has it already.
+    diagnose : bool
+        Compute the relaxations of an infeasible task (each re-solved); without,
+        the verdict carries its certificate and the closest design only.
 
     Returns
     -------
@@ -397,41 +364,34 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 4, sizing
     Raises
     ------
     SolveError
-        IPOPT failed from every start (not an infeasibility).
+        IPOPT gave no answer from any start, nor did the feasibility phase
+        (not seen on any task tested; never an infeasibility).
     """
+    from .diagnosis import diagnose as _diagnose
+
     sizing = sizing if sizing is not None else size(problem)
     nlp = CoDesignNLP(problem)
     starts = _starts(nlp, sizing, seed)
     weights = dict(problem.weights)
 
-    def infeasible(static):
-        diagnosis, closest = _diagnose(nlp, starts, static=static)
+    def infeasible(static, level=None, closest=None):
+        diagnosis, closest = _diagnose(problem, nlp, starts, static=static, level=level, closest=closest,
+                                       relax=diagnose)
         analysis = evaluate(problem, Design.from_mapping(closest)) if closest is not None else None
         return Solution(problem, "infeasible", analysis, {}, {}, sizing, infeasibility=diagnosis,
                         solves=nlp.solves)
 
     if not sizing.feasible:
         return infeasible(static=True)
-    stager = _Stager(nlp, weights, starts)
-    for _ in range(refine_rounds + 1):
-        try:
-            result = leximin(stager, weights)
-        except _StageFailed as failed:
-            # Either no design meets the requirements or IPOPT failed: the
-            # feasibility phase (always feasible itself) tells which.
-            level, _ = _feasibility(nlp, starts)
-            if level is not None and level < 0.0:
-                return infeasible(static=False)
-            raise SolveError(f"no start converged in a leximin stage (IPOPT: {failed})") from None
-        x, lam_g, params = result.solution
-        if not nlp.refine(x, params):
-            break
-        stager.starts = [x]
-    analysis = evaluate(problem, Design.from_mapping(nlp.design(x)))
-    if not analysis.feasible:
-        failed = [n for n, m in analysis.requirements.items() if not m.met]
-        raise SolveError(f"the optimum fails the independent check on: {', '.join(failed)}")
-    sens = _sensitivities(problem, result, stager.stage_sensitivities)
+    out = _optimise(problem, nlp, weights, starts, refine_rounds)
+    if out is None:  # restarts: a fresh Latin hypercube, twice as many points
+        out = _optimise(problem, nlp, weights, _starts(nlp, sizing, seed + 1, 2 * _N_STARTS)[1:], refine_rounds)
+    if out is None:
+        raise SolveError("IPOPT gave no answer from any start, nor did the feasibility phase")
+    if out[0] == "infeasible":
+        return infeasible(static=False, level=out[1], closest=nlp.design(out[2]))
+    _, analysis, result, per_stage = out
+    sens = _sensitivities(problem, result, per_stage)
     return Solution(problem, "optimal", analysis, MappingProxyType(_levels(problem, analysis, weights)),
                     MappingProxyType(sens), sizing, gains=MappingProxyType(_gains(problem, analysis)),
                     solves=nlp.solves)

@@ -27,7 +27,7 @@ from typing import Mapping
 from .leximin import LEVEL_CAP, Stage, leximin
 from .spec import Problem
 
-__all__ = ["GP_KEYS", "MONOMIAL_REQUIREMENTS", "Sizing", "SizingError", "size", "spring_bounds"]
+__all__ = ["GP_KEYS", "MONOMIAL_REQUIREMENTS", "Sizing", "SizingError", "size", "spring_bounds", "relax_static"]
 
 #: Design keys that appear in the static requirements, and their model symbols.
 GP_KEYS = {
@@ -254,3 +254,67 @@ def spring_bounds(problem: Problem, values: Mapping[str, float]) -> dict[str, tu
     if (r := problem.requirement("force_resolution")) is not None and values.get("sensor_resolution"):
         out[r.name] = ("upper", r.required / values["sensor_resolution"])
     return out
+
+
+def relax_static(problem: Problem, items: tuple[str, ...]) -> tuple[dict[str, float], dict[str, float]] | None:
+    """The smallest static relaxation over ``items`` that makes the static requirements feasible.
+
+    A GP, so the answer is global: minimise ``Π σ_i`` over factors ``σ_i ≥ 1``,
+    each loosening one item — a requirement's bound (``"force"``, ``"power"``
+    for the power point's speed, ``"power.force"`` for its force, …) or a free
+    parameter's bound (``"design.piston_area.max"``, ``"design.spring_rate.min"``)
+    — by that factor, every other requirement and bound held.
+
+    Parameters
+    ----------
+    problem : Problem
+    items : tuple of str
+
+    Returns
+    -------
+    (factors, design) or None
+        ``σ`` by item (1 for an item not needed) and the GP's design (SI, the
+        free static parameters), or None when no relaxation of these items
+        makes the static requirements feasible.
+    """
+    import cvxpy as cp
+
+    present = [n for n in MONOMIAL_REQUIREMENTS if problem.requirement(n) is not None]
+    free = [k for k in GP_KEYS if problem.parameter(k) is not None and not problem.parameter(k).fixed]
+    variables = {k: cp.Variable(pos=True, name=k) for k in free}
+    sigma = {i: cp.Variable(pos=True, name=f"sigma_{n}") for n, i in enumerate(items)}
+    one = 1.0
+    cons = [s >= 1.0 for s in sigma.values()]
+    for key in free:
+        p = problem.parameter(key)
+        lo, hi = sigma.get(f"design.{key}.min", one), sigma.get(f"design.{key}.max", one)
+        cons += [variables[key] * lo >= p.lower, variables[key] <= p.upper * hi]
+    v = _values(problem, variables)
+    for name in present:
+        req = problem.requirement(name)
+        s = sigma.get(name, one)
+        if name == "power":
+            P_s, A, Q_o = v["P_s"], v["A"], v["Q_o"]
+            sf = sigma.get("power.force", one)
+            c = req.point_force / (sf * P_s * A) + req.required ** 2 * A ** 2 / (s ** 2 * Q_o ** 2) <= 1
+        else:
+            achieved = _exprs(v)[name]
+            c = achieved * s >= req.required if req.sense == "min" else achieved <= req.required * s
+        if not hasattr(c, "is_dgp"):  # a comparison of constants
+            if not c:
+                return None
+            continue
+        cons.append(c)
+    objective = one
+    for s in sigma.values():
+        objective = objective * s
+    prob = cp.Problem(cp.Minimize(objective), cons)
+    if not prob.is_dgp():
+        raise SizingError("static relaxation: not a geometric program")
+    status = _solve(prob, "static relaxation")
+    if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED):
+            return None
+        raise SizingError(f"static relaxation: unexpected GP status '{status}'")
+    factors = {i: max(float(s.value), 1.0) for i, s in sigma.items()}
+    return factors, {k: float(x.value) for k, x in variables.items()}

@@ -1,0 +1,574 @@
+"""Why a task is infeasible, and what to change: relaxations a user can paste into the file.
+
+An *item* is one number of the task file that may move: a requirement's bound
+(``requirements.impedance.max``), the power point's force, or a bound of a free
+design parameter (``design.piston_area.max``).  For an infeasible task the
+diagnosis gives
+
+* each item that, moved alone, makes the task feasible, and how far (for a
+  static conflict by the GP of :func:`codesign.sizing.relax_static`, global; for
+  a dynamic one by the NLP's feasibility phase with only that item pushed, or a
+  bisection on a bound);
+* the smallest joint move (least total log-relaxation; the GP's, then the
+  NLP's slacks for what the dynamic requirements still lack).
+
+Every value is rounded outward to a few significant digits in the unit the
+user wrote — with more digits when the rounding would swamp the change, so no
+sentence says "from 65 deg to 65 deg" — and then re-solved: the printed text
+is parsed back, applied to the task, and a design meeting the relaxed task
+(checked by :func:`codesign.metrics.evaluate`) must be found, or the move is
+grown and tried again; a move that never checks out is not printed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Mapping
+
+import numpy as np
+
+from .leximin import LEVEL_CAP
+from .metrics import Design, evaluate
+from .nlp import BACKOFF, CoDesignNLP
+from .spec import Problem
+from .units import DIMENSIONS, parse_quantity, unit_of
+
+__all__ = ["Relaxation", "Infeasibility", "diagnose", "relaxed_bound", "apply_changes"]
+
+
+@dataclass(frozen=True)
+class Relaxation:
+    """How far one item of the task file must move for the task to become feasible.
+
+    Attributes
+    ----------
+    requirement : str
+        The requirement's name, ``"power.force"``, or ``"design.<key>.min|max"``.
+    field : str
+        Dotted task-file path (``"requirements.impedance.max"``).
+    required : float
+        The value now (SI).
+    relaxed : float
+        The printed value, parsed back (SI): the one that was re-solved.
+    sentence : str
+        ``"requirements.impedance.max would have to rise from 500 N/m to 4.13 kN/m"``.
+    text : str
+        The printed value with its unit, as the file accepts it (``"4.13 kN/m"``).
+    """
+
+    requirement: str
+    field: str
+    required: float
+    relaxed: float
+    sentence: str
+    text: str = ""
+
+
+@dataclass(frozen=True)
+class Infeasibility:
+    """Diagnosis of an infeasible task.
+
+    Attributes
+    ----------
+    alone : tuple of Relaxation
+        Each item that, relaxed alone, makes the task feasible (each re-solved).
+    joint : tuple of Relaxation
+        The smallest joint relaxation found (re-solved as a whole).
+    conflicting : tuple of str
+        The items in conflict: those the relaxations move.
+    static : bool
+        True when the static requirements alone conflict (the GP's certificate).
+    note : str, optional
+    level : float, optional
+        The feasibility phase's largest smallest log-margin (negative: the
+        certificate of a dynamic conflict; ``-level`` is the least uniform relaxation).
+    closest_design : mapping, optional
+        SI design values of the design closest to feasible.
+    """
+
+    alone: tuple[Relaxation, ...]
+    joint: tuple[Relaxation, ...]
+    conflicting: tuple[str, ...]
+    static: bool
+    note: str | None = None
+    level: float | None = None
+    closest_design: Mapping[str, float] | None = None
+
+    def sentences(self) -> list[str]:
+        """Readable lines for the terminal."""
+        out = [self.note] if self.note else []
+        out.append(f"the requirements in conflict: {', '.join(self.conflicting)}")
+        if self.alone:
+            out.append("any one of these alone would do: " + ", or ".join(r.sentence for r in self.alone))
+        if self.joint:
+            out.append("the smallest joint change: " + "; ".join(r.sentence for r in self.joint))
+        return out
+
+    def to_json(self) -> dict:
+        """DESIGN.md's infeasible object, with the certificate and the sentences."""
+        row = lambda r: {"requirement": r.requirement, "field": r.field, "required": r.required,
+                         "relaxed": r.relaxed, "text": r.text, "sentence": r.sentence}
+        return {
+            "status": "infeasible",
+            "relaxations": {"single": {r.field: r.text for r in self.alone},
+                            "joint": {r.field: r.text for r in self.joint}},
+            "closest_design": dict(self.closest_design) if self.closest_design is not None else None,
+            "conflicting": list(self.conflicting),
+            "certificate": {"static": self.static, "feasibility_level": self.level},
+            "sentences": self.sentences(),
+            "alone": [row(r) for r in self.alone],
+            "joint": [row(r) for r in self.joint],
+            "static": self.static,
+            "note": self.note,
+        }
+
+
+# ---------------------------------------------------------------------------
+# Items: what may move, in which direction, in which unit.
+# ---------------------------------------------------------------------------
+
+_REQ_PATHS = {"power": "power.speed", "impedance": "impedance.max"}
+_STATIC = ("force", "speed", "power", "large_force_bandwidth", "force_resolution", "spring_travel")
+
+
+@dataclass(frozen=True)
+class _Item:
+    key: str
+    path: str
+    dimension: str
+    unit: str | None
+    value: float  # SI now (for a valve bandwidth bound: rad/s)
+    rises: bool  # relaxing raises the number
+    additive: bool = False  # decibels: the log-relaxation moves the value by 20 δ / ln 10
+
+
+def relaxed_bound(req, delta: float) -> float:
+    """The bound of requirement ``req`` after relaxing its log-margin by ``delta`` (> 0 loosens)."""
+    if req.dimension == "decibel":
+        return req.required + (1 if req.sense == "max" else -1) * 20.0 * delta / math.log(10.0)
+    return req.required * (math.exp(-delta) if req.sense == "min" else math.exp(delta))
+
+
+def _items(problem: Problem) -> dict[str, _Item]:
+    out = {}
+    for r in problem.requirements:
+        out[r.name] = _Item(r.name, "requirements." + _REQ_PATHS.get(r.name, r.name), r.dimension, r.unit,
+                            r.required, r.sense == "max", r.dimension == "decibel")
+        if r.name == "power":
+            unit = unit_of(r.text.split(" at ")[0])
+            out["power.force"] = _Item("power.force", "requirements.power.force", "force", unit, r.point_force, False)
+    for p in problem.free:
+        lo_text, _, hi_text = p.text.partition(" … ")
+        units = (unit_of(lo_text), unit_of(hi_text))
+        from .spec import DESIGN_KEYS
+
+        dim = DESIGN_KEYS[p.name]
+        bandwidth = p.name == "valve_time_constant" and _is_frequency(lo_text)
+        if bandwidth:  # the file gives the valve bandwidth: its max is 1/τ_min
+            out[f"design.{p.name}.min"] = _Item(f"design.{p.name}.min", "design.valve_bandwidth.max", "frequency",
+                                                units[1], 1.0 / p.lower, True)
+            out[f"design.{p.name}.max"] = _Item(f"design.{p.name}.max", "design.valve_bandwidth.min", "frequency",
+                                                units[0], 1.0 / p.upper, False)
+        else:
+            out[f"design.{p.name}.min"] = _Item(f"design.{p.name}.min", f"design.{p.name}.min", dim, units[0],
+                                                p.lower, False)
+            out[f"design.{p.name}.max"] = _Item(f"design.{p.name}.max", f"design.{p.name}.max", dim, units[1],
+                                                p.upper, True)
+    return out
+
+
+def _is_frequency(text: str) -> bool:
+    try:
+        parse_quantity(text, "frequency")
+        return True
+    except Exception:
+        return False
+
+
+def _moved(item: _Item, delta: float) -> float:
+    """The item's SI value after a log-relaxation ``delta``."""
+    if item.additive:
+        return item.value + (1 if item.rises else -1) * 20.0 * delta / math.log(10.0)
+    return item.value * math.exp(delta if item.rises else -delta)
+
+
+def _delta(item: _Item, value: float) -> float:
+    """The log-relaxation that moves the item to ``value`` (SI)."""
+    if item.additive:
+        return (value - item.value) * math.log(10.0) / 20.0 * (1 if item.rises else -1)
+    return math.log(value / item.value) * (1 if item.rises else -1)
+
+
+def _scale(item: _Item) -> float:
+    """SI per displayed unit."""
+    if item.additive:
+        return 1.0
+    if item.unit is None:
+        return parse_quantity(1.0, item.dimension) if item.dimension in ("frequency",) else 1.0
+    return parse_quantity(f"1 {item.unit}", item.dimension)
+
+
+def _unit_shown(item: _Item) -> str:
+    if item.additive:
+        return "dB"
+    if item.unit is not None:
+        return item.unit
+    if item.dimension == "dimensionless":
+        return ""
+    if item.dimension == "angle":
+        return "deg"
+    return DIMENSIONS[item.dimension].si
+
+
+def _number(v: float, decimals: int) -> str:
+    return f"{v:.{max(decimals, 0)}f}"
+
+
+def _printed(item: _Item, value: float) -> tuple[str, float, str]:
+    """Round ``value`` outward in the user's unit; returns (text, SI value of the text, old value's text)."""
+    scale = _scale(item)
+    unit = _unit_shown(item)
+    if item.unit is None and item.dimension == "angle":
+        scale = 1.0
+    new, old = value / scale, item.value / scale
+    need = abs(new - old)
+    best = None
+    for k in range(3, 11):
+        mag = abs(new) if new != 0 else max(need, 1e-12)
+        q = 10.0 ** (math.floor(math.log10(mag)) - k + 1)
+        r = math.ceil(new / q - 1e-9) * q if item.rises else math.floor(new / q + 1e-9) * q
+        if (not item.additive) and r <= 0:
+            continue
+        if (r > old) != item.rises or r == old:
+            continue
+        decimals = -int(math.floor(math.log10(q) + 1e-9))
+        best = (r, decimals)
+        if abs(r - old) <= 2.0 * need + 1e-300:
+            break
+    if best is None:
+        r, decimals = new, 12
+    else:
+        r, decimals = best
+    text = _number(r, decimals) + (f" {unit}" if unit else "")
+    old_text = f"{old:.10g}" + (f" {unit}" if unit else "")
+    if item.additive:
+        si = parse_quantity(text, "decibel")
+    elif item.unit is None and item.dimension == "angle":
+        si = r
+    elif item.unit is None:
+        si = r * scale
+    else:
+        si = parse_quantity(text, item.dimension)
+    return text, si, old_text
+
+
+def apply_changes(problem: Problem, changes: Mapping[str, float]) -> Problem:
+    """The task with each item moved to its SI value (``changes``: item key → value)."""
+    reqs = []
+    for r in problem.requirements:
+        if r.name in changes:
+            r = replace(r, required=changes[r.name])
+        if r.name == "power" and "power.force" in changes:
+            r = replace(r, point_force=changes["power.force"])
+        reqs.append(r)
+    params = []
+    for p in problem.parameters:
+        lo, hi = p.lower, p.upper
+        if f"design.{p.name}.min" in changes:
+            lo = changes[f"design.{p.name}.min"]
+        if f"design.{p.name}.max" in changes:
+            hi = changes[f"design.{p.name}.max"]
+        params.append(replace(p, lower=lo, upper=hi) if (lo, hi) != (p.lower, p.upper) else p)
+    return replace(problem, requirements=tuple(reqs), parameters=tuple(params))
+
+
+# ---------------------------------------------------------------------------
+# Re-solving a relaxed task on the same NLP.
+# ---------------------------------------------------------------------------
+
+
+class _Context:
+    def __init__(self, problem: Problem, nlp: CoDesignNLP, starts):
+        self.problem, self.nlp = problem, nlp
+        self.items = _items(problem)
+        self.starts = list(starts)
+        self.points: list[np.ndarray] = []
+
+    def si_changes(self, changes: Mapping[str, float]) -> dict[str, float]:
+        """Item values in the Problem's own terms (a valve bandwidth bound back to τ)."""
+        out = {}
+        for key, value in changes.items():
+            item = self.items[key]
+            out[key] = 1.0 / value if item.path.startswith("design.valve_bandwidth") else value
+        return out
+
+    def rows(self, deltas: Mapping[str, float], push: str | None = None):
+        """(a, b, u_bounds) of the feasibility phase with the items relaxed by ``deltas``."""
+        nlp = self.nlp
+        a, b = nlp.base_ab()
+        for j, r in enumerate(nlp.requirements):
+            if nlp.real(j):
+                if push is None or r.name == push:
+                    a[j], b[j] = 1.0, 0.0
+                b[j] -= deltas.get(r.name, 0.0)
+        lo, hi = np.zeros(nlp.n_free), np.ones(nlp.n_free)
+        for i, p in enumerate(nlp.free):
+            span = math.log(p.upper) - math.log(p.lower)
+            lo[i] -= deltas.get(f"design.{p.name}.min", 0.0) / span
+            hi[i] += deltas.get(f"design.{p.name}.max", 0.0) / span
+        return a, b, (lo, hi)
+
+    def feasibility(self, deltas, push=None, starts=None):
+        """Best (level, x, lam_g, params) of the feasibility phase, or None."""
+        a, b, ub = self.rows(deltas, push)
+        best = None
+        for x0 in (starts if starts is not None else self.points[-2:] + self.starts[:3]):
+            ok, status, x, lam_g, fval, params = self.nlp.run(x0, a, b, u_bounds=ub)
+            if ok and (best is None or x[self.nlp.n_free] > best[0]):
+                best = (float(x[self.nlp.n_free]), x, lam_g, params)
+        return best
+
+    def confirm(self, changes: Mapping[str, float]) -> dict | None:
+        """A design meeting the task with ``changes`` applied (item → SI value), or None."""
+        relaxed = apply_changes(self.problem, self.si_changes(changes))
+        if "power.force" in changes:  # the power point's force is built into the NLP: a new one
+            from .optimize import solve
+
+            sol = solve(relaxed, diagnose=False)
+            return sol.analysis.design.to_dict() if sol.status == "optimal" else None
+        deltas = {k: _delta(self.items[k], v) for k, v in changes.items()}
+        starts = self.points[-2:] + self.starts[:3]
+        for _ in range(4):
+            best = self.feasibility(deltas, starts=starts)
+            if best is None or best[0] < 0.0:
+                return None  # the grids only relax the true rows: a negative level is final
+            level, x, lam_g, params = best
+            design = self.nlp.design(x)
+            if evaluate(relaxed, Design.from_mapping(design)).feasible and _within(relaxed, design):
+                self.points.append(x)
+                return design
+            if not self.nlp.refine(x, params):
+                return None
+            starts = [x] + starts
+        return None
+
+    def printed(self, key: str, delta: float) -> tuple[str, float, str]:
+        return _printed(self.items[key], _moved(self.items[key], delta))
+
+    def settle(self, deltas: Mapping[str, float], tries: int = 5) -> list[Relaxation] | None:
+        """Print each move rounded outward and re-solve; grow the moves until it checks out."""
+        deltas = {k: max(d, 0.0) for k, d in deltas.items() if d > 0.0}
+        if not deltas:
+            return None
+        for _ in range(tries):
+            texts = {k: self.printed(k, d) for k, d in deltas.items()}
+            changes = {k: t[1] for k, t in texts.items()}
+            if self.confirm(changes) is not None:
+                return [self._relaxation(k, *texts[k]) for k in deltas]
+            deltas = {k: 1.3 * d + 2e-4 for k, d in deltas.items()}
+        return None
+
+    def _relaxation(self, key, text, si, old_text) -> Relaxation:
+        item = self.items[key]
+        verb = "rise" if item.rises else "fall"
+        required = item.value
+        relaxed = 1.0 / si if item.path.startswith("design.valve_bandwidth") else si
+        required = 1.0 / required if item.path.startswith("design.valve_bandwidth") else required
+        return Relaxation(key, item.path, required, relaxed,
+                          f"{item.path} would have to {verb} from {old_text} to {text}", text)
+
+
+def _within(problem: Problem, design: Mapping[str, float]) -> bool:
+    for p in problem.parameters:
+        v = design.get(p.name)
+        if v is not None and not (p.lower * (1 - 1e-9) <= v <= p.upper * (1 + 1e-9)):
+            return False
+    return True
+
+
+# ---------------------------------------------------------------------------
+# The diagnosis.
+# ---------------------------------------------------------------------------
+
+
+def diagnose(problem: Problem, nlp: CoDesignNLP, starts, *, static: bool, level: float | None = None,
+             closest: Mapping[str, float] | None = None, relax: bool = True):
+    """The diagnosis of an infeasible task, and the closest design.
+
+    Parameters
+    ----------
+    problem : Problem
+    nlp : CoDesignNLP
+        The task's NLP (its grids may be refined further here).
+    starts : list of arrays
+        Starting points of the NLP.
+    static : bool
+        The GP found the static requirements in conflict.
+    level, closest : optional
+        The feasibility phase's level and maximiser, when the caller has them.
+    relax : bool
+        Compute the relaxations (else the certificate and closest design only).
+
+    Returns
+    -------
+    (Infeasibility, dict or None)
+    """
+    ctx = _Context(problem, nlp, starts)
+    found = ctx.feasibility({}, starts=([nlp.x0(closest)] if closest else []) + ctx.starts)
+    lam = None
+    if found is not None:
+        level = found[0] if level is None else level
+        ctx.points.append(found[1])
+        closest = nlp.design(found[1])
+        lam = found
+    if not relax:
+        names = _binding(nlp, lam) if lam is not None else ()
+        return Infeasibility((), (), tuple(names), static, level=level, closest_design=closest), closest
+    if static:
+        alone, joint = _static(ctx)
+    else:
+        alone, joint = _dynamic(ctx, lam)
+    if closest is None and ctx.points:
+        closest = nlp.design(ctx.points[-1])
+    names = []
+    for r in joint + alone:
+        if r.requirement not in names:
+            names.append(r.requirement)
+    return Infeasibility(tuple(alone), tuple(joint), tuple(names), static, level=level,
+                         closest_design=closest), closest
+
+
+def _binding(nlp: CoDesignNLP, found) -> list[str]:
+    _, x, lam_g, params = found
+    share, _ = nlp.requirement_multipliers(x, lam_g, params)
+    total = sum(share.values())
+    return [n for j, n in enumerate(share) if nlp.real(j) and total > 0 and share[n] > 1e-6 * total]
+
+
+def _static(ctx: _Context):
+    """Static conflict: the GP's relaxations, each re-solved with the dynamic requirements too."""
+    from .sizing import relax_static
+
+    problem = ctx.problem
+    present = [n for n in _STATIC if problem.requirement(n) is not None]
+    bounds = [k for k in ctx.items if k.startswith("design.") and k.split(".")[1] in
+              ("spring_rate", "piston_area", "supply_pressure", "valve_rated_flow", "sensor_resolution")]
+    alone = []
+    for key in present + (["power.force"] if "power" in present else []) + bounds:
+        got = relax_static(problem, (key,))
+        if got is None:
+            continue
+        delta = math.log(got[0][key]) + BACKOFF
+        settled = ctx.settle({key: delta})
+        if settled:
+            alone += settled
+    joint = None
+    for items in (tuple(present), tuple(present) + ("power.force",) * ("power" in present),
+                  tuple(present) + ("power.force",) * ("power" in present) + tuple(bounds)):
+        got = relax_static(problem, items)
+        if got is None:
+            continue
+        deltas = {k: math.log(s) + BACKOFF for k, s in got[0].items() if s > 1.0 + 1e-7}
+        joint = ctx.settle(deltas)
+        if joint is None:
+            joint = _with_dynamic(ctx, deltas)
+        if joint is not None:
+            break
+    if joint is None and alone:
+        joint = [alone[0]]
+    return alone, joint or []
+
+
+def _with_dynamic(ctx: _Context, deltas: dict[str, float]):
+    """A static move that leaves a dynamic conflict: add the NLP's joint slacks on top of it."""
+    if "power.force" in deltas:
+        return None
+    extra = _slacks(ctx, deltas)
+    if extra is None:
+        return None
+    merged = dict(deltas)
+    for k, d in extra.items():
+        merged[k] = merged.get(k, 0.0) + d
+    return ctx.settle(merged)
+
+
+def _slacks(ctx: _Context, deltas: Mapping[str, float]) -> dict[str, float] | None:
+    """Least total log-relaxation of the requirement rows (the NLP's slacks), with ``deltas`` applied."""
+    nlp = ctx.nlp
+    a, b, ub = ctx.rows(deltas)
+    a[:] = 0.0
+    for j, r in enumerate(nlp.requirements):
+        if nlp.real(j):
+            b[j] += BACKOFF
+    real = np.array([nlp.real(j) for j in range(nlp.n_req)], dtype=float)
+    best = None
+    for x0 in ctx.points[-1:] + ctx.starts[:3]:
+        ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, rho=real, c_t=0.0, t_bounds=(0.0, 0.0),
+                                                     slack_ub=50.0 * real, u_bounds=ub)
+        if ok and (best is None or fval < best[1]):
+            best = (x, fval)
+    if best is None:
+        return None
+    slacks = best[0][nlp.n_free + 2:]
+    return {r.name: float(slacks[j]) + BACKOFF for j, r in enumerate(nlp.requirements)
+            if nlp.real(j) and slacks[j] > 1e-7}
+
+
+def _dynamic(ctx: _Context, found):
+    """Dynamic conflict: push each binding requirement alone; bisect each binding bound; the slacks."""
+    nlp = ctx.nlp
+    alone = []
+    names = _binding(nlp, found) if found is not None else [r.name for j, r in enumerate(nlp.requirements)
+                                                            if nlp.real(j)]
+    for name in names:
+        got = ctx.feasibility({}, push=name)
+        if got is None or got[0] >= 0.0:
+            continue
+        settled = ctx.settle({name: -got[0] + BACKOFF})
+        if settled:
+            alone += settled
+    if found is not None:
+        x = found[1]
+        lam_x = None
+        for i, p in enumerate(nlp.free):
+            u = x[i]
+            for side, at in (("min", u < 1e-6), ("max", u > 1 - 1e-6)):
+                if not at:
+                    continue
+                delta = _bisect_bound(ctx, f"design.{p.name}.{side}")
+                if delta is not None:
+                    settled = ctx.settle({f"design.{p.name}.{side}": delta})
+                    if settled:
+                        alone += settled
+        del lam_x
+    joint = None
+    slacks = _slacks(ctx, {})
+    if slacks:
+        joint = ctx.settle(slacks)
+    if joint is None and alone:
+        joint = [alone[0]]
+    return alone, joint or []
+
+
+def _bisect_bound(ctx: _Context, key: str, far: float = math.log(100.0), steps: int = 14) -> float | None:
+    """The least log-move of one bound that makes the feasibility level non-negative, or None."""
+    def level(delta):
+        got = ctx.feasibility({key: delta})
+        return -math.inf if got is None else got[0]
+
+    if level(far) < 0.0:
+        return None
+    lo, hi = 0.0, far
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        if level(mid) >= 0.0:
+            hi = mid
+        else:
+            lo = mid
+        if hi - lo < 1e-4 * max(hi, 1e-3):
+            break
+    return hi + BACKOFF
+
+
+_ = LEVEL_CAP  # the level cap bounds every feasibility phase (imported for the docs' sake)
