@@ -28,7 +28,6 @@ from typing import Mapping
 
 import numpy as np
 
-from .leximin import LEVEL_CAP
 from .metrics import Design, evaluate
 from .nlp import BACKOFF, CoDesignNLP
 from .spec import Problem
@@ -323,24 +322,33 @@ class _Context:
         """Best (level, x, lam_g, params) of the feasibility phase, or None."""
         a, b, ub = self.rows(deltas, push)
         best = None
-        for x0 in (starts if starts is not None else self.points[-2:] + self.starts[:3]):
+        for x0 in (starts if starts is not None else self.points[-1:] + self.starts[:2]):
             ok, status, x, lam_g, fval, params = self.nlp.run(x0, a, b, u_bounds=ub)
             if ok and (best is None or x[self.nlp.n_free] > best[0]):
                 best = (float(x[self.nlp.n_free]), x, lam_g, params)
         return best
 
-    def confirm(self, changes: Mapping[str, float]) -> dict | None:
-        """A design meeting the task with ``changes`` applied (item → SI value), or None."""
+    def confirm(self, changes: Mapping[str, float], start=None) -> dict | None:
+        """A design meeting the task with ``changes`` applied (item → SI value), or None.
+
+        ``last_level`` keeps the feasibility level reached (how far it fell short).
+        """
+        self.last_level = None
         relaxed = apply_changes(self.problem, self.si_changes(changes))
         if "power.force" in changes:  # the power point's force is built into the NLP: a new one
-            from .optimize import solve
-
-            sol = solve(relaxed, diagnose=False)
-            return sol.analysis.design.to_dict() if sol.status == "optimal" else None
+            sol = _solve_again(relaxed, diagnose=False)
+            if sol.status == "optimal":
+                return sol.analysis.design.to_dict()
+            self.last_level = sol.infeasibility.level if sol.infeasibility else None
+            return None
         deltas = {k: _delta(self.items[k], v) for k, v in changes.items()}
-        starts = self.points[-2:] + self.starts[:3]
-        for _ in range(4):
+        starts = [start] if start is not None else self.points[-1:] + self.starts[:1]
+        for attempt in range(3):
             best = self.feasibility(deltas, starts=starts)
+            if (best is None or best[0] < 0.0) and attempt == 0 and start is not None:
+                starts = self.points[-1:] + self.starts[:1]  # the move's own point failed: the usual ones
+                best = self.feasibility(deltas, starts=starts)
+            self.last_level = best[0] if best is not None else None
             if best is None or best[0] < 0.0:
                 return None  # the grids only relax the true rows: a negative level is final
             level, x, lam_g, params = best
@@ -356,17 +364,24 @@ class _Context:
     def printed(self, key: str, delta: float) -> tuple[str, float, str]:
         return _printed(self.items[key], _moved(self.items[key], delta))
 
-    def settle(self, deltas: Mapping[str, float], tries: int = 5) -> list[Relaxation] | None:
-        """Print each move rounded outward and re-solve; grow the moves until it checks out."""
+    def settle(self, deltas: Mapping[str, float], tries: int = 4, start=None) -> list[Relaxation] | None:
+        """Print each move rounded outward and re-solve; grow the moves until it checks out.
+
+        A move that leaves the task far from feasible (the re-solve's level
+        below −0.1) is not grown: some other requirement conflicts too.
+        """
         deltas = {k: max(d, 0.0) for k, d in deltas.items() if d > 0.0}
         if not deltas:
             return None
         for _ in range(tries):
             texts = {k: self.printed(k, d) for k, d in deltas.items()}
             changes = {k: t[1] for k, t in texts.items()}
-            if self.confirm(changes) is not None:
+            if self.confirm(changes, start) is not None:
                 return [self._relaxation(k, *texts[k]) for k in deltas]
-            deltas = {k: 1.3 * d + 2e-4 for k, d in deltas.items()}
+            short = -self.last_level if self.last_level is not None else 0.0
+            if short > 0.1:
+                return None
+            deltas = {k: 1.3 * d + short + 2e-4 for k, d in deltas.items()}
         return None
 
     def _relaxation(self, key, text, si, old_text) -> Relaxation:
@@ -392,8 +407,7 @@ def _within(problem: Problem, design: Mapping[str, float]) -> bool:
 # ---------------------------------------------------------------------------
 
 
-def diagnose(problem: Problem, nlp: CoDesignNLP, starts, *, static: bool, level: float | None = None,
-             closest: Mapping[str, float] | None = None, relax: bool = True):
+def diagnose(problem: Problem, nlp: CoDesignNLP, starts, *, static: bool, found=None, relax: bool = True):
     """The diagnosis of an infeasible task, and the closest design.
 
     Parameters
@@ -405,8 +419,8 @@ def diagnose(problem: Problem, nlp: CoDesignNLP, starts, *, static: bool, level:
         Starting points of the NLP.
     static : bool
         The GP found the static requirements in conflict.
-    level, closest : optional
-        The feasibility phase's level and maximiser, when the caller has them.
+    found : tuple, optional
+        The feasibility phase's ``(level, x, lam_g, params)``, when the caller has it.
     relax : bool
         Compute the relaxations (else the certificate and closest design only).
 
@@ -415,10 +429,11 @@ def diagnose(problem: Problem, nlp: CoDesignNLP, starts, *, static: bool, level:
     (Infeasibility, dict or None)
     """
     ctx = _Context(problem, nlp, starts)
-    found = ctx.feasibility({}, starts=([nlp.x0(closest)] if closest else []) + ctx.starts)
-    lam = None
+    if found is None:
+        found = ctx.feasibility({}, starts=ctx.starts[:4])
+    level, closest, lam = None, None, None
     if found is not None:
-        level = found[0] if level is None else level
+        level = found[0]
         ctx.points.append(found[1])
         closest = nlp.design(found[1])
         lam = found
@@ -469,7 +484,7 @@ def _static(ctx: _Context):
         got = relax_static(problem, items)
         if got is None:
             continue
-        deltas = {k: math.log(s) + BACKOFF for k, s in got[0].items() if s > 1.0 + 1e-7}
+        deltas = {k: math.log(s) + BACKOFF for k, s in got[0].items() if s > 1.0 + 1e-5}
         joint = ctx.settle(deltas)
         if joint is None:
             joint = _with_dynamic(ctx, deltas)
@@ -480,10 +495,32 @@ def _static(ctx: _Context):
     return alone, joint or []
 
 
+def _solve_again(problem: Problem, diagnose: bool):
+    from .optimize import solve
+    from .sizing import size
+
+    return solve(problem, sizing=size(problem, windows=False), diagnose=diagnose)
+
+
 def _with_dynamic(ctx: _Context, deltas: dict[str, float]):
     """A static move that leaves a dynamic conflict: add the NLP's joint slacks on top of it."""
     if "power.force" in deltas:
-        return None
+        # A new NLP: diagnose the task with the static move applied, and add its joint move.
+        texts = {k: ctx.printed(k, d) for k, d in deltas.items()}
+        relaxed = apply_changes(ctx.problem, ctx.si_changes({k: t[1] for k, t in texts.items()}))
+        sol = _solve_again(relaxed, diagnose=True)
+        if sol.status == "optimal":
+            return ctx.settle(deltas)
+        if sol.infeasibility is None or not sol.infeasibility.joint or sol.infeasibility.static:
+            return None
+        merged = dict(deltas)
+        for r in sol.infeasibility.joint:
+            item = ctx.items.get(r.requirement)
+            if item is None:
+                return None
+            value = 1.0 / r.relaxed if item.path.startswith("design.valve_bandwidth") else r.relaxed
+            merged[r.requirement] = max(merged.get(r.requirement, 0.0), _delta(item, value))
+        return ctx.settle(merged)
     extra = _slacks(ctx, deltas)
     if extra is None:
         return None
@@ -503,13 +540,14 @@ def _slacks(ctx: _Context, deltas: Mapping[str, float]) -> dict[str, float] | No
             b[j] += BACKOFF
     real = np.array([nlp.real(j) for j in range(nlp.n_req)], dtype=float)
     best = None
-    for x0 in ctx.points[-1:] + ctx.starts[:3]:
+    for x0 in ctx.points[:1] + ctx.starts[:2]:
         ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, rho=real, c_t=0.0, t_bounds=(0.0, 0.0),
                                                      slack_ub=50.0 * real, u_bounds=ub)
         if ok and (best is None or fval < best[1]):
             best = (x, fval)
     if best is None:
         return None
+    ctx.points.append(best[0])
     slacks = best[0][nlp.n_free + 2:]
     return {r.name: float(slacks[j]) + BACKOFF for j, r in enumerate(nlp.requirements)
             if nlp.real(j) and slacks[j] > 1e-7}
@@ -522,15 +560,16 @@ def _dynamic(ctx: _Context, found):
     names = _binding(nlp, found) if found is not None else [r.name for j, r in enumerate(nlp.requirements)
                                                             if nlp.real(j)]
     for name in names:
-        got = ctx.feasibility({}, push=name)
+        got = ctx.feasibility({}, push=name, starts=ctx.points[:1])
+        if got is None:
+            got = ctx.feasibility({}, push=name, starts=ctx.starts[:1])
         if got is None or got[0] >= 0.0:
             continue
-        settled = ctx.settle({name: -got[0] + BACKOFF})
+        settled = ctx.settle({name: -got[0] + BACKOFF}, start=got[1])
         if settled:
             alone += settled
     if found is not None:
         x = found[1]
-        lam_x = None
         for i, p in enumerate(nlp.free):
             u = x[i]
             for side, at in (("min", u < 1e-6), ("max", u > 1 - 1e-6)):
@@ -538,37 +577,36 @@ def _dynamic(ctx: _Context, found):
                     continue
                 delta = _bisect_bound(ctx, f"design.{p.name}.{side}")
                 if delta is not None:
-                    settled = ctx.settle({f"design.{p.name}.{side}": delta})
+                    settled = ctx.settle({f"design.{p.name}.{side}": delta}, start=ctx.points[-1])
                     if settled:
                         alone += settled
-        del lam_x
     joint = None
     slacks = _slacks(ctx, {})
     if slacks:
-        joint = ctx.settle(slacks)
+        joint = ctx.settle(slacks, start=ctx.points[-1])
     if joint is None and alone:
         joint = [alone[0]]
     return alone, joint or []
 
 
-def _bisect_bound(ctx: _Context, key: str, far: float = math.log(100.0), steps: int = 14) -> float | None:
-    """The least log-move of one bound that makes the feasibility level non-negative, or None."""
-    def level(delta):
-        got = ctx.feasibility({key: delta})
-        return -math.inf if got is None else got[0]
+def _bisect_bound(ctx: _Context, key: str, far: float = math.log(100.0), steps: int = 10) -> float | None:
+    """The least log-move of one bound that makes the feasibility level non-negative, or None.
 
-    if level(far) < 0.0:
+    Each step warm-starts from the last feasible point (one IPOPT solve); the
+    outward rounding and the re-solve of :meth:`_Context.settle` finish the job.
+    """
+    got = ctx.feasibility({key: far})
+    if got is None or got[0] < 0.0:
         return None
-    lo, hi = 0.0, far
+    lo, hi, x = 0.0, far, got[1]
     for _ in range(steps):
         mid = 0.5 * (lo + hi)
-        if level(mid) >= 0.0:
-            hi = mid
+        got = ctx.feasibility({key: mid}, starts=[x])
+        if got is not None and got[0] >= 0.0:
+            hi, x = mid, got[1]
         else:
             lo = mid
-        if hi - lo < 1e-4 * max(hi, 1e-3):
+        if hi - lo < 0.01 * hi:  # the outward rounding and the re-solve take it from here
             break
+    ctx.points.append(x)
     return hi + BACKOFF
-
-
-_ = LEVEL_CAP  # the level cap bounds every feasibility phase (imported for the docs' sake)

@@ -229,7 +229,14 @@ class _Stager:
         nlp = self.nlp
         a, b = self.ab(fixed, active)
         if warm is None:
-            best, statuses = self._best([(x0, None) for x0 in self.starts], a, b)
+            # The GP's start first: if even it fails, the feasibility phase decides
+            # (infeasible, or a point to restart from) before the other starts are spent.
+            best, statuses = self._best([(self.starts[0], None)], a, b)
+            if best is not None:
+                rest, more = self._best([(x0, None) for x0 in self.starts[1:]], a, b)
+                statuses += more
+                if rest is not None and rest[0][nlp.n_free] > best[0][nlp.n_free] + 1e-9:
+                    best = rest
             if best is None:
                 raise _StageFailed(", ".join(sorted(set(statuses))))
             if best[0][nlp.n_free] < 0.0:
@@ -254,21 +261,21 @@ class _Stager:
         return Stage(float(x[nlp.n_free]), {r: share[r] for r in active}, (x, lam_g, params))
 
 
-def _feasibility(nlp: CoDesignNLP, starts, push: str | None = None):
-    """max t with every requirement (or only ``push``) at ``ln m ≥ t``: t* ≥ 0 iff feasible.
+def _feasibility(nlp: CoDesignNLP, starts):
+    """max t with every requirement at ``ln m ≥ t``: t* ≥ 0 iff feasible (the feasibility phase).
 
-    Returns the level and the maximiser, or (None, None) when no start converged.
+    Returns the best ``(level, x, lam_g, params)``, or None when no start converged.
     """
     a, b = nlp.base_ab()
-    for j, r in enumerate(nlp.requirements):
-        if nlp.real(j) and (push is None or r.name == push):
+    for j in range(nlp.n_req):
+        if nlp.real(j):
             a[j], b[j] = 1.0, 0.0
     best = None
     for x0 in starts:
         ok, status, x, lam_g, fval, params = nlp.run(x0, a, b)
-        if ok and (best is None or x[nlp.n_free] > best[nlp.n_free]):
-            best = x
-    return (None, None) if best is None else (float(best[nlp.n_free]), best)
+        if ok and (best is None or x[nlp.n_free] > best[0]):
+            best = (float(x[nlp.n_free]), x, lam_g, params)
+    return best
 
 
 def _gains(problem: Problem, analysis: Analysis) -> dict[str, float]:
@@ -296,7 +303,7 @@ def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int):
     meeting every requirement from which the leximin restarts.
 
     Returns ``("optimal", analysis, result, stage sensitivities)``,
-    ``("infeasible", level, x)`` or None when IPOPT gave no answer.
+    ``("infeasible", (level, x, lam_g, params))`` or None when IPOPT gave no answer.
     """
     stager = _Stager(nlp, weights, starts)
     verified, restored = None, False
@@ -308,12 +315,12 @@ def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int):
                 break
             if restored:
                 return None
-            level, xf = _feasibility(nlp, list(starts) + stager.starts[:1])
-            if level is None:
+            found = _feasibility(nlp, list(starts) + stager.starts[:1])
+            if found is None:
                 return None
-            if level < 0.0:
-                return ("infeasible", level, xf)
-            stager.starts, restored = [xf] + list(starts), True
+            if found[0] < 0.0:
+                return ("infeasible", found)
+            stager.starts, restored = [found[1]] + list(starts), True
             continue
         x, lam_g, params = result.solution
         analysis = evaluate(problem, Design.from_mapping(nlp.design(x)))
@@ -374,9 +381,8 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
     starts = _starts(nlp, sizing, seed)
     weights = dict(problem.weights)
 
-    def infeasible(static, level=None, closest=None):
-        diagnosis, closest = _diagnose(problem, nlp, starts, static=static, level=level, closest=closest,
-                                       relax=diagnose)
+    def infeasible(static, found=None):
+        diagnosis, closest = _diagnose(problem, nlp, starts, static=static, found=found, relax=diagnose)
         analysis = evaluate(problem, Design.from_mapping(closest)) if closest is not None else None
         return Solution(problem, "infeasible", analysis, {}, {}, sizing, infeasibility=diagnosis,
                         solves=nlp.solves)
@@ -389,7 +395,7 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
     if out is None:
         raise SolveError("IPOPT gave no answer from any start, nor did the feasibility phase")
     if out[0] == "infeasible":
-        return infeasible(static=False, level=out[1], closest=nlp.design(out[2]))
+        return infeasible(static=False, found=out[1])
     _, analysis, result, per_stage = out
     sens = _sensitivities(problem, result, per_stage)
     return Solution(problem, "optimal", analysis, MappingProxyType(_levels(problem, analysis, weights)),
