@@ -23,8 +23,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from .optimize import Solution, solve
-from .sizing import size
+from .optimize import Solution, SolveError, solve
+from .sizing import SizingError, size
 from .spec import Parameter, Problem, Requirement, SpecError, read_yaml
 from .units import QuantityError, format_quantity, parse_quantity
 
@@ -83,11 +83,23 @@ class Candidate:
 
 @dataclass(frozen=True)
 class Outcome:
-    """A combination's fate: ``skipped`` with a reason, or solved (``solution``)."""
+    """A combination's fate: ``skipped`` with a reason, solved (``solution``), or ``failed``.
+
+    ``failed`` marks a combination whose solve raised (the solver's or the GP's
+    error, kept in ``reason``): the search goes on without it.
+    """
 
     candidate: Candidate
     solution: Solution | None
     reason: str | None = None
+    failed: bool = False
+
+    @property
+    def status(self) -> str:
+        """``optimal``, ``infeasible``, ``skipped`` or ``failed``."""
+        if self.failed:
+            return "failed"
+        return self.solution.status if self.solution is not None else "skipped"
 
     @property
     def feasible(self) -> bool:
@@ -103,7 +115,7 @@ class PartsChoice:
     best : Outcome or None
         The chosen combination (None when none is feasible).
     outcomes : tuple of Outcome
-        Every combination: solved ones best first, then the infeasible, then the skipped.
+        Every combination: solved ones best first, then the infeasible, the failed, the skipped.
     continuous : Solution
         The optimum with the catalog's quantities free, for comparison.
     closest : Outcome or None
@@ -120,12 +132,10 @@ class PartsChoice:
         rows = []
         for o in self.outcomes:
             row = {"combination": o.candidate.label(), "rate": o.candidate.rate}
-            if o.solution is not None:
-                row["status"] = o.solution.status
-                if o.feasible:
-                    row["leximin"] = list(o.solution.leximin)
-            else:
-                row["status"] = "skipped"
+            row["status"] = o.status
+            if o.feasible:
+                row["leximin"] = list(o.solution.leximin)
+            if o.solution is None:
                 row["reason"] = o.reason
             rows.append(row)
         return {"combinations": rows, "continuous": {"leximin": list(self.continuous.leximin),
@@ -145,8 +155,11 @@ class PartsChoice:
                     f"lacks {shortfall(self.closest)}")
             base = self.closest.solution
             diag = base.infeasibility
-            inf = Infeasibility(diag.alone if diag else (), diag.joint if diag else (),
-                                tuple(lacking) or (diag.conflicting if diag else ()), False, note)
+            if diag is not None:
+                inf = replace(diag, conflicting=tuple(dict.fromkeys(tuple(diag.conflicting) + tuple(lacking))),
+                              note=note)
+            else:
+                inf = Infeasibility((), (), tuple(lacking), False, note)
             return replace(base, infeasibility=inf, parts=self)
         # Every combination skipped: the closest is the one whose rate is nearest (in log)
         # to the continuous optimum's spring; say what it lacks.
@@ -412,7 +425,14 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
             outcomes.append(Outcome(c, None, f"cannot beat the chosen combination: its static margins reach at most "
                                              f"level {bound:.4f}, below the chosen {first_best:.4f}"))
             continue
-        o = Outcome(c, solve(_variant(problem, c)))
+        try:
+            # Diagnosed only if it ends up the closest infeasible one (below): cheaper.
+            o = Outcome(c, solve(_variant(problem, c), diagnose=False))
+        except (SolveError, SizingError) as exc:
+            outcomes.append(Outcome(c, None, f"the solve failed: {exc}", failed=True))
+            if progress:
+                progress(k + 1, len(bounded))
+            continue
         solved.append(o)
         if o.feasible:
             first_best = max(first_best, o.solution.leximin[0])
@@ -424,6 +444,8 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
         at = next((i for i, r in enumerate(ranked) if better(o.solution, r.solution)), len(ranked))
         ranked.insert(at, o)
     infeasible = [o for o in solved if not o.feasible]
+    failed = [o for o in outcomes if o.failed]
+    outcomes = [o for o in outcomes if not o.failed]
     best = ranked[0] if ranked else None
     closest = None
     if best is None and infeasible:
@@ -432,7 +454,11 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
             return min((m.margin for m in a.requirements.values() if m.margin is not None), default=0.0) if a else 0.0
 
         closest = max(infeasible, key=worst_margin)
-    return PartsChoice(best, tuple(ranked + infeasible + outcomes), continuous, closest)
+        try:
+            closest = replace(closest, solution=solve(_variant(problem, closest.candidate)))
+        except (SolveError, SizingError):
+            pass  # keep the undiagnosed verdict: it is still certified
+    return PartsChoice(best, tuple(ranked + infeasible + failed + outcomes), continuous, closest)
 
 
 def shortfall(outcome: Outcome) -> str:

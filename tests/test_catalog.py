@@ -114,3 +114,44 @@ def test_missing_catalog_file_names_the_field(tmp_path):
 def test_shipped_catalogs_parse():
     assert len(load_springs("problems/catalogs/die_springs_iso10243.yaml")) == 8
     assert {v.part for v in load_valves("problems/catalogs/servo_valves.yaml")} >= {"SV-medium-9.5"}
+
+
+def test_a_candidate_whose_solve_fails_is_an_outcome_and_the_search_finishes(tmp_path, monkeypatch):
+    """Issue 12: one combination raising SolveError used to end the whole search."""
+    import codesign.catalog as catalog
+    from codesign.optimize import SolveError
+
+    problem = load_problem(_task(tmp_path))
+    reference = choose_parts(problem)
+    chosen = reference.best.candidate
+    real_solve = catalog.solve
+
+    def failing(p, **kw):
+        # the variant for the reference's chosen combination fails; every other solves
+        if p.parameter("spring_rate").fixed and math.isclose(p.parameter("spring_rate").value, chosen.rate) and \
+                p.parameter("valve_time_constant").value == 1.0 / chosen.valve.bandwidth:
+            raise SolveError("IPOPT gave no answer (injected)")
+        return real_solve(p, **kw)
+
+    monkeypatch.setattr(catalog, "solve", failing)
+    choice = choose_parts(problem)
+    failed = [o for o in choice.outcomes if o.status == "failed"]
+    assert failed and all("injected" in o.reason for o in failed)
+    assert choice.best is not None and choice.best.candidate != chosen
+    rows = choice.catalog_json()["combinations"]
+    assert any(r["status"] == "failed" and "injected" in r["reason"] for r in rows)
+    solution = choice.solution()
+    assert solution.status == "optimal"
+    assert min(ind.log_margins(solution.problem, solution.analysis.design.to_dict()).values()) >= -1e-12
+
+
+def test_parts_task_without_objective_solves():
+    """Issue 12: the parts task minus its objective exited 1 (Maximum_Iterations_Exceeded)."""
+    data = yaml.safe_load(Path("problems/mit_leglab_parts.yaml").read_text())
+    data.pop("objective")
+    from codesign import parse_problem
+
+    problem = parse_problem(data, base=Path("problems"))
+    solution = choose_parts(problem).solution()
+    assert solution.status == "optimal"
+    assert min(ind.log_margins(solution.problem, solution.analysis.design.to_dict()).values()) >= -1e-12

@@ -252,3 +252,177 @@ def test_sensitivities_match_finite_differences(name):
     held = sens.holds[0]
     fd = after.levels[held] - base.levels[held]
     assert math.isclose(fd, sens.level_gain, rel_tol=0.03, abs_tol=2e-5)
+
+
+# -- issue 12: a solver that always answers ---------------------------------------
+
+
+@pytest.mark.parametrize("peak", ["0.7 dB", "0.8 dB", "1.25 dB", "2.5 dB"])
+def test_resonance_peaks_that_used_to_fail_the_dense_check_solve(peak):
+    """These exited 1 ("the optimum fails the independent check"); the task is feasible
+    (0.5 dB, tighter, solves), so the answer must be an optimum that the independent
+    implementation (a dense grid refined by scipy) finds meeting every requirement."""
+    solution = solve(_variant(requirements__resonance_peak=peak))
+    assert solution.status == "optimal"
+    lm = ind.log_margins(solution.problem, solution.analysis.design.to_dict())
+    assert min(lm.values()) >= -1e-9, lm
+
+
+def test_impedance_at_an_awkward_value_solves():
+    solution = solve(_variant(requirements__impedance={"max": "25198.420997897 N/m", "up_to": "3 Hz"}))
+    assert solution.status == "optimal"
+    assert min(ind.log_margins(solution.problem, solution.analysis.design.to_dict()).values()) >= -1e-9
+
+
+def test_a_warm_stage_that_ipopt_calls_infeasible_is_retried(monkeypatch):
+    """IPOPT saying Infeasible_Problem_Detected in a later leximin stage (the previous stage's
+    point meets every hold, so it is wrong) must not end the solve: same leximin as without."""
+    from codesign.nlp import CoDesignNLP
+
+    reference = solved(PROTOTYPE)
+    real_run = CoDesignNLP.run
+    failed = []
+
+    def flaky(self, x0, a, b, **kw):
+        if kw.get("lam") is not None and not failed:  # the first warm stage
+            failed.append(True)
+            ok, status, x, lam_g, f, params = real_run(self, x0, a, b, **kw)
+            return False, "Infeasible_Problem_Detected", x, lam_g, f, params
+        return real_run(self, x0, a, b, **kw)
+
+    monkeypatch.setattr(CoDesignNLP, "run", flaky)
+    solution = solve(load_problem(PROTOTYPE))
+    assert failed and solution.status == "optimal"
+    # the retried stage holds the earlier levels 1e-7 looser, which a flat optimum turns
+    # into a little more for the next level: the first level agrees closely, the rest to 1e-3
+    assert abs(solution.leximin[0] - reference.leximin[0]) < 1e-6
+    assert np.allclose(solution.leximin, reference.leximin, atol=1e-3)
+
+
+def test_an_iteration_limit_is_continued(monkeypatch):
+    """Maximum_Iterations_Exceeded from IPOPT is continued from where it stopped, not an error."""
+    from codesign.nlp import CoDesignNLP
+
+    problem = load_problem(PROTOTYPE)
+    nlp = CoDesignNLP(problem)
+    real = nlp.solver
+    calls = []
+
+    class Limited:
+        def __call__(self, **args):
+            calls.append(1)
+            out = real(**args)
+            self.status = "Maximum_Iterations_Exceeded" if len(calls) == 1 else real.stats()["return_status"]
+            return out
+
+        def stats(self):
+            return {"return_status": self.status}
+
+    nlp.solver = Limited()
+    sizing = size(problem)
+    from codesign.optimize import _starts
+
+    a, b = nlp.base_ab()
+    ok, status, x, *_ = nlp.run(_starts(nlp, sizing)[0], a, b)
+    assert len(calls) == 2 and ok and status == "Solve_Succeeded"
+
+
+# -- issue 12: diagnoses a user can act on -------------------------------------------
+
+
+def _data(**changes):
+    data = yaml.safe_load(Path(PROTOTYPE).read_text())
+    for path, value in changes.items():
+        node = data
+        keys = path.split("__")
+        for key in keys[:-1]:
+            node = node[key]
+        node[keys[-1]] = value
+    return data
+
+
+def _apply(data, changes):
+    from random_tasks import set_path
+
+    for path, text in changes.items():
+        data = set_path(data, path, text)
+    return parse_problem(data)
+
+
+def test_a_design_bound_in_conflict_is_named_and_its_relaxation_works():
+    """Piston area 0.5…0.6 cm²: stall ≤ 1200 N < the 2000 N asked, so the bound itself conflicts.
+    The verdict used to be "the requirements in conflict: " and nothing after it."""
+    data = _data(design__piston_area={"min": "0.5 cm^2", "max": "0.6 cm^2"})
+    solution = solve(parse_problem(data))
+    assert solution.status == "infeasible"
+    inf = solution.infeasibility
+    assert inf.conflicting and "design.piston_area.max" in inf.conflicting
+    single = inf.to_json()["relaxations"]["single"]
+    text = single["design.piston_area.max"]
+    assert text.endswith("cm^2")  # the unit the file used
+    # force 2000 N needs A ≥ F/P_s = 1 cm²; the power point (2000 N at 0.5 m/s) needs more.
+    assert float(text.split()[0]) > 1.0
+    assert solve(_apply(data, {"design.piston_area.max": text})).status == "optimal"
+    assert "the requirements in conflict: " != inf.sentences()[0]
+
+
+def test_the_joint_relaxation_for_200_N_per_m_really_works():
+    """The joint relaxation proposed used to leave the task infeasible when applied."""
+    data = _data(requirements__impedance={"max": "200 N/m", "up_to": "3 Hz"})
+    solution = solve(parse_problem(data))
+    assert solution.status == "infeasible" and solution.infeasibility.level < 0.0
+    relax = solution.infeasibility.to_json()["relaxations"]
+    assert relax["joint"]
+    again = solve(_apply(data, relax["joint"]))
+    assert again.status == "optimal"
+    assert min(ind.log_margins(again.problem, again.analysis.design.to_dict()).values()) >= -1e-9
+    for path, text in relax["single"].items():
+        assert solve(_apply(data, {path: text})).status == "optimal", path
+
+
+def test_infeasible_json_has_the_design_md_shape(tmp_path):
+    from codesign.units import parse_quantity
+
+    data = _data(requirements__impedance={"max": "200 N/m", "up_to": "3 Hz"})
+    path = tmp_path / "t.yaml"
+    path.write_text(yaml.safe_dump(data))
+    proc = subprocess.run([sys.executable, "-m", "codesign", "solve", str(path), "-o", str(tmp_path / "out"),
+                           "--json", "--no-report"], capture_output=True, text=True)
+    assert proc.returncode == 3, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["status"] == "infeasible"
+    assert set(out["relaxations"]) == {"single", "joint"}
+    assert set(out["closest_design"]) >= {"spring_rate", "piston_area", "kappa", "I"}
+    dims = {"requirements.impedance.max": "stiffness", "requirements.large_force_bandwidth": "frequency",
+            "requirements.phase_margin": "angle", "requirements.resonance_peak": "decibel"}
+    for kind in ("single", "joint"):
+        for key, text in out["relaxations"][kind].items():
+            assert isinstance(text, str) and key.startswith(("requirements.", "design."))
+            if key in dims:
+                parse_quantity(text, dims[key])  # pasteable: the file's own parser takes it
+    # in the unit the user wrote: N/m stays N/m, Hz stays Hz
+    single = out["relaxations"]["single"]
+    if "requirements.impedance.max" in single:
+        assert single["requirements.impedance.max"].endswith(" N/m")
+    if "requirements.large_force_bandwidth" in single:
+        assert single["requirements.large_force_bandwidth"].endswith(" Hz")
+
+
+@pytest.mark.parametrize("value,unit,dimension,rises,needed", [
+    (65.0, "deg", "angle", False, 64.996),        # the issue's "fall from 65 deg to 65 deg"
+    (10e3, "kN/m", "stiffness", True, 10.0003e3),  # and "rise from 10 kN/m to 10 kN/m"
+    (2 * math.pi * 20, "Hz", "frequency", False, 2 * math.pi * 2.6641),
+    (3.0, None, "decibel", True, 4.4712),
+])
+def test_printed_relaxations_are_rounded_outward_and_never_no_ops(value, unit, dimension, rises, needed):
+    from codesign.diagnosis import _Item, _printed
+    from codesign.units import parse_quantity
+
+    item = _Item("x", "requirements.x", dimension, unit, value, rises, dimension == "decibel")
+    text, si, old = _printed(item, needed)
+    assert text != old
+    assert math.isclose(parse_quantity(text, dimension), si, rel_tol=1e-12)
+    # outward: at least as far as needed, and not absurdly further (within 0.5 % of the move)
+    assert (si >= needed) if rises else (si <= needed)
+    assert abs(si - needed) <= 2.0 * abs(needed - value) + 1e-12
+    assert abs(si - value) > 0
