@@ -319,13 +319,13 @@ class _Context:
         return a, b, (lo, hi)
 
     def feasibility(self, deltas, push=None, starts=None):
-        """Best (level, x, lam_g, params) of the feasibility phase, or None."""
+        """Best (level, x, lam_g, params, lam_x) of the feasibility phase, or None."""
         a, b, ub = self.rows(deltas, push)
         best = None
         for x0 in (starts if starts is not None else self.points[-1:] + self.starts[:2]):
             ok, status, x, lam_g, fval, params = self.nlp.run(x0, a, b, u_bounds=ub)
             if ok and (best is None or x[self.nlp.n_free] > best[0]):
-                best = (float(x[self.nlp.n_free]), x, lam_g, params)
+                best = (float(x[self.nlp.n_free]), x, lam_g, params, self.nlp.last_lam_x.copy())
         return best
 
     def confirm(self, changes: Mapping[str, float], start=None) -> dict | None:
@@ -351,7 +351,7 @@ class _Context:
             self.last_level = best[0] if best is not None else None
             if best is None or best[0] < 0.0:
                 return None  # the grids only relax the true rows: a negative level is final
-            level, x, lam_g, params = best
+            level, x, lam_g, params = best[:4]
             design = self.nlp.design(x)
             if evaluate(relaxed, Design.from_mapping(design)).feasible and _within(relaxed, design):
                 self.points.append(x)
@@ -444,8 +444,11 @@ def diagnose(problem: Problem, nlp: CoDesignNLP, starts, *, static: bool, found=
         alone, joint = _static(ctx)
     else:
         alone, joint = _dynamic(ctx, lam)
-    if closest is None and ctx.points:
-        closest = nlp.design(ctx.points[-1])
+    if closest is None:
+        # the static case with no feasibility phase (a power point beyond every stall force):
+        # a design some re-solve found inside the task's own bounds, if any
+        inside = [x for x in ctx.points if np.all(x[:nlp.n_free] >= -1e-9) and np.all(x[:nlp.n_free] <= 1 + 1e-9)]
+        closest = nlp.design(inside[-1]) if inside else None
     names = []
     for r in joint + alone:
         if r.requirement not in names:
@@ -455,7 +458,7 @@ def diagnose(problem: Problem, nlp: CoDesignNLP, starts, *, static: bool, found=
 
 
 def _binding(nlp: CoDesignNLP, found) -> list[str]:
-    _, x, lam_g, params = found
+    _, x, lam_g, params = found[:4]
     share, _ = nlp.requirement_multipliers(x, lam_g, params)
     total = sum(share.values())
     return [n for j, n in enumerate(share) if nlp.real(j) and total > 0 and share[n] > 1e-6 * total]
@@ -570,16 +573,18 @@ def _dynamic(ctx: _Context, found):
             alone += settled
     if found is not None:
         x = found[1]
+        lam_x = found[4] if len(found) > 4 else ctx.feasibility({}, starts=[x])[4]
+        scale = max(float(np.max(np.abs(lam_x[:nlp.n_free]))), 1e-300) if nlp.n_free else 1.0
         for i, p in enumerate(nlp.free):
-            u = x[i]
-            for side, at in (("min", u < 1e-6), ("max", u > 1 - 1e-6)):
-                if not at:
-                    continue
-                delta = _bisect_bound(ctx, f"design.{p.name}.{side}")
-                if delta is not None:
-                    settled = ctx.settle({f"design.{p.name}.{side}": delta}, start=ctx.points[-1])
-                    if settled:
-                        alone += settled
+            # only a bound the closest design presses on (a multiplier of note) can help alone
+            if abs(lam_x[i]) < 1e-6 * scale or abs(lam_x[i]) < 1e-9:
+                continue
+            side = "min" if lam_x[i] < 0 else "max"
+            delta = _bisect_bound(ctx, f"design.{p.name}.{side}")
+            if delta is not None:
+                settled = ctx.settle({f"design.{p.name}.{side}": delta}, start=ctx.points[-1])
+                if settled:
+                    alone += settled
     joint = None
     slacks = _slacks(ctx, {})
     if slacks:
@@ -589,24 +594,36 @@ def _dynamic(ctx: _Context, found):
     return alone, joint or []
 
 
-def _bisect_bound(ctx: _Context, key: str, far: float = math.log(100.0), steps: int = 10) -> float | None:
+def _bisect_bound(ctx: _Context, key: str, far: float = math.log(100.0), steps: int = 8) -> float | None:
     """The least log-move of one bound that makes the feasibility level non-negative, or None.
 
-    Each step warm-starts from the last feasible point (one IPOPT solve); the
-    outward rounding and the re-solve of :meth:`_Context.settle` finish the job.
+    Regula falsi (Illinois) on the level, each step warm-started from the last
+    feasible point (one IPOPT solve); the outward rounding and the re-solve of
+    :meth:`_Context.settle` finish the job.
     """
     got = ctx.feasibility({key: far})
     if got is None or got[0] < 0.0:
         return None
-    lo, hi, x = 0.0, far, got[1]
+    base = ctx.feasibility({}, starts=ctx.points[:1])
+    lo, f_lo = 0.0, (base[0] if base is not None else -1.0)
+    hi, f_hi, x = far, got[0], got[1]
+    side = 0
     for _ in range(steps):
-        mid = 0.5 * (lo + hi)
+        mid = hi - f_hi * (hi - lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
+        mid = min(max(mid, lo + 0.02 * (hi - lo)), hi - 0.02 * (hi - lo))
         got = ctx.feasibility({key: mid}, starts=[x])
-        if got is not None and got[0] >= 0.0:
-            hi, x = mid, got[1]
+        f_mid = got[0] if got is not None else -1.0
+        if f_mid >= 0.0:
+            hi, f_hi, x = mid, f_mid, got[1]
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
         else:
-            lo = mid
-        if hi - lo < 0.01 * hi:  # the outward rounding and the re-solve take it from here
+            lo, f_lo = mid, f_mid
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        if hi - lo < 0.01 * hi or f_hi < 1e-4:
             break
     ctx.points.append(x)
     return hi + BACKOFF

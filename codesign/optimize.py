@@ -264,7 +264,7 @@ class _Stager:
 def _feasibility(nlp: CoDesignNLP, starts):
     """max t with every requirement at ``ln m ≥ t``: t* ≥ 0 iff feasible (the feasibility phase).
 
-    Returns the best ``(level, x, lam_g, params)``, or None when no start converged.
+    Returns the best ``(level, x, lam_g, params, lam_x)``, or None when no start converged.
     """
     a, b = nlp.base_ab()
     for j in range(nlp.n_req):
@@ -274,7 +274,7 @@ def _feasibility(nlp: CoDesignNLP, starts):
     for x0 in starts:
         ok, status, x, lam_g, fval, params = nlp.run(x0, a, b)
         if ok and (best is None or x[nlp.n_free] > best[0]):
-            best = (float(x[nlp.n_free]), x, lam_g, params)
+            best = (float(x[nlp.n_free]), x, lam_g, params, nlp.last_lam_x.copy())
     return best
 
 

@@ -210,16 +210,30 @@ def size(problem: Problem, windows: bool = True) -> Sizing:
                                  for n, lvl in fixed.items()) if not isinstance(c, bool)]
             pushed = {n: _constraint(problem, n, v, tau ** weights[n]) for n in active}
             prob = cp.Problem(cp.Maximize(tau), cons + list(pushed.values()))
-            st = _solve(prob, "static leximin")
+            try:
+                st = _solve(prob, "static leximin")
+            except SizingError:
+                st = "solver_error"
             if st not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-                raise SizingError(f"static leximin: unexpected GP status '{st}'")
+                if warm is None:
+                    raise SizingError(f"static leximin: unexpected GP status '{st}'")
+                # A later stage the solver could not finish (badly scaled): the previous
+                # stage's design is a start as good, its levels held for the rest.
+                return Stage(math.log(float(warm["tau"])), {n: 1.0 for n in active}, warm)
             lam = {n: float(c.dual_value) for n, c in pushed.items()}
             sol = {k: float(variables[k].value) for k in free}
+            sol["tau"] = float(tau.value)
             return Stage(math.log(float(tau.value)), lam, sol)
 
-        result = leximin(stage, weights)
-        levels = dict(result.levels)
-        start.update(result.solution)
+        try:
+            result = leximin(stage, weights)
+            levels = dict(result.levels)
+            start.update({k: v for k, v in result.solution.items() if k != "tau"})
+        except SizingError:
+            # The static leximin is only the NLP's start: the feasibility check's point will do.
+            check = cp.Problem(cp.Minimize(1), bounds + hard(present))
+            if _solve(check, "feasibility") in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+                start.update({k: float(variables[k].value) for k in free})
     for name, default in (("kappa", _PAPER_KAPPA), ("I", _PAPER_I)):
         p = problem.parameter(name)
         if not p.fixed:
