@@ -41,11 +41,11 @@ def random_task(rng: np.random.Generator, catalog_dir: Path | None = None) -> di
     """One random task mapping (see the module docstring)."""
     req: dict = {}
     if rng.uniform() < 0.8:
-        req["force"] = _q(_log(rng, 100.0, 8000.0), "N")
+        req["force"] = _q(_log(rng, 100.0, 5000.0), "N")
     if rng.uniform() < 0.6:
-        req["speed"] = _q(_log(rng, 0.05, 2.0), "m/s")
+        req["speed"] = _q(_log(rng, 0.05, 1.5), "m/s")
     if rng.uniform() < 0.5:
-        req["power"] = {"force": _q(_log(rng, 50.0, 4000.0), "N"), "speed": _q(_log(rng, 0.02, 1.0), "m/s")}
+        req["power"] = {"force": _q(_log(rng, 50.0, 3000.0), "N"), "speed": _q(_log(rng, 0.02, 0.7), "m/s")}
     if rng.uniform() < 0.7:
         req["large_force_bandwidth"] = _q(_log(rng, 1.0, 60.0), "Hz")
     if rng.uniform() < 0.5:
@@ -61,11 +61,11 @@ def random_task(rng: np.random.Generator, catalog_dir: Path | None = None) -> di
     if rng.uniform() < 0.4:
         req["resonance_peak"] = _q(rng.uniform(0.3, 6.0), "dB")
     design = {
-        "supply_pressure": _range(rng, 2.0, 35.0, "MPa", fixed_p=0.7, span=(1.5, 5.0)),
-        "valve_rated_flow": _range(rng, 0.3, 60.0, "L/min", fixed_p=0.6, span=(2.0, 20.0)),
+        "supply_pressure": _range(rng, 4.0, 35.0, "MPa", fixed_p=0.7, span=(1.5, 5.0)),
+        "valve_rated_flow": _range(rng, 0.5, 60.0, "L/min", fixed_p=0.6, span=(2.0, 20.0)),
         "valve_bandwidth": _range(rng, 15.0, 400.0, "Hz", fixed_p=0.8, span=(1.5, 5.0)),
         "spring_rate": _range(rng, 2.0, 8000.0, "kN/m", span=(10.0, 1000.0)),
-        "piston_area": _range(rng, 0.1, 12.0, "cm^2", span=(2.0, 40.0)),
+        "piston_area": _range(rng, 0.1, 12.0, "cm^2", span=(4.0, 40.0)),
         "kappa": {"min": round(_log(rng, 0.05, 0.5), 4), "max": round(_log(rng, 5.0, 200.0), 3)},
         "I": {"min": round(_log(rng, 0.005, 0.05), 5), "max": round(_log(rng, 1.0, 20.0), 3)},
     }

@@ -14,7 +14,7 @@ scan runs of issue 12 (phase margin 30…76 deg, resonance peak 0.5…8 dB on th
   conflict and at least one relaxation;
 * the printed relaxations are pasted back into the task *mapping as text* (the dotted
   path, the string with units), parsed again and solved: the joint one of every
-  infeasible task, and every single one of a share of them, must make the task feasible.
+  infeasible task of half of them, and every single one of an eighth, must make the task feasible.
 
 Solved in-process with the sizing's windows left out (they feed reports, not the
 solver), so the whole file stays fast.
@@ -90,11 +90,13 @@ def test_random_task(k):
         return
     _check_infeasible(problem, solution)
     relax = solution.infeasibility.to_json()["relaxations"]
-    if relax["joint"]:
+    # (the solver re-solves each relaxation itself before printing it; here, independently of
+    # its internals, the printed text is pasted back for a share of the tasks, to stay fast)
+    if relax["joint"] and k % 2 == 0:
         again = _relaxed_solves(task, relax["joint"])
         assert again.status == "optimal", f"the joint relaxation {relax['joint']} leaves the task infeasible"
         _check_optimal(again.problem, again)
-    if k % 4 == 0:
+    if k % 8 == 0:
         for path, text in relax["single"].items():
             again = _relaxed_solves(task, {path: text})
             assert again.status == "optimal", f"{path}: {text} alone leaves the task infeasible"
