@@ -23,15 +23,15 @@ grown and tried again; a move that never checks out is not printed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
 
 from .metrics import Design, evaluate
 from .nlp import BACKOFF, CoDesignNLP
+from .relaxations import STATIC, apply_changes, log_move, moved, printed, relaxed_bound, task_items
 from .spec import Problem
-from .units import DIMENSIONS, parse_quantity, unit_of
 
 __all__ = ["Relaxation", "Infeasibility", "diagnose", "relaxed_bound", "apply_changes"]
 
@@ -124,165 +124,6 @@ class Infeasibility:
 
 
 # ---------------------------------------------------------------------------
-# Items: what may move, in which direction, in which unit.
-# ---------------------------------------------------------------------------
-
-_REQ_PATHS = {"power": "power.speed", "impedance": "impedance.max"}
-_STATIC = ("force", "speed", "power", "large_force_bandwidth", "force_resolution", "spring_travel")
-
-
-@dataclass(frozen=True)
-class _Item:
-    key: str
-    path: str
-    dimension: str
-    unit: str | None
-    value: float  # SI now (for a valve bandwidth bound: rad/s)
-    rises: bool  # relaxing raises the number
-    additive: bool = False  # decibels: the log-relaxation moves the value by 20 δ / ln 10
-
-
-def relaxed_bound(req, delta: float) -> float:
-    """The bound of requirement ``req`` after relaxing its log-margin by ``delta`` (> 0 loosens)."""
-    if req.dimension == "decibel":
-        return req.required + (1 if req.sense == "max" else -1) * 20.0 * delta / math.log(10.0)
-    return req.required * (math.exp(-delta) if req.sense == "min" else math.exp(delta))
-
-
-def _items(problem: Problem) -> dict[str, _Item]:
-    out = {}
-    for r in problem.requirements:
-        out[r.name] = _Item(r.name, "requirements." + _REQ_PATHS.get(r.name, r.name), r.dimension, r.unit,
-                            r.required, r.sense == "max", r.dimension == "decibel")
-        if r.name == "power":
-            unit = unit_of(r.text.split(" at ")[0])
-            out["power.force"] = _Item("power.force", "requirements.power.force", "force", unit, r.point_force, False)
-    for p in problem.free:
-        lo_text, _, hi_text = p.text.partition(" … ")
-        units = (unit_of(lo_text), unit_of(hi_text))
-        from .spec import DESIGN_KEYS
-
-        dim = DESIGN_KEYS[p.name]
-        bandwidth = p.name == "valve_time_constant" and _is_frequency(lo_text)
-        if bandwidth:  # the file gives the valve bandwidth: its max is 1/τ_min
-            out[f"design.{p.name}.min"] = _Item(f"design.{p.name}.min", "design.valve_bandwidth.max", "frequency",
-                                                units[1], 1.0 / p.lower, True)
-            out[f"design.{p.name}.max"] = _Item(f"design.{p.name}.max", "design.valve_bandwidth.min", "frequency",
-                                                units[0], 1.0 / p.upper, False)
-        else:
-            out[f"design.{p.name}.min"] = _Item(f"design.{p.name}.min", f"design.{p.name}.min", dim, units[0],
-                                                p.lower, False)
-            out[f"design.{p.name}.max"] = _Item(f"design.{p.name}.max", f"design.{p.name}.max", dim, units[1],
-                                                p.upper, True)
-    return out
-
-
-def _is_frequency(text: str) -> bool:
-    try:
-        parse_quantity(text, "frequency")
-        return True
-    except Exception:
-        return False
-
-
-def _moved(item: _Item, delta: float) -> float:
-    """The item's SI value after a log-relaxation ``delta``."""
-    if item.additive:
-        return item.value + (1 if item.rises else -1) * 20.0 * delta / math.log(10.0)
-    return item.value * math.exp(delta if item.rises else -delta)
-
-
-def _delta(item: _Item, value: float) -> float:
-    """The log-relaxation that moves the item to ``value`` (SI)."""
-    if item.additive:
-        return (value - item.value) * math.log(10.0) / 20.0 * (1 if item.rises else -1)
-    return math.log(value / item.value) * (1 if item.rises else -1)
-
-
-def _scale(item: _Item) -> float:
-    """SI per displayed unit."""
-    if item.additive:
-        return 1.0
-    if item.unit is None:
-        return parse_quantity(1.0, item.dimension) if item.dimension in ("frequency",) else 1.0
-    return parse_quantity(f"1 {item.unit}", item.dimension)
-
-
-def _unit_shown(item: _Item) -> str:
-    if item.additive:
-        return "dB"
-    if item.unit is not None:
-        return item.unit
-    if item.dimension == "dimensionless":
-        return ""
-    if item.dimension == "angle":
-        return "deg"
-    return DIMENSIONS[item.dimension].si
-
-
-def _number(v: float, decimals: int) -> str:
-    return f"{v:.{max(decimals, 0)}f}"
-
-
-def _printed(item: _Item, value: float) -> tuple[str, float, str]:
-    """Round ``value`` outward in the user's unit; returns (text, SI value of the text, old value's text)."""
-    scale = _scale(item)
-    unit = _unit_shown(item)
-    if item.unit is None and item.dimension == "angle":
-        scale = 1.0
-    new, old = value / scale, item.value / scale
-    need = abs(new - old)
-    best = None
-    for k in range(3, 11):
-        mag = abs(new) if new != 0 else max(need, 1e-12)
-        q = 10.0 ** (math.floor(math.log10(mag)) - k + 1)
-        r = math.ceil(new / q - 1e-9) * q if item.rises else math.floor(new / q + 1e-9) * q
-        if (not item.additive) and r <= 0:
-            continue
-        if (r > old) != item.rises or r == old:
-            continue
-        decimals = -int(math.floor(math.log10(q) + 1e-9))
-        best = (r, decimals)
-        if abs(r - old) <= 2.0 * need + 1e-300:
-            break
-    if best is None:
-        r, decimals = new, 12
-    else:
-        r, decimals = best
-    text = _number(r, decimals) + (f" {unit}" if unit else "")
-    old_text = f"{old:.10g}" + (f" {unit}" if unit else "")
-    if item.additive:
-        si = parse_quantity(text, "decibel")
-    elif item.unit is None and item.dimension == "angle":
-        si = r
-    elif item.unit is None:
-        si = r * scale
-    else:
-        si = parse_quantity(text, item.dimension)
-    return text, si, old_text
-
-
-def apply_changes(problem: Problem, changes: Mapping[str, float]) -> Problem:
-    """The task with each item moved to its SI value (``changes``: item key → value)."""
-    reqs = []
-    for r in problem.requirements:
-        if r.name in changes:
-            r = replace(r, required=changes[r.name])
-        if r.name == "power" and "power.force" in changes:
-            r = replace(r, point_force=changes["power.force"])
-        reqs.append(r)
-    params = []
-    for p in problem.parameters:
-        lo, hi = p.lower, p.upper
-        if f"design.{p.name}.min" in changes:
-            lo = changes[f"design.{p.name}.min"]
-        if f"design.{p.name}.max" in changes:
-            hi = changes[f"design.{p.name}.max"]
-        params.append(replace(p, lower=lo, upper=hi) if (lo, hi) != (p.lower, p.upper) else p)
-    return replace(problem, requirements=tuple(reqs), parameters=tuple(params))
-
-
-# ---------------------------------------------------------------------------
 # Re-solving a relaxed task on the same NLP.
 # ---------------------------------------------------------------------------
 
@@ -290,7 +131,7 @@ def apply_changes(problem: Problem, changes: Mapping[str, float]) -> Problem:
 class _Context:
     def __init__(self, problem: Problem, nlp: CoDesignNLP, starts):
         self.problem, self.nlp = problem, nlp
-        self.items = _items(problem)
+        self.items = task_items(problem)
         self.starts = list(starts)
         self.points: list[np.ndarray] = []
 
@@ -341,7 +182,7 @@ class _Context:
                 return sol.analysis.design.to_dict()
             self.last_level = sol.infeasibility.level if sol.infeasibility else None
             return None
-        deltas = {k: _delta(self.items[k], v) for k, v in changes.items()}
+        deltas = {k: log_move(self.items[k], v) for k, v in changes.items()}
         starts = [start] if start is not None else self.points[-1:] + self.starts[:1]
         for attempt in range(3):
             best = self.feasibility(deltas, starts=starts)
@@ -362,7 +203,7 @@ class _Context:
         return None
 
     def printed(self, key: str, delta: float) -> tuple[str, float, str]:
-        return _printed(self.items[key], _moved(self.items[key], delta))
+        return printed(self.items[key], moved(self.items[key], delta))
 
     def settle(self, deltas: Mapping[str, float], tries: int = 4, start=None) -> list[Relaxation] | None:
         """Print each move rounded outward and re-solve; grow the moves until it checks out.
@@ -469,7 +310,7 @@ def _static(ctx: _Context):
     from .sizing import relax_static
 
     problem = ctx.problem
-    present = [n for n in _STATIC if problem.requirement(n) is not None]
+    present = [n for n in STATIC if problem.requirement(n) is not None]
     bounds = [k for k in ctx.items if k.startswith("design.") and k.split(".")[1] in
               ("spring_rate", "piston_area", "supply_pressure", "valve_rated_flow", "sensor_resolution")]
     alone = []
@@ -522,7 +363,7 @@ def _with_dynamic(ctx: _Context, deltas: dict[str, float]):
             if item is None:
                 return None
             value = 1.0 / r.relaxed if item.path.startswith("design.valve_bandwidth") else r.relaxed
-            merged[r.requirement] = max(merged.get(r.requirement, 0.0), _delta(item, value))
+            merged[r.requirement] = max(merged.get(r.requirement, 0.0), log_move(item, value))
         return ctx.settle(merged)
     extra = _slacks(ctx, deltas)
     if extra is None:

@@ -189,7 +189,8 @@ def test_force_beyond_the_largest_piston_is_infeasible_by_the_gp():
     k_max = 2.0 / 1.6e-6
     A_max = math.sqrt(k_max * Q_O / (P_S * 2 * math.pi * 20))
     alone = {r.requirement: r for r in solution.infeasibility.alone}
-    assert math.isclose(alone["force"].relaxed, P_S * A_max, rel_tol=1e-4)
+    # printed rounded outward (down, for a floor) to three significant digits
+    assert P_S * A_max * (1 - 0.01) <= alone["force"].relaxed <= P_S * A_max
 
 
 def test_issue_example_names_both_conflicting_requirements(tmp_path):
@@ -415,11 +416,11 @@ def test_infeasible_json_has_the_design_md_shape(tmp_path):
     (3.0, None, "decibel", True, 4.4712),
 ])
 def test_printed_relaxations_are_rounded_outward_and_never_no_ops(value, unit, dimension, rises, needed):
-    from codesign.diagnosis import _Item, _printed
+    from codesign.relaxations import Item, printed
     from codesign.units import parse_quantity
 
-    item = _Item("x", "requirements.x", dimension, unit, value, rises, dimension == "decibel")
-    text, si, old = _printed(item, needed)
+    item = Item("x", "requirements.x", dimension, unit, value, rises, dimension == "decibel")
+    text, si, old = printed(item, needed)
     assert text != old
     assert math.isclose(parse_quantity(text, dimension), si, rel_tol=1e-12)
     # outward: at least as far as needed, and not absurdly further (within 0.5 % of the move)
