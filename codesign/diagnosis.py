@@ -406,7 +406,7 @@ def _dynamic(ctx: _Context, found):
     for name in names:
         got = ctx.feasibility({}, push=name, starts=ctx.points[:1])
         if got is None:
-            got = ctx.feasibility({}, push=name, starts=ctx.starts[:1])
+            got = ctx.feasibility({}, push=name, starts=ctx.starts[:4])
         if got is None or got[0] >= 0.0:
             continue
         settled = ctx.settle({name: -got[0] + BACKOFF}, start=got[1])
