@@ -300,17 +300,14 @@ class CoDesignNLP:
         grid, so a resonance peak is caught where it is, not next to it.  It
         takes the slot whose row has the most slack at this design: the slots
         gather around a peak that moves from round to round instead of leaving it.
-        ``deficits`` keeps, by requirement, how far its row fell short.
 
         Returns True when a grid was refined (and the solve must be repeated).
         """
         refined = False
         values = self.design(x)
-        self.deficits = {}
         for name, grid in self._grids.items():
             worst_ratio, worst, at_slots = self._dense_worst(name, values, x, params, self.extra[grid])
             if worst < -1e-9:
-                self.deficits[name] = -worst
                 slots = self.extra[grid].copy()
                 slots[int(np.argmax(at_slots))] = worst_ratio
                 self.extra[grid] = slots
