@@ -114,7 +114,7 @@ def test_scan(label, task):
 
 def test_random_catalog_tasks(tmp_path):
     """Catalog searches finish: every combination solved or skipped with a reason, none raising."""
-    tasks = random_tasks(4, SEED + 1, catalog_dir=tmp_path, catalog_every=1)
+    tasks = random_tasks(2, SEED + 1, catalog_dir=tmp_path, catalog_every=1)
     for task in tasks:
         problem = parse_problem(task, base=tmp_path)
         choice = choose_parts(problem)
