@@ -307,7 +307,13 @@ def _binding(nlp: CoDesignNLP, found) -> list[str]:
 
 def _static(ctx: _Context):
     """Static conflict: the GP's relaxations, each re-solved with the dynamic requirements too."""
-    from .sizing import relax_static
+    from .sizing import SizingError, relax_static
+
+    def relax(items):
+        try:
+            return relax_static(problem, items)
+        except SizingError:  # the GP solver gave no answer: this relaxation is not proposed
+            return None
 
     problem = ctx.problem
     present = [n for n in STATIC if problem.requirement(n) is not None]
@@ -315,7 +321,7 @@ def _static(ctx: _Context):
               ("spring_rate", "piston_area", "supply_pressure", "valve_rated_flow", "sensor_resolution")]
     alone = []
     for key in present + (["power.force"] if "power" in present else []) + bounds:
-        got = relax_static(problem, (key,))
+        got = relax((key,))
         if got is None:
             continue
         delta = math.log(got[0][key]) + BACKOFF
@@ -325,7 +331,7 @@ def _static(ctx: _Context):
     joint = None
     for items in (tuple(present), tuple(present) + ("power.force",) * ("power" in present),
                   tuple(present) + ("power.force",) * ("power" in present) + tuple(bounds)):
-        got = relax_static(problem, items)
+        got = relax(items)
         if got is None:
             continue
         deltas = {k: math.log(s) + BACKOFF for k, s in got[0].items() if s > 1.0 + 1e-5}
@@ -340,10 +346,13 @@ def _static(ctx: _Context):
 
 
 def _solve_again(problem: Problem, diagnose: bool):
-    from .optimize import solve
-    from .sizing import size
+    from .optimize import Solution, SolveError, solve
+    from .sizing import SizingError, size
 
-    return solve(problem, sizing=size(problem, windows=False), diagnose=diagnose)
+    try:
+        return solve(problem, sizing=size(problem, windows=False), diagnose=diagnose)
+    except (SolveError, SizingError):  # no answer counts as not confirmed
+        return Solution(problem, "infeasible", None, {}, {}, None)
 
 
 def _with_dynamic(ctx: _Context, deltas: dict[str, float]):
