@@ -249,6 +249,12 @@ def evaluate(problem: Problem, design: Design) -> Analysis:
         "force_resolution": float(static["force_resolution"]) if design.sensor_resolution is not None else None,
         "spring_travel": float(static["spring_travel"]),
     }
+    if problem.duty_cycle is not None:  # issue 15: the task's own trajectory (codesign.duty)
+        from .duty import duty_metrics
+
+        metrics.update(duty_metrics(problem.duty_cycle, {
+            "k_s": design.spring_rate, "A": design.piston_area, "P_s": design.supply_pressure,
+            "Q_o": design.valve_rated_flow, "kappa": kappa, "I": I, "V": V, "omega_o": omega_o}))
     margins = {r.name: margin_of(r, metrics[r.metric]) for r in problem.requirements}
     return Analysis(problem.name, design, MappingProxyType(metrics), MappingProxyType(margins))
 

@@ -173,6 +173,12 @@ class CoDesignNLP:
                 add(name, [ln_req - ca.log(k_s) - 0.5 * ca.log(mag2(band * ratios[k], "Z")) - lvl
                            for k in range(ratios.numel())])
                 self._grids[name] = "imp"
+            elif metric.startswith("duty_"):  # issue 15: the cycle's rows (codesign.duty)
+                from .duty import nlp_rows
+
+                add(name, nlp_rows(problem.duty_cycle, metric, req.required, {
+                    "k_s": k_s, "A": A, "P_s": P_s, "Q_o": Q_o, "kappa": kappa, "I": I, "V": V,
+                    "omega_o": omega_o}, lvl))
             else:  # pragma: no cover - the spec admits no other requirement
                 raise SolveError(f"no NLP form for the metric '{metric}'")
         # The unit-gain crossover: ln|L(jΩ_c)|² = 0 (unique, |L| falls monotonically).

@@ -215,7 +215,10 @@ class Sensitivity:
 # Bounds moved by a log-relaxation, for sentences and tests.
 # ---------------------------------------------------------------------------
 
-_FIELDS = {"power": "power.speed", "impedance": "impedance.max"}
+_FIELDS = {"power": "power.speed", "impedance": "impedance.max",
+           # issue 15: one task-file key, duty_cycle, gives several requirements
+           "duty_flow": "duty_cycle.flow_margin", "duty_power": "duty_cycle.max_mean_power",
+           "duty_tracking": "duty_cycle.tracking_error", "duty_travel": "duty_cycle.spring_travel"}
 
 
 def relaxed_bound(req: Requirement, delta: float) -> float:

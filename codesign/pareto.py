@@ -39,6 +39,7 @@ OBJECTIVES: dict[str, tuple[str, str, str]] = {
     "impedance": ("impedance_peak", "min", "stiffness"),
     "hydraulic_power": ("hydraulic_power", "min", "power"),
     "force_bandwidth": ("closed_loop_bandwidth", "max", "frequency"),
+    "duty_mean_power": ("duty_mean_power", "min", "power"),  # issue 15: needs requirements.duty_cycle
 }
 
 _LEX_TOL = 1e-9  # how far the first objective may give at a lexicographic end

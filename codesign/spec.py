@@ -87,7 +87,7 @@ DESIGN_KEYS: dict[str, str] = {
     "sensor_resolution": "length",
 }
 
-PARETO_OBJECTIVES = ("large_force_bandwidth", "impedance", "hydraulic_power", "force_bandwidth")
+PARETO_OBJECTIVES = ("large_force_bandwidth", "impedance", "hydraulic_power", "force_bandwidth", "duty_mean_power")
 
 
 # ---------------------------------------------------------------------------
@@ -185,6 +185,16 @@ class _Impedance(_Strict):
     up_to: _quantity("frequency")
 
 
+class _DutyCycle(_Strict):
+    """``requirements.duty_cycle``: the task's own trajectory (codesign.duty reads the file)."""
+
+    file: str
+    flow_margin: _quantity("dimensionless") | None = None  # default 1: the valve can pass the flow
+    max_mean_power: _quantity("power") | None = None
+    tracking_error: _quantity("dimensionless") | None = None
+    spring_travel: _quantity("length") | None = None
+
+
 class _Requirements(_Strict):
     force: _quantity("force") | None = None
     speed: _quantity("speed") | None = None
@@ -196,6 +206,7 @@ class _Requirements(_Strict):
     spring_travel: _quantity("length") | None = None
     phase_margin: _quantity("angle") | None = None
     resonance_peak: _quantity("decibel", allow_zero=True) | None = None
+    duty_cycle: _DutyCycle | None = None
 
 
 class _Design(_Strict):
@@ -253,6 +264,7 @@ _SECTIONS: dict[tuple[str, ...], type[BaseModel]] = {
     ("requirements",): _Requirements,
     ("requirements", "power"): _Power,
     ("requirements", "impedance"): _Impedance,
+    ("requirements", "duty_cycle"): _DutyCycle,
     ("design",): _Design,
     ("objective",): _Objective,
     ("pareto",): _Pareto,
@@ -370,6 +382,8 @@ class Problem:
     catalog : dict or None
         ``springs`` and ``valves`` (paths, resolved against the task file's
         folder) and ``max_in_parallel``, when the task chooses real parts.
+    duty_cycle : codesign.duty.DutyCycle or None
+        The cycle of ``requirements.duty_cycle``, read and checked.
     """
 
     name: str
@@ -382,6 +396,7 @@ class Problem:
     baseline: tuple[tuple[str, float], ...] | None = None
     valve_rated_current: float | None = None
     catalog: dict | None = None
+    duty_cycle: object | None = None
 
     def requirement(self, name: str) -> Requirement | None:
         """The requirement called ``name``, or ``None``."""
@@ -451,6 +466,8 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
     req_model = task.requirements
     requirements = []
     for name in _Requirements.model_fields:
+        if name == "duty_cycle":
+            continue  # its requirements come from _duty_cycle, below
         metric, sense, dimension = REQUIREMENTS[name]
         given = getattr(req_model, name)
         default = given is None and name in DEFAULT_REQUIREMENTS
@@ -475,6 +492,11 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
                 Requirement(name, metric, sense, given.value, dimension, given.text,
                             unit_of(given.text), default=default)
             )
+    cycle = None
+    if req_model.duty_cycle is not None:
+        cycle, duty_reqs, duty_errors = _duty_cycle(req_model.duty_cycle, base)
+        requirements.extend(duty_reqs)
+        errors.extend(duty_errors)
     # Written requirements first, in file order; defaults after them.
     requirements.sort(key=lambda r: r.default)
 
@@ -512,6 +534,8 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
     for obj in objectives:
         if obj not in PARETO_OBJECTIVES:
             errors.append(("pareto.objectives", f"unknown objective '{obj}' (expected some of: {', '.join(PARETO_OBJECTIVES)})"))
+    if "duty_mean_power" in objectives and req_model.duty_cycle is None:
+        errors.append(("pareto.objectives", "duty_mean_power needs requirements.duty_cycle"))
     if not 2 <= len(objectives) <= 3 or len(set(objectives)) != len(objectives):
         errors.append(("pareto.objectives", f"expected two or three different objectives, got {list(objectives)}"))
 
@@ -558,7 +582,27 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
         baseline=baseline,
         valve_rated_current=design.valve_rated_current.value if design.valve_rated_current else None,
         catalog=catalog,
+        duty_cycle=cycle,
     )
+
+
+def _duty_cycle(given: _DutyCycle, base: Path | None):
+    """The cycle of ``requirements.duty_cycle`` and its requirements (flow margin ≥ 1 always)."""
+    from .duty import DUTY_REQUIREMENTS, CycleError, read_cycle
+
+    path = Path(given.file) if Path(given.file).is_absolute() else (base or Path(".")) / given.file
+    try:
+        cycle = read_cycle(path, shown=given.file)
+    except CycleError as exc:
+        return None, [], [("requirements.duty_cycle.file", line) for line in str(exc).splitlines()]
+    bounds = {"duty_flow": given.flow_margin or _Given(1.0, "1"), "duty_power": given.max_mean_power,
+              "duty_tracking": given.tracking_error, "duty_travel": given.spring_travel}
+    reqs = []
+    for name, (metric, sense, dimension, _) in DUTY_REQUIREMENTS.items():
+        bound = bounds[name]
+        if bound is not None:
+            reqs.append(Requirement(name, metric, sense, bound.value, dimension, bound.text, unit_of(bound.text)))
+    return cycle, reqs, []
 
 
 def parse_problem(data: Any, source: str = "<string>", stem: str = "problem", base: Path | None = None) -> Problem:

@@ -23,6 +23,8 @@ def pareto_rows(front) -> tuple[list[str], list[list]]:
     ``I``, both, once)."""
     keys = [k for k in DESIGN_KEYS if front.points and k in front.points[0].design]
     metrics = [k for k in METRIC_KEYS if k not in keys]  # kappa and I are both; one column each
+    if front.points:  # issue 15: a task with a duty cycle has its metrics too
+        metrics += [k for k in front.points[0].analysis.metrics if k.startswith("duty_")]
     header = keys + metrics
     rows = []
     for p in front.points:

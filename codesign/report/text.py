@@ -25,6 +25,10 @@ _METRIC_DIMENSIONS = {
     "kappa": "dimensionless",
     "I": "dimensionless",
     "V": "dimensionless",
+    "duty_flow_margin": "dimensionless",
+    "duty_peak_flow": "flow",
+    "duty_tracking_error": "dimensionless",
+    "duty_spring_travel": "length",
 }
 
 
@@ -85,8 +89,10 @@ def metrics_table(analysis: Analysis) -> str:
     for key, value in analysis.metrics.items():
         if key == "stable":
             shown = "yes" if value else "NO"
-        elif key in ("max_power", "hydraulic_power"):
+        elif key in ("max_power", "hydraulic_power", "duty_mean_power"):
             shown = _power(value)
+        elif key == "duty_energy_per_cycle":
+            shown = f"{value:.4g} J"
         else:
             shown = format_quantity(value, _METRIC_DIMENSIONS[key])
             if key in ("omega_o", "closed_loop_bandwidth") and value is not None and math.isfinite(value):

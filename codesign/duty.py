@@ -1,0 +1,523 @@
+"""Duty cycles: the task's own trajectory, its flow, its energy and its tracking error.
+
+A cycle is one period of the load's motion: time, the force on the load and the
+load's position (a CSV file, :func:`read_cycle`).  With a spring ``k_s`` in
+series the piston sits at ``x_p = x_l + F/k_s``, so
+
+* the flow is ``Q = A ẋ_p = A (ẋ_l + Ḟ/k_s)`` and the load pressure ``P_L = F/A``;
+* the valve passes at most ``Q_avail = Q_o √((P_s − s P_L)/P_s)``, ``s = sign(Q P_L)``
+  (the drop across the valve is ``P_s − P_L`` when the load resists the motion,
+  ``P_s + P_L`` when it overruns); the **flow margin** is ``min Q_avail/|Q|``;
+* a constant-pressure supply delivers ``P_s ∫|Q| dt`` per cycle (**energy**), and
+  that over the period is the **mean power**;
+* the closed loop (eqs 13–14) commanded with the cycle's force while the load
+  follows the cycle's motion gives ``F_l = T F_d + Z x_l``.  Since
+  ``Z = −k_s (1 − T)`` the error is ``F_d − F_l = (1 − T)(F_d + k_s x_l)``: the
+  loop's sensitivity applied to ``k_s x_p``, the spring force the piston must
+  make by moving.  **Tracking error**: ``max |F_d − F_l| / max |F_d|`` on the
+  cycle's harmonics;
+* the spring deflects ``δ = F/k_s``: **spring travel** ``max |δ|``.
+
+A spring matched to a bouncing load (``F = F_0 − m ω² x_l``, ``k_s = m ω²``)
+makes ``x_p`` constant: no flow, no energy, no tracking error.
+
+Derivatives are spectral (FFT) for a periodic cycle; a file that says
+``# periodic: false`` gets second-order finite differences, a trapezoid
+integral, and its tracking error from the even extension (the cycle played
+forward and back, so the wrap-around adds no jump).
+
+:func:`duty_metrics` evaluates one design (numpy); :func:`nlp_rows` writes the
+same quantities as smooth CasADi rows ``g ≥ 0`` for the co-design NLP, the
+flow-margin row at every sample.  This module is compute only.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+__all__ = [
+    "CycleError",
+    "DutyCycle",
+    "DutyResult",
+    "DUTY_METRIC_KEYS",
+    "DUTY_REQUIREMENTS",
+    "MIN_SAMPLES",
+    "CLOSURE_TOLERANCE",
+    "read_cycle",
+    "make_cycle",
+    "analyze_cycle",
+    "duty_metrics",
+    "nlp_rows",
+    "SMOOTHING",
+]
+
+DUTY_METRIC_KEYS = (
+    "duty_flow_margin",
+    "duty_peak_flow",
+    "duty_energy_per_cycle",
+    "duty_mean_power",
+    "duty_tracking_error",
+    "duty_spring_travel",
+)
+
+#: Requirement name → (metric, sense, dimension, task-file field under ``requirements``).
+DUTY_REQUIREMENTS: dict[str, tuple[str, str, str, str]] = {
+    "duty_flow": ("duty_flow_margin", "min", "dimensionless", "duty_cycle.flow_margin"),
+    "duty_power": ("duty_mean_power", "max", "power", "duty_cycle.max_mean_power"),
+    "duty_tracking": ("duty_tracking_error", "max", "dimensionless", "duty_cycle.tracking_error"),
+    "duty_travel": ("duty_spring_travel", "max", "length", "duty_cycle.spring_travel"),
+}
+
+#: Fewest data rows a cycle may have.
+MIN_SAMPLES = 32
+
+#: A periodic cycle closes when force and position at the last row are within
+#: this fraction of their range (max − min) of the first row's.
+CLOSURE_TOLERANCE = 0.01
+
+#: Sample times count as uniform when every step is within this fraction of
+#: the mean step; otherwise the cycle is resampled (cubic spline) onto a
+#: uniform grid with as many samples.
+_UNIFORM_TOL = 1e-3
+
+#: Relative smoothing of the NLP's ``|·|`` and ``sign``: ``|v| ≈ √(v² + ε²)``
+#: with ``ε`` this fraction of the largest ``|ẋ_l|`` (it overstates the energy,
+#: on the safe side), ``sign(q) ≈ q/√(q² + ε²)`` likewise of ``max |ẋ_l F|``.
+SMOOTHING = 1e-4
+
+_COLUMNS = {"time": "time", "force": "force", "position": "length"}
+
+
+class CycleError(ValueError):
+    """A cycle file that cannot be used; ``errors`` holds one message per problem.
+
+    Each message names the row (the line of the file, 1-based) and column
+    where it can, ``row 17, column force: expected a number, got 'abc'``.
+    """
+
+    def __init__(self, source: str, errors: list[str]):
+        self.source = source
+        self.errors = list(errors)
+        super().__init__("\n".join(f"{source}: {e}" for e in self.errors))
+
+
+@dataclass(frozen=True, eq=False)
+class DutyCycle:
+    """One cycle on a uniform time grid, SI units.  Arrays are read-only.
+
+    Attributes
+    ----------
+    time : numpy.ndarray
+        s, uniform, starting at 0; a periodic cycle leaves out its closing
+        sample (``time[-1] + dt`` is the period).
+    force : numpy.ndarray
+        N, on the load.
+    position : numpy.ndarray
+        m, of the load.
+    periodic : bool
+    duration : float
+        The period (periodic) or ``time[-1]`` (not periodic), s.
+    source : str
+        The file it came from.
+    """
+
+    time: np.ndarray
+    force: np.ndarray
+    position: np.ndarray
+    periodic: bool
+    duration: float
+    source: str = "<cycle>"
+
+    @property
+    def step(self) -> float:
+        """The sample interval, s."""
+        return float(self.time[1] - self.time[0])
+
+    def rates(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(ẋ_l, Ḟ)``: spectral for a periodic cycle, finite differences otherwise."""
+        return _derivative(self, self.position), _derivative(self, self.force)
+
+    def weights(self) -> np.ndarray:
+        """Quadrature weights (s) of ``∫ … dt`` over the cycle."""
+        if self.periodic:
+            return np.full(self.time.size, self.step)
+        w = np.full(self.time.size, self.step)
+        w[0] = w[-1] = 0.5 * self.step
+        return w
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def make_cycle(time, force, position, periodic: bool = True, source: str = "<cycle>") -> DutyCycle:
+    """A :class:`DutyCycle` from arrays (SI), resampled to a uniform grid when needed.
+
+    A periodic cycle's last sample closes the period (it repeats the first at
+    ``t = T``) and is dropped.  Checks are :func:`read_cycle`'s business.
+    """
+    t = np.asarray(time, dtype=float) - float(time[0])
+    F = np.asarray(force, dtype=float)
+    x = np.asarray(position, dtype=float)
+    n = t.size
+    steps = np.diff(t)
+    mean = t[-1] / (n - 1)
+    if np.max(np.abs(steps - mean)) > _UNIFORM_TOL * mean:
+        from scipy.interpolate import CubicSpline
+
+        bc = "periodic" if periodic else "not-a-knot"
+        grid = np.linspace(0.0, t[-1], n)
+        Fc, xc = F.copy(), x.copy()
+        if periodic:  # the spline needs the ends equal; they are, to the closure tolerance
+            Fc[-1], xc[-1] = Fc[0], xc[0]
+        F, x, t = CubicSpline(t, Fc, bc_type=bc)(grid), CubicSpline(t, xc, bc_type=bc)(grid), grid
+    else:
+        t = mean * np.arange(n)
+    if periodic:
+        return DutyCycle(_frozen(t[:-1]), _frozen(F[:-1]), _frozen(x[:-1]), True, float(t[-1]), source)
+    return DutyCycle(_frozen(t), _frozen(F), _frozen(x), False, float(t[-1]), source)
+
+
+def _derivative(cycle: DutyCycle, y: np.ndarray) -> np.ndarray:
+    if not cycle.periodic:
+        return np.gradient(y, cycle.step, edge_order=2)
+    n = y.size
+    k = np.fft.rfftfreq(n, d=cycle.step) * 2.0 * math.pi
+    Y = np.fft.rfft(y)
+    if n % 2 == 0:
+        k[-1] = 0.0  # the Nyquist mode has no derivative a real signal can carry
+    return np.fft.irfft(1j * k * Y, n)
+
+
+# ---------------------------------------------------------------------------
+# Reading a cycle file.
+# ---------------------------------------------------------------------------
+
+_HEADER = re.compile(r"^\s*([A-Za-z_]+)\s*(?:\[([^\]]*)\])?\s*$")
+_DIRECTIVE = re.compile(r"^#\s*periodic\s*:\s*(\S+)\s*$", re.IGNORECASE)
+
+
+def _unit_factor(unit: str, dimension: str) -> float:
+    from .units import QuantityError, parse_quantity
+
+    try:
+        return parse_quantity(f"1 {unit}", dimension)
+    except QuantityError:
+        raise ValueError from None
+
+
+def read_cycle(path: str | Path, shown: str | None = None) -> DutyCycle:
+    """Read and check a cycle file.
+
+    Format: comment lines start with ``#``; ``# periodic: false`` (anywhere
+    among them) marks a motion that is not one period of a periodic one.  The
+    first other line is the header, naming the columns ``time``, ``force`` and
+    ``position`` in any order, each with its unit in brackets (``time [ms]``,
+    ``force [kN]``, ``position [mm]``) or without one for SI (s, N, m).  Then
+    one row per sample, comma-separated numbers.
+
+    Checks: every cell a finite number, time strictly increasing, at least
+    :data:`MIN_SAMPLES` rows, and for a periodic cycle force and position at
+    the last row within :data:`CLOSURE_TOLERANCE` of their range of the
+    first row's (the last row closes the period, ``t = T``).
+
+    Parameters
+    ----------
+    path : str or Path
+    shown : str, optional
+        The name errors give the file (the path as the task file wrote it).
+
+    Raises
+    ------
+    CycleError
+        One message per problem, each naming the row (the line of the file)
+        and the column.
+    """
+    path = Path(path)
+    source = shown or str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise CycleError(source, ["no such file"]) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CycleError(source, [f"cannot read the file ({exc.__class__.__name__})"]) from None
+    errors: list[str] = []
+    periodic = True
+    header = None
+    rows: list[tuple[int, list[str]]] = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            match = _DIRECTIVE.match(stripped)
+            if match:
+                word = match.group(1).lower()
+                if word not in ("true", "false"):
+                    errors.append(f"row {number}: expected '# periodic: true' or '# periodic: false', "
+                                  f"got '{stripped}'")
+                periodic = word != "false"
+            continue
+        cells = [c.strip() for c in stripped.split(",")]
+        if header is None:
+            header = (number, cells)
+        else:
+            rows.append((number, cells))
+    if header is None:
+        raise CycleError(source, ["no header (expected a line 'time [s], force [N], position [m]')"])
+    hrow, hcells = header
+    columns: dict[str, tuple[int, float]] = {}
+    for index, cell in enumerate(hcells):
+        match = _HEADER.match(cell)
+        name = match.group(1).lower() if match else cell
+        if not match or name not in _COLUMNS:
+            errors.append(f"row {hrow}, column {index + 1}: unknown column '{cell}' "
+                          f"(expected time, force and position, units in brackets)")
+            continue
+        if name in columns:
+            errors.append(f"row {hrow}, column {name}: given twice")
+            continue
+        unit = (match.group(2) or "").strip()
+        dimension = _COLUMNS[name]
+        factor = 1.0
+        if unit:
+            try:
+                factor = _unit_factor(unit, dimension)
+            except ValueError:
+                from .units import DIMENSIONS
+
+                errors.append(f"row {hrow}, column {name}: expected a unit of {DIMENSIONS[dimension].name} "
+                              f"({DIMENSIONS[dimension].si}), got '{unit}'")
+        columns[name] = (index, factor)
+    for name in _COLUMNS:
+        if name not in columns and not any("unknown column" in e for e in errors):
+            errors.append(f"row {hrow}: missing the column {name}")
+    if errors:
+        raise CycleError(source, errors)
+
+    data = {name: [] for name in _COLUMNS}
+    lines = []
+    for number, cells in rows:
+        if len(cells) != len(hcells):
+            errors.append(f"row {number}: expected {len(hcells)} cells, got {len(cells)}")
+            continue
+        for name, (index, factor) in columns.items():
+            try:
+                value = float(cells[index])
+            except ValueError:
+                value = math.nan
+            if not math.isfinite(value):
+                errors.append(f"row {number}, column {name}: expected a number, got '{cells[index]}'")
+            data[name].append(value * factor)
+        lines.append(number)
+    if len(rows) < MIN_SAMPLES:
+        errors.append(f"row {rows[-1][0] if rows else hrow}: {len(rows)} samples, expected at least {MIN_SAMPLES}")
+    if errors:
+        raise CycleError(source, errors[:20] + ([f"… and {len(errors) - 20} more"] if len(errors) > 20 else []))
+
+    t, F, x = (np.array(data[k]) for k in ("time", "force", "position"))
+    for k in np.flatnonzero(np.diff(t) <= 0.0)[:5]:
+        errors.append(f"row {lines[k + 1]}, column time: time must increase "
+                      f"({t[k + 1]:.6g} s after {t[k]:.6g} s)")
+    if np.max(np.abs(F)) == 0.0:
+        errors.append(f"row {lines[0]}, column force: every force is zero (nothing to track)")
+    if periodic:
+        for name, y, unit in (("force", F, "N"), ("position", x, "m")):
+            tol = CLOSURE_TOLERANCE * (np.max(y) - np.min(y)) + 1e-12 * max(1.0, float(np.max(np.abs(y))))
+            if abs(y[-1] - y[0]) > tol:
+                errors.append(f"row {lines[-1]}, column {name}: the period does not close ({y[-1]:.6g} {unit} at "
+                              f"the end, {y[0]:.6g} {unit} at the start, tolerance {tol:.3g} {unit}); "
+                              f"a motion that is not periodic says '# periodic: false'")
+    if errors:
+        raise CycleError(source, errors)
+    return make_cycle(t, F, x, periodic, source)
+
+
+# ---------------------------------------------------------------------------
+# The metrics of one design (numpy).
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DutyResult:
+    """One design on one cycle: the metrics and the signals behind them (SI).
+
+    Attributes
+    ----------
+    metrics : Mapping[str, float]
+        Keys :data:`DUTY_METRIC_KEYS`.
+    flow, available, load_pressure, tracked_force : numpy.ndarray
+        ``Q`` (m³/s), ``Q_avail`` (m³/s), ``P_L`` (Pa) and ``F_l`` (N) at the samples.
+    """
+
+    metrics: Mapping[str, float]
+    flow: np.ndarray
+    available: np.ndarray
+    load_pressure: np.ndarray
+    tracked_force: np.ndarray
+
+
+def _harmonics(cycle: DutyCycle):
+    """What the tracking error needs: the even-extended series of F and x, and the base frequency.
+
+    Returns ``(Fh, Xh, weights, n_samples, w1)``: rfft coefficients of force
+    and position (on the extended grid for a cycle that is not periodic), the
+    weight of each harmonic in the real inverse transform, the extended sample
+    count and the base angular frequency (rad/s).
+    """
+    F, x = cycle.force, cycle.position
+    if not cycle.periodic:
+        F = np.concatenate([F, F[-2:0:-1]])
+        x = np.concatenate([x, x[-2:0:-1]])
+    n = F.size
+    w = np.full(n // 2 + 1, 2.0)
+    w[0] = 1.0
+    if n % 2 == 0:
+        w[-1] = 1.0
+    return np.fft.rfft(F), np.fft.rfft(x), w, n, 2.0 * math.pi / (n * cycle.step)
+
+
+def _synthesis(cycle: DutyCycle):
+    """Matrices ``C, S`` with ``e_k = C @ Re(c) + S @ Im(c)`` for rfft coefficients ``c`` (at the samples)."""
+    _, _, w, n, _ = _harmonics(cycle)
+    m = cycle.time.size
+    theta = 2.0 * math.pi * np.outer(np.arange(m), np.arange(w.size)) / n
+    return w * np.cos(theta) / n, -w * np.sin(theta) / n
+
+
+def _sensitivity(kappa, I, V, Omega):
+    """``1 − T(jΩ)`` (eq 13) in real and imaginary parts."""
+    from .plant import response_expressions
+
+    with np.errstate(divide="ignore", invalid="ignore"):  # L's own pole at Ω = 0, unused here
+        r = response_expressions(kappa, I, V, Omega)
+    return 1.0 - r["T_re"], -r["T_im"]
+
+
+def analyze_cycle(cycle: DutyCycle, params: Mapping[str, float]) -> DutyResult:
+    """The duty metrics of one design on ``cycle``.
+
+    Parameters
+    ----------
+    cycle : DutyCycle
+    params : mapping
+        ``k_s`` (N/m), ``A`` (m²), ``P_s`` (Pa), ``Q_o`` (m³/s), ``kappa``,
+        ``I``, ``V`` (eq 12) and ``omega_o`` (rad/s, eq 11).
+
+    Returns
+    -------
+    DutyResult
+    """
+    k_s, A, P_s, Q_o = (float(params[k]) for k in ("k_s", "A", "P_s", "Q_o"))
+    F = cycle.force
+    xdot, Fdot = cycle.rates()
+    Q = A * (xdot + Fdot / k_s)
+    P_L = F / A
+    s = np.sign(Q * P_L)
+    avail = Q_o * np.sqrt(np.clip((P_s - s * P_L) / P_s, 0.0, None))
+    absQ = np.abs(Q)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(absQ > 0.0, avail / absQ, np.where(avail > 0.0, math.inf, 0.0))
+    energy = P_s * float(np.dot(cycle.weights(), absQ))
+
+    Fh, Xh, _, n, w1 = _harmonics(cycle)
+    Sr, Si = _sensitivity(float(params["kappa"]), float(params["I"]), float(params["V"]),
+                          w1 * np.arange(Fh.size) / float(params["omega_o"]))
+    Yh = Fh + k_s * Xh  # k_s x_p's series
+    E = (Sr + 1j * Si) * Yh
+    error = np.fft.irfft(E, n)[: F.size]
+    peak_force = float(np.max(np.abs(F)))
+    metrics = {
+        "duty_flow_margin": float(np.min(ratio)),
+        "duty_peak_flow": float(np.max(absQ)),
+        "duty_energy_per_cycle": energy,
+        "duty_mean_power": energy / cycle.duration,
+        "duty_tracking_error": float(np.max(np.abs(error))) / peak_force,
+        "duty_spring_travel": peak_force / k_s,
+    }
+    return DutyResult(metrics, Q, avail, P_L, F - error)
+
+
+def duty_metrics(cycle: DutyCycle, params: Mapping[str, float]) -> dict[str, float]:
+    """The metrics of :func:`analyze_cycle` alone (keys :data:`DUTY_METRIC_KEYS`)."""
+    return dict(analyze_cycle(cycle, params).metrics)
+
+
+# ---------------------------------------------------------------------------
+# The same, as smooth rows of the co-design NLP (CasADi).
+# ---------------------------------------------------------------------------
+
+
+def nlp_rows(cycle: DutyCycle, metric: str, required: float, sym: Mapping, level, smoothing: float = SMOOTHING):
+    """Rows ``g ≥ 0`` of one duty requirement, each meaning ``ln margin ≥ level``.
+
+    Parameters
+    ----------
+    cycle : DutyCycle
+    metric : str
+        A key of :data:`DUTY_METRIC_KEYS` that a requirement bounds
+        (``duty_flow_margin`` as a floor, the others as ceilings).
+    required : float
+        The bound (SI).
+    sym : mapping
+        CasADi expressions ``k_s, A, P_s, Q_o, kappa, I, V, omega_o`` (as
+        :func:`analyze_cycle`'s ``params``).
+    level : casadi.SX
+        The log-margin the rows must reach.
+    smoothing : float
+        See :data:`SMOOTHING`; 0 gives the exact (non-smooth) forms.
+
+    Returns
+    -------
+    list of casadi.SX
+        The flow margin and the tracking error give one row per sample, the
+        others one row.  The flow-margin rows are the squared margin written
+        without a logarithm, ``1 − s̃ P_L/P_s − (m e^level)² Q²/Q_o² ≥ 0``
+        (defined, and smooth, even where the valve has no pressure left);
+        the others are log-margins.
+    """
+    import casadi as ca
+
+    k_s, A, P_s, Q_o = (sym[k] for k in ("k_s", "A", "P_s", "Q_o"))
+    F = cycle.force
+    xdot, Fdot = cycle.rates()
+    peak_force = float(np.max(np.abs(F)))
+    ln_req = math.log(required)
+    if metric == "duty_spring_travel":
+        return [ln_req - (math.log(peak_force) - ca.log(k_s)) - level]
+    if metric == "duty_flow_margin":
+        eps = smoothing * float(np.max(np.abs(xdot * F))) + 1e-300
+        rows = []
+        scale = (required * ca.exp(level)) ** 2
+        for xd, Fd, f in zip(xdot, Fdot, F):
+            v = xd + Fd / k_s  # Q/A
+            q = v * f  # sign(Q P_L) = sign(v F), A > 0
+            s = q / ca.sqrt(q**2 + eps**2) if smoothing > 0 else ca.sign(q)
+            rows.append(1.0 - s * f / (P_s * A) - scale * (A * v) ** 2 / Q_o**2)
+        return rows
+    if metric == "duty_mean_power":
+        eps = smoothing * float(np.max(np.abs(xdot))) + 1e-300
+        v = ca.DM(xdot) + ca.DM(Fdot) / k_s
+        absv = ca.sqrt(v**2 + eps**2) if smoothing > 0 else ca.fabs(v)
+        power = P_s * A * ca.dot(ca.DM(cycle.weights()), absv) / cycle.duration
+        return [ln_req - ca.log(power) - level]
+    if metric == "duty_tracking_error":
+        Fh, Xh, _, _, w1 = _harmonics(cycle)
+        C, S = _synthesis(cycle)
+        Omega = ca.DM(w1 * np.arange(Fh.size)) / sym["omega_o"]
+        Sr, Si = _sensitivity(sym["kappa"], sym["I"], sym["V"], Omega)
+        Yr = ca.DM(Fh.real) + k_s * ca.DM(Xh.real)
+        Yi = ca.DM(Fh.imag) + k_s * ca.DM(Xh.imag)
+        e = ca.mtimes(ca.DM(C), Sr * Yr - Si * Yi) + ca.mtimes(ca.DM(S), Sr * Yi + Si * Yr)
+        eps = smoothing * peak_force
+        ln_bound = ln_req + math.log(peak_force)
+        return [ln_bound - 0.5 * ca.log(e[k] ** 2 + eps**2) - level for k in range(e.numel())]
+    raise ValueError(f"no duty row for the metric '{metric}'")
