@@ -86,10 +86,15 @@ CLOSURE_TOLERANCE = 0.01
 #: uniform grid with as many samples.
 _UNIFORM_TOL = 1e-3
 
-#: Relative smoothing of the NLP's ``|·|`` and ``sign``: ``|v| ≈ √(v² + ε²)``
-#: with ``ε`` this fraction of the largest ``|ẋ_l|`` (it overstates the energy,
-#: on the safe side), ``sign(q) ≈ q/√(q² + ε²)`` likewise of ``max |ẋ_l F|``.
-SMOOTHING = 1e-4
+#: Relative smoothing of the NLP's ``|·|`` and ``sign`` of the piston speed
+#: ``v = ẋ_l + Ḟ/k_s``: ``|v| ≈ √(v² + ε²)``, ``sign(v) ≈ v/√(v² + ε²)``, with
+#: ``ε`` this fraction of the largest ``|ẋ_l|`` (the energy is overstated, on
+#: the safe side, by at most ``ε P_s A`` of mean power).  The energy is a sum
+#: of ``|v_k|`` over the samples, piecewise linear in ``1/k_s`` with a kink per
+#: sample; IPOPT needs 1 % to converge from every start (1e-4 left most starts
+#: at the iteration limit on the hopping task), which costs about 0.3 % of
+#: log-margin there.
+SMOOTHING = 1e-2
 
 _COLUMNS = {"time": "time", "force": "force", "position": "length"}
 
@@ -402,6 +407,18 @@ def _sensitivity(kappa, I, V, Omega):
     return 1.0 - r["T_re"], -r["T_im"]
 
 
+def _drop(Q, P_L, P_s):
+    """The pressure drop across the valve's metering edges: ``P_s − s |P_L|``, ``s = sign(Q P_L)``.
+
+    ``s = +1`` when the load resists the motion (the valve has ``P_s − |P_L|``
+    left), ``−1`` when it overruns (``P_s + |P_L|``); that is
+    ``P_s − sign(Q) P_L``, the symmetric valve's four-quadrant law.  A piston
+    at rest (``Q = 0``) is taken as resisting.
+    """
+    s = np.where(np.asarray(Q) * np.asarray(P_L) < 0.0, -1.0, 1.0)
+    return P_s - s * np.abs(P_L)
+
+
 def analyze_cycle(cycle: DutyCycle, params: Mapping[str, float]) -> DutyResult:
     """The duty metrics of one design on ``cycle``.
 
@@ -421,8 +438,7 @@ def analyze_cycle(cycle: DutyCycle, params: Mapping[str, float]) -> DutyResult:
     xdot, Fdot = cycle.rates()
     Q = A * (xdot + Fdot / k_s)
     P_L = F / A
-    s = np.sign(Q * P_L)
-    avail = Q_o * np.sqrt(np.clip((P_s - s * P_L) / P_s, 0.0, None))
+    avail = Q_o * np.sqrt(np.clip(_drop(Q, P_L, P_s) / P_s, 0.0, None))
     absQ = np.abs(Q)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(absQ > 0.0, avail / absQ, np.where(avail > 0.0, math.inf, 0.0))
@@ -482,7 +498,8 @@ def nlp_rows(cycle: DutyCycle, metric: str, required: float, sym: Mapping, level
         others one row.  The flow-margin rows are the squared margin written
         without a logarithm, ``1 − s̃ P_L/P_s − (m e^level)² Q²/Q_o² ≥ 0``
         (defined, and smooth, even where the valve has no pressure left);
-        the others are log-margins.
+        the tracking error gives two rows per sample,
+        ``m e^(−level) ∓ e_k/max|F| ≥ 0``; the others are log-margins.
     """
     import casadi as ca
 
@@ -494,13 +511,14 @@ def nlp_rows(cycle: DutyCycle, metric: str, required: float, sym: Mapping, level
     if metric == "duty_spring_travel":
         return [ln_req - (math.log(peak_force) - ca.log(k_s)) - level]
     if metric == "duty_flow_margin":
-        eps = smoothing * float(np.max(np.abs(xdot * F))) + 1e-300
+        # The drop P_s − sign(Q) P_L with sign(Q) = sign(v) smoothed: where v is
+        # near zero so is Q², and the row only asks |F| < P_s A there.
+        eps = smoothing * float(np.max(np.abs(xdot))) + 1e-300
         rows = []
         scale = (required * ca.exp(level)) ** 2
         for xd, Fd, f in zip(xdot, Fdot, F):
             v = xd + Fd / k_s  # Q/A
-            q = v * f  # sign(Q P_L) = sign(v F), A > 0
-            s = q / ca.sqrt(q**2 + eps**2) if smoothing > 0 else ca.sign(q)
+            s = v / ca.sqrt(v**2 + eps**2) if smoothing > 0 else ca.if_else(v * f < 0, ca.sign(v), 1.0)
             rows.append(1.0 - s * f / (P_s * A) - scale * (A * v) ** 2 / Q_o**2)
         return rows
     if metric == "duty_mean_power":
@@ -517,7 +535,8 @@ def nlp_rows(cycle: DutyCycle, metric: str, required: float, sym: Mapping, level
         Yr = ca.DM(Fh.real) + k_s * ca.DM(Xh.real)
         Yi = ca.DM(Fh.imag) + k_s * ca.DM(Xh.imag)
         e = ca.mtimes(ca.DM(C), Sr * Yr - Si * Yi) + ca.mtimes(ca.DM(S), Sr * Yi + Si * Yr)
-        eps = smoothing * peak_force
-        ln_bound = ln_req + math.log(peak_force)
-        return [ln_bound - 0.5 * ca.log(e[k] ** 2 + eps**2) - level for k in range(e.numel())]
+        # |e_k| ≤ bound e^(−level) as two rows, ± e_k: exact and smooth.
+        bound = required * ca.exp(-level)
+        e = e / peak_force
+        return [bound - e[k] for k in range(e.numel())] + [bound + e[k] for k in range(e.numel())]
     raise ValueError(f"no duty row for the metric '{metric}'")

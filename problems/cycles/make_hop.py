@@ -60,7 +60,7 @@ def main():
     ap.add_argument("--stiffness", type=float, default=20e3, help="leg stiffness k_l, N/m (default 20e3)")
     ap.add_argument("--height", type=float, default=0.05, help="hop height, apex above touchdown, m (default 0.05)")
     ap.add_argument("--clearance", type=float, default=0.02, help="foot clearance in flight, m (default 0.02)")
-    ap.add_argument("--samples", type=int, default=256, help="samples per hop (default 256)")
+    ap.add_argument("--samples", type=int, default=128, help="samples per hop (default 128)")
     ap.add_argument("-o", "--output", default=str(Path(__file__).with_name("hop.csv")))
     args = ap.parse_args()
     t, F, x, info = hop(args.mass, args.stiffness, args.height, args.clearance, args.samples)
