@@ -591,10 +591,11 @@ def _duty_cycle(given: _DutyCycle, base: Path | None):
     from .duty import DUTY_REQUIREMENTS, CycleError, read_cycle
 
     path = Path(given.file) if Path(given.file).is_absolute() else (base or Path(".")) / given.file
+    cycle, errors = None, []
     try:
         cycle = read_cycle(path, shown=given.file)
     except CycleError as exc:
-        return None, [], [("requirements.duty_cycle.file", line) for line in str(exc).splitlines()]
+        errors = [("requirements.duty_cycle.file", line) for line in str(exc).splitlines()]
     bounds = {"duty_flow": given.flow_margin or _Given(1.0, "1"), "duty_power": given.max_mean_power,
               "duty_tracking": given.tracking_error, "duty_travel": given.spring_travel}
     reqs = []
@@ -602,7 +603,7 @@ def _duty_cycle(given: _DutyCycle, base: Path | None):
         bound = bounds[name]
         if bound is not None:
             reqs.append(Requirement(name, metric, sense, bound.value, dimension, bound.text, unit_of(bound.text)))
-    return cycle, reqs, []
+    return cycle, reqs, errors
 
 
 def parse_problem(data: Any, source: str = "<string>", stem: str = "problem", base: Path | None = None) -> Problem:

@@ -1,0 +1,287 @@
+"""Duty cycles: closed forms, the valve's four quadrants, the NLP's rows, bad files, a solve.
+
+Each expected value comes from outside codesign.duty: closed forms of a sine and
+of a bouncing mass, the four-quadrant law written out by hand, the closed loop of
+tests/independent.py (eq 13 in complex numpy), and finite differences, a
+trapezoid and an explicit DFT written here.
+"""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import casadi as ca
+import independent as ind
+import numpy as np
+import pytest
+import yaml
+
+from codesign import SpecError, analyze, load_problem, parse_problem
+from codesign import duty
+
+HOP = "problems/hopping_leg.yaml"
+P_S, Q_O, TAU = 20e6, 9.7e-3 / 60, 1 / (2 * math.pi * 107)
+
+
+def params(k_s=315e3, A=1.29e-4, kappa=2.0, I=0.3):
+    omega_o = ind.omega_o(k_s, A, P_S, Q_O)
+    return {"k_s": k_s, "A": A, "P_s": P_S, "Q_o": Q_O, "kappa": kappa, "I": I, "V": 1 / (TAU * omega_o),
+            "omega_o": omega_o}
+
+
+def sine_cycle(n=128, period=0.4, F=lambda t, w: np.full_like(t, 800.0), x_hat=0.02):
+    w = 2 * math.pi / period
+    t = np.linspace(0.0, period, n + 1)
+    return duty.make_cycle(t, F(t, w), x_hat * np.sin(w * t)), w
+
+
+# -- closed forms ---------------------------------------------------------------
+
+
+def test_constant_force_and_sine_position():
+    x_hat, F0 = 0.02, 800.0
+    cycle, w = sine_cycle(x_hat=x_hat)
+    p = params()
+    m = duty.duty_metrics(cycle, p)
+    A = p["A"]
+    assert math.isclose(m["duty_peak_flow"], A * w * x_hat, rel_tol=1e-9)
+    # ∫|cos| over a period is 4/ω: energy 4 P_s A x̂ (the sampled sum of |cos| is within 1e-3).
+    assert math.isclose(m["duty_energy_per_cycle"], 4 * P_S * A * x_hat, rel_tol=1e-3)
+    assert math.isclose(m["duty_mean_power"], m["duty_energy_per_cycle"] / 0.4, rel_tol=1e-12)
+    assert math.isclose(m["duty_spring_travel"], F0 / p["k_s"], rel_tol=1e-12)
+    # The worst sample resists at the peak flow: Q_o √(1 − F/(P_s A)) / (A ω x̂).
+    assert math.isclose(m["duty_flow_margin"], Q_O * math.sqrt(1 - F0 / (P_S * A)) / (A * w * x_hat), rel_tol=1e-9)
+    # The loop sees k_s x̂ sin ωt (the DC force is tracked exactly): |1 − T(jω)| k_s x̂ / F0.
+    S = 1j * w / p["omega_o"]
+    expected = abs(1 - ind.T(S, p["kappa"], p["I"], p["V"])) * p["k_s"] * x_hat / F0
+    assert math.isclose(m["duty_tracking_error"], expected, rel_tol=1e-3)
+
+
+def test_matched_spring_holds_the_piston_still():
+    mass, k_l, x_hat, F0 = 20.0, 20e3, 0.03, 400.0
+    period = 2 * math.pi / math.sqrt(k_l / mass)
+    t = np.linspace(0.0, period, 129)
+    x = x_hat * np.sin(2 * math.pi * t / period)
+    cycle = duty.make_cycle(t, F0 - k_l * x, x)  # a mass bouncing on the load side
+    w = 2 * math.pi / period
+    A = 1.29e-4
+    still = duty.duty_metrics(cycle, params(k_s=k_l, A=A))
+    assert still["duty_peak_flow"] < 1e-9 * A * w * x_hat
+    assert still["duty_energy_per_cycle"] < 1e-9 * 4 * P_S * A * x_hat
+    assert still["duty_tracking_error"] < 1e-9
+    # Twice as stiff: x_p = x_l (1 − k_l/k_s) moves half as far.
+    half = duty.duty_metrics(cycle, params(k_s=2 * k_l, A=A))
+    assert math.isclose(half["duty_peak_flow"], 0.5 * A * w * x_hat, rel_tol=1e-9)
+    assert math.isclose(half["duty_energy_per_cycle"], 0.5 * 4 * P_S * A * x_hat, rel_tol=1e-3)
+
+
+def test_four_quadrant_envelope_by_hand():
+    # F = F̂ sin, x = x̂ sin: Q ∝ cos, so the cycle visits every quadrant of (Q, P_L).
+    F_hat, n = 900.0, 128
+    cycle, w = sine_cycle(n=n, F=lambda t, w: F_hat * np.sin(w * t))
+    p = params()
+    r = duty.analyze_cycle(cycle, p)
+    A, stall = p["A"], P_S * p["A"]
+    f = F_hat * math.sin(math.pi / 4) / stall
+    for k, (q_sign, p_sign) in zip((n // 8, 3 * n // 8, 5 * n // 8, 7 * n // 8),
+                                   ((+1, +1), (-1, +1), (-1, -1), (+1, -1))):
+        assert np.sign(r.flow[k]) == q_sign and np.sign(r.load_pressure[k]) == p_sign
+        # Resisting (same signs): P_s − |P_L| is left; overrunning: P_s + |P_L|.
+        left = 1 - f if q_sign == p_sign else 1 + f
+        assert math.isclose(r.available[k], Q_O * math.sqrt(left), rel_tol=1e-9)
+
+
+# -- the NLP's rows against the numpy module -----------------------------------------
+
+
+def _symbols(p):
+    names = ("k_s", "A", "P_s", "Q_o", "kappa", "I")
+    xs = {k: ca.SX.sym(k) for k in names}
+    omega_o = xs["k_s"] * xs["Q_o"] / (xs["P_s"] * xs["A"] ** 2)
+    sym = dict(xs, omega_o=omega_o, V=1 / (TAU * omega_o))
+    return xs, sym
+
+
+def _rows_at(cycle, metric, required, p, level, smoothing):
+    xs, sym = _symbols(p)
+    lvl = ca.SX.sym("level")
+    rows = duty.nlp_rows(cycle, metric, required, sym, lvl, smoothing=smoothing)
+    f = ca.Function("rows", [*xs.values(), lvl], [ca.vertcat(*rows)])
+    return np.array(f(*(p[k] for k in xs), level)).ravel()
+
+
+def _wavy(n=150, seed=3):
+    rng = np.random.default_rng(seed)
+    period = 0.37
+    t = np.linspace(0.0, period, n + 1)
+    w = 2 * math.pi / period
+    F = 600 + sum(rng.uniform(50, 300) * np.sin(k * w * t + rng.uniform(0, 6)) for k in range(1, 5))
+    x = sum(rng.uniform(2e-3, 1e-2) / k * np.sin(k * w * t + rng.uniform(0, 6)) for k in range(1, 5))
+    return t, F, x
+
+
+@pytest.mark.parametrize("which", ["wavy", "hop"])
+def test_nlp_rows_encode_the_numpy_margins(which):
+    if which == "hop":
+        cycle = load_problem(HOP).duty_cycle
+    else:
+        cycle = duty.make_cycle(*_wavy())
+    p = params(k_s=80e3, A=1.0e-4, kappa=5.0, I=0.5)
+    m = duty.duty_metrics(cycle, p)
+    bounds = {"duty_flow_margin": (0.7, "min"), "duty_mean_power": (900.0, "max"),
+              "duty_tracking_error": (0.2, "max"), "duty_spring_travel": (0.02, "max")}
+    for metric, (required, sense) in bounds.items():
+        margin = m[metric] / required if sense == "min" else required / m[metric]
+        level = math.log(margin)
+        rows = _rows_at(cycle, metric, required, p, level, smoothing=0.0)
+        # At the numpy log-margin the tightest row is exactly active ...
+        assert abs(rows.min()) < 1e-9, metric
+        # ... and asking for 1e-6 more fails it.
+        assert _rows_at(cycle, metric, required, p, level + 1e-6, smoothing=0.0).min() < 0, metric
+    # The smoothing IPOPT needs overstates the energy a little (the safe side), and leaves the rest.
+    power = _rows_at(cycle, "duty_mean_power", 900.0, p, math.log(900.0 / m["duty_mean_power"]), duty.SMOOTHING)
+    assert -0.02 < power.min() < 0.0
+
+
+# -- an independent computation on a trajectory never tuned to ------------------------
+
+
+def test_analyze_matches_an_independent_computation(tmp_path):
+    t, F, x = _wavy(n=200, seed=11)
+    rows = "\n".join(f"{Fk / 1e3:.12g}, {tk * 1e3:.12g}, {xk * 1e3:.12g}" for tk, Fk, xk in zip(t, F, x))
+    (tmp_path / "cycle.csv").write_text("# a made-up cycle\nforce [kN], time [ms], position [mm]\n" + rows)
+    task = yaml.safe_load(Path(HOP).read_text())
+    task["requirements"]["duty_cycle"]["file"] = "cycle.csv"
+    (tmp_path / "task.yaml").write_text(yaml.safe_dump(task))
+    a = analyze(load_problem(tmp_path / "task.yaml"))
+    d = a.design
+    k_s, A = d.spring_rate, d.piston_area
+    # Central differences and a trapezoid on the periodic samples (the last row closes the period).
+    tt, FF, xx = t[:-1], F[:-1], x[:-1]
+    h = tt[1] - tt[0]
+    xd = (np.roll(xx, -1) - np.roll(xx, 1)) / (2 * h)
+    Fd = (np.roll(FF, -1) - np.roll(FF, 1)) / (2 * h)
+    Q = A * (xd + Fd / k_s)
+    E = P_S * np.trapezoid(np.abs(np.append(Q, Q[0])), dx=h)
+    P_L = FF / A
+    left = np.where(Q * P_L >= 0, P_S - np.abs(P_L), P_S + np.abs(P_L))
+    margin = np.min(d.valve_rated_flow * np.sqrt(left / P_S) / np.abs(Q))
+    # Tracking: an explicit DFT of k_s x_p through 1 − T (eq 13 of tests/independent.py).
+    n = tt.size
+    k = np.arange(n)
+    harm = np.fft.fftfreq(n, d=1.0 / n)
+    y = FF + k_s * xx
+    c = np.exp(-2j * np.pi * np.outer(harm, k) / n) @ y / n
+    omega_o = ind.omega_o(k_s, A, P_S, d.valve_rated_flow)
+    S = 1j * harm * (2 * np.pi / (n * h)) / omega_o
+    V = 1 / (d.valve_time_constant * omega_o)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sens = np.where(harm == 0, 0.0, 1 - ind.T(S, d.kappa, d.I, V))
+    err = np.real(np.exp(2j * np.pi * np.outer(k, harm) / n) @ (sens * c))
+    m = a.metrics
+    assert math.isclose(m["duty_energy_per_cycle"], E, rel_tol=0.02)
+    assert math.isclose(m["duty_mean_power"], E / (t[-1] - t[0]), rel_tol=0.02)
+    assert math.isclose(m["duty_peak_flow"], np.max(np.abs(Q)), rel_tol=0.02)
+    assert math.isclose(m["duty_flow_margin"], margin, rel_tol=0.02)
+    assert math.isclose(m["duty_tracking_error"], np.max(np.abs(err)) / np.max(np.abs(FF)), rel_tol=0.02)
+    assert math.isclose(m["duty_spring_travel"], np.max(np.abs(FF)) / k_s, rel_tol=1e-6)
+
+
+# -- the task file and bad cycle files ----------------------------------------------------
+
+
+def _csv(tmp_path, body, header="time [s], force [N], position [m]", name="c.csv"):
+    (tmp_path / name).write_text(header + "\n" + body)
+    return tmp_path / name
+
+
+def _good_rows(n=40, period=0.5):
+    t = np.linspace(0, period, n)
+    return [[tk, 500 + 100 * math.sin(2 * math.pi * tk / period), 0.01 * math.cos(2 * math.pi * tk / period)]
+            for tk in t]
+
+
+def _body(rows):
+    return "\n".join(", ".join(str(v) for v in r) for r in rows) + "\n"
+
+
+def _errors(path):
+    with pytest.raises(duty.CycleError) as info:
+        duty.read_cycle(path, shown="cycles/c.csv")
+    return str(info.value)
+
+
+def test_bad_cycle_files_name_row_and_column(tmp_path):
+    rows = _good_rows()
+    bad = [list(r) for r in rows]
+    bad[14][1] = "abc"  # line 16 of the file (the header is line 1)
+    assert "cycles/c.csv: row 16, column force: expected a number, got 'abc'" in _errors(_csv(tmp_path, _body(bad)))
+    back = [list(r) for r in rows]
+    back[20][0] = back[18][0]
+    assert "row 22, column time: time must increase" in _errors(_csv(tmp_path, _body(back)))
+    msg = _errors(_csv(tmp_path, _body(rows), header="time [s], force [mm], position [m]"))
+    assert "row 1, column force: expected a unit of force (N), got 'mm'" in msg
+    assert "31 samples, expected at least 32" in _errors(_csv(tmp_path, _body(rows[:31])))
+    open_end = [list(r) for r in rows]
+    open_end[-1][1] += 50.0
+    assert "column force: the period does not close" in _errors(_csv(tmp_path, _body(open_end)))
+    # Said to be one stretch of motion, it is accepted and keeps every sample.
+    cycle = duty.read_cycle(_csv(tmp_path, "# periodic: false\n" + _body(open_end), header="# x\ntime, force, position"))
+    assert not cycle.periodic and cycle.time.size == len(rows)
+
+
+def test_header_units_are_converted(tmp_path):
+    rows = _good_rows()
+    scaled = [[t * 1e3, F / 1e3, x * 1e3] for t, F, x in rows]
+    a = duty.read_cycle(_csv(tmp_path, _body(rows), name="si.csv"))
+    b = duty.read_cycle(_csv(tmp_path, _body(scaled), header="time [ms], force [kN], position [mm]", name="u.csv"))
+    assert np.allclose(a.force, b.force, rtol=1e-12) and np.allclose(a.position, b.position, rtol=1e-12)
+    assert math.isclose(a.duration, b.duration, rel_tol=1e-12) and a.time.size == len(rows) - 1
+
+
+def test_task_file_duty_cycle_and_cli_errors(tmp_path):
+    p = load_problem(HOP)
+    names = {r.name: r for r in p.requirements}
+    assert names["duty_flow"].required == 1.0 and names["duty_tracking"].required == pytest.approx(0.15)
+    assert names["duty_power"].required == 1200.0 and p.duty_cycle.periodic
+    rows = _good_rows()
+    rows[5][2] = "x"
+    _csv(tmp_path, _body(rows), name="bad.csv")
+    task = yaml.safe_load(Path(HOP).read_text())
+    task["requirements"]["duty_cycle"]["file"] = "bad.csv"
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(task))
+    proc = subprocess.run([sys.executable, "-m", "codesign", "validate", str(tmp_path / "t.yaml")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "requirements.duty_cycle.file: bad.csv: row 7, column position: expected a number, got 'x'" in proc.stderr
+    del task["requirements"]["duty_cycle"]
+    with pytest.raises(SpecError, match="duty_mean_power needs requirements.duty_cycle"):
+        parse_problem(task)
+
+
+def test_analyze_json_has_the_duty_metrics():
+    proc = subprocess.run([sys.executable, "-m", "codesign", "analyze", HOP, "--json"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert set(duty.DUTY_METRIC_KEYS) <= set(out["metrics"])
+    assert {"duty_flow", "duty_power", "duty_tracking"} <= set(out["requirements"])
+
+
+# -- a solve of the hopping leg ---------------------------------------------------
+
+
+def test_solve_hopping_leg_meets_the_cycle():
+    from codesign.optimize import solve
+
+    problem = load_problem(HOP)
+    sol = solve(problem)
+    assert sol.status == "optimal"
+    again = analyze(problem, sol.analysis.design.to_dict())
+    for name in ("duty_flow", "duty_power", "duty_tracking"):
+        assert again.requirements[name].met, name
+    assert again.feasible
+    # The spring it picks burns less oil over the hop than the paper's stiff 315 kN/m would.
+    stiff = analyze(problem, {**sol.analysis.design.to_dict(), "spring_rate": 315e3})
+    assert again.metrics["duty_mean_power"] < stiff.metrics["duty_mean_power"]
