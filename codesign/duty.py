@@ -87,7 +87,8 @@ CLOSURE_TOLERANCE = 0.01
 _UNIFORM_TOL = 1e-3
 
 #: Relative smoothing of the NLP's ``|·|`` and ``sign`` of the piston speed
-#: ``v = ẋ_l + Ḟ/k_s``: ``|v| ≈ √(v² + ε²)``, ``sign(v) ≈ v/√(v² + ε²)``, with
+#: ``v = ẋ_l + Ḟ/k_s``: ``|v| ≈ √(v² + ε²)``, ``sign(v) ≈ tanh`` (see
+#: :func:`nlp_rows`), with
 #: ``ε`` this fraction of the largest ``|ẋ_l|`` (the energy is overstated, on
 #: the safe side, by at most ``ε P_s A`` of mean power).  The energy is a sum
 #: of ``|v_k|`` over the samples, piecewise linear in ``1/k_s`` with a kink per
@@ -511,14 +512,20 @@ def nlp_rows(cycle: DutyCycle, metric: str, required: float, sym: Mapping, level
     if metric == "duty_spring_travel":
         return [ln_req - (math.log(peak_force) - ca.log(k_s)) - level]
     if metric == "duty_flow_margin":
-        # The drop P_s − sign(Q) P_L with sign(Q) = sign(v) smoothed: where v is
-        # near zero so is Q², and the row only asks |F| < P_s A there.
+        # The drop P_s − sign(Q) P_L with sign(Q) = sign(v) smoothed on the safe
+        # side: tanh's step sits 10 ε into the overrunning half (a slow
+        # overrunning piston counts as resisting), so it errs by ≤ 4e-9 where the
+        # load resists.  Where v is that small so is Q²: the row then only asks
+        # |F| < P_s A.
         eps = smoothing * float(np.max(np.abs(xdot))) + 1e-300
         rows = []
         scale = (required * ca.exp(level)) ** 2
         for xd, Fd, f in zip(xdot, Fdot, F):
             v = xd + Fd / k_s  # Q/A
-            s = v / ca.sqrt(v**2 + eps**2) if smoothing > 0 else ca.if_else(v * f < 0, ca.sign(v), 1.0)
+            if smoothing > 0:
+                s = ca.tanh((v + 10.0 * eps * math.copysign(1.0, f)) / eps)
+            else:
+                s = ca.if_else(v * f < 0, ca.sign(v), 1.0)
             rows.append(1.0 - s * f / (P_s * A) - scale * (A * v) ** 2 / Q_o**2)
         return rows
     if metric == "duty_mean_power":

@@ -80,10 +80,10 @@ def test_matched_spring_holds_the_piston_still():
 def test_four_quadrant_envelope_by_hand():
     # F = F̂ sin, x = x̂ sin: Q ∝ cos, so the cycle visits every quadrant of (Q, P_L).
     F_hat, n = 900.0, 128
-    cycle, w = sine_cycle(n=n, F=lambda t, w: F_hat * np.sin(w * t))
+    cycle, _ = sine_cycle(n=n, F=lambda t, w: F_hat * np.sin(w * t))
     p = params()
     r = duty.analyze_cycle(cycle, p)
-    A, stall = p["A"], P_S * p["A"]
+    stall = P_S * p["A"]
     f = F_hat * math.sin(math.pi / 4) / stall
     for k, (q_sign, p_sign) in zip((n // 8, 3 * n // 8, 5 * n // 8, 7 * n // 8),
                                    ((+1, +1), (-1, +1), (-1, -1), (+1, -1))):
@@ -285,3 +285,19 @@ def test_solve_hopping_leg_meets_the_cycle():
     # The spring it picks burns less oil over the hop than the paper's stiff 315 kN/m would.
     stiff = analyze(problem, {**sol.analysis.design.to_dict(), "spring_rate": 315e3})
     assert again.metrics["duty_mean_power"] < stiff.metrics["duty_mean_power"]
+
+
+def test_mean_power_impedance_front_is_feasible_and_nondominated():
+    from codesign.pareto import pareto_front
+
+    problem = load_problem(HOP)
+    front = pareto_front(problem, ("duty_mean_power", "impedance"), points=4)
+    assert len(front.points) >= 2
+    values = []
+    for point in front.points:
+        again = analyze(problem, point.design)  # re-analysed from the design alone
+        assert again.feasible
+        values.append((again.metrics["duty_mean_power"], again.metrics["impedance_peak"]))
+    for i, (p1, z1) in enumerate(values):  # both minimised: no point at least as good in both
+        for j, (p2, z2) in enumerate(values):
+            assert i == j or not (p2 <= p1 and z2 <= z1 and (p2 < p1 or z2 < z1))
