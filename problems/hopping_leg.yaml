@@ -20,5 +20,5 @@ design:
   I: {min: 0.01, max: 10}
 objective:
   weights: {duty_power: 1, duty_tracking: 1, impedance: 1}
-pareto: {objectives: [duty_mean_power, impedance], points: 12}
+pareto: {objectives: [duty_mean_power, impedance], points: 6}
 baseline: {spring_rate: 315 kN/m, piston_area: 1.29 cm^2, kappa: 2, I: 0.3}

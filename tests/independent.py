@@ -125,11 +125,51 @@ def design_metrics(d, power_force=None, band=None):
     return out
 
 
+def duty_metrics(t, F, x, d):
+    """The duty metrics of DESIGN.md of a design dict on one period sampled at uniform ``t`` (no closing
+    sample): derivatives and the closed loop through an explicit DFT (complex exponentials, Nyquist
+    mode left without a derivative), the valve law written per quadrant."""
+    k_s, A, P_s, Q_o, tau = (d["spring_rate"], d["piston_area"], d["supply_pressure"],
+                             d["valve_rated_flow"], d["valve_time_constant"])
+    n, h = len(t), t[1] - t[0]
+    harm = np.fft.fftfreq(n, d=1.0 / n)
+    if n % 2 == 0:
+        harm[n // 2] = 0.0  # the Nyquist mode: no derivative, and tracked as at DC
+    W = np.exp(2j * np.pi * np.outer(np.arange(n), np.fft.fftfreq(n, d=1.0 / n)) / n)
+    coef = lambda y: np.conj(W).T @ y / n
+    w1 = 2 * np.pi / (n * h)
+    deriv = lambda y: np.real(W @ (1j * harm * w1 * coef(y)))
+    Q = A * (deriv(x) + deriv(F) / k_s)
+    P_L = F / A
+    resisting = Q * P_L >= 0
+    left = np.where(resisting, P_s - np.abs(P_L), P_s + np.abs(P_L))
+    avail = Q_o * np.sqrt(np.clip(left / P_s, 0, None))
+    with np.errstate(divide="ignore"):
+        ratio = np.where(np.abs(Q) > 0, avail / np.abs(Q), np.inf)
+    E = P_s * np.sum(np.abs(Q)) * h
+    w_o = omega_o(k_s, A, P_s, Q_o)
+    V = 1 / (tau * w_o)
+    full = np.fft.fftfreq(n, d=1.0 / n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        S = 1j * full * w1 / w_o
+        sens = np.where(full == 0, 0.0, 1 - T(S, d["kappa"], d["I"], V))
+    if n % 2 == 0:
+        sens[n // 2] = np.real(sens[n // 2])
+    err = np.real(W @ (sens * coef(F + k_s * x)))
+    return {"duty_flow_margin": float(np.min(ratio)), "duty_peak_flow": float(np.max(np.abs(Q))),
+            "duty_energy_per_cycle": E, "duty_mean_power": E / (n * h),
+            "duty_tracking_error": float(np.max(np.abs(err)) / np.max(np.abs(F))),
+            "duty_spring_travel": float(np.max(np.abs(F)) / k_s)}
+
+
 def log_margins(problem, d):
     """ln(margin) of every requirement of a codesign Problem at design dict ``d``."""
     power = problem.requirement("power")
     imp = problem.requirement("impedance")
     m = design_metrics(d, power.point_force if power else None, imp.band if imp else None)
+    cycle = getattr(problem, "duty_cycle", None)
+    if cycle is not None and cycle.periodic:  # its samples as read; the reading is tested in test_duty
+        m.update(duty_metrics(np.asarray(cycle.time), np.asarray(cycle.force), np.asarray(cycle.position), d))
     out = {}
     for r in problem.requirements:
         achieved = m[r.metric]

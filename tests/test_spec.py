@@ -91,7 +91,7 @@ BAD = [
      "F: colour: unknown key (expected one of: name, catalog, requirements, design, objective, pareto, baseline)"),
     ("unknown requirement", _with("requirements.torque", "3 N"),
      "F: requirements.torque: unknown key (expected one of: force, speed, power, large_force_bandwidth, "
-     "force_bandwidth, impedance, force_resolution, spring_travel, phase_margin, resonance_peak)"),
+     "force_bandwidth, impedance, force_resolution, spring_travel, phase_margin, resonance_peak, duty_cycle)"),
     ("wrong dimension", _with("requirements.impedance.max", "30 MPa"),
      "F: requirements.impedance.max: expected a stiffness (N/m), got '30 MPa'"),
     ("unknown unit", _with("design.supply_pressure", "20 bananas"),
@@ -137,7 +137,7 @@ BAD = [
      "F: pareto.objectives: expected two or three different objectives, got ['impedance']"),
     ("unknown pareto objective", _with("pareto", {"objectives": ["impedance", "mass"]}),
      "F: pareto.objectives: unknown objective 'mass' (expected some of: large_force_bandwidth, impedance, "
-     "hydraulic_power, force_bandwidth)"),
+     "hydraulic_power, force_bandwidth, duty_mean_power)"),
     ("bare-number angle above 2π", _with("requirements.phase_margin", 45),
      "F: requirements.phase_margin: expected an angle (a bare number is radians; write '45 deg'), got '45'"),
 ]

@@ -29,9 +29,11 @@ _AXES = {
     "impedance": ("impedance peak (kN/m)", 1e-3, "impedance"),
     "hydraulic_power": ("hydraulic power P_s Q_o (kW)", 1e-3, None),
     "force_bandwidth": ("closed-loop force bandwidth (Hz)", 1 / (2 * math.pi), "force_bandwidth"),
+    "duty_mean_power": ("mean power over the duty cycle (W)", 1.0, "duty_power"),  # issue 15
 }
 _METRIC = {"large_force_bandwidth": "omega_o", "impedance": "impedance_peak",
-           "hydraulic_power": "hydraulic_power", "force_bandwidth": "closed_loop_bandwidth"}
+           "hydraulic_power": "hydraulic_power", "force_bandwidth": "closed_loop_bandwidth",
+           "duty_mean_power": "duty_mean_power"}
 _FORBIDDEN = dict(color="#d62728", alpha=0.12, lw=0)
 
 
