@@ -48,6 +48,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--design", metavar="design.json", help="a solve's design.json (default: the task's baseline)")
     p.add_argument("--json", action="store_true", help="print the experiments as one JSON object")
     p.add_argument("-o", "--output", metavar="DIR", help="results folder (default: results/<task file stem>/)")
+    p.add_argument("--duty-cycle", action="store_true",
+                   help="instead: drive the design through the task's duty cycle, against the linear prediction")
 
     p = sub.add_parser("sweep", help="re-solve over a grid of changes, on dask.distributed")
     p.add_argument("problem", help="task file (YAML)")
@@ -238,6 +240,8 @@ def _cmd_simulate(args) -> int:
 
     problem = load_problem(args.problem)
     design = _design_file(args.design) if args.design else analyze(problem).design
+    if args.duty_cycle:  # issue 15
+        return _simulate_duty_cycle(args, problem, design)
     sim = simulate(design, progress=_Progress("nonlinear check"))
     out = write_simulation(sim, _output_dir(args))
     if args.json:
@@ -254,6 +258,25 @@ def _cmd_simulate(args) -> int:
         print(f"step to {100 * st['level']:.0f} % of stall: rise {1e3 * st['rise_time']:.3g} ms, overshoot "
               f"{100 * st['overshoot']:.1f} %, settling {1e3 * st['settling_time']:.3g} ms")
     print(f"\nwritten: {out / 'simulation.json'}, {out / 'simulation.png'}")
+    return EXIT_OK
+
+
+def _simulate_duty_cycle(args, problem, design) -> int:
+    from .duty_sim import simulate_cycle
+
+    if problem.duty_cycle is None:
+        print(f"{args.problem}: requirements.duty_cycle: missing (simulate --duty-cycle needs it)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    run = simulate_cycle(design, problem.duty_cycle)
+    if args.json:
+        print(json.dumps({"problem": problem.name, "duty_cycle": run.to_json()}, indent=2, allow_nan=False))
+        return EXIT_OK
+    lin = run.linear
+    print(f"{problem.name} — the duty cycle, nonlinear (last of {run.periods} periods) against linear")
+    print(f"tracking error {100 * run.tracking_error:.2f} % (linear {100 * lin['duty_tracking_error']:.2f} %)")
+    print(f"peak flow {run.peak_flow * 6e4:.4g} L/min (linear {lin['duty_peak_flow'] * 6e4:.4g} L/min)")
+    print(f"energy per cycle {run.energy_per_cycle:.4g} J, mean power {run.mean_power:.4g} W "
+          f"(linear {lin['duty_energy_per_cycle']:.4g} J, {lin['duty_mean_power']:.4g} W)")
     return EXIT_OK
 
 

@@ -301,3 +301,36 @@ def test_mean_power_impedance_front_is_feasible_and_nondominated():
     for i, (p1, z1) in enumerate(values):  # both minimised: no point at least as good in both
         for j, (p2, z2) in enumerate(values):
             assert i == j or not (p2 <= p1 and z2 <= z1 and (p2 < p1 or z2 < z1))
+
+
+# -- the nonlinear actuator through the cycle ------------------------------------------
+
+
+def test_nonlinear_run_through_a_sine_burns_the_closed_form_energy():
+    from codesign.duty_sim import simulate_cycle
+    from codesign.metrics import Design
+
+    x_hat, F0 = 0.005, 300.0
+    cycle, w = sine_cycle(n=64, period=0.5, F=lambda t, w: np.full_like(t, F0), x_hat=x_hat)
+    d = Design(315e3, 1.29e-4, P_S, Q_O, TAU, 2.0, 0.3)
+    run = simulate_cycle(d, cycle)
+    # The piston follows the load (the force barely moves): ∫|Q| dt = 4 A x̂, peak A ω x̂.
+    assert math.isclose(run.energy_per_cycle, 4 * P_S * d.piston_area * x_hat, rel_tol=0.03)
+    assert math.isclose(run.peak_flow, d.piston_area * w * x_hat, rel_tol=0.03)
+    # More periods change nothing: the measured one is steady.
+    longer = simulate_cycle(d, cycle, periods=run.periods + 3)
+    assert math.isclose(longer.energy_per_cycle, run.energy_per_cycle, rel_tol=1e-3)
+
+
+def test_simulate_duty_cycle_cli_against_linear():
+    proc = subprocess.run([sys.executable, "-m", "codesign", "simulate", HOP, "--duty-cycle", "--json"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)["duty_cycle"]
+    lin, non = out["linear"], out["nonlinear"]
+    # The baseline has flow to spare (margin 1.2): the square-root valve stays close to eqs 13–14.
+    assert math.isclose(non["duty_energy_per_cycle"], lin["duty_energy_per_cycle"], rel_tol=0.08)
+    assert math.isclose(non["duty_tracking_error"], lin["duty_tracking_error"], rel_tol=0.08)
+    bad = subprocess.run([sys.executable, "-m", "codesign", "simulate", "problems/mit_leglab_prototype.yaml",
+                          "--duty-cycle"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "requirements.duty_cycle: missing" in bad.stderr
