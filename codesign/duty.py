@@ -92,10 +92,10 @@ _UNIFORM_TOL = 1e-3
 #: ``ε`` this fraction of the largest ``|ẋ_l|`` (the energy is overstated, on
 #: the safe side, by at most ``ε P_s A`` of mean power).  The energy is a sum
 #: of ``|v_k|`` over the samples, piecewise linear in ``1/k_s`` with a kink per
-#: sample; IPOPT needs 1 % to converge from every start (1e-4 left most starts
-#: at the iteration limit on the hopping task), which costs about 0.3 % of
-#: log-margin there.
-SMOOTHING = 1e-2
+#: sample.  On the hopping task 0.3 % lets IPOPT converge from 7 of 9 starts
+#: (1e-3: 2 of 9, 1e-4: none), and the energy's argmin moves by about as much
+#: (0.004 of log-margin on the impedance stage after it; 1 % gave 0.01).
+SMOOTHING = 3e-3
 
 _COLUMNS = {"time": "time", "force": "force", "position": "length"}
 

@@ -19,6 +19,6 @@ design:
   kappa: {min: 0.1, max: 100}
   I: {min: 0.01, max: 10}
 objective:
-  weights: {duty_power: 1, duty_tracking: 1, impedance: 1}
+  weights: {duty_power: 1, impedance: 1}   # the tracking error is held as a constraint
 pareto: {objectives: [duty_mean_power, impedance], points: 6}
 baseline: {spring_rate: 315 kN/m, piston_area: 1.29 cm^2, kappa: 2, I: 0.3}
