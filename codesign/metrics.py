@@ -257,8 +257,21 @@ def evaluate(problem: Problem, design: Design) -> Analysis:
     return _evaluate_ideal(problem, design)
 
 
+def _duty(problem: Problem, values: Mapping[str, float], metrics: dict) -> dict:
+    """The duty-cycle metrics of one plant (issue 15, :mod:`codesign.duty`); empty without a cycle."""
+    if problem.duty_cycle is None:
+        return {}
+    from .duty import duty_metrics
+
+    return duty_metrics(problem.duty_cycle, {
+        "k_s": values["spring_rate"], "A": values["piston_area"], "P_s": values["supply_pressure"],
+        "Q_o": values["valve_rated_flow"], "kappa": metrics["kappa"], "I": metrics["I"], "V": metrics["V"],
+        "omega_o": metrics["omega_o"]})
+
+
 def _evaluate_ideal(problem: Problem, design: Design) -> Analysis:
     metrics = _ideal_metrics(problem, design)
+    metrics.update(_duty(problem, design.to_dict(), metrics))
     margins = {r.name: margin_of(r, metrics[r.metric]) for r in problem.requirements}
     return Analysis(problem.name, design, MappingProxyType(metrics), MappingProxyType(margins))
 
@@ -359,6 +372,7 @@ def _instance_metrics(problem: Problem, values: Mapping[str, float]) -> dict:
         ideal = _ideal_metrics(problem, Design.from_mapping(values))
         for key in ("stable", "closed_loop_bandwidth", "resonance_peak_db", "phase_margin_deg", "impedance_peak"):
             out[key] = ideal[key]
+    out.update(_duty(problem, values, out))
     return out
 
 
@@ -381,6 +395,7 @@ def _evaluate_full(problem: Problem, design: Design) -> Analysis:
         if len(per) > 1:
             directions[r.name] = worst[1]
     ordered = {k: metrics[k] for k in (*METRIC_KEYS, *PLANT_METRIC_KEYS)}
+    ordered.update({k: v for k, v in metrics.items() if k.startswith("duty_")})  # the nominal plant's cycle
     return Analysis(problem.name, design, MappingProxyType(ordered), MappingProxyType(margins),
                     MappingProxyType(directions))
 

@@ -22,7 +22,10 @@ __all__ = ["Item", "task_items", "moved", "log_move", "printed", "apply_changes"
 # Items: what may move, in which direction, in which unit.
 # ---------------------------------------------------------------------------
 
-_REQ_PATHS = {"power": "power.speed", "impedance": "impedance.max"}
+_REQ_PATHS = {"power": "power.speed", "impedance": "impedance.max",
+              # issue 15: one task-file key, duty_cycle, gives several requirements
+              "duty_flow": "duty_cycle.flow_margin", "duty_power": "duty_cycle.max_mean_power",
+              "duty_tracking": "duty_cycle.tracking_error", "duty_travel": "duty_cycle.spring_travel"}
 STATIC = ("force", "speed", "power", "large_force_bandwidth", "force_resolution", "spring_travel")
 
 

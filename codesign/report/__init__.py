@@ -25,6 +25,8 @@ def pareto_rows(front, problem=None) -> tuple[list[str], list[list]]:
     recommendation's row, else 0)."""
     keys = [k for k in DESIGN_KEYS if front.points and k in front.points[0].design]
     metrics = [k for k in METRIC_KEYS if k not in keys]  # kappa and I are both; one column each
+    if front.points:  # issue 15: a task with a duty cycle has its metrics too
+        metrics += [k for k in front.points[0].analysis.metrics if k.startswith("duty_")]
     names = [r.name for r in problem.requirements] if problem is not None else []
     header = keys + metrics + [f"margin_{n}" for n in names] + ["recommended"]
     rows = []
