@@ -200,10 +200,18 @@ def _cmd_analyze(args) -> int:
 
     problem = load_problem(args.problem)
     result = analyze(problem)
+    robust = None
+    if problem.tolerances:
+        from .robust import report
+
+        robust = report(problem, result.design.to_dict())
     if args.json:
-        print(json.dumps(result.to_json(), indent=2, allow_nan=False))
+        print(json.dumps(result.to_json() | ({"robust": robust.to_json()} if robust else {}), indent=2,
+                         allow_nan=False))
     else:
         print(analysis_table(problem, result, title="baseline"))
+        if robust:
+            print("\n" + "\n".join(robust.lines()))
     return EXIT_OK
 
 
@@ -264,6 +272,10 @@ def _cmd_solve(args) -> int:
 
         choice = choose_parts(problem, progress=_Progress("catalog combinations"))
         solution, continuous = choice.solution(), choice.continuous
+    elif problem.tolerances:
+        from .robust import solve as solve_robust
+
+        solution = solve_robust(problem)
     else:
         solution = solve(problem)
     warnings = []
@@ -289,6 +301,8 @@ def _cmd_solve(args) -> int:
         print(json.dumps(solution.to_json(), indent=2, allow_nan=False))
     else:
         print(solution_summary(solution))
+        if solution.robust is not None:
+            print("\n" + "\n".join(solution.robust.lines()))
         if choice is not None and choice.best is not None:
             print("\n" + "\n".join(_parts_lines(choice)))
         if warnings:

@@ -57,10 +57,10 @@ def _mag2(r, which):
     return r[f"{which}_re"] ** 2 + r[f"{which}_im"] ** 2
 
 
-def _instances(values):
+def _instances(values, problem=None):
     """Per instance: its name, eq 12's groups, the extended groups, ω_o and the static expressions."""
     out = []
-    for inst in scenarios.instances(None, values):
+    for inst in scenarios.instances(problem, values):
         v = inst.values
         static = plant.static_expressions(v["spring_rate"], v["piston_area"], v["supply_pressure"],
                                           v["valve_rated_flow"], v["valve_time_constant"], 0.0, 1.0)
@@ -82,7 +82,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
     """
     from .nlp import _Rows  # the builder's row record
 
-    insts = _instances(dict(sym))
+    insts = _instances(dict(sym), nlp.problem)
     has_gm = any(r.metric == "gain_margin_db" for r in nlp.requirements)
     lag = [any(k in inst[5] for k in _LAG_KEYS) for inst in insts]
     w_cs = [w_c] + [ca.SX.sym(f"w_c{i}") for i in range(1, len(insts))]
@@ -227,7 +227,7 @@ def full_x0(nlp, values) -> np.ndarray:
     """The extra variables' start for a design: each instance's crossover and phase crossover (log)."""
     vals = {k: values[k] for k in (*DESIGN_KEYS, *PLANT_KEYS) if values.get(k) is not None}
     out_c, out_180 = [], []
-    for k, (_, v, kappa, I, V, groups, omega_o) in enumerate(_instances(vals)):
+    for k, (_, v, kappa, I, V, groups, omega_o) in enumerate(_instances(vals, nlp.problem)):
         kappa, I, V = float(kappa), float(I), float(V)
         groups = {key: float(val) for key, val in groups.items()}
         lo, hi = loopshape.frequency_span(kappa, I, V, groups)

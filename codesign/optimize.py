@@ -157,6 +157,7 @@ class Solution:
     infeasibility: Infeasibility | None = None
     solves: int = 0
     parts: object | None = None
+    robust: object | None = None  # codesign.robust.RobustReport, with tolerances
 
     @property
     def leximin(self) -> tuple[float, ...]:
@@ -186,6 +187,8 @@ class Solution:
             out["gains"] = dict(self.gains)
         if self.infeasibility is not None:
             out["infeasibility"] = self.infeasibility.to_json()
+        if self.robust is not None:
+            out["robust"] = self.robust.to_json()
         if self.parts is not None:
             out.update(self.parts.parts_json())
             out["catalog"] = self.parts.catalog_json()

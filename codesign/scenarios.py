@@ -27,7 +27,8 @@ from types import MappingProxyType
 from . import plant
 from .spec import PLANT_KEYS, Problem
 
-__all__ = ["DIRECTIONS", "Instance", "annulus_area", "instance_values", "instances", "is_extended"]
+__all__ = ["DIRECTIONS", "Instance", "annulus_area", "instance_values", "instances", "is_extended",
+           "toleranced_values"]
 
 #: Names of the two directions of a single-rod cylinder, cap side first.
 DIRECTIONS = ("extend", "retract")
@@ -61,6 +62,8 @@ def is_extended(problem: Problem | None, values: Mapping[str, float]) -> bool:
     """True when the completed plant's terms or requirements are in play (the first wave's model otherwise)."""
     if any(values.get(k) is not None for k in PLANT_KEYS):
         return True
+    if problem is not None and problem.scenarios:  # tolerance scenarios: the instance path
+        return True
     return problem is not None and any(problem.requirement(n) is not None for n in ("gain_margin", "passive"))
 
 
@@ -77,6 +80,27 @@ def instance_values(values: Mapping[str, float], direction: str | None) -> dict:
         out["piston_area"] = A_r
         out["kappa"] = values["kappa"] * ratio
         out["I"] = values["I"] * ratio**2
+    return out
+
+
+def toleranced_values(problem: Problem, values: Mapping[str, float], coords: Mapping[str, float]) -> dict:
+    """The plant actually built: each toleranced parameter at its box coordinate (0: low edge, 1: high).
+
+    The physical gains ``K`` (A/N) and ``K_i`` (rad/s) stay those of the nominal plant, so the groups
+    move: with ``K_v ∝ Q_o``, ``κ = K k_s K_v/(ω_o A) ∝ P_s A`` and ``I = K_i/ω_o ∝ P_s A²/(k_s Q_o)``.
+    A parameter without a coordinate keeps its value.  Floats and CasADi expressions alike.
+    """
+    out = dict(values)
+    for tol in problem.tolerances:
+        if tol.name in coords and values.get(tol.name) is not None:
+            out[tol.name] = tol.value(values[tol.name], coords[tol.name])
+
+    def omega(v):  # eq 12's ω_o = k_s Q_o/(P_s A²), up to a constant
+        return v["spring_rate"] * v["valve_rated_flow"] / (v["supply_pressure"] * v["piston_area"] ** 2)
+
+    out["kappa"] = values["kappa"] * (out["supply_pressure"] * out["piston_area"]) / (
+        values["supply_pressure"] * values["piston_area"])
+    out["I"] = values["I"] * omega(values) / omega(out)
     return out
 
 
@@ -97,6 +121,14 @@ def instances(problem: Problem | None, values: Mapping[str, float]) -> tuple[Ins
         One ``"nominal"`` instance, or ``"extend"`` then ``"retract"`` for a
         single-rod cylinder.
     """
+    if problem is not None and problem.scenarios:  # one plant per tolerance scenario (× direction)
+        out = []
+        for k, coords in enumerate(problem.scenarios):
+            plant_k = toleranced_values(problem, values, coords)
+            for inst in instances(None, plant_k):
+                name = f"scenario {k}" if inst.name == "nominal" else f"scenario {k} {inst.name}"
+                out.append(Instance(name, inst.values))
+        return tuple(out)
     if values.get("rod_diameter") is None:
         return (Instance("nominal", MappingProxyType(instance_values(values, None))),)
     return tuple(Instance(d, MappingProxyType(instance_values(values, d))) for d in DIRECTIONS)

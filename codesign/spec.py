@@ -17,7 +17,7 @@ import math
 import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema
 from pydantic_core import PydanticCustomError
@@ -31,6 +31,8 @@ __all__ = [
     "Parameter",
     "Requirement",
     "Problem",
+    "Tolerance",
+    "RobustSettings",
     "REQUIREMENTS",
     "DESIGN_KEYS",
     "LOOP_SHAPE_REQUIREMENTS",
@@ -301,8 +303,17 @@ class _Catalog(_Strict):
     valves: _text(4096) | None = None
 
 
+class _Robust(_Strict):
+    method: Literal["worst_case", "yield"] = "worst_case"
+    target: float | None = None
+    samples: Annotated[int, Field(ge=100, le=100000)] = 4000
+    seed: Annotated[int, Field(ge=0)] = 0
+
+
 class _TaskFile(_Strict):
     name: _text(200) | None = None
+    tolerances: dict[str, Any] | None = None
+    robust: _Robust | None = None
     catalog: _Catalog | None = None
     requirements: _Requirements = Field(default_factory=_Requirements)
     design: _Design
@@ -322,6 +333,7 @@ _SECTIONS: dict[tuple[str, ...], type[BaseModel]] = {
     ("pareto",): _Pareto,
     ("baseline",): _Baseline,
     ("catalog",): _Catalog,
+    ("robust",): _Robust,
 }
 
 
@@ -410,6 +422,44 @@ class Requirement:
 
 
 @dataclass(frozen=True)
+class Tolerance:
+    """The manufacturing spread of one design parameter.
+
+    Attributes
+    ----------
+    name : str
+        The design key it applies to (a valve bandwidth's is ``valve_time_constant``).
+    relative : bool
+        True: ``lower`` and ``upper`` are factors on the design's value; False: SI values.
+    lower, upper : float
+        The box's edges (factors or SI values), ``lower ≤ upper``.
+    text : str
+        As written.
+    """
+
+    name: str
+    relative: bool
+    lower: float
+    upper: float
+    text: str
+
+    def value(self, nominal, c: float):
+        """The parameter at box coordinate ``c ∈ [0, 1]`` (0: ``lower``), for a nominal value (float or CasADi)."""
+        edge = self.lower + c * (self.upper - self.lower)
+        return nominal * edge if self.relative else edge
+
+
+@dataclass(frozen=True)
+class RobustSettings:
+    """``robust:``: ``method`` is ``"worst_case"`` or ``"yield"`` (with ``target``, ``samples``, ``seed``)."""
+
+    method: str = "worst_case"
+    target: float | None = None
+    samples: int = 4000
+    seed: int = 0
+
+
+@dataclass(frozen=True)
 class Problem:
     """A task file, parsed and checked.  All values SI.
 
@@ -446,6 +496,11 @@ class Problem:
     baseline: tuple[tuple[str, float], ...] | None = None
     valve_rated_current: float | None = None
     catalog: dict | None = None
+    tolerances: tuple[Tolerance, ...] = ()
+    robust: RobustSettings | None = None
+    #: Box coordinates (one ``{name: c}`` per scenario) of the plants every requirement is imposed on;
+    #: empty: the nominal plant only.  Set by :mod:`codesign.robust`, never by a task file.
+    scenarios: tuple = ()
 
     def requirement(self, name: str) -> Requirement | None:
         """The requirement called ``name``, or ``None``."""
@@ -660,6 +715,19 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
             catalog[key] = str(path)
         if not task.catalog.springs and not task.catalog.valves:
             errors.append(("catalog", "expected springs, valves or both"))
+    tolerances = _tolerances(task.tolerances, parameters, errors)
+    robust = None
+    if task.robust is not None:
+        r = task.robust
+        if r.method == "yield" and (r.target is None or not 0.0 < r.target < 1.0):
+            errors.append(("robust.target", f"expected a yield target strictly between 0 and 1, got {r.target}"))
+        if r.method == "worst_case" and r.target is not None:
+            errors.append(("robust.target", "only the yield method takes a target"))
+        robust = RobustSettings(r.method, r.target, r.samples, r.seed)
+        if not tolerances:
+            errors.append(("robust", "needs tolerances: (nothing to be robust to)"))
+    elif tolerances:
+        robust = RobustSettings()
     if errors:
         raise SpecError(source, errors)
     return Problem(
@@ -673,7 +741,68 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
         baseline=baseline,
         valve_rated_current=design.valve_rated_current.value if design.valve_rated_current else None,
         catalog=catalog,
+        tolerances=tolerances,
+        robust=robust,
     )
+
+
+#: Parameters set in software: exact, never toleranced.
+_EXACT = ("kappa", "I")
+_TOL_SPAN = Span(0.0, 10.0, "from 0 to 1000 %")
+
+
+def _tolerances(given: dict | None, parameters, errors) -> tuple[Tolerance, ...]:
+    """``tolerances:`` as :class:`Tolerance` records (a valve bandwidth's turned into its time constant's)."""
+    if not given:
+        return ()
+    present = {p.name: p for p in parameters}
+    dims = {**DESIGN_KEYS, **PLANT_KEYS, "valve_bandwidth": "frequency"}
+    out = []
+    for raw_name, raw in given.items():
+        name = str(raw_name)
+        field = f"tolerances.{name}"
+        key = "valve_time_constant" if name == "valve_bandwidth" else name
+        if name in _EXACT:
+            errors.append((field, "the controller's gains are set in software and exact (no tolerance)"))
+            continue
+        if key not in present or name not in dims:
+            known = ", ".join(p.name for p in parameters if p.name not in _EXACT)
+            errors.append((field, f"not a parameter of this task (expected one of: {known}, valve_bandwidth)"))
+            continue
+        try:
+            if isinstance(raw, dict) and set(map(str, raw)) <= {"min", "max"} and raw:
+                if set(raw) != {"min", "max"}:
+                    raise QuantityError("an absolute tolerance needs both min and max")
+                lo, hi = (parse_in_span(raw[k], dims[name]) for k in ("min", "max"))
+                if lo > hi:
+                    raise QuantityError(f"min is greater than max")
+                if name == "valve_bandwidth":
+                    lo, hi = 1.0 / hi, 1.0 / lo
+                out.append(Tolerance(key, False, lo, hi, f"{raw['min']} … {raw['max']}"))
+                continue
+            if isinstance(raw, dict):
+                extra = sorted(set(map(str, raw)) - {"minus", "plus"})
+                if extra or set(raw) != {"minus", "plus"}:
+                    raise QuantityError("expected a relative tolerance ('10 %'), {minus, plus} or {min, max}")
+                minus, plus = (parse_in_span(raw[k], "dimensionless", _TOL_SPAN) for k in ("minus", "plus"))
+                text = f"−{raw['minus']} / +{raw['plus']}"
+            else:
+                minus = plus = parse_in_span(raw, "dimensionless", _TOL_SPAN)
+                text = f"±{raw}"
+        except QuantityError as exc:
+            errors.append((field, str(exc)))
+            continue
+        if minus >= 1.0:
+            errors.append((field, f"expected a minus below 100 % (a value cannot reach zero), got {minus:.4g}"))
+            continue
+        lo, hi = 1.0 - minus, 1.0 + plus
+        if name == "valve_bandwidth":
+            lo, hi = 1.0 / hi, 1.0 / lo
+        out.append(Tolerance(key, True, lo, hi, text))
+    names = [t.name for t in out]
+    if len(set(names)) != len(names):
+        errors.append(("tolerances", "valve_bandwidth and valve_time_constant are the same tolerance: give one"))
+    return tuple(out)
 
 
 def _plant_parameters(design: _Design, errors: list[tuple[str, str]]) -> list[Parameter]:

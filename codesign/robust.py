@@ -1,0 +1,296 @@
+"""Robust design: one design, every actuator the tolerance box can build.
+
+A task's ``tolerances:`` make a box of plants around each design (each
+toleranced parameter between its edges, the software gains ``K``, ``K_i``
+exact, see :func:`codesign.scenarios.toleranced_values`).  A point of the box
+is a *scenario*, written as box coordinates ``{name: c}``, ``c ∈ [0, 1]``
+(0: the low edge).  A problem carrying scenarios (``Problem.scenarios``) is
+imposed and evaluated on all of them together by the NLP and by
+:mod:`codesign.metrics` (:func:`codesign.scenarios.instances`), so this module
+only chooses the scenarios:
+
+* :func:`check` — the dense check of the box: every vertex (up to
+  :data:`MAX_VERTEX_PARAMS` toleranced parameters) and uniform interior
+  samples, each evaluated by :mod:`codesign.metrics`: per requirement the
+  worst margin and the scenario that attains it, and the yield (fraction of
+  sampled actuators meeting every requirement) with its Clopper–Pearson
+  interval;
+* :func:`solve` — ``worst_case``: start from the nominal plant and, per
+  requirement, the vertex of its worst direction (signs of one-sided
+  differences), solve the leximin on the scenarios' worst margins, check the
+  box densely, add the worst scenario of each requirement that the check finds
+  below the scenarios' worst, re-solve, until none is; ``yield``: the same on
+  a box shrunk (about the nominal) until the design's yield on fresh samples
+  reaches the target with the stated confidence.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, replace
+from types import MappingProxyType
+from typing import Mapping
+
+import numpy as np
+
+from . import scenarios
+from .metrics import Design, evaluate
+from .spec import Problem
+
+__all__ = ["BoxCheck", "MAX_VERTEX_PARAMS", "RobustReport", "box_points", "check", "clopper_pearson",
+           "margins_at", "report", "solve"]
+
+#: Up to this many toleranced parameters every vertex is checked; beyond, 64 random vertices.
+MAX_VERTEX_PARAMS = 6
+#: Interior samples of the dense check.
+CHECK_SAMPLES = 2000
+#: The confidence of the stated yield intervals.
+CONFIDENCE = 0.95
+_ROUNDS = 8
+_TOL = 1e-3  # relative: a box margin this far below the scenarios' worst adds a scenario
+
+
+def box_points(problem: Problem, samples: int = CHECK_SAMPLES, seed: int = 0, vertices: bool = True) -> np.ndarray:
+    """Box coordinates (rows, one column per tolerance): the vertices, then uniform interior samples."""
+    n = len(problem.tolerances)
+    rng = np.random.default_rng(seed)
+    rows = []
+    if vertices:
+        if n <= MAX_VERTEX_PARAMS:
+            rows.append(np.array(list(itertools.product((0.0, 1.0), repeat=n)), dtype=float).reshape(-1, n))
+        else:
+            rows.append(rng.integers(0, 2, size=(64, n)).astype(float))
+    rows.append(rng.random((samples, n)))
+    return np.vstack(rows)
+
+
+def _coords(problem: Problem, row) -> dict:
+    return {t.name: float(c) for t, c in zip(problem.tolerances, row)}
+
+
+def margins_at(problem: Problem, values: Mapping[str, float], points: np.ndarray) -> np.ndarray:
+    """Margins (rows: points, columns: requirements) of a design on each scenario, by :mod:`codesign.metrics`.
+
+    A margin the metrics cannot give (an unstable loop) counts as 0.
+    """
+    design = Design.from_mapping(values)
+    base = replace(problem, scenarios=())
+    # The paper's model has one instance per scenario: its plant evaluated directly (the same figures).
+    direct = not scenarios.is_extended(base, design.to_dict())
+    out = np.zeros((len(points), len(problem.requirements)))
+    for i, row in enumerate(points):
+        coords = _coords(problem, row)
+        if direct:
+            analysis = evaluate(base, Design.from_mapping(scenarios.toleranced_values(base, values, coords)))
+        else:
+            analysis = evaluate(replace(base, scenarios=(coords,)), design)
+        out[i] = [m.margin if m.margin is not None else 0.0 for m in analysis.requirements.values()]
+    return out
+
+
+def clopper_pearson(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Exact two-sided binomial interval of a proportion ``k/n`` at ``confidence``."""
+    from scipy.stats import beta
+
+    alpha = 1.0 - confidence
+    lo = 0.0 if k == 0 else float(beta.ppf(alpha / 2.0, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1.0 - alpha / 2.0, k + 1, n - k))
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class BoxCheck:
+    """A design checked over the tolerance box.
+
+    Attributes
+    ----------
+    worst : Mapping[str, tuple[float, dict]]
+        Per requirement: the worst margin over the checked points and its scenario (SI values of the
+        toleranced parameters).
+    worst_coords : Mapping[str, dict]
+        The same scenarios as box coordinates.
+    yield_ : float
+        Fraction of the interior samples meeting every requirement.
+    samples : int
+    interval : tuple of float
+        Clopper–Pearson interval of the yield at :data:`CONFIDENCE`.
+    spread : numpy.ndarray
+        Margins at the interior samples (for a figure of their spread).
+    """
+
+    worst: Mapping[str, tuple]
+    worst_coords: Mapping[str, dict]
+    yield_: float
+    samples: int
+    interval: tuple[float, float]
+    spread: np.ndarray
+
+
+def check(problem: Problem, values: Mapping[str, float], samples: int = CHECK_SAMPLES, seed: int = 0) -> BoxCheck:
+    """The dense check of a design over the box (vertices and ``samples`` interior points)."""
+    base = replace(problem, scenarios=())
+    pts = box_points(base, samples, seed)
+    m = margins_at(base, values, pts)
+    n_vert = len(pts) - samples
+    worst, coords = {}, {}
+    for j, r in enumerate(base.requirements):
+        k = int(np.argmin(m[:, j]))
+        c = _coords(base, pts[k])
+        coords[r.name] = c
+        scen = {t.name: float(t.value(values[t.name], c[t.name])) for t in base.tolerances}
+        worst[r.name] = (float(m[k, j]), scen)
+    interior = m[n_vert:]
+    ok = int(np.sum(np.all(interior >= 1.0, axis=1)))
+    return BoxCheck(MappingProxyType(worst), MappingProxyType(coords), ok / samples, samples,
+                    clopper_pearson(ok, samples), interior)
+
+
+@dataclass(frozen=True)
+class RobustReport:
+    """What the tolerance box does to a design and to the nominal-optimal design (``nominal`` may be None)."""
+
+    method: str
+    design: BoxCheck
+    nominal: BoxCheck | None
+    scenarios: int = 1
+    box_scale: float = 1.0
+
+    def to_json(self) -> dict:
+        out = {"method": self.method,
+               "worst_case": {name: {"margin": m, "scenario": s} for name, (m, s) in self.design.worst.items()},
+               "yield": {"design": self.design.yield_,
+                         "nominal_design": self.nominal.yield_ if self.nominal is not None else None,
+                         "samples": self.design.samples, "confidence": CONFIDENCE,
+                         "interval": list(self.design.interval)},
+               "scenarios": self.scenarios}
+        if self.nominal is not None:
+            out["nominal_worst_case"] = {name: {"margin": m, "scenario": s}
+                                         for name, (m, s) in self.nominal.worst.items()}
+        if self.method == "yield":
+            out["box_scale"] = self.box_scale
+        return out
+
+    def lines(self) -> list[str]:
+        """Terminal lines: worst-case margins and yields, design and nominal side by side."""
+        head = "tolerances: worst case over the box" + (" (nominal-optimal design alongside)" if self.nominal else "")
+        out = [head, f"  {'requirement':<24}{'design':>10}{'nominal':>10}  worst scenario (design)"]
+        for name, (m, s) in self.design.worst.items():
+            nom = f"{self.nominal.worst[name][0]:>10.3f}" if self.nominal else f"{'':>10}"
+            scen = ", ".join(f"{k}={v:.4g}" for k, v in s.items())
+            out.append(f"  {name:<24}{m:>10.3f}{nom}  {scen}")
+        lo, hi = self.design.interval
+        ny = f", nominal-optimal design {self.nominal.yield_:.1%}" if self.nominal else ""
+        out.append(f"  yield {self.design.yield_:.1%} ({CONFIDENCE:.0%} interval {lo:.1%}–{hi:.1%}, "
+                   f"{self.design.samples} samples){ny}")
+        return out
+
+
+def report(problem: Problem, values: Mapping[str, float], nominal_values: Mapping[str, float] | None = None,
+           n_scenarios: int = 1, box_scale: float = 1.0) -> RobustReport:
+    """The :class:`RobustReport` of a design (and of the nominal-optimal one), on fresh samples."""
+    settings = problem.robust
+    samples = settings.samples if settings else CHECK_SAMPLES
+    seed = (settings.seed if settings else 0) + 1  # fresh samples, not those the design was checked on
+    nominal = check(problem, nominal_values, samples, seed) if nominal_values is not None else None
+    return RobustReport(settings.method if settings else "worst_case", check(problem, values, samples, seed),
+                        nominal, n_scenarios, box_scale)
+
+
+def _scaled(problem: Problem, scale: float) -> Problem:
+    """The box shrunk about the nominal by ``scale`` (relative edges only; absolute ones kept)."""
+    tols = tuple(replace(t, lower=1.0 - scale * (1.0 - t.lower), upper=1.0 + scale * (t.upper - 1.0))
+                 if t.relative else t for t in problem.tolerances)
+    return replace(problem, tolerances=tols)
+
+
+def _start(problem: Problem, values) -> list[dict]:
+    """Nominal, and per requirement the vertex of its worst direction (one-sided difference signs)."""
+    tols = problem.tolerances
+    mid = np.full(len(tols), 0.5)
+    pts = [mid]
+    for i in range(len(tols)):
+        for c in (0.0, 1.0):
+            p = mid.copy()
+            p[i] = c
+            pts.append(p)
+    m = margins_at(problem, values, np.array(pts))
+    scen = [{t.name: 0.5 for t in tols}]  # the nominal plant (relative tolerances: 0.5 is not exactly 1)
+    scen[0] = {t.name: _nominal_coord(t) for t in tols}
+    for j in range(len(problem.requirements)):
+        vertex = {t.name: (0.0 if m[1 + 2 * i, j] <= m[2 + 2 * i, j] else 1.0) for i, t in enumerate(tols)}
+        if vertex not in scen:
+            scen.append(vertex)
+    return scen
+
+
+def _nominal_coord(t) -> float:
+    if not t.relative or t.upper == t.lower:
+        return 0.5
+    return min(max((1.0 - t.lower) / (t.upper - t.lower), 0.0), 1.0)
+
+
+def _worst_case(problem: Problem, solve_fn, seed: int):
+    """The cutting-plane loop of ``worst_case`` (module docstring); returns (solution, scenarios)."""
+    nominal = solve_fn(replace(problem, scenarios=()))
+    if nominal.status != "optimal":
+        return nominal, nominal, ()
+    scen = _start(problem, nominal.analysis.design.to_dict())
+    for k in range(_ROUNDS):
+        sol = solve_fn(replace(problem, scenarios=tuple(scen)))
+        if sol.status != "optimal":
+            return sol, nominal, tuple(scen)
+        values = sol.analysis.design.to_dict()
+        box = check(problem, values, CHECK_SAMPLES, seed + 100 + k)
+        added = False
+        for r in problem.requirements:
+            at_scen = sol.analysis.requirements[r.name].margin
+            if box.worst[r.name][0] < at_scen * (1.0 - _TOL) or box.worst[r.name][0] < 1.0:
+                c = dict(box.worst_coords[r.name])
+                if c not in scen:
+                    scen.append(c)
+                    added = True
+        if not added:
+            break
+    return sol, nominal, tuple(scen)
+
+
+def solve(problem: Problem, *, seed: int | None = None):
+    """A robust design of a task with tolerances (``robust.method``), see the module docstring.
+
+    Returns
+    -------
+    codesign.optimize.Solution
+        Its ``analysis`` is the worst over the final scenarios; ``robust`` holds the
+        :class:`RobustReport` (the design and the nominal-optimal design on fresh samples).
+    """
+    from .optimize import solve as solve_nominal
+
+    settings = problem.robust
+    seed = settings.seed if seed is None else seed
+    if settings.method == "worst_case":
+        sol, nominal, scen = _worst_case(problem, solve_nominal, seed)
+        scale = 1.0
+    else:
+        # Shrink the box until the worst-case design of the shrunk box meets the target on fresh samples
+        # with the stated confidence (the interval's lower end): a chance constraint by scenarios.
+        lo, hi, best = 0.0, 1.0, None
+        nominal = None
+        for scale in (1.0, 0.75, 0.5, 0.35, 0.2, 0.1):
+            sol, nominal_k, scen = _worst_case(_scaled(problem, scale), solve_nominal, seed)
+            nominal = nominal or nominal_k
+            if sol.status != "optimal":
+                continue
+            box = check(problem, sol.analysis.design.to_dict(), settings.samples, seed + 7)
+            if box.interval[0] >= settings.target:
+                best = (sol, scen, scale)
+                break
+        if best is None:
+            best = (sol, scen, scale)
+        sol, scen, scale = best
+        del lo, hi
+    if sol.status != "optimal":
+        return replace(sol, problem=problem)
+    rep = report(problem, sol.analysis.design.to_dict(),
+                 nominal.analysis.design.to_dict() if nominal.status == "optimal" else None, len(scen), scale)
+    return replace(sol, problem=problem, robust=rep)
