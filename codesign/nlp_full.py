@@ -145,10 +145,13 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                     exprs.append(1.0 - req.point_force / (P_s * A) - (req.required * ca.exp(lvl) * A / Q_o) ** 2)
             add(name, exprs)
         elif metric in ("force_resolution", "hydraulic_power", "spring_rate"):
-            k_s, P_s, Q_o = sym["spring_rate"], sym["supply_pressure"], sym["valve_rated_flow"]
-            delta = sym.get("sensor_resolution", ca.DM(1.0))
-            achieved = {"force_resolution": k_s * delta, "hydraulic_power": P_s * Q_o, "spring_rate": k_s}[metric]
-            add(name, [(ca.log(achieved) - ln_req if req.sense == "min" else ln_req - ca.log(achieved)) - lvl])
+            exprs = []
+            for _, v, *_rest in insts:  # each instance's: tolerance scenarios move the spring and the supply
+                k_s, P_s, Q_o = v["spring_rate"], v["supply_pressure"], v["valve_rated_flow"]
+                delta = v.get("sensor_resolution", ca.DM(1.0))
+                achieved = {"force_resolution": k_s * delta, "hydraulic_power": P_s * Q_o, "spring_rate": k_s}[metric]
+                exprs.append((ca.log(achieved) - ln_req if req.sense == "min" else ln_req - ca.log(achieved)) - lvl)
+            add(name, exprs)
         elif metric == "phase_margin_deg":
             exprs = []
             for i in every:
@@ -197,10 +200,10 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
             add(name, grid(name, "bw", _BW_GRID, lambda i: req.required * ca.exp(lvl) / insts[i][6],
                            lambda i, W, relax: ca.log(2.0 * _mag2(resp(i, W), "T")), every))
         elif metric == "impedance_peak":
-            k_s = sym["spring_rate"]
             add(name, grid(name, "imp", _IMP_GRID,
                            lambda i: (req.band / insts[i][6]) if req.band is not None else 1.0,
-                           lambda i, W, relax: ln_req - ca.log(k_s) - 0.5 * ca.log(_mag2(resp(i, W), "Z")) - lvl,
+                           lambda i, W, relax: ln_req - ca.log(insts[i][1]["spring_rate"])
+                           - 0.5 * ca.log(_mag2(resp(i, W), "Z")) - lvl,
                            every))
         else:  # pragma: no cover - the spec admits no other requirement
             raise ValueError(f"no NLP form for the metric '{metric}'")
