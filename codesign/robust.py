@@ -117,6 +117,8 @@ class BoxCheck:
         Clopper–Pearson interval of the yield at :data:`CONFIDENCE`.
     spread : numpy.ndarray
         Margins at the interior samples (for a figure of their spread).
+    values : Mapping[str, float]
+        The design checked (nominal values, SI).
     """
 
     worst: Mapping[str, tuple]
@@ -125,6 +127,7 @@ class BoxCheck:
     samples: int
     interval: tuple[float, float]
     spread: np.ndarray
+    values: Mapping[str, float]
 
 
 def check(problem: Problem, values: Mapping[str, float], samples: int = CHECK_SAMPLES, seed: int = 0) -> BoxCheck:
@@ -143,7 +146,7 @@ def check(problem: Problem, values: Mapping[str, float], samples: int = CHECK_SA
     interior = m[n_vert:]
     ok = int(np.sum(np.all(interior >= 1.0, axis=1)))
     return BoxCheck(MappingProxyType(worst), MappingProxyType(coords), ok / samples, samples,
-                    clopper_pearson(ok, samples), interior)
+                    clopper_pearson(ok, samples), interior, MappingProxyType(dict(values)))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,198 @@
+"""Robust design (issue 14): tolerances, the worst case over the box, the yield.
+
+The oracles are independent of codesign's scenario machinery: the toleranced
+plants are rebuilt here from the paper's formulas (``tests/independent.py``),
+with the software gains ``K = κ ω_o A/(k_s K_v)`` (``K_v ∝ Q_o``) and
+``K_i = I ω_o`` held exact, and sampled with their own random numbers; the
+toy's worst case is in closed form.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import independent as ind
+from codesign import robust
+from codesign.metrics import analyze
+from codesign.spec import SpecError, parse_problem
+
+ROOT = Path(__file__).resolve().parents[1]
+KNEE = ROOT / "problems" / "quadruped_knee.yaml"
+TOLS = {"spring_rate": "10 %", "valve_rated_flow": "10 %", "supply_pressure": {"minus": "10 %", "plus": "0 %"},
+        "valve_bandwidth": {"minus": "20 %", "plus": "10 %"}}
+
+
+def _knee(**extra):
+    data = yaml.safe_load(KNEE.read_text())
+    data.update(extra)
+    return parse_problem(data, "knee")
+
+
+def _edges(problem):
+    """Each toleranced key's (low, high) factor, from the task's own text (not the parsed records)."""
+    out = {}
+    for name, raw in TOLS.items():
+        minus, plus = (raw["minus"], raw["plus"]) if isinstance(raw, dict) else (raw, raw)
+        lo, hi = 1 - float(minus.split()[0]) / 100, 1 + float(plus.split()[0]) / 100
+        if name == "valve_bandwidth":  # τ_v = 1/ω_v
+            out["valve_time_constant"] = (1 / hi, 1 / lo)
+        else:
+            out[name] = (lo, hi)
+    return out
+
+
+def _plant(d, factors):
+    """The built actuator: parameters scaled, the physical gains K, K_i exact (independent of codesign)."""
+    w0 = ind.omega_o(d["spring_rate"], d["piston_area"], d["supply_pressure"], d["valve_rated_flow"])
+    K = d["kappa"] * w0 * d["piston_area"] / (d["spring_rate"] * d["valve_rated_flow"])
+    K_i = d["I"] * w0
+    out = dict(d)
+    for k, f in factors.items():
+        out[k] = d[k] * f
+    w1 = ind.omega_o(out["spring_rate"], out["piston_area"], out["supply_pressure"], out["valve_rated_flow"])
+    out["kappa"] = K * out["spring_rate"] * out["valve_rated_flow"] / (w1 * out["piston_area"])
+    out["I"] = K_i / w1
+    return out
+
+
+def _independent_box(problem, d, n=2000, seed=12345, vertices=True):
+    """ln margins (points × requirements) at every vertex and ``n`` uniform interior points."""
+    edges = _edges(problem)
+    keys = list(edges)
+    rng = np.random.default_rng(seed)
+    pts = [list(v) for v in itertools.product((0.0, 1.0), repeat=len(keys))] if vertices else []
+    pts += rng.random((n, len(keys))).tolist()
+    rows = []
+    for c in pts:
+        f = {k: edges[k][0] + ci * (edges[k][1] - edges[k][0]) for k, ci in zip(keys, c)}
+        m = ind.log_margins(problem, _plant(d, f))
+        rows.append([m[r.name] for r in problem.requirements])
+    return np.array(rows)
+
+
+# -- the task file ------------------------------------------------------------------------------------
+def test_tolerances_parse_to_factors_and_absolute_values():
+    p = _knee(tolerances={"spring_rate": "10 %", "supply_pressure": {"min": "14 MPa", "max": "16 MPa"},
+                          "valve_bandwidth": {"minus": "20 %", "plus": "10 %"}}, robust={"method": "worst_case"})
+    t = {x.name: x for x in p.tolerances}
+    assert (t["spring_rate"].lower, t["spring_rate"].upper) == pytest.approx((0.9, 1.1))
+    assert not t["supply_pressure"].relative
+    assert (t["supply_pressure"].lower, t["supply_pressure"].upper) == pytest.approx((14e6, 16e6))
+    # a bandwidth 20 % low is a time constant 1/0.8 long
+    assert (t["valve_time_constant"].lower, t["valve_time_constant"].upper) == pytest.approx((1 / 1.1, 1 / 0.8))
+    assert p.robust.method == "worst_case"
+
+
+@pytest.mark.parametrize("extra, field", [
+    ({"tolerances": {"bulk_modulus": "10 %"}}, "tolerances.bulk_modulus"),  # the knee has no oil column
+    ({"tolerances": {"spring_rate": {"minus": "100 %", "plus": "0 %"}}}, "tolerances.spring_rate"),
+    ({"tolerances": {"spring_rate": "10 %"}, "robust": {"method": "yield", "target": 1.2}}, "robust.target"),
+    ({"tolerances": {"spring_rate": "10 %"}, "robust": {"method": "yield", "target": 0}}, "robust.target"),
+    ({"tolerances": {"kappa": "5 %"}}, "tolerances.kappa"),
+    ({"tolerances": {"spring_rate": "10 m"}}, "tolerances.spring_rate"),
+])
+def test_bad_tolerances_are_refused_by_name(extra, field):
+    with pytest.raises(SpecError) as info:
+        _knee(**extra)
+    assert any(f == field for f, _ in info.value.errors), info.value.errors
+
+
+def test_bad_tolerance_exits_2_with_one_line(tmp_path):
+    data = yaml.safe_load(KNEE.read_text())
+    data["tolerances"] = {"oil_volume": "10 %"}
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    run = subprocess.run([sys.executable, "-m", "codesign", "validate", str(path)], capture_output=True, text=True)
+    assert run.returncode == 2
+    assert "tolerances.oil_volume" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_without_tolerances_the_numbers_are_unchanged():
+    plain, tol = _knee(), _knee(tolerances=TOLS)
+    assert plain.tolerances == () and plain.robust is None and plain.scenarios == ()
+    a, b = analyze(plain).to_json(), analyze(tol).to_json()
+    assert a["requirements"] == b["requirements"] and a["metrics"] == b["metrics"]
+
+
+# -- analyze: worst case and yield against the independent box ----------------------------------------
+def test_baseline_worst_case_and_yield_match_an_independent_monte_carlo():
+    p = _knee(tolerances=TOLS)
+    d = p.baseline_values()
+    rep = robust.report(p, d)
+    ours = rep.design
+    box = _independent_box(p, d, n=3000, seed=99)
+    # Worst case: ours over its own points can only be above the true minimum; on this box the minimum
+    # of each margin sits at a vertex, which both check.
+    for j, r in enumerate(p.requirements):
+        assert math.log(ours.worst[r.name][0]) == pytest.approx(box[:, j].min(), abs=2e-3), r.name
+    # Yield: the independent estimate within the two estimates' combined 99.9 % band.
+    interior = box[16:]
+    y_ind = float(np.mean(np.all(interior >= -1e-12, axis=1)))
+    sd = math.sqrt(max(y_ind * (1 - y_ind), 1e-4) * (1 / ours.samples + 1 / len(interior)))
+    assert abs(ours.yield_ - y_ind) < 3.3 * sd
+    assert ours.interval[0] <= ours.yield_ <= ours.interval[1]
+    assert 0.05 < y_ind < 0.95  # the baseline is a real test: neither all in nor all out
+
+
+# -- solve: a toy with a closed-form worst case ---------------------------------------------------------
+def _toy():
+    # Only force and speed are weighted; a single free area.  Worst plant: P_s and Q_o both 10 % low, so
+    # force margin 0.9 P_s A/F, speed margin 0.9 Q_o/(A v), and their leximin at A* = sqrt(Q_o F/(v P_s)),
+    # both margins 0.9 sqrt(P_s Q_o/(F v)).
+    return parse_problem({
+        "requirements": {"force": "1000 N", "speed": "0.5 m/s"},
+        "design": {"supply_pressure": "10 MPa", "valve_rated_flow": "6 L/min", "valve_time_constant": "1 ms",
+                   "spring_rate": "500 kN/m", "piston_area": {"min": "0.5 cm^2", "max": "5 cm^2"},
+                   "kappa": {"min": 0.1, "max": 30}, "I": {"min": 0.01, "max": 3}},
+        "objective": {"weights": {"force": 1, "speed": 1}},
+        "tolerances": {"supply_pressure": "10 %", "valve_rated_flow": "10 %", "spring_rate": "10 %"},
+    }, "toy")
+
+
+def test_toy_worst_case_matches_the_closed_form():
+    p = _toy()
+    sol = robust.solve(p)
+    assert sol.status == "optimal"
+    P_s, Q_o, F, v = 10e6, 6e-3 / 60, 1000.0, 0.5
+    d = sol.analysis.design.to_dict()
+    assert d["piston_area"] == pytest.approx(math.sqrt(Q_o * F / (v * P_s)), rel=1e-4)
+    expected = 0.9 * math.sqrt(P_s * Q_o / (F * v))
+    for name in ("force", "speed"):
+        assert sol.robust.design.worst[name][0] == pytest.approx(expected, rel=1e-4)
+        assert sol.robust.nominal.worst[name][0] == pytest.approx(expected, rel=1e-4)  # same area, same worst
+
+
+# -- solve: the property on a real task ---------------------------------------------------------------
+@pytest.fixture(scope="module")
+def knee_solved():
+    p = _knee(tolerances=TOLS)
+    return p, robust.solve(p)
+
+
+def test_worst_case_design_meets_every_requirement_on_an_independent_dense_check(knee_solved):
+    p, sol = knee_solved
+    assert sol.status == "optimal"
+    box = _independent_box(p, sol.analysis.design.to_dict(), n=2000, seed=2024)
+    assert box.min() >= -1e-6, dict(zip([r.name for r in p.requirements], box.min(axis=0)))
+
+
+def test_nominal_optimal_design_has_a_lower_yield(knee_solved):
+    p, sol = knee_solved
+    rob, nom = sol.robust.design, sol.robust.nominal
+    assert nom is not None and nom.yield_ < rob.yield_
+    # and independently, on fresh samples of the box
+    y_rob, y_nom = (float(np.mean(np.all(_independent_box(p, dict(c.values), n=1000, seed=7, vertices=False)
+                                         >= -1e-12, axis=1))) for c in (rob, nom))
+    assert y_nom < y_rob
+    out = sol.to_json()["robust"]
+    assert set(out["worst_case"]) == {r.name for r in p.requirements}
+    assert out["yield"]["samples"] == p.robust.samples
+    assert out["yield"]["nominal_design"] == nom.yield_
