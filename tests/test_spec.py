@@ -229,7 +229,7 @@ def test_json_schema_knows_every_section():
 
     schema = task_file_schema()
     assert set(schema["properties"]) == {"name", "catalog", "requirements", "design", "objective", "pareto",
-                                         "baseline"}
+                                         "baseline", "tolerances", "robust"}
     assert schema["additionalProperties"] is False
 
 
