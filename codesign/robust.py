@@ -48,6 +48,7 @@ CHECK_SAMPLES = 2000
 #: The confidence of the stated yield intervals.
 CONFIDENCE = 0.95
 _ROUNDS = 8
+_BISECT = 4  # box scales tried by the yield method: 1, then bisection (1/2, 1/4 or 3/4, …)
 _TOL = 1e-3  # relative: a box margin this far below the scenarios' worst adds a scenario
 
 
@@ -233,9 +234,9 @@ def _nominal_coord(t) -> float:
     return min(max((1.0 - t.lower) / (t.upper - t.lower), 0.0), 1.0)
 
 
-def _worst_case(problem: Problem, solve_fn, seed: int):
-    """The cutting-plane loop of ``worst_case`` (module docstring); returns (solution, scenarios)."""
-    nominal = solve_fn(replace(problem, scenarios=()))
+def _worst_case(problem: Problem, solve_fn, seed: int, nominal=None):
+    """The cutting-plane loop of ``worst_case`` (module docstring); returns (solution, nominal, scenarios)."""
+    nominal = nominal if nominal is not None else solve_fn(replace(problem, scenarios=()))
     if nominal.status != "optimal":
         return nominal, nominal, ()
     scen = _start(problem, nominal.analysis.design.to_dict())
@@ -275,23 +276,24 @@ def solve(problem: Problem, *, seed: int | None = None):
         sol, nominal, scen = _worst_case(problem, solve_nominal, seed)
         scale = 1.0
     else:
-        # Shrink the box until the worst-case design of the shrunk box meets the target on fresh samples
-        # with the stated confidence (the interval's lower end): a chance constraint by scenarios.
-        lo, hi, best = 0.0, 1.0, None
-        nominal = None
-        for scale in (1.0, 0.75, 0.5, 0.35, 0.2, 0.1):
-            sol, nominal_k, scen = _worst_case(_scaled(problem, scale), solve_nominal, seed)
-            nominal = nominal or nominal_k
-            if sol.status != "optimal":
-                continue
-            box = check(problem, sol.analysis.design.to_dict(), settings.samples, seed + 7)
-            if box.interval[0] >= settings.target:
-                best = (sol, scen, scale)
+        # A chance constraint by scenarios: the worst case over a box shrunk about the nominal, the
+        # smallest shrink (bisection on the scale) whose design's yield on fresh samples of the FULL box
+        # meets the target with the stated confidence (the Clopper–Pearson interval's lower end).
+        nominal = solve_nominal(replace(problem, scenarios=()))
+        best, lo, hi = None, 0.0, 1.0
+        for k in range(_BISECT):
+            scale = 1.0 if k == 0 else 0.5 * (lo + hi)
+            sol_k, _, scen_k = _worst_case(_scaled(problem, scale), solve_nominal, seed, nominal)
+            ok = sol_k.status == "optimal" and check(problem, sol_k.analysis.design.to_dict(), settings.samples,
+                                                       seed + 7 + k).interval[0] >= settings.target
+            if ok:
+                best, hi = (sol_k, scen_k, scale), scale
+            elif k == 0:
+                best = (sol_k, scen_k, scale)  # even the full box's worst case misses the target: say so
                 break
-        if best is None:
-            best = (sol, scen, scale)
+            else:
+                lo = scale
         sol, scen, scale = best
-        del lo, hi
     if sol.status != "optimal":
         return replace(sol, problem=problem)
     rep = report(problem, sol.analysis.design.to_dict(),
