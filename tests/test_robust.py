@@ -196,3 +196,51 @@ def test_nominal_optimal_design_has_a_lower_yield(knee_solved):
     assert set(out["worst_case"]) == {r.name for r in p.requirements}
     assert out["yield"]["samples"] == p.robust.samples
     assert out["yield"]["nominal_design"] == nom.yield_
+
+
+# -- done when: a task never seen, four toleranced parts, against an independent scenario optimization --
+NEVER_SEEN = {
+    "name": "wrist flexor",
+    "requirements": {"force": "600 N", "large_force_bandwidth": "15 Hz",
+                     "impedance": {"max": "8 kN/m", "up_to": "3 Hz"}},
+    "design": {"supply_pressure": "12 MPa", "valve_rated_flow": "3 L/min", "valve_bandwidth": "200 Hz",
+               "spring_rate": {"min": "10 kN/m", "max": "1 MN/m"},
+               "piston_area": {"min": "0.3 cm^2", "max": "3 cm^2"},
+               "kappa": {"min": 0.1, "max": 50}, "I": {"min": 0.01, "max": 5}},
+    "objective": {"weights": {"large_force_bandwidth": 1, "impedance": 1}},
+    "tolerances": {"spring_rate": "10 %", "valve_rated_flow": "8 %",
+                   "supply_pressure": {"minus": "10 %", "plus": "0 %"},
+                   "valve_bandwidth": {"minus": "20 %", "plus": "10 %"}},
+}
+
+
+def test_never_seen_task_matches_an_independent_scenario_leximin(monkeypatch):
+    p = parse_problem(NEVER_SEEN, "never")
+    monkeypatch.setattr(sys.modules[__name__], "TOLS", NEVER_SEEN["tolerances"])
+    sol = robust.solve(p)
+    assert sol.status == "optimal"
+    d = sol.analysis.design.to_dict()
+    # everywhere in the box, on the independent check
+    box = _independent_box(p, d, n=2000, seed=77)
+    assert box.min() >= -1e-6
+    # the independent optimizer (SLSQP leximin) imposes every requirement on all 16 vertices and the two
+    # worst interior samples of each requirement that the independent check found
+    edges = _edges(p)
+    keys = list(edges)
+    rng = np.random.default_rng(77)
+    pts = [list(v) for v in itertools.product((0.0, 1.0), repeat=len(keys))] + rng.random((2000, len(keys))).tolist()
+    chosen = set(range(16))
+    for j in range(box.shape[1]):
+        chosen |= set(np.argsort(box[:, j])[:2].tolist())
+    factors = [{k: edges[k][0] + c * (edges[k][1] - edges[k][0]) for k, c in zip(keys, pts[i])}
+               for i in sorted(chosen)]
+    single = ind.log_margins
+
+    def worst_margins(problem, dd):
+        ms = [single(problem, _plant(dd, f)) for f in factors]
+        return {k: min(m[k] for m in ms) for k in ms[0]}
+
+    monkeypatch.setattr(ind, "log_margins", worst_margins)
+    levels, _ = ind.independent_leximin(p, n_starts=2)
+    ours = sorted(math.log(sol.robust.design.worst[name][0]) / w for name, w in p.weights)
+    assert np.max(np.abs(np.array(ours) - levels)) < 0.01
