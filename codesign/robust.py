@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Mapping
 
@@ -159,6 +159,8 @@ class RobustReport:
     nominal: BoxCheck | None
     scenarios: int = 1
     box_scale: float = 1.0
+    #: The nominal-optimal design's margins on the nominal plant, by requirement (for the price of robustness).
+    nominal_margins: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
 
     def to_json(self) -> dict:
         out = {"method": self.method,
@@ -173,6 +175,8 @@ class RobustReport:
                                          for name, (m, s) in self.nominal.worst.items()}
         if self.method == "yield":
             out["box_scale"] = self.box_scale
+        if self.nominal_margins:
+            out["nominal_design_nominal_margins"] = dict(self.nominal_margins)
         return out
 
     def lines(self) -> list[str]:
@@ -298,4 +302,7 @@ def solve(problem: Problem, *, seed: int | None = None):
         return replace(sol, problem=problem)
     rep = report(problem, sol.analysis.design.to_dict(),
                  nominal.analysis.design.to_dict() if nominal.status == "optimal" else None, len(scen), scale)
+    if nominal.status == "optimal":
+        rep = replace(rep, nominal_margins=MappingProxyType(
+            {n: m.margin for n, m in nominal.analysis.requirements.items() if m.margin is not None}))
     return replace(sol, problem=problem, robust=rep)

@@ -778,7 +778,8 @@ def _tolerances(given: dict | None, parameters, errors) -> tuple[Tolerance, ...]
                     raise QuantityError(f"min is greater than max")
                 if name == "valve_bandwidth":
                     lo, hi = 1.0 / hi, 1.0 / lo
-                out.append(Tolerance(key, False, lo, hi, f"{raw['min']} … {raw['max']}"))
+                text = f"{raw['min']} … {raw['max']}"
+                out.append(Tolerance(key, False, lo, hi, f"(valve_bandwidth {text})" if key != name else text))
                 continue
             if isinstance(raw, dict):
                 extra = sorted(set(map(str, raw)) - {"minus", "plus"})
@@ -798,6 +799,7 @@ def _tolerances(given: dict | None, parameters, errors) -> tuple[Tolerance, ...]
         lo, hi = 1.0 - minus, 1.0 + plus
         if name == "valve_bandwidth":
             lo, hi = 1.0 / hi, 1.0 / lo
+            text = f"(valve_bandwidth {text})"
         out.append(Tolerance(key, True, lo, hi, text))
     names = [t.name for t in out]
     if len(set(names)) != len(names):

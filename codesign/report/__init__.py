@@ -104,6 +104,12 @@ def write_report(review, out_dir):
                 svg = render(open_loop_figure(review), png=False)[0]
                 (tmp / "figures" / f"{FIGURE}.svg").write_text(svg, encoding="utf-8")
                 svgs[FIGURE], paths[FIGURE] = svg, f"figures/{FIGURE}.svg"
+            if getattr(s, "robust", None) is not None:  # issue 14: the margins' spread over the box
+                from .tolerance_section import FIGURE as TOL_FIGURE, spread_figure
+
+                svg = render(spread_figure(s.robust), png=False)[0]
+                (tmp / "figures" / f"{TOL_FIGURE}.svg").write_text(svg, encoding="utf-8")
+                svgs[TOL_FIGURE], paths[TOL_FIGURE] = svg, f"figures/{TOL_FIGURE}.svg"
             if review.simulation is not None:
                 from .figures import simulation_figure
 
