@@ -312,14 +312,14 @@ class _Robust(_Strict):
 
 class _TaskFile(_Strict):
     name: _text(200) | None = None
-    tolerances: dict[str, Any] | None = None
-    robust: _Robust | None = None
     catalog: _Catalog | None = None
     requirements: _Requirements = Field(default_factory=_Requirements)
     design: _Design
     objective: _Objective | None = None
     pareto: _Pareto = Field(default_factory=_Pareto)
     baseline: _Baseline | None = None
+    tolerances: dict[str, Any] | None = None
+    robust: _Robust | None = None
 
 
 _SECTIONS: dict[tuple[str, ...], type[BaseModel]] = {

@@ -89,7 +89,7 @@ def test_problem_is_frozen():
 
 BAD = [
     ("unknown top-level key", _with("colour", "red"),
-     "F: colour: unknown key (expected one of: name, catalog, requirements, design, objective, pareto, baseline)"),
+     "F: colour: unknown key (expected one of: name, catalog, requirements, design, objective, pareto, baseline, tolerances, robust)"),
     ("unknown requirement", _with("requirements.torque", "3 N"),
      "F: requirements.torque: unknown key (expected one of: force, speed, power, large_force_bandwidth, "
      "force_bandwidth, impedance, force_resolution, spring_travel, phase_margin, resonance_peak, gain_margin, passive)"),
