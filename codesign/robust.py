@@ -27,10 +27,9 @@ only chooses the scenarios:
 from __future__ import annotations
 
 import itertools
-import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 
@@ -38,8 +37,17 @@ from . import scenarios
 from .metrics import Design, evaluate
 from .spec import Problem
 
-__all__ = ["BoxCheck", "MAX_VERTEX_PARAMS", "RobustReport", "box_points", "check", "clopper_pearson",
-           "margins_at", "report", "solve"]
+__all__ = [
+    "MAX_VERTEX_PARAMS",
+    "BoxCheck",
+    "RobustReport",
+    "box_points",
+    "check",
+    "clopper_pearson",
+    "margins_at",
+    "report",
+    "solve",
+]
 
 #: Up to this many toleranced parameters every vertex is checked; beyond, 64 random vertices.
 MAX_VERTEX_PARAMS = 6
@@ -161,6 +169,8 @@ class RobustReport:
     box_scale: float = 1.0
     #: The nominal-optimal design's margins on the nominal plant, by requirement (for the price of robustness).
     nominal_margins: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    #: False when the cutting planes stopped (after their last round) with a point of the box still worse.
+    converged: bool = True
 
     def to_json(self) -> dict:
         out = {"method": self.method,
@@ -169,7 +179,7 @@ class RobustReport:
                          "nominal_design": self.nominal.yield_ if self.nominal is not None else None,
                          "samples": self.design.samples, "confidence": CONFIDENCE,
                          "interval": list(self.design.interval)},
-               "scenarios": self.scenarios}
+               "scenarios": self.scenarios, "converged": self.converged}
         if self.nominal is not None:
             out["nominal_worst_case"] = {name: {"margin": m, "scenario": s}
                                          for name, (m, s) in self.nominal.worst.items()}
@@ -182,6 +192,8 @@ class RobustReport:
     def lines(self) -> list[str]:
         """Terminal lines: worst-case margins and yields, design and nominal side by side."""
         head = "tolerances: worst case over the box" + (" (nominal-optimal design alongside)" if self.nominal else "")
+        if not self.converged:
+            head += f" — cutting planes stopped after {_ROUNDS} rounds with a box point still worse"
         out = [head, f"  {'requirement':<24}{'design':>10}{'nominal':>10}  worst scenario (design)"]
         for name, (m, s) in self.design.worst.items():
             nom = f"{self.nominal.worst[name][0]:>10.3f}" if self.nominal else f"{'':>10}"
@@ -239,15 +251,17 @@ def _nominal_coord(t) -> float:
 
 
 def _worst_case(problem: Problem, solve_fn, seed: int, nominal=None):
-    """The cutting-plane loop of ``worst_case`` (module docstring); returns (solution, nominal, scenarios)."""
+    """The cutting-plane loop of ``worst_case`` (module docstring).
+
+    Returns (solution, nominal solution, scenarios, converged)."""
     nominal = nominal if nominal is not None else solve_fn(replace(problem, scenarios=()))
     if nominal.status != "optimal":
-        return nominal, nominal, ()
+        return nominal, nominal, (), True
     scen = _start(problem, nominal.analysis.design.to_dict())
     for k in range(_ROUNDS):
         sol = solve_fn(replace(problem, scenarios=tuple(scen)))
         if sol.status != "optimal":
-            return sol, nominal, tuple(scen)
+            return sol, nominal, tuple(scen), True
         values = sol.analysis.design.to_dict()
         box = check(problem, values, CHECK_SAMPLES, seed + 100 + k)
         added = False
@@ -259,8 +273,8 @@ def _worst_case(problem: Problem, solve_fn, seed: int, nominal=None):
                     scen.append(c)
                     added = True
         if not added:
-            break
-    return sol, nominal, tuple(scen)
+            return sol, nominal, tuple(scen), True
+    return sol, nominal, tuple(scen), False
 
 
 def solve(problem: Problem, *, seed: int | None = None):
@@ -277,7 +291,7 @@ def solve(problem: Problem, *, seed: int | None = None):
     settings = problem.robust
     seed = settings.seed if seed is None else seed
     if settings.method == "worst_case":
-        sol, nominal, scen = _worst_case(problem, solve_nominal, seed)
+        sol, nominal, scen, converged = _worst_case(problem, solve_nominal, seed)
         scale = 1.0
     else:
         # A chance constraint by scenarios: the worst case over a box shrunk about the nominal, the
@@ -287,22 +301,22 @@ def solve(problem: Problem, *, seed: int | None = None):
         best, lo, hi = None, 0.0, 1.0
         for k in range(_BISECT):
             scale = 1.0 if k == 0 else 0.5 * (lo + hi)
-            sol_k, _, scen_k = _worst_case(_scaled(problem, scale), solve_nominal, seed, nominal)
+            sol_k, _, scen_k, conv_k = _worst_case(_scaled(problem, scale), solve_nominal, seed, nominal)
             ok = sol_k.status == "optimal" and check(problem, sol_k.analysis.design.to_dict(), settings.samples,
                                                        seed + 7 + k).interval[0] >= settings.target
             if ok:
-                best, hi = (sol_k, scen_k, scale), scale
+                best, hi = (sol_k, scen_k, scale, conv_k), scale
             elif k == 0:
-                best = (sol_k, scen_k, scale)  # even the full box's worst case misses the target: say so
+                best = (sol_k, scen_k, scale, conv_k)  # even the full box's worst case misses the target: say so
                 break
             else:
                 lo = scale
-        sol, scen, scale = best
+        sol, scen, scale, converged = best
     if sol.status != "optimal":
         return replace(sol, problem=problem)
     rep = report(problem, sol.analysis.design.to_dict(),
                  nominal.analysis.design.to_dict() if nominal.status == "optimal" else None, len(scen), scale)
     if nominal.status == "optimal":
-        rep = replace(rep, nominal_margins=MappingProxyType(
+        rep = replace(rep, converged=converged, nominal_margins=MappingProxyType(
             {n: m.margin for n, m in nominal.analysis.requirements.items() if m.margin is not None}))
     return replace(sol, problem=problem, robust=rep)

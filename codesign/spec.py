@@ -775,7 +775,7 @@ def _tolerances(given: dict | None, parameters, errors) -> tuple[Tolerance, ...]
                     raise QuantityError("an absolute tolerance needs both min and max")
                 lo, hi = (parse_in_span(raw[k], dims[name]) for k in ("min", "max"))
                 if lo > hi:
-                    raise QuantityError(f"min is greater than max")
+                    raise QuantityError("min is greater than max")
                 if name == "valve_bandwidth":
                     lo, hi = 1.0 / hi, 1.0 / lo
                 text = f"{raw['min']} … {raw['max']}"

@@ -15,11 +15,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import independent as ind
 import numpy as np
 import pytest
 import yaml
 
-import independent as ind
 from codesign import robust
 from codesign.metrics import analyze
 from codesign.spec import SpecError, parse_problem
@@ -110,7 +110,8 @@ def test_bad_tolerance_exits_2_with_one_line(tmp_path):
     data["tolerances"] = {"oil_volume": "10 %"}
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(data))
-    run = subprocess.run([sys.executable, "-m", "codesign", "validate", str(path)], capture_output=True, text=True)
+    run = subprocess.run([sys.executable, "-m", "codesign", "validate", str(path)], capture_output=True, text=True,
+                         check=False)
     assert run.returncode == 2
     assert "tolerances.oil_volume" in run.stderr and "Traceback" not in run.stderr
 
@@ -179,7 +180,7 @@ def knee_solved():
 
 def test_worst_case_design_meets_every_requirement_on_an_independent_dense_check(knee_solved):
     p, sol = knee_solved
-    assert sol.status == "optimal"
+    assert sol.status == "optimal" and sol.robust.converged
     box = _independent_box(p, sol.analysis.design.to_dict(), n=2000, seed=2024)
     assert box.min() >= -1e-6, dict(zip([r.name for r in p.requirements], box.min(axis=0)))
 

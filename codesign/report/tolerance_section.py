@@ -14,7 +14,9 @@ import math
 
 import numpy as np
 
-from .figures import plt  # the report's matplotlib set-up (backend, fonts, reproducible SVG)
+from .figures import (
+    plt,  # the report's matplotlib set-up (backend, fonts, reproducible SVG)
+)
 
 __all__ = ["CAPTION", "FIGURE", "add_section", "spread_figure"]
 
