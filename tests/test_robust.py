@@ -245,3 +245,24 @@ def test_never_seen_task_matches_an_independent_scenario_leximin(monkeypatch):
     levels, _ = ind.independent_leximin(p, n_starts=2)
     ours = sorted(math.log(sol.robust.design.worst[name][0]) / w for name, w in p.weights)
     assert np.max(np.abs(np.array(ours) - levels)) < 0.01
+
+
+def test_report_tolerance_section_states_the_closed_form_price_of_robustness(tmp_path):
+    import xml.etree.ElementTree as ET
+
+    from codesign.report import write_report
+    from codesign.review import prepare
+
+    sol = robust.solve(_toy())
+    out = write_report(prepare(sol, None), tmp_path / "toy")
+    md = (out / "report.md").read_text()
+    price = md[md.index("Price of robustness"):]
+    # the toy's price: the nominal optimum's margin sqrt(P_s Q_o/(F v)) against 0.9 of it, ln(1/0.9) given up
+    nominal = math.sqrt(10e6 * 1e-4 / (1000.0 * 0.5))
+    for name in ("force", "speed"):
+        row = next(line for line in price.splitlines() if line.startswith(f"| {name} |"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert float(cells[1]) == pytest.approx(nominal, abs=1e-3)
+        assert float(cells[2]) == pytest.approx(0.9 * nominal, abs=1e-3)
+        assert float(cells[3]) == pytest.approx(math.log(1 / 0.9), abs=1e-3)
+    ET.fromstring((out / "figures" / "tolerance_spread.svg").read_text())

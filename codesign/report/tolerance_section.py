@@ -36,7 +36,7 @@ def spread_figure(robust):
         sets.append(("nominal-optimal design", robust.nominal, 0.18, "tab:orange"))
     for label, check, dy, color in sets:
         data = [np.clip(check.spread[:, j], 1e-3, None) for j in range(len(names))]
-        ax.boxplot(data, positions=y + dy, vert=False, widths=0.3, whis=(1, 99), showfliers=False,
+        ax.boxplot(data, positions=y + dy, orientation="horizontal", widths=0.3, whis=(1, 99), showfliers=False,
                    patch_artist=True, boxprops={"facecolor": color, "alpha": 0.5}, medianprops={"color": color},
                    manage_ticks=False)
         ax.plot([], [], color=color, lw=6, alpha=0.5, label=label)
