@@ -266,3 +266,19 @@ def test_report_tolerance_section_states_the_closed_form_price_of_robustness(tmp
         assert float(cells[2]) == pytest.approx(0.9 * nominal, abs=1e-3)
         assert float(cells[3]) == pytest.approx(math.log(1 / 0.9), abs=1e-3)
     ET.fromstring((out / "figures" / "tolerance_spread.svg").read_text())
+
+
+def test_yield_method_meets_its_target_on_an_independent_monte_carlo(monkeypatch):
+    from codesign.spec import RobustSettings
+
+    p = _toy()
+    p = type(p)(**{**p.__dict__, "robust": RobustSettings("yield", 0.9, 400, 0)})
+    monkeypatch.setattr(sys.modules[__name__], "TOLS", {"supply_pressure": "10 %", "valve_rated_flow": "10 %",
+                                                       "spring_rate": "10 %"})
+    sol = robust.solve(p)
+    assert sol.status == "optimal"
+    claimed = sol.robust.design
+    assert claimed.interval[0] >= 0.9  # the stated confidence bound meets the target ...
+    box = _independent_box(p, sol.analysis.design.to_dict(), n=1000, seed=31, vertices=False)
+    y = float(np.mean(np.all(box >= -1e-12, axis=1)))
+    assert y >= 0.9 - 3.3 * math.sqrt(0.9 * 0.1 / 1000)  # ... and so does an independent estimate
