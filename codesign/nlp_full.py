@@ -57,10 +57,10 @@ def _mag2(r, which):
     return r[f"{which}_re"] ** 2 + r[f"{which}_im"] ** 2
 
 
-def _instances(values):
+def _instances(values, problem=None):
     """Per instance: its name, eq 12's groups, the extended groups, ω_o and the static expressions."""
     out = []
-    for inst in scenarios.instances(None, values):
+    for inst in scenarios.instances(problem, values):
         v = inst.values
         static = plant.static_expressions(v["spring_rate"], v["piston_area"], v["supply_pressure"],
                                           v["valve_rated_flow"], v["valve_time_constant"], 0.0, 1.0)
@@ -82,7 +82,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
     """
     from .nlp import _Rows  # the builder's row record
 
-    insts = _instances(dict(sym))
+    insts = _instances(dict(sym), nlp.problem)
     has_gm = any(r.metric == "gain_margin_db" for r in nlp.requirements)
     lag = [any(k in inst[5] for k in _LAG_KEYS) for inst in insts]
     w_cs = [w_c] + [ca.SX.sym(f"w_c{i}") for i in range(1, len(insts))]
@@ -145,10 +145,13 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                     exprs.append(1.0 - req.point_force / (P_s * A) - (req.required * ca.exp(lvl) * A / Q_o) ** 2)
             add(name, exprs)
         elif metric in ("force_resolution", "hydraulic_power", "spring_rate"):
-            k_s, P_s, Q_o = sym["spring_rate"], sym["supply_pressure"], sym["valve_rated_flow"]
-            delta = sym.get("sensor_resolution", ca.DM(1.0))
-            achieved = {"force_resolution": k_s * delta, "hydraulic_power": P_s * Q_o, "spring_rate": k_s}[metric]
-            add(name, [(ca.log(achieved) - ln_req if req.sense == "min" else ln_req - ca.log(achieved)) - lvl])
+            exprs = []
+            for _, v, *_rest in insts:  # each instance's: tolerance scenarios move the spring and the supply
+                k_s, P_s, Q_o = v["spring_rate"], v["supply_pressure"], v["valve_rated_flow"]
+                delta = v.get("sensor_resolution", ca.DM(1.0))
+                achieved = {"force_resolution": k_s * delta, "hydraulic_power": P_s * Q_o, "spring_rate": k_s}[metric]
+                exprs.append((ca.log(achieved) - ln_req if req.sense == "min" else ln_req - ca.log(achieved)) - lvl)
+            add(name, exprs)
         elif metric == "phase_margin_deg":
             exprs = []
             for i in every:
@@ -197,10 +200,10 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
             add(name, grid(name, "bw", _BW_GRID, lambda i: req.required * ca.exp(lvl) / insts[i][6],
                            lambda i, W, relax: ca.log(2.0 * _mag2(resp(i, W), "T")), every))
         elif metric == "impedance_peak":
-            k_s = sym["spring_rate"]
             add(name, grid(name, "imp", _IMP_GRID,
                            lambda i: (req.band / insts[i][6]) if req.band is not None else 1.0,
-                           lambda i, W, relax: ln_req - ca.log(k_s) - 0.5 * ca.log(_mag2(resp(i, W), "Z")) - lvl,
+                           lambda i, W, relax: ln_req - ca.log(insts[i][1]["spring_rate"])
+                           - 0.5 * ca.log(_mag2(resp(i, W), "Z")) - lvl,
                            every))
         else:  # pragma: no cover - the spec admits no other requirement
             raise ValueError(f"no NLP form for the metric '{metric}'")
@@ -227,7 +230,7 @@ def full_x0(nlp, values) -> np.ndarray:
     """The extra variables' start for a design: each instance's crossover and phase crossover (log)."""
     vals = {k: values[k] for k in (*DESIGN_KEYS, *PLANT_KEYS) if values.get(k) is not None}
     out_c, out_180 = [], []
-    for k, (_, v, kappa, I, V, groups, omega_o) in enumerate(_instances(vals)):
+    for k, (_, v, kappa, I, V, groups, omega_o) in enumerate(_instances(vals, nlp.problem)):
         kappa, I, V = float(kappa), float(I), float(V)
         groups = {key: float(val) for key, val in groups.items()}
         lo, hi = loopshape.frequency_span(kappa, I, V, groups)

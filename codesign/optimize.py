@@ -93,6 +93,7 @@ class Solution:
     infeasibility: Infeasibility | None = None
     solves: int = 0
     parts: object | None = None
+    robust: object | None = None  # codesign.robust.RobustReport, with tolerances
 
     @property
     def leximin(self) -> tuple[float, ...]:
@@ -126,6 +127,8 @@ class Solution:
             out["relaxations"] = diagnosis["relaxations"]
             out["closest_design"] = diagnosis["closest_design"]
             out["infeasibility"] = diagnosis
+        if self.robust is not None:
+            out["robust"] = self.robust.to_json()
         if self.parts is not None:
             out.update(self.parts.parts_json())
             out["catalog"] = self.parts.catalog_json()

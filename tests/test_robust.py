@@ -1,0 +1,284 @@
+"""Robust design (issue 14): tolerances, the worst case over the box, the yield.
+
+The oracles are independent of codesign's scenario machinery: the toleranced
+plants are rebuilt here from the paper's formulas (``tests/independent.py``),
+with the software gains ``K = κ ω_o A/(k_s K_v)`` (``K_v ∝ Q_o``) and
+``K_i = I ω_o`` held exact, and sampled with their own random numbers; the
+toy's worst case is in closed form.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import independent as ind
+import numpy as np
+import pytest
+import yaml
+
+from codesign import robust
+from codesign.metrics import analyze
+from codesign.spec import SpecError, parse_problem
+
+ROOT = Path(__file__).resolve().parents[1]
+KNEE = ROOT / "problems" / "quadruped_knee.yaml"
+TOLS = {"spring_rate": "10 %", "valve_rated_flow": "10 %", "supply_pressure": {"minus": "10 %", "plus": "0 %"},
+        "valve_bandwidth": {"minus": "20 %", "plus": "10 %"}}
+
+
+def _knee(**extra):
+    data = yaml.safe_load(KNEE.read_text())
+    data.update(extra)
+    return parse_problem(data, "knee")
+
+
+def _edges(problem):
+    """Each toleranced key's (low, high) factor, from the task's own text (not the parsed records)."""
+    out = {}
+    for name, raw in TOLS.items():
+        minus, plus = (raw["minus"], raw["plus"]) if isinstance(raw, dict) else (raw, raw)
+        lo, hi = 1 - float(minus.split()[0]) / 100, 1 + float(plus.split()[0]) / 100
+        if name == "valve_bandwidth":  # τ_v = 1/ω_v
+            out["valve_time_constant"] = (1 / hi, 1 / lo)
+        else:
+            out[name] = (lo, hi)
+    return out
+
+
+def _plant(d, factors):
+    """The built actuator: parameters scaled, the physical gains K, K_i exact (independent of codesign)."""
+    w0 = ind.omega_o(d["spring_rate"], d["piston_area"], d["supply_pressure"], d["valve_rated_flow"])
+    K = d["kappa"] * w0 * d["piston_area"] / (d["spring_rate"] * d["valve_rated_flow"])
+    K_i = d["I"] * w0
+    out = dict(d)
+    for k, f in factors.items():
+        out[k] = d[k] * f
+    w1 = ind.omega_o(out["spring_rate"], out["piston_area"], out["supply_pressure"], out["valve_rated_flow"])
+    out["kappa"] = K * out["spring_rate"] * out["valve_rated_flow"] / (w1 * out["piston_area"])
+    out["I"] = K_i / w1
+    return out
+
+
+def _independent_box(problem, d, n=2000, seed=12345, vertices=True):
+    """ln margins (points × requirements) at every vertex and ``n`` uniform interior points."""
+    edges = _edges(problem)
+    keys = list(edges)
+    rng = np.random.default_rng(seed)
+    pts = [list(v) for v in itertools.product((0.0, 1.0), repeat=len(keys))] if vertices else []
+    pts += rng.random((n, len(keys))).tolist()
+    rows = []
+    for c in pts:
+        f = {k: edges[k][0] + ci * (edges[k][1] - edges[k][0]) for k, ci in zip(keys, c)}
+        m = ind.log_margins(problem, _plant(d, f))
+        rows.append([m[r.name] for r in problem.requirements])
+    return np.array(rows)
+
+
+# -- the task file ------------------------------------------------------------------------------------
+def test_tolerances_parse_to_factors_and_absolute_values():
+    p = _knee(tolerances={"spring_rate": "10 %", "supply_pressure": {"min": "14 MPa", "max": "16 MPa"},
+                          "valve_bandwidth": {"minus": "20 %", "plus": "10 %"}}, robust={"method": "worst_case"})
+    t = {x.name: x for x in p.tolerances}
+    assert (t["spring_rate"].lower, t["spring_rate"].upper) == pytest.approx((0.9, 1.1))
+    assert not t["supply_pressure"].relative
+    assert (t["supply_pressure"].lower, t["supply_pressure"].upper) == pytest.approx((14e6, 16e6))
+    # a bandwidth 20 % low is a time constant 1/0.8 long
+    assert (t["valve_time_constant"].lower, t["valve_time_constant"].upper) == pytest.approx((1 / 1.1, 1 / 0.8))
+    assert p.robust.method == "worst_case"
+
+
+@pytest.mark.parametrize("extra, field", [
+    ({"tolerances": {"bulk_modulus": "10 %"}}, "tolerances.bulk_modulus"),  # the knee has no oil column
+    ({"tolerances": {"spring_rate": {"minus": "100 %", "plus": "0 %"}}}, "tolerances.spring_rate"),
+    ({"tolerances": {"spring_rate": "10 %"}, "robust": {"method": "yield", "target": 1.2}}, "robust.target"),
+    ({"tolerances": {"spring_rate": "10 %"}, "robust": {"method": "yield", "target": 0}}, "robust.target"),
+    ({"tolerances": {"kappa": "5 %"}}, "tolerances.kappa"),
+    ({"tolerances": {"spring_rate": "10 m"}}, "tolerances.spring_rate"),
+])
+def test_bad_tolerances_are_refused_by_name(extra, field):
+    with pytest.raises(SpecError) as info:
+        _knee(**extra)
+    assert any(f == field for f, _ in info.value.errors), info.value.errors
+
+
+def test_bad_tolerance_exits_2_with_one_line(tmp_path):
+    data = yaml.safe_load(KNEE.read_text())
+    data["tolerances"] = {"oil_volume": "10 %"}
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    run = subprocess.run([sys.executable, "-m", "codesign", "validate", str(path)], capture_output=True, text=True,
+                         check=False)
+    assert run.returncode == 2
+    assert "tolerances.oil_volume" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_without_tolerances_the_numbers_are_unchanged():
+    plain, tol = _knee(), _knee(tolerances=TOLS)
+    assert plain.tolerances == () and plain.robust is None and plain.scenarios == ()
+    a, b = analyze(plain).to_json(), analyze(tol).to_json()
+    assert a["requirements"] == b["requirements"] and a["metrics"] == b["metrics"]
+
+
+# -- analyze: worst case and yield against the independent box ----------------------------------------
+def test_baseline_worst_case_and_yield_match_an_independent_monte_carlo():
+    p = _knee(tolerances=TOLS)
+    d = p.baseline_values()
+    rep = robust.report(p, d)
+    ours = rep.design
+    box = _independent_box(p, d, n=3000, seed=99)
+    # Worst case: ours over its own points can only be above the true minimum; on this box the minimum
+    # of each margin sits at a vertex, which both check.
+    for j, r in enumerate(p.requirements):
+        assert math.log(ours.worst[r.name][0]) == pytest.approx(box[:, j].min(), abs=2e-3), r.name
+    # Yield: the independent estimate within the two estimates' combined 99.9 % band.
+    interior = box[16:]
+    y_ind = float(np.mean(np.all(interior >= -1e-12, axis=1)))
+    sd = math.sqrt(max(y_ind * (1 - y_ind), 1e-4) * (1 / ours.samples + 1 / len(interior)))
+    assert abs(ours.yield_ - y_ind) < 3.3 * sd
+    assert ours.interval[0] <= ours.yield_ <= ours.interval[1]
+    assert 0.05 < y_ind < 0.95  # the baseline is a real test: neither all in nor all out
+
+
+# -- solve: a toy with a closed-form worst case ---------------------------------------------------------
+def _toy():
+    # Only force and speed are weighted; a single free area.  Worst plant: P_s and Q_o both 10 % low, so
+    # force margin 0.9 P_s A/F, speed margin 0.9 Q_o/(A v), and their leximin at A* = sqrt(Q_o F/(v P_s)),
+    # both margins 0.9 sqrt(P_s Q_o/(F v)).
+    return parse_problem({
+        "requirements": {"force": "1000 N", "speed": "0.5 m/s"},
+        "design": {"supply_pressure": "10 MPa", "valve_rated_flow": "6 L/min", "valve_time_constant": "1 ms",
+                   "spring_rate": "500 kN/m", "piston_area": {"min": "0.5 cm^2", "max": "5 cm^2"},
+                   "kappa": {"min": 0.1, "max": 30}, "I": {"min": 0.01, "max": 3}},
+        "objective": {"weights": {"force": 1, "speed": 1}},
+        "tolerances": {"supply_pressure": "10 %", "valve_rated_flow": "10 %", "spring_rate": "10 %"},
+    }, "toy")
+
+
+def test_toy_worst_case_matches_the_closed_form():
+    p = _toy()
+    sol = robust.solve(p)
+    assert sol.status == "optimal"
+    P_s, Q_o, F, v = 10e6, 6e-3 / 60, 1000.0, 0.5
+    d = sol.analysis.design.to_dict()
+    assert d["piston_area"] == pytest.approx(math.sqrt(Q_o * F / (v * P_s)), rel=1e-4)
+    expected = 0.9 * math.sqrt(P_s * Q_o / (F * v))
+    for name in ("force", "speed"):
+        assert sol.robust.design.worst[name][0] == pytest.approx(expected, rel=1e-4)
+        assert sol.robust.nominal.worst[name][0] == pytest.approx(expected, rel=1e-4)  # same area, same worst
+
+
+# -- solve: the property on a real task ---------------------------------------------------------------
+@pytest.fixture(scope="module")
+def knee_solved():
+    p = _knee(tolerances=TOLS)
+    return p, robust.solve(p)
+
+
+def test_worst_case_design_meets_every_requirement_on_an_independent_dense_check(knee_solved):
+    p, sol = knee_solved
+    assert sol.status == "optimal" and sol.robust.converged
+    box = _independent_box(p, sol.analysis.design.to_dict(), n=2000, seed=2024)
+    assert box.min() >= -1e-6, dict(zip([r.name for r in p.requirements], box.min(axis=0)))
+
+
+def test_nominal_optimal_design_has_a_lower_yield(knee_solved):
+    p, sol = knee_solved
+    rob, nom = sol.robust.design, sol.robust.nominal
+    assert nom is not None and nom.yield_ < rob.yield_
+    # and independently, on fresh samples of the box
+    y_rob, y_nom = (float(np.mean(np.all(_independent_box(p, dict(c.values), n=1000, seed=7, vertices=False)
+                                         >= -1e-12, axis=1))) for c in (rob, nom))
+    assert y_nom < y_rob
+    out = sol.to_json()["robust"]
+    assert set(out["worst_case"]) == {r.name for r in p.requirements}
+    assert out["yield"]["samples"] == p.robust.samples
+    assert out["yield"]["nominal_design"] == nom.yield_
+
+
+# -- done when: a task never seen, four toleranced parts, against an independent scenario optimization --
+NEVER_SEEN = {
+    "name": "wrist flexor",
+    "requirements": {"force": "600 N", "large_force_bandwidth": "15 Hz",
+                     "impedance": {"max": "8 kN/m", "up_to": "3 Hz"}},
+    "design": {"supply_pressure": "12 MPa", "valve_rated_flow": "3 L/min", "valve_bandwidth": "200 Hz",
+               "spring_rate": {"min": "10 kN/m", "max": "1 MN/m"},
+               "piston_area": {"min": "0.3 cm^2", "max": "3 cm^2"},
+               "kappa": {"min": 0.1, "max": 50}, "I": {"min": 0.01, "max": 5}},
+    "objective": {"weights": {"large_force_bandwidth": 1, "impedance": 1}},
+    "tolerances": {"spring_rate": "10 %", "valve_rated_flow": "8 %",
+                   "supply_pressure": {"minus": "10 %", "plus": "0 %"},
+                   "valve_bandwidth": {"minus": "20 %", "plus": "10 %"}},
+}
+
+
+def test_never_seen_task_matches_an_independent_scenario_leximin(monkeypatch):
+    p = parse_problem(NEVER_SEEN, "never")
+    monkeypatch.setattr(sys.modules[__name__], "TOLS", NEVER_SEEN["tolerances"])
+    sol = robust.solve(p)
+    assert sol.status == "optimal"
+    d = sol.analysis.design.to_dict()
+    # everywhere in the box, on the independent check
+    box = _independent_box(p, d, n=2000, seed=77)
+    assert box.min() >= -1e-6
+    # the independent optimizer (SLSQP leximin) imposes every requirement on all 16 vertices and the two
+    # worst interior samples of each requirement that the independent check found
+    edges = _edges(p)
+    keys = list(edges)
+    rng = np.random.default_rng(77)
+    pts = [list(v) for v in itertools.product((0.0, 1.0), repeat=len(keys))] + rng.random((2000, len(keys))).tolist()
+    chosen = set(range(16))
+    for j in range(box.shape[1]):
+        chosen |= set(np.argsort(box[:, j])[:2].tolist())
+    factors = [{k: edges[k][0] + c * (edges[k][1] - edges[k][0]) for k, c in zip(keys, pts[i])}
+               for i in sorted(chosen)]
+    single = ind.log_margins
+
+    def worst_margins(problem, dd):
+        ms = [single(problem, _plant(dd, f)) for f in factors]
+        return {k: min(m[k] for m in ms) for k in ms[0]}
+
+    monkeypatch.setattr(ind, "log_margins", worst_margins)
+    levels, _ = ind.independent_leximin(p, n_starts=2)
+    ours = sorted(math.log(sol.robust.design.worst[name][0]) / w for name, w in p.weights)
+    assert np.max(np.abs(np.array(ours) - levels)) < 0.01
+
+
+def test_report_tolerance_section_states_the_closed_form_price_of_robustness(tmp_path):
+    import xml.etree.ElementTree as ET
+
+    from codesign.report import write_report
+    from codesign.review import prepare
+
+    sol = robust.solve(_toy())
+    out = write_report(prepare(sol, None), tmp_path / "toy")
+    md = (out / "report.md").read_text()
+    price = md[md.index("Price of robustness"):]
+    # the toy's price: the nominal optimum's margin sqrt(P_s Q_o/(F v)) against 0.9 of it, ln(1/0.9) given up
+    nominal = math.sqrt(10e6 * 1e-4 / (1000.0 * 0.5))
+    for name in ("force", "speed"):
+        row = next(line for line in price.splitlines() if line.startswith(f"| {name} |"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert float(cells[1]) == pytest.approx(nominal, abs=1e-3)
+        assert float(cells[2]) == pytest.approx(0.9 * nominal, abs=1e-3)
+        assert float(cells[3]) == pytest.approx(math.log(1 / 0.9), abs=1e-3)
+    ET.fromstring((out / "figures" / "tolerance_spread.svg").read_text())
+
+
+def test_yield_method_meets_its_target_on_an_independent_monte_carlo(monkeypatch):
+    from codesign.spec import RobustSettings
+
+    p = _toy()
+    p = type(p)(**{**p.__dict__, "robust": RobustSettings("yield", 0.9, 400, 0)})
+    monkeypatch.setattr(sys.modules[__name__], "TOLS", {"supply_pressure": "10 %", "valve_rated_flow": "10 %",
+                                                       "spring_rate": "10 %"})
+    sol = robust.solve(p)
+    assert sol.status == "optimal"
+    claimed = sol.robust.design
+    assert claimed.interval[0] >= 0.9  # the stated confidence bound meets the target ...
+    box = _independent_box(p, sol.analysis.design.to_dict(), n=1000, seed=31, vertices=False)
+    y = float(np.mean(np.all(box >= -1e-12, axis=1)))
+    assert y >= 0.9 - 3.3 * math.sqrt(0.9 * 0.1 / 1000)  # ... and so does an independent estimate
