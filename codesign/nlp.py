@@ -345,7 +345,12 @@ class CoDesignNLP:
 
         for attempt in range(2):
             with interrupt.watch():
-                sol = self.solver(**args)
+                try:
+                    sol = self.solver(**args)
+                except SystemError:
+                    # A SIGINT landing while CasADi hands the result back surfaces as a SystemError.
+                    interrupt.check()
+                    raise
             self.solves += 1
             status = self.solver.stats()["return_status"]
             interrupt.check(status)  # CasADi turns Ctrl-C inside IPOPT into a return status: raise it again
