@@ -199,6 +199,10 @@ def _cmd_analyze(args) -> int:
     from .report.text import analysis_table
 
     problem = load_problem(args.problem)
+    if problem.spring is not None:  # a nonlinear spring: its operating forces (issue 16)
+        from .springs_solve import cli_analyze
+
+        return cli_analyze(args, problem)
     result = analyze(problem)
     if args.json:
         print(json.dumps(result.to_json(), indent=2, allow_nan=False))
@@ -257,6 +261,10 @@ def _cmd_solve(args) -> int:
     from .report import solution_summary, write_solution
 
     problem = load_problem(args.problem)
+    if problem.spring is not None:  # a nonlinear spring: its operating forces (issue 16)
+        from .springs_solve import cli_solve
+
+        return cli_solve(args, problem, _checked_output(args, ["design.json"]))
     out = _checked_output(args, ["design.json"] if args.no_report else _report_files())
     continuous = choice = None
     if problem.catalog:

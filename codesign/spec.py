@@ -17,7 +17,7 @@ import math
 import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema
 from pydantic_core import PydanticCustomError
@@ -219,9 +219,48 @@ class _Power(_Strict):
     speed: _quantity("speed")
 
 
+#: Operating forces may start at zero (a nonlinear spring's backdrivable end).
+OPERATING_FORCE_SPAN = Span(0.0, 1e9, "from 0 N to 1 GN")
+
+
+def _force_range():
+    """``[F1, F2]``: two forces, the first not above the second (issue 16)."""
+
+    def check(raw):
+        if not isinstance(raw, list) or len(raw) != 2:
+            raise _fail("expected a list of two forces [F1, F2]")
+        lo = _positive(raw[0], "force", "0", span=OPERATING_FORCE_SPAN)
+        hi = _positive(raw[1], "force", "1", span=OPERATING_FORCE_SPAN)
+        if lo.value > hi.value:
+            raise _fail(f"expected F1 ≤ F2, got [{lo.text}, {hi.text}]")
+        return (lo, hi)
+
+    return Annotated[tuple, BeforeValidator(check), WithJsonSchema({"type": "array", "items": {"type": "string"},
+                                                                    "minItems": 2, "maxItems": 2})]
+
+
 class _Impedance(_Strict):
     max: _quantity("stiffness")
     up_to: _quantity("frequency")
+    force_range: _force_range() | None = None
+
+
+class _AtForce(_Strict):
+    """A frequency floor held at an operating force (or over a range of them) of a nonlinear spring."""
+
+    min: _quantity("frequency")
+    at_force: _quantity("force", span=OPERATING_FORCE_SPAN) | None = None
+    force_range: _force_range() | None = None
+
+
+class _Spring(_Strict):
+    """``design.spring`` (issue 16): the spring's force–deflection profile."""
+
+    type: Literal["linear", "dual_rate", "table"] = "linear"
+    soft_rate: _parameter("stiffness") | None = None
+    stiff_rate: _parameter("stiffness") | None = None
+    transition_force: _parameter("force") | None = None
+    file: _text(4096) | None = None
 
 
 class _Passive(_Strict):
@@ -232,8 +271,8 @@ class _Requirements(_Strict):
     force: _quantity("force") | None = None
     speed: _quantity("speed") | None = None
     power: _Power | None = None
-    large_force_bandwidth: _quantity("frequency") | None = None
-    force_bandwidth: _quantity("frequency") | None = None
+    large_force_bandwidth: _quantity("frequency") | _AtForce | None = None
+    force_bandwidth: _quantity("frequency") | _AtForce | None = None
     impedance: _Impedance | None = None
     force_resolution: _quantity("force") | None = None
     spring_travel: _quantity("length") | None = None
@@ -250,7 +289,8 @@ class _Design(_Strict):
     valve_time_constant: _parameter("time") | None = None
     valve_rated_current: _quantity("current") | None = None
     sensor_resolution: _parameter("length") | None = None
-    spring_rate: _parameter("stiffness")
+    spring_rate: _parameter("stiffness") | None = None
+    spring: _Spring | None = None
     piston_area: _parameter("area")
     kappa: _parameter("dimensionless")
     I: _parameter("dimensionless")
@@ -276,6 +316,9 @@ class _Pareto(_Strict):
 
 class _Baseline(_Strict):
     spring_rate: _quantity("stiffness") | None = None
+    soft_rate: _quantity("stiffness") | None = None
+    stiff_rate: _quantity("stiffness") | None = None
+    transition_force: _quantity("force") | None = None
     piston_area: _quantity("area") | None = None
     supply_pressure: _quantity("pressure") | None = None
     valve_rated_flow: _quantity("flow") | None = None
@@ -318,6 +361,9 @@ _SECTIONS: dict[tuple[str, ...], type[BaseModel]] = {
     ("requirements", "impedance"): _Impedance,
     ("requirements", "passive"): _Passive,
     ("design",): _Design,
+    ("design", "spring"): _Spring,
+    ("requirements", "large_force_bandwidth"): _AtForce,
+    ("requirements", "force_bandwidth"): _AtForce,
     ("objective",): _Objective,
     ("pareto",): _Pareto,
     ("baseline",): _Baseline,
@@ -395,6 +441,9 @@ class Requirement:
         ``power`` only: the force of the power point, N.
     default : bool
         True for a requirement the file left out and that took its default.
+    forces : tuple of float or None
+        Operating forces (N) of a nonlinear spring: ``(F1, F2)`` for a
+        ``force_range``, ``(F,)`` for ``at_force``; None: at zero force.
     """
 
     name: str
@@ -407,6 +456,7 @@ class Requirement:
     band: float | None = None
     point_force: float | None = None
     default: bool = False
+    forces: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -446,6 +496,7 @@ class Problem:
     baseline: tuple[tuple[str, float], ...] | None = None
     valve_rated_current: float | None = None
     catalog: dict | None = None
+    spring: dict | None = None
 
     def requirement(self, name: str) -> Requirement | None:
         """The requirement called ``name``, or ``None``."""
@@ -562,11 +613,15 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
                             point_force=given.force.value)
             )
         elif name == "impedance":
+            rng = given.force_range
             requirements.append(
                 Requirement(name, metric, sense, given.max.value, dimension,
-                            f"{given.max.text} up to {given.up_to.text}", unit_of(given.max.text),
-                            band=given.up_to.value)
+                            f"{given.max.text} up to {given.up_to.text}"
+                            + (f" at {rng[0].text}–{rng[1].text}" if rng else ""), unit_of(given.max.text),
+                            band=given.up_to.value, forces=(rng[0].value, rng[1].value) if rng else None)
             )
+        elif isinstance(given, _AtForce):
+            requirements.append(_at_force_requirement(name, metric, sense, dimension, given, errors))
         elif name == "passive":
             requirements.append(
                 Requirement(name, metric, sense, 0.0, dimension, f"passive up to {given.up_to.text}",
@@ -581,6 +636,7 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
     requirements.sort(key=lambda r: r.default)
 
     design = task.design
+    spring = _spring_section(design, base, errors)
     if (design.valve_bandwidth is None) == (design.valve_time_constant is None):
         errors.append(("design.valve_bandwidth", "give exactly one of valve_bandwidth and valve_time_constant"))
     parameters = []
@@ -591,7 +647,9 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
             parameters.append(Parameter(name, 1.0 / bw.upper, 1.0 / bw.lower, bw.text))
             continue
         given = getattr(design, name)
-        if given is not None:
+        if name == "spring_rate" and spring is not None and spring["parameter"] is not None:
+            parameters.append(spring["parameter"])
+        elif given is not None:
             parameters.append(Parameter(name, given.lower, given.upper, given.text))
     parameters += _plant_parameters(design, errors)
     if req_model.force_resolution is not None and design.sensor_resolution is None:
@@ -643,6 +701,11 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
         if "rod_diameter" in values and math.pi * values["rod_diameter"] ** 2 / 4.0 >= values.get(
                 "piston_area", design.piston_area.lower):
             errors.append(("baseline.rod_diameter", "expected a rod thinner than the bore (π d²/4 below piston_area)"))
+        spring_base = {k: values.pop(k) for k in ("soft_rate", "stiff_rate", "transition_force") if k in values}
+        if spring_base and (spring is None or spring["type"] != "dual_rate"):
+            errors.append((f"baseline.{next(iter(spring_base))}", "design.spring is not a dual_rate profile"))
+        elif spring_base:
+            spring["baseline"] = spring_base
         baseline = tuple((k, values[k]) for k in (*DESIGN_KEYS, *PLANT_KEYS) if k in values)
 
     _check_valve_ratio(parameters, baseline, errors)
@@ -673,7 +736,68 @@ def _build(task: _TaskFile, source: str, stem: str, base: Path | None = None) ->
         baseline=baseline,
         valve_rated_current=design.valve_rated_current.value if design.valve_rated_current else None,
         catalog=catalog,
+        spring={k: v for k, v in spring.items() if k != "parameter"} if spring is not None else None,
     )
+
+
+def _at_force_requirement(name, metric, sense, dimension, given, errors) -> Requirement:
+    """A frequency floor ``{min, at_force}`` or ``{min, force_range}``."""
+    if (given.at_force is None) == (given.force_range is None):
+        errors.append((f"requirements.{name}", "give exactly one of at_force and force_range with min"))
+    if given.at_force is not None:
+        forces, where = (given.at_force.value,), f" at {given.at_force.text}"
+    elif given.force_range is not None:
+        rng = given.force_range
+        forces, where = (rng[0].value, rng[1].value), f" at {rng[0].text}–{rng[1].text}"
+    else:
+        forces, where = None, ""
+    return Requirement(name, metric, sense, given.min.value, dimension, given.min.text + where,
+                       unit_of(given.min.text), forces=forces)
+
+
+def _spring_section(design, base, errors) -> dict | None:
+    """``design.spring`` checked: the profile's parameters, and the derived ``spring_rate`` (= k(0))."""
+    spring = design.spring
+    if spring is None:
+        if design.spring_rate is None:
+            errors.append(("design.spring_rate", "missing (give spring_rate, or spring: {type: ...})"))
+        return None
+    if spring.type == "linear":
+        if design.spring_rate is None:
+            errors.append(("design.spring_rate", "missing (a linear spring's rate is design.spring_rate)"))
+        return None
+    if design.spring_rate is not None:
+        errors.append(("design.spring", f"give spring_rate or a {spring.type} spring, not both (the profile "
+                       "sets the rate)"))
+        return None
+    out = {"type": spring.type, "parameter": None}
+    needed = {"linear": (), "dual_rate": ("soft_rate", "stiff_rate", "transition_force"), "table": ("file",)}
+    for key in ("soft_rate", "stiff_rate", "transition_force", "file"):
+        present = getattr(spring, key) is not None
+        if key in needed[spring.type] and not present:
+            errors.append((f"design.spring.{key}", f"missing (a {spring.type} spring needs it)"))
+        elif present and key not in needed[spring.type]:
+            errors.append((f"design.spring.{key}", f"not a key of a {spring.type} spring"))
+    if spring.type == "table" and spring.file is not None:
+        from . import springs
+
+        path = Path(spring.file) if Path(spring.file).is_absolute() else (base or Path(".")) / spring.file
+        try:
+            out["forces"], out["deflections"] = springs.read_table(path)
+        except SpecError as exc:
+            errors.extend(exc.errors if hasattr(exc, "errors") else [("design.spring.file", str(exc))])
+            return None
+        k0 = springs.Profile("table", forces=out["forces"], deflections=out["deflections"]).rate_at_zero
+        out["parameter"] = Parameter("spring_rate", k0, k0, f"{k0:.6g} N/m (k(0) of {spring.file})")
+        return out
+    if spring.type == "dual_rate" and all(getattr(spring, k) is not None for k in needed["dual_rate"]):
+        soft, stiff = spring.soft_rate, spring.stiff_rate
+        for key in needed["dual_rate"]:
+            r = getattr(spring, key)
+            out[key] = (r.lower, r.upper, r.text)
+        lo, hi = soft.lower * stiff.lower / (soft.lower + stiff.lower), soft.upper * stiff.upper / (soft.upper + stiff.upper)
+        out["parameter"] = Parameter("spring_rate", lo, hi, "k(0) of design.spring")
+    return out
 
 
 def _plant_parameters(design: _Design, errors: list[tuple[str, str]]) -> list[Parameter]:

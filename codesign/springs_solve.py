@@ -1,0 +1,347 @@
+"""Analyse and solve a task with a nonlinear spring: operating forces are plants.
+
+Each requirement holds at the operating forces of :func:`codesign.springs.operating_forces`
+(its ``force_range`` or ``at_force``; loop-shape requirements over ``|F| ≤ max_force``),
+each force the linear plant of :func:`codesign.springs.design_at_force`, evaluated by
+:func:`codesign.metrics.evaluate` (the first wave's exact polynomial metrics, or the
+completed plant's on each direction).  A requirement's margin is the worst over its
+forces.
+
+:func:`solve_profile` maximises the smallest weighted log-margin ``t`` over the profile's
+and the design's free parameters (scaled logarithms), every (requirement, force) a row
+``ln margin ≥ w t``, with SciPy's SLSQP from a few starts on the *smoothed* transition;
+then checks the *exact* piecewise profile on a dense grid of forces, adds the worst
+failing force as an operating point and solves again.  The best linear spring of the
+same task, solved by :func:`codesign.optimize.solve`, is the comparison the paper asked
+for ("nonlinear stiffening springs may ease the design tradeoffs").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import springs
+from .metrics import Design, evaluate, margin_of
+from .spec import LOOP_SHAPE_REQUIREMENTS, Parameter, Problem
+
+__all__ = ["ProfileAnalysis", "ProfileSolution", "analyze_profile", "solve_profile", "linear_comparison",
+           "profile_parameters", "DENSE_FORCES"]
+
+#: Forces of the dense check per requirement range.
+DENSE_FORCES = 201
+_LEVEL_CAP = 3.0  # ln margin 20: more is not asked for
+_FLOOR = -20.0  # ln margin of an unstable or undefined metric
+
+
+@dataclass(frozen=True)
+class ProfileAnalysis:
+    """Margins of one nonlinear-spring design, each the worst over its operating forces.
+
+    Attributes
+    ----------
+    values : Mapping[str, float]
+        The design (SI), with the profile's keys and ``spring_rate = k(0)``.
+    profile : springs.Profile
+    margins : Mapping[str, Margin]
+        By requirement: the worst margin over its forces.
+    worst_force : Mapping[str, float]
+        By requirement: the force (N) of that worst margin.
+    per_force : Mapping[str, tuple]
+        By requirement: ``(force, margin)`` pairs checked.
+    """
+
+    values: Mapping[str, float]
+    profile: springs.Profile
+    margins: Mapping
+    worst_force: Mapping[str, float]
+    per_force: Mapping[str, tuple]
+
+    @property
+    def feasible(self) -> bool:
+        return all(m.met for m in self.margins.values())
+
+    def log_margins(self) -> dict[str, float]:
+        return {n: (math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR) for n, m in self.margins.items()}
+
+
+def _max_force(values):
+    return values["supply_pressure"] * values["piston_area"]
+
+
+def _forces_for(problem, values, profile, req, extra, dense: bool):
+    if not dense:
+        return springs.operating_forces(problem, values, profile, req, extra.get(req.name, ()))
+    forces = getattr(req, "forces", None)
+    if forces is None and req.name in LOOP_SHAPE_REQUIREMENTS:
+        forces = (0.0, _max_force(values))
+    if forces is None:
+        return [0.0]
+    if len(forces) == 1:
+        return [forces[0]]
+    pts = list(np.linspace(forces[0], forces[1], DENSE_FORCES))
+    if profile.type == "dual_rate":  # both sides of the exact step
+        Ft = profile.transition_force
+        pts += [f for f in (Ft * (1 - 1e-9), Ft) if forces[0] <= f <= forces[1]]
+    return sorted(set(pts))
+
+
+def analyze_profile(problem: Problem, values: Mapping[str, float], *, smooth: bool = False, dense: bool = True,
+                    extra: Mapping[str, tuple] | None = None) -> ProfileAnalysis:
+    """Every requirement's margin at its operating forces (dense grid and exact profile by default)."""
+    values = dict(values)
+    profile = springs.profile_of(problem, values)
+    values["spring_rate"] = profile.stiffness(0.0, smooth)
+    extra = extra or {}
+    cache: dict[float, Mapping] = {}
+
+    def metrics_at(F):
+        if F not in cache:
+            cache[F] = evaluate(problem, Design.from_mapping(springs.design_at_force(values, profile, F, smooth))).metrics
+        return cache[F]
+
+    margins, worst_force, per = {}, {}, {}
+    for r in problem.requirements:
+        if r.metric == "spring_travel":  # the deflection at the largest force, on the profile
+            pairs = [(_max_force(values), margin_of(r, abs(profile.deflection(_max_force(values)))))]
+        else:
+            pairs = [(F, margin_of(r, metrics_at(F)[r.metric]))
+                     for F in _forces_for(problem, values, profile, r, extra, dense)]
+        F, m = min(pairs, key=lambda p: -math.inf if p[1].margin is None else p[1].margin)
+        margins[r.name], worst_force[r.name], per[r.name] = m, F, tuple(pairs)
+    return ProfileAnalysis(values, profile, margins, worst_force, per)
+
+
+def profile_parameters(problem: Problem) -> list[Parameter]:
+    """The parameters searched: the design's (without ``spring_rate``, which the profile sets) and the profile's."""
+    out = [p for p in problem.parameters if p.name != "spring_rate"]
+    if problem.spring and problem.spring["type"] == "dual_rate":
+        for key in springs.SPRING_KEYS:
+            lo, hi, text = problem.spring[key]
+            out.append(Parameter(key, lo, hi, text))
+    return out
+
+
+@dataclass(frozen=True)
+class ProfileSolution:
+    """The answer of :func:`solve_profile`.
+
+    Attributes
+    ----------
+    status : {"optimal", "infeasible"}
+    analysis : ProfileAnalysis
+        The exact, dense check of the design returned (the closest design when infeasible).
+    levels : Mapping[str, float]
+        ``ln(margin)/weight`` of each weighted requirement.
+    forces : Mapping[str, tuple]
+        The operating forces each requirement was imposed at in the last solve.
+    linear : dict or None
+        The best linear spring on the same task: ``{"status", "leximin", "spring_rate"}``.
+    """
+
+    problem: Problem
+    status: str
+    analysis: ProfileAnalysis
+    levels: Mapping[str, float]
+    forces: Mapping[str, tuple]
+    linear: dict | None = None
+
+    @property
+    def leximin(self) -> tuple[float, ...]:
+        return tuple(sorted(self.levels.values()))
+
+    def to_json(self) -> dict:
+        a = self.analysis
+        design = {k: v for k, v in a.values.items() if k not in springs.SPRING_KEYS}
+        out = {"problem": self.problem.name, "status": self.status, "design": design,
+               "spring": a.profile.to_json(_max_force(a.values)),
+               "requirements": {n: {"required": m.required, "achieved": m.achieved, "margin": m.margin,
+                                    "met": m.met, "worst_at_force": a.worst_force[n]}
+                                for n, m in a.margins.items()},
+               "leximin": {"levels": dict(self.levels), "sorted": list(self.leximin),
+                           "weights": dict(self.problem.weights)},
+               "operating_forces": {n: list(f) for n, f in self.forces.items()}}
+        if self.linear is not None:
+            out["linear_comparison"] = dict(self.linear)
+        return out
+
+
+def _levels(problem, analysis):
+    logs = analysis.log_margins()
+    return {n: logs[n] / w for n, w in problem.weights}
+
+
+def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: int = 1,
+                  compare: bool = True) -> ProfileSolution:
+    """Maximise the smallest weighted log-margin over the profile and the design (module docstring)."""
+    from scipy.optimize import minimize
+
+    params = profile_parameters(problem)
+    free = [p for p in params if not p.fixed]
+    fixed = {p.name: p.value for p in params if p.fixed}
+    lo = np.array([math.log(p.lower) for p in free])
+    hi = np.array([math.log(p.upper) for p in free])
+    weights = dict(problem.weights)
+    names = [r.name for r in problem.requirements]
+    w_of = {n: weights.get(n, 1.0) for n in names}
+
+    def values_of(u):
+        v = dict(fixed)
+        v.update({p.name: float(math.exp(lo[i] + u[i] * (hi[i] - lo[i]))) for i, p in enumerate(free)})
+        return v
+
+    extra: dict[str, tuple] = {}
+
+    def rows(z):
+        # Weighted requirements must reach t; the others (loop shape constraints) must hold.
+        a = analyze_profile(problem, values_of(z[:-1]), smooth=True, dense=False, extra=extra)
+        logs = []
+        for n in names:
+            per = [math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR for _, m in a.per_force[n]]
+            logs += [(x - w_of[n] * z[-1]) if n in weights else (x - 1e-4) for x in per]
+        return np.array(logs)
+
+    rng = np.random.default_rng(seed)
+    cands = [np.full(len(free), 0.5)] + [rng.random(len(free)) for _ in range(starts - 1)]
+    best = None
+    for _round in range(rounds + 1):
+        results = []
+        for u0 in cands:
+            t0 = min(analyze_profile(problem, values_of(u0), smooth=True, dense=False).log_margins().values())
+            z0 = np.concatenate([u0, [max(min(t0, _LEVEL_CAP), -_LEVEL_CAP * 5)]])
+            res = minimize(lambda z: -z[-1], z0, jac=lambda z: np.concatenate([np.zeros(len(free)), [-1.0]]),
+                           method="SLSQP", constraints=[{"type": "ineq", "fun": rows}],
+                           bounds=[(0.0, 1.0)] * len(free) + [(-30.0, _LEVEL_CAP)],
+                           options={"maxiter": 150, "ftol": 1e-9})
+            results.append(res)
+        # Rank by the exact dense check, not by the solver's claim (SLSQP's status is checked there).
+        scored = []
+        for res in results:
+            a = analyze_profile(problem, values_of(res.x[:-1]))
+            scored.append((min(_levels(problem, a).values()) if a.feasible else
+                           min(a.log_margins().values()) - 100.0, res, a))
+        score, res, a = max(scored, key=lambda s: s[0])
+        best = (res, a)
+        if a.feasible:
+            break
+        # Add each failing requirement's worst exact force as an operating point, solve again from here.
+        for n, m in a.margins.items():
+            if not m.met:
+                extra[n] = tuple(sorted(set(extra.get(n, ())) | {a.worst_force[n]}))
+        cands = [res.x[:-1]] + cands[1:2]
+    res, a = best
+    forces = {r.name: tuple(springs.operating_forces(problem, a.values, a.profile, r, extra.get(r.name, ())))
+              for r in problem.requirements}
+    status = "optimal" if a.feasible else "infeasible"
+    linear = linear_comparison(problem) if compare else None
+    return ProfileSolution(problem, status, a, _levels(problem, a), forces, linear)
+
+
+def linear_problem(problem: Problem) -> Problem:
+    """The same task with a linear spring anywhere in the profile's span of rates."""
+    spring = problem.spring
+    if spring["type"] == "dual_rate":
+        lo = springs.series_rate(spring["soft_rate"][0], spring["stiff_rate"][0])
+        hi = spring["stiff_rate"][1]
+    else:
+        prof = springs.Profile("table", forces=spring["forces"], deflections=spring["deflections"])
+        ks = [prof.stiffness(f) for f in np.linspace(0.0, prof.forces[-1], 200)]
+        lo, hi = min(ks), max(ks)
+    rate = Parameter("spring_rate", lo, hi, f"{lo:.4g} … {hi:.4g} N/m (the profile's span)")
+    params = tuple(rate if p.name == "spring_rate" else p for p in problem.parameters)
+    reqs = tuple(dataclasses.replace(r, forces=None) for r in problem.requirements)
+    return dataclasses.replace(problem, parameters=params, requirements=reqs, spring=None)
+
+
+def linear_comparison(problem: Problem) -> dict:
+    """The best linear spring's leximin on the same task, or ``"infeasible"``."""
+    from .optimize import solve
+
+    sol = solve(linear_problem(problem))
+    out = {"status": sol.status, "leximin": list(sol.leximin) if sol.status == "optimal" else "infeasible"}
+    if sol.analysis is not None:
+        out["spring_rate"] = sol.analysis.design.spring_rate
+        if sol.status != "optimal":
+            logs = [math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR
+                    for m in sol.analysis.requirements.values()]
+            out["closest_smallest_log_margin"] = min(logs)
+    return out
+
+
+def summary_lines(sol: ProfileSolution) -> list[str]:
+    """The terminal summary: the profile, each margin at its worst force, and the linear spring beside it."""
+    from .units import format_quantity
+
+    a, prof = sol.analysis, sol.analysis.profile
+    lines = [f"{sol.problem.name}: {sol.status} ({prof.type} spring)"]
+    if prof.type == "dual_rate":
+        lines.append(f"  spring: soft {format_quantity(prof.soft_rate, 'stiffness')}, stiff "
+                     f"{format_quantity(prof.stiff_rate, 'stiffness')}, transition "
+                     f"{format_quantity(prof.transition_force, 'force')}; k(0) "
+                     f"{format_quantity(prof.rate_at_zero, 'stiffness')}")
+    for key in ("piston_area", "valve_rated_flow", "supply_pressure", "kappa", "I"):
+        if key in a.values:
+            lines.append(f"  {key}: {a.values[key]:.6g} (SI)")
+    lines.append("  requirement margins (worst over the operating forces):")
+    for n, m in a.margins.items():
+        shown = f"{m.margin:.4g}" if m.margin is not None else "undefined"
+        lines.append(f"    {n}: margin {shown} at {a.worst_force[n]:.4g} N {'met' if m.met else 'NOT met'}")
+    lin = sol.linear
+    if lin is not None:
+        mine = ", ".join(f"{x:.4g}" for x in sol.leximin) if sol.status == "optimal" else "infeasible"
+        theirs = (", ".join(f"{x:.4g}" for x in lin["leximin"]) if lin["status"] == "optimal" else "infeasible")
+        lines.append(f"  leximin (ln margin/weight, smallest first): this profile [{mine}]; "
+                     f"best linear spring [{theirs}]")
+    return lines
+
+
+def cli_solve(args, problem: Problem, out) -> int:
+    """``codesign solve`` on a nonlinear-spring task: design.json only (no report yet); exit 0 or 3."""
+    import json
+
+    from .report.files import write_atomically, write_json
+
+    sol = solve_profile(problem)
+    data = sol.to_json()
+    out = write_atomically(out, lambda tmp: write_json(tmp / "design.json", data))
+    if args.json:
+        print(json.dumps(data, indent=2, allow_nan=False))
+    else:
+        print("\n".join(summary_lines(sol)))
+        print(f"\nwritten: {out / 'design.json'}")
+    return 0 if sol.status == "optimal" else 3
+
+
+def cli_analyze(args, problem: Problem) -> int:
+    """``codesign analyze`` on a nonlinear-spring task: the baseline at its operating forces."""
+    import json
+
+    from .errors import SpecError
+
+    values = {p.name: p.value for p in problem.parameters if p.fixed}
+    values.update(dict(problem.baseline or ()))
+    if problem.spring["type"] == "dual_rate":
+        for key in springs.SPRING_KEYS:
+            lo, hi, _ = problem.spring[key]
+            given = problem.spring.get("baseline", {}).get(key)
+            if given is None and lo != hi:
+                raise SpecError(problem.source, [(f"baseline.{key}", f"missing (design.spring.{key} is a range, "
+                                                  "so analyze needs a value)")])
+            values[key] = given if given is not None else lo
+    missing = [p.name for p in problem.parameters if p.name != "spring_rate" and p.name not in values]
+    if missing:
+        raise SpecError(problem.source, [(f"baseline.{n}", f"missing (design.{n} is a range, so analyze needs a value)")
+                                         for n in missing])
+    a = analyze_profile(problem, values)
+    levels = _levels(problem, a)
+    sol = ProfileSolution(problem, "feasible" if a.feasible else "infeasible", a, levels, {})
+    data = sol.to_json()
+    if args.json:
+        print(json.dumps(data, indent=2, allow_nan=False))
+    else:
+        print("\n".join(summary_lines(sol)))
+    return 0
