@@ -32,8 +32,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SPRING_KEYS", "SMOOTH_WIDTH", "Profile", "profile_of", "read_table", "is_nonlinear",
-           "operating_forces", "operating_force_instances", "design_at_force", "series_rate"]
+__all__ = [
+    "SMOOTH_WIDTH",
+    "SPRING_KEYS",
+    "Profile",
+    "design_at_force",
+    "is_nonlinear",
+    "operating_force_instances",
+    "operating_forces",
+    "profile_of",
+    "read_table",
+    "series_rate",
+]
 
 #: Design keys of a dual-rate profile (SI: N/m, N/m, N).
 SPRING_KEYS = ("soft_rate", "stiff_rate", "transition_force")

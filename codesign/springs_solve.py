@@ -29,8 +29,15 @@ from . import springs
 from .metrics import Design, evaluate, margin_of
 from .spec import LOOP_SHAPE_REQUIREMENTS, Parameter, Problem
 
-__all__ = ["ProfileAnalysis", "ProfileSolution", "analyze_profile", "solve_profile", "linear_comparison",
-           "profile_parameters", "DENSE_FORCES"]
+__all__ = [
+    "DENSE_FORCES",
+    "ProfileAnalysis",
+    "ProfileSolution",
+    "analyze_profile",
+    "linear_comparison",
+    "profile_parameters",
+    "solve_profile",
+]
 
 #: Forces of the dense check per requirement range.
 DENSE_FORCES = 201
@@ -224,7 +231,7 @@ def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: i
             a = analyze_profile(problem, values_of(res.x[:-1]))
             scored.append((min(_levels(problem, a).values()) if a.feasible else
                            min(a.log_margins().values()) - 100.0, res, a))
-        score, res, a = max(scored, key=lambda s: s[0])
+        _score, res, a = max(scored, key=lambda s: s[0])
         best = (res, a)
         if a.feasible:
             break
@@ -329,8 +336,8 @@ def cli_analyze(args, problem: Problem) -> int:
             lo, hi, _ = problem.spring[key]
             given = problem.spring.get("baseline", {}).get(key)
             if given is None and lo != hi:
-                raise SpecError(problem.source, [(f"baseline.{key}", f"missing (design.spring.{key} is a range, "
-                                                  "so analyze needs a value)")])
+                raise SpecError(problem.source, [(f"baseline.{key}", (f"missing (design.spring.{key} is a range, "
+                                                  "so analyze needs a value)"))])
             values[key] = given if given is not None else lo
     missing = [p.name for p in problem.parameters if p.name != "spring_rate" and p.name not in values]
     if missing:

@@ -1,0 +1,197 @@
+"""Issue 16: nonlinear springs.  Every expected value is computed here by hand (closed forms,
+series springs, the paper's eqs 11–14 in tests/independent.py), never copied from the code."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import independent as ind
+import pytest
+
+from codesign import springs
+from codesign.errors import SpecError
+from codesign.metrics import Design, evaluate
+from codesign.spec import parse_problem
+from codesign.springs_solve import analyze_profile, linear_problem
+
+ROOT = Path(__file__).resolve().parents[1]
+TASK = ROOT / "problems" / "dual_rate_spring.yaml"
+
+SOFT, STIFF, FT = 30e3, 300e3, 200.0
+SERIES = 1.0 / (1.0 / SOFT + 1.0 / STIFF)
+
+
+def _dual(soft=SOFT, stiff=STIFF, ft=FT):
+    return springs.Profile("dual_rate", soft_rate=soft, stiff_rate=stiff, transition_force=ft)
+
+
+def test_dual_rate_stiffness_away_from_the_transition():
+    p = _dual()
+    for F in (0.0, 50.0, -150.0, 190.0):
+        assert math.isclose(p.stiffness(F), SERIES, rel_tol=1e-12)
+    for F in (200.0, 400.0, -1500.0):
+        assert math.isclose(p.stiffness(F), STIFF, rel_tol=1e-12)
+    # The smoothed profile the optimizer sees is the exact one a few widths away from F_t.
+    w = springs.SMOOTH_WIDTH * FT
+    for F, k in ((FT - 15 * w, SERIES), (FT + 15 * w, STIFF), (0.0, SERIES)):
+        assert math.isclose(p.stiffness(F, smooth=True), k, rel_tol=1e-5)
+
+
+def test_travel_and_stored_energy_by_hand():
+    p = _dual()
+    F = 1000.0
+    # The soft spring compresses until solid at F_t, the stiff one all the way.
+    soft_travel = FT / SOFT
+    stiff_travel = F / STIFF
+    assert math.isclose(p.deflection(F), soft_travel + stiff_travel, rel_tol=1e-12)
+    assert math.isclose(p.deflection(-F), -(soft_travel + stiff_travel), rel_tol=1e-12)
+    # Energy: the soft spring holds F_t²/(2 k_soft), the stiff one F²/(2 k_stiff).
+    assert math.isclose(p.energy(F), FT**2 / (2 * SOFT) + F**2 / (2 * STIFF), rel_tol=1e-12)
+    assert math.isclose(p.energy(100.0), 100.0**2 / (2 * SOFT) + 100.0**2 / (2 * STIFF), rel_tol=1e-12)
+
+
+def test_table_of_a_dual_rate_spring(tmp_path):
+    # Points of the dual-rate profile above, by hand; the PCHIP's slope away from the knee is exact
+    # (PCHIP reproduces a straight line between collinear points).
+    forces = [0, 50, 100, 150, 200, 400, 600, 800]
+    rows = ["force_N,deflection_m"] + [f"{f},{f / SERIES if f <= FT else FT / SERIES + (f - FT) / STIFF}"
+                                       for f in forces]
+    csv = tmp_path / "spring.csv"
+    csv.write_text("\n".join(rows) + "\n")
+    f, d = springs.read_table(csv)
+    p = springs.Profile("table", forces=f, deflections=d)
+    assert math.isclose(p.stiffness(25.0), SERIES, rel_tol=1e-9)
+    assert math.isclose(p.stiffness(600.0), STIFF, rel_tol=1e-9)
+    assert math.isclose(p.deflection(800.0), FT / SERIES + 600.0 / STIFF, rel_tol=1e-9)
+
+
+@pytest.mark.parametrize("text, where", [
+    ("0,0\n10,0.001\n5,0.002\n", "row 3"),
+    ("0,0\n10,abc\n", "row 2"),
+    ("0,0\n10,0.001,7\n", "row 2"),
+    ("0,0\n10,-0.5\n", "row 2 column 2"),
+])
+def test_table_errors_name_the_row(tmp_path, text, where):
+    csv = tmp_path / "bad.csv"
+    csv.write_text(text)
+    with pytest.raises(SpecError) as exc:
+        springs.read_table(csv)
+    assert where in str(exc.value)
+
+
+def _task(**spring):
+    return {
+        "requirements": {"force": "1500 N",
+                         "impedance": {"max": "25 kN/m", "up_to": "30 Hz", "force_range": ["0 N", "100 N"]},
+                         "large_force_bandwidth": {"min": "20 Hz", "at_force": "1500 N"}},
+        "design": {"spring": {"type": "dual_rate", **spring} if spring else None,
+                   "supply_pressure": "7 MPa", "valve_rated_flow": "10 L/min", "valve_bandwidth": "100 Hz",
+                   "piston_area": "3 cm^2", "kappa": 2.0, "I": 0.3},
+    }
+
+
+def test_spec_spring_and_rate_together_is_an_error():
+    data = _task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N")
+    data["design"]["spring_rate"] = "100 kN/m"
+    with pytest.raises(SpecError) as exc:
+        parse_problem(data)
+    assert "design.spring" in str(exc.value) and "not both" in str(exc.value)
+
+
+def test_spec_missing_profile_key_and_forms():
+    with pytest.raises(SpecError) as exc:
+        parse_problem(_task(soft_rate="30 kN/m", stiff_rate="300 kN/m"))
+    assert "design.spring.transition_force" in str(exc.value)
+    p = parse_problem(_task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N"))
+    assert p.requirement("impedance").forces == (0.0, 100.0)
+    assert p.requirement("large_force_bandwidth").forces == (1500.0,)
+    assert math.isclose(p.parameter("spring_rate").value, SERIES, rel_tol=1e-12)
+
+
+def _values(**extra):
+    v = {"supply_pressure": 7e6, "valve_rated_flow": 10e-3 / 60, "valve_time_constant": 1 / (2 * math.pi * 100),
+         "piston_area": 3e-4, "kappa": 2.0, "I": 0.3, "soft_rate": SOFT, "stiff_rate": STIFF, "transition_force": FT}
+    v.update(extra)
+    return v
+
+
+def test_operating_force_plant_keeps_the_physical_gains():
+    v = _values()
+    A, P_s, Q_o, K_v = v["piston_area"], v["supply_pressure"], v["valve_rated_flow"], 1.0
+    w0 = ind.omega_o(SERIES, A, P_s, Q_o)
+    # Physical gains at zero force: K = κ ω_o A/(k K_v) (A/N), K_i = I ω_o (rad/s).
+    K, K_i = v["kappa"] * w0 * A / (SERIES * K_v), v["I"] * w0
+    at = springs.design_at_force(v, _dual(), 1000.0)
+    wF = ind.omega_o(STIFF, A, P_s, Q_o)
+    assert math.isclose(at["spring_rate"], STIFF, rel_tol=1e-12)
+    assert math.isclose(at["kappa"], K * K_v * STIFF / (wF * A), rel_tol=1e-12)
+    assert math.isclose(at["I"], K_i / wF, rel_tol=1e-12)
+    m = evaluate(parse_problem(_task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N")),
+                 Design.from_mapping(at)).metrics
+    assert math.isclose(m["omega_o"], STIFF * Q_o / (P_s * A**2), rel_tol=1e-12)
+    assert math.isclose(m["V"], 1.0 / (v["valve_time_constant"] * wF), rel_tol=1e-12)
+
+
+def test_equal_rates_in_series_equal_the_linear_spring():
+    # soft = stiff = 2k in series is k below the transition; with the transition beyond every
+    # operating force the profile is the linear spring k, whose margins the first wave computes.
+    k = 150e3
+    problem = parse_problem(_task(soft_rate="300 kN/m", stiff_rate="300 kN/m", transition_force="1 MN"))
+    v = _values(soft_rate=2 * k, stiff_rate=2 * k, transition_force=1e6)
+    prof = analyze_profile(problem, v)
+    lin = dict(v, spring_rate=k)
+    for key in springs.SPRING_KEYS:
+        lin.pop(key)
+    ref = evaluate(linear_problem(problem), Design.from_mapping(lin))
+    for name, m in ref.requirements.items():
+        assert math.isclose(prof.margins[name].margin, m.margin, rel_tol=1e-9), name
+    # And a soft spring of (nearly) infinite rate is the stiff spring alone.
+    prof = analyze_profile(problem, _values(soft_rate=1e15, stiff_rate=k, transition_force=1e3))
+    for name, m in ref.requirements.items():
+        assert math.isclose(prof.margins[name].margin, m.margin, rel_tol=1e-6), name
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "codesign", *args], capture_output=True, text=True, cwd=ROOT, check=False,
+                          timeout=300)
+
+
+def test_linear_springs_infeasible_dual_rate_feasible(tmp_path):
+    # Every linear spring in the profile's span of rates: exit 3.
+    text = TASK.read_text()
+    start, stop = text.index("  spring:\n"), text.index("  supply_pressure:")
+    linear = tmp_path / "linear.yaml"
+    linear.write_text(text[:start] + "  spring_rate: {min: 4.5 kN/m, max: 5 MN/m}\n" + text[stop:])
+    assert _cli("solve", str(linear), "-o", str(tmp_path / "lin"), "--no-report").returncode == 3
+    # The dual-rate profile: exit 0, and the linear comparison says "infeasible".
+    run = _cli("solve", str(TASK), "-o", str(tmp_path / "dual"))
+    assert run.returncode == 0, run.stdout + run.stderr
+    out = json.loads((tmp_path / "dual" / "design.json").read_text())
+    assert out["linear_comparison"]["leximin"] == "infeasible"
+    assert "best linear spring [infeasible]" in run.stdout
+    # Independent check: two plants only (k is piecewise constant), by hand from the returned profile.
+    d, s = dict(out["design"]), out["spring"]
+    k0 = 1.0 / (1.0 / s["soft_rate"] + 1.0 / s["stiff_rate"])
+    assert math.isclose(s["rate_at_zero"], k0, rel_tol=1e-9)
+    A, P_s, Q_o = d["piston_area"], d["supply_pressure"], d["valve_rated_flow"]
+    F_max = P_s * A
+    K_i = d["I"] * ind.omega_o(k0, A, P_s, Q_o)
+
+    def metrics_at(F):
+        k = k0 if abs(F) < s["transition_force"] else s["stiff_rate"]
+        plant = dict(d, spring_rate=k, I=K_i / ind.omega_o(k, A, P_s, Q_o))  # κ does not involve k
+        return ind.design_metrics(plant, band=2 * math.pi * 30)
+
+    tol = 1 - 1e-6
+    assert F_max >= 1500 * tol
+    assert metrics_at(1500.0)["omega_o"] >= 2 * math.pi * 20 * tol
+    for F in (0.0, 50.0, 100.0):
+        assert metrics_at(F)["impedance_peak"] <= 25e3 / tol
+    for F in (0.0, s["transition_force"], F_max):  # the loop shape over |F| ≤ max_force: both plants
+        m = metrics_at(F)
+        assert m["phase_margin_deg"] >= 45 * tol
+        assert m["resonance_peak_db"] <= 3 + 1e-6
