@@ -313,6 +313,8 @@ def _cmd_simulate(args) -> int:
     from .simulate import simulate, summary
 
     problem = load_problem(args.problem)
+    from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
+    refuse_profile(problem, "simulate")
     design = read_design(args.design, problem, args.problem) if args.design else analyze(problem).design
     out = _checked_output(args, ["simulation.json", "simulation.png"])
     sim = simulate(design, progress=_Progress("nonlinear check"))
@@ -341,6 +343,8 @@ def _cmd_sweep(args) -> int:
     from .sweep import SWEEP_FILES, DaskMissing, run_sweep
 
     problem = load_problem(args.problem)
+    from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
+    refuse_profile(problem, "sweep")
     paths = [a.path for a in args.vary]
     if len(set(paths)) != len(paths):
         _err("codesign sweep: error: --vary names a path twice")
@@ -373,6 +377,8 @@ def _cmd_pareto(args) -> int:
     from .spec import SpecError
 
     problem = load_problem(args.problem)
+    from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
+    refuse_profile(problem, "pareto")
     out = _checked_output(args, _FRONT_FILES)
     front = pareto_front(problem, objectives=args.objectives, points=args.points, progress=_Progress("Pareto front"))
     try:

@@ -253,6 +253,19 @@ class _AtForce(_Strict):
     force_range: _force_range() | None = None
 
 
+def _floor_at_force():
+    """A frequency floor: a value, or ``{min, at_force}`` / ``{min, force_range}`` (one error either way)."""
+
+    def parse(raw):
+        if isinstance(raw, dict):
+            return _AtForce.model_validate(raw)
+        return _positive(raw, "frequency")
+
+    schema = {"anyOf": [{"type": "string"}, _AtForce.model_json_schema()],
+              "description": _described("frequency") + "; or {min, at_force} / {min, force_range}"}
+    return Annotated[Any, BeforeValidator(parse), WithJsonSchema(schema)]
+
+
 class _Spring(_Strict):
     """``design.spring`` (issue 16): the spring's force–deflection profile."""
 
@@ -271,8 +284,8 @@ class _Requirements(_Strict):
     force: _quantity("force") | None = None
     speed: _quantity("speed") | None = None
     power: _Power | None = None
-    large_force_bandwidth: _quantity("frequency") | _AtForce | None = None
-    force_bandwidth: _quantity("frequency") | _AtForce | None = None
+    large_force_bandwidth: _floor_at_force() | None = None
+    force_bandwidth: _floor_at_force() | None = None
     impedance: _Impedance | None = None
     force_resolution: _quantity("force") | None = None
     spring_travel: _quantity("length") | None = None

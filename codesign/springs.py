@@ -42,6 +42,7 @@ __all__ = [
     "operating_forces",
     "profile_of",
     "read_table",
+    "refuse_profile",
     "series_rate",
 ]
 
@@ -251,3 +252,13 @@ def operating_force_instances(problem, values: Mapping[str, float], smooth: bool
     return {r.name: [(F, design_at_force(values, profile, F, smooth))
                      for F in operating_forces(problem, values, profile, r, extra.get(r.name, ()))]
             for r in problem.requirements}
+
+
+def refuse_profile(problem, command: str) -> None:
+    """Exit 2 in one line for a command that does not yet handle a nonlinear spring."""
+    if is_nonlinear(problem):
+        from .errors import SpecError
+
+        message = (f"'{command}' does not handle a {problem.spring['type']} spring yet (solve and analyze do); "
+                   "use spring_rate for a linear spring")
+        raise SpecError(problem.source, [("design.spring", message)])
