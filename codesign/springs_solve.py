@@ -307,19 +307,34 @@ def summary_lines(sol: ProfileSolution) -> list[str]:
 
 
 def cli_solve(args, problem: Problem, out) -> int:
-    """``codesign solve`` on a nonlinear-spring task: design.json only (no report yet); exit 0 or 3."""
+    """``codesign solve`` on a nonlinear-spring task: design.json, and report.md with figures/spring.svg
+    unless ``--no-report``; exit 0 or 3 (no linear spring's front, simulation or HTML report yet)."""
     import json
 
     from .report.files import write_atomically, write_json
 
     sol = solve_profile(problem)
     data = sol.to_json()
-    out = write_atomically(out, lambda tmp: write_json(tmp / "design.json", data))
+
+    def fill(tmp):
+        write_json(tmp / "design.json", data)
+        if not args.no_report:
+            from .report.spring_section import spring_figure_svg, spring_markdown
+
+            (tmp / "figures").mkdir()
+            (tmp / "figures" / "spring.svg").write_text(spring_figure_svg(sol), encoding="utf-8")
+            (tmp / "report.md").write_text(spring_markdown(sol), encoding="utf-8")
+
+    out = write_atomically(out, fill)
     if args.json:
         print(json.dumps(data, indent=2, allow_nan=False))
     else:
         print("\n".join(summary_lines(sol)))
-        print(f"\nwritten: {out / 'design.json'}")
+        from .report.spring_section import eased_by
+
+        print("  " + eased_by(sol))
+        written = [out / "design.json"] + ([] if args.no_report else [out / "report.md", out / "figures" / "spring.svg"])
+        print("\nwritten: " + ", ".join(str(w) for w in written))
     return 0 if sol.status == "optimal" else 3
 
 

@@ -173,6 +173,9 @@ def test_linear_springs_infeasible_dual_rate_feasible(tmp_path):
     out = json.loads((tmp_path / "dual" / "design.json").read_text())
     assert out["linear_comparison"]["leximin"] == "infeasible"
     assert "best linear spring [infeasible]" in run.stdout
+    report = (tmp_path / "dual" / "report.md").read_text()
+    assert "No linear spring meets every requirement" in report
+    assert (tmp_path / "dual" / "figures" / "spring.svg").read_text().lstrip().startswith("<?xml")
     # Independent check: two plants only (k is piecewise constant), by hand from the returned profile.
     d, s = dict(out["design"]), out["spring"]
     k0 = 1.0 / (1.0 / s["soft_rate"] + 1.0 / s["stiff_rate"])
