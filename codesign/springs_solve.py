@@ -43,6 +43,7 @@ __all__ = [
 DENSE_FORCES = 201
 _LEVEL_CAP = 3.0  # ln margin 20: more is not asked for
 _FLOOR = -20.0  # ln margin of an unstable or undefined metric
+_ROWS = 12  # rows per requirement in the SLSQP
 
 
 @dataclass(frozen=True)
@@ -148,6 +149,8 @@ class ProfileSolution:
         The operating forces each requirement was imposed at in the last solve.
     linear : dict or None
         The best linear spring on the same task: ``{"status", "leximin", "spring_rate"}``.
+    solver : dict or None
+        SLSQP's record: starts, how many converged (status 0), rounds of force refinement.
     """
 
     problem: Problem
@@ -156,6 +159,7 @@ class ProfileSolution:
     levels: Mapping[str, float]
     forces: Mapping[str, tuple]
     linear: dict | None = None
+    solver: dict | None = None
 
     @property
     def leximin(self) -> tuple[float, ...]:
@@ -174,6 +178,8 @@ class ProfileSolution:
                "operating_forces": {n: list(f) for n, f in self.forces.items()}}
         if self.linear is not None:
             out["linear_comparison"] = dict(self.linear)
+        if self.solver is not None:
+            out["solver"] = dict(self.solver)
         return out
 
 
@@ -208,14 +214,18 @@ def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: i
         a = analyze_profile(problem, values_of(z[:-1]), smooth=True, dense=False, extra=extra)
         logs = []
         for n in names:
-            per = [math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR for _, m in a.per_force[n]]
+            per = sorted(math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR for _, m in a.per_force[n])
+            # SLSQP needs a fixed number of rows: the _ROWS smallest, the smallest repeated when fewer
+            # (the set of forces changes with the design: the transition's sides, the largest force).
+            per = (per + [per[0]] * _ROWS)[:_ROWS]
             logs += [(x - w_of[n] * z[-1]) if n in weights else (x - 1e-4) for x in per]
         return np.array(logs)
 
     rng = np.random.default_rng(seed)
     cands = [np.full(len(free), 0.5)] + [rng.random(len(free)) for _ in range(starts - 1)]
-    best = None
+    best, runs, converged, used = None, 0, 0, 0
     for _round in range(rounds + 1):
+        used = _round + 1
         results = []
         for u0 in cands:
             t0 = min(analyze_profile(problem, values_of(u0), smooth=True, dense=False).log_margins().values())
@@ -224,6 +234,8 @@ def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: i
                            method="SLSQP", constraints=[{"type": "ineq", "fun": rows}],
                            bounds=[(0.0, 1.0)] * len(free) + [(-30.0, _LEVEL_CAP)],
                            options={"maxiter": 150, "ftol": 1e-9})
+            runs += 1
+            converged += int(res.status == 0)  # SLSQP's own verdict; the exact check below decides
             results.append(res)
         # Rank by the exact dense check, not by the solver's claim (SLSQP's status is checked there).
         scored = []
@@ -245,7 +257,8 @@ def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: i
               for r in problem.requirements}
     status = "optimal" if a.feasible else "infeasible"
     linear = linear_comparison(problem) if compare else None
-    return ProfileSolution(problem, status, a, _levels(problem, a), forces, linear)
+    solver = {"method": "SLSQP", "runs": runs, "converged": converged, "rounds": used}
+    return ProfileSolution(problem, status, a, _levels(problem, a), forces, linear, solver)
 
 
 def linear_problem(problem: Problem) -> Problem:

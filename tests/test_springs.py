@@ -3,6 +3,7 @@ series springs, the paper's eqs 11–14 in tests/independent.py), never copied f
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -198,3 +199,22 @@ def test_linear_springs_infeasible_dual_rate_feasible(tmp_path):
         m = metrics_at(F)
         assert m["phase_margin_deg"] >= 45 * tol
         assert m["resonance_peak_db"] <= 3 + 1e-6
+
+
+def test_table_profile_analysis_equals_the_dual_rate_away_from_the_knee(tmp_path):
+    # A table drawn from the dual-rate profile by hand: where PCHIP is exact (collinear neighbours),
+    # every operating-force margin is the dual-rate's.
+    forces = [0, 50, 100, 150, 200, 400, 600, 800, 1200, 1600, 2000]
+    rows = [f"{f},{f / SERIES if f <= FT else FT / SERIES + (f - FT) / STIFF}" for f in forces]
+    (tmp_path / "k.csv").write_text("\n".join(rows) + "\n")
+    data = _task()
+    data["design"]["spring"] = {"type": "table", "file": "k.csv"}
+    data["requirements"]["large_force_bandwidth"]["at_force"] = "1000 N"
+    table = parse_problem(data, base=tmp_path)
+    assert math.isclose(table.parameter("spring_rate").value, SERIES, rel_tol=1e-9)
+    dual = parse_problem(_task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N"))
+    dual = dataclasses.replace(dual, requirements=table.requirements)
+    a_t = analyze_profile(table, _values())
+    a_d = analyze_profile(dual, _values())
+    for name in ("impedance", "large_force_bandwidth", "force"):
+        assert math.isclose(a_t.margins[name].margin, a_d.margins[name].margin, rel_tol=1e-9), name
