@@ -224,11 +224,13 @@ _INTERIOR = (0.25, 0.5, 0.75)
 
 def operating_forces(problem, values: Mapping[str, float], profile: Profile, req, extra=()) -> list[float]:
     """The forces a requirement is imposed at (N): its range's ends, interior points and the
-    transition's two sides; loop-shape requirements over ``|F| ≤ max_force``; others at 0."""
+    transition's two sides; loop-shape requirements and the force resolution over ``|F| ≤ max_force``;
+    others at 0."""
     from .spec import LOOP_SHAPE_REQUIREMENTS
 
+    whole_range = (*LOOP_SHAPE_REQUIREMENTS, "force_resolution")  # k·δ_sensor is coarsest where k is largest
     forces = getattr(req, "forces", None)
-    if forces is None and req.name in LOOP_SHAPE_REQUIREMENTS and profile.type != "linear":
+    if forces is None and req.name in whole_range and profile.type != "linear":
         forces = (0.0, values["supply_pressure"] * values["piston_area"])
     if forces is None:
         return [0.0]

@@ -44,6 +44,7 @@ DENSE_FORCES = 201
 _LEVEL_CAP = 3.0  # ln margin 20: more is not asked for
 _FLOOR = -20.0  # ln margin of an unstable or undefined metric
 _ROWS = 12  # rows per requirement in the SLSQP
+_WHOLE_RANGE = (*LOOP_SHAPE_REQUIREMENTS, "force_resolution")  # held over |F| ≤ max_force
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,7 @@ def _forces_for(problem, values, profile, req, extra, dense: bool):
     if not dense:
         return springs.operating_forces(problem, values, profile, req, extra.get(req.name, ()))
     forces = getattr(req, "forces", None)
-    if forces is None and req.name in LOOP_SHAPE_REQUIREMENTS:
+    if forces is None and req.name in _WHOLE_RANGE:
         forces = (0.0, _max_force(values))
     if forces is None:
         return [0.0]
