@@ -20,7 +20,7 @@ from codesign.spec import parse_problem
 from codesign.springs_solve import analyze_profile, linear_problem
 
 ROOT = Path(__file__).resolve().parents[1]
-TASK = ROOT / "problems" / "dual_rate_spring.yaml"
+TASK = ROOT / "problems" / "springs" / "dual_rate_spring.yaml"
 
 SOFT, STIFF, FT = 30e3, 300e3, 200.0
 SERIES = 1.0 / (1.0 / SOFT + 1.0 / STIFF)
@@ -192,6 +192,8 @@ def test_linear_springs_infeasible_dual_rate_feasible(tmp_path):
 
     tol = 1 - 1e-6
     assert F_max >= 1500 * tol
+    # Travel at the largest force: the soft stage solid at F_t, the stiff one carrying F_max.
+    assert s["transition_force"] / s["soft_rate"] + F_max / s["stiff_rate"] <= 0.040 / tol
     assert metrics_at(1500.0)["omega_o"] >= 2 * math.pi * 20 * tol
     for F in (0.0, 50.0, 100.0):
         assert metrics_at(F)["impedance_peak"] <= 25e3 / tol

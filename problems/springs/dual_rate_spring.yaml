@@ -8,10 +8,20 @@
 # does both (`codesign solve` with `spring_rate: {min: 4.5 kN/m, max: 5 MN/m}` exits 3).
 # A dual-rate stack does: a soft die spring in series with a stiff one, the soft one solid
 # above the transition force, gives k(0) = k_soft k_stiff/(k_soft + k_stiff) for the small
-# forces and k_stiff for the large ones, with the same physical PI gains.
+# forces and k_stiff for the large ones, with the same physical PI gains.  The travel bound
+# keeps the soft stage honest (a very soft spring would otherwise swallow centimetres).
+#
+# Note the trade at fixed physical gains: a softer spring lowers the force loop's natural
+# frequency, so *below* that loop's crossover it raises the impedance (try the band at 3 Hz:
+# there the profile gains nothing on the linear spring); the soft stage pays off where the
+# impedance is the spring itself, above the small-force crossover.
+#
+# In its own folder: `solve` and `analyze` handle a nonlinear spring, `pareto`, `simulate`
+# and `sweep` not yet (exit 2), and the report is design.json, report.md and one figure.
 name: dual-rate spring, backdrivable and stiff
 requirements:
   force: 1500 N
+  spring_travel: 40 mm
   impedance: {max: 25 kN/m, up_to: 30 Hz, force_range: [0 N, 100 N]}
   large_force_bandwidth: {min: 20 Hz, at_force: 1500 N}
 design:
