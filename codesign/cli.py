@@ -201,6 +201,10 @@ def _cmd_analyze(args) -> int:
     from .report.text import analysis_table
 
     problem = load_problem(args.problem)
+    if problem.spring is not None:  # a nonlinear spring: its operating forces (issue 16)
+        from .springs_solve import cli_analyze
+
+        return cli_analyze(args, problem)
     result = analyze(problem)
     robust = None
     if problem.tolerances:
@@ -267,6 +271,10 @@ def _cmd_solve(args) -> int:
     from .report import solution_summary, write_solution
 
     problem = load_problem(args.problem)
+    if problem.spring is not None:  # a nonlinear spring: its operating forces (issue 16)
+        from .springs_solve import cli_solve
+
+        return cli_solve(args, problem, _checked_output(args, ["design.json", "report.md", "figures/spring.svg"]))
     out = _checked_output(args, ["design.json"] if args.no_report else _report_files())
     continuous = choice = None
     if problem.catalog:
@@ -321,6 +329,8 @@ def _cmd_simulate(args) -> int:
     from .simulate import simulate, summary
 
     problem = load_problem(args.problem)
+    from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
+    refuse_profile(problem, "simulate")
     design = read_design(args.design, problem, args.problem) if args.design else analyze(problem).design
     if args.duty_cycle:  # issue 15: prints only, writes nothing
         return _simulate_duty_cycle(args, problem, design)
@@ -370,6 +380,8 @@ def _cmd_sweep(args) -> int:
     from .sweep import SWEEP_FILES, DaskMissing, run_sweep
 
     problem = load_problem(args.problem)
+    from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
+    refuse_profile(problem, "sweep")
     paths = [a.path for a in args.vary]
     if len(set(paths)) != len(paths):
         _err("codesign sweep: error: --vary names a path twice")
@@ -402,6 +414,8 @@ def _cmd_pareto(args) -> int:
     from .spec import SpecError
 
     problem = load_problem(args.problem)
+    from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
+    refuse_profile(problem, "pareto")
     out = _checked_output(args, _FRONT_FILES)
     front = pareto_front(problem, objectives=args.objectives, points=args.points, progress=_Progress("Pareto front"))
     try:
