@@ -377,3 +377,25 @@ def test_spring_window_narrowed_by_a_dynamic_requirement():
     assert "impedance" in w.binding["upper"]
     assert not w.exact and w.static[1] > 2 * w.upper  # the static window alone would say far more
     assert w.lower <= solution.analysis.design.spring_rate <= w.upper
+
+
+def test_pareto_csv_of_a_catalog_choice_keeps_the_fronts_own_requirements():
+    """A chosen spring part adds a travel row to the solution's task that the front never had:
+    the csv's margin columns are the front's requirements, each margin recomputed independently."""
+    import dataclasses
+
+    from codesign.report import pareto_rows
+    from codesign.spec import Requirement
+
+    problem = load_problem("problems/mit_leglab_prototype.yaml")
+    front = pareto_front(problem, points=4)
+    part = Requirement("spring_travel", "spring_travel", "max", 0.02, "length", "20 mm")
+    with_part = dataclasses.replace(problem, requirements=problem.requirements + (part,))
+    header, rows = pareto_rows(front, with_part)
+    names = [h[len("margin_"):] for h in header if h.startswith("margin_")]
+    assert names == [r.name for r in problem.requirements]
+    for point, row in zip(front.points, rows):
+        expected = ind.log_margins(problem, point.design)
+        for name in names:
+            got = row[header.index(f"margin_{name}")]
+            assert math.isclose(math.log(got), expected[name], rel_tol=1e-6, abs_tol=1e-9)

@@ -28,6 +28,9 @@ def pareto_rows(front, problem=None) -> tuple[list[str], list[list]]:
     if front.points:  # issue 15: a task with a duty cycle has its metrics too
         metrics += [k for k in front.points[0].analysis.metrics if k.startswith("duty_")]
     names = [r.name for r in problem.requirements] if problem is not None else []
+    if front.points:
+        # The front's own requirements: a catalog's chosen part adds a travel row the front never had.
+        names = [n for n in names if n in front.points[0].analysis.requirements]
     header = keys + metrics + [f"margin_{n}" for n in names] + ["recommended"]
     rows = []
     for i, p in enumerate(front.points):
