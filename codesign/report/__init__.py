@@ -89,6 +89,15 @@ def write_report(review, out_dir):
         s = review.solution
         write_json(tmp / "design.json", s.to_json())
         svgs, paths, front_png = {}, {}, None
+
+        def add(name, figure, png=False):
+            # Each figure drawn once. One SVG serves both documents (inline in the HTML, a file
+            # for the Markdown); the front's PNG comes from the same drawing.
+            svg, image = render(figure, png=png)
+            (tmp / "figures" / f"{name}.svg").write_text(svg, encoding="utf-8")
+            svgs[name], paths[name] = svg, f"figures/{name}.svg"
+            return image
+
         if s.status == "optimal":
             (tmp / "figures").mkdir()
             for name, (draw, _) in FIGURES.items():
@@ -96,31 +105,21 @@ def write_report(review, out_dir):
                     continue
                 if name == "spring_window" and review.window is None:
                     continue
-                # Each figure drawn once. One SVG serves both documents (inline in the HTML, a file
-                # for the Markdown); the front's PNG comes from the same drawing.
-                svg, png = render(draw(review), png=name == "pareto")
+                png = add(name, draw(review), png=name == "pareto")
                 if name == "pareto":
                     front_png = png
-                (tmp / "figures" / f"{name}.svg").write_text(svg, encoding="utf-8")
-                svgs[name], paths[name] = svg, f"figures/{name}.svg"
             if getattr(review, "plant", None) is not None:  # issue 13: the completed plant's open loop
                 from .plant_section import FIGURE, open_loop_figure
 
-                svg = render(open_loop_figure(review), png=False)[0]
-                (tmp / "figures" / f"{FIGURE}.svg").write_text(svg, encoding="utf-8")
-                svgs[FIGURE], paths[FIGURE] = svg, f"figures/{FIGURE}.svg"
+                add(FIGURE, open_loop_figure(review))
             if getattr(s, "robust", None) is not None:  # issue 14: the margins' spread over the box
                 from .tolerance_section import FIGURE as TOL_FIGURE, spread_figure
 
-                svg = render(spread_figure(s.robust), png=False)[0]
-                (tmp / "figures" / f"{TOL_FIGURE}.svg").write_text(svg, encoding="utf-8")
-                svgs[TOL_FIGURE], paths[TOL_FIGURE] = svg, f"figures/{TOL_FIGURE}.svg"
+                add(TOL_FIGURE, spread_figure(s.robust))
             if review.simulation is not None:
                 from .figures import simulation_figure
 
-                svg = render(simulation_figure(review.simulation), png=False)[0]
-                (tmp / "figures" / "simulation.svg").write_text(svg, encoding="utf-8")
-                svgs["simulation"], paths["simulation"] = svg, "figures/simulation.svg"
+                add("simulation", simulation_figure(review.simulation))
                 write_json(tmp / "simulation.json", review.simulation.to_json())
         if review.front is not None:
             _write_front(tmp, review.front, s.problem, s.analysis, review.baseline, review.context_front, front_png)
