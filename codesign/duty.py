@@ -4,7 +4,10 @@ A cycle is one period of the load's motion: time, the force on the load and the
 load's position (a CSV file, :func:`read_cycle`).  With a spring ``k_s`` in
 series the piston sits at ``x_p = x_l + F/k_s``, so
 
-* the flow is ``Q = A ẋ_p = A (ẋ_l + Ḟ/k_s)`` and the load pressure ``P_L = F/A``;
+* the flow is ``Q = A ẋ_p = A (ẋ_l + Ḟ/k_s)`` and the load pressure ``P_L = F/A``,
+  ``A`` the area of the direction of motion: a single-rod cylinder drives its
+  cap side ``A`` extending (``ẋ_p ≥ 0``) and the annulus ``A_ret`` retracting
+  (:func:`direction_areas`), as :mod:`codesign.simulate_full` does;
 * the valve passes at most ``Q_avail = Q_o √((P_s − s P_L)/P_s)``, ``s = sign(Q P_L)``
   (the drop across the valve is ``P_s − P_L`` when the load resists the motion,
   ``P_s + P_L`` when it overruns); the **flow margin** is ``min Q_avail/|Q|``;
@@ -51,6 +54,7 @@ __all__ = [
     "CLOSURE_TOLERANCE",
     "read_cycle",
     "make_cycle",
+    "direction_areas",
     "analyze_cycle",
     "duty_metrics",
     "nlp_rows",
@@ -420,6 +424,30 @@ def _drop(Q, P_L, P_s):
     return P_s - s * np.abs(P_L)
 
 
+def direction_areas(values: Mapping, instance: str = "nominal"):
+    """``(A_ext, A_ret)``: the areas a cylinder drives extending and retracting, m².
+
+    Parameters
+    ----------
+    values : mapping
+        The physical values of one plant instance (:class:`codesign.scenarios.Instance`):
+        ``piston_area`` is the area that instance drives, ``rod_diameter``
+        (absent or None: a double-rod cylinder) the rod's.
+    instance : str
+        The instance's name; one ending in ``"retract"`` drives the annulus,
+        so its ``piston_area`` is ``A_ret`` and the cap is ``A_ret + πd²/4``.
+
+    Floats and CasADi expressions alike.
+    """
+    A, rod = values["piston_area"], values.get("rod_diameter")
+    if rod is None:
+        return A, A
+    section = math.pi * rod**2 / 4.0
+    if instance.endswith("retract"):
+        return A + section, A
+    return A, A - section
+
+
 def analyze_cycle(cycle: DutyCycle, params: Mapping[str, float]) -> DutyResult:
     """The duty metrics of one design on ``cycle``.
 
@@ -427,18 +455,23 @@ def analyze_cycle(cycle: DutyCycle, params: Mapping[str, float]) -> DutyResult:
     ----------
     cycle : DutyCycle
     params : mapping
-        ``k_s`` (N/m), ``A`` (m²), ``P_s`` (Pa), ``Q_o`` (m³/s), ``kappa``,
-        ``I``, ``V`` (eq 12) and ``omega_o`` (rad/s, eq 11).
+        ``k_s`` (N/m), ``A`` (m², the area extending), ``P_s`` (Pa), ``Q_o``
+        (m³/s), ``kappa``, ``I``, ``V`` (eq 12) and ``omega_o`` (rad/s, eq 11)
+        of the loop the tracking error is taken on; optionally ``A_ret`` (m²,
+        the area retracting, ``A`` by default: a double-rod cylinder).
 
     Returns
     -------
     DutyResult
     """
     k_s, A, P_s, Q_o = (float(params[k]) for k in ("k_s", "A", "P_s", "Q_o"))
+    A_ret = float(params.get("A_ret", A))
     F = cycle.force
     xdot, Fdot = cycle.rates()
-    Q = A * (xdot + Fdot / k_s)
-    P_L = F / A
+    v = xdot + Fdot / k_s  # the piston's speed
+    area = np.where(v >= 0.0, A, A_ret)
+    Q = area * v
+    P_L = F / area
     avail = Q_o * np.sqrt(np.clip(_drop(Q, P_L, P_s) / P_s, 0.0, None))
     absQ = np.abs(Q)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -485,8 +518,8 @@ def nlp_rows(cycle: DutyCycle, metric: str, required: float, sym: Mapping, level
     required : float
         The bound (SI).
     sym : mapping
-        CasADi expressions ``k_s, A, P_s, Q_o, kappa, I, V, omega_o`` (as
-        :func:`analyze_cycle`'s ``params``).
+        CasADi expressions ``k_s, A, P_s, Q_o, kappa, I, V, omega_o`` and
+        optionally ``A_ret`` (as :func:`analyze_cycle`'s ``params``).
     level : casadi.SX
         The log-margin the rows must reach.
     smoothing : float
@@ -505,6 +538,8 @@ def nlp_rows(cycle: DutyCycle, metric: str, required: float, sym: Mapping, level
     import casadi as ca
 
     k_s, A, P_s, Q_o = (sym[k] for k in ("k_s", "A", "P_s", "Q_o"))
+    A_ret = sym.get("A_ret", A)
+    single = sym.get("A_ret") is not None
     F = cycle.force
     xdot, Fdot = cycle.rates()
     peak_force = float(np.max(np.abs(F)))
@@ -521,18 +556,24 @@ def nlp_rows(cycle: DutyCycle, metric: str, required: float, sym: Mapping, level
         rows = []
         scale = (required * ca.exp(level)) ** 2
         for xd, Fd, f in zip(xdot, Fdot, F):
-            v = xd + Fd / k_s  # Q/A
+            v = xd + Fd / k_s  # the piston's speed, Q over the area of its direction
             if smoothing > 0:
                 s = ca.tanh((v + 10.0 * eps * math.copysign(1.0, f)) / eps)
+                # A single rod's area steps at v = 0; 10 ε into the extending half, so that
+                # a slow piston counts the annulus's (higher) load pressure, as it errs above.
+                area = A_ret + (A - A_ret) * 0.5 * (1.0 + ca.tanh((v - 10.0 * eps) / eps)) if single else A
             else:
                 s = ca.if_else(v * f < 0, ca.sign(v), 1.0)
-            rows.append(1.0 - s * f / (P_s * A) - scale * (A * v) ** 2 / Q_o**2)
+                area = ca.if_else(v >= 0, A, A_ret) if single else A
+            rows.append(1.0 - s * f / (P_s * area) - scale * (area * v) ** 2 / Q_o**2)
         return rows
     if metric == "duty_mean_power":
         eps = smoothing * float(np.max(np.abs(xdot))) + 1e-300
         v = ca.DM(xdot) + ca.DM(Fdot) / k_s
         absv = ca.sqrt(v**2 + eps**2) if smoothing > 0 else ca.fabs(v)
-        power = P_s * A * ca.dot(ca.DM(cycle.weights()), absv) / cycle.duration
+        # |Q| = A max(v, 0) + A_ret max(−v, 0) = ½(A + A_ret)|v| + ½(A − A_ret) v.
+        absQ = 0.5 * (A + A_ret) * absv + 0.5 * (A - A_ret) * v if single else A * absv
+        power = P_s * ca.dot(ca.DM(cycle.weights()), absQ) / cycle.duration
         return [ln_req - ca.log(power) - level]
     if metric == "duty_tracking_error":
         Fh, Xh, _, _, w1 = _harmonics(cycle)

@@ -257,14 +257,17 @@ def evaluate(problem: Problem, design: Design) -> Analysis:
     return _evaluate_ideal(problem, design)
 
 
-def _duty(problem: Problem, values: Mapping[str, float], metrics: dict) -> dict:
-    """The duty-cycle metrics of one plant (issue 15, :mod:`codesign.duty`); empty without a cycle."""
+def _duty(problem: Problem, values: Mapping[str, float], metrics: dict, instance: str = "nominal") -> dict:
+    """The duty-cycle metrics of one plant (issue 15, :mod:`codesign.duty`); empty without a cycle.
+
+    A single rod's flow takes the area of each sample's direction; its loop is the instance's."""
     if problem.duty_cycle is None:
         return {}
-    from .duty import duty_metrics
+    from .duty import direction_areas, duty_metrics
 
+    A, A_ret = direction_areas(values, instance)
     return duty_metrics(problem.duty_cycle, {
-        "k_s": values["spring_rate"], "A": values["piston_area"], "P_s": values["supply_pressure"],
+        "k_s": values["spring_rate"], "A": A, "A_ret": A_ret, "P_s": values["supply_pressure"],
         "Q_o": values["valve_rated_flow"], "kappa": metrics["kappa"], "I": metrics["I"], "V": metrics["V"],
         "omega_o": metrics["omega_o"]})
 
@@ -332,7 +335,7 @@ def _ideal_metrics(problem: Problem, design: Design) -> dict:
     return metrics
 
 
-def _instance_metrics(problem: Problem, values: Mapping[str, float]) -> dict:
+def _instance_metrics(problem: Problem, values: Mapping[str, float], instance: str = "nominal") -> dict:
     """Every metric of one plant instance (physical values of :class:`codesign.scenarios.Instance`)."""
     power = problem.requirement("power")
     impedance = problem.requirement("impedance")
@@ -372,18 +375,20 @@ def _instance_metrics(problem: Problem, values: Mapping[str, float]) -> dict:
         ideal = _ideal_metrics(problem, Design.from_mapping(values))
         for key in ("stable", "closed_loop_bandwidth", "resonance_peak_db", "phase_margin_deg", "impedance_peak"):
             out[key] = ideal[key]
-    out.update(_duty(problem, values, out))
+    out.update(_duty(problem, values, out, instance))
     return out
 
 
 def _evaluate_full(problem: Problem, design: Design) -> Analysis:
     insts = scenarios.instances(problem, design.to_dict())
-    per = [(inst.name, _instance_metrics(problem, inst.values)) for inst in insts]
+    per = [(inst.name, _instance_metrics(problem, inst.values, inst.name)) for inst in insts]
     metrics = dict(per[0][1])
     for key, worst in _WORST.items():
         vals = [m[key] for _, m in per if m[key] is not None]
         metrics[key] = worst(vals) if vals else None
     metrics["stable"] = all(m["stable"] for _, m in per)
+    if problem.duty_cycle is not None:  # issue 15: each direction's loop tracks the cycle; the worse counts
+        metrics["duty_tracking_error"] = max(m["duty_tracking_error"] for _, m in per)
     retract = dict(per).get("retract")
     for key in ("max_force", "no_load_speed", "omega_o"):
         metrics[f"{key}_retract"] = retract[key] if retract else None

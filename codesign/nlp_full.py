@@ -205,6 +205,16 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                            lambda i, W, relax: ln_req - ca.log(insts[i][1]["spring_rate"])
                            - 0.5 * ca.log(_mag2(resp(i, W), "Z")) - lvl,
                            every))
+        elif metric.startswith("duty_"):  # issue 15: the cycle's rows on each instance (codesign.duty)
+            from .duty import direction_areas, nlp_rows
+
+            exprs = []
+            for iname, v, kappa, I, V, _, omega_o in insts:
+                A, A_ret = direction_areas(v, iname)  # a single rod's flow: the area of each sample's direction
+                exprs += nlp_rows(nlp.problem.duty_cycle, metric, req.required, {
+                    "k_s": v["spring_rate"], "A": A, "A_ret": A_ret, "P_s": v["supply_pressure"],
+                    "Q_o": v["valve_rated_flow"], "kappa": kappa, "I": I, "V": V, "omega_o": omega_o}, lvl)
+            add(name, exprs)
         else:  # pragma: no cover - the spec admits no other requirement
             raise ValueError(f"no NLP form for the metric '{metric}'")
 

@@ -157,12 +157,14 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
     point, say) are held at the recommendation's margins, so the recommended
     design lies on the first front; the second has every requirement merely met.
     """
-    from .pareto import front_solver, pareto_front
+    from .pareto import OBJECTIVES, front_solver, pareto_front
 
     if solution.status != "optimal":
         return None, None
     problem = solution.problem
-    objectives = set(problem.pareto_objectives)
+    # An objective's requirement may be named apart from it (duty_mean_power bounds duty_power): not held.
+    metrics = {OBJECTIVES[o][0] for o in problem.pareto_objectives}
+    objectives = set(problem.pareto_objectives) | {r.name for r in problem.requirements if r.metric in metrics}
     weights = dict(problem.weights)
     hold = {n: w * lvl - 1e-7 for n, lvl in solution.levels.items() if n not in objectives
             for w in [weights[n]] if w * lvl > 1e-6}
