@@ -236,10 +236,11 @@ def _checked_output(args, names) -> Path:
 
 
 def _report_files() -> list[str]:
+    from .report.duty_section import FIGURES as DUTY_FIGURES
     from .report.figures import FIGURES
 
     return (["design.json", *_FRONT_FILES, "report.md", "report.html", "simulation.json"]
-            + [f"figures/{name}.svg" for name in [*FIGURES, "simulation"]])
+            + [f"figures/{name}.svg" for name in [*FIGURES, "simulation", *DUTY_FIGURES]])
 
 
 def _parts_lines(choice) -> list[str]:
@@ -332,7 +333,7 @@ def _cmd_simulate(args) -> int:
     from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
     refuse_profile(problem, "simulate")
     design = read_design(args.design, problem, args.problem) if args.design else analyze(problem).design
-    if args.duty_cycle:  # issue 15: prints only, writes nothing
+    if args.duty_cycle:  # issue 15: the cycle's run, its files through the report writer
         return _simulate_duty_cycle(args, problem, design)
     out = _checked_output(args, ["simulation.json", "simulation.png"])
     sim = simulate(design, progress=_Progress("nonlinear check"))
@@ -356,11 +357,14 @@ def _cmd_simulate(args) -> int:
 
 def _simulate_duty_cycle(args, problem, design) -> int:
     from .duty_sim import simulate_cycle
+    from .report.duty_section import CYCLE_FILES, write_cycle_run
 
     if problem.duty_cycle is None:
         print(f"{args.problem}: requirements.duty_cycle: missing (simulate --duty-cycle needs it)", file=sys.stderr)
         return EXIT_BAD_INPUT
+    out = _checked_output(args, CYCLE_FILES)
     run = simulate_cycle(design, problem.duty_cycle)
+    out = write_cycle_run(run, problem.name, out)
     if args.json:
         print(json.dumps({"problem": problem.name, "duty_cycle": run.to_json()}, indent=2, allow_nan=False))
         return EXIT_OK
@@ -370,6 +374,7 @@ def _simulate_duty_cycle(args, problem, design) -> int:
     print(f"peak flow {run.peak_flow * 6e4:.4g} L/min (linear {lin['duty_peak_flow'] * 6e4:.4g} L/min)")
     print(f"energy per cycle {run.energy_per_cycle:.4g} J, mean power {run.mean_power:.4g} W "
           f"(linear {lin['duty_energy_per_cycle']:.4g} J, {lin['duty_mean_power']:.4g} W)")
+    print("\nwritten: " + ", ".join(str(out / name) for name in CYCLE_FILES))
     return EXIT_OK
 
 

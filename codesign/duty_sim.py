@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .duty import DutyCycle, analyze_cycle
+from .duty import DutyCycle, analyze_cycle, direction_areas
 from .metrics import Design
 
 __all__ = ["CycleRun", "simulate_cycle"]
@@ -33,6 +33,9 @@ class CycleRun:
     ----------
     time, force_command, force, flow : numpy.ndarray
         s from the period's start, N, N, m³/s.
+    load_position, piston_position : numpy.ndarray
+        m, in the cycle file's frame: ``x_l`` as the file gives it, and the
+        piston at ``x_l + F/k_s`` (the spring's deflection added).
     tracking_error, peak_flow, energy_per_cycle, mean_power : float
         Nonlinear: ``max|F_d − F_l| / max|F_d|``, m³/s, J, W.
     linear : dict
@@ -45,6 +48,8 @@ class CycleRun:
     force_command: np.ndarray
     force: np.ndarray
     flow: np.ndarray
+    load_position: np.ndarray
+    piston_position: np.ndarray
     tracking_error: float
     peak_flow: float
     energy_per_cycle: float
@@ -107,10 +112,16 @@ def simulate_cycle(design: Design, cycle: DutyCycle, periods: int | None = None)
     t, F_l, x_p, _ = _run(act, t_end, command, motion, periods * n + 1, 1)
     last = slice((periods - 1) * n, periods * n + 1)
     tt, F, xp = t[last] - (periods - 1) * T, F_l[0, last], x_p[0, last]
-    Q = act.A * np.gradient(xp, tt, edge_order=2)
+    A, A_ret = direction_areas({"piston_area": act.A, **dict(act.terms)})
+    speed = np.gradient(xp, tt, edge_order=2)
+    Q = np.where(speed >= 0.0, A, A_ret) * speed  # a single rod drives its annulus retracting
     Fd = np.array([F_of(wrap(ti)) for ti in tt])
+    x_l = np.array([x_of(wrap(ti)) for ti in tt])
     energy = act.P_s * float(np.trapezoid(np.abs(Q), tt))
-    linear = analyze_cycle(cycle, {"k_s": act.k_s, "A": act.A, "P_s": act.P_s, "Q_o": act.Q_o,
+    linear = analyze_cycle(cycle, {"k_s": act.k_s, "A": A, "A_ret": A_ret, "P_s": act.P_s, "Q_o": act.Q_o,
                                    "kappa": act.kappa, "I": act.I, "V": act.V, "omega_o": act.omega_o}).metrics
-    return CycleRun(tt, Fd, F, Q, float(np.max(np.abs(Fd - F)) / np.max(np.abs(Fd))), float(np.max(np.abs(Q))),
+    frozen = [np.array(a, dtype=float) for a in (tt, Fd, F, Q, x_l, xp + shift)]
+    for a in frozen:
+        a.setflags(write=False)
+    return CycleRun(*frozen, float(np.max(np.abs(Fd - F)) / np.max(np.abs(Fd))), float(np.max(np.abs(Q))),
                     energy, float(energy / (tt[-1] - tt[0])), dict(linear), periods)

@@ -90,6 +90,7 @@ class Review:
     provenance: Mapping = field(default_factory=dict)
     front_ends: tuple = ()
     plant: object | None = None  # codesign.plant_review.PlantReview of a completed-plant task (issue 13)
+    duty: object | None = None  # codesign.duty_review.DutyReview of a task with a duty cycle (issue 15)
 
 
 def provenance(problem) -> dict:
@@ -203,6 +204,12 @@ def prepare(solution: Solution, front: ParetoFront | None = None,
         travel = a.metrics["spring_travel"]
         spring = {"rate": d.spring_rate, "travel_at_stall": travel, "force_at_travel": d.spring_rate * travel}
         bore = 2.0 * math.sqrt(d.piston_area / math.pi)
+    window = spring_window(problem, a, solution.sizing) if optimal else None
+    duty = None
+    if optimal and problem.duty_cycle is not None:  # issue 15
+        from .duty_review import duty_review
+
+        duty = duty_review(solution, window)
     return Review(
         solution=solution,
         front=front,
@@ -210,7 +217,7 @@ def prepare(solution: Solution, front: ParetoFront | None = None,
         baseline=baseline,
         responses=responses,
         force_speed=curves,
-        window=spring_window(problem, a, solution.sizing) if optimal else None,
+        window=window,
         front_slope=slope,
         binding=binding,
         spring=spring,
@@ -222,6 +229,7 @@ def prepare(solution: Solution, front: ParetoFront | None = None,
         provenance=provenance(problem),
         front_ends=front_ends(problem, front) if front is not None else (),
         plant=_plant_review(solution),
+        duty=duty,
     )
 
 

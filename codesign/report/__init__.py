@@ -116,6 +116,11 @@ def write_report(review, out_dir):
                 from .tolerance_section import FIGURE as TOL_FIGURE, spread_figure
 
                 add(TOL_FIGURE, spread_figure(s.robust))
+            if getattr(review, "duty", None) is not None:  # issue 15: the cycle, the envelope, energy vs spring
+                from .duty_section import figures as duty_figures
+
+                for name, figure in duty_figures(review.duty).items():
+                    add(name, figure)
             if review.simulation is not None:
                 from .figures import simulation_figure
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 from ..spec import DESIGN_KEYS as _DIMS
 from ..units import format_quantity
-from . import plant_section, tolerance_section
+from . import duty_section, plant_section, tolerance_section
 from .figures import FIGURES
 from .text import achieved_cells, required_text
 
@@ -331,6 +331,7 @@ def build(review, available_figures) -> Document:
         _front_words(doc, review)
         number = plant_section.add_section(doc, review, available_figures, number)  # issue 13
         number = tolerance_section.add_section(doc, review, available_figures, number)  # issue 14
+        number = duty_section.add_section(doc, review, available_figures, number)  # issue 15
         if review.simulation is not None and "simulation" in available_figures:
             _nonlinear(doc, review, number)
             number += 1
