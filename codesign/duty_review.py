@@ -193,7 +193,7 @@ def duty_review(solution, window=None, middle=None) -> DutyReview | None:
                "energy": again.metrics["duty_energy_per_cycle"], "impedance_margin": _impedance_margin(again),
                "design": dict(d)}
     return DutyReview(
-        time=_frozen(_closed(cycle, cycle.time) if not cycle.periodic else np.append(cycle.time, cycle.duration)),
+        time=_frozen(np.append(cycle.time, cycle.duration) if cycle.periodic else cycle.time),
         force=_frozen(_closed(cycle, cycle.force)), position=_frozen(_closed(cycle, cycle.position)),
         piston_position=_frozen(_closed(cycle, cycle.position + cycle.force / values["spring_rate"])),
         load_pressure=_frozen(_closed(cycle, run.load_pressure)), flow=_frozen(_closed(cycle, run.flow)),

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from ..units import format_quantity
 from .figures import (
+    _plain_ticks,
     plt,  # the report's matplotlib set-up (backend, fonts, reproducible SVG)
     render,
 )
@@ -73,8 +74,8 @@ def envelope_figure(d):
     ax.axhline(0.0, color="k", lw=0.6)
     ax.axvline(0.0, color="k", lw=0.6)
     top = lpm * max(float(d.envelope_extend.max()), float(abs(d.flow).max()))
-    for x, y, text in ((0.5, 0.8, "extending,\nload resists"), (-0.5, 0.8, "extending,\nload overruns"),
-                       (-0.5, -0.8, "retracting,\nload resists"), (0.5, -0.8, "retracting,\nload overruns")):
+    for x, y, text in ((0.5, 0.55, "extending,\nload resists"), (-0.5, 0.55, "extending,\nload overruns"),
+                       (-0.5, -0.55, "retracting,\nload resists"), (0.5, -0.55, "retracting,\nload overruns")):
         ax.text(x * d.supply_pressure / 1e6, y * top, text, ha="center", va="center", fontsize=7, color="0.35")
     ax.set_xlabel("load pressure P_L = F/A (MPa)")
     ax.set_ylabel("flow Q (L/min)")
@@ -101,7 +102,8 @@ def energy_figure(d):
     ax.set_xlabel("spring rate (kN/m)")
     ax.set_ylabel("energy per cycle (J)")
     ax.set_title("Energy per cycle against spring rate")
-    ax.legend(fontsize=7)
+    _plain_ticks(ax)
+    ax.legend(fontsize=7, loc="upper center")
     fig.tight_layout()
     return fig
 
