@@ -93,11 +93,72 @@ def test_four_quadrant_envelope_by_hand():
         assert math.isclose(r.available[k], Q_O * math.sqrt(left), rel_tol=1e-9)
 
 
+# -- a single-rod cylinder: the area of the direction of motion ----------------------------
+
+ROD = 6e-3
+A_CAP = 1.29e-4
+A_ANNULUS = A_CAP - math.pi * ROD**2 / 4  # by hand: the rod's section off the cap
+
+
+def test_direction_areas_of_a_single_rod():
+    assert duty.direction_areas({"piston_area": A_CAP}) == (A_CAP, A_CAP)
+    ext = duty.direction_areas({"piston_area": A_CAP, "rod_diameter": ROD}, "extend")
+    ret = duty.direction_areas({"piston_area": A_ANNULUS, "rod_diameter": ROD}, "scenario 2 retract")
+    for got in (ext, ret):
+        assert math.isclose(got[0], A_CAP, rel_tol=1e-12) and math.isclose(got[1], A_ANNULUS, rel_tol=1e-12)
+
+
+def test_single_rod_sine_with_constant_force():
+    x_hat, F0 = 0.02, 800.0
+    cycle, w = sine_cycle(x_hat=x_hat, F=lambda t, w: np.full_like(t, F0))
+    p = params(A=A_CAP) | {"A_ret": A_ANNULUS}
+    r = duty.analyze_cycle(cycle, p)
+    m = r.metrics
+    # Extending the cap side takes A_ext ω x̂ at the peak, retracting the annulus A_ret ω x̂.
+    assert math.isclose(float(r.flow.max()), A_CAP * w * x_hat, rel_tol=1e-9)
+    assert math.isclose(float(-r.flow.min()), A_ANNULUS * w * x_hat, rel_tol=1e-9)
+    assert math.isclose(m["duty_peak_flow"], A_CAP * w * x_hat, rel_tol=1e-9)
+    # 2 x̂ of stroke each way: 2 P_s (A_ext + A_ret) x̂ per cycle.
+    assert math.isclose(m["duty_energy_per_cycle"], 2 * P_S * (A_CAP + A_ANNULUS) * x_hat, rel_tol=1e-3)
+    # The load pressure is the force over the area driven; extending it resists, retracting it overruns.
+    ext, ret = r.flow > 0, r.flow < 0
+    assert np.allclose(r.load_pressure[ext], F0 / A_CAP, rtol=1e-12)
+    assert np.allclose(r.load_pressure[ret], F0 / A_ANNULUS, rtol=1e-12)
+    resist = Q_O * math.sqrt(1 - F0 / (P_S * A_CAP)) / (A_CAP * w * x_hat)
+    overrun = Q_O * math.sqrt(1 + F0 / (P_S * A_ANNULUS)) / (A_ANNULUS * w * x_hat)
+    assert math.isclose(m["duty_flow_margin"], min(resist, overrun), rel_tol=1e-9)
+
+
+def test_single_rod_task_analyzes_both_directions(tmp_path):
+    task = yaml.safe_load(Path(HOP).read_text())
+    task["design"]["rod_diameter"] = "6 mm"
+    task["baseline"]["rod_diameter"] = "6 mm"
+    task["requirements"]["duty_cycle"]["file"] = str(Path(HOP).parent.resolve() / "cycles" / "hop.csv")
+    (tmp_path / "rod.yaml").write_text(yaml.safe_dump(task))
+    a = analyze(load_problem(tmp_path / "rod.yaml"))
+    d = a.design
+    raw = np.loadtxt(Path(HOP).parent / "cycles" / "hop.csv", delimiter=",", comments="#", skiprows=5)[:-1]
+    t, F, x = raw[:, 0] / 1e3, raw[:, 1], raw[:, 2] / 1e3
+    h = t[1] - t[0]
+    v = (np.roll(x, -1) - np.roll(x, 1)) / (2 * h) + (np.roll(F, -1) - np.roll(F, 1)) / (2 * h) / d.spring_rate
+    A_r = d.piston_area - math.pi * 0.006**2 / 4
+    area = np.where(v >= 0, d.piston_area, A_r)
+    Q, P_L = area * v, F / area
+    left = np.where(Q * P_L >= 0, P_S - np.abs(P_L), P_S + np.abs(P_L))
+    m = a.metrics
+    assert math.isclose(m["duty_energy_per_cycle"], P_S * np.sum(np.abs(Q)) * h, rel_tol=0.02)
+    assert math.isclose(m["duty_flow_margin"], np.min(Q_O * np.sqrt(left / P_S) / np.abs(Q)), rel_tol=0.02)
+    assert math.isclose(m["duty_peak_flow"], np.max(np.abs(Q)), rel_tol=0.02)
+    # The same cycle on a double rod of the cap's area burns more: the annulus moves less oil.
+    double = duty.duty_metrics(load_problem(HOP).duty_cycle, params(k_s=d.spring_rate, A=d.piston_area))
+    assert m["duty_energy_per_cycle"] < double["duty_energy_per_cycle"]
+
+
 # -- the NLP's rows against the numpy module -----------------------------------------
 
 
 def _symbols(p):
-    names = ("k_s", "A", "P_s", "Q_o", "kappa", "I")
+    names = ("k_s", "A", "P_s", "Q_o", "kappa", "I") + (("A_ret",) if "A_ret" in p else ())
     xs = {k: ca.SX.sym(k) for k in names}
     omega_o = xs["k_s"] * xs["Q_o"] / (xs["P_s"] * xs["A"] ** 2)
     sym = dict(xs, omega_o=omega_o, V=1 / (TAU * omega_o))
@@ -122,13 +183,15 @@ def _wavy(n=150, seed=3):
     return t, F, x
 
 
-@pytest.mark.parametrize("which", ["wavy", "hop"])
+@pytest.mark.parametrize("which", ["wavy", "hop", "single rod"])
 def test_nlp_rows_encode_the_numpy_margins(which):
     if which == "hop":
         cycle = load_problem(HOP).duty_cycle
     else:
         cycle = duty.make_cycle(*_wavy())
     p = params(k_s=80e3, A=1.0e-4, kappa=5.0, I=0.5)
+    if which == "single rod":
+        p["A_ret"] = 0.6e-4
     m = duty.duty_metrics(cycle, p)
     bounds = {"duty_flow_margin": (0.7, "min"), "duty_mean_power": (900.0, "max"),
               "duty_tracking_error": (0.2, "max"), "duty_spring_travel": (0.02, "max")}
@@ -272,11 +335,15 @@ def test_analyze_json_has_the_duty_metrics():
 # -- a solve of the hopping leg ---------------------------------------------------
 
 
-def test_solve_hopping_leg_meets_the_cycle():
+@pytest.fixture(scope="module")
+def hop_solution():
     from codesign.optimize import solve
 
-    problem = load_problem(HOP)
-    sol = solve(problem)
+    return solve(load_problem(HOP))
+
+
+def test_solve_hopping_leg_meets_the_cycle(hop_solution):
+    problem, sol = hop_solution.problem, hop_solution
     assert sol.status == "optimal"
     again = analyze(problem, sol.analysis.design.to_dict())
     for name in ("duty_flow", "duty_power", "duty_tracking"):
@@ -322,15 +389,36 @@ def test_nonlinear_run_through_a_sine_burns_the_closed_form_energy():
     assert math.isclose(longer.energy_per_cycle, run.energy_per_cycle, rel_tol=1e-3)
 
 
-def test_simulate_duty_cycle_cli_against_linear():
-    proc = subprocess.run([sys.executable, "-m", "codesign", "simulate", HOP, "--duty-cycle", "--json"],
-                          capture_output=True, text=True)
+def test_simulate_duty_cycle_cli_against_linear(tmp_path):
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    (out_dir / "notes.txt").write_text("the user's own file")
+    proc = subprocess.run([sys.executable, "-m", "codesign", "simulate", HOP, "--duty-cycle", "--json",
+                           "-o", str(out_dir)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout)["duty_cycle"]
+    out = json.loads(proc.stdout)["duty_cycle"]  # stdout stays one JSON object
     lin, non = out["linear"], out["nonlinear"]
     # The baseline has flow to spare (margin 1.2): the square-root valve stays close to eqs 13–14.
     assert math.isclose(non["duty_energy_per_cycle"], lin["duty_energy_per_cycle"], rel_tol=0.08)
     assert math.isclose(non["duty_tracking_error"], lin["duty_tracking_error"], rel_tol=0.08)
+    # The files: through the report writer, in its manifest, and nothing else written.
+    from codesign.report.files import MANIFEST, read_manifest
+
+    files = {"duty_cycle.json", "duty_cycle.csv", "duty_cycle.png"}
+    assert set(read_manifest(out_dir)["files"]) == files
+    assert {p.name for p in out_dir.iterdir()} == files | {MANIFEST, "notes.txt"}
+    assert (out_dir / "notes.txt").read_text() == "the user's own file"
+    assert json.loads((out_dir / "duty_cycle.json").read_text())["duty_cycle"] == out
+    assert (out_dir / "duty_cycle.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The time series: the commanded force passes through the cycle file's samples (read here with numpy),
+    # and the file's flow integrates to the energy the JSON reports.
+    series = np.loadtxt(out_dir / "duty_cycle.csv", delimiter=",", skiprows=1)
+    t, F_cmd, Q = series[:, 0], series[:, 1], series[:, 3]
+    raw = np.loadtxt(Path(HOP).parent / "cycles" / "hop.csv", delimiter=",", comments="#", skiprows=5)
+    assert np.allclose(np.interp(raw[:-1, 0] / 1e3, t, F_cmd), raw[:-1, 1], rtol=0, atol=1e-6 * raw[:, 1].max())
+    assert math.isclose(P_S * np.trapezoid(np.abs(Q), t), non["duty_energy_per_cycle"], rel_tol=1e-6)
+    assert {"time [s]", "flow [m^3/s]", "load_position [m]", "piston_position [m]"} <= set(
+        (out_dir / "duty_cycle.csv").read_text().splitlines()[0].split(","))
     bad = subprocess.run([sys.executable, "-m", "codesign", "simulate", "problems/mit_leglab_prototype.yaml",
                           "--duty-cycle"], capture_output=True, text=True)
     assert bad.returncode == 2 and "requirements.duty_cycle: missing" in bad.stderr
