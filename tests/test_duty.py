@@ -8,6 +8,7 @@ trapezoid and an explicit DFT written here.
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -422,3 +423,97 @@ def test_simulate_duty_cycle_cli_against_linear(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "codesign", "simulate", "problems/mit_leglab_prototype.yaml",
                           "--duty-cycle"], capture_output=True, text=True)
     assert bad.returncode == 2 and "requirements.duty_cycle: missing" in bad.stderr
+
+
+# -- the report's duty section -----------------------------------------------------------
+
+_SENTENCE = re.compile(r"A spring of ([\d.]+) kN/m cuts the cycle's energy by ([\d.]+) % against the "
+                       r"bandwidth–impedance middle, at ([\d.]+) % of its impedance margin")
+
+
+@pytest.fixture(scope="module")
+def hop_report(hop_solution, tmp_path_factory):
+    from codesign.report import write_report
+    from codesign.review import prepare
+
+    review = prepare(hop_solution)  # no front: the duty section needs none
+    return review, write_report(review, tmp_path_factory.mktemp("hop_report"))
+
+
+def _hop_file():
+    """The cycle file read here with numpy: time (s), force (N), position (m), the closing row kept."""
+    raw = np.loadtxt(Path(HOP).parent / "cycles" / "hop.csv", delimiter=",", comments="#", skiprows=5)
+    return raw[:, 0] / 1e3, raw[:, 1], raw[:, 2] / 1e3
+
+
+def _energy_by_differences(k_s, A, P_s=P_S):
+    """P_s ∫|A ẋ_p| dt with central differences and the periodic sum (tests' own route)."""
+    t, F, x = (c[:-1] for c in _hop_file())
+    h = t[1] - t[0]
+    v = (np.roll(x, -1) - np.roll(x, 1)) / (2 * h) + (np.roll(F, -1) - np.roll(F, 1)) / (2 * h) / k_s
+    return P_s * A * np.sum(np.abs(v)) * h
+
+
+def test_report_sentence_recomputed_from_analyses(hop_report):
+    import html
+
+    review, out = hop_report
+    problem = review.solution.problem
+    rec = analyze(problem, review.solution.analysis.design.to_dict())
+    mid_design = review.duty.middle["design"]
+    mid = analyze(problem, mid_design)
+    # The middle is the bandwidth–impedance balance: those two margins equal (the leximin's first level),
+    # every requirement but the cycle's met.
+    assert math.isclose(mid.requirements["large_force_bandwidth"].margin, mid.requirements["impedance"].margin,
+                        rel_tol=1e-3)
+    assert all(m.met for n, m in mid.requirements.items() if not n.startswith("duty_"))
+    X = rec.design.spring_rate / 1e3
+    Y = 100 * (1 - rec.metrics["duty_energy_per_cycle"] / mid.metrics["duty_energy_per_cycle"])
+    Z = 100 * rec.requirements["impedance"].margin / mid.requirements["impedance"].margin
+    assert Y > 10  # the hop's spring saves a good share of the oil
+    for text in ((out / "report.md").read_text(), html.unescape((out / "report.html").read_text())):
+        found = _SENTENCE.search(text)
+        assert found, "the sentence is missing"
+        for got, want in zip(map(float, found.groups()), (X, Y, Z)):
+            assert math.isclose(got, want, rel_tol=5e-3), (got, want)
+
+
+def test_report_duty_figures_data_and_files(hop_report):
+    from codesign.report.files import read_manifest
+
+    review, out = hop_report
+    d, a = review.duty, review.solution.analysis
+    k_s, A = a.design.spring_rate, a.design.piston_area
+    t, F, x = _hop_file()
+    # The cycle figure: the file's columns, and the piston at x_l + F/k_s.
+    assert np.allclose(d.time, t, rtol=0, atol=1e-9) and np.allclose(d.force, F, rtol=0, atol=1e-6)
+    assert np.allclose(d.position, x, rtol=0, atol=1e-9)
+    assert np.allclose(d.piston_position, x + F / k_s, rtol=0, atol=1e-9)
+    # The envelope, written out: Q_o √(1 ∓ P_L/P_s) on the two sides of zero flow.
+    P = d.envelope_pressure
+    assert math.isclose(P.min(), -P_S) and math.isclose(P.max(), P_S)
+    assert np.allclose(d.envelope_extend, Q_O * np.sqrt(1 - P / P_S), rtol=1e-12)
+    assert np.allclose(d.envelope_retract, -Q_O * np.sqrt(1 + P / P_S), rtol=1e-12)
+    # The path: P_L = F/A, and Q within 2 % of central differences at its peak; it stays inside the envelope.
+    assert np.allclose(d.load_pressure, F / A, rtol=1e-12)
+    tt, FF, xx = t[:-1], F[:-1], x[:-1]
+    h = tt[1] - tt[0]
+    Q = A * ((np.roll(xx, -1) - np.roll(xx, 1)) / (2 * h) + (np.roll(FF, -1) - np.roll(FF, 1)) / (2 * h) / k_s)
+    assert math.isclose(np.max(np.abs(d.flow)), np.max(np.abs(Q)), rel_tol=0.02)
+    inside = np.where(d.flow >= 0, d.flow <= Q_O * np.sqrt(1 - d.load_pressure / P_S),
+                      -d.flow <= Q_O * np.sqrt(1 + d.load_pressure / P_S))
+    assert inside.all()
+    # Energy against spring rate: three points of the curve by central differences, the design on it.
+    for i in (0, d.spring_rates.size // 2, d.spring_rates.size - 1):
+        assert math.isclose(d.energies[i], _energy_by_differences(d.spring_rates[i], A), rel_tol=0.02)
+    assert math.isclose(np.interp(math.log(k_s), np.log(d.spring_rates), d.energies),
+                        _energy_by_differences(k_s, A), rel_tol=0.02)
+    assert d.window == (review.window.lower, review.window.upper)
+    # Figures as the other sections: in the manifest, linked from the Markdown, inline in the HTML.
+    files = read_manifest(out)["files"]
+    md, page = (out / "report.md").read_text(), (out / "report.html").read_text()
+    for name in ("duty_cycle", "duty_envelope", "duty_energy"):
+        assert f"figures/{name}.svg" in files and f"](figures/{name}.svg)" in md
+        svg = (out / "figures" / f"{name}.svg").read_text()
+        assert svg[svg.index("<svg"):] in page
+    assert "## 5. Duty cycle" in md
