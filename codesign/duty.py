@@ -18,7 +18,8 @@ series the piston sits at ``x_p = x_l + F/k_s``, so
   ``Z = −k_s (1 − T)`` the error is ``F_d − F_l = (1 − T)(F_d + k_s x_l)``: the
   loop's sensitivity applied to ``k_s x_p``, the spring force the piston must
   make by moving.  **Tracking error**: ``max |F_d − F_l| / max |F_d|`` on the
-  cycle's harmonics;
+  cycle's harmonics (a single rod's loop differs by direction; each
+  direction's loop is taken through the whole cycle and the worse counts);
 * the spring deflects ``δ = F/k_s``: **spring travel** ``max |δ|``.
 
 A spring matched to a bouncing load (``F = F_0 − m ω² x_l``, ``k_s = m ω²``)

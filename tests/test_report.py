@@ -45,15 +45,16 @@ def test_report_renders_self_contained(path, tmp_root):
     assert "@import" not in html
     # every figure is inline SVG that parses
     svgs = re.findall(r"<svg\b.*?</svg>", html, re.S)
-    assert len(svgs) == 5
+    duty = solution.problem.duty_cycle is not None  # issue 15: a duty cycle adds its section, three figures
+    assert len(svgs) == 5 + 3 * duty
     for svg in svgs:
         ET.fromstring(svg)
     # sections in review order
     heads = re.findall(r"<h2>(.*?)</h2>", html)
     assert [h.split(". ", 1)[1] for h in heads] == [
-        "The task", "The recommendation", "Figures", "What the front says", "Design-review checks",
-        "Model assumptions and software"]
-    assert [h.split(". ", 1)[0] for h in heads] == [str(k) for k in range(1, 7)]
+        "The task", "The recommendation", "Figures", "What the front says", *(["Duty cycle"] * duty),
+        "Design-review checks", "Model assumptions and software"]
+    assert [h.split(". ", 1)[0] for h in heads] == [str(k) for k in range(1, 7 + duty)]
 
 
 def test_report_gains_a_nonlinear_check(tmp_path):
