@@ -130,13 +130,18 @@ def test_single_rod_sine_with_constant_force():
     assert math.isclose(m["duty_flow_margin"], min(resist, overrun), rel_tol=1e-9)
 
 
-def test_single_rod_task_analyzes_both_directions(tmp_path):
+def _rod_task(tmp_path):
+    """The hopping leg on a single-rod cylinder (a 6 mm rod)."""
     task = yaml.safe_load(Path(HOP).read_text())
     task["design"]["rod_diameter"] = "6 mm"
     task["baseline"]["rod_diameter"] = "6 mm"
     task["requirements"]["duty_cycle"]["file"] = str(Path(HOP).parent.resolve() / "cycles" / "hop.csv")
     (tmp_path / "rod.yaml").write_text(yaml.safe_dump(task))
-    a = analyze(load_problem(tmp_path / "rod.yaml"))
+    return load_problem(tmp_path / "rod.yaml")
+
+
+def test_single_rod_task_analyzes_both_directions(tmp_path):
+    a = analyze(_rod_task(tmp_path))
     d = a.design
     raw = np.loadtxt(Path(HOP).parent / "cycles" / "hop.csv", delimiter=",", comments="#", skiprows=5)[:-1]
     t, F, x = raw[:, 0] / 1e3, raw[:, 1], raw[:, 2] / 1e3
@@ -153,6 +158,39 @@ def test_single_rod_task_analyzes_both_directions(tmp_path):
     # The same cycle on a double rod of the cap's area burns more: the annulus moves less oil.
     double = duty.duty_metrics(load_problem(HOP).duty_cycle, params(k_s=d.spring_rate, A=d.piston_area))
     assert m["duty_energy_per_cycle"] < double["duty_energy_per_cycle"]
+
+
+def test_single_rod_nlp_rows_meet_the_analysis(tmp_path):
+    """The completed plant's NLP (both directions' instances) at the baseline: each duty row set, asked
+    for the analysis's log-margin, has its tightest row at zero."""
+    import codesign.nlp as cn
+    from codesign.nlp_full import build_full
+
+    problem = _rod_task(tmp_path)
+    a = analyze(problem)
+    values = {k: ca.DM(v) for k, v in a.design.to_dict().items() if v is not None}
+
+    class Builder:  # what build_full reads of the NLP
+        pass
+
+    nlp = Builder()
+    nlp.problem, nlp.requirements = problem, list(problem.requirements)
+    n = len(nlp.requirements)
+    t, w_c = ca.SX.sym("t"), ca.SX.sym("w_c")
+    s, aa, bb = (ca.SX.sym(k, n) for k in "sab")
+    extra = {k: ca.SX.sym(f"e_{k}", cn._EXTRA) for k in ("peak", "bw", "imp", "stab", "gm", "pass")}
+    built = build_full(nlp, values, t, w_c, s, aa, bb, extra)
+    f = ca.Function("g", [s, aa, bb, *extra.values(), *built["extra_x"], t, w_c], [ca.vertcat(*built["g"])])
+    rows = {r.name: (r.start, r.stop) for r in built["rows"]}
+    for name, tol in (("duty_flow", 1e-7), ("duty_tracking", 1e-9), ("duty_power", 2e-3)):
+        j = [r.name for r in nlp.requirements].index(name)
+        b = np.zeros(n)
+        b[j] = math.log(a.requirements[name].margin)
+        g = np.array(f(np.zeros(n), np.zeros(n), b, *[np.ones(cn._EXTRA)] * len(extra),
+                       *[0.0] * len(built["extra_x"]), 0.0, 0.0)).ravel()
+        lo, hi = rows[name]
+        # The power's smoothing overstates the energy: its row is a little below zero, never above.
+        assert -tol < g[lo:hi].min() < (0.0 if name == "duty_power" else tol), name
 
 
 # -- the NLP's rows against the numpy module -----------------------------------------
