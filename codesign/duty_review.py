@@ -169,7 +169,7 @@ def duty_review(solution, window=None, middle=None) -> DutyReview | None:
     if window is not None:
         lo, hi = min(lo, window.lower / 2.0), max(hi, window.upper * 2.0)
     rates = np.geomspace(lo, hi, _RATE_POINTS)
-    recommended = {"spring_rate": values["spring_rate"], "energy": a.metrics["duty_energy_per_cycle"],
+    recommended = {"spring_rate": values["spring_rate"], "energy": run.metrics["duty_energy_per_cycle"],
                    "impedance_margin": _impedance_margin(a)}
     mid, note = None, ""
     if dict(problem.weights) == dict(MIDDLE_WEIGHTS):

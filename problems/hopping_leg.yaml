@@ -1,6 +1,9 @@
 # A hopping leg: a 20 kg body on one leg of 20 kN/m, hopping 5 cm in place.
 # The cycle (cycles/hop.csv) is written by cycles/make_hop.py, which states the
 # hopper: edit its options and run it to design for your own hop.
+# The report: codesign solve problems/hopping_leg.yaml (into results/hopping_leg/), then the
+# nonlinear run through the hop beside it: codesign simulate problems/hopping_leg.yaml --duty-cycle
+# --design results/hopping_leg/design.json
 name: Hopping leg (20 kg, 20 kN/m leg, 5 cm hops)
 requirements:
   force: 1500 N                   # above the cycle's 1190 N peak
