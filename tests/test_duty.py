@@ -426,6 +426,13 @@ def test_nonlinear_run_through_a_sine_burns_the_closed_form_energy():
     # More periods change nothing: the measured one is steady.
     longer = simulate_cycle(d, cycle, periods=run.periods + 3)
     assert math.isclose(longer.energy_per_cycle, run.energy_per_cycle, rel_tol=1e-3)
+    # A single rod (the completed model's two areas): the cap's oil out, the annulus's back.
+    rod = simulate_cycle(Design(315e3, A_CAP, P_S, Q_O, TAU, 2.0, 0.3, rod_diameter=ROD), cycle)
+    assert math.isclose(rod.energy_per_cycle, 2 * P_S * (A_CAP + A_ANNULUS) * x_hat, rel_tol=0.03)
+    assert math.isclose(float(rod.flow.max()), A_CAP * w * x_hat, rel_tol=0.03)
+    assert math.isclose(float(-rod.flow.min()), A_ANNULUS * w * x_hat, rel_tol=0.03)
+    # The piston's and the load's positions in the file's frame: the spring's deflection apart.
+    assert np.allclose(rod.piston_position - rod.load_position, rod.force / 315e3, rtol=0, atol=1e-9)
 
 
 def test_simulate_duty_cycle_cli_against_linear(tmp_path):
