@@ -19,9 +19,10 @@ only chooses the scenarios:
   requirement, the vertex of its worst direction (signs of one-sided
   differences), solve the leximin on the scenarios' worst margins, check the
   box densely, add the worst scenario of each requirement that the check finds
-  below the scenarios' worst, re-solve, until none is; ``yield``: the same on
-  a box shrunk (about the nominal) until the design's yield on fresh samples
-  reaches the target with the stated confidence.
+  below the scenarios' worst, re-solve, until none is; ``yield``: the
+  requirements imposed on sampled actuators, their count from the scenario
+  approach's bound for the target and a stated confidence
+  (:mod:`codesign.robust_yield`).
 """
 
 from __future__ import annotations
@@ -56,7 +57,6 @@ CHECK_SAMPLES = 2000
 #: The confidence of the stated yield intervals.
 CONFIDENCE = 0.95
 _ROUNDS = 8
-_BISECT = 4  # box scales tried by the yield method: 1, then bisection (1/2, 1/4 or 3/4, …)
 _TOL = 1e-3  # relative: a box margin this far below the scenarios' worst adds a scenario
 
 
@@ -166,11 +166,14 @@ class RobustReport:
     design: BoxCheck
     nominal: BoxCheck | None
     scenarios: int = 1
-    box_scale: float = 1.0
     #: The nominal-optimal design's margins on the nominal plant, by requirement (for the price of robustness).
     nominal_margins: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     #: False when the cutting planes stopped (after their last round) with a point of the box still worse.
     converged: bool = True
+    #: ``yield``: the scenario program solved (:class:`codesign.robust_yield.ScenarioProgram`).
+    program: object | None = None
+    #: The box coordinates of the scenarios the final NLP imposed (to reuse for fronts, sweeps, catalogs).
+    coords: tuple = ()
 
     def to_json(self) -> dict:
         out = {"method": self.method,
@@ -183,8 +186,8 @@ class RobustReport:
         if self.nominal is not None:
             out["nominal_worst_case"] = {name: {"margin": m, "scenario": s}
                                          for name, (m, s) in self.nominal.worst.items()}
-        if self.method == "yield":
-            out["box_scale"] = self.box_scale
+        if self.program is not None:
+            out["yield"]["scenario_program"] = self.program.to_json()
         if self.nominal_margins:
             out["nominal_design_nominal_margins"] = dict(self.nominal_margins)
         return out
@@ -203,25 +206,23 @@ class RobustReport:
         ny = f", nominal-optimal design {self.nominal.yield_:.1%}" if self.nominal else ""
         out.append(f"  yield {self.design.yield_:.1%} ({CONFIDENCE:.0%} interval {lo:.1%}–{hi:.1%}, "
                    f"{self.design.samples} samples){ny}")
+        if self.program is not None:
+            p = self.program
+            out.append(f"  chance constraint by scenarios: every requirement on {p.samples} sampled actuators "
+                       f"(d = {p.dimension}): yield ≥ {1 - p.epsilon:.4g} with confidence {p.confidence:.0%}"
+                       + ("" if p.converged else " — constraint generation stopped with a sample still below"))
         return out
 
 
 def report(problem: Problem, values: Mapping[str, float], nominal_values: Mapping[str, float] | None = None,
-           n_scenarios: int = 1, box_scale: float = 1.0) -> RobustReport:
+           n_scenarios: int = 1) -> RobustReport:
     """The :class:`RobustReport` of a design (and of the nominal-optimal one), on fresh samples."""
     settings = problem.robust
     samples = settings.samples if settings else CHECK_SAMPLES
     seed = (settings.seed if settings else 0) + 1  # fresh samples, not those the design was checked on
     nominal = check(problem, nominal_values, samples, seed) if nominal_values is not None else None
     return RobustReport(settings.method if settings else "worst_case", check(problem, values, samples, seed),
-                        nominal, n_scenarios, box_scale)
-
-
-def _scaled(problem: Problem, scale: float) -> Problem:
-    """The box shrunk about the nominal by ``scale`` (relative edges only; absolute ones kept)."""
-    tols = tuple(replace(t, lower=1.0 - scale * (1.0 - t.lower), upper=1.0 + scale * (t.upper - 1.0))
-                 if t.relative else t for t in problem.tolerances)
-    return replace(problem, tolerances=tols)
+                        nominal, n_scenarios)
 
 
 def _start(problem: Problem, values) -> list[dict]:
@@ -250,14 +251,14 @@ def _nominal_coord(t) -> float:
     return min(max((1.0 - t.lower) / (t.upper - t.lower), 0.0), 1.0)
 
 
-def _worst_case(problem: Problem, solve_fn, seed: int, nominal=None):
-    """The cutting-plane loop of ``worst_case`` (module docstring).
+def _worst_case(problem: Problem, solve_fn, seed: int, nominal=None, start=None):
+    """The cutting-plane loop of ``worst_case`` (module docstring), from ``start`` scenarios if given.
 
     Returns (solution, nominal solution, scenarios, converged)."""
     nominal = nominal if nominal is not None else solve_fn(replace(problem, scenarios=()))
     if nominal.status != "optimal":
         return nominal, nominal, (), True
-    scen = _start(problem, nominal.analysis.design.to_dict())
+    scen = [dict(c) for c in start] if start else _start(problem, nominal.analysis.design.to_dict())
     for k in range(_ROUNDS):
         sol = solve_fn(replace(problem, scenarios=tuple(scen)))
         if sol.status != "optimal":
@@ -277,8 +278,11 @@ def _worst_case(problem: Problem, solve_fn, seed: int, nominal=None):
     return sol, nominal, tuple(scen), False
 
 
-def solve(problem: Problem, *, seed: int | None = None):
+def solve(problem: Problem, *, seed: int | None = None, start=None):
     """A robust design of a task with tolerances (``robust.method``), see the module docstring.
+
+    ``start``: box coordinates of scenarios to begin the cutting planes from (``worst_case``; those of a
+    related task's solve, say), instead of the nominal plant and each requirement's worst vertex.
 
     Returns
     -------
@@ -290,32 +294,22 @@ def solve(problem: Problem, *, seed: int | None = None):
 
     settings = problem.robust
     seed = settings.seed if seed is None else seed
+    program = None
     if settings.method == "worst_case":
-        sol, nominal, scen, converged = _worst_case(problem, solve_nominal, seed)
-        scale = 1.0
+        sol, nominal, scen, converged = _worst_case(problem, solve_nominal, seed, start=start)
     else:
-        # A chance constraint by scenarios: the worst case over a box shrunk about the nominal, the
-        # smallest shrink (bisection on the scale) whose design's yield on fresh samples of the FULL box
-        # meets the target with the stated confidence (the Clopper–Pearson interval's lower end).
+        from .robust_yield import solve_yield
+
         nominal = solve_nominal(replace(problem, scenarios=()))
-        best, lo, hi = None, 0.0, 1.0
-        for k in range(_BISECT):
-            scale = 1.0 if k == 0 else 0.5 * (lo + hi)
-            sol_k, _, scen_k, conv_k = _worst_case(_scaled(problem, scale), solve_nominal, seed, nominal)
-            ok = sol_k.status == "optimal" and check(problem, sol_k.analysis.design.to_dict(), settings.samples,
-                                                       seed + 7 + k).interval[0] >= settings.target
-            if ok:
-                best, hi = (sol_k, scen_k, scale, conv_k), scale
-            elif k == 0:
-                best = (sol_k, scen_k, scale, conv_k)  # even the full box's worst case misses the target: say so
-                break
-            else:
-                lo = scale
-        sol, scen, scale, converged = best
+        if nominal.status != "optimal":
+            return replace(nominal, problem=problem)
+        sol, scen, program = solve_yield(problem, solve_nominal, seed, nominal)
+        converged = program.converged
     if sol.status != "optimal":
         return replace(sol, problem=problem)
     rep = report(problem, sol.analysis.design.to_dict(),
-                 nominal.analysis.design.to_dict() if nominal.status == "optimal" else None, len(scen), scale)
+                 nominal.analysis.design.to_dict() if nominal.status == "optimal" else None, len(scen))
+    rep = replace(rep, program=program, coords=tuple(scen))
     if nominal.status == "optimal":
         rep = replace(rep, converged=converged, nominal_margins=MappingProxyType(
             {n: m.margin for n, m in nominal.analysis.requirements.items() if m.margin is not None}))

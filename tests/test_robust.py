@@ -268,7 +268,20 @@ def test_report_tolerance_section_states_the_closed_form_price_of_robustness(tmp
     ET.fromstring((out / "figures" / "tolerance_spread.svg").read_text())
 
 
-def test_yield_method_meets_its_target_on_an_independent_monte_carlo(monkeypatch):
+def test_scenario_count_is_the_smallest_meeting_the_binomial_bound():
+    from codesign.robust_yield import closed_form_count, scenario_count
+
+    def beta(n, eps, d):  # Campi & Garatti 2008, Theorem 1, summed here by hand
+        return sum(math.comb(n, i) * eps**i * (1 - eps) ** (n - i) for i in range(d))
+
+    for eps, b, d in ((0.1, 0.05, 4), (0.01, 0.05, 6), (0.05, 1e-3, 3)):
+        n = scenario_count(eps, b, d)
+        assert beta(n, eps, d) <= b < beta(n - 1, eps, d)
+        assert n <= math.ceil(2 / eps * (math.log(1 / b) + d)) == closed_form_count(eps, b, d)
+
+
+def test_yield_by_scenarios_holds_its_stated_bound_on_an_independent_monte_carlo(monkeypatch):
+    from codesign.robust_yield import scenario_count
     from codesign.spec import RobustSettings
 
     p = _toy()
@@ -277,8 +290,21 @@ def test_yield_method_meets_its_target_on_an_independent_monte_carlo(monkeypatch
                                                        "spring_rate": "10 %"})
     sol = robust.solve(p)
     assert sol.status == "optimal"
-    claimed = sol.robust.design
-    assert claimed.interval[0] >= 0.9  # the stated confidence bound meets the target ...
-    box = _independent_box(p, sol.analysis.design.to_dict(), n=1000, seed=31, vertices=False)
+    prog = sol.robust.program
+    d_free = 3  # piston_area, kappa, I, and the leximin level
+    assert prog.samples == scenario_count(0.1, 0.05, d_free + 1) and prog.converged
+    out = sol.to_json()["robust"]["yield"]
+    assert out["scenario_program"]["samples"] == prog.samples and out["samples"] == 400
+    # The scenario theorem: with confidence 95 % a fresh actuator falls below one of the program's levels
+    # (the leximin's for force and speed, 1 for the rest) with probability at most 0.1.  Measured on fresh actuators rebuilt independently:
+    design = sol.analysis.design.to_dict()
+    box = _independent_box(p, design, n=2000, seed=4242, vertices=False)
+    levels = np.log([prog.levels[r.name] for r in p.requirements])
+    violation = float(np.mean(np.any(box < levels - 1e-9, axis=1)))
+    assert violation <= 0.1
+    # (a design imposed on the nominal plant alone would not hold it: half the box is below its force margin)
+    assert prog.levels["phase_margin"] == prog.levels["resonance_peak"] == 1.0  # unweighted: held at 1
     y = float(np.mean(np.all(box >= -1e-12, axis=1)))
-    assert y >= 0.9 - 3.3 * math.sqrt(0.9 * 0.1 / 1000)  # ... and so does an independent estimate
+    assert y >= 0.9
+    lo, hi = sol.robust.design.interval
+    assert lo - 3.3 * math.sqrt(max(y * (1 - y), 1e-4) / 2000) <= y <= hi + 1e-12

@@ -64,10 +64,16 @@ def add_section(doc, review, available, number: int) -> int:
     problem = review.solution.problem
     tol = ", ".join(f"{t.name} {t.text}" for t in problem.tolerances)
     how = ("every requirement at every point of the box (worst case)" if rob.method == "worst_case" else
-           f"a yield of at least {problem.robust.target:.3g} (worst case over a box scaled by {rob.box_scale:.3g})")
-    blocks.append(("p", f"Tolerances: {tol}; the controller's gains K, K_i are exact. Designed for {how}, "
-                        f"imposed on {rob.scenarios} scenarios found by cutting planes and checked on every "
-                        f"vertex and {rob.design.samples} fresh interior samples."))
+           f"a yield of at least {problem.robust.target:.3g}")
+    if rob.program is not None:
+        p = rob.program
+        found = (f"imposed on {p.samples} actuators sampled uniformly in the box (the scenario approach: with "
+                 f"{p.dimension} decision variables, the yield is at least {1 - p.epsilon:.4g} with confidence "
+                 f"{p.confidence:.0%} over the draw; {rob.scenarios} of them active, the rest checked)")
+    else:
+        found = f"imposed on {rob.scenarios} scenarios found by cutting planes"
+    blocks.append(("p", (f"Tolerances: {tol}; the controller's gains K, K_i are exact. Designed for {how}, "
+                        f"{found}, and checked on every vertex and {rob.design.samples} fresh interior samples.")))
     rows = []
     for name, (m, s) in rob.design.worst.items():
         nom = f"{rob.nominal.worst[name][0]:.3f}" if rob.nominal is not None else "—"
@@ -88,9 +94,9 @@ def add_section(doc, review, available, number: int) -> int:
             worst = rob.design.worst[name][0]
             if nominal and worst > 0:
                 rows.append([name, f"{nominal:.3f}", f"{worst:.3f}", f"{math.log(nominal / worst) / w:.3g}"])
-        blocks.append(("p", "Price of robustness: each weighted margin of the nominal optimum on the nominal plant "
+        blocks.append(("p", ("Price of robustness: each weighted margin of the nominal optimum on the nominal plant "
                             "against the robust design's worst case over the box (the last column is the "
-                            "weighted log-margin given up):"))
+                            "weighted log-margin given up):")))
         blocks.append(("table", ["requirement", "nominal optimum, nominal plant", "robust design, worst case",
                                  "ln(margin)/weight given up"], rows))
     if FIGURE in available:
