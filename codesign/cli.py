@@ -277,7 +277,12 @@ def _cmd_solve(args) -> int:
         return cli_solve(args, problem, _checked_output(args, ["design.json", "report.md", "figures/spring.svg"]))
     out = _checked_output(args, ["design.json"] if args.no_report else _report_files())
     continuous = choice = None
-    if problem.catalog:
+    if problem.catalog and problem.tolerances:  # issue 14: parts ranked on the robust design's scenarios
+        from .robust_front import choose_parts_robust
+
+        choice, solution = choose_parts_robust(problem, progress=_Progress("catalog combinations"))
+        continuous = choice.continuous if choice is not None else None
+    elif problem.catalog:
         from .catalog import choose_parts
 
         choice = choose_parts(problem, progress=_Progress("catalog combinations"))
@@ -417,6 +422,8 @@ def _cmd_pareto(args) -> int:
     from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
     refuse_profile(problem, "pareto")
     out = _checked_output(args, _FRONT_FILES)
+    if problem.tolerances:  # issue 14: a front of worst-case metrics
+        from .robust_front import robust_front as pareto_front
     front = pareto_front(problem, objectives=args.objectives, points=args.points, progress=_Progress("Pareto front"))
     try:
         from . import analyze

@@ -161,6 +161,10 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
 
     if solution.status != "optimal":
         return None, None
+    if getattr(solution, "robust", None) is not None:  # issue 14: fronts of worst-case metrics
+        from .robust_front import solution_fronts
+
+        return solution_fronts(solution, progress)
     problem = solution.problem
     objectives = set(problem.pareto_objectives)
     weights = dict(problem.weights)

@@ -233,7 +233,12 @@ def solve_point(task: dict, base_dir: str, source: str, point) -> dict:
 
     problem = parse_problem(resolved_task(task, point), source=source, base=Path(base_dir))
     try:
-        sol = solve(problem)
+        if problem.tolerances:  # issue 14: a robust solve per point (its own cutting planes)
+            from .robust import solve as solve_robust
+
+            sol = solve_robust(problem)
+        else:
+            sol = solve(problem)
     except Exception as exc:  # noqa: BLE001 - any failure of one point is that point's row
         return _failed_row(point, f"the solver failed: {exc.__class__.__name__}: {exc}")
     row: dict[str, Any] = {path: value for path, value, _ in point}

@@ -308,3 +308,47 @@ def test_yield_by_scenarios_holds_its_stated_bound_on_an_independent_monte_carlo
     assert y >= 0.9
     lo, hi = sol.robust.design.interval
     assert lo - 3.3 * math.sqrt(max(y * (1 - y), 1e-4) / 2000) <= y <= hi + 1e-12
+
+
+# -- fronts of worst-case metrics -------------------------------------------------------------------------
+def _independent_box_metrics(problem, d, n, seed):
+    """ln margins and (ω_o, impedance peak) at every vertex and ``n`` interior points, by the paper's formulas."""
+    edges = _edges(problem)
+    keys = list(edges)
+    rng = np.random.default_rng(seed)
+    pts = [list(v) for v in itertools.product((0.0, 1.0), repeat=len(keys))] + rng.random((n, len(keys))).tolist()
+    power, imp = problem.requirement("power"), problem.requirement("impedance")
+    margins, metrics = [], []
+    for c in pts:
+        dd = _plant(d, {k: edges[k][0] + ci * (edges[k][1] - edges[k][0]) for k, ci in zip(keys, c)})
+        m = ind.design_metrics(dd, power.point_force if power else None, imp.band if imp else None)
+        row = []
+        for r in problem.requirements:
+            a = m[r.metric]
+            if r.dimension == "decibel":
+                row.append((r.required - a) * math.log(10) / 20)
+            else:
+                row.append(math.log(a / r.required) if r.sense == "min" else math.log(r.required / a))
+        margins.append(row)
+        metrics.append((m["omega_o"], m["impedance_peak"]))
+    return np.array(margins), np.array(metrics)
+
+
+def test_worst_case_front_meets_every_requirement_and_never_passes_the_nominal_front(knee_solved):
+    from codesign.robust_front import robust_front
+
+    p, sol = knee_solved
+    front = robust_front(p, points=4, scenarios=sol.robust.coords)
+    assert front.objectives == ("large_force_bandwidth", "impedance") and len(front.points) >= 3
+    for k, pt in enumerate(front.points):
+        lm, met = _independent_box_metrics(p, pt.design, n=600, seed=55 + k)
+        assert lm.min() >= -1e-6, dict(zip([r.name for r in p.requirements], lm.min(axis=0)))
+        # the point is valued by its worst case over the box
+        w_omega, w_imp = met[:, 0].min(), met[:, 1].max()
+        assert pt.values == pytest.approx((w_omega, w_imp), rel=2e-3)
+        if 0 < k < len(front.points) - 1:
+            continue
+        # never beyond the nominal front (its two ends): an independent SLSQP on the nominal plant does as well
+        best = ind.independent_max(p, "omega_o", "max", constraints=[("impedance_peak", "max", w_imp)], n_starts=2)
+        assert best is not None and best >= w_omega * (1 - 1e-3)
+        assert best > w_omega * 1.05  # and the tolerances do cost something here

@@ -1,0 +1,216 @@
+"""Fronts, sweeps and catalog searches of a task with tolerances: worst-case metrics.
+
+A front of a toleranced task is a front of *worst-case* metrics: every point
+meets every requirement on the whole tolerance box, and its objective values
+are the worst the box can build.  The front solver (:mod:`codesign.pareto`)
+never learns of tolerances: it runs on a problem carrying scenarios
+(``Problem.scenarios``), so each ε-constraint point imposes every requirement
+and every objective row on each of them.  This module chooses the scenarios
+and checks the result:
+
+* start from the scenarios of the task's robust solve (:func:`codesign.robust.solve`);
+* solve the front on them, check every point over the box (every vertex and
+  :data:`FRONT_SAMPLES` interior samples, :func:`codesign.robust.check`'s
+  points), add the worst scenario of each requirement that a point misses and
+  of each objective that the box puts below the scenarios' worst, re-solve,
+  for up to :data:`ROUNDS` rounds; a point still missing a requirement after
+  the last is dropped, so every point returned meets them all on the check;
+* value each point by its objectives' worst over the checked points, then the
+  non-dominated filter and the hypervolume on those values.
+
+Sweeps call :func:`codesign.robust.solve` per point (cutting planes per point);
+:func:`choose_parts_robust` ranks catalog parts on the scenarios of the
+continuous robust design and refines the chosen one's by cutting planes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from . import robust
+from .pareto import (
+    OBJECTIVES,
+    ParetoFront,
+    ParetoPoint,
+    hypervolume,
+    nondominated,
+    pareto_front,
+)
+from .spec import Problem, Requirement
+
+__all__ = ["FRONT_SAMPLES", "ROUNDS", "choose_parts_robust", "robust_front", "solution_fronts", "worst_objectives"]
+
+#: Interior samples of each front point's check (besides every vertex).
+FRONT_SAMPLES = 300
+#: Cutting-plane rounds of a front.
+ROUNDS = 3
+_TOL = 1e-3
+
+
+def _augmented(problem: Problem, objectives: Sequence[str]) -> Problem:
+    """The problem with one unit-bound row per objective: its margin is the metric (or its inverse)."""
+    impedance = problem.requirement("impedance")
+    rows = tuple(Requirement(f"objective.{o}", OBJECTIVES[o][0], "min" if OBJECTIVES[o][1] == "max" else "max",
+                             1.0, OBJECTIVES[o][2], "1", band=impedance.band if impedance else None)
+                 for o in objectives)
+    return replace(problem, requirements=problem.requirements + rows, scenarios=())
+
+
+def _value(margin: float, sense: str) -> float:
+    """An objective's metric from its unit-bound row's margin (``sense`` of the objective)."""
+    return margin if sense == "max" else (1.0 / margin if margin > 0 else math.inf)
+
+
+def worst_objectives(problem: Problem, values: Mapping[str, float], objectives: Sequence[str],
+                     points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Margins of the requirements and objective values (SI) of a design at box points.
+
+    Returns (requirement margins, points × requirements; objective values, points × objectives).
+    """
+    aug = _augmented(problem, objectives)
+    m = robust.margins_at(aug, values, points)
+    n = len(problem.requirements)
+    senses = [OBJECTIVES[o][1] for o in objectives]
+    vals = np.array([[_value(x, s) for x, s in zip(row, senses)] for row in m[:, n:]])
+    return m[:, :n], vals
+
+
+def _worst(vals: np.ndarray, senses) -> np.ndarray:
+    return np.array([vals[:, k].min() if s == "max" else vals[:, k].max() for k, s in enumerate(senses)])
+
+
+def _to_y(values, senses) -> np.ndarray:
+    return np.array([math.log(v) if s == "max" else -math.log(v) for v, s in zip(values, senses)])
+
+
+def robust_front(problem: Problem, objectives: Sequence[str] | None = None, points: int | None = None,
+                 progress=None, hold: Mapping[str, float] | None = None, start: Mapping[str, float] | None = None,
+                 include=None, scenarios: Sequence[Mapping[str, float]] | None = None,
+                 samples: int = FRONT_SAMPLES, seed: int = 0) -> ParetoFront:
+    """The front of worst-case metrics of a task with tolerances (module docstring).
+
+    Parameters
+    ----------
+    problem : Problem
+        With ``tolerances``; its ``scenarios`` are ignored.
+    objectives, points, progress, hold, start
+        As :func:`codesign.pareto.pareto_front`.
+    include : Analysis, optional
+        The robust recommendation, offered as a point (valued and checked like the others).
+    scenarios : sequence of dict, optional
+        Box coordinates to start from; by default those of :func:`codesign.robust.solve` of the task.
+    samples : int
+        Interior samples of each point's check.
+
+    Returns
+    -------
+    ParetoFront
+        Its points' ``values`` are worst-case objective values over the checked points of the box.
+    """
+    base = replace(problem, scenarios=())
+    objectives = tuple(objectives or problem.pareto_objectives)
+    senses = tuple(OBJECTIVES[o][1] for o in objectives)
+    if scenarios is None:
+        sol = robust.solve(base)
+        if sol.status != "optimal":
+            return ParetoFront(problem.name, objectives, senses, (), (), 0.0, 0)
+        scenarios = sol.robust.coords
+    scen = [dict(c) for c in scenarios]
+    box = robust.box_points(base, samples, seed)
+    solves = 0
+    for k in range(ROUNDS):
+        front = pareto_front(replace(base, scenarios=tuple(scen)), objectives, points, progress, hold, start)
+        solves += front.solves
+        checked, added = [], False
+        for pt in front.points:
+            rm, ov = worst_objectives(base, pt.design, objectives, box)
+            _, ov_s = worst_objectives(base, pt.design, objectives, _rows(base, scen))
+            checked.append((pt, rm, ov))
+            new = [int(np.argmin(rm[:, j])) for j in range(rm.shape[1]) if rm[:, j].min() < 1.0 - _TOL]
+            w_box, w_scen = _worst(ov, senses), _worst(ov_s, senses)
+            for j, s in enumerate(senses):
+                if abs(math.log(w_box[j] / w_scen[j])) > _TOL:
+                    new.append(int(np.argmin(ov[:, j]) if s == "max" else np.argmax(ov[:, j])))
+            for i in new:
+                c = {t.name: float(x) for t, x in zip(base.tolerances, box[i])}
+                if c not in scen:
+                    scen.append(c)
+                    added = True
+        if not added or k == ROUNDS - 1:
+            break
+    found = [(pt.analysis, _worst(ov, senses)) for pt, rm, ov in checked if rm.min() >= 1.0 - _TOL]
+    offered = None
+    if include is not None:
+        rm, ov = worst_objectives(base, include.design.to_dict(), objectives, box)
+        if rm.min() >= 1.0 - _TOL:
+            offered = len(found)
+            found.append((include, _worst(ov, senses)))
+    if not found:
+        return ParetoFront(problem.name, objectives, senses, (), (), 0.0, solves)
+    y = np.array([_to_y(v, senses) for _, v in found])
+    keep = nondominated(y)
+    order = sorted(keep, key=lambda i: y[i, 0])
+    pts = tuple(ParetoPoint(found[i][0], tuple(float(v) for v in found[i][1])) for i in order)
+    yk = y[order]
+    span = yk.max(axis=0) - yk.min(axis=0)
+    reference = tuple(float(v) for v in yk.min(axis=0) - 0.1 * np.where(span > 0, span, 1.0))
+    recommended = order.index(offered) if offered is not None and offered in order else None
+    return ParetoFront(problem.name, objectives, senses, pts, reference, hypervolume(yk, reference), solves,
+                       tuple(hold or ()), recommended)
+
+
+def _rows(problem: Problem, scen) -> np.ndarray:
+    return np.array([[c[t.name] for t in problem.tolerances] for c in scen], dtype=float)
+
+
+def choose_parts_robust(problem: Problem, progress=None):
+    """Catalog parts for a task with tolerances: ranked on the continuous robust design's scenarios.
+
+    Every combination is solved with the requirements imposed on the scenarios of
+    :func:`codesign.robust.solve` of the continuous task; the best is then refined by cutting planes
+    over the box (its own worst scenarios added until none is worse) and reported like a robust solve.
+
+    Returns
+    -------
+    (codesign.catalog.PartsChoice, codesign.optimize.Solution)
+        The choice (continuous: the robust continuous design) and the chosen parts' robust solution.
+    """
+    from .catalog import _variant, choose_parts
+
+    continuous = robust.solve(problem)
+    if continuous.status != "optimal":
+        return None, continuous
+    scen = continuous.robust.coords
+    choice = choose_parts(replace(problem, scenarios=scen), progress=progress)
+    choice = replace(choice, continuous=continuous)
+    if choice.best is None:
+        return choice, choice.solution()
+    variant = replace(_variant(problem, choice.best.candidate), scenarios=())
+    refined = robust.solve(variant, start=scen)
+    if refined.status == "optimal":
+        refined = replace(refined, parts=choice)
+    return choice, refined
+
+
+def solution_fronts(solution, progress=None):
+    """:func:`codesign.review.fronts` of a robust solution: the worst-case front through it, and the plain one.
+
+    As there, the weighted requirements that are not objectives are held at the solution's (worst-case)
+    margins so that the recommendation lies on the first front; both start from its scenarios.
+    """
+    if solution.status != "optimal":
+        return None, None
+    problem = solution.problem
+    objectives = set(problem.pareto_objectives)
+    weights = dict(problem.weights)
+    hold = {n: w * lvl - 1e-7 for n, lvl in solution.levels.items() if n not in objectives
+            for w in [weights[n]] if w * lvl > 1e-6}
+    scen = solution.robust.coords
+    through = robust_front(problem, progress=progress, hold=hold, start=solution.analysis.design.to_dict(),
+                           include=solution.analysis, scenarios=scen)
+    plain = robust_front(problem, points=12, scenarios=scen) if hold else None
+    return through, plain
