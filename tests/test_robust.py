@@ -352,3 +352,17 @@ def test_worst_case_front_meets_every_requirement_and_never_passes_the_nominal_f
         best = ind.independent_max(p, "omega_o", "max", constraints=[("impedance_peak", "max", w_imp)], n_starts=2)
         assert best is not None and best >= w_omega * (1 - 1e-3)
         assert best > w_omega * 1.05  # and the tolerances do cost something here
+
+
+def test_sensor_resolution_tolerance_is_imposed_in_the_nlp(monkeypatch):
+    # The knee's leximin drives the spring to its resolution cap k_s = F_res/δ (2 N over 2 µm); a sensor
+    # up to 20 % coarser caps it at 2 N/(2.4 µm) in the worst case: the closed form.
+    monkeypatch.setattr(robust, "CHECK_SAMPLES", 100)  # a one-dimensional box: both ends and 100 between
+    p = _knee(tolerances={"sensor_resolution": "20 %"}, robust={"method": "worst_case", "samples": 100})
+    sol = robust.solve(p)
+    assert sol.status == "optimal" and sol.robust.converged
+    assert sol.analysis.design.spring_rate == pytest.approx(2.0 / 2.4e-6, rel=1e-4)
+    margin, scenario = sol.robust.design.worst["force_resolution"]
+    assert margin == pytest.approx(1.0, abs=1e-4)
+    assert scenario["sensor_resolution"] == pytest.approx(2.4e-6, rel=1e-3)
+    assert sol.robust.nominal.worst["force_resolution"][0] == pytest.approx(1 / 1.2, rel=1e-3)
