@@ -148,14 +148,17 @@ def _toy():
     # Only force and speed are weighted; a single free area.  Worst plant: P_s and Q_o both 10 % low, so
     # force margin 0.9 P_s A/F, speed margin 0.9 Q_o/(A v), and their leximin at A* = sqrt(Q_o F/(v P_s)),
     # both margins 0.9 sqrt(P_s Q_o/(F v)).
-    return parse_problem({
-        "requirements": {"force": "1000 N", "speed": "0.5 m/s"},
-        "design": {"supply_pressure": "10 MPa", "valve_rated_flow": "6 L/min", "valve_time_constant": "1 ms",
-                   "spring_rate": "500 kN/m", "piston_area": {"min": "0.5 cm^2", "max": "5 cm^2"},
-                   "kappa": {"min": 0.1, "max": 30}, "I": {"min": 0.01, "max": 3}},
-        "objective": {"weights": {"force": 1, "speed": 1}},
-        "tolerances": {"supply_pressure": "10 %", "valve_rated_flow": "10 %", "spring_rate": "10 %"},
-    }, "toy")
+    return parse_problem(TOY, "toy")
+
+
+TOY = {
+    "requirements": {"force": "1000 N", "speed": "0.5 m/s"},
+    "design": {"supply_pressure": "10 MPa", "valve_rated_flow": "6 L/min", "valve_time_constant": "1 ms",
+               "spring_rate": "500 kN/m", "piston_area": {"min": "0.5 cm^2", "max": "5 cm^2"},
+               "kappa": {"min": 0.1, "max": 30}, "I": {"min": 0.01, "max": 3}},
+    "objective": {"weights": {"force": 1, "speed": 1}},
+    "tolerances": {"supply_pressure": "10 %", "valve_rated_flow": "10 %", "spring_rate": "10 %"},
+}
 
 
 def test_toy_worst_case_matches_the_closed_form():
@@ -366,3 +369,46 @@ def test_sensor_resolution_tolerance_is_imposed_in_the_nlp(monkeypatch):
     assert margin == pytest.approx(1.0, abs=1e-4)
     assert scenario["sensor_resolution"] == pytest.approx(2.4e-6, rel=1e-3)
     assert sol.robust.nominal.worst["force_resolution"][0] == pytest.approx(1 / 1.2, rel=1e-3)
+
+
+def test_a_sweep_point_of_a_toleranced_task_is_a_worst_case_design(monkeypatch):
+    from codesign.sweep import solve_point
+
+    monkeypatch.setattr(sys.modules[__name__], "TOLS", TOY["tolerances"])
+    monkeypatch.setattr(robust, "CHECK_SAMPLES", 300)  # the test's own check below is the dense one
+    task = {**TOY, "robust": {"method": "worst_case", "samples": 100}}
+    row = solve_point(task, str(ROOT), "toy", (("requirements.force", 1200.0, "1200 N"),))
+    assert row["status"] == "optimal"
+    P_s, Q_o, F, v = 10e6, 1e-4, 1200.0, 0.5
+    assert row["piston_area"] == pytest.approx(math.sqrt(Q_o * F / (v * P_s)), rel=1e-4)  # the closed form
+    p = parse_problem({**TOY, "requirements": {"force": "1200 N", "speed": "0.5 m/s"}}, "toy")
+    d = {k: row[k] for k in ("spring_rate", "piston_area", "supply_pressure", "valve_rated_flow",
+                             "valve_time_constant", "kappa", "I")}
+    box = _independent_box(p, d, n=300, seed=8)
+    assert box.min() >= -1e-6
+    assert box[:, 0].min() == pytest.approx(math.log(0.9 * math.sqrt(P_s * Q_o / (F * v))), abs=1e-4)
+
+
+def test_catalog_parts_of_a_toleranced_task_meet_every_requirement_on_the_box(tmp_path, monkeypatch):
+    from codesign.robust_front import choose_parts_robust
+
+    (tmp_path / "springs.yaml").write_text(yaml.safe_dump({"springs": [
+        {"part": "soft", "rate": "150 N/mm", "max_travel": "20 mm"},
+        {"part": "stiff", "rate": "900 N/mm", "max_travel": "10 mm"}]}))
+    monkeypatch.setattr(robust, "CHECK_SAMPLES", 300)
+    task = {**TOY, "catalog": {"springs": "springs.yaml"}, "robust": {"method": "worst_case", "samples": 100},
+            "design": {**TOY["design"], "spring_rate": {"min": "100 kN/m", "max": "2 MN/m"}}}
+    path = tmp_path / "task.yaml"
+    path.write_text(yaml.safe_dump(task))
+    from codesign import load_problem
+
+    p = load_problem(path)
+    monkeypatch.setattr(sys.modules[__name__], "TOLS", TOY["tolerances"])
+    choice, sol = choose_parts_robust(p)
+    assert sol.status == "optimal" and sol.robust is not None and sol.parts is choice
+    d = sol.analysis.design.to_dict()
+    assert d["spring_rate"] in (150e3, 900e3)
+    box = _independent_box(p, d, n=300, seed=9)
+    assert box.min() >= -1e-6
+    # the worst case is the closed form's whichever spring (force and speed do not see it)
+    assert math.exp(box[:, 0].min()) == pytest.approx(0.9 * math.sqrt(10e6 * 1e-4 / 500.0), rel=1e-4)
