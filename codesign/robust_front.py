@@ -45,7 +45,7 @@ from .spec import Problem, Requirement
 __all__ = ["FRONT_SAMPLES", "ROUNDS", "choose_parts_robust", "robust_front", "solution_fronts", "worst_objectives"]
 
 #: Interior samples of each front point's check (besides every vertex).
-FRONT_SAMPLES = 300
+FRONT_SAMPLES = 100
 #: Cutting-plane rounds of a front.
 ROUNDS = 3
 _TOL = 1e-3

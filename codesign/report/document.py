@@ -198,6 +198,8 @@ def _front_words(doc, review):
                      f"co-design NLP with every requirement held{held}. Hypervolume {front.hypervolume:.4g} in "
                      f"log space (y = ±ln of each objective in SI units, larger is better) from the reference "
                      f"point ({', '.join(f'{v:.4g}' for v in front.reference)})."))
+    if getattr(s, "robust", None) is not None:  # issue 14: a front of worst-case metrics
+        blocks.append(_p(tolerance_section.FRONT_WORDS))
     if review.front_slope is not None and o[:2] == ("large_force_bandwidth", "impedance"):
         blocks.append(_p(f"Along the front the impedance rises as ω_o^{review.front_slope:.3f}: in this model "
                          f"stiffness buys large-force bandwidth and costs impedance almost one for one, so a "

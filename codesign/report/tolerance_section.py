@@ -18,12 +18,18 @@ from .figures import (
     plt,  # the report's matplotlib set-up (backend, fonts, reproducible SVG)
 )
 
-__all__ = ["CAPTION", "FIGURE", "add_section", "spread_figure"]
+__all__ = ["CAPTION", "FIGURE", "FRONT_WORDS", "add_section", "spread_figure"]
 
 FIGURE = "tolerance_spread"
 CAPTION = ("Margins over the tolerance box (uniform samples of the actuators that can be built), robust design "
            "against the nominal-optimal one: a box spans the middle half, whiskers the 1st–99th percentiles; "
            "left of the dashed line a requirement fails.")
+
+#: Section 4's note on a toleranced task's front (:mod:`codesign.robust_front`).
+FRONT_WORDS = ("With tolerances this is a front of worst-case metrics: each point is solved with every "
+               "requirement and both objectives imposed on the robust design's tolerance scenarios, checked on "
+               "every vertex of the box and uniform interior samples (scenarios added and the front re-solved "
+               "where a point fell short), and placed at its objectives' worst over the box.")
 
 
 def spread_figure(robust):
