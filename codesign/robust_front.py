@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
+from types import MappingProxyType
 
 import numpy as np
 
@@ -109,7 +110,8 @@ def robust_front(problem: Problem, objectives: Sequence[str] | None = None, poin
     Returns
     -------
     ParetoFront
-        Its points' ``values`` are worst-case objective values over the checked points of the box.
+        Its points' ``values`` are worst-case objective values over the checked points of the box, and so are
+        the objectives' metrics of their analyses (the rest of each analysis is over the scenarios).
     """
     base = replace(problem, scenarios=())
     objectives = tuple(objectives or problem.pareto_objectives)
@@ -154,13 +156,21 @@ def robust_front(problem: Problem, objectives: Sequence[str] | None = None, poin
     y = np.array([_to_y(v, senses) for _, v in found])
     keep = nondominated(y)
     order = sorted(keep, key=lambda i: y[i, 0])
-    pts = tuple(ParetoPoint(found[i][0], tuple(float(v) for v in found[i][1])) for i in order)
+    pts = tuple(ParetoPoint(_valued(found[i][0], objectives, found[i][1]), tuple(float(v) for v in found[i][1]))
+                for i in order)
     yk = y[order]
     span = yk.max(axis=0) - yk.min(axis=0)
     reference = tuple(float(v) for v in yk.min(axis=0) - 0.1 * np.where(span > 0, span, 1.0))
     recommended = order.index(offered) if offered is not None and offered in order else None
     return ParetoFront(problem.name, objectives, senses, pts, reference, hypervolume(yk, reference), solves,
                        tuple(hold or ()), recommended)
+
+
+def _valued(analysis, objectives, worst):
+    """The analysis with each objective's metric at its worst over the box (what the front shows)."""
+    metrics = dict(analysis.metrics)
+    metrics.update({OBJECTIVES[o][0]: float(v) for o, v in zip(objectives, worst)})
+    return replace(analysis, metrics=MappingProxyType(metrics))
 
 
 def _rows(problem: Problem, scen) -> np.ndarray:

@@ -109,8 +109,10 @@ def front_figure(front, problem, recommended=None, baseline=None, context=None):
              ("baseline", baseline, dict(marker="s", ms=8, color="#ff7f0e"))]
     for label, analysis, style in marks:
         if analysis is not None:
-            ax.plot(analysis.metrics[_METRIC[o[0]]] * xf, analysis.metrics[_METRIC[o[1]]] * yf, ls="none",
-                    label=label, mec="k", **style)
+            x, y = analysis.metrics[_METRIC[o[0]]], analysis.metrics[_METRIC[o[1]]]
+            if label == "recommended" and front.recommended is not None:  # the front's own values (worst-case
+                x, y = front.points[front.recommended].values[:2]  # ones with tolerances, issue 14)
+            ax.plot(x * xf, y * yf, ls="none", label=label, mec="k", **style)
     ax.set_xscale("log")
     ax.set_yscale("log")
     _plain_ticks(ax)
