@@ -117,10 +117,9 @@ def robust_front(problem: Problem, objectives: Sequence[str] | None = None, poin
     objectives = tuple(objectives or problem.pareto_objectives)
     senses = tuple(OBJECTIVES[o][1] for o in objectives)
     if scenarios is None:
-        sol = robust.solve(base)
-        if sol.status != "optimal":
+        scenarios = _robust_scenarios(base)
+        if scenarios is None:
             return ParetoFront(problem.name, objectives, senses, (), (), 0.0, 0)
-        scenarios = sol.robust.coords
     scen = [dict(c) for c in scenarios]
     box = robust.box_points(base, samples, seed)
     solves = 0
@@ -164,6 +163,23 @@ def robust_front(problem: Problem, objectives: Sequence[str] | None = None, poin
     recommended = order.index(offered) if offered is not None and offered in order else None
     return ParetoFront(problem.name, objectives, senses, pts, reference, hypervolume(yk, reference), solves,
                        tuple(hold or ()), recommended)
+
+
+def _robust_scenarios(problem: Problem):
+    """The scenarios of the task's robust solve, without its final report (None: no robust design)."""
+    from .optimize import solve as solve_nominal
+
+    seed = problem.robust.seed
+    if problem.robust.method == "worst_case":
+        sol, _, scen, _ = robust._worst_case(problem, solve_nominal, seed)
+    else:
+        from .robust_yield import solve_yield
+
+        nominal = solve_nominal(problem)
+        if nominal.status != "optimal":
+            return None
+        sol, scen, _ = solve_yield(problem, solve_nominal, seed, nominal)
+    return scen if sol.status == "optimal" else None
 
 
 def _valued(analysis, objectives, worst):

@@ -158,6 +158,7 @@ TOY = {
                "kappa": {"min": 0.1, "max": 30}, "I": {"min": 0.01, "max": 3}},
     "objective": {"weights": {"force": 1, "speed": 1}},
     "tolerances": {"supply_pressure": "10 %", "valve_rated_flow": "10 %", "spring_rate": "10 %"},
+    "robust": {"method": "worst_case", "samples": 500},  # the yield estimate's fresh samples: enough here
 }
 
 
