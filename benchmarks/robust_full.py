@@ -7,6 +7,12 @@ outcome and the worst-case margins; checks the result on the box (every vertex a
 ``--samples`` interior points).
 
     PYTHONPATH=. python benchmarks/robust_full.py [--samples 2000]
+
+Measured on 2026-12-14 (2 cores shared, load 6–7), ``--samples 16``: nominal solve 57 s, robust solve
+731 s, 5 scenarios, converged; worst-case yield 100 % against 7 % for the nominal-optimal design (100
+fresh samples).  Each completed-plant analysis costs about a second per cylinder direction (the loop
+shape's root finding in ``codesign.loopshape``), so the dense check's default 2000 samples would take
+over an hour per cutting-plane round: not a test.
 """
 
 from __future__ import annotations
