@@ -162,6 +162,10 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
 
     if solution.status != "optimal":
         return None, None
+    if getattr(solution, "robust", None) is not None:  # issue 14: fronts of worst-case metrics
+        from .robust_front import solution_fronts
+
+        return solution_fronts(solution, progress)
     problem = solution.problem
     # An objective's requirement may be named apart from it (duty_mean_power bounds duty_power): not held.
     metrics = {OBJECTIVES[o][0] for o in problem.pareto_objectives}

@@ -148,14 +148,18 @@ def _toy():
     # Only force and speed are weighted; a single free area.  Worst plant: P_s and Q_o both 10 % low, so
     # force margin 0.9 P_s A/F, speed margin 0.9 Q_o/(A v), and their leximin at A* = sqrt(Q_o F/(v P_s)),
     # both margins 0.9 sqrt(P_s Q_o/(F v)).
-    return parse_problem({
-        "requirements": {"force": "1000 N", "speed": "0.5 m/s"},
-        "design": {"supply_pressure": "10 MPa", "valve_rated_flow": "6 L/min", "valve_time_constant": "1 ms",
-                   "spring_rate": "500 kN/m", "piston_area": {"min": "0.5 cm^2", "max": "5 cm^2"},
-                   "kappa": {"min": 0.1, "max": 30}, "I": {"min": 0.01, "max": 3}},
-        "objective": {"weights": {"force": 1, "speed": 1}},
-        "tolerances": {"supply_pressure": "10 %", "valve_rated_flow": "10 %", "spring_rate": "10 %"},
-    }, "toy")
+    return parse_problem(TOY, "toy")
+
+
+TOY = {
+    "requirements": {"force": "1000 N", "speed": "0.5 m/s"},
+    "design": {"supply_pressure": "10 MPa", "valve_rated_flow": "6 L/min", "valve_time_constant": "1 ms",
+               "spring_rate": "500 kN/m", "piston_area": {"min": "0.5 cm^2", "max": "5 cm^2"},
+               "kappa": {"min": 0.1, "max": 30}, "I": {"min": 0.01, "max": 3}},
+    "objective": {"weights": {"force": 1, "speed": 1}},
+    "tolerances": {"supply_pressure": "10 %", "valve_rated_flow": "10 %", "spring_rate": "10 %"},
+    "robust": {"method": "worst_case", "samples": 500},  # the yield estimate's fresh samples: enough here
+}
 
 
 def test_toy_worst_case_matches_the_closed_form():
@@ -268,7 +272,20 @@ def test_report_tolerance_section_states_the_closed_form_price_of_robustness(tmp
     ET.fromstring((out / "figures" / "tolerance_spread.svg").read_text())
 
 
-def test_yield_method_meets_its_target_on_an_independent_monte_carlo(monkeypatch):
+def test_scenario_count_is_the_smallest_meeting_the_binomial_bound():
+    from codesign.robust_yield import closed_form_count, scenario_count
+
+    def beta(n, eps, d):  # Campi & Garatti 2008, Theorem 1, summed here by hand
+        return sum(math.comb(n, i) * eps**i * (1 - eps) ** (n - i) for i in range(d))
+
+    for eps, b, d in ((0.1, 0.05, 4), (0.01, 0.05, 6), (0.05, 1e-3, 3)):
+        n = scenario_count(eps, b, d)
+        assert beta(n, eps, d) <= b < beta(n - 1, eps, d)
+        assert n <= math.ceil(2 / eps * (math.log(1 / b) + d)) == closed_form_count(eps, b, d)
+
+
+def test_yield_by_scenarios_holds_its_stated_bound_on_an_independent_monte_carlo(monkeypatch):
+    from codesign.robust_yield import scenario_count
     from codesign.spec import RobustSettings
 
     p = _toy()
@@ -277,8 +294,122 @@ def test_yield_method_meets_its_target_on_an_independent_monte_carlo(monkeypatch
                                                        "spring_rate": "10 %"})
     sol = robust.solve(p)
     assert sol.status == "optimal"
-    claimed = sol.robust.design
-    assert claimed.interval[0] >= 0.9  # the stated confidence bound meets the target ...
-    box = _independent_box(p, sol.analysis.design.to_dict(), n=1000, seed=31, vertices=False)
+    prog = sol.robust.program
+    d_free = 3  # piston_area, kappa, I, and the leximin level
+    assert prog.samples == scenario_count(0.1, 0.05, d_free + 1) and prog.converged
+    out = sol.to_json()["robust"]["yield"]
+    assert out["scenario_program"]["samples"] == prog.samples and out["samples"] == 400
+    # The scenario theorem: with confidence 95 % a fresh actuator falls below one of the program's levels
+    # (the leximin's for force and speed, 1 for the rest) with probability at most 0.1.  Measured on fresh actuators rebuilt independently:
+    design = sol.analysis.design.to_dict()
+    box = _independent_box(p, design, n=2000, seed=4242, vertices=False)
+    levels = np.log([prog.levels[r.name] for r in p.requirements])
+    violation = float(np.mean(np.any(box < levels - 1e-9, axis=1)))
+    assert violation <= 0.1
+    # (a design imposed on the nominal plant alone would not hold it: half the box is below its force margin)
+    assert prog.levels["phase_margin"] == prog.levels["resonance_peak"] == 1.0  # unweighted: held at 1
     y = float(np.mean(np.all(box >= -1e-12, axis=1)))
-    assert y >= 0.9 - 3.3 * math.sqrt(0.9 * 0.1 / 1000)  # ... and so does an independent estimate
+    assert y >= 0.9
+    lo, hi = sol.robust.design.interval
+    assert lo - 3.3 * math.sqrt(max(y * (1 - y), 1e-4) / 2000) <= y <= hi + 1e-12
+
+
+# -- fronts of worst-case metrics -------------------------------------------------------------------------
+def _independent_box_metrics(problem, d, n, seed):
+    """ln margins and (ω_o, impedance peak) at every vertex and ``n`` interior points, by the paper's formulas."""
+    edges = _edges(problem)
+    keys = list(edges)
+    rng = np.random.default_rng(seed)
+    pts = [list(v) for v in itertools.product((0.0, 1.0), repeat=len(keys))] + rng.random((n, len(keys))).tolist()
+    power, imp = problem.requirement("power"), problem.requirement("impedance")
+    margins, metrics = [], []
+    for c in pts:
+        dd = _plant(d, {k: edges[k][0] + ci * (edges[k][1] - edges[k][0]) for k, ci in zip(keys, c)})
+        m = ind.design_metrics(dd, power.point_force if power else None, imp.band if imp else None)
+        row = []
+        for r in problem.requirements:
+            a = m[r.metric]
+            if r.dimension == "decibel":
+                row.append((r.required - a) * math.log(10) / 20)
+            else:
+                row.append(math.log(a / r.required) if r.sense == "min" else math.log(r.required / a))
+        margins.append(row)
+        metrics.append((m["omega_o"], m["impedance_peak"]))
+    return np.array(margins), np.array(metrics)
+
+
+def test_worst_case_front_meets_every_requirement_and_never_passes_the_nominal_front(knee_solved):
+    from codesign.robust_front import robust_front
+
+    p, sol = knee_solved
+    front = robust_front(p, points=4, scenarios=sol.robust.coords)
+    assert front.objectives == ("large_force_bandwidth", "impedance") and len(front.points) >= 3
+    for k, pt in enumerate(front.points):
+        lm, met = _independent_box_metrics(p, pt.design, n=600, seed=55 + k)
+        assert lm.min() >= -1e-6, dict(zip([r.name for r in p.requirements], lm.min(axis=0)))
+        # the point is valued by its worst case over the box
+        w_omega, w_imp = met[:, 0].min(), met[:, 1].max()
+        assert pt.values == pytest.approx((w_omega, w_imp), rel=2e-3)
+        if 0 < k < len(front.points) - 1:
+            continue
+        # never beyond the nominal front (its two ends): an independent SLSQP on the nominal plant does as well
+        best = ind.independent_max(p, "omega_o", "max", constraints=[("impedance_peak", "max", w_imp)], n_starts=2)
+        assert best is not None and best >= w_omega * (1 - 1e-3)
+        assert best > w_omega * 1.05  # and the tolerances do cost something here
+
+
+def test_sensor_resolution_tolerance_is_imposed_in_the_nlp(monkeypatch):
+    # The knee's leximin drives the spring to its resolution cap k_s = F_res/δ (2 N over 2 µm); a sensor
+    # up to 20 % coarser caps it at 2 N/(2.4 µm) in the worst case: the closed form.
+    monkeypatch.setattr(robust, "CHECK_SAMPLES", 100)  # a one-dimensional box: both ends and 100 between
+    p = _knee(tolerances={"sensor_resolution": "20 %"}, robust={"method": "worst_case", "samples": 100})
+    sol = robust.solve(p)
+    assert sol.status == "optimal" and sol.robust.converged
+    assert sol.analysis.design.spring_rate == pytest.approx(2.0 / 2.4e-6, rel=1e-4)
+    margin, scenario = sol.robust.design.worst["force_resolution"]
+    assert margin == pytest.approx(1.0, abs=1e-4)
+    assert scenario["sensor_resolution"] == pytest.approx(2.4e-6, rel=1e-3)
+    assert sol.robust.nominal.worst["force_resolution"][0] == pytest.approx(1 / 1.2, rel=1e-3)
+
+
+def test_a_sweep_point_of_a_toleranced_task_is_a_worst_case_design(monkeypatch):
+    from codesign.sweep import solve_point
+
+    monkeypatch.setattr(sys.modules[__name__], "TOLS", TOY["tolerances"])
+    monkeypatch.setattr(robust, "CHECK_SAMPLES", 300)  # the test's own check below is the dense one
+    task = {**TOY, "robust": {"method": "worst_case", "samples": 100}}
+    row = solve_point(task, str(ROOT), "toy", (("requirements.force", 1200.0, "1200 N"),))
+    assert row["status"] == "optimal"
+    P_s, Q_o, F, v = 10e6, 1e-4, 1200.0, 0.5
+    assert row["piston_area"] == pytest.approx(math.sqrt(Q_o * F / (v * P_s)), rel=1e-4)  # the closed form
+    p = parse_problem({**TOY, "requirements": {"force": "1200 N", "speed": "0.5 m/s"}}, "toy")
+    d = {k: row[k] for k in ("spring_rate", "piston_area", "supply_pressure", "valve_rated_flow",
+                             "valve_time_constant", "kappa", "I")}
+    box = _independent_box(p, d, n=300, seed=8)
+    assert box.min() >= -1e-6
+    assert box[:, 0].min() == pytest.approx(math.log(0.9 * math.sqrt(P_s * Q_o / (F * v))), abs=1e-4)
+
+
+def test_catalog_parts_of_a_toleranced_task_meet_every_requirement_on_the_box(tmp_path, monkeypatch):
+    from codesign.robust_front import choose_parts_robust
+
+    (tmp_path / "springs.yaml").write_text(yaml.safe_dump({"springs": [
+        {"part": "soft", "rate": "150 N/mm", "max_travel": "20 mm"},
+        {"part": "stiff", "rate": "900 N/mm", "max_travel": "10 mm"}]}))
+    monkeypatch.setattr(robust, "CHECK_SAMPLES", 300)
+    task = {**TOY, "catalog": {"springs": "springs.yaml"}, "robust": {"method": "worst_case", "samples": 100},
+            "design": {**TOY["design"], "spring_rate": {"min": "100 kN/m", "max": "2 MN/m"}}}
+    path = tmp_path / "task.yaml"
+    path.write_text(yaml.safe_dump(task))
+    from codesign import load_problem
+
+    p = load_problem(path)
+    monkeypatch.setattr(sys.modules[__name__], "TOLS", TOY["tolerances"])
+    choice, sol = choose_parts_robust(p)
+    assert sol.status == "optimal" and sol.robust is not None and sol.parts is choice
+    d = sol.analysis.design.to_dict()
+    assert d["spring_rate"] in (150e3, 900e3)
+    box = _independent_box(p, d, n=300, seed=9)
+    assert box.min() >= -1e-6
+    # the worst case is the closed form's whichever spring (force and speed do not see it)
+    assert math.exp(box[:, 0].min()) == pytest.approx(0.9 * math.sqrt(10e6 * 1e-4 / 500.0), rel=1e-4)
