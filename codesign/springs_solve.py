@@ -7,11 +7,13 @@ each force the linear plant of :func:`codesign.springs.design_at_force`, evaluat
 completed plant's on each direction).  A requirement's margin is the worst over its
 forces.
 
-:func:`solve_profile` maximises the smallest weighted log-margin ``t`` over the profile's
-and the design's free parameters (scaled logarithms), every (requirement, force) a row
-``ln margin ≥ w t``, with SciPy's SLSQP from a few starts on the *smoothed* transition;
-then checks the *exact* piecewise profile on a dense grid of forces, adds the worst
-failing force as an operating point and solves again.  The best linear spring of the
+:func:`solve_profile` is the lexicographic max–min of weighted log-margins over the
+profile's and the design's free parameters (scaled logarithms), every (requirement, force)
+a row ``ln margin ≥ w t``, with SciPy's SLSQP on the *smoothed* transition.  The first
+stage runs from a few starts and checks the *exact* piecewise profile on a dense grid of
+forces, adding the worst failing force as an operating point and solving again; each later
+stage holds the requirements SLSQP's multipliers name at their level and pushes the rest
+(:func:`codesign.leximin.leximin`, the linear spring's driver).  The best linear spring of the
 same task, solved by :func:`codesign.optimize.solve`, is the comparison the paper asked
 for ("nonlinear stiffening springs may ease the design tradeoffs").
 """
@@ -41,7 +43,7 @@ __all__ = [
 
 #: Forces of the dense check per requirement range.
 DENSE_FORCES = 201
-_LEVEL_CAP = 3.0  # ln margin 20: more is not asked for
+_LEVEL_CAP = 10.0  # as codesign.leximin.LEVEL_CAP: a factor 22 000 is as good as unbounded
 _FLOOR = -20.0  # ln margin of an unstable or undefined metric
 _ROWS = 12  # rows per requirement in the SLSQP
 _WHOLE_RANGE = (*LOOP_SHAPE_REQUIREMENTS, "force_resolution")  # held over |F| ≤ max_force
@@ -109,9 +111,13 @@ def analyze_profile(problem: Problem, values: Mapping[str, float], *, smooth: bo
     cache: dict[float, Mapping] = {}
 
     def metrics_at(F):
-        if F not in cache:
-            cache[F] = evaluate(problem, Design.from_mapping(springs.design_at_force(values, profile, F, smooth))).metrics
-        return cache[F]
+        # Keyed by k(F): only the spring rate and I (fixed by it) move with force, and most forces
+        # of a range share a rate (a dual rate is piecewise constant away from its transition).
+        at = springs.design_at_force(values, profile, F, smooth)
+        key = at["spring_rate"]
+        if key not in cache:
+            cache[key] = evaluate(problem, Design.from_mapping(at)).metrics
+        return cache[key]
 
     margins, worst_force, per = {}, {}, {}
     for r in problem.requirements:
@@ -145,7 +151,8 @@ class ProfileSolution:
     analysis : ProfileAnalysis
         The exact, dense check of the design returned (the closest design when infeasible).
     levels : Mapping[str, float]
-        ``ln(margin)/weight`` of each weighted requirement.
+        ``ln(margin)/weight`` of each weighted requirement, on the exact dense check, after
+        every leximin stage.
     forces : Mapping[str, tuple]
         The operating forces each requirement was imposed at in the last solve.
     linear : dict or None
@@ -189,76 +196,130 @@ def _levels(problem, analysis):
     return {n: logs[n] / w for n, w in problem.weights}
 
 
+_HOLD = 1e-5  # ln margin an earlier stage's level may give back (SLSQP's own tolerance)
+
+
 def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: int = 1,
                   compare: bool = True) -> ProfileSolution:
-    """Maximise the smallest weighted log-margin over the profile and the design (module docstring)."""
+    """The leximin of weighted log-margins over the profile and the design (module docstring).
+
+    The first stage maximises the smallest weighted log-margin ``t`` (SLSQP from ``starts``
+    starts, the exact dense check adding failing forces for up to ``rounds`` more); each
+    later stage holds the requirements whose rows carry SLSQP's multipliers at their level and
+    maximises the next, as :func:`codesign.leximin.leximin` does for a linear spring.  A later
+    stage is kept only when the exact dense check still meets every requirement and holds
+    every earlier level.
+    """
     from scipy.optimize import minimize
+
+    from .leximin import Stage, leximin
 
     params = profile_parameters(problem)
     free = [p for p in params if not p.fixed]
-    fixed = {p.name: p.value for p in params if p.fixed}
+    fixed_values = {p.name: p.value for p in params if p.fixed}
     lo = np.array([math.log(p.lower) for p in free])
     hi = np.array([math.log(p.upper) for p in free])
     weights = dict(problem.weights)
     names = [r.name for r in problem.requirements]
-    w_of = {n: weights.get(n, 1.0) for n in names}
 
     def values_of(u):
-        v = dict(fixed)
+        v = dict(fixed_values)
         v.update({p.name: float(math.exp(lo[i] + u[i] * (hi[i] - lo[i]))) for i, p in enumerate(free)})
         return v
 
     extra: dict[str, tuple] = {}
+    record = {"runs": 0, "converged": 0}
 
-    def rows(z):
-        # Weighted requirements must reach t; the others (loop shape constraints) must hold.
+    def rows(z, held, active):
+        # Active weighted requirements must reach t, held ones their level, the others (loop-shape
+        # constraints, weight 0) must hold.
         a = analyze_profile(problem, values_of(z[:-1]), smooth=True, dense=False, extra=extra)
-        logs = []
+        out = []
         for n in names:
             per = sorted(math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR for _, m in a.per_force[n])
             # SLSQP needs a fixed number of rows: the _ROWS smallest, the smallest repeated when fewer
             # (the set of forces changes with the design: the transition's sides, the largest force).
             per = (per + [per[0]] * _ROWS)[:_ROWS]
-            logs += [(x - w_of[n] * z[-1]) if n in weights else (x - 1e-4) for x in per]
-        return np.array(logs)
+            if n in active:
+                out += [x - weights[n] * z[-1] for x in per]
+            elif n in held:
+                out += [x - weights[n] * held[n] + _HOLD for x in per]
+            else:
+                out += [x - 1e-4 for x in per]
+        return np.array(out)
 
+    def run(u0, held, active):
+        a0 = analyze_profile(problem, values_of(u0), smooth=True, dense=False, extra=extra)
+        t0 = min(_levels(problem, a0)[n] for n in active)
+        z0 = np.concatenate([u0, [max(min(t0, _LEVEL_CAP), -30.0)]])
+        res = minimize(lambda z: -z[-1], z0, jac=lambda z: np.concatenate([np.zeros(len(free)), [-1.0]]),
+                       method="SLSQP", constraints=[{"type": "ineq", "fun": lambda z: rows(z, held, active)}],
+                       bounds=[(0.0, 1.0)] * len(free) + [(-30.0, _LEVEL_CAP)],
+                       options={"maxiter": 150, "ftol": 1e-9})
+        record["runs"] += 1
+        record["converged"] += int(res.status == 0)  # SLSQP's own verdict; the exact check decides
+        return res
+
+    def multipliers(res, active):
+        lam = np.asarray(res.get("multipliers", []), dtype=float).ravel()
+        if lam.size != _ROWS * len(names):
+            return {n: 1.0 for n in active}  # no multipliers: hold them all (the leximin ends)
+        return {n: float(np.sum(np.clip(lam[i * _ROWS:(i + 1) * _ROWS], 0.0, None)))
+                for i, n in enumerate(names) if n in active}
+
+    # Stage 1: multi-start, ranked by the exact dense check (not by the solver's claim).
+    active0 = tuple(weights)
     rng = np.random.default_rng(seed)
     cands = [np.full(len(free), 0.5)] + [rng.random(len(free)) for _ in range(starts - 1)]
-    best, runs, converged, used = None, 0, 0, 0
+    used = 0
     for _round in range(rounds + 1):
         used = _round + 1
-        results = []
-        for u0 in cands:
-            t0 = min(analyze_profile(problem, values_of(u0), smooth=True, dense=False).log_margins().values())
-            z0 = np.concatenate([u0, [max(min(t0, _LEVEL_CAP), -_LEVEL_CAP * 5)]])
-            res = minimize(lambda z: -z[-1], z0, jac=lambda z: np.concatenate([np.zeros(len(free)), [-1.0]]),
-                           method="SLSQP", constraints=[{"type": "ineq", "fun": rows}],
-                           bounds=[(0.0, 1.0)] * len(free) + [(-30.0, _LEVEL_CAP)],
-                           options={"maxiter": 150, "ftol": 1e-9})
-            runs += 1
-            converged += int(res.status == 0)  # SLSQP's own verdict; the exact check below decides
-            results.append(res)
-        # Rank by the exact dense check, not by the solver's claim (SLSQP's status is checked there).
         scored = []
-        for res in results:
+        for u0 in cands:
+            res = run(u0, {}, active0)
             a = analyze_profile(problem, values_of(res.x[:-1]))
             scored.append((min(_levels(problem, a).values()) if a.feasible else
                            min(a.log_margins().values()) - 100.0, res, a))
-        _score, res, a = max(scored, key=lambda s: s[0])
-        best = (res, a)
+        _score, first, a = max(scored, key=lambda s: s[0])
         if a.feasible:
             break
         # Add each failing requirement's worst exact force as an operating point, solve again from here.
         for n, m in a.margins.items():
             if not m.met:
                 extra[n] = tuple(sorted(set(extra.get(n, ())) | {a.worst_force[n]}))
-        cands = [res.x[:-1]] + cands[1:2]
-    res, a = best
+        cands = [first.x[:-1]] + cands[1:2]
+    best = {"res": first, "analysis": a}
+    stages_kept = []
+
+    def solve_stage(held, active, warm):
+        if warm is None:  # the first stage, solved above
+            res, an = first, a
+        else:
+            start = best["analysis"]
+            res = run(warm[:-1], held, active)
+            an = analyze_profile(problem, values_of(res.x[:-1]))
+            lv = _levels(problem, an)
+            kept = (res.status == 0 and an.feasible
+                    and all(lv[n] >= level - 1e-3 * max(1.0, abs(level)) for n, level in held.items()))
+            if not kept:  # keep the previous design; hold every remaining requirement where it is
+                lv0 = _levels(problem, start)
+                return Stage(min(lv0[n] for n in active), {n: 1.0 for n in active}, warm)
+        if an.feasible:
+            best.update(res=res, analysis=an)
+        lv = _levels(problem, an)
+        level = min(lv[n] for n in active)
+        stages_kept.append(level)
+        return Stage(level, multipliers(res, active), res.x)
+
+    if a.feasible and weights:
+        leximin(solve_stage, weights)
+    a = best["analysis"]
     forces = {r.name: tuple(springs.operating_forces(problem, a.values, a.profile, r, extra.get(r.name, ())))
               for r in problem.requirements}
     status = "optimal" if a.feasible else "infeasible"
     linear = linear_comparison(problem) if compare else None
-    solver = {"method": "SLSQP", "runs": runs, "converged": converged, "rounds": used}
+    solver = {"method": "SLSQP", "runs": record["runs"], "converged": record["converged"], "rounds": used,
+              "stage_levels": stages_kept}
     return ProfileSolution(problem, status, a, _levels(problem, a), forces, linear, solver)
 
 

@@ -220,3 +220,42 @@ def test_table_profile_analysis_equals_the_dual_rate_away_from_the_knee(tmp_path
     a_d = analyze_profile(dual, _values())
     for name in ("impedance", "large_force_bandwidth", "force"):
         assert math.isclose(a_t.margins[name].margin, a_d.margins[name].margin, rel_tol=1e-9), name
+
+
+def _knee_pair():
+    """The quadruped knee task twice: its linear spring, and a dual rate that is that spring (the stiff
+    stage 1e12 N/m in series, the transition beyond every force)."""
+    import copy
+
+    import yaml
+
+    data = yaml.safe_load((ROOT / "problems" / "quadruped_knee.yaml").read_text())
+    data.pop("pareto")
+    data.pop("baseline")
+    dual = copy.deepcopy(data)
+    dual["design"].pop("spring_rate")
+    dual["design"]["spring"] = {"type": "dual_rate", "soft_rate": {"min": "20 kN/m", "max": "3 MN/m"},
+                                "stiff_rate": "1e12 N/m", "transition_force": "1e9 N"}
+    return parse_problem(data), parse_problem(dual)
+
+
+def test_full_leximin_equals_the_linear_springs_on_an_equivalent_profile():
+    # Every stage, not just the first: the knee's leximin has three distinct levels (power, then the
+    # large-force bandwidth, then the impedance).  The linear spring's comes from IPOPT on the NLP
+    # (codesign.optimize), the profile's from SLSQP on the operating-force analysis: two routes.
+    from codesign.optimize import solve
+    from codesign.springs_solve import solve_profile
+
+    linear, dual = _knee_pair()
+    ref = solve(linear)
+    got = solve_profile(dual, starts=2, rounds=0, compare=False)
+    assert ref.status == got.status == "optimal"
+    levels = sorted(ref.levels.values())
+    assert levels[1] - levels[0] > 0.1 and levels[2] - levels[1] > 0.1  # three stages really happen
+    assert len(got.solver["stage_levels"]) >= 3
+    for name, level in ref.levels.items():
+        assert math.isclose(got.levels[name], level, abs_tol=2e-3), name
+    # The margins reported are the exact analysis' at their worst force, here the linear spring's.
+    for name, m in evaluate(linear, Design.from_mapping(dict(got.analysis.values, spring_rate=got.analysis.values[
+            "spring_rate"]))).requirements.items():
+        assert math.isclose(got.analysis.margins[name].margin, m.margin, rel_tol=1e-6), name
