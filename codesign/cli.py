@@ -274,7 +274,9 @@ def _cmd_solve(args) -> int:
     if problem.spring is not None:  # a nonlinear spring: its operating forces (issue 16)
         from .springs_solve import cli_solve
 
-        return cli_solve(args, problem, _checked_output(args, ["design.json", "report.md", "figures/spring.svg"]))
+        from .report.spring_section import report_files
+
+        return cli_solve(args, problem, _checked_output(args, report_files()))
     out = _checked_output(args, ["design.json"] if args.no_report else _report_files())
     continuous = choice = None
     if problem.catalog:

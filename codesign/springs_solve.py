@@ -375,41 +375,35 @@ def summary_lines(sol: ProfileSolution) -> list[str]:
     lin = sol.linear
     if lin is not None:
         mine = ", ".join(f"{x:.4g}" for x in sol.leximin) if sol.status == "optimal" else "infeasible"
-        theirs = (", ".join(f"{x:.4g}" for x in lin["leximin"]) if lin["status"] == "optimal" else "infeasible")
+        from .report.spring_section import linear_leximin_text
+
+        theirs = linear_leximin_text(lin)
         lines.append(f"  leximin (ln margin/weight, smallest first): this profile [{mine}]; "
                      f"best linear spring [{theirs}]")
     return lines
 
 
 def cli_solve(args, problem: Problem, out) -> int:
-    """``codesign solve`` on a nonlinear-spring task: design.json, and report.md with figures/spring.svg
-    unless ``--no-report``; exit 0 or 3 (no linear spring's front, simulation or HTML report yet)."""
+    """``codesign solve`` on a nonlinear-spring task: design.json, and report.md, report.html and the
+    figures unless ``--no-report`` (:func:`codesign.report.spring_section.write_spring_report`); exit 0 or 3."""
     import json
 
-    from .report.files import write_atomically, write_json
+    from .report.spring_section import eased_by, write_spring_report
 
     sol = solve_profile(problem)
-    data = sol.to_json()
+    simulation = None
+    if getattr(args, "simulate", False) and not args.no_report and sol.status == "optimal":
+        from .springs_sim import report_parts, simulate_profile
 
-    def fill(tmp):
-        write_json(tmp / "design.json", data)
-        if not args.no_report:
-            from .report.spring_section import spring_figure_svg, spring_markdown
-
-            (tmp / "figures").mkdir()
-            (tmp / "figures" / "spring.svg").write_text(spring_figure_svg(sol), encoding="utf-8")
-            (tmp / "report.md").write_text(spring_markdown(sol), encoding="utf-8")
-
-    out = write_atomically(out, fill)
+        simulation = report_parts(simulate_profile(problem, sol.analysis.values))
+    out = write_spring_report(sol, out, args.no_report, simulation)
     if args.json:
-        print(json.dumps(data, indent=2, allow_nan=False))
+        print(json.dumps(sol.to_json(), indent=2, allow_nan=False))
     else:
         print("\n".join(summary_lines(sol)))
-        from .report.spring_section import eased_by
-
         print("  " + eased_by(sol))
-        written = [out / "design.json"] + ([] if args.no_report else [out / "report.md", out / "figures" / "spring.svg"])
-        print("\nwritten: " + ", ".join(str(w) for w in written))
+        names = ["design.json"] if args.no_report else ["design.json", "report.md", "report.html"]
+        print("\nwritten: " + ", ".join(str(out / n) for n in names))
     return 0 if sol.status == "optimal" else 3
 
 

@@ -173,10 +173,24 @@ def test_linear_springs_infeasible_dual_rate_feasible(tmp_path):
     assert run.returncode == 0, run.stdout + run.stderr
     out = json.loads((tmp_path / "dual" / "design.json").read_text())
     assert out["linear_comparison"]["leximin"] == "infeasible"
-    assert "best linear spring [infeasible]" in run.stdout
+    assert "best linear spring [infeasible, closest misses by" in run.stdout
     report = (tmp_path / "dual" / "report.md").read_text()
-    assert "No linear spring meets every requirement" in report
-    assert (tmp_path / "dual" / "figures" / "spring.svg").read_text().lstrip().startswith("<?xml")
+    html = (tmp_path / "dual" / "report.html").read_text()
+    for text in (report, html):
+        assert "No linear spring meets every requirement" in text and "eased the trade by a factor" in text
+    # The factor, by hand from design.json: the profile's smallest weighted margin over the closest
+    # linear design's smallest margin.
+    weighted = out["leximin"]["weights"]
+    mine = min(out["requirements"][n]["margin"] for n in weighted)
+    factor = mine / math.exp(out["linear_comparison"]["closest_smallest_log_margin"])
+    assert f"eased the trade by a factor {factor:.4g}" in html
+    for name in ("spring_profile", "spring_margins"):
+        svg = (tmp_path / "dual" / "figures" / f"{name}.svg").read_text()
+        assert svg.startswith("<svg") and svg[:200] in html  # the same drawing, inline in the HTML
+    from codesign.report.files import read_manifest
+
+    listed = set(read_manifest(tmp_path / "dual")["files"])
+    assert {"report.html", "report.md", "design.json", "figures/spring_margins.svg"} <= listed
     # Independent check: two plants only (k is piecewise constant), by hand from the returned profile.
     d, s = dict(out["design"]), out["spring"]
     k0 = 1.0 / (1.0 / s["soft_rate"] + 1.0 / s["stiff_rate"])

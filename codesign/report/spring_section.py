@@ -1,21 +1,52 @@
 """The report of a nonlinear-spring solve (issue 16): the profile, the margins against
 operating force, and the best linear spring's leximin beside the profile's.
 
-Drawing only; the numbers come from :class:`codesign.springs_solve.ProfileSolution`.
+The same report as a linear solve's — one list of sections rendered by
+:func:`codesign.report.document.to_markdown` and :func:`~codesign.report.document.to_html`,
+figures drawn once by :func:`codesign.report.figures.render` (an SVG file for the Markdown,
+inline in the HTML), everything written by :func:`codesign.report.files.write_atomically`
+under its manifest.  Drawing only; the numbers come from
+:class:`codesign.springs_solve.ProfileSolution`.
 """
 
 from __future__ import annotations
 
-import io
 import math
 
-import matplotlib
-
-matplotlib.use("Agg")  # files only, never a window
-import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["eased_by", "spring_figure_svg", "spring_markdown"]
+from ..units import format_quantity
+from .figures import plt, render  # the report's matplotlib set-up (backend, reproducible SVG)
+
+__all__ = ["FIGURES", "eased_by", "linear_leximin_text", "report_files", "spring_document", "write_spring_report",
+           "profile_figure", "margins_figure"]
+
+#: Figure name → caption.
+FIGURES = {
+    "spring_profile": "The spring: force against deflection, and the local stiffness k(F) = dF/dδ the force "
+                      "loop sees at each operating force (the exact piecewise profile).",
+    "spring_margins": "Each requirement's margin against operating force on the exact profile (≥ 1: met; the "
+                      "dotted line is the transition force).",
+}
+
+
+def report_files(simulation: bool = True) -> list[str]:
+    """Every file a profile solve may write, for the output check before any work."""
+    out = ["design.json", "report.md", "report.html"] + [f"figures/{n}.svg" for n in FIGURES]
+    return out + (["simulation.json", "figures/simulation.svg"] if simulation else [])
+
+
+def _closest_miss(lin) -> float | None:
+    closest = lin.get("closest_smallest_log_margin")
+    return None if closest is None else 100.0 * (1.0 - math.exp(closest))
+
+
+def linear_leximin_text(lin) -> str:
+    """The best linear spring's leximin, or ``infeasible, closest misses by N %``."""
+    if lin["status"] == "optimal":
+        return ", ".join(f"{x:.4g}" for x in lin["leximin"])
+    miss = _closest_miss(lin)
+    return "infeasible" + (f", closest misses by {miss:.3g} %" if miss is not None else "")
 
 
 def eased_by(sol) -> str:
@@ -23,70 +54,224 @@ def eased_by(sol) -> str:
     lin = sol.linear
     if lin is None:
         return "The best linear spring was not solved for comparison."
+    kind = sol.analysis.profile.type.replace("_", "-")
     mine = min(sol.levels.values()) if sol.levels else None
     if lin["status"] != "optimal":
-        closest = lin.get("closest_smallest_log_margin")
-        worst = (f" (the closest linear design misses its worst requirement by "
-                 f"{100 * (1 - math.exp(closest)):.3g} %)") if closest is not None else ""
+        miss = _closest_miss(lin)
+        worst = (f" (the closest linear design misses its worst requirement by {miss:.3g} %)"
+                 if miss is not None else "")
         if sol.status == "optimal":
-            return (f"No linear spring meets every requirement{worst}; this {sol.analysis.profile.type} profile "
-                    f"meets them all, its smallest margin ×{math.exp(mine):.4g}.")
+            text = (f"No linear spring meets every requirement{worst}; this {kind} profile meets them all, its "
+                    f"smallest margin ×{math.exp(mine):.4g}")
+            if miss is not None:
+                factor = math.exp(mine - lin["closest_smallest_log_margin"])
+                text += (f": the {kind} profile eased the trade by a factor {factor:.4g} on the smallest margin "
+                         f"(from ×{math.exp(lin['closest_smallest_log_margin']):.4g} to ×{math.exp(mine):.4g})")
+            return text + "."
         return f"Neither a linear spring nor this profile meets every requirement{worst}."
     theirs = lin["leximin"][0]
     if sol.status != "optimal":
-        return f"The best linear spring meets every requirement (smallest margin ×{math.exp(theirs):.4g}); this profile does not."
+        return (f"The best linear spring meets every requirement (smallest margin ×{math.exp(theirs):.4g}); "
+                "this profile does not.")
+    verdict = (f"the {kind} profile eased the trade by a factor {math.exp(mine - theirs):.4g}" if mine > theirs
+               else f"the {kind} profile does not ease the trade (a factor {math.exp(mine - theirs):.4g})")
     return (f"Smallest weighted margin: ×{math.exp(mine):.4g} with this profile, ×{math.exp(theirs):.4g} with the "
-            f"best linear spring ({lin.get('spring_rate', float('nan')) / 1e3:.4g} kN/m): the profile "
-            f"{'eases' if mine > theirs else 'does not ease'} the trade by a factor {math.exp(mine - theirs):.4g}.")
+            f"best linear spring ({lin.get('spring_rate', float('nan')) / 1e3:.4g} kN/m): {verdict}.")
 
 
-def spring_markdown(sol) -> str:
-    """``report.md`` of a nonlinear-spring solve."""
+def _k(v):
+    return format_quantity(v, "stiffness")
+
+
+def _task(doc, sol, provenance):
+    problem = sol.problem
+    blocks = doc.section("1. The task")
+    if provenance:
+        date = f", {provenance['date']}" if provenance.get("date") else ""
+        blocks.append(("p", f"codesign {provenance.get('codesign')}{date}; task file SHA-256 "
+                            f"`{provenance.get('task_sha256') or 'not a file'}`."))
+    blocks.append(("p", f"Task file `{problem.source}`. Each requirement holds at every operating force of its "
+                        "range (`force_range`), at its force (`at_force`), or, for the loop shape and the force "
+                        "resolution, over |F| ≤ the stall force; the weighted ones "
+                        f"({', '.join(f'{n} ×{w:g}' for n, w in problem.weights)}) are balanced by the "
+                        "lexicographic max–min of ln(margin)/weight, each margin the worst over its forces."))
+    from .text import required_text
+
+    rows = []
+    for r in problem.requirements:
+        forces = getattr(r, "forces", None)
+        where = ("every force" if forces is None and r.metric in ("phase_margin_deg", "resonance_peak_db")
+                 else "—" if forces is None else
+                 f"{forces[0]:.4g} N" if len(forces) == 1 else f"{forces[0]:.4g} … {forces[1]:.4g} N")
+        rows.append([r.name, required_text(r), where])
+    blocks.append(("table", ["requirement", "bound", "operating forces"], rows))
+    spring = problem.spring
+    rows = [[p.name, "fixed" if p.fixed else "chosen", p.text] for p in problem.parameters if p.name != "spring_rate"]
+    if spring["type"] == "dual_rate":
+        rows += [[f"spring.{key}", "fixed" if spring[key][0] == spring[key][1] else "chosen", spring[key][2]]
+                 for key in ("soft_rate", "stiff_rate", "transition_force")]
+    else:
+        rows.append(["spring", "fixed", f"table of {len(spring['forces'])} force–deflection points"])
+    blocks.append(("table", ["design parameter", "", "as written"], rows))
+
+
+def _recommendation(doc, sol):
     a, prof = sol.analysis, sol.analysis.profile
-    lines = [f"# {sol.problem.name}", "", f"Status: **{sol.status}** ({prof.type} spring)", "",
-             "## Nonlinear spring", ""]
+    F_max = a.values["supply_pressure"] * a.values["piston_area"]
+    blocks = doc.section("2. The recommendation" if sol.status == "optimal" else "2. The closest design")
+    if sol.status != "optimal":
+        blocks.append(("p", "**No profile meets every requirement.** The closest design found (the largest "
+                            "smallest margin on the exact check) for reference:"))
+    rows = []
     if prof.type == "dual_rate":
-        lines += ["| soft rate | stiff rate | transition force | k(0) |", "|---|---|---|---|",
-                  (f"| {prof.soft_rate / 1e3:.4g} kN/m | {prof.stiff_rate / 1e3:.4g} kN/m | "
-                   f"{prof.transition_force:.4g} N | {prof.rate_at_zero / 1e3:.4g} kN/m |"), ""]
-    lines += ["| requirement | required | achieved (worst) | margin | at force |", "|---|---|---|---|---|"]
-    for n, m in a.margins.items():
-        req = sol.problem.requirement(n)
-        ach = f"{m.achieved:.4g}" if m.achieved is not None else "—"
-        mar = f"{m.margin:.4g}" if m.margin is not None else "—"
-        lines.append(f"| {n} | {req.text} | {ach} (SI) | {mar} | {a.worst_force[n]:.4g} N |")
-    lines += ["", "### Against the best linear spring", "", eased_by(sol), ""]
+        rows += [["soft stage rate", _k(prof.soft_rate)], ["stiff stage rate", _k(prof.stiff_rate)],
+                 ["transition force (soft stage solid)", format_quantity(prof.transition_force, "force")]]
+    rows += [["k(0), series rate below the transition", _k(prof.rate_at_zero)],
+             ["largest k(F) for |F| ≤ stall force", _k(prof.rate_max(F_max))],
+             ["spring travel at stall force", format_quantity(abs(prof.deflection(F_max)), "length")],
+             ["energy stored at stall force", f"{prof.energy(F_max):.4g} J"]]
+    for key, dim in (("piston_area", "area"), ("supply_pressure", "pressure"), ("valve_rated_flow", "flow")):
+        rows.append([key.replace("_", " "), format_quantity(a.values[key], dim)])
+    rows += [["κ at zero force (eq 12)", f"{a.values['kappa']:.4g}"],
+             ["I at zero force (eq 12)", f"{a.values['I']:.4g}"]]
+    blocks.append(("p", "The spring a supplier needs, and the rest of the design. κ and I are referred to k(0); "
+                        "the physical PI gains are fixed, so at an operating force F the loop sees κ unchanged, "
+                        "I(F) = I·k(0)/k(F) and ω_o ∝ k(F)."))
+    blocks.append(("table", ["", "value"], rows))
+    rows = []
+    for r in sol.problem.requirements:
+        m = a.margins[r.name]
+        from .text import required_text
+
+        rows.append([r.name, required_text(r),
+                     format_quantity(m.achieved, r.dimension, r.unit) if m.achieved is not None else "—",
+                     "—" if m.margin is None else f"{m.margin:.3f}", f"{a.worst_force[r.name]:.4g} N",
+                     "met" if m.met else "**NOT MET**"])
+    blocks.append(("p", "Margins on the exact profile, each at its worst operating force (a dense check of "
+                        "201 forces per range, both sides of the transition):"))
+    blocks.append(("table", ["requirement", "required", "achieved (worst)", "margin", "worst at force", ""], rows))
+
+
+def _comparison(doc, sol, number):
+    blocks = doc.section(f"{number}. Against the best linear spring")
+    blocks.append(("p", "The paper's closing conjecture — \"nonlinear stiffening springs may ease the design "
+                        "tradeoffs\" — answered on this task: the best linear spring (any rate in the profile's "
+                        "span, every other parameter free, the same requirements at zero force) against this "
+                        "profile."))
+    blocks.append(("p", eased_by(sol)))
     if sol.linear is not None:
-        theirs = sol.linear["leximin"]
-        theirs = ", ".join(f"{x:.4g}" for x in theirs) if isinstance(theirs, list) else theirs
         mine = ", ".join(f"{x:.4g}" for x in sol.leximin) if sol.status == "optimal" else "infeasible"
-        lines += [(f"Leximin (ln margin/weight, smallest first): this profile [{mine}]; best linear spring "
-                   f"[{theirs}]."), ""]
-    lines += ["![force–deflection, k(F) and margins against operating force](figures/spring.svg)", ""]
-    return "\n".join(lines)
+        rate = sol.linear.get("spring_rate")
+        blocks.append(("table", ["spring", "leximin (ln margin/weight, smallest first)"], [
+            [f"this {sol.analysis.profile.type.replace('_', '-')} profile", mine],
+            ["best linear spring" + (f" ({_k(rate)})" if rate else ""), linear_leximin_text(sol.linear)]]))
+    stages = (sol.solver or {}).get("stage_levels")
+    if stages:
+        blocks.append(("p", f"The leximin took {len(stages)} stage(s), levels "
+                            f"{', '.join(f'{x:.4g}' for x in stages)}: each holds the requirements that "
+                            "blocked the previous one and raises the rest."))
 
 
-def spring_figure_svg(sol) -> str:
-    """Force–deflection curve, local stiffness k(F), and each requirement's margin against force."""
+def _assumptions(doc, number):
+    blocks = doc.section(f"{number}. Model assumptions and software")
+    from ..review import _versions
+
+    blocks.append(("list", [
+        "Robinson & Pratt (ICRA 2000), section III, at each operating force: every linear metric is the "
+        "paper's with the local stiffness k(F) and the physical PI gains, which software sets and which do not "
+        "change with force.",
+        "A dual-rate spring is a soft and a stiff spring in series, the soft one solid above the transition "
+        "force; the optimizer sees the transition smoothed over 1.5 % of it, every check uses the exact step.",
+        "Margins: achieved/required for a floor, required/achieved for a ceiling (ratio of linear magnitudes "
+        "for decibels), the worst over the requirement's operating forces.",
+    ]))
+    blocks.append(("table", ["software", "version"], [[k, v] for k, v in _versions().items()]))
+
+
+def spring_document(sol, available, provenance=None, simulation_section=None):
+    """The report as :class:`codesign.report.document.Document` sections."""
+    from .document import Document
+
+    doc = Document(f"Design review: {sol.problem.name}")
+    _task(doc, sol, provenance)
+    _recommendation(doc, sol)
+    blocks = doc.section("3. Figures")
+    blocks += [("figure", n, c) for n, c in FIGURES.items() if n in available]
+    _comparison(doc, sol, 4)
+    number = 5
+    if simulation_section is not None:
+        simulation_section(doc, number)
+        number += 1
+    _assumptions(doc, number)
+    return doc
+
+
+def profile_figure(sol):
+    """Force–deflection curve and the local stiffness k(F), up to the stall force."""
     a, prof = sol.analysis, sol.analysis.profile
     F_max = a.values["supply_pressure"] * a.values["piston_area"]
     F = np.linspace(0.0, F_max, 600)
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
+    if prof.type == "dual_rate" and prof.transition_force < F_max:
+        F = np.sort(np.concatenate([F, [prof.transition_force * (1 - 1e-9), prof.transition_force]]))
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.6))
     ax[0].plot([1e3 * prof.deflection(f) for f in F], F, color="#1f77b4")
     ax[0].set(xlabel="deflection (mm)", ylabel="force (N)", title="force–deflection")
     ax[1].plot(F, [prof.stiffness(f) / 1e3 for f in F], color="#2ca02c")
     ax[1].set(xlabel="force (N)", ylabel="k(F) (kN/m)", title="local stiffness", yscale="log")
-    for n, pairs in a.per_force.items():
-        pts = [(f, math.log(m.margin)) for f, m in pairs if m.margin and m.margin > 0]
-        if len(pts) > 1:
-            ax[2].plot(*zip(*pts), label=n)
-        elif pts:
-            ax[2].plot(*zip(*pts), "o", label=n)
-    ax[2].axhline(0.0, color="k", lw=0.8)
-    ax[2].set(xlabel="operating force (N)", ylabel="ln margin", title="margins against operating force")
-    ax[2].legend(fontsize=7)
     fig.tight_layout()
-    buf = io.StringIO()
-    fig.savefig(buf, format="svg", bbox_inches="tight", metadata={"Date": None})
-    plt.close(fig)
-    return buf.getvalue()
+    return fig
+
+
+def margins_figure(sol):
+    """Each requirement's margin against operating force (log axis, 1 = just met)."""
+    a, prof = sol.analysis, sol.analysis.profile
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    for n, pairs in a.per_force.items():
+        pts = [(f, m.margin) for f, m in pairs if m.margin and m.margin > 0 and math.isfinite(m.margin)]
+        if len(pts) > 1:
+            ax.plot(*zip(*pts), label=n)
+        elif pts:
+            ax.plot(*zip(*pts), "o", label=n)
+    ax.axhline(1.0, color="k", lw=0.8)
+    if prof.type == "dual_rate":
+        ax.axvline(prof.transition_force, color="0.4", ls=":", lw=0.8)
+    ax.set(xlabel="operating force (N)", ylabel="margin (≥ 1: met)", title="margins against operating force",
+           yscale="log")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def write_spring_report(sol, out_dir, no_report=False, simulation=None):
+    """design.json, and unless ``no_report`` report.md, report.html and the figures, whole or not at all.
+
+    ``simulation``: ``(json, figure, section)`` of ``--simulate`` — its data, a matplotlib figure and a
+    callable adding its section — or None.
+    """
+    from ..review import provenance as _provenance
+    from .document import to_html, to_markdown
+    from .files import write_atomically, write_json
+
+    data = sol.to_json()
+
+    def fill(tmp):
+        write_json(tmp / "design.json", data)
+        if no_report:
+            return
+        (tmp / "figures").mkdir()
+        svgs, paths = {}, {}
+        figures = [("spring_profile", profile_figure(sol)), ("spring_margins", margins_figure(sol))]
+        if simulation is not None:
+            write_json(tmp / "simulation.json", simulation[0])
+            figures.append(("simulation", simulation[1]))
+        for name, fig in figures:
+            svg, _ = render(fig, png=False)
+            (tmp / "figures" / f"{name}.svg").write_text(svg, encoding="utf-8")
+            svgs[name], paths[name] = svg, f"figures/{name}.svg"
+        pv = _provenance(sol.problem)
+        doc = spring_document(sol, set(svgs), pv, simulation[2] if simulation is not None else None)
+        (tmp / "report.md").write_text(to_markdown(doc, paths) + "\n", encoding="utf-8")
+        footer = f"codesign {pv.get('codesign', '')} · {sol.problem.name}"
+        (tmp / "report.html").write_text(to_html(doc, svgs, footer) + "\n", encoding="utf-8")
+
+    return write_atomically(out_dir, fill)
