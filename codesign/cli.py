@@ -272,9 +272,8 @@ def _cmd_solve(args) -> int:
 
     problem = load_problem(args.problem)
     if problem.spring is not None:  # a nonlinear spring: its operating forces (issue 16)
-        from .springs_solve import cli_solve
-
         from .report.spring_section import report_files
+        from .springs_solve import cli_solve
 
         return cli_solve(args, problem, _checked_output(args, report_files()))
     out = _checked_output(args, ["design.json"] if args.no_report else _report_files())
@@ -331,8 +330,13 @@ def _cmd_simulate(args) -> int:
     from .simulate import simulate, summary
 
     problem = load_problem(args.problem)
-    from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
-    refuse_profile(problem, "simulate")
+    if problem.spring is not None:  # issue 16: the profile's spring in the time domain
+        from .springs import refuse_profile
+        from .springs_sim import cli_simulate
+
+        if args.duty_cycle:
+            refuse_profile(problem, "simulate --duty-cycle")
+        return cli_simulate(args, problem, _checked_output(args, ["simulation.json", "simulation.png"]))
     design = read_design(args.design, problem, args.problem) if args.design else analyze(problem).design
     if args.duty_cycle:  # issue 15: prints only, writes nothing
         return _simulate_duty_cycle(args, problem, design)

@@ -407,10 +407,8 @@ def cli_solve(args, problem: Problem, out) -> int:
     return 0 if sol.status == "optimal" else 3
 
 
-def cli_analyze(args, problem: Problem) -> int:
-    """``codesign analyze`` on a nonlinear-spring task: the baseline at its operating forces."""
-    import json
-
+def baseline_values(problem: Problem) -> dict:
+    """The task's baseline design (SI) with its profile's values; SpecError naming what is missing."""
     from .errors import SpecError
 
     values = {p.name: p.value for p in problem.parameters if p.fixed}
@@ -427,6 +425,15 @@ def cli_analyze(args, problem: Problem) -> int:
     if missing:
         raise SpecError(problem.source, [(f"baseline.{n}", f"missing (design.{n} is a range, so analyze needs a value)")
                                          for n in missing])
+    return values
+
+
+def cli_analyze(args, problem: Problem) -> int:
+    """``codesign analyze`` on a nonlinear-spring task: the baseline at its operating forces."""
+    import json
+
+
+    values = baseline_values(problem)
     a = analyze_profile(problem, values)
     levels = _levels(problem, a)
     sol = ProfileSolution(problem, "feasible" if a.feasible else "infeasible", a, levels, {})

@@ -273,3 +273,36 @@ def test_full_leximin_equals_the_linear_springs_on_an_equivalent_profile():
     for name, m in evaluate(linear, Design.from_mapping(dict(got.analysis.values, spring_rate=got.analysis.values[
             "spring_rate"]))).requirements.items():
         assert math.isclose(got.analysis.margins[name].margin, m.margin, rel_tol=1e-6), name
+
+
+def test_simulate_a_profile_steady_travel_and_backdrive_by_hand(tmp_path):
+    # `simulate` on a dual-rate task (every value fixed: the baseline is the design).  Independent routes:
+    # the piston travel that holds each step's force, from the integrated valve flow, against
+    # ∫ dF/k(F) by hand (soft and stiff in series up to F_t, the stiff one alone above); backdriving
+    # through the soft stage against eq 6 at k(0) from tests/independent.py.
+    import yaml
+
+    data = _task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N")
+    task = tmp_path / "dual.yaml"
+    task.write_text(yaml.safe_dump(data))
+    run = _cli("simulate", str(task), "-o", str(tmp_path / "sim"), "--json")
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout)
+    assert json.loads((tmp_path / "sim" / "simulation.json").read_text()) == out
+    assert (tmp_path / "sim" / "simulation.png").read_bytes()[:4] == b"\x89PNG"
+    st = out["step"]
+    forces = st["force"]
+    assert min(forces) < FT < max(forces)  # the steps cross the transition
+    for F, held, travel in zip(forces, st["steady_force"], st["steady_travel"]):
+        by_hand = F / SERIES if F <= FT else FT / SERIES + (F - FT) / STIFF
+        assert math.isclose(held, F, rel_tol=2e-3)
+        assert math.isclose(travel, by_hand, rel_tol=2e-3), F
+    bd = out["backdrive"]
+    A, P_s, Q_o = 3e-4, 7e6, 10e-3 / 60
+    w0 = ind.omega_o(SERIES, A, P_s, Q_o)
+    V = 2 * math.pi * 100 / w0
+    assert bd["motion"] * SERIES < FT  # the soft stage only
+    for w, k in zip(bd["frequency"], bd["stiffness"]):
+        assert math.isclose(k, SERIES * abs(ind.Z_over_ks(1j * w / w0, 2.0, 0.3, V)), rel_tol=1e-2), w
+    sines = out["large_force_sines"]
+    assert max(sines["commanded"]) >= 0.85 * P_s * A  # large-force sines

@@ -16,10 +16,21 @@ import math
 import numpy as np
 
 from ..units import format_quantity
-from .figures import plt, render  # the report's matplotlib set-up (backend, reproducible SVG)
+from .figures import (  # the report's matplotlib set-up (backend, reproducible SVG)
+    plt,
+    render,
+)
 
-__all__ = ["FIGURES", "eased_by", "linear_leximin_text", "report_files", "spring_document", "write_spring_report",
-           "profile_figure", "margins_figure"]
+__all__ = [
+    "FIGURES",
+    "eased_by",
+    "linear_leximin_text",
+    "margins_figure",
+    "profile_figure",
+    "report_files",
+    "spring_document",
+    "write_spring_report",
+]
 
 #: Figure name → caption.
 FIGURES = {
