@@ -420,8 +420,10 @@ def _cmd_pareto(args) -> int:
     from .spec import SpecError
 
     problem = load_problem(args.problem)
-    from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
-    refuse_profile(problem, "pareto")
+    if problem.spring is not None:  # issue 16: a front over the profile's parameters
+        from .springs_front import cli_pareto
+
+        return cli_pareto(args, problem, _checked_output(args, _FRONT_FILES))
     out = _checked_output(args, _FRONT_FILES)
     front = pareto_front(problem, objectives=args.objectives, points=args.points, progress=_Progress("Pareto front"))
     try:

@@ -196,6 +196,74 @@ def _levels(problem, analysis):
     return {n: logs[n] / w for n, w in problem.weights}
 
 
+class _Search:
+    """SLSQP on the operating-force rows of one task (shared by the leximin and the fronts): the free
+    parameters in scaled logarithms ``u ∈ [0, 1]``, then the level ``t``."""
+
+    def __init__(self, problem: Problem, weights: Mapping[str, float] | None = None):
+        self.problem = problem
+        params = profile_parameters(problem)
+        self.free = [p for p in params if not p.fixed]
+        self.fixed_values = {p.name: p.value for p in params if p.fixed}
+        self.lo = np.array([math.log(p.lower) for p in self.free])
+        self.hi = np.array([math.log(p.upper) for p in self.free])
+        self.weights = dict(problem.weights if weights is None else weights)
+        self.names = [r.name for r in problem.requirements]
+        self.extra: dict[str, tuple] = {}
+        self.record = {"runs": 0, "converged": 0}
+
+    def values_of(self, u) -> dict:
+        v = dict(self.fixed_values)
+        v.update({p.name: float(math.exp(self.lo[i] + u[i] * (self.hi[i] - self.lo[i])))
+                  for i, p in enumerate(self.free)})
+        return v
+
+    def levels(self, analysis) -> dict:
+        logs = analysis.log_margins()
+        return {n: logs[n] / self.weights.get(n, 1.0) for n in self.names}
+
+    def rows(self, z, held, active):
+        # Active requirements must reach w t, held ones their level, the others (loop-shape constraints,
+        # unweighted requirements) must hold.
+        a = analyze_profile(self.problem, self.values_of(z[:-1]), smooth=True, dense=False, extra=self.extra)
+        out = []
+        for n in self.names:
+            per = sorted(math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR for _, m in a.per_force[n])
+            # SLSQP needs a fixed number of rows: the _ROWS smallest, the smallest repeated when fewer
+            # (the set of forces changes with the design: the transition's sides, the largest force).
+            per = (per + [per[0]] * _ROWS)[:_ROWS]
+            if n in active:
+                out += [x - self.weights[n] * z[-1] for x in per]
+            elif n in held:
+                out += [x - self.weights[n] * held[n] + _HOLD for x in per]
+            else:
+                out += [x - 1e-4 for x in per]
+        return np.array(out)
+
+    def run(self, u0, held, active):
+        """Maximise ``t`` from ``u0``; SLSQP's result (its status is counted, the exact check decides)."""
+        from scipy.optimize import minimize
+
+        a0 = analyze_profile(self.problem, self.values_of(u0), smooth=True, dense=False, extra=self.extra)
+        t0 = min(self.levels(a0)[n] for n in active)
+        z0 = np.concatenate([u0, [max(min(t0, _LEVEL_CAP), -30.0)]])
+        nf = len(self.free)
+        res = minimize(lambda z: -z[-1], z0, jac=lambda z: np.concatenate([np.zeros(nf), [-1.0]]),
+                       method="SLSQP", constraints=[{"type": "ineq", "fun": lambda z: self.rows(z, held, active)}],
+                       bounds=[(0.0, 1.0)] * nf + [(-30.0, _LEVEL_CAP)],
+                       options={"maxiter": 150, "ftol": 1e-9})
+        self.record["runs"] += 1
+        self.record["converged"] += int(res.status == 0)
+        return res
+
+    def multipliers(self, res, active):
+        lam = np.asarray(res.get("multipliers", []), dtype=float).ravel()
+        if lam.size != _ROWS * len(self.names):
+            return {n: 1.0 for n in active}  # no multipliers: hold them all (the leximin ends)
+        return {n: float(np.sum(np.clip(lam[i * _ROWS:(i + 1) * _ROWS], 0.0, None)))
+                for i, n in enumerate(self.names) if n in active}
+
+
 _HOLD = 1e-5  # ln margin an earlier stage's level may give back (SLSQP's own tolerance)
 
 
@@ -210,62 +278,11 @@ def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: i
     stage is kept only when the exact dense check still meets every requirement and holds
     every earlier level.
     """
-    from scipy.optimize import minimize
-
     from .leximin import Stage, leximin
 
-    params = profile_parameters(problem)
-    free = [p for p in params if not p.fixed]
-    fixed_values = {p.name: p.value for p in params if p.fixed}
-    lo = np.array([math.log(p.lower) for p in free])
-    hi = np.array([math.log(p.upper) for p in free])
-    weights = dict(problem.weights)
-    names = [r.name for r in problem.requirements]
-
-    def values_of(u):
-        v = dict(fixed_values)
-        v.update({p.name: float(math.exp(lo[i] + u[i] * (hi[i] - lo[i]))) for i, p in enumerate(free)})
-        return v
-
-    extra: dict[str, tuple] = {}
-    record = {"runs": 0, "converged": 0}
-
-    def rows(z, held, active):
-        # Active weighted requirements must reach t, held ones their level, the others (loop-shape
-        # constraints, weight 0) must hold.
-        a = analyze_profile(problem, values_of(z[:-1]), smooth=True, dense=False, extra=extra)
-        out = []
-        for n in names:
-            per = sorted(math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR for _, m in a.per_force[n])
-            # SLSQP needs a fixed number of rows: the _ROWS smallest, the smallest repeated when fewer
-            # (the set of forces changes with the design: the transition's sides, the largest force).
-            per = (per + [per[0]] * _ROWS)[:_ROWS]
-            if n in active:
-                out += [x - weights[n] * z[-1] for x in per]
-            elif n in held:
-                out += [x - weights[n] * held[n] + _HOLD for x in per]
-            else:
-                out += [x - 1e-4 for x in per]
-        return np.array(out)
-
-    def run(u0, held, active):
-        a0 = analyze_profile(problem, values_of(u0), smooth=True, dense=False, extra=extra)
-        t0 = min(_levels(problem, a0)[n] for n in active)
-        z0 = np.concatenate([u0, [max(min(t0, _LEVEL_CAP), -30.0)]])
-        res = minimize(lambda z: -z[-1], z0, jac=lambda z: np.concatenate([np.zeros(len(free)), [-1.0]]),
-                       method="SLSQP", constraints=[{"type": "ineq", "fun": lambda z: rows(z, held, active)}],
-                       bounds=[(0.0, 1.0)] * len(free) + [(-30.0, _LEVEL_CAP)],
-                       options={"maxiter": 150, "ftol": 1e-9})
-        record["runs"] += 1
-        record["converged"] += int(res.status == 0)  # SLSQP's own verdict; the exact check decides
-        return res
-
-    def multipliers(res, active):
-        lam = np.asarray(res.get("multipliers", []), dtype=float).ravel()
-        if lam.size != _ROWS * len(names):
-            return {n: 1.0 for n in active}  # no multipliers: hold them all (the leximin ends)
-        return {n: float(np.sum(np.clip(lam[i * _ROWS:(i + 1) * _ROWS], 0.0, None)))
-                for i, n in enumerate(names) if n in active}
+    search = _Search(problem)
+    free, weights, values_of, run = search.free, search.weights, search.values_of, search.run
+    extra, record, multipliers = search.extra, search.record, search.multipliers
 
     # Stage 1: multi-start, ranked by the exact dense check (not by the solver's claim).
     active0 = tuple(weights)

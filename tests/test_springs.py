@@ -306,3 +306,24 @@ def test_simulate_a_profile_steady_travel_and_backdrive_by_hand(tmp_path):
         assert math.isclose(k, SERIES * abs(ind.Z_over_ks(1j * w / w0, 2.0, 0.3, V)), rel_tol=1e-2), w
     sines = out["large_force_sines"]
     assert max(sines["commanded"]) >= 0.85 * P_s * A  # large-force sines
+
+
+def test_pareto_over_an_equivalent_profile_equals_the_linear_front():
+    # The ε-constraint on the SLSQP path over the profile's parameters against codesign.pareto's front
+    # of the linear spring (IPOPT on the NLP): a profile that is that spring gives the same front.
+    import numpy as np
+
+    from codesign.pareto import pareto_front
+    from codesign.springs_front import pareto_profile
+
+    linear, dual = _knee_pair()
+    objectives = ("large_force_bandwidth", "impedance")
+    ref = pareto_front(linear, objectives=objectives, points=6)
+    got = pareto_profile(dual, objectives=objectives, points=6)
+    assert len(got.points) >= 5 and all(a.feasible for a in got.points)
+    r = np.log(np.array([p.values for p in ref.points]))
+    g = np.log(np.array(got.values))
+    for end in (0, -1):  # the lexicographic ends
+        assert np.allclose(g[end], r[end], atol=5e-3), (g[end], r[end])
+    for w, z in g:  # every point on the linear front (log–log interpolation between its points)
+        assert abs(z - np.interp(w, r[:, 0], r[:, 1])) < 5e-3, (w, z)
