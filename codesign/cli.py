@@ -110,7 +110,9 @@ def _points(text: str) -> int:
 
 
 def _vary(text: str):
-    from .sweep import parse_vary
+    from .springs_front import (
+        parse_spring_vary as parse_vary,  # issue 16: design.spring.* paths too
+    )
 
     try:
         return parse_vary(text)
@@ -386,14 +388,16 @@ def _cmd_sweep(args) -> int:
     from .sweep import SWEEP_FILES, DaskMissing, run_sweep
 
     problem = load_problem(args.problem)
-    from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
-    refuse_profile(problem, "sweep")
     paths = [a.path for a in args.vary]
     if len(set(paths)) != len(paths):
         _err("codesign sweep: error: --vary names a path twice")
         return EXIT_BAD_INPUT
     out = Path(args.output) if args.output else Path("results") / Path(args.problem).stem / "sweep"
     check_output_dir(out, [*SWEEP_FILES, "points/x"])
+    if problem.spring is not None:  # issue 16: each point over the profile's parameters
+        from .springs_front import cli_sweep
+
+        return cli_sweep(args, problem, out)
     try:
         rows = run_sweep(args.problem, args.vary, out, workers=args.workers, scheduler=args.scheduler,
                          progress=_Progress("sweep points"))

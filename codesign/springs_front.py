@@ -16,8 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .pareto import OBJECTIVES, nondominated
-from .springs_solve import ProfileAnalysis, _Search, analyze_profile
+# codesign.pareto and codesign.springs_solve are imported where used: `sweep --vary` parses its paths here.
 
 __all__ = ["ProfileFront", "cli_pareto", "objective_of", "pareto_profile"]
 
@@ -47,7 +46,7 @@ class ProfileFront:
     solves: int
 
 
-def objective_of(analysis: ProfileAnalysis, name: str) -> float:
+def objective_of(analysis, name: str) -> float:
     """An objective's value (SI): its requirement's achieved metric at the worst operating force."""
     return float(analysis.margins[name].achieved)
 
@@ -60,6 +59,9 @@ def pareto_profile(problem, objectives=None, points: int | None = None, starts: 
     ValueError
         Not two objectives, or an objective that is not a requirement of the task.
     """
+    from .pareto import OBJECTIVES, nondominated
+    from .springs_solve import _Search, analyze_profile
+
     objectives = tuple(objectives or problem.pareto_objectives)
     points = int(points or problem.pareto_points)
     names = [r.name for r in problem.requirements]
@@ -110,6 +112,7 @@ def pareto_profile(problem, objectives=None, points: int | None = None, starts: 
 
 
 def _front_figure(front):
+    from .pareto import OBJECTIVES
     from .report.figures import plt
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
@@ -162,3 +165,103 @@ def cli_pareto(args, problem, out) -> int:
         print("  " + ", ".join(f"{o} {x:.5g}" for o, x in zip(front.objectives, v)))
     print(f"\nwritten: {out / 'pareto.csv'}, {out / 'pareto.json'}" + (f", {out / 'pareto.png'}" if front.points else ""))
     return 0 if front.points else 3
+
+
+#: Paths of a profile's values a sweep may vary, and their dimension and SI unit.
+SPRING_PATHS = {"soft_rate": ("stiffness", "N/m"), "stiff_rate": ("stiffness", "N/m"),
+                "transition_force": ("force", "N")}
+
+
+def parse_spring_vary(spec: str):
+    """``design.spring.KEY[.min|.max]=START:STOP:N`` into a :class:`codesign.sweep.Axis` (ValueError naming
+    what is wrong); other paths go to :func:`codesign.sweep.parse_vary`."""
+    from .sweep import Axis, parse_vary
+    from .units import parse_quantity
+
+    path, _, rng = spec.partition("=")
+    parts = path.strip().split(".")
+    if parts[:2] != ["design", "spring"]:
+        return parse_vary(spec)
+    if len(parts) not in (3, 4) or parts[2] not in SPRING_PATHS or (len(parts) == 4 and parts[3] not in ("min", "max")):
+        raise ValueError(f"unknown path '{path.strip()}' (expected design.spring.soft_rate, stiff_rate or "
+                         "transition_force, optionally .min or .max)")
+    dim, unit = SPRING_PATHS[parts[2]]
+    fields = rng.split(":")
+    if len(fields) != 3:
+        raise ValueError(f"{path.strip()}: expected START:STOP:N, got '{rng}'")
+    try:
+        start, stop = (parse_quantity(f, dim) for f in fields[:2])
+        n = int(fields[2])
+    except Exception as exc:  # noqa: BLE001 - a quantity's own message, in one line
+        raise ValueError(f"{path.strip()}: {exc}") from None
+    if not 1 <= n <= 1000 or not (start > 0 and stop > 0):
+        raise ValueError(f"{path.strip()}: expected positive START, STOP and 1 to 1000 values")
+    values = tuple(start * (stop / start) ** (k / (n - 1)) for k in range(n)) if n > 1 else (start,)
+    return Axis(path.strip(), dim, values, tuple(f"{v!r} {unit}" for v in values))
+
+
+def sweep_profile(task_path, axes, starts: int = 3) -> list[dict]:
+    """Solve every point of the grid (one process, in order): per point the varied values, the status,
+    the design and profile (SI), each requirement's margin at its worst force, and the leximin."""
+    from pathlib import Path
+
+    from .spec import load_problem, parse_problem
+    from .springs_solve import solve_profile
+    from .sweep import grid, resolved_task
+    from .yamlfile import read_yaml
+
+    task_path = Path(task_path)
+    load_problem(task_path)
+    task = read_yaml(task_path)
+    rows = []
+    for point in grid(axes):
+        problem = parse_problem(resolved_task(task, point), base=task_path.parent,
+                                source=f"{task_path} with {', '.join(f'{q}={t}' for q, _, t in point)}")
+        sol = solve_profile(problem, starts=starts, compare=False)
+        a = sol.analysis
+        row = {path: value for path, value, _ in point}
+        row.update(status=sol.status, **{k: v for k, v in a.values.items()},
+                   **{f"margin_{n}": m.margin for n, m in a.margins.items()},
+                   **{f"worst_force_{n}": a.worst_force[n] for n in a.margins})
+        row["leximin"] = list(sol.leximin)
+        rows.append(row)
+    return rows
+
+
+def cli_sweep(args, problem, out) -> int:
+    """``codesign sweep`` on a nonlinear-spring task: sweep.csv and sweep.md; exit 0, or 3 if no point
+    is feasible."""
+    import csv
+
+    from .report.files import write_atomically
+
+    rows = sweep_profile(args.problem, args.vary)
+    columns = []
+    for r in rows:
+        columns += [k for k in r if k not in columns]
+
+    def cell(v):
+        return ";".join(f"{x!r}" for x in v) if isinstance(v, list) else ("" if v is None else v)
+
+    def fill(tmp):
+        with open(tmp / "sweep.csv", "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(columns)
+            w.writerows([[cell(r.get(k)) for k in columns] for r in rows])
+        ok = sum(r["status"] == "optimal" for r in rows)
+        lines = [f"# Sweep: {problem.name} ({problem.spring['type']} spring)", "",
+                 f"{len(rows)} points, {ok} feasible. Varied: "
+                 + ", ".join(f"`{a.path}` from {a.texts[0]} to {a.texts[-1]}" for a in args.vary) + ".", "",
+                 "| " + " | ".join([a.path for a in args.vary] + ["status", "k(0) (N/m)", "leximin"]) + " |",
+                 "|" + "---|" * (len(args.vary) + 3)]
+        for r in rows:
+            lines.append("| " + " | ".join([f"{r[a.path]:.4g}" for a in args.vary] + [
+                r["status"], f"{r['spring_rate']:.4g}", ", ".join(f"{v:.4f}" for v in r["leximin"])]) + " |")
+        (tmp / "sweep.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+    out = write_atomically(out, fill, merge=True)
+    ok = sum(r["status"] == "optimal" for r in rows)
+    print(f"{problem.name} — sweep of {len(rows)} points over the {problem.spring['type']} spring: {ok} feasible, "
+          f"{len(rows) - ok} infeasible")
+    print(f"\nwritten: {out / 'sweep.csv'}, {out / 'sweep.md'}")
+    return 0 if ok else 3

@@ -327,3 +327,38 @@ def test_pareto_over_an_equivalent_profile_equals_the_linear_front():
         assert np.allclose(g[end], r[end], atol=5e-3), (g[end], r[end])
     for w, z in g:  # every point on the linear front (log–log interpolation between its points)
         assert abs(z - np.interp(w, r[:, 0], r[:, 1])) < 5e-3, (w, z)
+
+
+def test_sweep_over_an_equivalent_profile_equals_the_linear_solves(tmp_path):
+    # Each sweep point over the profile (SLSQP) against codesign.optimize.solve (IPOPT) of the same point
+    # with the linear spring the profile is; the path parser takes design.spring.* and the usual paths.
+    import copy
+
+    import yaml
+
+    from codesign.optimize import solve
+    from codesign.springs_front import parse_spring_vary, sweep_profile
+
+    data = yaml.safe_load((ROOT / "problems" / "quadruped_knee.yaml").read_text())
+    data.pop("pareto")
+    data.pop("baseline")
+    dual = copy.deepcopy(data)
+    dual["design"].pop("spring_rate")
+    dual["design"]["spring"] = {"type": "dual_rate", "soft_rate": {"min": "20 kN/m", "max": "3 MN/m"},
+                                "stiff_rate": "1e12 N/m", "transition_force": "1e9 N"}
+    task = tmp_path / "knee_dual.yaml"
+    task.write_text(yaml.safe_dump(dual))
+    axis = parse_spring_vary("requirements.large_force_bandwidth=8 Hz:14 Hz:2")
+    rows = sweep_profile(task, [axis], starts=2)
+    assert [r["status"] for r in rows] == ["optimal", "optimal"]
+    for row, text in zip(rows, axis.texts):
+        lin = copy.deepcopy(data)
+        lin["requirements"]["large_force_bandwidth"] = text
+        ref = solve(parse_problem(lin))
+        assert ref.status == "optimal"
+        assert len(row["leximin"]) == len(ref.leximin)
+        for a, b in zip(row["leximin"], ref.leximin):
+            assert math.isclose(a, b, abs_tol=2e-3), (text, row["leximin"], ref.leximin)
+    with pytest.raises(ValueError, match="design.spring.soft_rate, stiff_rate or transition_force"):
+        parse_spring_vary("design.spring.softrate=1 kN/m:2 kN/m:2")
+    assert parse_spring_vary("design.spring.transition_force.max=100 N:200 N:3").values[-1] == 200.0
