@@ -107,7 +107,7 @@ def _flow(act, x_v, F_l):
     return act.Q_o * x_v * root
 
 
-def _run(act: ProfileActuator, t_end, command, motion, n_out, n_lanes, x0=None):
+def _run(act: ProfileActuator, t_end, command, motion, n_out, n_lanes, x0=None, geometric=False):
     """Integrate ``n_lanes`` cases as one ODE, each from rest or from the piston at ``x0`` (m, the spring
     deflected, the spool closed); returns times, F_l, x_p and the piston travel from the integrated valve
     flow (``∫Q dt / A``), per lane."""
@@ -123,6 +123,8 @@ def _run(act: ProfileActuator, t_end, command, motion, n_out, n_lanes, x0=None):
         return np.concatenate([(u - x_v) / act.tau_v, Q / act.A, dz, Q])
 
     t_eval = np.linspace(0.0, t_end, n_out)
+    if geometric:  # a step: the stiff stage rises in milliseconds, the soft one settles in minutes
+        t_eval = np.concatenate([[0.0], np.geomspace(min(0.05 * act.tau_v, 1e-4 * t_end), t_end, n_out - 1)])
     travel = abs(act.profile.deflection(act.stall))
     atol = np.repeat([1e-8, 1e-9 * travel, 1e-8 * act.stall * t_end, 1e-9 * travel * act.A], n_lanes)
     y0 = np.zeros(4 * n_lanes)
@@ -175,7 +177,8 @@ def profile_steps(act: ProfileActuator, forces=None) -> StepRun:
     forces = step_forces(act) if forces is None else np.asarray(forces, dtype=float)
     # And the PI's slow pole–zero pair (its zero at K_i): a soft stage leaves it a residue worth waiting for.
     t_end = max(max(_settle_time(act, f) for f in (0.0, *forces)), 6.0 / act.K_i)
-    t, F_l, _, travel = _run(act, t_end, lambda t: forces, lambda t: 0.0 * forces, 4000, len(forces))
+    t, F_l, _, travel = _run(act, t_end, lambda t: forces, lambda t: 0.0 * forces, 4000, len(forces),
+                             geometric=True)
     rise, over, settle = [], [], []
     for k, F in enumerate(forces):
         y = F_l[k] / F
@@ -324,6 +327,12 @@ def summary_lines(sim: ProfileSimulation) -> list[str]:
         lines.append(f"sine of {sn.commanded[k]:.4g} N{about} at {sn.frequency[k] / (2 * math.pi):.4g} Hz: output "
                      f"{sn.amplitude[k]:.4g} N (linear at k(F) {sn.linear[k]:.4g} N), harmonics "
                      f"{100 * sn.harmonics[k]:.1f} %")
+    about0, biased = sn.bias == 0, sn.bias > 0
+    if np.any(about0) and np.any(biased):
+        lines.append(f"about zero force a sine crosses the soft stage twice a period: its output reaches at most "
+                     f"{100 * np.max(sn.amplitude[about0] / sn.linear[about0]):.3g} % of the linear model's at k(F); "
+                     f"about a bias above the transition, {100 * np.min(sn.amplitude[biased] / sn.linear[biased]):.3g} "
+                     f"% to {100 * np.max(sn.amplitude[biased] / sn.linear[biased]):.3g} %")
     err = float(np.max(np.abs(bd.stiffness / bd.linear - 1.0)))
     lines.append(f"backdriven by {1e3 * bd.motion:.3g} mm (the soft stage only): within {100 * err:.2f} % of eq 6 at "
                  "k(0)")

@@ -16,8 +16,9 @@
 # there the profile gains nothing on the linear spring); the soft stage pays off where the
 # impedance is the spring itself, above the small-force crossover.
 #
-# In its own folder: `solve` and `analyze` handle a nonlinear spring, `pareto`, `simulate`
-# and `sweep` not yet (exit 2), and the report is design.json, report.md and one figure.
+# In its own folder (the linear reports' tests glob problems/*.yaml).  `solve` (with `--simulate`),
+# `pareto`, `sweep` (also `--vary design.spring.transition_force.min=…`) and `simulate --design
+# <solve's design.json>` handle the nonlinear spring; the report is report.md and report.html.
 name: dual-rate spring, backdrivable and stiff
 requirements:
   force: 1500 N
