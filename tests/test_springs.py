@@ -362,3 +362,26 @@ def test_sweep_over_an_equivalent_profile_equals_the_linear_solves(tmp_path):
     with pytest.raises(ValueError, match="design.spring.soft_rate, stiff_rate or transition_force"):
         parse_spring_vary("design.spring.softrate=1 kN/m:2 kN/m:2")
     assert parse_spring_vary("design.spring.transition_force.max=100 N:200 N:3").values[-1] == 200.0
+
+
+def test_solve_simulate_section_in_both_reports(tmp_path):
+    # solve --simulate's path: the simulation's section, figure and json through the one report writer;
+    # the step's steady travel quoted beside the deflection by hand (soft and stiff in series up to F_t).
+    from codesign.report.files import read_manifest
+    from codesign.report.spring_section import write_spring_report
+    from codesign.springs_sim import report_parts, simulate_profile
+    from codesign.springs_solve import solve_profile
+
+    problem = parse_problem(_task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N"))
+    sol = solve_profile(problem, starts=1, rounds=0, compare=False)
+    sim = simulate_profile(problem, sol.analysis.values)
+    out = write_spring_report(sol, tmp_path / "r", False, report_parts(sim))
+    md, html = (out / "report.md").read_text(), (out / "report.html").read_text()
+    F = sim.step.force[-1]
+    by_hand = FT / SERIES + (F - FT) / STIFF
+    for text in (md, html):
+        assert "Nonlinear check with the profile" in text
+        assert f"deflection {1e3 * by_hand:.4g} mm)" in text
+    assert (out / "figures" / "simulation.svg").read_text()[:200] in html
+    assert json.loads((out / "simulation.json").read_text())["step"]["force"] == sim.step.force.tolist()
+    assert {"simulation.json", "figures/simulation.svg", "report.html"} <= set(read_manifest(out)["files"])
