@@ -263,7 +263,8 @@ def write_spring_report(sol, out_dir, no_report=False, simulation=None):
     from .document import to_html, to_markdown
     from .files import write_atomically, write_json
 
-    data = sol.to_json()
+    pv = _provenance(sol.problem)
+    data = sol.to_json() | {"provenance": pv}  # simulate --design checks the task's SHA-256 against it
 
     def fill(tmp):
         write_json(tmp / "design.json", data)
@@ -279,7 +280,6 @@ def write_spring_report(sol, out_dir, no_report=False, simulation=None):
             svg, _ = render(fig, png=False)
             (tmp / "figures" / f"{name}.svg").write_text(svg, encoding="utf-8")
             svgs[name], paths[name] = svg, f"figures/{name}.svg"
-        pv = _provenance(sol.problem)
         doc = spring_document(sol, set(svgs), pv, simulation[2] if simulation is not None else None)
         (tmp / "report.md").write_text(to_markdown(doc, paths) + "\n", encoding="utf-8")
         footer = f"codesign {pv.get('codesign', '')} · {sol.problem.name}"
