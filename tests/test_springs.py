@@ -385,3 +385,35 @@ def test_solve_simulate_section_in_both_reports(tmp_path):
     assert (out / "figures" / "simulation.svg").read_text()[:200] in html
     assert json.loads((out / "simulation.json").read_text())["step"]["force"] == sim.step.force.tolist()
     assert {"simulation.json", "figures/simulation.svg", "report.html"} <= set(read_manifest(out)["files"])
+
+
+def test_catalog_stages_by_hand(tmp_path):
+    # Two stages from catalog parts: the soft stage's rate and its solid force (rate × usable travel),
+    # the stiff stage's rate, and the stiff stage's travel at the stall force, each by hand from the
+    # part data; the stack chosen equals the task with those values written in.
+    import yaml
+
+    from codesign.catalog import SpringPart
+    from codesign.springs_catalog import choose_stages
+    from codesign.springs_solve import solve_profile
+
+    soft = SpringPart("soft", 20e3, 0.010)
+    mid = SpringPart("mid", 200e3, 0.001)  # too little travel to be the stiff stage at 1.5 kN
+    stiff = SpringPart("stiff", 2e6, 0.005)
+    yaml_task = yaml.safe_load(TASK.read_text())
+    problem = parse_problem(yaml_task, base=TASK.parent)
+    best, outcomes = choose_stages(problem, parts=(soft, mid, stiff), max_in_parallel=1)
+    by_pair = {(o.soft.part.part, o.stiff.part.part): o for o in outcomes}
+    assert set(by_pair) == {("soft", "mid"), ("soft", "stiff"), ("mid", "stiff")}
+    stall = by_pair[("soft", "mid")].solution.analysis.values
+    assert "beyond its parts' usable 1 mm" in by_pair[("soft", "mid")].reason
+    assert stall["supply_pressure"] * stall["piston_area"] / 200e3 > 0.001
+    assert best is not None and (best.soft.part.part, best.stiff.part.part) == ("soft", "stiff")
+    spring = best.solution.analysis.profile
+    assert math.isclose(spring.transition_force, 20e3 * 0.010, rel_tol=1e-12)
+    assert math.isclose(spring.rate_at_zero, 1 / (1 / 20e3 + 1 / 2e6), rel_tol=1e-12)
+    yaml_task["design"]["spring"] = {"type": "dual_rate", "soft_rate": "20 kN/m", "stiff_rate": "2 MN/m",
+                                     "transition_force": "200 N"}
+    ref = solve_profile(parse_problem(yaml_task, base=TASK.parent), starts=1, rounds=1, compare=False)
+    assert ref.status == "optimal"
+    assert all(math.isclose(a, b, abs_tol=1e-6) for a, b in zip(best.solution.leximin, ref.leximin))
