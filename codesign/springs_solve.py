@@ -159,6 +159,8 @@ class ProfileSolution:
         The best linear spring on the same task: ``{"status", "leximin", "spring_rate"}``.
     solver : dict or None
         SLSQP's record: starts, how many converged (status 0), rounds of force refinement.
+    parts : dict or None
+        The catalog stack (:mod:`codesign.springs_catalog`): each stage's part, count, rate and travel.
     """
 
     problem: Problem
@@ -168,6 +170,7 @@ class ProfileSolution:
     forces: Mapping[str, tuple]
     linear: dict | None = None
     solver: dict | None = None
+    parts: dict | None = None
 
     @property
     def leximin(self) -> tuple[float, ...]:
@@ -188,6 +191,8 @@ class ProfileSolution:
             out["linear_comparison"] = dict(self.linear)
         if self.solver is not None:
             out["solver"] = dict(self.solver)
+        if self.parts is not None:
+            out["parts"] = dict(self.parts)
         return out
 
 
@@ -400,6 +405,28 @@ def summary_lines(sol: ProfileSolution) -> list[str]:
     return lines
 
 
+def _catalog_solve(problem: Problem):
+    """The best stack of catalog parts (its solution and the terminal's lines), or the continuous profile's
+    solution marked infeasible when no stack serves."""
+    from .springs_catalog import choose_stages
+
+    best, outcomes = choose_stages(problem)
+    solved = sum(o.solution is not None for o in outcomes)
+    count = f"({len(outcomes)} combinations of a softer and a stiffer stage: {solved} solved, " \
+            f"{len(outcomes) - solved} outside the task's ranges)"
+    if best is None:
+        sol = solve_profile(problem)
+        return dataclasses.replace(sol, status="infeasible"), [
+            "  no stack of catalog parts meets every requirement " + count,
+            *[f"    {o.soft.label()} + {o.stiff.label()}: {o.reason}" for o in outcomes if o.solution is not None][:8]]
+    parts = {name: {"part": st.part.part, "count": st.count, "rate": st.rate, "usable_travel": st.travel}
+             for name, st in (("soft_stage", best.soft), ("stiff_stage", best.stiff))}
+    parts["combinations"] = {"total": len(outcomes), "solved": solved}
+    sol = dataclasses.replace(best.solution, problem=problem, linear=linear_comparison(problem), parts=parts)
+    return sol, [f"  parts: soft stage {best.soft.label()} (solid at {best.soft.solid_force:.4g} N), stiff stage "
+                 f"{best.stiff.label()} " + count]
+
+
 def cli_solve(args, problem: Problem, out) -> int:
     """``codesign solve`` on a nonlinear-spring task: design.json, and report.md, report.html and the
     figures unless ``--no-report`` (:func:`codesign.report.spring_section.write_spring_report`); exit 0 or 3."""
@@ -407,7 +434,11 @@ def cli_solve(args, problem: Problem, out) -> int:
 
     from .report.spring_section import eased_by, write_spring_report
 
-    sol = solve_profile(problem)
+    stack_lines = []
+    if (problem.catalog or {}).get("springs"):  # the two stages from catalog parts
+        sol, stack_lines = _catalog_solve(problem)
+    else:
+        sol = solve_profile(problem)
     simulation = None
     if getattr(args, "simulate", False) and not args.no_report and sol.status == "optimal":
         from .springs_sim import report_parts, simulate_profile
@@ -417,7 +448,7 @@ def cli_solve(args, problem: Problem, out) -> int:
     if args.json:
         print(json.dumps(sol.to_json(), indent=2, allow_nan=False))
     else:
-        print("\n".join(summary_lines(sol)))
+        print("\n".join(summary_lines(sol) + stack_lines))
         print("  " + eased_by(sol))
         names = ["design.json"] if args.no_report else ["design.json", "report.md", "report.html"]
         print("\nwritten: " + ", ".join(str(out / n) for n in names))

@@ -417,3 +417,25 @@ def test_catalog_stages_by_hand(tmp_path):
     ref = solve_profile(parse_problem(yaml_task, base=TASK.parent), starts=1, rounds=1, compare=False)
     assert ref.status == "optimal"
     assert all(math.isclose(a, b, abs_tol=1e-6) for a, b in zip(best.solution.leximin, ref.leximin))
+
+
+def test_solve_with_a_spring_catalog_builds_the_stack(tmp_path):
+    # `solve` of a dual-rate task with a spring catalog: the parts' stack in design.json, its rates and
+    # the soft stage's solid force by hand from the catalog's rows.
+    (tmp_path / "cat.yaml").write_text("name: two parts\nsprings:\n"
+                                       "  - {part: soft, rate: 20 N/mm, max_travel: 10 mm}\n"
+                                       "  - {part: stiff, rate: 1000 N/mm, max_travel: 5 mm}\n")
+    text = TASK.read_text() + "catalog: {springs: cat.yaml, max_in_parallel: 2}\n"
+    (tmp_path / "task.yaml").write_text(text)
+    run = _cli("solve", str(tmp_path / "task.yaml"), "-o", str(tmp_path / "out"), "--no-report")
+    assert run.returncode == 0, run.stdout + run.stderr
+    out = json.loads((tmp_path / "out" / "design.json").read_text())
+    soft, stiff = out["parts"]["soft_stage"], out["parts"]["stiff_stage"]
+    assert soft["part"] == "soft"  # a stiff part's stage is above 25 kN/m at small force: the impedance fails
+    assert math.isclose(out["spring"]["soft_rate"], soft["count"] * 20e3, rel_tol=1e-12)
+    assert math.isclose(out["spring"]["stiff_rate"], stiff["count"] * (20e3 if stiff["part"] == "soft" else 1e6),
+                        rel_tol=1e-12)
+    assert math.isclose(out["spring"]["transition_force"], soft["count"] * 20e3 * 0.010, rel_tol=1e-12)
+    stall = out["design"]["supply_pressure"] * out["design"]["piston_area"]
+    assert stall / out["spring"]["stiff_rate"] <= stiff["usable_travel"] * (1 + 1e-9)
+    assert "parts: soft stage" in run.stdout

@@ -137,6 +137,11 @@ def _recommendation(doc, sol):
     if prof.type == "dual_rate":
         rows += [["soft stage rate", _k(prof.soft_rate)], ["stiff stage rate", _k(prof.stiff_rate)],
                  ["transition force (soft stage solid)", format_quantity(prof.transition_force, "force")]]
+    for name, st in (("soft stage", (sol.parts or {}).get("soft_stage")), ("stiff stage", (sol.parts or {}).get(
+            "stiff_stage"))):
+        if st is not None:  # a stack of catalog parts
+            rows.append([f"{name} parts", f"{st['count']} × {st['part']} in parallel, usable travel "
+                                          f"{format_quantity(st['usable_travel'], 'length')}"])
     rows += [["k(0), series rate below the transition", _k(prof.rate_at_zero)],
              ["largest k(F) for |F| ≤ stall force", _k(prof.rate_max(F_max))],
              ["spring travel at stall force", format_quantity(abs(prof.deflection(F_max)), "length")],
