@@ -66,6 +66,22 @@ def _inside(value, span) -> bool:
     return lo * (1 - 1e-9) <= value <= hi * (1 + 1e-9)
 
 
+def _certain_miss(problem, soft: Stage, stiff: Stage) -> str | None:
+    """A reason the stack cannot serve whatever the rest of the design: the stall force is at least the
+    force requirement's, so the stiff stage carries at least that much (and the soft stage is solid)."""
+    force = problem.requirement("force")
+    if force is None or force.required <= soft.solid_force:
+        return None
+    if force.required / stiff.rate > stiff.travel * (1 + 1e-9):
+        return (f"the stiff stage would travel at least {1e3 * force.required / stiff.rate:.3g} mm at the required "
+                f"force, beyond its parts' usable {1e3 * stiff.travel:.3g} mm")
+    travel = problem.requirement("spring_travel")
+    least = soft.travel + force.required / stiff.rate  # the soft stage solid, the stiff one at the force
+    if travel is not None and least > travel.required * (1 + 1e-9):
+        return f"the stack would travel at least {1e3 * least:.3g} mm at the required force (spring_travel)"
+    return None
+
+
 def choose_stages(problem, parts=None, max_in_parallel: int | None = None, starts: int = 1):
     """The best dual-rate stack of catalog parts: ``(best StageOutcome or None, all outcomes)``."""
     from .springs_solve import solve_profile
@@ -86,6 +102,10 @@ def choose_stages(problem, parts=None, max_in_parallel: int | None = None, start
             if outside:
                 outcomes.append(StageOutcome(soft, stiff, None, f"{', '.join(outside)} outside the task's range"))
                 continue
+            reason = _certain_miss(problem, soft, stiff)
+            if reason:
+                outcomes.append(StageOutcome(soft, stiff, None, reason))
+                continue
             fixed = {k: (v, v, f"{v!r} (catalog)") for k, v in values.items()}
             variant = dataclasses.replace(problem, spring={**spring, **fixed})
             sol = solve_profile(variant, starts=starts, rounds=1, compare=False)
@@ -96,7 +116,11 @@ def choose_stages(problem, parts=None, max_in_parallel: int | None = None, start
                 reason = (f"the stiff stage would travel {1e3 * stall / stiff.rate:.3g} mm at the stall force, "
                           f"beyond its parts' usable {1e3 * stiff.travel:.3g} mm")
             elif sol.status != "optimal":
-                reason = "no design meets every requirement with this stack"
+                short = sorted((m.margin if m.margin is not None else 0.0, n) for n, m in a.margins.items()
+                               if not m.met)
+                reason = "no design meets every requirement with this stack" + (
+                    f" (closest: {short[0][1]} margin {short[0][0]:.3g} at {a.worst_force[short[0][1]]:.4g} N)"
+                    if short else "")
             outcomes.append(StageOutcome(soft, stiff, sol, reason))
     feasible = [o for o in outcomes if o.feasible]
     best = max(feasible, key=lambda o: o.solution.leximin) if feasible else None

@@ -416,12 +416,15 @@ def _catalog_solve(problem: Problem):
             f"{len(outcomes) - solved} outside the task's ranges)"
     if best is None:
         sol = solve_profile(problem)
-        return dataclasses.replace(sol, status="infeasible"), [
+        parts = {"chosen": False, "continuous_status": sol.status,
+                 "combinations": {"total": len(outcomes), "solved": solved}}
+        return dataclasses.replace(sol, status="infeasible", parts=parts), [
             "  no stack of catalog parts meets every requirement " + count,
             *[f"    {o.soft.label()} + {o.stiff.label()}: {o.reason}" for o in outcomes if o.solution is not None][:8]]
     parts = {name: {"part": st.part.part, "count": st.count, "rate": st.rate, "usable_travel": st.travel}
              for name, st in (("soft_stage", best.soft), ("stiff_stage", best.stiff))}
     parts["combinations"] = {"total": len(outcomes), "solved": solved}
+    parts["chosen"] = True
     sol = dataclasses.replace(best.solution, problem=problem, linear=linear_comparison(problem), parts=parts)
     return sol, [f"  parts: soft stage {best.soft.label()} (solid at {best.soft.solid_force:.4g} N), stiff stage "
                  f"{best.stiff.label()} " + count]

@@ -405,9 +405,10 @@ def test_catalog_stages_by_hand(tmp_path):
     best, outcomes = choose_stages(problem, parts=(soft, mid, stiff), max_in_parallel=1)
     by_pair = {(o.soft.part.part, o.stiff.part.part): o for o in outcomes}
     assert set(by_pair) == {("soft", "mid"), ("soft", "stiff"), ("mid", "stiff")}
-    stall = by_pair[("soft", "mid")].solution.analysis.values
-    assert "beyond its parts' usable 1 mm" in by_pair[("soft", "mid")].reason
-    assert stall["supply_pressure"] * stall["piston_area"] / 200e3 > 0.001
+    # Skipped for a certain reason, without a solve: at the required 1500 N the stiff stage travels
+    # 1500 N / 200 N/mm = 7.5 mm by hand, beyond the part's 1 mm (the stall force is at least 1500 N).
+    assert by_pair[("soft", "mid")].solution is None
+    assert "at least 7.5 mm at the required force, beyond its parts' usable 1 mm" in by_pair[("soft", "mid")].reason
     assert best is not None and (best.soft.part.part, best.stiff.part.part) == ("soft", "stiff")
     spring = best.solution.analysis.profile
     assert math.isclose(spring.transition_force, 20e3 * 0.010, rel_tol=1e-12)

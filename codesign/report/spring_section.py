@@ -63,6 +63,12 @@ def linear_leximin_text(lin) -> str:
 def eased_by(sol) -> str:
     """One sentence: how much the profile eased the trade against the best linear spring."""
     lin = sol.linear
+    if sol.parts is not None and not sol.parts.get("chosen", True):  # a catalog without a stack that serves
+        mine = min(sol.levels.values()) if sol.levels else None
+        cont = (f"the continuous profile (any rates in the task's ranges) meets every requirement, smallest margin "
+                f"×{math.exp(mine):.4g}, and is shown as the closest design" if sol.parts.get("continuous_status")
+                == "optimal" and mine is not None else "nor does the continuous profile")
+        return f"No stack of the catalog's parts meets every requirement; {cont}."
     if lin is None:
         return "The best linear spring was not solved for comparison."
     kind = sol.analysis.profile.type.replace("_", "-")
@@ -130,7 +136,10 @@ def _recommendation(doc, sol):
     a, prof = sol.analysis, sol.analysis.profile
     F_max = a.values["supply_pressure"] * a.values["piston_area"]
     blocks = doc.section("2. The recommendation" if sol.status == "optimal" else "2. The closest design")
-    if sol.status != "optimal":
+    if sol.parts is not None and not sol.parts.get("chosen", True):
+        blocks.append(("p", "**No stack of the catalog's parts meets every requirement.** The continuous profile "
+                            "(any rates in the task's ranges) for reference:"))
+    elif sol.status != "optimal":
         blocks.append(("p", "**No profile meets every requirement.** The closest design found (the largest "
                             "smallest margin on the exact check) for reference:"))
     rows = []
