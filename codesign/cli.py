@@ -110,7 +110,9 @@ def _points(text: str) -> int:
 
 
 def _vary(text: str):
-    from .sweep import parse_vary
+    from .springs_front import (
+        parse_spring_vary as parse_vary,  # issue 16: design.spring.* paths too
+    )
 
     try:
         return parse_vary(text)
@@ -273,9 +275,10 @@ def _cmd_solve(args) -> int:
 
     problem = load_problem(args.problem)
     if problem.spring is not None:  # a nonlinear spring: its operating forces (issue 16)
+        from .report.spring_section import report_files
         from .springs_solve import cli_solve
 
-        return cli_solve(args, problem, _checked_output(args, ["design.json", "report.md", "figures/spring.svg"]))
+        return cli_solve(args, problem, _checked_output(args, report_files()))
     out = _checked_output(args, ["design.json"] if args.no_report else _report_files())
     continuous = choice = None
     if problem.catalog and problem.tolerances:  # issue 14: parts ranked on the robust design's scenarios
@@ -335,8 +338,13 @@ def _cmd_simulate(args) -> int:
     from .simulate import simulate, summary
 
     problem = load_problem(args.problem)
-    from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
-    refuse_profile(problem, "simulate")
+    if problem.spring is not None:  # issue 16: the profile's spring in the time domain
+        from .springs import refuse_profile
+        from .springs_sim import cli_simulate
+
+        if args.duty_cycle:
+            refuse_profile(problem, "simulate --duty-cycle")
+        return cli_simulate(args, problem, _checked_output(args, ["simulation.json", "simulation.png"]))
     design = read_design(args.design, problem, args.problem) if args.design else analyze(problem).design
     if args.duty_cycle:  # issue 15: the cycle's run, its files through the report writer
         return _simulate_duty_cycle(args, problem, design)
@@ -390,14 +398,16 @@ def _cmd_sweep(args) -> int:
     from .sweep import SWEEP_FILES, DaskMissing, run_sweep
 
     problem = load_problem(args.problem)
-    from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
-    refuse_profile(problem, "sweep")
     paths = [a.path for a in args.vary]
     if len(set(paths)) != len(paths):
         _err("codesign sweep: error: --vary names a path twice")
         return EXIT_BAD_INPUT
     out = Path(args.output) if args.output else Path("results") / Path(args.problem).stem / "sweep"
     check_output_dir(out, [*SWEEP_FILES, "points/x"])
+    if problem.spring is not None:  # issue 16: each point over the profile's parameters
+        from .springs_front import cli_sweep
+
+        return cli_sweep(args, problem, out)
     try:
         rows = run_sweep(args.problem, args.vary, out, workers=args.workers, scheduler=args.scheduler,
                          progress=_Progress("sweep points"))
@@ -424,8 +434,10 @@ def _cmd_pareto(args) -> int:
     from .spec import SpecError
 
     problem = load_problem(args.problem)
-    from .springs import refuse_profile  # issue 16: not yet over a nonlinear spring
-    refuse_profile(problem, "pareto")
+    if problem.spring is not None:  # issue 16: a front over the profile's parameters
+        from .springs_front import cli_pareto
+
+        return cli_pareto(args, problem, _checked_output(args, _FRONT_FILES))
     out = _checked_output(args, _FRONT_FILES)
     if problem.tolerances:  # issue 14: a front of worst-case metrics
         from .robust_front import robust_front as pareto_front

@@ -7,11 +7,13 @@ each force the linear plant of :func:`codesign.springs.design_at_force`, evaluat
 completed plant's on each direction).  A requirement's margin is the worst over its
 forces.
 
-:func:`solve_profile` maximises the smallest weighted log-margin ``t`` over the profile's
-and the design's free parameters (scaled logarithms), every (requirement, force) a row
-``ln margin ≥ w t``, with SciPy's SLSQP from a few starts on the *smoothed* transition;
-then checks the *exact* piecewise profile on a dense grid of forces, adds the worst
-failing force as an operating point and solves again.  The best linear spring of the
+:func:`solve_profile` is the lexicographic max–min of weighted log-margins over the
+profile's and the design's free parameters (scaled logarithms), every (requirement, force)
+a row ``ln margin ≥ w t``, with SciPy's SLSQP on the *smoothed* transition.  The first
+stage runs from a few starts and checks the *exact* piecewise profile on a dense grid of
+forces, adding the worst failing force as an operating point and solving again; each later
+stage holds the requirements SLSQP's multipliers name at their level and pushes the rest
+(:func:`codesign.leximin.leximin`, the linear spring's driver).  The best linear spring of the
 same task, solved by :func:`codesign.optimize.solve`, is the comparison the paper asked
 for ("nonlinear stiffening springs may ease the design tradeoffs").
 """
@@ -41,7 +43,7 @@ __all__ = [
 
 #: Forces of the dense check per requirement range.
 DENSE_FORCES = 201
-_LEVEL_CAP = 3.0  # ln margin 20: more is not asked for
+_LEVEL_CAP = 10.0  # as codesign.leximin.LEVEL_CAP: a factor 22 000 is as good as unbounded
 _FLOOR = -20.0  # ln margin of an unstable or undefined metric
 _ROWS = 12  # rows per requirement in the SLSQP
 _WHOLE_RANGE = (*LOOP_SHAPE_REQUIREMENTS, "force_resolution")  # held over |F| ≤ max_force
@@ -109,9 +111,13 @@ def analyze_profile(problem: Problem, values: Mapping[str, float], *, smooth: bo
     cache: dict[float, Mapping] = {}
 
     def metrics_at(F):
-        if F not in cache:
-            cache[F] = evaluate(problem, Design.from_mapping(springs.design_at_force(values, profile, F, smooth))).metrics
-        return cache[F]
+        # Keyed by k(F): only the spring rate and I (fixed by it) move with force, and most forces
+        # of a range share a rate (a dual rate is piecewise constant away from its transition).
+        at = springs.design_at_force(values, profile, F, smooth)
+        key = at["spring_rate"]
+        if key not in cache:
+            cache[key] = evaluate(problem, Design.from_mapping(at)).metrics
+        return cache[key]
 
     margins, worst_force, per = {}, {}, {}
     for r in problem.requirements:
@@ -145,13 +151,16 @@ class ProfileSolution:
     analysis : ProfileAnalysis
         The exact, dense check of the design returned (the closest design when infeasible).
     levels : Mapping[str, float]
-        ``ln(margin)/weight`` of each weighted requirement.
+        ``ln(margin)/weight`` of each weighted requirement, on the exact dense check, after
+        every leximin stage.
     forces : Mapping[str, tuple]
         The operating forces each requirement was imposed at in the last solve.
     linear : dict or None
         The best linear spring on the same task: ``{"status", "leximin", "spring_rate"}``.
     solver : dict or None
         SLSQP's record: starts, how many converged (status 0), rounds of force refinement.
+    parts : dict or None
+        The catalog stack (:mod:`codesign.springs_catalog`): each stage's part, count, rate and travel.
     """
 
     problem: Problem
@@ -161,6 +170,7 @@ class ProfileSolution:
     forces: Mapping[str, tuple]
     linear: dict | None = None
     solver: dict | None = None
+    parts: dict | None = None
 
     @property
     def leximin(self) -> tuple[float, ...]:
@@ -181,6 +191,8 @@ class ProfileSolution:
             out["linear_comparison"] = dict(self.linear)
         if self.solver is not None:
             out["solver"] = dict(self.solver)
+        if self.parts is not None:
+            out["parts"] = dict(self.parts)
         return out
 
 
@@ -189,76 +201,147 @@ def _levels(problem, analysis):
     return {n: logs[n] / w for n, w in problem.weights}
 
 
-def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: int = 1,
-                  compare: bool = True) -> ProfileSolution:
-    """Maximise the smallest weighted log-margin over the profile and the design (module docstring)."""
-    from scipy.optimize import minimize
+class _Search:
+    """SLSQP on the operating-force rows of one task (shared by the leximin and the fronts): the free
+    parameters in scaled logarithms ``u ∈ [0, 1]``, then the level ``t``."""
 
-    params = profile_parameters(problem)
-    free = [p for p in params if not p.fixed]
-    fixed = {p.name: p.value for p in params if p.fixed}
-    lo = np.array([math.log(p.lower) for p in free])
-    hi = np.array([math.log(p.upper) for p in free])
-    weights = dict(problem.weights)
-    names = [r.name for r in problem.requirements]
-    w_of = {n: weights.get(n, 1.0) for n in names}
+    def __init__(self, problem: Problem, weights: Mapping[str, float] | None = None):
+        self.problem = problem
+        params = profile_parameters(problem)
+        self.free = [p for p in params if not p.fixed]
+        self.fixed_values = {p.name: p.value for p in params if p.fixed}
+        self.lo = np.array([math.log(p.lower) for p in self.free])
+        self.hi = np.array([math.log(p.upper) for p in self.free])
+        self.weights = dict(problem.weights if weights is None else weights)
+        self.names = [r.name for r in problem.requirements]
+        self.extra: dict[str, tuple] = {}
+        self.record = {"runs": 0, "converged": 0}
 
-    def values_of(u):
-        v = dict(fixed)
-        v.update({p.name: float(math.exp(lo[i] + u[i] * (hi[i] - lo[i]))) for i, p in enumerate(free)})
+    def values_of(self, u) -> dict:
+        v = dict(self.fixed_values)
+        v.update({p.name: float(math.exp(self.lo[i] + u[i] * (self.hi[i] - self.lo[i])))
+                  for i, p in enumerate(self.free)})
         return v
 
-    extra: dict[str, tuple] = {}
+    def levels(self, analysis) -> dict:
+        logs = analysis.log_margins()
+        return {n: logs[n] / self.weights.get(n, 1.0) for n in self.names}
 
-    def rows(z):
-        # Weighted requirements must reach t; the others (loop shape constraints) must hold.
-        a = analyze_profile(problem, values_of(z[:-1]), smooth=True, dense=False, extra=extra)
-        logs = []
-        for n in names:
+    def rows(self, z, held, active):
+        # Active requirements must reach w t, held ones their level, the others (loop-shape constraints,
+        # unweighted requirements) must hold.
+        a = analyze_profile(self.problem, self.values_of(z[:-1]), smooth=True, dense=False, extra=self.extra)
+        out = []
+        for n in self.names:
             per = sorted(math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR for _, m in a.per_force[n])
             # SLSQP needs a fixed number of rows: the _ROWS smallest, the smallest repeated when fewer
             # (the set of forces changes with the design: the transition's sides, the largest force).
             per = (per + [per[0]] * _ROWS)[:_ROWS]
-            logs += [(x - w_of[n] * z[-1]) if n in weights else (x - 1e-4) for x in per]
-        return np.array(logs)
+            if n in active:
+                out += [x - self.weights[n] * z[-1] for x in per]
+            elif n in held:
+                out += [x - self.weights[n] * held[n] + _HOLD for x in per]
+            else:
+                out += [x - 1e-4 for x in per]
+        return np.array(out)
 
+    def run(self, u0, held, active):
+        """Maximise ``t`` from ``u0``; SLSQP's result (its status is counted, the exact check decides)."""
+        from scipy.optimize import minimize
+
+        a0 = analyze_profile(self.problem, self.values_of(u0), smooth=True, dense=False, extra=self.extra)
+        t0 = min(self.levels(a0)[n] for n in active)
+        z0 = np.concatenate([u0, [max(min(t0, _LEVEL_CAP), -30.0)]])
+        nf = len(self.free)
+        res = minimize(lambda z: -z[-1], z0, jac=lambda z: np.concatenate([np.zeros(nf), [-1.0]]),
+                       method="SLSQP", constraints=[{"type": "ineq", "fun": lambda z: self.rows(z, held, active)}],
+                       bounds=[(0.0, 1.0)] * nf + [(-30.0, _LEVEL_CAP)],
+                       options={"maxiter": 150, "ftol": 1e-9})
+        self.record["runs"] += 1
+        self.record["converged"] += int(res.status == 0)
+        return res
+
+    def multipliers(self, res, active):
+        lam = np.asarray(res.get("multipliers", []), dtype=float).ravel()
+        if lam.size != _ROWS * len(self.names):
+            return {n: 1.0 for n in active}  # no multipliers: hold them all (the leximin ends)
+        return {n: float(np.sum(np.clip(lam[i * _ROWS:(i + 1) * _ROWS], 0.0, None)))
+                for i, n in enumerate(self.names) if n in active}
+
+
+_HOLD = 1e-5  # ln margin an earlier stage's level may give back (SLSQP's own tolerance)
+
+
+def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: int = 1,
+                  compare: bool = True) -> ProfileSolution:
+    """The leximin of weighted log-margins over the profile and the design (module docstring).
+
+    The first stage maximises the smallest weighted log-margin ``t`` (SLSQP from ``starts``
+    starts, the exact dense check adding failing forces for up to ``rounds`` more); each
+    later stage holds the requirements whose rows carry SLSQP's multipliers at their level and
+    maximises the next, as :func:`codesign.leximin.leximin` does for a linear spring.  A later
+    stage is kept only when the exact dense check still meets every requirement and holds
+    every earlier level.
+    """
+    from .leximin import Stage, leximin
+
+    search = _Search(problem)
+    free, weights, values_of, run = search.free, search.weights, search.values_of, search.run
+    extra, record, multipliers = search.extra, search.record, search.multipliers
+
+    # Stage 1: multi-start, ranked by the exact dense check (not by the solver's claim).
+    active0 = tuple(weights)
     rng = np.random.default_rng(seed)
     cands = [np.full(len(free), 0.5)] + [rng.random(len(free)) for _ in range(starts - 1)]
-    best, runs, converged, used = None, 0, 0, 0
+    used = 0
     for _round in range(rounds + 1):
         used = _round + 1
-        results = []
-        for u0 in cands:
-            t0 = min(analyze_profile(problem, values_of(u0), smooth=True, dense=False).log_margins().values())
-            z0 = np.concatenate([u0, [max(min(t0, _LEVEL_CAP), -_LEVEL_CAP * 5)]])
-            res = minimize(lambda z: -z[-1], z0, jac=lambda z: np.concatenate([np.zeros(len(free)), [-1.0]]),
-                           method="SLSQP", constraints=[{"type": "ineq", "fun": rows}],
-                           bounds=[(0.0, 1.0)] * len(free) + [(-30.0, _LEVEL_CAP)],
-                           options={"maxiter": 150, "ftol": 1e-9})
-            runs += 1
-            converged += int(res.status == 0)  # SLSQP's own verdict; the exact check below decides
-            results.append(res)
-        # Rank by the exact dense check, not by the solver's claim (SLSQP's status is checked there).
         scored = []
-        for res in results:
+        for u0 in cands:
+            res = run(u0, {}, active0)
             a = analyze_profile(problem, values_of(res.x[:-1]))
             scored.append((min(_levels(problem, a).values()) if a.feasible else
                            min(a.log_margins().values()) - 100.0, res, a))
-        _score, res, a = max(scored, key=lambda s: s[0])
-        best = (res, a)
+        _score, first, a = max(scored, key=lambda s: s[0])
         if a.feasible:
             break
         # Add each failing requirement's worst exact force as an operating point, solve again from here.
         for n, m in a.margins.items():
             if not m.met:
                 extra[n] = tuple(sorted(set(extra.get(n, ())) | {a.worst_force[n]}))
-        cands = [res.x[:-1]] + cands[1:2]
-    res, a = best
+        cands = [first.x[:-1]] + cands[1:2]
+    best = {"res": first, "analysis": a}
+    stages_kept = []
+
+    def solve_stage(held, active, warm):
+        if warm is None:  # the first stage, solved above
+            res, an = first, a
+        else:
+            start = best["analysis"]
+            res = run(warm[:-1], held, active)
+            an = analyze_profile(problem, values_of(res.x[:-1]))
+            lv = _levels(problem, an)
+            kept = (res.status == 0 and an.feasible
+                    and all(lv[n] >= level - 1e-3 * max(1.0, abs(level)) for n, level in held.items()))
+            if not kept:  # keep the previous design; hold every remaining requirement where it is
+                lv0 = _levels(problem, start)
+                return Stage(min(lv0[n] for n in active), {n: 1.0 for n in active}, warm)
+        if an.feasible:
+            best.update(res=res, analysis=an)
+        lv = _levels(problem, an)
+        level = min(lv[n] for n in active)
+        stages_kept.append(level)
+        return Stage(level, multipliers(res, active), res.x)
+
+    if a.feasible and weights:
+        leximin(solve_stage, weights)
+    a = best["analysis"]
     forces = {r.name: tuple(springs.operating_forces(problem, a.values, a.profile, r, extra.get(r.name, ())))
               for r in problem.requirements}
     status = "optimal" if a.feasible else "infeasible"
     linear = linear_comparison(problem) if compare else None
-    solver = {"method": "SLSQP", "runs": runs, "converged": converged, "rounds": used}
+    solver = {"method": "SLSQP", "runs": record["runs"], "converged": record["converged"], "rounds": used,
+              "stage_levels": stages_kept}
     return ProfileSolution(problem, status, a, _levels(problem, a), forces, linear, solver)
 
 
@@ -314,48 +397,69 @@ def summary_lines(sol: ProfileSolution) -> list[str]:
     lin = sol.linear
     if lin is not None:
         mine = ", ".join(f"{x:.4g}" for x in sol.leximin) if sol.status == "optimal" else "infeasible"
-        theirs = (", ".join(f"{x:.4g}" for x in lin["leximin"]) if lin["status"] == "optimal" else "infeasible")
+        from .report.spring_section import linear_leximin_text
+
+        theirs = linear_leximin_text(lin)
         lines.append(f"  leximin (ln margin/weight, smallest first): this profile [{mine}]; "
                      f"best linear spring [{theirs}]")
     return lines
 
 
+def _catalog_solve(problem: Problem):
+    """The best stack of catalog parts (its solution and the terminal's lines), or the continuous profile's
+    solution marked infeasible when no stack serves."""
+    from .springs_catalog import choose_stages
+
+    best, outcomes = choose_stages(problem)
+    solved = sum(o.solution is not None for o in outcomes)
+    count = f"({len(outcomes)} combinations of a softer and a stiffer stage: {solved} solved, " \
+            f"{len(outcomes) - solved} outside the task's ranges)"
+    if best is None:
+        sol = solve_profile(problem)
+        parts = {"chosen": False, "continuous_status": sol.status,
+                 "combinations": {"total": len(outcomes), "solved": solved}}
+        return dataclasses.replace(sol, status="infeasible", parts=parts), [
+            "  no stack of catalog parts meets every requirement " + count,
+            *[f"    {o.soft.label()} + {o.stiff.label()}: {o.reason}" for o in outcomes if o.solution is not None][:8]]
+    parts = {name: {"part": st.part.part, "count": st.count, "rate": st.rate, "usable_travel": st.travel}
+             for name, st in (("soft_stage", best.soft), ("stiff_stage", best.stiff))}
+    parts["combinations"] = {"total": len(outcomes), "solved": solved}
+    parts["chosen"] = True
+    sol = dataclasses.replace(best.solution, problem=problem, linear=linear_comparison(problem), parts=parts)
+    return sol, [f"  parts: soft stage {best.soft.label()} (solid at {best.soft.solid_force:.4g} N), stiff stage "
+                 f"{best.stiff.label()} " + count]
+
+
 def cli_solve(args, problem: Problem, out) -> int:
-    """``codesign solve`` on a nonlinear-spring task: design.json, and report.md with figures/spring.svg
-    unless ``--no-report``; exit 0 or 3 (no linear spring's front, simulation or HTML report yet)."""
+    """``codesign solve`` on a nonlinear-spring task: design.json, and report.md, report.html and the
+    figures unless ``--no-report`` (:func:`codesign.report.spring_section.write_spring_report`); exit 0 or 3."""
     import json
 
-    from .report.files import write_atomically, write_json
+    from .report.spring_section import eased_by, write_spring_report
 
-    sol = solve_profile(problem)
-    data = sol.to_json()
-
-    def fill(tmp):
-        write_json(tmp / "design.json", data)
-        if not args.no_report:
-            from .report.spring_section import spring_figure_svg, spring_markdown
-
-            (tmp / "figures").mkdir()
-            (tmp / "figures" / "spring.svg").write_text(spring_figure_svg(sol), encoding="utf-8")
-            (tmp / "report.md").write_text(spring_markdown(sol), encoding="utf-8")
-
-    out = write_atomically(out, fill)
-    if args.json:
-        print(json.dumps(data, indent=2, allow_nan=False))
+    stack_lines = []
+    if (problem.catalog or {}).get("springs"):  # the two stages from catalog parts
+        sol, stack_lines = _catalog_solve(problem)
     else:
-        print("\n".join(summary_lines(sol)))
-        from .report.spring_section import eased_by
+        sol = solve_profile(problem)
+    simulation = None
+    if getattr(args, "simulate", False) and not args.no_report and sol.status == "optimal":
+        from .springs_sim import report_parts, simulate_profile
 
+        simulation = report_parts(simulate_profile(problem, sol.analysis.values))
+    out = write_spring_report(sol, out, args.no_report, simulation)
+    if args.json:
+        print(json.dumps(sol.to_json(), indent=2, allow_nan=False))
+    else:
+        print("\n".join(summary_lines(sol) + stack_lines))
         print("  " + eased_by(sol))
-        written = [out / "design.json"] + ([] if args.no_report else [out / "report.md", out / "figures" / "spring.svg"])
-        print("\nwritten: " + ", ".join(str(w) for w in written))
+        names = ["design.json"] if args.no_report else ["design.json", "report.md", "report.html"]
+        print("\nwritten: " + ", ".join(str(out / n) for n in names))
     return 0 if sol.status == "optimal" else 3
 
 
-def cli_analyze(args, problem: Problem) -> int:
-    """``codesign analyze`` on a nonlinear-spring task: the baseline at its operating forces."""
-    import json
-
+def baseline_values(problem: Problem) -> dict:
+    """The task's baseline design (SI) with its profile's values; SpecError naming what is missing."""
     from .errors import SpecError
 
     values = {p.name: p.value for p in problem.parameters if p.fixed}
@@ -372,6 +476,15 @@ def cli_analyze(args, problem: Problem) -> int:
     if missing:
         raise SpecError(problem.source, [(f"baseline.{n}", f"missing (design.{n} is a range, so analyze needs a value)")
                                          for n in missing])
+    return values
+
+
+def cli_analyze(args, problem: Problem) -> int:
+    """``codesign analyze`` on a nonlinear-spring task: the baseline at its operating forces."""
+    import json
+
+
+    values = baseline_values(problem)
     a = analyze_profile(problem, values)
     levels = _levels(problem, a)
     sol = ProfileSolution(problem, "feasible" if a.feasible else "infeasible", a, levels, {})

@@ -173,10 +173,24 @@ def test_linear_springs_infeasible_dual_rate_feasible(tmp_path):
     assert run.returncode == 0, run.stdout + run.stderr
     out = json.loads((tmp_path / "dual" / "design.json").read_text())
     assert out["linear_comparison"]["leximin"] == "infeasible"
-    assert "best linear spring [infeasible]" in run.stdout
+    assert "best linear spring [infeasible, closest misses by" in run.stdout
     report = (tmp_path / "dual" / "report.md").read_text()
-    assert "No linear spring meets every requirement" in report
-    assert (tmp_path / "dual" / "figures" / "spring.svg").read_text().lstrip().startswith("<?xml")
+    html = (tmp_path / "dual" / "report.html").read_text()
+    for text in (report, html):
+        assert "No linear spring meets every requirement" in text and "eased the trade by a factor" in text
+    # The factor, by hand from design.json: the profile's smallest weighted margin over the closest
+    # linear design's smallest margin.
+    weighted = out["leximin"]["weights"]
+    mine = min(out["requirements"][n]["margin"] for n in weighted)
+    factor = mine / math.exp(out["linear_comparison"]["closest_smallest_log_margin"])
+    assert f"eased the trade by a factor {factor:.4g}" in html
+    for name in ("spring_profile", "spring_margins"):
+        svg = (tmp_path / "dual" / "figures" / f"{name}.svg").read_text()
+        assert svg.startswith("<svg") and svg[:200] in html  # the same drawing, inline in the HTML
+    from codesign.report.files import read_manifest
+
+    listed = set(read_manifest(tmp_path / "dual")["files"])
+    assert {"report.html", "report.md", "design.json", "figures/spring_margins.svg"} <= listed
     # Independent check: two plants only (k is piecewise constant), by hand from the returned profile.
     d, s = dict(out["design"]), out["spring"]
     k0 = 1.0 / (1.0 / s["soft_rate"] + 1.0 / s["stiff_rate"])
@@ -220,3 +234,209 @@ def test_table_profile_analysis_equals_the_dual_rate_away_from_the_knee(tmp_path
     a_d = analyze_profile(dual, _values())
     for name in ("impedance", "large_force_bandwidth", "force"):
         assert math.isclose(a_t.margins[name].margin, a_d.margins[name].margin, rel_tol=1e-9), name
+
+
+def _knee_pair():
+    """The quadruped knee task twice: its linear spring, and a dual rate that is that spring (the stiff
+    stage 1e12 N/m in series, the transition beyond every force)."""
+    import copy
+
+    import yaml
+
+    data = yaml.safe_load((ROOT / "problems" / "quadruped_knee.yaml").read_text())
+    data.pop("pareto")
+    data.pop("baseline")
+    dual = copy.deepcopy(data)
+    dual["design"].pop("spring_rate")
+    dual["design"]["spring"] = {"type": "dual_rate", "soft_rate": {"min": "20 kN/m", "max": "3 MN/m"},
+                                "stiff_rate": "1e12 N/m", "transition_force": "1e9 N"}
+    return parse_problem(data), parse_problem(dual)
+
+
+def test_full_leximin_equals_the_linear_springs_on_an_equivalent_profile():
+    # Every stage, not just the first: the knee's leximin has three distinct levels (power, then the
+    # large-force bandwidth, then the impedance).  The linear spring's comes from IPOPT on the NLP
+    # (codesign.optimize), the profile's from SLSQP on the operating-force analysis: two routes.
+    from codesign.optimize import solve
+    from codesign.springs_solve import solve_profile
+
+    linear, dual = _knee_pair()
+    ref = solve(linear)
+    got = solve_profile(dual, starts=2, rounds=0, compare=False)
+    assert ref.status == got.status == "optimal"
+    levels = sorted(ref.levels.values())
+    assert levels[1] - levels[0] > 0.1 and levels[2] - levels[1] > 0.1  # three stages really happen
+    assert len(got.solver["stage_levels"]) >= 3
+    for name, level in ref.levels.items():
+        assert math.isclose(got.levels[name], level, abs_tol=2e-3), name
+    # The margins reported are the exact analysis' at their worst force, here the linear spring's.
+    for name, m in evaluate(linear, Design.from_mapping(dict(got.analysis.values, spring_rate=got.analysis.values[
+            "spring_rate"]))).requirements.items():
+        assert math.isclose(got.analysis.margins[name].margin, m.margin, rel_tol=1e-6), name
+
+
+def test_simulate_a_profile_steady_travel_and_backdrive_by_hand(tmp_path):
+    # `simulate` on a dual-rate task (every value fixed: the baseline is the design).  Independent routes:
+    # the piston travel that holds each step's force, from the integrated valve flow, against
+    # ∫ dF/k(F) by hand (soft and stiff in series up to F_t, the stiff one alone above); backdriving
+    # through the soft stage against eq 6 at k(0) from tests/independent.py.
+    import yaml
+
+    data = _task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N")
+    task = tmp_path / "dual.yaml"
+    task.write_text(yaml.safe_dump(data))
+    run = _cli("simulate", str(task), "-o", str(tmp_path / "sim"), "--json")
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout)
+    assert json.loads((tmp_path / "sim" / "simulation.json").read_text()) == out
+    assert (tmp_path / "sim" / "simulation.png").read_bytes()[:4] == b"\x89PNG"
+    st = out["step"]
+    forces = st["force"]
+    assert min(forces) < FT < max(forces)  # the steps cross the transition
+    for F, held, travel in zip(forces, st["steady_force"], st["steady_travel"]):
+        by_hand = F / SERIES if F <= FT else FT / SERIES + (F - FT) / STIFF
+        assert math.isclose(held, F, rel_tol=2e-3)
+        assert math.isclose(travel, by_hand, rel_tol=2e-3), F
+    bd = out["backdrive"]
+    A, P_s, Q_o = 3e-4, 7e6, 10e-3 / 60
+    w0 = ind.omega_o(SERIES, A, P_s, Q_o)
+    V = 2 * math.pi * 100 / w0
+    assert bd["motion"] * SERIES < FT  # the soft stage only
+    for w, k in zip(bd["frequency"], bd["stiffness"]):
+        assert math.isclose(k, SERIES * abs(ind.Z_over_ks(1j * w / w0, 2.0, 0.3, V)), rel_tol=1e-2), w
+    sines = out["large_force_sines"]
+    assert max(sines["commanded"]) >= 0.85 * P_s * A  # large-force sines
+
+
+def test_pareto_over_an_equivalent_profile_equals_the_linear_front():
+    # The ε-constraint on the SLSQP path over the profile's parameters against codesign.pareto's front
+    # of the linear spring (IPOPT on the NLP): a profile that is that spring gives the same front.
+    import numpy as np
+
+    from codesign.pareto import pareto_front
+    from codesign.springs_front import pareto_profile
+
+    linear, dual = _knee_pair()
+    objectives = ("large_force_bandwidth", "impedance")
+    ref = pareto_front(linear, objectives=objectives, points=6)
+    got = pareto_profile(dual, objectives=objectives, points=6)
+    assert len(got.points) >= 5 and all(a.feasible for a in got.points)
+    r = np.log(np.array([p.values for p in ref.points]))
+    g = np.log(np.array(got.values))
+    for end in (0, -1):  # the lexicographic ends
+        assert np.allclose(g[end], r[end], atol=5e-3), (g[end], r[end])
+    for w, z in g:  # every point on the linear front (log–log interpolation between its points)
+        assert abs(z - np.interp(w, r[:, 0], r[:, 1])) < 5e-3, (w, z)
+
+
+def test_sweep_over_an_equivalent_profile_equals_the_linear_solves(tmp_path):
+    # Each sweep point over the profile (SLSQP) against codesign.optimize.solve (IPOPT) of the same point
+    # with the linear spring the profile is; the path parser takes design.spring.* and the usual paths.
+    import copy
+
+    import yaml
+
+    from codesign.optimize import solve
+    from codesign.springs_front import parse_spring_vary, sweep_profile
+
+    data = yaml.safe_load((ROOT / "problems" / "quadruped_knee.yaml").read_text())
+    data.pop("pareto")
+    data.pop("baseline")
+    dual = copy.deepcopy(data)
+    dual["design"].pop("spring_rate")
+    dual["design"]["spring"] = {"type": "dual_rate", "soft_rate": {"min": "20 kN/m", "max": "3 MN/m"},
+                                "stiff_rate": "1e12 N/m", "transition_force": "1e9 N"}
+    task = tmp_path / "knee_dual.yaml"
+    task.write_text(yaml.safe_dump(dual))
+    axis = parse_spring_vary("requirements.large_force_bandwidth=8 Hz:14 Hz:2")
+    rows = sweep_profile(task, [axis], starts=2)
+    assert [r["status"] for r in rows] == ["optimal", "optimal"]
+    for row, text in zip(rows, axis.texts):
+        lin = copy.deepcopy(data)
+        lin["requirements"]["large_force_bandwidth"] = text
+        ref = solve(parse_problem(lin))
+        assert ref.status == "optimal"
+        assert len(row["leximin"]) == len(ref.leximin)
+        for a, b in zip(row["leximin"], ref.leximin):
+            assert math.isclose(a, b, abs_tol=2e-3), (text, row["leximin"], ref.leximin)
+    with pytest.raises(ValueError, match="design.spring.soft_rate, stiff_rate or transition_force"):
+        parse_spring_vary("design.spring.softrate=1 kN/m:2 kN/m:2")
+    assert parse_spring_vary("design.spring.transition_force.max=100 N:200 N:3").values[-1] == 200.0
+
+
+def test_solve_simulate_section_in_both_reports(tmp_path):
+    # solve --simulate's path: the simulation's section, figure and json through the one report writer;
+    # the step's steady travel quoted beside the deflection by hand (soft and stiff in series up to F_t).
+    from codesign.report.files import read_manifest
+    from codesign.report.spring_section import write_spring_report
+    from codesign.springs_sim import report_parts, simulate_profile
+    from codesign.springs_solve import solve_profile
+
+    problem = parse_problem(_task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N"))
+    sol = solve_profile(problem, starts=1, rounds=0, compare=False)
+    sim = simulate_profile(problem, sol.analysis.values)
+    out = write_spring_report(sol, tmp_path / "r", False, report_parts(sim))
+    md, html = (out / "report.md").read_text(), (out / "report.html").read_text()
+    F = sim.step.force[-1]
+    by_hand = FT / SERIES + (F - FT) / STIFF
+    for text in (md, html):
+        assert "Nonlinear check with the profile" in text
+        assert f"deflection {1e3 * by_hand:.4g} mm)" in text
+    assert (out / "figures" / "simulation.svg").read_text()[:200] in html
+    assert json.loads((out / "simulation.json").read_text())["step"]["force"] == sim.step.force.tolist()
+    assert {"simulation.json", "figures/simulation.svg", "report.html"} <= set(read_manifest(out)["files"])
+
+
+def test_catalog_stages_by_hand(tmp_path):
+    # Two stages from catalog parts: the soft stage's rate and its solid force (rate × usable travel),
+    # the stiff stage's rate, and the stiff stage's travel at the stall force, each by hand from the
+    # part data; the stack chosen equals the task with those values written in.
+    import yaml
+
+    from codesign.catalog import SpringPart
+    from codesign.springs_catalog import choose_stages
+    from codesign.springs_solve import solve_profile
+
+    soft = SpringPart("soft", 20e3, 0.010)
+    mid = SpringPart("mid", 200e3, 0.001)  # too little travel to be the stiff stage at 1.5 kN
+    stiff = SpringPart("stiff", 2e6, 0.005)
+    yaml_task = yaml.safe_load(TASK.read_text())
+    problem = parse_problem(yaml_task, base=TASK.parent)
+    best, outcomes = choose_stages(problem, parts=(soft, mid, stiff), max_in_parallel=1)
+    by_pair = {(o.soft.part.part, o.stiff.part.part): o for o in outcomes}
+    assert set(by_pair) == {("soft", "mid"), ("soft", "stiff"), ("mid", "stiff")}
+    # Skipped for a certain reason, without a solve: at the required 1500 N the stiff stage travels
+    # 1500 N / 200 N/mm = 7.5 mm by hand, beyond the part's 1 mm (the stall force is at least 1500 N).
+    assert by_pair[("soft", "mid")].solution is None
+    assert "at least 7.5 mm at the required force, beyond its parts' usable 1 mm" in by_pair[("soft", "mid")].reason
+    assert best is not None and (best.soft.part.part, best.stiff.part.part) == ("soft", "stiff")
+    spring = best.solution.analysis.profile
+    assert math.isclose(spring.transition_force, 20e3 * 0.010, rel_tol=1e-12)
+    assert math.isclose(spring.rate_at_zero, 1 / (1 / 20e3 + 1 / 2e6), rel_tol=1e-12)
+    yaml_task["design"]["spring"] = {"type": "dual_rate", "soft_rate": "20 kN/m", "stiff_rate": "2 MN/m",
+                                     "transition_force": "200 N"}
+    ref = solve_profile(parse_problem(yaml_task, base=TASK.parent), starts=1, rounds=1, compare=False)
+    assert ref.status == "optimal"
+    assert all(math.isclose(a, b, abs_tol=1e-6) for a, b in zip(best.solution.leximin, ref.leximin))
+
+
+def test_solve_with_a_spring_catalog_builds_the_stack(tmp_path):
+    # `solve` of a dual-rate task with a spring catalog: the parts' stack in design.json, its rates and
+    # the soft stage's solid force by hand from the catalog's rows.
+    (tmp_path / "cat.yaml").write_text("name: two parts\nsprings:\n"
+                                       "  - {part: soft, rate: 20 N/mm, max_travel: 10 mm}\n"
+                                       "  - {part: stiff, rate: 1000 N/mm, max_travel: 5 mm}\n")
+    text = TASK.read_text() + "catalog: {springs: cat.yaml, max_in_parallel: 2}\n"
+    (tmp_path / "task.yaml").write_text(text)
+    run = _cli("solve", str(tmp_path / "task.yaml"), "-o", str(tmp_path / "out"), "--no-report")
+    assert run.returncode == 0, run.stdout + run.stderr
+    out = json.loads((tmp_path / "out" / "design.json").read_text())
+    soft, stiff = out["parts"]["soft_stage"], out["parts"]["stiff_stage"]
+    assert soft["part"] == "soft"  # a stiff part's stage is above 25 kN/m at small force: the impedance fails
+    assert math.isclose(out["spring"]["soft_rate"], soft["count"] * 20e3, rel_tol=1e-12)
+    assert math.isclose(out["spring"]["stiff_rate"], stiff["count"] * (20e3 if stiff["part"] == "soft" else 1e6),
+                        rel_tol=1e-12)
+    assert math.isclose(out["spring"]["transition_force"], soft["count"] * 20e3 * 0.010, rel_tol=1e-12)
+    stall = out["design"]["supply_pressure"] * out["design"]["piston_area"]
+    assert stall / out["spring"]["stiff_rate"] <= stiff["usable_travel"] * (1 + 1e-9)
+    assert "parts: soft stage" in run.stdout
