@@ -177,11 +177,19 @@ def _percent_delta(req: Requirement) -> float:
 
 
 def _lhs(n: int, dim: int, seed: int) -> np.ndarray:
-    from scipy.stats import qmc
+    """``scipy.stats.qmc.LatinHypercube(d=dim, seed=seed).random(n)``, bit for bit, without scipy.stats.
 
+    scipy.stats costs 0.5–0.8 s to import; its base LHS (scrambled, strength 1) is
+    a uniform draw and one shuffle per dimension from ``default_rng(seed)``.
+    """
     if dim == 0:
         return np.zeros((0, 0))
-    return qmc.LatinHypercube(d=dim, seed=seed).random(n)
+    rng = np.random.default_rng(seed)
+    jitter = rng.uniform(size=(n, dim))
+    perms = np.tile(np.arange(1, n + 1), (dim, 1))
+    for i in range(dim):
+        rng.shuffle(perms[i, :])
+    return (perms.T - jitter) / n
 
 
 def _starts(nlp: CoDesignNLP, sizing: Sizing, seed: int = _SEED, n: int = _N_STARTS) -> list[np.ndarray]:

@@ -158,22 +158,39 @@ class _FrontSolver:
         self.hold = dict(hold or {})
         self.objectives = tuple(objectives)
         self.senses = tuple(OBJECTIVES[o][1] for o in objectives)
-        sizing = sizing if sizing is not None else size(problem)
-        if not sizing.feasible:
+        if sizing is not None and not sizing.feasible:
             raise _Infeasible()
+        centre = dict(sizing.start) if sizing is not None else _centre(problem)
         impedance = problem.requirement("impedance")
-        start = evaluate(problem, Design.from_mapping(sizing.start))
+        start = evaluate(problem, Design.from_mapping(centre))
+        refs = [float(start.metrics[OBJECTIVES[obj][0]]) for obj in self.objectives]
+        if sizing is None and not all(math.isfinite(r) and r > 0.0 for r in refs):
+            sizing = size(problem)  # no usable centre: the GP's start
+            if not sizing.feasible:
+                raise _Infeasible()
+            centre = dict(sizing.start)
+            start = evaluate(problem, Design.from_mapping(centre))
+            refs = [float(start.metrics[OBJECTIVES[obj][0]]) for obj in self.objectives]
         virtual = []
-        for obj in self.objectives:
+        for obj, ref in zip(self.objectives, refs):
             metric, sense, dimension = OBJECTIVES[obj]
             # The reference only sets the zero of the row's log-margin.
-            ref = float(start.metrics[metric])
             virtual.append(Requirement(f"objective.{obj}", metric, "min" if sense == "max" else "max", ref,
                                        dimension, f"{ref}", band=impedance.band if impedance else None))
         self.virtual = virtual
         self.nlp = CoDesignNLP(problem, tuple(virtual))
         self.rows = [self.nlp.index(v.name) for v in virtual]
-        self.starts = _starts(self.nlp, sizing)
+        self.starts = _starts(self.nlp, sizing if sizing is not None else _Start(centre))
+        if sizing is None:
+            # No GP (nor cvxpy's import, about a second) unless the NLP's own feasibility phase fails.
+            x = _nlp_start(problem, self.nlp, self.starts)
+            if x is not None:
+                self.starts = [x] + self.starts[1:]
+            else:
+                sizing = size(problem)
+                if not sizing.feasible:
+                    raise _Infeasible()
+                self.starts = _starts(self.nlp, sizing)
 
     def margin(self, k: int, analysis: Analysis) -> float:
         """Objective k as the log-margin of its virtual row (larger is better)."""
@@ -206,6 +223,42 @@ class _FrontSolver:
         if not analysis.feasible:
             return None
         return x, analysis
+
+
+@dataclass(frozen=True)
+class _Start:
+    """What :func:`codesign.optimize._starts` reads of a sizing: the design the hypercube is drawn around."""
+
+    start: Mapping[str, float]
+
+
+def _centre(problem: Problem) -> dict[str, float]:
+    """The GP-free start: every free parameter at its bounds' geometric mean, the paper's PI loop."""
+    from .sizing import _PAPER_I, _PAPER_KAPPA
+
+    out = {p.name: (p.value if p.fixed else math.sqrt(p.lower * p.upper)) for p in problem.parameters}
+    for name, default in (("kappa", _PAPER_KAPPA), ("I", _PAPER_I)):
+        p = problem.parameter(name)
+        if not p.fixed:
+            out[name] = min(max(default, p.lower), p.upper)
+    return out
+
+
+def _nlp_start(problem: Problem, nlp: CoDesignNLP, starts):
+    """A start meeting every requirement from the NLP's feasibility phase, or None (then the GP decides).
+
+    The centre is tried first, the hypercube only if it fails; the design
+    found, at the largest smallest log-margin, starts the front's ends.
+    """
+    from .optimize import _feasibility
+
+    for group in (starts[:1], starts[1:]):
+        got = _feasibility(nlp, group)
+        if got is not None and got[0] >= 0.0:
+            x = got[1]
+            if evaluate(problem, Design.from_mapping(nlp.design(x))).feasible:
+                return nlp.x0(nlp.design(x))
+    return None
 
 
 def front_solver(problem: Problem, objectives: Sequence[str], sizing=None) -> "_FrontSolver | None":

@@ -92,7 +92,18 @@ class QuantityError(ValueError):
 def _registry():
     # Imported lazily: building pint's registry costs about half a second,
     # which commands that never see a unit string should not pay.
-    import pint
+    import sys
+
+    hide = "dask" not in sys.modules
+    if hide:
+        # pint.compat imports dask.base whenever dask is installed (0.1–0.2 s per command); codesign
+        # never hands pint a dask array, so pint is shown no dask (it then sets HAS_DASK = False).
+        sys.modules["dask"] = None
+    try:
+        import pint
+    finally:
+        if hide and sys.modules.get("dask", 0) is None:
+            del sys.modules["dask"]
 
     try:
         # The parsed definitions are cached on disk: 0.04 s instead of 0.35 s.
