@@ -67,6 +67,14 @@ _IPOPT = {
 }
 
 
+#: Built solvers by structure (see CoDesignNLP._structure_key): the shared attributes, the grids'
+#: initial refinement slots and the problem; the oldest entry goes first beyond _BUILT_MAX.
+_BUILT: dict[tuple, tuple] = {}
+_BUILT_MAX = 24
+_SHARED = ("solver", "_dg_dt", "_dg_ds", "_design_of", "rows", "lbg", "ubg", "crossover_row", "n_free", "n_req",
+           "nx", "_grids", "_design_keys", "_n_extra", "_dense", "_has_w180")
+
+
 class SolveError(RuntimeError):
     """The optimizer failed without an answer (not an infeasible task)."""
 
@@ -96,7 +104,63 @@ class CoDesignNLP:
         self.requirements = list(problem.requirements) + list(virtual)
         self.virtual = frozenset(r.name for r in virtual)
         self.solves = 0
-        self._build()
+        self._full = scenarios.is_extended(problem, {p.name: 1.0 for p in problem.parameters})
+        key = self._structure_key()
+        hit = _BUILT.get(key)
+        if hit is None:
+            self._build()
+            if len(_BUILT) >= _BUILT_MAX:
+                _BUILT.pop(next(iter(_BUILT)))
+            # The problem rides along so that an id() in the key is never reused while the entry lives.
+            _BUILT[key] = ({k: getattr(self, k) for k in _SHARED if hasattr(self, k)},
+                          {k: v.copy() for k, v in self.extra.items()}, problem)
+        else:
+            shared, extra, _ = hit
+            self.__dict__.update(shared)
+            self.extra = {k: v.copy() for k, v in extra.items()}
+            _BUILT[key] = _BUILT.pop(key)  # most recently used last
+        self._extra_next = {k: 0 for k in self.extra}
+        self._q = self._structure_values()
+
+    def _structure_key(self) -> tuple:
+        """What the built solver depends on, beyond the values passed as its parameters.
+
+        The paper's NLP takes every fixed value, every free parameter's bounds and
+        every requirement's bound (and power point force, impedance band) as
+        CasADi parameters, so problems differing only there — sweep points,
+        catalog candidates, a front's or a window's virtual rows of the same
+        kinds — share one ``nlpsol``.  The completed plant's and the duty
+        cycle's rows keep their values as constants: the key then names the
+        problem object itself.  The thread is in the key: a CasADi Function is
+        not to be called from two threads at once.
+        """
+        import threading
+
+        thread = threading.get_ident()
+        if self._full:
+            return ("full", id(self.problem), tuple(self.virtual), thread,
+                    tuple((r.name, r.metric, r.sense, r.required, r.band) for r in self.requirements))
+        params = tuple((p.name, p.fixed) for p in self.problem.parameters)
+        reqs = []
+        for r in self.requirements:
+            row = (r.name, r.metric, r.sense, r.dimension, r.band is None, r.point_force is None,
+                   getattr(r, "forces", None))
+            if r.metric.startswith("duty_"):
+                row += (r.required, id(self.problem.duty_cycle), id(self.problem))
+            reqs.append(row)
+        return ("ideal", params, tuple(reqs), thread)
+
+    def _structure_values(self) -> np.ndarray:
+        """The values of the structure's parameters for this problem (see :meth:`_structure_key`)."""
+        if self._full:
+            return np.zeros(0)
+        out = []
+        for p in self.problem.parameters:
+            out += [math.log(p.value)] if p.fixed else [math.log(p.lower), math.log(p.upper)]
+        for r in self.requirements:
+            aux = r.point_force if r.point_force is not None else r.band
+            out += [r.required, 1.0 if aux is None else aux]
+        return np.array(out, dtype=float)
 
     def base_ab(self) -> tuple[np.ndarray, np.ndarray]:
         """Row parameters with every requirement hard and every virtual row inactive."""
@@ -110,7 +174,6 @@ class CoDesignNLP:
     # -- construction -------------------------------------------------------
     def _build(self):
         """The paper's NLP, or the completed plant's on every instance (:mod:`codesign.nlp_full`)."""
-        self._full = scenarios.is_extended(self.problem, {p.name: 1.0 for p in self.problem.parameters})
         self._design_keys = DESIGN_KEYS
         self._n_extra = 0
         if self._full:
@@ -140,15 +203,16 @@ class CoDesignNLP:
         sym = self._symbols(u)
         built = build_full(self, sym, t, w_c, s, a, b, extra)
         x = ca.vertcat(u, t, w_c, s, *built["extra_x"])
-        p = ca.vertcat(a, b, rho, c_t, *[extra[k] for k in slots])
+        q = ca.SX.sym("q", 0)  # the completed plant keeps its values as constants (see _structure_key)
+        p = ca.vertcat(a, b, rho, c_t, *[extra[k] for k in slots], q)
         g = ca.vertcat(*built["g"])
         f = -c_t * t + ca.dot(rho, s)
         self.solver = ca.nlpsol("codesign", "ipopt", {"x": x, "f": f, "g": g, "p": p}, _IPOPT)
         self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
         self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
         self._design_keys = (*DESIGN_KEYS, *PLANT_KEYS)
-        self._design_of = ca.Function("design", [x], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
-                                                                     for k in self._design_keys])])
+        self._design_of = ca.Function("design", [x, q], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
+                                                                        for k in self._design_keys])])
         self._dense = {name: (ca.Function(f"dense_{k}", [x, p, r], [expr]), rng)
                        for k, (name, (expr, r, rng)) in enumerate(built["dense"].items())}
         self._grids = built["grids"]
@@ -162,7 +226,6 @@ class CoDesignNLP:
         ratios = {"peak": [0.3, 0.7, 1.5, 2.5], "bw": [0.2, 0.5, 0.8, 0.95], "imp": [0.2, 0.5, 0.8, 0.95],
                   "stab": [2.0, 5.0, 20.0, 100.0], "gm": [1.5, 3.0, 10.0, 50.0], "pass": [0.2, 0.5, 0.8, 0.95]}
         self.extra = {k: np.array(ratios[k]) for k in slots}
-        self._extra_next = {k: 0 for k in slots}
 
     def _build_ideal(self):
         problem = self.problem
@@ -177,18 +240,24 @@ class CoDesignNLP:
         c_t = ca.SX.sym("c_t")
         extra = {k: ca.SX.sym(f"extra_{k}", _EXTRA) for k in ("peak", "bw", "imp")}
 
+        # The values of this structure (_structure_values): ln of each fixed value, ln of each free
+        # parameter's bounds, then each requirement's bound and its power point force or band.
+        n_q = sum(1 if p.fixed else 2 for p in problem.parameters) + 2 * n_req
+        q = ca.SX.sym("q", n_q)
         sym: dict[str, ca.SX] = {}
-        for i, p in enumerate(self.free):
-            lo, hi = math.log(p.lower), math.log(p.upper)
-            sym[p.name] = ca.exp(lo + u[i] * (hi - lo))
+        k, i = 0, 0
         for p in problem.parameters:
             if p.fixed:
-                sym[p.name] = ca.DM(p.value)
+                sym[p.name] = ca.exp(q[k])
+                k += 1
+            else:
+                sym[p.name] = ca.exp(q[k] + u[i] * (q[k + 1] - q[k]))
+                k, i = k + 2, i + 1
+        q_req = [(q[k + 2 * j], q[k + 2 * j + 1]) for j in range(n_req)]
         k_s, A, P_s, Q_o = (sym[k] for k in ("spring_rate", "piston_area", "supply_pressure", "valve_rated_flow"))
         tau_v, kappa, I = sym["valve_time_constant"], sym["kappa"], sym["I"]
         delta = sym.get("sensor_resolution", ca.DM(1.0))
-        power = problem.requirement("power")
-        static = plant.static_expressions(k_s, A, P_s, Q_o, tau_v, power.point_force if power else 0.0, delta)
+        static = plant.static_expressions(k_s, A, P_s, Q_o, tau_v, 0.0, delta)  # ω_o and V only
         omega_o, V = static["omega_o"], static["V"]
         W_c = ca.exp(w_c)
 
@@ -208,7 +277,8 @@ class CoDesignNLP:
 
         for j, req in enumerate(self.requirements):
             lvl = a[j] * t + b[j] - s[j]  # the log-margin this row must reach
-            ln_req = math.log(req.required) if req.dimension != "decibel" else None
+            required, aux = q_req[j]
+            ln_req = ca.log(required) if req.dimension != "decibel" else None
             name, metric = req.name, req.metric
             if metric == "max_force":
                 add(name, [ca.log(P_s * A) - ln_req - lvl])
@@ -227,22 +297,22 @@ class CoDesignNLP:
                 add(name, [sign * (ca.log(k_s) - ln_req) - lvl])
             elif metric == "speed_at_power_point":
                 # v(F_p) ≥ v_p e^lvl on eq 7's curve, squared: a posynomial ≤ 1.
-                add(name, [1.0 - req.point_force / (P_s * A) - (req.required * ca.exp(lvl) * A / Q_o) ** 2])
+                add(name, [1.0 - aux / (P_s * A) - (required * ca.exp(lvl) * A / Q_o) ** 2])
             elif metric == "phase_margin_deg":
                 pm = ca.atan(W_c / I) - ca.atan(W_c / V)
-                add(name, [pm - math.radians(req.required) * ca.exp(lvl)])
+                add(name, [pm - required * (math.pi / 180.0) * ca.exp(lvl)])
             elif metric == "resonance_peak_db":
                 ratios = ca.vertcat(ca.DM(_PEAK_GRID), extra["peak"])
-                ceiling = req.required * math.log(10.0) / 10.0
+                ceiling = required * (math.log(10.0) / 10.0)
                 add(name, [ceiling - 2.0 * lvl - ca.log(mag2(W_c * ratios[k], "T")) for k in range(ratios.numel())])
                 self._grids[name] = "peak"
             elif metric == "closed_loop_bandwidth":
-                target = req.required * ca.exp(lvl) / omega_o
+                target = required * ca.exp(lvl) / omega_o
                 ratios = ca.vertcat(ca.DM(_BW_GRID), extra["bw"])
                 add(name, [ca.log(2.0 * mag2(target * ratios[k], "T")) for k in range(ratios.numel())])
                 self._grids[name] = "bw"
             elif metric == "impedance_peak":
-                band = (req.band / omega_o) if req.band is not None else 1.0  # default band: up to ω_o
+                band = (aux / omega_o) if req.band is not None else 1.0  # default band: up to ω_o
                 ratios = ca.vertcat(ca.DM(_IMP_GRID), extra["imp"])
                 add(name, [ln_req - ca.log(k_s) - 0.5 * ca.log(mag2(band * ratios[k], "Z")) - lvl
                            for k in range(ratios.numel())])
@@ -262,14 +332,14 @@ class CoDesignNLP:
         ubg.append(0.0)
 
         x = ca.vertcat(u, t, w_c, s)
-        p = ca.vertcat(a, b, rho, c_t, extra["peak"], extra["bw"], extra["imp"])
+        p = ca.vertcat(a, b, rho, c_t, extra["peak"], extra["bw"], extra["imp"], q)
         g = ca.vertcat(*g)
         f = -c_t * t + ca.dot(rho, s)
         self.solver = ca.nlpsol("codesign", "ipopt", {"x": x, "f": f, "g": g, "p": p}, _IPOPT)
         self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
         self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
-        self._design_of = ca.Function("design", [x], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
-                                                                     for k in DESIGN_KEYS])])
+        self._design_of = ca.Function("design", [x, q], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
+                                                                        for k in DESIGN_KEYS])])
         self.rows = rows
         self.lbg, self.ubg = np.array(lbg), np.array(ubg)
         self.crossover_row = crossover_row
@@ -277,7 +347,6 @@ class CoDesignNLP:
         self.nx = n_free + 2 + n_req
         self.extra = {"peak": np.array([0.3, 0.7, 1.5, 2.5]), "bw": np.array([0.2, 0.5, 0.8, 0.95]),
                       "imp": np.array([0.2, 0.5, 0.8, 0.95])}
-        self._extra_next = {"peak": 0, "bw": 0, "imp": 0}
 
     # -- helpers ------------------------------------------------------------
     def index(self, name: str) -> int:
@@ -292,7 +361,7 @@ class CoDesignNLP:
         return np.array(out)
 
     def design(self, x: np.ndarray) -> dict[str, float]:
-        vals = np.array(self._design_of(x)).ravel()
+        vals = np.array(self._design_of(x, self._q)).ravel()
         return {k: float(v) for k, v in zip(self._design_keys, vals) if not math.isnan(v)}
 
     def x0(self, values: Mapping[str, float]) -> np.ndarray:
@@ -310,7 +379,7 @@ class CoDesignNLP:
         return np.concatenate([self.to_u(values), [0.0, 0.5 * math.log(x_c)], np.zeros(self.n_req)])
 
     def _params(self, a, b, rho, c_t):
-        return np.concatenate([a, b, rho, [c_t], *self.extra.values()])
+        return np.concatenate([a, b, rho, [c_t], *self.extra.values(), self._q])
 
     def _bounds(self, t_bounds, slack_ub):
         # The completed plant's further crossovers (after the slacks) span more decades: its resonances.
