@@ -375,13 +375,16 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
     area_min = sizing.windows["piston_area"][0]
     supply_lo = problem.parameter("supply_pressure").lower
     outcomes, to_solve = [], []
+    by_valve: dict = {}  # one GP per valve, not per combination with it
     for c in candidates:
         reason = None
         if c.valve is None:
             reason = _skip_reason(problem, c, sizing.windows["spring_rate"], area_min, supply_lo)
         else:
             # the window depends on the valve's flow: the GP of this valve's variant decides
-            vs = size(_variant(problem, Candidate(None, 1, c.valve)))
+            if c.valve not in by_valve:
+                by_valve[c.valve] = size(_variant(problem, Candidate(None, 1, c.valve)))
+            vs = by_valve[c.valve]
             if not vs.feasible:
                 reason = "with this valve the static requirements cannot be met at any spring rate"
             else:
@@ -416,18 +419,20 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
         # all static ones, unweighted, when none is weighted).
         weighted = set(dict(problem.weights))
         bound = min(vs.levels.values()) if vs.levels and set(vs.levels) <= weighted else math.inf
-        bounded.append((bound, c))
+        bounded.append((bound, c, vs))
     bounded.sort(key=lambda bc: -bc[0])
     solved = []
     first_best = -math.inf
-    for k, (bound, c) in enumerate(bounded):
+    for k, (bound, c, vs) in enumerate(bounded):
         if bound < first_best - 1e-6:
             outcomes.append(Outcome(c, None, f"cannot beat the chosen combination: its static margins reach at most "
                                              f"level {bound:.4f}, below the chosen {first_best:.4f}"))
             continue
         try:
             # Diagnosed only if it ends up the closest infeasible one (below): cheaper.
-            o = Outcome(c, solve(_variant(problem, c), diagnose=False))
+            # The bound's GP is the solve's: its start and certificate (its windows, only the
+            # chosen combination shows, are added below).
+            o = Outcome(c, solve(_variant(problem, c), diagnose=False, sizing=vs))
         except (SolveError, SizingError) as exc:
             outcomes.append(Outcome(c, None, f"the solve failed: {exc}", failed=True))
             if progress:
@@ -447,6 +452,10 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
     failed = [o for o in outcomes if o.failed]
     outcomes = [o for o in outcomes if not o.failed]
     best = ranked[0] if ranked else None
+    if best is not None:  # the windows of the chosen combination's GP, which its design.json shows
+        full = size(_variant(problem, best.candidate))
+        best = replace(best, solution=replace(best.solution, sizing=full))
+        ranked[0] = best
     closest = None
     if best is None and infeasible:
         def worst_margin(o):
