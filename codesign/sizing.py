@@ -46,6 +46,46 @@ _HOLD_TOL = 1e-8
 _PAPER_KAPPA, _PAPER_I = 2.0, 0.3
 
 
+def _cvxpy():
+    """cvxpy, imported without scipy.stats when nothing else has imported it.
+
+    ``cvxpy.atoms.quantum_rel_entr`` does ``from scipy.stats import entropy`` at
+    import (0.5–0.8 s, most of cvxpy's import); a GP never evaluates that atom.
+    A stand-in module answers that one import, with an ``entropy`` that imports
+    the real scipy.stats when called, and is removed at once, so any later
+    ``import scipy.stats`` loads the real module.  Should cvxpy ask the
+    stand-in for anything else, cvxpy is imported again the ordinary way.
+    """
+    import sys
+
+    if "cvxpy" in sys.modules or "scipy.stats" in sys.modules:
+        import cvxpy
+
+        return cvxpy
+    import types
+
+    def entropy(*args, **kwargs):
+        from scipy import stats
+
+        return stats.entropy(*args, **kwargs)
+
+    stand_in = types.ModuleType("scipy.stats")
+    stand_in.entropy = entropy
+    sys.modules["scipy.stats"] = stand_in
+    try:
+        import cvxpy
+    except ImportError:
+        for name in [n for n in sys.modules if n == "cvxpy" or n.startswith("cvxpy.")]:
+            del sys.modules[name]
+        cvxpy = None
+    finally:
+        if sys.modules.get("scipy.stats") is stand_in:
+            del sys.modules["scipy.stats"]
+    if cvxpy is None:
+        import cvxpy
+    return cvxpy
+
+
 class SizingError(RuntimeError):
     """The GP solver failed in a way that is not an answer (not 'infeasible')."""
 
@@ -121,7 +161,7 @@ def _values(problem: Problem, variables) -> dict:
 
 
 def _solve(prob, what: str) -> str:
-    import cvxpy as cp
+    cp = _cvxpy()
 
     if not prob.is_dgp():
         raise SizingError(f"{what}: the static model is not a geometric program")
@@ -154,7 +194,7 @@ def size(problem: Problem, windows: bool = True) -> Sizing:
     SizingError
         The solver failed without an answer.
     """
-    import cvxpy as cp
+    cp = _cvxpy()
 
     present = [n for n in MONOMIAL_REQUIREMENTS if problem.requirement(n) is not None]
     free = [k for k in GP_KEYS if problem.parameter(k) is not None and not problem.parameter(k).fixed]
@@ -296,7 +336,7 @@ def relax_static(problem: Problem, items: tuple[str, ...]) -> tuple[dict[str, fl
         free static parameters), or None when no relaxation of these items
         makes the static requirements feasible.
     """
-    import cvxpy as cp
+    cp = _cvxpy()
 
     present = [n for n in MONOMIAL_REQUIREMENTS if problem.requirement(n) is not None]
     free = [k for k in GP_KEYS if problem.parameter(k) is not None and not problem.parameter(k).fixed]
