@@ -12,9 +12,34 @@ import math
 
 import matplotlib
 
-matplotlib.use("Agg")  # files only, never a window
-import matplotlib.pyplot as plt  # noqa: E402
+matplotlib.use("Agg")  # files only, never a window (for any pyplot a section imports itself)
 import numpy as np  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+
+class _Figures:
+    """The pyplot calls the report makes, without pyplot (0.3–0.5 s of import, and its figure manager).
+
+    Figures are plain :class:`matplotlib.figure.Figure` objects on an Agg canvas:
+    files only, never a window, nothing kept alive by a global registry.
+    """
+
+    rcParams = matplotlib.rcParams
+
+    @staticmethod
+    def subplots(nrows: int = 1, ncols: int = 1, *, figsize=None, **kwargs):
+        fig = Figure(figsize=figsize)
+        FigureCanvasAgg(fig)
+        return fig, fig.subplots(nrows, ncols, **kwargs)
+
+    @staticmethod
+    def close(fig) -> None:
+        """Nothing to release: no figure manager holds the figure."""
+
+
+#: ``plt.subplots`` and ``plt.close`` for the report's figures (the sections import it from here).
+plt = _Figures()
 
 __all__ = ["front_figure", "window_figure", "bode_figure", "force_speed_figure", "simulation_figure",
            "sweep_figure", "render", "FIGURES"]
@@ -39,17 +64,33 @@ _FORBIDDEN = dict(alpha=0.14, lw=0)
 _REGION_COLOURS = ("#7b3294", "#d95f02", "#1b9e77", "#e7298a")
 
 
+def _tight_box(fig):
+    """The figure's tight bounding box (inches, padded as savefig pads it), from one dry draw.
+
+    ``savefig(bbox_inches="tight")`` draws the whole figure once to measure it
+    and again to write it, for each format: measured once here (on Agg, drawing
+    nothing), each format is drawn once.
+    """
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    renderer = canvas.get_renderer()
+    with renderer._draw_disabled():
+        fig.draw(renderer)
+    pad = matplotlib.rcParams["savefig.pad_inches"]
+    return fig.get_tightbbox(renderer).padded(pad)
+
+
 def render(fig, svg: bool = True, png: bool = True) -> tuple[str | None, bytes | None]:
     """SVG text (without the XML prologue) and PNG bytes of ``fig``, each if asked; closes it."""
     text = data = None
+    box = _tight_box(fig)
     if svg:
         buf = io.StringIO()
-        fig.savefig(buf, format="svg", bbox_inches="tight", metadata={"Date": None})
+        fig.savefig(buf, format="svg", bbox_inches=box, metadata={"Date": None})
         text = buf.getvalue()
         text = text[text.index("<svg"):]
     if png:
         buf = io.BytesIO()
-        fig.savefig(buf, format="png", bbox_inches="tight", dpi=130, metadata={"Software": None})
+        fig.savefig(buf, format="png", bbox_inches=box, dpi=130, metadata={"Software": None})
         data = buf.getvalue()
     plt.close(fig)
     return text, data
