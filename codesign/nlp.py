@@ -71,8 +71,15 @@ _IPOPT = {
 #: initial refinement slots and the problem; the oldest entry goes first beyond _BUILT_MAX.
 _BUILT: dict[tuple, tuple] = {}
 _BUILT_MAX = 24
-_SHARED = ("solver", "_dg_dt", "_dg_ds", "_design_of", "rows", "lbg", "ubg", "crossover_row", "n_free", "n_req",
+_SHARED = ("solver", "_nlp", "_warm_solver", "_dg_dt", "_dg_ds", "_design_of", "rows", "lbg", "ubg", "crossover_row", "n_free", "n_req",
            "nx", "_grids", "_design_keys", "_n_extra", "_dense", "_has_w180")
+
+
+#: IPOPT started from a neighbouring solution's primal and dual point (a front's next ε): the barrier
+#: starts small and the point is not pushed off its bounds, so a few iterations suffice.
+_IPOPT_WARM = {**_IPOPT, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
+               "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
+               "ipopt.warm_start_mult_bound_push": 1e-9}
 
 
 class SolveError(RuntimeError):
@@ -207,7 +214,9 @@ class CoDesignNLP:
         p = ca.vertcat(a, b, rho, c_t, *[extra[k] for k in slots], q)
         g = ca.vertcat(*built["g"])
         f = -c_t * t + ca.dot(rho, s)
-        self.solver = ca.nlpsol("codesign", "ipopt", {"x": x, "f": f, "g": g, "p": p}, _IPOPT)
+        self._nlp = {"x": x, "f": f, "g": g, "p": p}
+        self.solver = ca.nlpsol("codesign", "ipopt", self._nlp, _IPOPT)
+        self._warm_solver = []  # built on first use (warm_solver), shared like the solver
         self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
         self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
         self._design_keys = (*DESIGN_KEYS, *PLANT_KEYS)
@@ -335,7 +344,9 @@ class CoDesignNLP:
         p = ca.vertcat(a, b, rho, c_t, extra["peak"], extra["bw"], extra["imp"], q)
         g = ca.vertcat(*g)
         f = -c_t * t + ca.dot(rho, s)
-        self.solver = ca.nlpsol("codesign", "ipopt", {"x": x, "f": f, "g": g, "p": p}, _IPOPT)
+        self._nlp = {"x": x, "f": f, "g": g, "p": p}
+        self.solver = ca.nlpsol("codesign", "ipopt", self._nlp, _IPOPT)
+        self._warm_solver = []  # built on first use (warm_solver), shared like the solver
         self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
         self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
         self._design_of = ca.Function("design", [x, q], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
@@ -389,9 +400,19 @@ class CoDesignNLP:
         ubx = np.concatenate([np.ones(self.n_free), [t_bounds[1], math.log(1e4)], slack_ub, np.full(n, math.log(1e6))])
         return lbx, ubx
 
+    def warm_solver(self):
+        """The same NLP with IPOPT's warm-start options (see :data:`_IPOPT_WARM`), built once per structure."""
+        if not self._warm_solver:
+            self._warm_solver.append(ca.nlpsol("codesign_warm", "ipopt", self._nlp, _IPOPT_WARM))
+        return self._warm_solver[0]
+
     def run(self, x0, a, b, *, rho=None, c_t=1.0, t_bounds=(-50.0, LEVEL_CAP), slack_ub=None, lam=None,
-            u_bounds=None):
+            u_bounds=None, warm=None):
         """One IPOPT solve.  Returns (ok, status, x, lam_g, objective, params).
+
+        ``warm`` (``lam_g``, ``lam_x`` of a neighbouring solve) starts IPOPT from
+        that dual point too, on :meth:`warm_solver`; should the warm solve not
+        succeed, the ordinary cold solve from ``x0`` follows.
 
         ``u_bounds`` (lower, upper arrays) replaces the box ``0 ≤ u ≤ 1`` of the
         free parameters: beyond it the log-linear map extrapolates, which moves a
@@ -412,22 +433,35 @@ class CoDesignNLP:
             args["lam_g0"] = lam
         from . import interrupt
 
-        for attempt in range(2):
+        plan = [(self.solver, args)]
+        if warm is not None and np.all(np.isfinite(warm[0])) and np.all(np.isfinite(warm[1])):
+            plan.insert(0, (self.warm_solver(), dict(args, lam_g0=warm[0], lam_x0=warm[1])))
+        continued, k = False, 0
+        while k < len(plan):
+            solver, kwargs = plan[k]
+            k += 1
             with interrupt.watch():
                 try:
-                    sol = self.solver(**args)
+                    sol = solver(**kwargs)
                 except SystemError:
                     # A SIGINT landing while CasADi hands the result back surfaces as a SystemError.
                     interrupt.check()
                     raise
             self.solves += 1
-            status = self.solver.stats()["return_status"]
+            status = solver.stats()["return_status"]
             interrupt.check(status)  # CasADi turns Ctrl-C inside IPOPT into a return status: raise it again
             x = np.array(sol["x"]).ravel()
-            if status in SOLVED or status not in _CONTINUE or not np.all(np.isfinite(x)):
+            finite = bool(np.all(np.isfinite(x)))
+            if k < len(plan):  # the warm start: kept if it succeeded, else the cold solve from x0
+                if status in SOLVED and finite:
+                    break
+                continue
+            if status in SOLVED or status not in _CONTINUE or not finite or continued:
                 break
-            args = dict(args, x0=np.clip(x, lbx, ubx))
-            args.pop("lam_g0", None)
+            continued = True
+            more = dict(kwargs, x0=np.clip(x, lbx, ubx))
+            more.pop("lam_g0", None)
+            plan.append((self.solver, more))
         self.last_lam_x = np.array(sol["lam_x"]).ravel()
         return status in SOLVED, status, x, np.array(sol["lam_g"]).ravel(), float(sol["f"]), params
 

@@ -198,8 +198,13 @@ class _FrontSolver:
         value = float(analysis.metrics[v.metric])
         return math.log(value / v.required) if v.sense == "min" else math.log(v.required / value)
 
-    def maximise(self, k: int, holds: Mapping[int, float], x0s) -> tuple[np.ndarray, Analysis] | None:
-        """max objective k with objective j ≥ holds[j] (log-margins); every requirement hard."""
+    def maximise(self, k: int, holds: Mapping[int, float], x0s, warm: bool = False
+                 ) -> tuple[np.ndarray, Analysis] | None:
+        """max objective k with objective j ≥ holds[j] (log-margins); every requirement hard.
+
+        ``warm``: start IPOPT from the multipliers of the last solve here too (a
+        front's next point beside the last); a failed warm solve is re-run cold.
+        """
         nlp = self.nlp
         for _ in range(4):
             a, b = nlp.base_ab()
@@ -209,13 +214,14 @@ class _FrontSolver:
             for j, level in holds.items():
                 b[self.rows[j]] = level
             best = None
+            dual = getattr(self, "_dual", None) if warm and len(x0s) == 1 else None
             for x0 in x0s:
-                ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, t_bounds=(INACTIVE, 40.0))
+                ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, t_bounds=(INACTIVE, 40.0), warm=dual)
                 if ok and (best is None or x[nlp.n_free] > best[0][nlp.n_free]):
-                    best = (x, params)
+                    best = (x, params, (lam_g, nlp.last_lam_x.copy()))
             if best is None:
                 return None
-            x, params = best
+            x, params, self._dual = best
             if not nlp.refine(x, params):
                 break
             x0s = [x]
@@ -367,7 +373,7 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
         grid = np.linspace(lo, hi, points)[1:-1] if hi > lo + 1e-9 else np.array([])
         x = ends[0][0]
         for i, eps in enumerate(grid):
-            got = fs.maximise(0, {1: eps}, [x]) or fs.maximise(0, {1: eps}, fs.starts)
+            got = fs.maximise(0, {1: eps}, [x], warm=True) or fs.maximise(0, {1: eps}, fs.starts)
             if got is not None:
                 x, analysis = got
                 found.append(analysis)
@@ -382,7 +388,7 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
         for i, e1 in enumerate(g1):
             row = g2 if i % 2 == 0 else g2[::-1]  # a snake, so each point starts beside the last
             for e2 in row:
-                got = fs.maximise(0, {1: e1, 2: e2}, [x])
+                got = fs.maximise(0, {1: e1, 2: e2}, [x], warm=True)
                 if got is not None:
                     x, analysis = got
                     found.append(analysis)
