@@ -8,8 +8,9 @@ Both sides run as fresh processes in the same run, interleaved (ours, then each 
 budget, repeat after repeat) so that the load of a shared machine falls on both alike; the
 table gives the median wall time, its range and the 1-minute load average around the runs.
 
-* ours: ``python -m codesign pareto TASK --points 100 -o DIR`` (parsing, GP sizing, NLP
-  build and solves, analysis, files and figure — the whole command);
+* ours: ``python -m codesign pareto TASK --points 100 -o DIR`` (parsing, the NLP's
+  feasibility phase — the GP only should it fail —, NLP build and solves, analysis, files and
+  figure: the whole command);
 * NSGA-II: ``python benchmarks/_nsga2_run.py`` — pymoo's ``Problem`` with ``_evaluate(X, out)``
   on whole populations, the model vectorised in numpy (exact metrics: batched polynomial
   roots of eqs 13–14's magnitudes), every requirement a constraint, given the task's numbers

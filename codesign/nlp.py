@@ -373,7 +373,10 @@ class CoDesignNLP:
 
     def design(self, x: np.ndarray) -> dict[str, float]:
         vals = np.array(self._design_of(x, self._q)).ravel()
-        return {k: float(v) for k, v in zip(self._design_keys, vals) if not math.isnan(v)}
+        out = {k: float(v) for k, v in zip(self._design_keys, vals) if not math.isnan(v)}
+        # A fixed value exactly as given (the NLP carries its logarithm: exp(ln v) may differ in the last bit).
+        out.update({p.name: p.value for p in self.problem.parameters if p.fixed and p.name in out})
+        return out
 
     def x0(self, values: Mapping[str, float]) -> np.ndarray:
         """A full starting vector: the design, t = 0, the true crossover, zero slacks."""

@@ -230,12 +230,10 @@ def solve_point(task: dict, base_dir: str, source: str, point) -> dict:
     that one point cannot end the sweep.
     """
     from .optimize import solve
-    from .sizing import size
 
     problem = parse_problem(resolved_task(task, point), source=source, base=Path(base_dir))
     try:
-        # A row shows no windows: the GP's certificate and start only (the windows' GPs skipped).
-        sol = solve(problem, sizing=size(problem, windows=False))
+        sol = solve(problem)
     except Exception as exc:  # noqa: BLE001 - any failure of one point is that point's row
         return _failed_row(point, f"the solver failed: {exc.__class__.__name__}: {exc}")
     row: dict[str, Any] = {path: value for path, value, _ in point}
