@@ -28,6 +28,9 @@ import numpy as np
 
 from . import plant, scenarios
 from .leximin import LEVEL_CAP
+from .nlp_structure import BUILT as _BUILT
+from .nlp_structure import BUILT_MAX, structure_key, structure_values
+from .nlp_structure import SHARED as _SHARED
 from .spec import DESIGN_KEYS, PLANT_KEYS, Problem, Requirement
 
 __all__ = ["CoDesignNLP", "SolveError", "BACKOFF", "INACTIVE", "SOLVED"]
@@ -67,14 +70,6 @@ _IPOPT = {
 }
 
 
-#: Built solvers by structure (see CoDesignNLP._structure_key): the shared attributes, the grids'
-#: initial refinement slots and the problem; the oldest entry goes first beyond _BUILT_MAX.
-_BUILT: dict[tuple, tuple] = {}
-_BUILT_MAX = 24
-_SHARED = ("solver", "_nlp", "_warm_solver", "_dg_dt", "_dg_ds", "_design_of", "rows", "lbg", "ubg", "crossover_row", "n_free", "n_req",
-           "nx", "_grids", "_design_keys", "_n_extra", "_dense", "_has_w180")
-
-
 #: IPOPT started from a neighbouring solution's primal and dual point (a front's next ε): the barrier
 #: starts small and the point is not pushed off its bounds, so a few iterations suffice.
 _IPOPT_WARM = {**_IPOPT, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
@@ -112,11 +107,11 @@ class CoDesignNLP:
         self.virtual = frozenset(r.name for r in virtual)
         self.solves = 0
         self._full = scenarios.is_extended(problem, {p.name: 1.0 for p in problem.parameters})
-        key = self._structure_key()
+        key = structure_key(self)
         hit = _BUILT.get(key)
         if hit is None:
             self._build()
-            if len(_BUILT) >= _BUILT_MAX:
+            if len(_BUILT) >= BUILT_MAX:
                 _BUILT.pop(next(iter(_BUILT)))
             # The problem rides along so that an id() in the key is never reused while the entry lives.
             _BUILT[key] = ({k: getattr(self, k) for k in _SHARED if hasattr(self, k)},
@@ -127,47 +122,7 @@ class CoDesignNLP:
             self.extra = {k: v.copy() for k, v in extra.items()}
             _BUILT[key] = _BUILT.pop(key)  # most recently used last
         self._extra_next = {k: 0 for k in self.extra}
-        self._q = self._structure_values()
-
-    def _structure_key(self) -> tuple:
-        """What the built solver depends on, beyond the values passed as its parameters.
-
-        The paper's NLP takes every fixed value, every free parameter's bounds and
-        every requirement's bound (and power point force, impedance band) as
-        CasADi parameters, so problems differing only there — sweep points,
-        catalog candidates, a front's or a window's virtual rows of the same
-        kinds — share one ``nlpsol``.  The completed plant's and the duty
-        cycle's rows keep their values as constants: the key then names the
-        problem object itself.  The thread is in the key: a CasADi Function is
-        not to be called from two threads at once.
-        """
-        import threading
-
-        thread = threading.get_ident()
-        if self._full:
-            return ("full", id(self.problem), tuple(self.virtual), thread,
-                    tuple((r.name, r.metric, r.sense, r.required, r.band) for r in self.requirements))
-        params = tuple((p.name, p.fixed) for p in self.problem.parameters)
-        reqs = []
-        for r in self.requirements:
-            row = (r.name, r.metric, r.sense, r.dimension, r.band is None, r.point_force is None,
-                   getattr(r, "forces", None))
-            if r.metric.startswith("duty_"):
-                row += (r.required, id(self.problem.duty_cycle), id(self.problem))
-            reqs.append(row)
-        return ("ideal", params, tuple(reqs), thread)
-
-    def _structure_values(self) -> np.ndarray:
-        """The values of the structure's parameters for this problem (see :meth:`_structure_key`)."""
-        if self._full:
-            return np.zeros(0)
-        out = []
-        for p in self.problem.parameters:
-            out += [math.log(p.value)] if p.fixed else [math.log(p.lower), math.log(p.upper)]
-        for r in self.requirements:
-            aux = r.point_force if r.point_force is not None else r.band
-            out += [r.required, 1.0 if aux is None else aux]
-        return np.array(out, dtype=float)
+        self._q = structure_values(self)
 
     def base_ab(self) -> tuple[np.ndarray, np.ndarray]:
         """Row parameters with every requirement hard and every virtual row inactive."""
@@ -210,7 +165,7 @@ class CoDesignNLP:
         sym = self._symbols(u)
         built = build_full(self, sym, t, w_c, s, a, b, extra)
         x = ca.vertcat(u, t, w_c, s, *built["extra_x"])
-        q = ca.SX.sym("q", 0)  # the completed plant keeps its values as constants (see _structure_key)
+        q = ca.SX.sym("q", 0)  # the completed plant keeps its values as constants (see codesign.nlp_structure)
         p = ca.vertcat(a, b, rho, c_t, *[extra[k] for k in slots], q)
         g = ca.vertcat(*built["g"])
         f = -c_t * t + ca.dot(rho, s)
@@ -249,7 +204,7 @@ class CoDesignNLP:
         c_t = ca.SX.sym("c_t")
         extra = {k: ca.SX.sym(f"extra_{k}", _EXTRA) for k in ("peak", "bw", "imp")}
 
-        # The values of this structure (_structure_values): ln of each fixed value, ln of each free
+        # The values of this structure (nlp_structure.structure_values): ln of each fixed value, ln of each free
         # parameter's bounds, then each requirement's bound and its power point force or band.
         n_q = sum(1 if p.fixed else 2 for p in problem.parameters) + 2 * n_req
         q = ca.SX.sym("q", n_q)

@@ -1,0 +1,67 @@
+"""Which problems share one built NLP, and the values each passes to it (issue 17).
+
+The paper's NLP of :class:`codesign.nlp.CoDesignNLP` takes every fixed value,
+every free parameter's bounds and every requirement's bound as CasADi
+parameters, so problems that differ only in those values — sweep points,
+catalog candidates, the variants of a relaxation — share one ``nlpsol``
+(built once, by structure) and pass their own values to it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["BUILT", "BUILT_MAX", "SHARED", "structure_key", "structure_values"]
+
+#: Built solvers by structure key: the shared attributes, the grids' initial refinement slots
+#: and the problem; the least recently used entry goes first beyond BUILT_MAX.
+BUILT: dict[tuple, tuple] = {}
+BUILT_MAX = 24
+
+#: The attributes of a built CoDesignNLP that every NLP of its structure shares.
+SHARED = ("solver", "_nlp", "_warm_solver", "_dg_dt", "_dg_ds", "_design_of", "rows", "lbg", "ubg",
+          "crossover_row", "n_free", "n_req", "nx", "_grids", "_design_keys", "_n_extra", "_dense", "_has_w180")
+
+
+def structure_key(nlp) -> tuple:
+    """What the built solver of ``nlp`` (a CoDesignNLP) depends on, beyond the values it is passed.
+
+    The paper's NLP takes every fixed value, every free parameter's bounds and
+    every requirement's bound (and power point force, impedance band) as
+    CasADi parameters, so problems differing only there — sweep points,
+    catalog candidates, a front's or a window's virtual rows of the same
+    kinds — share one ``nlpsol``.  The completed plant's and the duty
+    cycle's rows keep their values as constants: the key then names the
+    problem object itself.  The thread is in the key: a CasADi Function is
+    not to be called from two threads at once.
+    """
+    import threading
+
+    thread = threading.get_ident()
+    if nlp._full:
+        return ("full", id(nlp.problem), tuple(nlp.virtual), thread,
+                tuple((r.name, r.metric, r.sense, r.required, r.band) for r in nlp.requirements))
+    params = tuple((p.name, p.fixed) for p in nlp.problem.parameters)
+    reqs = []
+    for r in nlp.requirements:
+        row = (r.name, r.metric, r.sense, r.dimension, r.band is None, r.point_force is None,
+               getattr(r, "forces", None))
+        if r.metric.startswith("duty_"):
+            row += (r.required, id(nlp.problem.duty_cycle), id(nlp.problem))
+        reqs.append(row)
+    return ("ideal", params, tuple(reqs), thread)
+
+
+def structure_values(nlp) -> np.ndarray:
+    """The values of the structure's parameters for this problem (see :func:`structure_key`)."""
+    if nlp._full:
+        return np.zeros(0)
+    out = []
+    for p in nlp.problem.parameters:
+        out += [math.log(p.value)] if p.fixed else [math.log(p.lower), math.log(p.upper)]
+    for r in nlp.requirements:
+        aux = r.point_force if r.point_force is not None else r.band
+        out += [r.required, 1.0 if aux is None else aux]
+    return np.array(out, dtype=float)
