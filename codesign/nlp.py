@@ -28,6 +28,9 @@ import numpy as np
 
 from . import plant, scenarios
 from .leximin import LEVEL_CAP
+from .nlp_structure import BUILT as _BUILT
+from .nlp_structure import BUILT_MAX, structure_key, structure_values
+from .nlp_structure import SHARED as _SHARED
 from .spec import DESIGN_KEYS, PLANT_KEYS, Problem, Requirement
 
 __all__ = ["CoDesignNLP", "SolveError", "BACKOFF", "INACTIVE", "SOLVED"]
@@ -67,6 +70,13 @@ _IPOPT = {
 }
 
 
+#: IPOPT started from a neighbouring solution's primal and dual point (a front's next ε): the barrier
+#: starts small and the point is not pushed off its bounds, so a few iterations suffice.
+_IPOPT_WARM = {**_IPOPT, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
+               "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
+               "ipopt.warm_start_mult_bound_push": 1e-9}
+
+
 class SolveError(RuntimeError):
     """The optimizer failed without an answer (not an infeasible task)."""
 
@@ -96,7 +106,23 @@ class CoDesignNLP:
         self.requirements = list(problem.requirements) + list(virtual)
         self.virtual = frozenset(r.name for r in virtual)
         self.solves = 0
-        self._build()
+        self._full = scenarios.is_extended(problem, {p.name: 1.0 for p in problem.parameters})
+        key = structure_key(self)
+        hit = _BUILT.get(key)
+        if hit is None:
+            self._build()
+            if len(_BUILT) >= BUILT_MAX:
+                _BUILT.pop(next(iter(_BUILT)))
+            # The problem rides along so that an id() in the key is never reused while the entry lives.
+            _BUILT[key] = ({k: getattr(self, k) for k in _SHARED if hasattr(self, k)},
+                          {k: v.copy() for k, v in self.extra.items()}, problem)
+        else:
+            shared, extra, _ = hit
+            self.__dict__.update(shared)
+            self.extra = {k: v.copy() for k, v in extra.items()}
+            _BUILT[key] = _BUILT.pop(key)  # most recently used last
+        self._extra_next = {k: 0 for k in self.extra}
+        self._q = structure_values(self)
 
     def base_ab(self) -> tuple[np.ndarray, np.ndarray]:
         """Row parameters with every requirement hard and every virtual row inactive."""
@@ -110,7 +136,6 @@ class CoDesignNLP:
     # -- construction -------------------------------------------------------
     def _build(self):
         """The paper's NLP, or the completed plant's on every instance (:mod:`codesign.nlp_full`)."""
-        self._full = scenarios.is_extended(self.problem, {p.name: 1.0 for p in self.problem.parameters})
         self._design_keys = DESIGN_KEYS
         self._n_extra = 0
         if self._full:
@@ -140,15 +165,18 @@ class CoDesignNLP:
         sym = self._symbols(u)
         built = build_full(self, sym, t, w_c, s, a, b, extra)
         x = ca.vertcat(u, t, w_c, s, *built["extra_x"])
-        p = ca.vertcat(a, b, rho, c_t, *[extra[k] for k in slots])
+        q = ca.SX.sym("q", 0)  # the completed plant keeps its values as constants (see codesign.nlp_structure)
+        p = ca.vertcat(a, b, rho, c_t, *[extra[k] for k in slots], q)
         g = ca.vertcat(*built["g"])
         f = -c_t * t + ca.dot(rho, s)
-        self.solver = ca.nlpsol("codesign", "ipopt", {"x": x, "f": f, "g": g, "p": p}, _IPOPT)
+        self._nlp = {"x": x, "f": f, "g": g, "p": p}
+        self.solver = ca.nlpsol("codesign", "ipopt", self._nlp, _IPOPT)
+        self._warm_solver = []  # built on first use (warm_solver), shared like the solver
         self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
         self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
         self._design_keys = (*DESIGN_KEYS, *PLANT_KEYS)
-        self._design_of = ca.Function("design", [x], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
-                                                                     for k in self._design_keys])])
+        self._design_of = ca.Function("design", [x, q], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
+                                                                        for k in self._design_keys])])
         self._dense = {name: (ca.Function(f"dense_{k}", [x, p, r], [expr]), rng)
                        for k, (name, (expr, r, rng)) in enumerate(built["dense"].items())}
         self._grids = built["grids"]
@@ -162,7 +190,6 @@ class CoDesignNLP:
         ratios = {"peak": [0.3, 0.7, 1.5, 2.5], "bw": [0.2, 0.5, 0.8, 0.95], "imp": [0.2, 0.5, 0.8, 0.95],
                   "stab": [2.0, 5.0, 20.0, 100.0], "gm": [1.5, 3.0, 10.0, 50.0], "pass": [0.2, 0.5, 0.8, 0.95]}
         self.extra = {k: np.array(ratios[k]) for k in slots}
-        self._extra_next = {k: 0 for k in slots}
 
     def _build_ideal(self):
         problem = self.problem
@@ -177,18 +204,24 @@ class CoDesignNLP:
         c_t = ca.SX.sym("c_t")
         extra = {k: ca.SX.sym(f"extra_{k}", _EXTRA) for k in ("peak", "bw", "imp")}
 
+        # The values of this structure (nlp_structure.structure_values): ln of each fixed value, ln of each free
+        # parameter's bounds, then each requirement's bound and its power point force or band.
+        n_q = sum(1 if p.fixed else 2 for p in problem.parameters) + 2 * n_req
+        q = ca.SX.sym("q", n_q)
         sym: dict[str, ca.SX] = {}
-        for i, p in enumerate(self.free):
-            lo, hi = math.log(p.lower), math.log(p.upper)
-            sym[p.name] = ca.exp(lo + u[i] * (hi - lo))
+        k, i = 0, 0
         for p in problem.parameters:
             if p.fixed:
-                sym[p.name] = ca.DM(p.value)
+                sym[p.name] = ca.exp(q[k])
+                k += 1
+            else:
+                sym[p.name] = ca.exp(q[k] + u[i] * (q[k + 1] - q[k]))
+                k, i = k + 2, i + 1
+        q_req = [(q[k + 2 * j], q[k + 2 * j + 1]) for j in range(n_req)]
         k_s, A, P_s, Q_o = (sym[k] for k in ("spring_rate", "piston_area", "supply_pressure", "valve_rated_flow"))
         tau_v, kappa, I = sym["valve_time_constant"], sym["kappa"], sym["I"]
         delta = sym.get("sensor_resolution", ca.DM(1.0))
-        power = problem.requirement("power")
-        static = plant.static_expressions(k_s, A, P_s, Q_o, tau_v, power.point_force if power else 0.0, delta)
+        static = plant.static_expressions(k_s, A, P_s, Q_o, tau_v, 0.0, delta)  # ω_o and V only
         omega_o, V = static["omega_o"], static["V"]
         W_c = ca.exp(w_c)
 
@@ -208,7 +241,8 @@ class CoDesignNLP:
 
         for j, req in enumerate(self.requirements):
             lvl = a[j] * t + b[j] - s[j]  # the log-margin this row must reach
-            ln_req = math.log(req.required) if req.dimension != "decibel" else None
+            required, aux = q_req[j]
+            ln_req = ca.log(required) if req.dimension != "decibel" else None
             name, metric = req.name, req.metric
             if metric == "max_force":
                 add(name, [ca.log(P_s * A) - ln_req - lvl])
@@ -227,22 +261,22 @@ class CoDesignNLP:
                 add(name, [sign * (ca.log(k_s) - ln_req) - lvl])
             elif metric == "speed_at_power_point":
                 # v(F_p) ≥ v_p e^lvl on eq 7's curve, squared: a posynomial ≤ 1.
-                add(name, [1.0 - req.point_force / (P_s * A) - (req.required * ca.exp(lvl) * A / Q_o) ** 2])
+                add(name, [1.0 - aux / (P_s * A) - (required * ca.exp(lvl) * A / Q_o) ** 2])
             elif metric == "phase_margin_deg":
                 pm = ca.atan(W_c / I) - ca.atan(W_c / V)
-                add(name, [pm - math.radians(req.required) * ca.exp(lvl)])
+                add(name, [pm - required * (math.pi / 180.0) * ca.exp(lvl)])
             elif metric == "resonance_peak_db":
                 ratios = ca.vertcat(ca.DM(_PEAK_GRID), extra["peak"])
-                ceiling = req.required * math.log(10.0) / 10.0
+                ceiling = required * (math.log(10.0) / 10.0)
                 add(name, [ceiling - 2.0 * lvl - ca.log(mag2(W_c * ratios[k], "T")) for k in range(ratios.numel())])
                 self._grids[name] = "peak"
             elif metric == "closed_loop_bandwidth":
-                target = req.required * ca.exp(lvl) / omega_o
+                target = required * ca.exp(lvl) / omega_o
                 ratios = ca.vertcat(ca.DM(_BW_GRID), extra["bw"])
                 add(name, [ca.log(2.0 * mag2(target * ratios[k], "T")) for k in range(ratios.numel())])
                 self._grids[name] = "bw"
             elif metric == "impedance_peak":
-                band = (req.band / omega_o) if req.band is not None else 1.0  # default band: up to ω_o
+                band = (aux / omega_o) if req.band is not None else 1.0  # default band: up to ω_o
                 ratios = ca.vertcat(ca.DM(_IMP_GRID), extra["imp"])
                 add(name, [ln_req - ca.log(k_s) - 0.5 * ca.log(mag2(band * ratios[k], "Z")) - lvl
                            for k in range(ratios.numel())])
@@ -262,14 +296,16 @@ class CoDesignNLP:
         ubg.append(0.0)
 
         x = ca.vertcat(u, t, w_c, s)
-        p = ca.vertcat(a, b, rho, c_t, extra["peak"], extra["bw"], extra["imp"])
+        p = ca.vertcat(a, b, rho, c_t, extra["peak"], extra["bw"], extra["imp"], q)
         g = ca.vertcat(*g)
         f = -c_t * t + ca.dot(rho, s)
-        self.solver = ca.nlpsol("codesign", "ipopt", {"x": x, "f": f, "g": g, "p": p}, _IPOPT)
+        self._nlp = {"x": x, "f": f, "g": g, "p": p}
+        self.solver = ca.nlpsol("codesign", "ipopt", self._nlp, _IPOPT)
+        self._warm_solver = []  # built on first use (warm_solver), shared like the solver
         self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
         self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
-        self._design_of = ca.Function("design", [x], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
-                                                                     for k in DESIGN_KEYS])])
+        self._design_of = ca.Function("design", [x, q], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
+                                                                        for k in DESIGN_KEYS])])
         self.rows = rows
         self.lbg, self.ubg = np.array(lbg), np.array(ubg)
         self.crossover_row = crossover_row
@@ -277,7 +313,6 @@ class CoDesignNLP:
         self.nx = n_free + 2 + n_req
         self.extra = {"peak": np.array([0.3, 0.7, 1.5, 2.5]), "bw": np.array([0.2, 0.5, 0.8, 0.95]),
                       "imp": np.array([0.2, 0.5, 0.8, 0.95])}
-        self._extra_next = {"peak": 0, "bw": 0, "imp": 0}
 
     # -- helpers ------------------------------------------------------------
     def index(self, name: str) -> int:
@@ -292,8 +327,11 @@ class CoDesignNLP:
         return np.array(out)
 
     def design(self, x: np.ndarray) -> dict[str, float]:
-        vals = np.array(self._design_of(x)).ravel()
-        return {k: float(v) for k, v in zip(self._design_keys, vals) if not math.isnan(v)}
+        vals = np.array(self._design_of(x, self._q)).ravel()
+        out = {k: float(v) for k, v in zip(self._design_keys, vals) if not math.isnan(v)}
+        # A fixed value exactly as given (the NLP carries its logarithm: exp(ln v) may differ in the last bit).
+        out.update({p.name: p.value for p in self.problem.parameters if p.fixed and p.name in out})
+        return out
 
     def x0(self, values: Mapping[str, float]) -> np.ndarray:
         """A full starting vector: the design, t = 0, the true crossover, zero slacks."""
@@ -310,7 +348,7 @@ class CoDesignNLP:
         return np.concatenate([self.to_u(values), [0.0, 0.5 * math.log(x_c)], np.zeros(self.n_req)])
 
     def _params(self, a, b, rho, c_t):
-        return np.concatenate([a, b, rho, [c_t], *self.extra.values()])
+        return np.concatenate([a, b, rho, [c_t], *self.extra.values(), self._q])
 
     def _bounds(self, t_bounds, slack_ub):
         # The completed plant's further crossovers (after the slacks) span more decades: its resonances.
@@ -320,9 +358,19 @@ class CoDesignNLP:
         ubx = np.concatenate([np.ones(self.n_free), [t_bounds[1], math.log(1e4)], slack_ub, np.full(n, math.log(1e6))])
         return lbx, ubx
 
+    def warm_solver(self):
+        """The same NLP with IPOPT's warm-start options (see :data:`_IPOPT_WARM`), built once per structure."""
+        if not self._warm_solver:
+            self._warm_solver.append(ca.nlpsol("codesign_warm", "ipopt", self._nlp, _IPOPT_WARM))
+        return self._warm_solver[0]
+
     def run(self, x0, a, b, *, rho=None, c_t=1.0, t_bounds=(-50.0, LEVEL_CAP), slack_ub=None, lam=None,
-            u_bounds=None):
+            u_bounds=None, warm=None):
         """One IPOPT solve.  Returns (ok, status, x, lam_g, objective, params).
+
+        ``warm`` (``lam_g``, ``lam_x`` of a neighbouring solve) starts IPOPT from
+        that dual point too, on :meth:`warm_solver`; should the warm solve not
+        succeed, the ordinary cold solve from ``x0`` follows.
 
         ``u_bounds`` (lower, upper arrays) replaces the box ``0 ≤ u ≤ 1`` of the
         free parameters: beyond it the log-linear map extrapolates, which moves a
@@ -343,22 +391,35 @@ class CoDesignNLP:
             args["lam_g0"] = lam
         from . import interrupt
 
-        for attempt in range(2):
+        plan = [(self.solver, args)]
+        if warm is not None and np.all(np.isfinite(warm[0])) and np.all(np.isfinite(warm[1])):
+            plan.insert(0, (self.warm_solver(), dict(args, lam_g0=warm[0], lam_x0=warm[1])))
+        continued, k = False, 0
+        while k < len(plan):
+            solver, kwargs = plan[k]
+            k += 1
             with interrupt.watch():
                 try:
-                    sol = self.solver(**args)
+                    sol = solver(**kwargs)
                 except SystemError:
                     # A SIGINT landing while CasADi hands the result back surfaces as a SystemError.
                     interrupt.check()
                     raise
             self.solves += 1
-            status = self.solver.stats()["return_status"]
+            status = solver.stats()["return_status"]
             interrupt.check(status)  # CasADi turns Ctrl-C inside IPOPT into a return status: raise it again
             x = np.array(sol["x"]).ravel()
-            if status in SOLVED or status not in _CONTINUE or not np.all(np.isfinite(x)):
+            finite = bool(np.all(np.isfinite(x)))
+            if k < len(plan):  # the warm start: kept if it succeeded, else the cold solve from x0
+                if status in SOLVED and finite:
+                    break
+                continue
+            if status in SOLVED or status not in _CONTINUE or not finite or continued:
                 break
-            args = dict(args, x0=np.clip(x, lbx, ubx))
-            args.pop("lam_g0", None)
+            continued = True
+            more = dict(kwargs, x0=np.clip(x, lbx, ubx))
+            more.pop("lam_g0", None)
+            plan.append((self.solver, more))
         self.last_lam_x = np.array(sol["lam_x"]).ravel()
         return status in SOLVED, status, x, np.array(sol["lam_g"]).ravel(), float(sol["f"]), params
 

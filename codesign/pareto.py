@@ -158,22 +158,39 @@ class _FrontSolver:
         self.hold = dict(hold or {})
         self.objectives = tuple(objectives)
         self.senses = tuple(OBJECTIVES[o][1] for o in objectives)
-        sizing = sizing if sizing is not None else size(problem)
-        if not sizing.feasible:
+        if sizing is not None and not sizing.feasible:
             raise _Infeasible()
+        centre = dict(sizing.start) if sizing is not None else _centre(problem)
         impedance = problem.requirement("impedance")
-        start = evaluate(problem, Design.from_mapping(sizing.start))
+        start = evaluate(problem, Design.from_mapping(centre))
+        refs = [float(start.metrics[OBJECTIVES[obj][0]]) for obj in self.objectives]
+        if sizing is None and not all(math.isfinite(r) and r > 0.0 for r in refs):
+            sizing = size(problem)  # no usable centre: the GP's start
+            if not sizing.feasible:
+                raise _Infeasible()
+            centre = dict(sizing.start)
+            start = evaluate(problem, Design.from_mapping(centre))
+            refs = [float(start.metrics[OBJECTIVES[obj][0]]) for obj in self.objectives]
         virtual = []
-        for obj in self.objectives:
+        for obj, ref in zip(self.objectives, refs):
             metric, sense, dimension = OBJECTIVES[obj]
             # The reference only sets the zero of the row's log-margin.
-            ref = float(start.metrics[metric])
             virtual.append(Requirement(f"objective.{obj}", metric, "min" if sense == "max" else "max", ref,
                                        dimension, f"{ref}", band=impedance.band if impedance else None))
         self.virtual = virtual
         self.nlp = CoDesignNLP(problem, tuple(virtual))
         self.rows = [self.nlp.index(v.name) for v in virtual]
-        self.starts = _starts(self.nlp, sizing)
+        self.starts = _starts(self.nlp, sizing if sizing is not None else _Start(centre))
+        if sizing is None:
+            # No GP (nor cvxpy's import, about a second) unless the NLP's own feasibility phase fails.
+            x = _nlp_start(problem, self.nlp, self.starts)
+            if x is not None:
+                self.starts = [x] + self.starts[1:]
+            else:
+                sizing = size(problem)
+                if not sizing.feasible:
+                    raise _Infeasible()
+                self.starts = _starts(self.nlp, sizing)
 
     def margin(self, k: int, analysis: Analysis) -> float:
         """Objective k as the log-margin of its virtual row (larger is better)."""
@@ -181,8 +198,13 @@ class _FrontSolver:
         value = float(analysis.metrics[v.metric])
         return math.log(value / v.required) if v.sense == "min" else math.log(v.required / value)
 
-    def maximise(self, k: int, holds: Mapping[int, float], x0s) -> tuple[np.ndarray, Analysis] | None:
-        """max objective k with objective j ≥ holds[j] (log-margins); every requirement hard."""
+    def maximise(self, k: int, holds: Mapping[int, float], x0s, warm: bool = False
+                 ) -> tuple[np.ndarray, Analysis] | None:
+        """max objective k with objective j ≥ holds[j] (log-margins); every requirement hard.
+
+        ``warm``: start IPOPT from the multipliers of the last solve here too (a
+        front's next point beside the last); a failed warm solve is re-run cold.
+        """
         nlp = self.nlp
         for _ in range(4):
             a, b = nlp.base_ab()
@@ -192,13 +214,14 @@ class _FrontSolver:
             for j, level in holds.items():
                 b[self.rows[j]] = level
             best = None
+            dual = getattr(self, "_dual", None) if warm and len(x0s) == 1 else None
             for x0 in x0s:
-                ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, t_bounds=(INACTIVE, 40.0))
+                ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, t_bounds=(INACTIVE, 40.0), warm=dual)
                 if ok and (best is None or x[nlp.n_free] > best[0][nlp.n_free]):
-                    best = (x, params)
+                    best = (x, params, (lam_g, nlp.last_lam_x.copy()))
             if best is None:
                 return None
-            x, params = best
+            x, params, self._dual = best
             if not nlp.refine(x, params):
                 break
             x0s = [x]
@@ -206,6 +229,42 @@ class _FrontSolver:
         if not analysis.feasible:
             return None
         return x, analysis
+
+
+@dataclass(frozen=True)
+class _Start:
+    """What :func:`codesign.optimize._starts` reads of a sizing: the design the hypercube is drawn around."""
+
+    start: Mapping[str, float]
+
+
+def _centre(problem: Problem) -> dict[str, float]:
+    """The GP-free start: every free parameter at its bounds' geometric mean, the paper's PI loop."""
+    from .sizing import _PAPER_I, _PAPER_KAPPA
+
+    out = {p.name: (p.value if p.fixed else math.sqrt(p.lower * p.upper)) for p in problem.parameters}
+    for name, default in (("kappa", _PAPER_KAPPA), ("I", _PAPER_I)):
+        p = problem.parameter(name)
+        if not p.fixed:
+            out[name] = min(max(default, p.lower), p.upper)
+    return out
+
+
+def _nlp_start(problem: Problem, nlp: CoDesignNLP, starts):
+    """A start meeting every requirement from the NLP's feasibility phase, or None (then the GP decides).
+
+    The centre is tried first, the hypercube only if it fails; the design
+    found, at the largest smallest log-margin, starts the front's ends.
+    """
+    from .optimize import _feasibility
+
+    for group in (starts[:1], starts[1:]):
+        got = _feasibility(nlp, group)
+        if got is not None and got[0] >= 0.0:
+            x = got[1]
+            if evaluate(problem, Design.from_mapping(nlp.design(x))).feasible:
+                return nlp.x0(nlp.design(x))
+    return None
 
 
 def front_solver(problem: Problem, objectives: Sequence[str], sizing=None) -> "_FrontSolver | None":
@@ -314,7 +373,7 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
         grid = np.linspace(lo, hi, points)[1:-1] if hi > lo + 1e-9 else np.array([])
         x = ends[0][0]
         for i, eps in enumerate(grid):
-            got = fs.maximise(0, {1: eps}, [x]) or fs.maximise(0, {1: eps}, fs.starts)
+            got = fs.maximise(0, {1: eps}, [x], warm=True) or fs.maximise(0, {1: eps}, fs.starts)
             if got is not None:
                 x, analysis = got
                 found.append(analysis)
@@ -329,7 +388,7 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
         for i, e1 in enumerate(g1):
             row = g2 if i % 2 == 0 else g2[::-1]  # a snake, so each point starts beside the last
             for e2 in row:
-                got = fs.maximise(0, {1: e1, 2: e2}, [x])
+                got = fs.maximise(0, {1: e1, 2: e2}, [x], warm=True)
                 if got is not None:
                     x, analysis = got
                     found.append(analysis)
