@@ -56,6 +56,7 @@ def population():
     return problem, runner, ev, U
 
 
+@pytest.mark.xdist_group("test_benchmarks:population")  # one worker computes the shared result once
 def test_vectorised_metrics_match_the_per_design_analysis(population):
     problem, runner, ev, U = population
     values = ev.values(U)
@@ -75,6 +76,7 @@ def test_vectorised_metrics_match_the_per_design_analysis(population):
         assert m["resonance_peak_db"][i] == pytest.approx(a.metrics["resonance_peak_db"], abs=1e-8)
 
 
+@pytest.mark.xdist_group("test_benchmarks:population")  # one worker computes the shared result once
 def test_constraints_are_minus_log_margins(population):
     problem, runner, ev, U = population
     _, G = ev(U)
@@ -92,6 +94,7 @@ def test_constraints_are_minus_log_margins(population):
     assert 0 < feasible < len(U)  # the sample exercises both sides
 
 
+@pytest.mark.xdist_group("test_benchmarks:population")  # one worker computes the shared result once
 def test_stability_is_the_poles_sign(population):
     _, runner, ev, U = population
     m = runner.metrics(ev.values(U), 0.0, None)

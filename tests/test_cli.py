@@ -96,16 +96,26 @@ def test_ctrl_c_during_the_solve_is_exit_130_at_once_and_writes_nothing(tmp_path
     while proc.poll() is None and _cpu_seconds(proc.pid) < cpu:
         time.sleep(0.02)
     assert proc.poll() is None, "the run ended before the interrupt"
-    sent = time.monotonic()
+    sent, cpu_at_signal = time.monotonic(), _cpu_seconds(proc.pid)
     proc.send_signal(signal.SIGINT)
+    guard = threading.Timer(30.0, proc.kill)  # a run that ignores the interrupt is killed, and fails
+    guard.start()
     try:
-        _, err = proc.communicate(timeout=10)
+        proc.stdout.read()
+        err = proc.stderr.read()
+        # reaped here, with its resource usage: the CPU it spent in all, so after the signal too
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
     finally:
-        proc.kill()
+        guard.cancel()
     took = time.monotonic() - sent
+    after = usage.ru_utime + usage.ru_stime - cpu_at_signal
     assert proc.returncode == 130, err
     assert err == "codesign: interrupted\n"
-    assert took < 2.0, took
+    # "At once" by the run's own CPU time after the signal (letting the solve and the fronts run
+    # on costs seconds of it), not by the clock alone: parallel tests share the cores.
+    assert after < 1.0, after
+    assert took < 10.0, took
     assert not out.exists() or [p.name for p in out.iterdir()] == []  # nothing half-written
 
 

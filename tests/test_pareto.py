@@ -56,6 +56,7 @@ def prototype_front(points=16):
     return pareto_front(load_problem(PROTOTYPE), points=points)
 
 
+@pytest.mark.xdist_group("test_pareto:prototype_front")  # one worker computes the shared result once
 def test_points_are_nondominated_and_meet_every_requirement():
     front = prototype_front()
     problem = load_problem(PROTOTYPE)
@@ -70,6 +71,7 @@ def test_points_are_nondominated_and_meet_every_requirement():
         assert math.isclose(d["impedance_peak"], p.values[1], rel_tol=1e-6)
 
 
+@pytest.mark.xdist_group("test_pareto:prototype_front")  # one worker computes the shared result once
 def test_front_matches_an_independent_optimizer():
     """At impedance ceilings across the span, SLSQP's best ω_o against the front's (log–log interpolation)."""
     front = prototype_front()
@@ -87,6 +89,7 @@ def test_front_matches_an_independent_optimizer():
     assert max(gaps) > -2e-3
 
 
+@pytest.mark.xdist_group("test_pareto:prototype_front")  # one worker computes the shared result once
 def test_front_stops_where_the_resolution_cap_binds():
     front = prototype_front()
     top = front.points[-1].design

@@ -38,6 +38,12 @@ def _solve(problem):
     return solve(problem, sizing=size(problem, windows=False))
 
 
+def _solve_sized(problem):
+    """The GP sizing (the static check's verdict) and the solve given it: the GP runs once."""
+    sizing = size(problem, windows=False)
+    return sizing, solve(problem, sizing=sizing)
+
+
 def _check_optimal(problem, solution):
     design = solution.analysis.design.to_dict()
     analysis = analyze(problem, solution.analysis.design)
@@ -48,11 +54,11 @@ def _check_optimal(problem, solution):
         assert p.lower * (1 - 1e-9) <= design[p.name] <= p.upper * (1 + 1e-9), p.name
 
 
-def _check_infeasible(problem, solution):
+def _check_infeasible(problem, solution, sizing):
     inf = solution.infeasibility
     assert inf is not None
     if inf.static:
-        assert not size(problem, windows=False).feasible
+        assert not sizing.feasible  # the GP's own verdict (a global certificate)
     else:
         assert inf.level is not None and inf.level < 0.0, "no certificate of infeasibility"
     assert inf.conflicting, "the verdict names nothing in conflict"
@@ -83,12 +89,12 @@ _TASKS = random_tasks(N_TASKS, SEED)
 def test_random_task(k):
     task = _TASKS[k]
     problem = parse_problem(task)
-    solution = _solve(problem)
+    sizing, solution = _solve_sized(problem)
     assert solution.status in ("optimal", "infeasible")
     if solution.status == "optimal":
         _check_optimal(problem, solution)
         return
-    _check_infeasible(problem, solution)
+    _check_infeasible(problem, solution, sizing)
     relax = solution.infeasibility.to_json()["relaxations"]
     # (the solver re-solves each relaxation itself before printing it; here, independently of
     # its internals, the printed text is pasted back for a share of the tasks, to stay fast)
@@ -105,17 +111,21 @@ def test_random_task(k):
 @pytest.mark.parametrize("label,task", scan_tasks(), ids=[label for label, _ in scan_tasks()])
 def test_scan(label, task):
     problem = parse_problem(task)
-    solution = _solve(problem)
+    sizing, solution = _solve_sized(problem)
     if solution.status == "optimal":
         _check_optimal(problem, solution)
     else:
-        _check_infeasible(problem, solution)
+        _check_infeasible(problem, solution, sizing)
 
 
-def test_random_catalog_tasks(tmp_path):
-    """Catalog searches finish: every combination solved or skipped with a reason, none raising."""
+@pytest.mark.parametrize("k", range(2))
+def test_random_catalog_tasks(tmp_path, k):
+    """Catalog searches finish: every combination solved or skipped with a reason, none raising.
+
+    The same two seeded tasks as one loop over both gave, one per test (so workers share them).
+    """
     tasks = random_tasks(2, SEED + 1, catalog_dir=tmp_path, catalog_every=1)
-    for task in tasks:
+    for task in tasks[k:k + 1]:
         problem = parse_problem(task, base=tmp_path)
         choice = choose_parts(problem)
         for o in choice.outcomes:

@@ -20,9 +20,25 @@ PROBLEMS = sorted(str(p) for p in Path("problems").glob("*.yaml") if not p.stem.
 
 
 @lru_cache(maxsize=None)
+def solved(path):
+    """One solve of each task for all the tests here (the same input gives the same output:
+    tests/test_solve.py checks it)."""
+    return solve(load_problem(path))
+
+
+def _on_report(path):
+    """Tests of one task's cached report run in one worker (pytest-xdist): it is made once."""
+    return pytest.mark.xdist_group(f"report:{path}")
+
+
+def _report_paths():
+    return [pytest.param(path, marks=_on_report(path)) for path in PROBLEMS]
+
+
+@lru_cache(maxsize=None)
 def report(path, tmp_root):
     problem = load_problem(path)
-    solution = solve(problem)
+    solution = solved(path)
     front = pareto_front(problem, points=8)
     out = Path(tmp_root) / Path(path).stem
     write_report(prepare(solution, front), out)
@@ -34,7 +50,7 @@ def tmp_root(tmp_path_factory):
     return str(tmp_path_factory.mktemp("reports"))
 
 
-@pytest.mark.parametrize("path", PROBLEMS)
+@pytest.mark.parametrize("path", _report_paths())
 def test_report_renders_self_contained(path, tmp_root):
     solution, out = report(path, tmp_root)
     html = (out / "report.html").read_text()
@@ -56,12 +72,12 @@ def test_report_renders_self_contained(path, tmp_root):
     assert [h.split(". ", 1)[0] for h in heads] == [str(k) for k in range(1, 7)]
 
 
+@_on_report("problems/mit_leglab_prototype.yaml")
 def test_report_gains_a_nonlinear_check(tmp_path):
     from codesign.simulate import Simulation, small_signal, large_force, step, backdrive, Actuator
     import numpy as np
 
-    problem = load_problem("problems/mit_leglab_prototype.yaml")
-    solution = solve(problem)
+    solution = solved("problems/mit_leglab_prototype.yaml")
     d = solution.analysis.design
     act = Actuator.of(d)
     w = act.omega_o
@@ -77,7 +93,7 @@ def test_report_gains_a_nonlinear_check(tmp_path):
     assert data["large_force"]["amplitude"] == sim.large_force.amplitude.tolist()
 
 
-@pytest.mark.parametrize("path", PROBLEMS)
+@pytest.mark.parametrize("path", _report_paths())
 def test_report_files_are_real_figures(path, tmp_root):
     _, out = report(path, tmp_root)
     md = (out / "report.md").read_text()
@@ -90,7 +106,7 @@ def test_report_files_are_real_figures(path, tmp_root):
         assert im.size[0] > 300 and im.size[1] > 200
 
 
-@pytest.mark.parametrize("path", PROBLEMS)
+@pytest.mark.parametrize("path", _report_paths())
 def test_report_numbers_agree_with_design_json(path, tmp_root):
     solution, out = report(path, tmp_root)
     design = json.loads((out / "design.json").read_text())
@@ -111,6 +127,7 @@ def test_report_numbers_agree_with_design_json(path, tmp_root):
     assert "NOT MET" not in md.split("## 3.")[0].split("| requirement | required | recommended")[1].split("baseline")[0]
 
 
+@_on_report("problems/mit_leglab_prototype.yaml")
 def test_review_checks_follow_their_rules(tmp_root):
     solution, _ = report("problems/mit_leglab_prototype.yaml", tmp_root)
     review = prepare(solution)
@@ -154,8 +171,7 @@ def prototype(tmp_root):
     """The prototype solved, its fronts, its review and its report written (as `codesign solve` does)."""
     from codesign.review import fronts
 
-    problem = load_problem(PROTOTYPE)
-    solution = solve(problem)
+    solution = solved(PROTOTYPE)
     front, context = fronts(solution)
     review = prepare(solution, front, context)
     out = Path(tmp_root) / "prototype-full"
@@ -173,6 +189,7 @@ def _power_area_min(F_p, v_p, P_s, Q_o):
     return brentq(f, A_stall, A_vertex, xtol=1e-16, rtol=1e-14)
 
 
+@_on_report("problems/mit_leglab_prototype.yaml")
 def test_one_spring_window_from_closed_forms(tmp_root):
     """The window of springs for which some design meets every requirement: the lower end from
     ω_o = k_s Q_o/(P_s A²) at the smallest area the force and power point allow (A up to its bound),
@@ -220,6 +237,7 @@ def _inside(bbox, pts, pad=1.0):
     return [(x, y) for x, y in pts if bbox.x0 + pad < x < bbox.x1 - pad and bbox.y0 + pad < y < bbox.y1 - pad]
 
 
+@_on_report("problems/mit_leglab_prototype.yaml")
 def test_forbidden_regions_agree_with_the_margins(tmp_root):
     """In every figure, a design drawn inside a region shaded 'forbidden by R' fails R; a design
     meeting R (by the independent metrics) is never drawn there. The window's forbidden sides hold no
@@ -263,6 +281,7 @@ def test_forbidden_regions_agree_with_the_margins(tmp_root):
     assert checked >= 8
 
 
+@_on_report("problems/mit_leglab_prototype.yaml")
 def test_bode_figures_are_in_hz_with_the_requirement_frequencies_marked(tmp_root):
     import matplotlib.pyplot as plt
 
@@ -284,6 +303,7 @@ def test_bode_figures_are_in_hz_with_the_requirement_frequencies_marked(tmp_root
         plt.close(fig)
 
 
+@_on_report("problems/mit_leglab_prototype.yaml")
 def test_printed_report_has_page_numbers_and_no_orphaned_heading(tmp_root):
     """CSS page counters and a footer; every heading in one unbreakable box with its next block. With
     headless Chromium at hand, the PDF itself: 'page k of N' on every page and no page ending on a
@@ -338,6 +358,7 @@ def test_report_and_design_json_carry_version_and_task_hash(tmp_path, monkeypatc
         assert sha in text and f"codesign {__version__}" in text and "2023-11-14 22:13:20 UTC" in text
 
 
+@_on_report("problems/mit_leglab_prototype.yaml")
 def test_report_states_the_double_rod_cylinder_and_what_ends_the_front(tmp_root):
     solution, review, out = prototype(tmp_root)
     md = (out / "report.md").read_text()

@@ -178,6 +178,7 @@ def knee_solved():
     return p, robust.solve(p)
 
 
+@pytest.mark.xdist_group("test_robust:knee_solved")  # one worker computes the shared result once
 def test_worst_case_design_meets_every_requirement_on_an_independent_dense_check(knee_solved):
     p, sol = knee_solved
     assert sol.status == "optimal" and sol.robust.converged
@@ -185,6 +186,7 @@ def test_worst_case_design_meets_every_requirement_on_an_independent_dense_check
     assert box.min() >= -1e-6, dict(zip([r.name for r in p.requirements], box.min(axis=0)))
 
 
+@pytest.mark.xdist_group("test_robust:knee_solved")  # one worker computes the shared result once
 def test_nominal_optimal_design_has_a_lower_yield(knee_solved):
     p, sol = knee_solved
     rob, nom = sol.robust.design, sol.robust.nominal

@@ -62,6 +62,7 @@ def _clipped_fundamental_bound(distortion=0.10):
     return (1 - distortion) / c
 
 
+@pytest.mark.xdist_group("test_simulate:prototype_large_force")  # one worker computes the shared result once
 def test_large_force_tends_to_stall_at_low_frequency():
     act, lf = prototype_large_force()
     stall = 20e6 * 1.29e-4  # P_s A of Table I
@@ -129,6 +130,7 @@ def test_large_force_search_finds_the_edge_an_independent_simulation_sees():
         assert not _independent_tracking(design, w, 1.01 * amp)[0]
 
 
+@pytest.mark.xdist_group("test_simulate:prototype_large_force")  # one worker computes the shared result once
 def test_large_force_falls_at_least_as_fast_as_the_slew_limit():
     act, lf = prototype_large_force()
     stall = 20e6 * 1.29e-4

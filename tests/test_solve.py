@@ -37,6 +37,15 @@ def solved(path):
     return solve(_load(path))
 
 
+def _on_solved(path):
+    """Tests of the same cached solve run in one worker (pytest-xdist), so it is solved once."""
+    return pytest.mark.xdist_group(f"solved:{path}")
+
+
+def _solved_paths():
+    return [pytest.param(path, marks=_on_solved(path)) for path in PROBLEMS + ["bandwidth-weighted"]]
+
+
 def _variant(**changes):
     data = yaml.safe_load(Path(PROTOTYPE).read_text())
     for path, value in changes.items():
@@ -97,7 +106,7 @@ def test_gp_windows_are_the_paper_spring_bounds():
 # -- the recommendation ---------------------------------------------------------
 
 
-@pytest.mark.parametrize("path", PROBLEMS + ["bandwidth-weighted"])
+@pytest.mark.parametrize("path", _solved_paths())
 def test_recommendation_meets_every_requirement_independently(path):
     solution = solved(path)
     assert solution.status == "optimal"
@@ -110,13 +119,14 @@ def test_recommendation_meets_every_requirement_independently(path):
         assert abs(lm[name] / w - solution.levels[name]) < 1e-6
 
 
-@pytest.mark.parametrize("path", PROBLEMS + ["bandwidth-weighted"])
+@pytest.mark.parametrize("path", _solved_paths())
 def test_leximin_matches_an_independent_optimizer(path):
     solution = solved(path)
     levels, _ = ind.independent_leximin(solution.problem)
     assert np.max(np.abs(np.array(solution.leximin) - levels)) < 0.005
 
 
+@_on_solved(PROTOTYPE)
 def test_spring_lands_in_the_geometric_middle_of_its_window():
     """DESIGN.md: with the paper's numbers the spring sits midway (in log) between the
     ω_o floor and the impedance ceiling, both computed independently at the optimum."""
@@ -132,6 +142,7 @@ def test_spring_lands_in_the_geometric_middle_of_its_window():
     assert abs(math.log(d["spring_rate"]) - 0.5 * (math.log(k_floor) + math.log(k_ceiling))) < 1e-5
 
 
+@_on_solved(PROTOTYPE)
 def test_spring_bounds_are_where_each_margin_reaches_one():
     """ω_o ∝ k_s and resolution ∝ k_s: each bound is k_s moved by its own margin."""
     from codesign.sizing import spring_bounds
@@ -247,6 +258,7 @@ def _relaxed(problem, name):
     return replace(problem, requirements=tuple(new if r.name == name else r for r in problem.requirements))
 
 
+@_on_solved(PROTOTYPE)
 @pytest.mark.parametrize("name", ["power", "large_force_bandwidth", "impedance", "phase_margin"])
 def test_sensitivities_match_finite_differences(name):
     base = solved(PROTOTYPE)
@@ -277,6 +289,7 @@ def test_impedance_at_an_awkward_value_solves():
     assert min(ind.log_margins(solution.problem, solution.analysis.design.to_dict()).values()) >= -1e-9
 
 
+@_on_solved(PROTOTYPE)
 def test_a_warm_stage_that_ipopt_calls_infeasible_is_retried(monkeypatch):
     """IPOPT saying Infeasible_Problem_Detected in a later leximin stage (the previous stage's
     point meets every hold, so it is wrong) must not end the solve: same leximin as without."""

@@ -39,6 +39,7 @@ def local(tmp_path_factory):
     return _rows(out / "sweep.csv")
 
 
+@pytest.mark.xdist_group("test_sweep:local_sweep")  # one worker computes the shared result once
 def test_local_cluster_sweep_equals_plain_solves(local):
     data = yaml.safe_load(PROTOTYPE.read_text())
     assert len(local) == 4
@@ -53,6 +54,7 @@ def test_local_cluster_sweep_equals_plain_solves(local):
         assert math.isclose(float(row["impedance_peak"]), sol.analysis.metrics["impedance_peak"], rel_tol=1e-9)
 
 
+@pytest.mark.xdist_group("test_sweep:local_sweep")  # one worker computes the shared result once
 def test_external_scheduler_gives_the_same_rows(tmp_path, local):
     sched_file = tmp_path / "scheduler.json"
     env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
