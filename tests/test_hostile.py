@@ -1,11 +1,15 @@
 """Hostile and mistaken task files (issue 11, reading side): each refused in one line, fast.
 
-Every case runs ``python -m codesign validate`` in a subprocess, as a user would,
-under a timeout guard, and checks what the user sees: exit 2, nothing on stdout,
-exactly one stderr line per error, each naming the file and the field, no
-traceback, no control character reaching the terminal.  The child's CPU time is
-measured (the process's own work, not the machine's load) and printed with
-``-s``; only a generous bound is asserted.
+Every case runs ``codesign validate`` under a timeout guard and checks what the user
+sees: exit 2, nothing on stdout, exactly one stderr line per error, each naming the
+file and the field, no traceback, no control character reaching the terminal.  The
+cases that once hung, ran out of memory or blew the stack run ``python -m codesign
+validate`` in a fresh subprocess, as a user would (``fresh=True``); the others call the
+same entry point in-process (``codesign.cli.main``, which the command runs), with
+stdout and stderr captured and any warning counted as a line, which checks the same
+and saves a Python start and the imports per case.  The CPU time is measured (the
+run's own work, not the machine's load) and printed with ``-s``; only a generous bound
+is asserted.
 
 The expected lines are written from the task file and DESIGN.md, not from the
 code's output: the field's dotted path, the line the duplicate is on, the unit
@@ -14,6 +18,8 @@ the value needs.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import os
 import random
@@ -52,8 +58,44 @@ def _laughs(levels: int = 9) -> str:
     return rows
 
 
-def _validate(path: Path, cwd: Path) -> tuple[subprocess.CompletedProcess, float, float]:
-    """Run validate on ``path``; the process, its wall time and its CPU time."""
+def _in_process(args: list[str], cwd: Path) -> tuple[subprocess.CompletedProcess, float, float]:
+    """``codesign ARGS`` through the command's entry point in this process, as ``_validate`` gives it."""
+    import warnings
+
+    from codesign.cli import main
+
+    def hung(signum, frame):
+        raise TimeoutError(f"codesign {' '.join(args)} ran past {GUARD} s")
+
+    out, err = io.StringIO(), io.StringIO()
+    previous = signal.signal(signal.SIGALRM, hung)
+    here = os.getcwd()
+    start, cpu0 = time.perf_counter(), time.process_time()
+    signal.alarm(int(GUARD))
+    try:
+        os.chdir(cwd)
+        with warnings.catch_warnings(record=True) as caught, contextlib.redirect_stdout(out), \
+                contextlib.redirect_stderr(err):
+            warnings.simplefilter("always")
+            try:
+                code = main(args)
+            except SystemExit as exc:  # argparse's own exits
+                code = exc.code if isinstance(exc.code, int) else 2
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+        os.chdir(here)
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu0
+    # a warning is one more line on a user's terminal
+    stderr = err.getvalue() + "".join(f"warning: {w.message}\n" for w in caught)
+    return subprocess.CompletedProcess(["codesign", *args], code, out.getvalue(), stderr), wall, cpu
+
+
+def _validate(path: Path, cwd: Path, fresh: bool = False) -> tuple[subprocess.CompletedProcess, float, float]:
+    """Run validate on ``path`` (in a fresh ``python -m codesign`` if ``fresh``); the run, its wall
+    time and its CPU time."""
+    if not fresh:
+        return _in_process(["validate", str(path)], cwd)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "codesign", "validate", str(path)], cwd=cwd,
@@ -64,9 +106,9 @@ def _validate(path: Path, cwd: Path) -> tuple[subprocess.CompletedProcess, float
     return proc, wall, cpu
 
 
-def _refused(path: Path, cwd: Path, *fields: str) -> list[str]:
+def _refused(path: Path, cwd: Path, *fields: str, fresh: bool = False) -> list[str]:
     """Assert validate refuses ``path`` with one line per expected field; the lines."""
-    proc, wall, cpu = _validate(path, cwd)
+    proc, wall, cpu = _validate(path, cwd, fresh)
     print(f"{path.name}: exit {proc.returncode}, {wall:.2f} s wall, {cpu:.2f} s CPU")
     lines = proc.stderr.splitlines()
     assert "Traceback" not in proc.stderr
@@ -167,22 +209,22 @@ def test_a_phase_margin_outside_0_to_180_degrees_is_refused(tmp_path, margin):
 
 def test_billion_laughs_in_a_typed_field(tmp_path):
     text = _replace("  kappa: {min: 0.1, max: 100}", "  kappa: [" + ", ".join(_laughs()) + "]")
-    _refused(_task(tmp_path, text), tmp_path, "design.kappa")
+    _refused(_task(tmp_path, text), tmp_path, "design.kappa", fresh=True)
 
 
 def test_billion_laughs_in_the_weights(tmp_path):
     text = _replace(WEIGHTS, "weights: {large_force_bandwidth: [" + ", ".join(_laughs()) + "], impedance: 1}")
-    _refused(_task(tmp_path, text), tmp_path, "objective.weights.large_force_bandwidth")
+    _refused(_task(tmp_path, text), tmp_path, "objective.weights.large_force_bandwidth", fresh=True)
 
 
 def test_billion_laughs_in_the_name(tmp_path):
     text = _replace("name: MIT Leg Lab hydro-elastic prototype", "name: [" + ", ".join(_laughs()) + "]")
-    _refused(_task(tmp_path, text), tmp_path, "name")
+    _refused(_task(tmp_path, text), tmp_path, "name", fresh=True)
 
 
 def test_an_alias_inside_its_own_anchor(tmp_path):
     text = _replace("name: MIT Leg Lab hydro-elastic prototype", "name: &n [1, *n]")
-    _refused(_task(tmp_path, text), tmp_path, "name[1]")
+    _refused(_task(tmp_path, text), tmp_path, "name[1]", fresh=True)
 
 
 def test_a_few_plain_aliases_still_work(tmp_path):
@@ -214,19 +256,19 @@ def test_a_named_pipe_does_not_hang(tmp_path):
     fifo = tmp_path / "task.yaml"
     os.mkfifo(fifo)
     assert stat.S_ISFIFO(os.stat(fifo).st_mode)
-    _refused(fifo, tmp_path, "not a regular file")
+    _refused(fifo, tmp_path, "not a regular file", fresh=True)
 
 
 def test_a_named_pipe_as_a_catalog_does_not_hang(tmp_path):
     os.mkfifo(tmp_path / "springs.yaml")
     text = _replace("name: MIT Leg Lab hydro-elastic prototype",
                     "name: MIT Leg Lab hydro-elastic prototype\ncatalog: {springs: springs.yaml}")
-    _refused(_task(tmp_path, text), tmp_path, "catalog.springs")
+    _refused(_task(tmp_path, text), tmp_path, "catalog.springs", fresh=True)
 
 
 @pytest.mark.skipif(not Path("/dev/zero").exists(), reason="no /dev/zero")
 def test_dev_zero(tmp_path):
-    _refused(Path("/dev/zero"), tmp_path, "not a regular file")
+    _refused(Path("/dev/zero"), tmp_path, "not a regular file", fresh=True)
 
 
 def test_a_folder(tmp_path):
@@ -242,19 +284,19 @@ def test_a_50_mb_comment_file_is_refused_fast(tmp_path):
         for _ in range(50):
             f.write(row * 10_000)
     assert path.stat().st_size > 50e6
-    _refused(path, tmp_path, "bytes")
+    _refused(path, tmp_path, "bytes", fresh=True)
 
 
 @pytest.mark.parametrize("depth", [400, 100_000])
 def test_deep_nesting(tmp_path, depth):
     text = PROTOTYPE + "x: " + "[" * depth + "]" * depth + "\n"
-    (line,) = _refused(_task(tmp_path, text), tmp_path, "line 29")
+    (line,) = _refused(_task(tmp_path, text), tmp_path, "line 29", fresh=True)
     assert "nest" in line  # ours, or libyaml's own limit of 1000 levels
 
 
 def test_deep_nesting_of_mappings(tmp_path):
     text = PROTOTYPE + "".join("  " * i + f"k{i}:\n" for i in range(400)) + "  " * 400 + "v: 1\n"
-    _refused(_task(tmp_path, text), tmp_path, "nested deeper")
+    _refused(_task(tmp_path, text), tmp_path, "nested deeper", fresh=True)
 
 
 def test_a_binary_file(tmp_path):
@@ -274,8 +316,7 @@ def test_baseline_kappa_and_i_beyond_any_actuator(tmp_path, value):
                               f"I: {value}}}")
     path = _task(tmp_path, text)
     _refused(path, tmp_path, "baseline.kappa", "baseline.I")
-    proc = subprocess.run([sys.executable, "-m", "codesign", "analyze", str(path)], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=GUARD)
+    proc, _, _ = _in_process(["analyze", str(path)], tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "internal error" not in proc.stderr
 
 
