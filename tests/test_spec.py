@@ -175,15 +175,20 @@ FILE_CASES = [
 
 
 @pytest.mark.parametrize("label,text,line", FILE_CASES, ids=[c[0] for c in FILE_CASES])
-def test_bad_files_on_the_command_line(tmp_path, label, text, line):
+def test_bad_files_on_the_command_line(tmp_path, monkeypatch, capsys, label, text, line):
+    # the command's entry point in-process (a Python start and the imports saved per case; the
+    # real subprocess runs are the two tests below and tests/test_cli.py)
+    from codesign.cli import main
+
     path = tmp_path / "P.yaml"
     path.write_text(text)
-    proc = subprocess.run([sys.executable, "-m", "codesign.cli", "validate", "P.yaml"], cwd=tmp_path,
-                          capture_output=True, text=True)
-    assert proc.returncode == 2
-    assert proc.stdout == ""
-    assert len(proc.stderr.splitlines()) == 1
-    assert fnmatch.fnmatchcase(proc.stderr.splitlines()[0], line)
+    monkeypatch.chdir(tmp_path)
+    code = main(["validate", "P.yaml"])
+    out, err = capsys.readouterr()
+    assert code == 2
+    assert out == ""
+    assert len(err.splitlines()) == 1
+    assert fnmatch.fnmatchcase(err.splitlines()[0], line)
 
 
 def test_missing_file(tmp_path):
@@ -217,11 +222,15 @@ def test_analyze_needs_a_value_for_each_free_parameter(tmp_path):
         f"{path}: baseline.piston_area: missing (design.piston_area is a range, so analyze needs a value)"]
 
 
-def test_shipped_problems_validate():
-    for path in sorted(Path("problems").glob("*.yaml")):
-        proc = subprocess.run([sys.executable, "-m", "codesign.cli", "validate", str(path)],
-                              capture_output=True, text=True)
-        assert (proc.returncode, proc.stdout) == (0, "ok\n"), proc.stderr
+def test_shipped_problems_validate(capsys):
+    from codesign.cli import main
+
+    paths = sorted(Path("problems").glob("*.yaml"))
+    assert paths
+    for path in paths:
+        code = main(["validate", str(path)])
+        out, err = capsys.readouterr()
+        assert (code, out) == (0, "ok\n"), err
 
 
 def test_json_schema_knows_every_section():
