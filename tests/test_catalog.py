@@ -52,7 +52,8 @@ def test_pruned_search_agrees_with_brute_force(tmp_path):
     for s in springs:
         for n in (1, 2):
             for v in valves:
-                sol = solve(_variant(problem, Candidate(s, n, v)))
+                # the verdict and the leximin are all this needs: no relaxations of the infeasible ones
+                sol = solve(_variant(problem, Candidate(s, n, v)), diagnose=False)
                 if sol.status == "optimal" and (best is None or _lex_better(sol.leximin, best[1])):
                     best = ((s.part, n, v.part), sol.leximin)
     assert best is not None and choice.best is not None

@@ -1,0 +1,31 @@
+"""Suite-wide settings: the order in which pytest-xdist hands the tests out.
+
+The suite runs in parallel (``-n auto --dist loadgroup`` in ``pyproject.toml``).  Tests
+marked ``xdist_group`` share one worker, so a solve, report or front cached for several
+tests is computed once; those groups go out first (xdist orders groups by size).  The
+rest go out in collection order, changed here only by file: the files whose tests are
+long (sweeps on dask, catalog searches, whole solve-report-simulate runs in a subprocess)
+first, the files of many short tests (the 200 random tasks and the scans, the model and
+task-file checks) last, so both workers finish together instead of one running a
+minute-long test alone at the end.  Within a file the order is the file's own, and no
+test depends on another's having run.
+"""
+
+__all__: list[str] = []
+
+_FIRST = ("test_sweep.py", "test_catalog.py", "test_springs.py", "test_folder_safety.py", "test_simulate.py",
+          "test_full_plant.py", "test_duty.py", "test_robust.py")
+_LAST = ("test_hostile.py", "test_spec.py", "test_model.py", "test_random_tasks.py")
+
+
+def _rank(item) -> tuple[int, int]:
+    name = item.path.name
+    if name in _FIRST:
+        return 0, _FIRST.index(name)
+    if name in _LAST:
+        return 2, _LAST.index(name)
+    return 1, 0
+
+
+def pytest_collection_modifyitems(config, items):
+    items.sort(key=_rank)  # stable: each file keeps its order
