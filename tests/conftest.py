@@ -1,4 +1,5 @@
-"""Suite-wide settings: the order in which pytest-xdist hands the tests out.
+"""Suite-wide settings: one BLAS thread per test process, and the order in which pytest-xdist
+hands the tests out.
 
 The suite runs in parallel (``-n auto --dist loadgroup`` in ``pyproject.toml``).  Tests
 marked ``xdist_group`` share one worker, so a solve, report or front cached for several
@@ -11,7 +12,18 @@ minute-long test alone at the end.  Within a file the order is the file's own, a
 test depends on another's having run.
 """
 
+import os
+
 __all__: list[str] = []
+
+# Each xdist worker is one process per core: a BLAS that also starts a thread per core in
+# each (numpy's OpenBLAS does) oversubscribes the cores, and its spinning threads then cost
+# several times the work (a 15 s test took 298 s in a parallel run on a loaded machine).  The matrices here are
+# small: even alone, one thread is faster (that test: 14.7 s wall and 18 s CPU with one, 16.5 s
+# and 31.5 s with two).  So one BLAS thread per test process, set before any test imports numpy;
+# the CLI subprocesses the tests start inherit it.  A value the user set wins.
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
 
 _FIRST = ("test_sweep.py", "test_catalog.py", "test_springs.py", "test_folder_safety.py", "test_simulate.py",
           "test_full_plant.py", "test_duty.py", "test_robust.py")
