@@ -401,14 +401,19 @@ class CoDesignNLP:
             with interrupt.watch():
                 try:
                     sol = solver(**kwargs)
+                    status = solver.stats()["return_status"]
+                    # Converted inside the watch: a SIGINT landing in CasADi's DM → numpy
+                    # conversion surfaces as a SystemError too.
+                    x = np.array(sol["x"]).ravel()
+                    lam_x = np.array(sol["lam_x"]).ravel()
+                    lam_g = np.array(sol["lam_g"]).ravel()
+                    f = float(sol["f"])
                 except SystemError:
                     # A SIGINT landing while CasADi hands the result back surfaces as a SystemError.
                     interrupt.check()
                     raise
             self.solves += 1
-            status = solver.stats()["return_status"]
             interrupt.check(status)  # CasADi turns Ctrl-C inside IPOPT into a return status: raise it again
-            x = np.array(sol["x"]).ravel()
             finite = bool(np.all(np.isfinite(x)))
             if k < len(plan):  # the warm start: kept if it succeeded, else the cold solve from x0
                 if status in SOLVED and finite:
@@ -420,8 +425,8 @@ class CoDesignNLP:
             more = dict(kwargs, x0=np.clip(x, lbx, ubx))
             more.pop("lam_g0", None)
             plan.append((self.solver, more))
-        self.last_lam_x = np.array(sol["lam_x"]).ravel()
-        return status in SOLVED, status, x, np.array(sol["lam_g"]).ravel(), float(sol["f"]), params
+        self.last_lam_x = lam_x
+        return status in SOLVED, status, x, lam_g, f, params
 
     def requirement_multipliers(self, x, lam_g, params) -> tuple[dict[str, float], dict[str, float]]:
         """Per requirement: its share ``λ·|∂g/∂t|`` and ``dV/d(relaxation)`` = ``λ·∂g/∂s``."""
