@@ -86,7 +86,7 @@ def _cpu_seconds(pid: int) -> float:
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to see how far the run is")
-@pytest.mark.parametrize("cpu", [2.5, 3.5, 4.5])
+@pytest.mark.parametrize("cpu", [2.0, 2.75, 3.5])  # the whole run is about 5 s of CPU
 def test_ctrl_c_during_the_solve_is_exit_130_at_once_and_writes_nothing(tmp_path, cpu):
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "codesign", "solve", PROTOTYPE, "-o", str(out)],

@@ -236,9 +236,9 @@ def test_table_profile_analysis_equals_the_dual_rate_away_from_the_knee(tmp_path
         assert math.isclose(a_t.margins[name].margin, a_d.margins[name].margin, rel_tol=1e-9), name
 
 
-def _knee_pair():
-    """The quadruped knee task twice: its linear spring, and a dual rate that is that spring (the stiff
-    stage 1e12 N/m in series, the transition beyond every force)."""
+def _knee_pair_data():
+    """The quadruped knee task's text twice: its linear spring, and a dual rate that is that spring
+    (the stiff stage 1e12 N/m in series, the transition beyond every force)."""
     import copy
 
     import yaml
@@ -250,6 +250,12 @@ def _knee_pair():
     dual["design"].pop("spring_rate")
     dual["design"]["spring"] = {"type": "dual_rate", "soft_rate": {"min": "20 kN/m", "max": "3 MN/m"},
                                 "stiff_rate": "1e12 N/m", "transition_force": "1e9 N"}
+    return data, dual
+
+
+def _knee_pair():
+    """:func:`_knee_pair_data`, parsed."""
+    data, dual = _knee_pair_data()
     return parse_problem(data), parse_problem(dual)
 
 
@@ -339,13 +345,7 @@ def test_sweep_over_an_equivalent_profile_equals_the_linear_solves(tmp_path):
     from codesign.optimize import solve
     from codesign.springs_front import parse_spring_vary, sweep_profile
 
-    data = yaml.safe_load((ROOT / "problems" / "quadruped_knee.yaml").read_text())
-    data.pop("pareto")
-    data.pop("baseline")
-    dual = copy.deepcopy(data)
-    dual["design"].pop("spring_rate")
-    dual["design"]["spring"] = {"type": "dual_rate", "soft_rate": {"min": "20 kN/m", "max": "3 MN/m"},
-                                "stiff_rate": "1e12 N/m", "transition_force": "1e9 N"}
+    data, dual = _knee_pair_data()
     task = tmp_path / "knee_dual.yaml"
     task.write_text(yaml.safe_dump(dual))
     axis = parse_spring_vary("requirements.large_force_bandwidth=8 Hz:14 Hz:2")
