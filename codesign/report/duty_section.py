@@ -128,7 +128,8 @@ def saving_sentence(d) -> str:
     cut = 100.0 * d.energy_cut
     verb = "cuts" if cut >= 0 else "raises"
     return (f"A spring of {_kn(rec['spring_rate'])} {verb} the cycle's energy by {abs(cut):.3g} % against the "
-            f"bandwidth–impedance middle, at {100.0 * d.impedance_share:.3g} % of its impedance margin "
+            f"bandwidth–impedance middle, at {100.0 * d.impedance_share:.3g} % of its impedance margin"
+            f"{' — more impedance margin than the middle, not less' if d.impedance_share > 1.0 else ''} "
             f"({rec['energy']:.4g} J against {m['energy']:.4g} J per cycle; impedance margin "
             f"×{rec['impedance_margin']:.4g} against ×{m['impedance_margin']:.4g}; the middle's spring "
             f"{_kn(m['spring_rate'])}, its piston area {format_quantity(m['piston_area'], 'area')}).")
