@@ -961,6 +961,9 @@ def _spring_section(design, base, errors) -> dict | None:
         return out
     if spring.type == "dual_rate" and all(getattr(spring, k) is not None for k in needed["dual_rate"]):
         soft, stiff = spring.soft_rate, spring.stiff_rate
+        if stiff.upper < soft.lower:  # overlapping ranges: the solve imposes stiff ≥ soft (springs_solve)
+            errors.append(("design.spring.stiff_rate", f"expected a stiff stage at least as stiff as the soft "
+                           f"stage (soft_rate '{soft.text}'), got '{stiff.text}'"))
         for key in needed["dual_rate"]:
             r = getattr(spring, key)
             out[key] = (r.lower, r.upper, r.text)

@@ -216,6 +216,10 @@ class _Search:
         self.names = [r.name for r in problem.requirements]
         self.extra: dict[str, tuple] = {}
         self.record = {"runs": 0, "converged": 0}
+        # A dual rate's stiff stage must be at least its soft one (spec refuses ranges wholly below);
+        # where the ranges overlap it is one more row, ln k_stiff − ln k_soft ≥ 0, after the requirements'.
+        spring = problem.spring or {}
+        self.ordered = spring.get("type") == "dual_rate" and spring["stiff_rate"][0] < spring["soft_rate"][1]
 
     def values_of(self, u) -> dict:
         v = dict(self.fixed_values)
@@ -243,6 +247,9 @@ class _Search:
                 out += [x - self.weights[n] * held[n] + _HOLD for x in per]
             else:
                 out += [x - 1e-4 for x in per]
+        if self.ordered:
+            v = self.values_of(z[:-1])
+            out.append(math.log(v["stiff_rate"] / v["soft_rate"]))
         return np.array(out)
 
     def run(self, u0, held, active):
@@ -263,7 +270,7 @@ class _Search:
 
     def multipliers(self, res, active):
         lam = np.asarray(res.get("multipliers", []), dtype=float).ravel()
-        if lam.size != _ROWS * len(self.names):
+        if lam.size != _ROWS * len(self.names) + int(self.ordered):
             return {n: 1.0 for n in active}  # no multipliers: hold them all (the leximin ends)
         return {n: float(np.sum(np.clip(lam[i * _ROWS:(i + 1) * _ROWS], 0.0, None)))
                 for i, n in enumerate(self.names) if n in active}
@@ -464,18 +471,22 @@ def baseline_values(problem: Problem) -> dict:
 
     values = {p.name: p.value for p in problem.parameters if p.fixed}
     values.update(dict(problem.baseline or ()))
+    # Every missing key at once, one line each, as Problem.baseline_values does for a linear spring.
+    errors = []
     if problem.spring["type"] == "dual_rate":
         for key in springs.SPRING_KEYS:
             lo, hi, _ = problem.spring[key]
             given = problem.spring.get("baseline", {}).get(key)
             if given is None and lo != hi:
-                raise SpecError(problem.source, [(f"baseline.{key}", (f"missing (design.spring.{key} is a range, "
-                                                  "so analyze needs a value)"))])
+                errors.append((f"baseline.{key}", f"missing (design.spring.{key} is a range, so analyze needs a value)"))
             values[key] = given if given is not None else lo
-    missing = [p.name for p in problem.parameters if p.name != "spring_rate" and p.name not in values]
-    if missing:
-        raise SpecError(problem.source, [(f"baseline.{n}", f"missing (design.{n} is a range, so analyze needs a value)")
-                                         for n in missing])
+    errors += [(f"baseline.{p.name}", f"missing (design.{p.name} is a range, so analyze needs a value)")
+               for p in problem.parameters if p.name != "spring_rate" and p.name not in values]
+    if not errors and problem.spring["type"] == "dual_rate" and values["stiff_rate"] < values["soft_rate"]:
+        errors.append(("baseline.stiff_rate", f"expected at least baseline.soft_rate ({values['soft_rate']:.6g} N/m), "
+                       f"got {values['stiff_rate']:.6g} N/m"))
+    if errors:
+        raise SpecError(problem.source, errors)
     return values
 
 

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import independent as ind
+import numpy as np
 import pytest
 
 from codesign import springs
@@ -440,3 +441,38 @@ def test_solve_with_a_spring_catalog_builds_the_stack(tmp_path):
     stall = out["design"]["supply_pressure"] * out["design"]["piston_area"]
     assert stall / out["spring"]["stiff_rate"] <= stiff["usable_travel"] * (1 + 1e-9)
     assert "parts: soft stage" in run.stdout
+
+
+def test_analyze_without_baseline_names_every_missing_key():
+    # The shipped task gives seven ranges (three of the profile, four of the design) and no baseline:
+    # each is one line, as a linear task's analyze reports (Problem.baseline_values).
+    from codesign.springs_solve import baseline_values
+
+    from codesign.spec import load_problem
+
+    problem = load_problem(TASK)
+    with pytest.raises(SpecError) as exc:
+        baseline_values(problem)
+    fields = [f for f, _ in exc.value.errors]
+    assert fields == ["baseline.soft_rate", "baseline.stiff_rate", "baseline.transition_force",
+                      "baseline.piston_area", "baseline.valve_rated_flow", "baseline.kappa", "baseline.I"]
+    assert all("analyze needs a value" in m for _, m in exc.value.errors)
+
+
+def test_stiff_stage_softer_than_the_soft_stage_is_refused():
+    with pytest.raises(SpecError) as exc:
+        parse_problem(_task(soft_rate={"min": "5 kN/m", "max": "500 kN/m"}, stiff_rate="2 kN/m",
+                            transition_force="200 N"))
+    assert [f for f, _ in exc.value.errors] == ["design.spring.stiff_rate"]
+    assert "at least as stiff as the soft stage" in exc.value.errors[0][1]
+    # Overlapping ranges are a task; the solve then carries the row ln k_stiff − ln k_soft ≥ 0.
+    from codesign.springs_solve import _Search
+
+    problem = parse_problem(_task(soft_rate={"min": "5 kN/m", "max": "500 kN/m"},
+                                  stiff_rate={"min": "50 kN/m", "max": "5 MN/m"}, transition_force="200 N"))
+    search = _Search(problem)
+    names = [p.name for p in search.free]
+    u = [0.5] * len(names) + [0.0]
+    u[names.index("soft_rate")], u[names.index("stiff_rate")] = 1.0, 0.0  # 500 kN/m over 50 kN/m
+    row = search.rows(np.array(u), {}, tuple(search.weights))[-1]
+    assert math.isclose(row, math.log(50e3 / 500e3), rel_tol=1e-9)
