@@ -112,15 +112,16 @@ def pareto_profile(problem, objectives=None, points: int | None = None, starts: 
 
 
 def _front_figure(front):
-    from .pareto import OBJECTIVES
-    from .report.figures import plt
+    # The linear front's axes: its labels and display units (Hz, kN/m), ticks as plain numbers.
+    from .report.figures import _AXES, _plain_ticks, plt
 
+    (xl, xf, _), (yl, yf, _) = _AXES[front.objectives[0]], _AXES[front.objectives[1]]
     fig, ax = plt.subplots(figsize=(5.5, 4))
     v = np.array(front.values)
-    ax.plot(v[:, 0], v[:, 1], "o-")
-    ax.set(xscale="log", yscale="log", xlabel=f"{front.objectives[0]} ({OBJECTIVES[front.objectives[0]][0]}, SI)",
-           ylabel=f"{front.objectives[1]} ({OBJECTIVES[front.objectives[1]][0]}, SI)",
+    ax.plot(v[:, 0] * xf, v[:, 1] * yf, "o-")
+    ax.set(xscale="log", yscale="log", xlabel=xl, ylabel=yl,
            title="front over the spring profile (every requirement at every operating force)")
+    _plain_ticks(ax)
     fig.tight_layout()
     return fig
 
@@ -132,8 +133,10 @@ def cli_pareto(args, problem, out) -> int:
 
     from .errors import SpecError
     from .report.figures import render
+    from .pareto import OBJECTIVES
     from .report.files import write_atomically, write_json
     from .springs import SPRING_KEYS
+    from .units import format_quantity
 
     try:
         front = pareto_profile(problem, objectives=args.objectives, points=args.points)
@@ -162,7 +165,7 @@ def cli_pareto(args, problem, out) -> int:
     print(f"{problem.name}: {len(front.points)} front points of {' vs '.join(front.objectives)} over the "
           f"{problem.spring['type']} spring ({front.solves} SLSQP runs)")
     for v in front.values:
-        print("  " + ", ".join(f"{o} {x:.5g}" for o, x in zip(front.objectives, v)))
+        print("  " + ", ".join(f"{o} {format_quantity(x, OBJECTIVES[o][2])}" for o, x in zip(front.objectives, v)))
     print(f"\nwritten: {out / 'pareto.csv'}, {out / 'pareto.json'}" + (f", {out / 'pareto.png'}" if front.points else ""))
     return 0 if front.points else 3
 

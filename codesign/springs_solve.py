@@ -33,12 +33,15 @@ from .spec import LOOP_SHAPE_REQUIREMENTS, Parameter, Problem
 
 __all__ = [
     "DENSE_FORCES",
+    "SPRING_FREE",
     "ProfileAnalysis",
     "ProfileSolution",
     "analyze_profile",
     "linear_comparison",
     "profile_parameters",
     "solve_profile",
+    "summary_lines",
+    "worst_force_text",
 ]
 
 #: Forces of the dense check per requirement range.
@@ -320,7 +323,14 @@ def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: i
     best = {"res": first, "analysis": a}
     stages_kept = []
 
+    calls = []  # (active, level, kept) of each stage: what it fixed is its active less the next one's
+
     def solve_stage(held, active, warm):
+        stage = _solve_stage(held, active, warm)
+        calls.append((tuple(active), stage.level, len(stages_kept)))
+        return stage
+
+    def _solve_stage(held, active, warm):
         if warm is None:  # the first stage, solved above
             res, an = first, a
         else:
@@ -342,13 +352,19 @@ def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: i
 
     if a.feasible and weights:
         leximin(solve_stage, weights)
+    stages, kept_before = [], 0
+    for i, (active, level, kept_count) in enumerate(calls):
+        after = set(calls[i + 1][0]) if i + 1 < len(calls) else set()
+        stages.append({"fixed": [n for n in active if n not in after], "level": level,
+                       "kept": kept_count > kept_before})
+        kept_before = kept_count
     a = best["analysis"]
     forces = {r.name: tuple(springs.operating_forces(problem, a.values, a.profile, r, extra.get(r.name, ())))
               for r in problem.requirements}
     status = "optimal" if a.feasible else "infeasible"
     linear = linear_comparison(problem) if compare else None
     solver = {"method": "SLSQP", "runs": record["runs"], "converged": record["converged"], "rounds": used,
-              "stage_levels": stages_kept}
+              "stage_levels": stages_kept, "stages": stages}
     return ProfileSolution(problem, status, a, _levels(problem, a), forces, linear, solver)
 
 
@@ -383,6 +399,21 @@ def linear_comparison(problem: Problem) -> dict:
     return out
 
 
+#: Requirements whose metric does not involve the spring (stall force P_s A, no-load speed, the power
+#: point's speed): one value at every operating force.
+SPRING_FREE = ("force", "speed", "power")
+
+
+def worst_force_text(problem: Problem, name: str, force: float) -> str:
+    """Where a requirement's worst margin lies: ``at 1500 N``, or that the spring does not enter it."""
+    if name in SPRING_FREE:
+        return "at every force (the spring does not enter it)"
+    req = problem.requirement(name)
+    if getattr(req, "forces", None) is None and name not in _WHOLE_RANGE and name != "spring_travel":
+        return f"at {force:.4g} N (no operating force given: k(0))"
+    return f"at {force:.4g} N"
+
+
 def summary_lines(sol: ProfileSolution) -> list[str]:
     """The terminal summary: the profile, each margin at its worst force, and the linear spring beside it."""
     from .units import format_quantity
@@ -394,13 +425,17 @@ def summary_lines(sol: ProfileSolution) -> list[str]:
                      f"{format_quantity(prof.stiff_rate, 'stiffness')}, transition "
                      f"{format_quantity(prof.transition_force, 'force')}; k(0) "
                      f"{format_quantity(prof.rate_at_zero, 'stiffness')}")
+    from .spec import DESIGN_KEYS
+
     for key in ("piston_area", "valve_rated_flow", "supply_pressure", "kappa", "I"):
         if key in a.values:
-            lines.append(f"  {key}: {a.values[key]:.6g} (SI)")
+            at = " (at k(0))" if key in ("kappa", "I") else ""  # eq 12's gains are referred to k(0)
+            lines.append(f"  {key}: {format_quantity(a.values[key], DESIGN_KEYS[key])}{at}")
     lines.append("  requirement margins (worst over the operating forces):")
     for n, m in a.margins.items():
         shown = f"{m.margin:.4g}" if m.margin is not None else "undefined"
-        lines.append(f"    {n}: margin {shown} at {a.worst_force[n]:.4g} N {'met' if m.met else 'NOT met'}")
+        lines.append(f"    {n}: margin {shown} {worst_force_text(sol.problem, n, a.worst_force[n])} "
+                     f"{'met' if m.met else 'NOT met'}")
     lin = sol.linear
     if lin is not None:
         mine = ", ".join(f"{x:.4g}" for x in sol.leximin) if sol.status == "optimal" else "infeasible"

@@ -29,6 +29,7 @@ __all__ = [
     "profile_figure",
     "report_files",
     "spring_document",
+    "stages_text",
     "write_spring_report",
 ]
 
@@ -133,6 +134,8 @@ def _task(doc, sol, provenance):
 
 
 def _recommendation(doc, sol):
+    from ..springs_solve import worst_force_text
+
     a, prof = sol.analysis, sol.analysis.profile
     F_max = a.values["supply_pressure"] * a.values["piston_area"]
     blocks = doc.section("2. The recommendation" if sol.status == "optimal" else "2. The closest design")
@@ -170,7 +173,8 @@ def _recommendation(doc, sol):
 
         rows.append([r.name, required_text(r),
                      format_quantity(m.achieved, r.dimension, r.unit) if m.achieved is not None else "—",
-                     "—" if m.margin is None else f"{m.margin:.3f}", f"{a.worst_force[r.name]:.4g} N",
+                     "—" if m.margin is None else f"{m.margin:.3f}",
+                     worst_force_text(sol.problem, r.name, a.worst_force[r.name]).removeprefix("at "),
                      "met" if m.met else "**NOT MET**"])
     blocks.append(("p", "Margins on the exact profile, each at its worst operating force (a dense check of "
                         "201 forces per range, both sides of the transition):"))
@@ -190,11 +194,25 @@ def _comparison(doc, sol, number):
         blocks.append(("table", ["spring", "leximin (ln margin/weight, smallest first)"], [
             [f"this {sol.analysis.profile.type.replace('_', '-')} profile", mine],
             ["best linear spring" + (f" ({_k(rate)})" if rate else ""), linear_leximin_text(sol.linear)]]))
-    stages = (sol.solver or {}).get("stage_levels")
-    if stages:
-        blocks.append(("p", f"The leximin took {len(stages)} stage(s), levels "
-                            f"{', '.join(f'{x:.4g}' for x in stages)}: each holds the requirements that "
-                            "blocked the previous one and raises the rest."))
+    text = stages_text(sol)
+    if text:
+        blocks.append(("p", text))
+
+
+def stages_text(sol) -> str | None:
+    """The leximin's stages as run: what each fixed, at what level, and whether its design was kept."""
+    stages = (sol.solver or {}).get("stages")
+    if not stages:
+        return None
+    parts = []
+    for i, st in enumerate(stages, 1):
+        how = "" if st["kept"] else (" (its solve did not hold the earlier levels on the exact check, so the "
+                                     "previous design stands and these keep their levels there)")
+        parts.append(f"stage {i} fixed {', '.join(st['fixed'])} at {st['level']:.4g}{how}")
+    final = ", ".join(f"{n} {v:.4g}" for n, v in sorted(sol.levels.items(), key=lambda kv: kv[1]))
+    return (f"The leximin took {len(stages)} stage(s), each holding the requirements that blocked the one before "
+            f"and raising the rest: {'; '.join(parts)}.  The levels of the design reported, on the exact dense "
+            f"check (the leximin above): {final}.")
 
 
 def _assumptions(doc, number):
