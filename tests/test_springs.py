@@ -476,3 +476,54 @@ def test_stiff_stage_softer_than_the_soft_stage_is_refused():
     u[names.index("soft_rate")], u[names.index("stiff_rate")] = 1.0, 0.0  # 500 kN/m over 50 kN/m
     row = search.rows(np.array(u), {}, tuple(search.weights))[-1]
     assert math.isclose(row, math.log(50e3 / 500e3), rel_tol=1e-9)
+
+
+def _profile_solution(solver=None):
+    from codesign.springs_solve import ProfileSolution
+
+    problem = parse_problem(_task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N"))
+    a = analyze_profile(problem, _values())
+    levels = {n: math.log(m.margin) for n, m in a.margins.items() if n in dict(problem.weights)}
+    return ProfileSolution(problem, "optimal", a, levels, {}, solver=solver)
+
+
+def test_profile_summary_in_the_task_files_units_and_spring_free_requirement():
+    from codesign.springs_solve import summary_lines
+
+    lines = "\n".join(summary_lines(_profile_solution()))
+    # The task file says 3 cm^2, 10 L/min, 7 MPa; κ = 2 and I = 0.3 are dimensionless, referred to k(0).
+    assert "piston_area: 3 cm^2" in lines and "valve_rated_flow: 10 L/min" in lines
+    assert "supply_pressure: 7 MPa" in lines and "kappa: 2 (at k(0))" in lines and "I: 0.3 (at k(0))" in lines
+    assert "(SI)" not in lines
+    # The stall force P_s A = 7 MPa × 3 cm² = 2100 N against 1500 N: the spring does not enter it, so no
+    # operating force is "its worst".
+    line = next(x for x in lines.splitlines() if x.strip().startswith("force:"))
+    assert f"margin {2100 / 1500:.4g}" in line and "at every force" in line and " at 0 N" not in line
+
+
+def test_report_stages_text_lists_every_stage_and_the_final_levels():
+    from codesign.report.spring_section import stages_text
+
+    stages = [{"fixed": ["force", "impedance"], "level": 1.0, "kept": True},
+              {"fixed": ["large_force_bandwidth"], "level": 1.5, "kept": False}]
+    sol = _profile_solution({"stages": stages})
+    text = stages_text(sol)
+    assert "took 2 stage(s)" in text
+    assert "stage 1 fixed force, impedance at 1" in text and "stage 2 fixed large_force_bandwidth at 1.5" in text
+    assert "previous design stands" in text  # the second was not kept
+    # Every weighted requirement's final level is listed (three here: force, impedance, large_force_bandwidth).
+    final = text.split("the leximin above): ")[1]
+    assert final.count(" ") + 1 == 2 * 3 and all(n in final for n in ("force", "impedance", "large_force_bandwidth"))
+
+
+def test_dual_front_figure_axes_in_display_units():
+    from codesign.springs_front import ProfileFront, _front_figure
+
+    # 20 Hz and 4.8 kN/m in SI; the figure shows them in Hz and kN/m, ticks as plain numbers.
+    front = ProfileFront("t", ("large_force_bandwidth", "impedance"), ("max", "min"), (None, None),
+                         ((2 * math.pi * 20.0, 4806.0), (2 * math.pi * 2000.0, 4999.0)), 2)
+    ax = _front_figure(front).axes[0]
+    assert "(Hz)" in ax.get_xlabel() and "(kN/m)" in ax.get_ylabel() and "SI" not in ax.get_xlabel()
+    x, y = ax.lines[0].get_data()
+    assert np.allclose(x, [20.0, 2000.0]) and np.allclose(y, [4.806, 4.999])
+    assert ax.xaxis.get_major_formatter()(1000.0, 0) == "1000"
