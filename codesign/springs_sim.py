@@ -36,6 +36,7 @@ __all__ = [
     "report_parts",
     "simulate_profile",
     "summary_lines",
+    "time_text",
 ]
 
 
@@ -313,13 +314,20 @@ def simulate_profile(problem, values) -> ProfileSimulation:
     return ProfileSimulation(values, profile_steps(act), profile_sines(act), profile_backdrive(act))
 
 
+def time_text(t: float) -> str:
+    """A step's time in ms below one second, in s above (a slow small-force loop takes tens of seconds)."""
+    from .units import format_quantity
+
+    return format_quantity(t, "time", "s" if t >= 1.0 else None)
+
+
 def summary_lines(sim: ProfileSimulation) -> list[str]:
     """The terminal's and the report's sentences."""
     st, sn, bd = sim.step, sim.sines, sim.backdrive
     lines = []
     for k, F in enumerate(st.force):
-        lines.append(f"step to {F:.4g} N: rise {1e3 * st.rise_time[k]:.3g} ms, overshoot {100 * st.overshoot[k]:.1f} %, "
-                     f"settled (2 %) in {1e3 * st.settling_time[k]:.3g} ms; holds {st.steady_force[k]:.4g} N at "
+        lines.append(f"step to {F:.4g} N: rise {time_text(st.rise_time[k])}, overshoot {100 * st.overshoot[k]:.1f} %, "
+                     f"settled (2 %) in {time_text(st.settling_time[k])}; holds {st.steady_force[k]:.4g} N at "
                      f"{1e3 * st.steady_travel[k]:.4g} mm of piston travel (the profile's deflection "
                      f"{1e3 * st.deflection[k]:.4g} mm)")
     for k in range(len(sn.frequency)):

@@ -495,6 +495,12 @@ def cli_solve(args, problem: Problem, out) -> int:
     else:
         print("\n".join(summary_lines(sol) + stack_lines))
         print("  " + eased_by(sol))
+        from .springs_review import warnings_of
+
+        warnings = warnings_of(sol)
+        if warnings:
+            print("\ndesign-review warnings (rules of thumb, not requirements):")
+            print("\n".join(f"  {w}" for w in warnings))
         names = ["design.json"] if args.no_report else ["design.json", "report.md", "report.html"]
         print("\nwritten: " + ", ".join(str(out / n) for n in names))
     return 0 if sol.status == "optimal" else 3

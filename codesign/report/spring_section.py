@@ -179,6 +179,12 @@ def _recommendation(doc, sol):
     blocks.append(("p", "Margins on the exact profile, each at its worst operating force (a dense check of "
                         "201 forces per range, both sides of the transition):"))
     blocks.append(("table", ["requirement", "required", "achieved (worst)", "margin", "worst at force", ""], rows))
+    from ..springs_review import warnings_of
+
+    warnings = warnings_of(sol)
+    if warnings:
+        blocks.append(("p", "**Design-review warnings** (rules of thumb, not requirements):"))
+        blocks.append(("list", warnings))
 
 
 def _comparison(doc, sol, number):
