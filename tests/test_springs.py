@@ -527,3 +527,35 @@ def test_dual_front_figure_axes_in_display_units():
     x, y = ax.lines[0].get_data()
     assert np.allclose(x, [20.0, 2000.0]) and np.allclose(y, [4.806, 4.999])
     assert ax.xaxis.get_major_formatter()(1000.0, 0) == "1000"
+
+
+def test_design_review_warns_of_a_slow_small_force_loop_and_gains_on_bounds():
+    from codesign.springs_review import warnings_of
+    from codesign.springs_solve import ProfileSolution
+
+    data = _task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N")
+    data["design"].update(kappa={"min": 0.1, "max": 100}, I={"min": 0.01, "max": 10})
+    problem = parse_problem(data)
+
+    def warnings(**v):
+        a = analyze_profile(problem, _values(**v))
+        return warnings_of(ProfileSolution(problem, "optimal", a, {}, {}))
+
+    # ω_o = k Q_o/(P_s A²) at k(0) = 27.3 kN/m: 7.2 rad/s, 17.4× below 20 Hz; κ on its lower bound.
+    w0 = ind.omega_o(SERIES, 3e-4, 7e6, 10e-3 / 60)
+    got = warnings(kappa=0.1, I=0.3)
+    assert len(got) == 2
+    assert "small-force loop is slow" in got[0] and f"{2 * math.pi * 20 / w0:.3g}× below" in got[0]
+    assert f"{w0:.3g} rad/s" in got[0]
+    assert "κ = 0.1" in got[1] and "lower bound" in got[1] and "design.kappa" in got[1]
+    # A stiff soft stage (k(0) = 1.5 MN/m: ω_o ≈ 397 rad/s, above 20 Hz / 10) and gains inside their
+    # ranges: nothing to say.  I on its upper bound is named.
+    assert warnings(soft_rate=3e6, stiff_rate=3e6, kappa=2.0, I=0.3) == []
+    got = warnings(soft_rate=3e6, stiff_rate=3e6, kappa=2.0, I=10.0)
+    assert len(got) == 1 and "I = 10" in got[0] and "upper bound" in got[0]
+
+
+def test_simulate_times_of_a_second_and_more_in_seconds():
+    from codesign.springs_sim import time_text
+
+    assert time_text(23.6) == "23.6 s" and time_text(0.0123) == "12.3 ms"
