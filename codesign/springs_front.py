@@ -132,8 +132,8 @@ def cli_pareto(args, problem, out) -> int:
     import csv
 
     from .errors import SpecError
-    from .report.figures import render
     from .pareto import OBJECTIVES
+    from .report.figures import render
     from .report.files import write_atomically, write_json
     from .springs import SPRING_KEYS
     from .units import format_quantity

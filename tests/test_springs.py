@@ -446,9 +446,8 @@ def test_solve_with_a_spring_catalog_builds_the_stack(tmp_path):
 def test_analyze_without_baseline_names_every_missing_key():
     # The shipped task gives seven ranges (three of the profile, four of the design) and no baseline:
     # each is one line, as a linear task's analyze reports (Problem.baseline_values).
-    from codesign.springs_solve import baseline_values
-
     from codesign.spec import load_problem
+    from codesign.springs_solve import baseline_values
 
     problem = load_problem(TASK)
     with pytest.raises(SpecError) as exc:
