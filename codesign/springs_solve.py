@@ -33,12 +33,15 @@ from .spec import LOOP_SHAPE_REQUIREMENTS, Parameter, Problem
 
 __all__ = [
     "DENSE_FORCES",
+    "SPRING_FREE",
     "ProfileAnalysis",
     "ProfileSolution",
     "analyze_profile",
     "linear_comparison",
     "profile_parameters",
     "solve_profile",
+    "summary_lines",
+    "worst_force_text",
 ]
 
 #: Forces of the dense check per requirement range.
@@ -216,6 +219,10 @@ class _Search:
         self.names = [r.name for r in problem.requirements]
         self.extra: dict[str, tuple] = {}
         self.record = {"runs": 0, "converged": 0}
+        # A dual rate's stiff stage must be at least its soft one (spec refuses ranges wholly below);
+        # where the ranges overlap it is one more row, ln k_stiff − ln k_soft ≥ 0, after the requirements'.
+        spring = problem.spring or {}
+        self.ordered = spring.get("type") == "dual_rate" and spring["stiff_rate"][0] < spring["soft_rate"][1]
 
     def values_of(self, u) -> dict:
         v = dict(self.fixed_values)
@@ -243,6 +250,9 @@ class _Search:
                 out += [x - self.weights[n] * held[n] + _HOLD for x in per]
             else:
                 out += [x - 1e-4 for x in per]
+        if self.ordered:
+            v = self.values_of(z[:-1])
+            out.append(math.log(v["stiff_rate"] / v["soft_rate"]))
         return np.array(out)
 
     def run(self, u0, held, active):
@@ -263,7 +273,7 @@ class _Search:
 
     def multipliers(self, res, active):
         lam = np.asarray(res.get("multipliers", []), dtype=float).ravel()
-        if lam.size != _ROWS * len(self.names):
+        if lam.size != _ROWS * len(self.names) + int(self.ordered):
             return {n: 1.0 for n in active}  # no multipliers: hold them all (the leximin ends)
         return {n: float(np.sum(np.clip(lam[i * _ROWS:(i + 1) * _ROWS], 0.0, None)))
                 for i, n in enumerate(self.names) if n in active}
@@ -313,7 +323,14 @@ def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: i
     best = {"res": first, "analysis": a}
     stages_kept = []
 
+    calls = []  # (active, level, kept) of each stage: what it fixed is its active less the next one's
+
     def solve_stage(held, active, warm):
+        stage = _solve_stage(held, active, warm)
+        calls.append((tuple(active), stage.level, len(stages_kept)))
+        return stage
+
+    def _solve_stage(held, active, warm):
         if warm is None:  # the first stage, solved above
             res, an = first, a
         else:
@@ -335,13 +352,19 @@ def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: i
 
     if a.feasible and weights:
         leximin(solve_stage, weights)
+    stages, kept_before = [], 0
+    for i, (active, level, kept_count) in enumerate(calls):
+        after = set(calls[i + 1][0]) if i + 1 < len(calls) else set()
+        stages.append({"fixed": [n for n in active if n not in after], "level": level,
+                       "kept": kept_count > kept_before})
+        kept_before = kept_count
     a = best["analysis"]
     forces = {r.name: tuple(springs.operating_forces(problem, a.values, a.profile, r, extra.get(r.name, ())))
               for r in problem.requirements}
     status = "optimal" if a.feasible else "infeasible"
     linear = linear_comparison(problem) if compare else None
     solver = {"method": "SLSQP", "runs": record["runs"], "converged": record["converged"], "rounds": used,
-              "stage_levels": stages_kept}
+              "stage_levels": stages_kept, "stages": stages}
     return ProfileSolution(problem, status, a, _levels(problem, a), forces, linear, solver)
 
 
@@ -376,6 +399,21 @@ def linear_comparison(problem: Problem) -> dict:
     return out
 
 
+#: Requirements whose metric does not involve the spring (stall force P_s A, no-load speed, the power
+#: point's speed): one value at every operating force.
+SPRING_FREE = ("force", "speed", "power")
+
+
+def worst_force_text(problem: Problem, name: str, force: float) -> str:
+    """Where a requirement's worst margin lies: ``at 1500 N``, or that the spring does not enter it."""
+    if name in SPRING_FREE:
+        return "at every force (the spring does not enter it)"
+    req = problem.requirement(name)
+    if getattr(req, "forces", None) is None and name not in _WHOLE_RANGE and name != "spring_travel":
+        return f"at {force:.4g} N (no operating force given: k(0))"
+    return f"at {force:.4g} N"
+
+
 def summary_lines(sol: ProfileSolution) -> list[str]:
     """The terminal summary: the profile, each margin at its worst force, and the linear spring beside it."""
     from .units import format_quantity
@@ -387,13 +425,17 @@ def summary_lines(sol: ProfileSolution) -> list[str]:
                      f"{format_quantity(prof.stiff_rate, 'stiffness')}, transition "
                      f"{format_quantity(prof.transition_force, 'force')}; k(0) "
                      f"{format_quantity(prof.rate_at_zero, 'stiffness')}")
+    from .spec import DESIGN_KEYS
+
     for key in ("piston_area", "valve_rated_flow", "supply_pressure", "kappa", "I"):
         if key in a.values:
-            lines.append(f"  {key}: {a.values[key]:.6g} (SI)")
+            at = " (at k(0))" if key in ("kappa", "I") else ""  # eq 12's gains are referred to k(0)
+            lines.append(f"  {key}: {format_quantity(a.values[key], DESIGN_KEYS[key])}{at}")
     lines.append("  requirement margins (worst over the operating forces):")
     for n, m in a.margins.items():
         shown = f"{m.margin:.4g}" if m.margin is not None else "undefined"
-        lines.append(f"    {n}: margin {shown} at {a.worst_force[n]:.4g} N {'met' if m.met else 'NOT met'}")
+        lines.append(f"    {n}: margin {shown} {worst_force_text(sol.problem, n, a.worst_force[n])} "
+                     f"{'met' if m.met else 'NOT met'}")
     lin = sol.linear
     if lin is not None:
         mine = ", ".join(f"{x:.4g}" for x in sol.leximin) if sol.status == "optimal" else "infeasible"
@@ -453,6 +495,12 @@ def cli_solve(args, problem: Problem, out) -> int:
     else:
         print("\n".join(summary_lines(sol) + stack_lines))
         print("  " + eased_by(sol))
+        from .springs_review import warnings_of
+
+        warnings = warnings_of(sol)
+        if warnings:
+            print("\ndesign-review warnings (rules of thumb, not requirements):")
+            print("\n".join(f"  {w}" for w in warnings))
         names = ["design.json"] if args.no_report else ["design.json", "report.md", "report.html"]
         print("\nwritten: " + ", ".join(str(out / n) for n in names))
     return 0 if sol.status == "optimal" else 3
@@ -464,18 +512,22 @@ def baseline_values(problem: Problem) -> dict:
 
     values = {p.name: p.value for p in problem.parameters if p.fixed}
     values.update(dict(problem.baseline or ()))
+    # Every missing key at once, one line each, as Problem.baseline_values does for a linear spring.
+    errors = []
     if problem.spring["type"] == "dual_rate":
         for key in springs.SPRING_KEYS:
             lo, hi, _ = problem.spring[key]
             given = problem.spring.get("baseline", {}).get(key)
             if given is None and lo != hi:
-                raise SpecError(problem.source, [(f"baseline.{key}", (f"missing (design.spring.{key} is a range, "
-                                                  "so analyze needs a value)"))])
+                errors.append((f"baseline.{key}", f"missing (design.spring.{key} is a range, so analyze needs a value)"))
             values[key] = given if given is not None else lo
-    missing = [p.name for p in problem.parameters if p.name != "spring_rate" and p.name not in values]
-    if missing:
-        raise SpecError(problem.source, [(f"baseline.{n}", f"missing (design.{n} is a range, so analyze needs a value)")
-                                         for n in missing])
+    errors += [(f"baseline.{p.name}", f"missing (design.{p.name} is a range, so analyze needs a value)")
+               for p in problem.parameters if p.name != "spring_rate" and p.name not in values]
+    if not errors and problem.spring["type"] == "dual_rate" and values["stiff_rate"] < values["soft_rate"]:
+        errors.append(("baseline.stiff_rate", f"expected at least baseline.soft_rate ({values['soft_rate']:.6g} N/m), "
+                       f"got {values['stiff_rate']:.6g} N/m"))
+    if errors:
+        raise SpecError(problem.source, errors)
     return values
 
 

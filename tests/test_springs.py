@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import independent as ind
+import numpy as np
 import pytest
 
 from codesign import springs
@@ -440,3 +441,120 @@ def test_solve_with_a_spring_catalog_builds_the_stack(tmp_path):
     stall = out["design"]["supply_pressure"] * out["design"]["piston_area"]
     assert stall / out["spring"]["stiff_rate"] <= stiff["usable_travel"] * (1 + 1e-9)
     assert "parts: soft stage" in run.stdout
+
+
+def test_analyze_without_baseline_names_every_missing_key():
+    # The shipped task gives seven ranges (three of the profile, four of the design) and no baseline:
+    # each is one line, as a linear task's analyze reports (Problem.baseline_values).
+    from codesign.spec import load_problem
+    from codesign.springs_solve import baseline_values
+
+    problem = load_problem(TASK)
+    with pytest.raises(SpecError) as exc:
+        baseline_values(problem)
+    fields = [f for f, _ in exc.value.errors]
+    assert fields == ["baseline.soft_rate", "baseline.stiff_rate", "baseline.transition_force",
+                      "baseline.piston_area", "baseline.valve_rated_flow", "baseline.kappa", "baseline.I"]
+    assert all("analyze needs a value" in m for _, m in exc.value.errors)
+
+
+def test_stiff_stage_softer_than_the_soft_stage_is_refused():
+    with pytest.raises(SpecError) as exc:
+        parse_problem(_task(soft_rate={"min": "5 kN/m", "max": "500 kN/m"}, stiff_rate="2 kN/m",
+                            transition_force="200 N"))
+    assert [f for f, _ in exc.value.errors] == ["design.spring.stiff_rate"]
+    assert "at least as stiff as the soft stage" in exc.value.errors[0][1]
+    # Overlapping ranges are a task; the solve then carries the row ln k_stiff − ln k_soft ≥ 0.
+    from codesign.springs_solve import _Search
+
+    problem = parse_problem(_task(soft_rate={"min": "5 kN/m", "max": "500 kN/m"},
+                                  stiff_rate={"min": "50 kN/m", "max": "5 MN/m"}, transition_force="200 N"))
+    search = _Search(problem)
+    names = [p.name for p in search.free]
+    u = [0.5] * len(names) + [0.0]
+    u[names.index("soft_rate")], u[names.index("stiff_rate")] = 1.0, 0.0  # 500 kN/m over 50 kN/m
+    row = search.rows(np.array(u), {}, tuple(search.weights))[-1]
+    assert math.isclose(row, math.log(50e3 / 500e3), rel_tol=1e-9)
+
+
+def _profile_solution(solver=None):
+    from codesign.springs_solve import ProfileSolution
+
+    problem = parse_problem(_task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N"))
+    a = analyze_profile(problem, _values())
+    levels = {n: math.log(m.margin) for n, m in a.margins.items() if n in dict(problem.weights)}
+    return ProfileSolution(problem, "optimal", a, levels, {}, solver=solver)
+
+
+def test_profile_summary_in_the_task_files_units_and_spring_free_requirement():
+    from codesign.springs_solve import summary_lines
+
+    lines = "\n".join(summary_lines(_profile_solution()))
+    # The task file says 3 cm^2, 10 L/min, 7 MPa; κ = 2 and I = 0.3 are dimensionless, referred to k(0).
+    assert "piston_area: 3 cm^2" in lines and "valve_rated_flow: 10 L/min" in lines
+    assert "supply_pressure: 7 MPa" in lines and "kappa: 2 (at k(0))" in lines and "I: 0.3 (at k(0))" in lines
+    assert "(SI)" not in lines
+    # The stall force P_s A = 7 MPa × 3 cm² = 2100 N against 1500 N: the spring does not enter it, so no
+    # operating force is "its worst".
+    line = next(x for x in lines.splitlines() if x.strip().startswith("force:"))
+    assert f"margin {2100 / 1500:.4g}" in line and "at every force" in line and " at 0 N" not in line
+
+
+def test_report_stages_text_lists_every_stage_and_the_final_levels():
+    from codesign.report.spring_section import stages_text
+
+    stages = [{"fixed": ["force", "impedance"], "level": 1.0, "kept": True},
+              {"fixed": ["large_force_bandwidth"], "level": 1.5, "kept": False}]
+    sol = _profile_solution({"stages": stages})
+    text = stages_text(sol)
+    assert "took 2 stage(s)" in text
+    assert "stage 1 fixed force, impedance at 1" in text and "stage 2 fixed large_force_bandwidth at 1.5" in text
+    assert "previous design stands" in text  # the second was not kept
+    # Every weighted requirement's final level is listed (three here: force, impedance, large_force_bandwidth).
+    final = text.split("the leximin above): ")[1]
+    assert final.count(" ") + 1 == 2 * 3 and all(n in final for n in ("force", "impedance", "large_force_bandwidth"))
+
+
+def test_dual_front_figure_axes_in_display_units():
+    from codesign.springs_front import ProfileFront, _front_figure
+
+    # 20 Hz and 4.8 kN/m in SI; the figure shows them in Hz and kN/m, ticks as plain numbers.
+    front = ProfileFront("t", ("large_force_bandwidth", "impedance"), ("max", "min"), (None, None),
+                         ((2 * math.pi * 20.0, 4806.0), (2 * math.pi * 2000.0, 4999.0)), 2)
+    ax = _front_figure(front).axes[0]
+    assert "(Hz)" in ax.get_xlabel() and "(kN/m)" in ax.get_ylabel() and "SI" not in ax.get_xlabel()
+    x, y = ax.lines[0].get_data()
+    assert np.allclose(x, [20.0, 2000.0]) and np.allclose(y, [4.806, 4.999])
+    assert ax.xaxis.get_major_formatter()(1000.0, 0) == "1000"
+
+
+def test_design_review_warns_of_a_slow_small_force_loop_and_gains_on_bounds():
+    from codesign.springs_review import warnings_of
+    from codesign.springs_solve import ProfileSolution
+
+    data = _task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N")
+    data["design"].update(kappa={"min": 0.1, "max": 100}, I={"min": 0.01, "max": 10})
+    problem = parse_problem(data)
+
+    def warnings(**v):
+        a = analyze_profile(problem, _values(**v))
+        return warnings_of(ProfileSolution(problem, "optimal", a, {}, {}))
+
+    # ω_o = k Q_o/(P_s A²) at k(0) = 27.3 kN/m: 7.2 rad/s, 17.4× below 20 Hz; κ on its lower bound.
+    w0 = ind.omega_o(SERIES, 3e-4, 7e6, 10e-3 / 60)
+    got = warnings(kappa=0.1, I=0.3)
+    assert len(got) == 2
+    assert "small-force loop is slow" in got[0] and f"{2 * math.pi * 20 / w0:.3g}× below" in got[0]
+    assert f"{w0:.3g} rad/s" in got[0]
+    assert "κ = 0.1" in got[1] and "lower bound" in got[1] and "design.kappa" in got[1]
+    # A stiff soft stage (k(0) = 1.5 MN/m: ω_o ≈ 397 rad/s, above 20 Hz / 10) and gains inside their
+    # ranges: nothing to say.  I on its upper bound is named.
+    assert warnings(soft_rate=3e6, stiff_rate=3e6, kappa=2.0, I=0.3) == []
+    got = warnings(soft_rate=3e6, stiff_rate=3e6, kappa=2.0, I=10.0)
+    assert len(got) == 1 and "I = 10" in got[0] and "upper bound" in got[0]
+
+
+def test_simulate_times_of_a_second_and_more_in_seconds():
+    from codesign.springs_sim import time_text
+
+    assert time_text(23.6) == "23.6 s" and time_text(0.0123) == "12.3 ms"
