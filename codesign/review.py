@@ -135,7 +135,9 @@ def _checks(solution: Solution) -> tuple[Check, ...]:
         needed = force.required if force.name == "force" else force.point_force
         ratio = m["max_force"] / needed
         out.append(Check("stall force", ratio >= 1.3,
-                         f"stall force {m['max_force']:.4g} N is {ratio:.2f}× the required {needed:.4g} N "
+                         f"stall force {m['max_force']:.4g} N"
+                         + (" (nominal plant)" if getattr(solution, "robust", None) is not None else "")
+                         + f" is {ratio:.2f}× the required {needed:.4g} N "
                          f"(rule of thumb: at least 1.3×)"))
     power = problem.requirement("power")
     if power is not None:

@@ -45,6 +45,8 @@ __all__ = [
     "box_points",
     "check",
     "clopper_pearson",
+    "described",
+    "format_scenario",
     "margins_at",
     "report",
     "solve",
@@ -96,6 +98,23 @@ def margins_at(problem: Problem, values: Mapping[str, float], points: np.ndarray
             analysis = evaluate(replace(base, scenarios=(coords,)), design)
         out[i] = [m.margin if m.margin is not None else 0.0 for m in analysis.requirements.values()]
     return out
+
+
+def format_scenario(scenario: Mapping[str, float]) -> str:
+    """``spring_rate 900 kN/m, …``: a scenario's SI values in the project's units (a valve's time constant
+    with its bandwidth in Hz, since tolerances are often written on the bandwidth)."""
+    import math
+
+    from .spec import DESIGN_KEYS
+    from .units import format_quantity
+
+    parts = []
+    for key, v in scenario.items():
+        shown = format_quantity(v, DESIGN_KEYS[key]) if key in DESIGN_KEYS else f"{v:.4g}"
+        if key == "valve_time_constant" and v > 0.0:
+            shown += f" ({1.0 / (2.0 * math.pi * v):.4g} Hz)"
+        parts.append(f"{key} {shown}")
+    return ", ".join(parts)
 
 
 def clopper_pearson(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
@@ -174,6 +193,8 @@ class RobustReport:
     program: object | None = None
     #: The box coordinates of the scenarios the final NLP imposed (to reuse for fronts, sweeps, catalogs).
     coords: tuple = ()
+    #: The design's own margins on the nominal plant (no tolerance applied), by requirement.
+    plant_nominal: Mapping[str, float | None] = field(default_factory=lambda: MappingProxyType({}))
 
     def to_json(self) -> dict:
         out = {"method": self.method,
@@ -183,6 +204,8 @@ class RobustReport:
                          "samples": self.design.samples, "confidence": CONFIDENCE,
                          "interval": list(self.design.interval)},
                "scenarios": self.scenarios, "converged": self.converged}
+        if self.plant_nominal:
+            out["design_nominal_plant_margins"] = dict(self.plant_nominal)
         if self.nominal is not None:
             out["nominal_worst_case"] = {name: {"margin": m, "scenario": s}
                                          for name, (m, s) in self.nominal.worst.items()}
@@ -190,18 +213,34 @@ class RobustReport:
             out["yield"]["scenario_program"] = self.program.to_json()
         if self.nominal_margins:
             out["nominal_design_nominal_margins"] = dict(self.nominal_margins)
+        out["labels"] = {"metrics": "the design on the nominal plant (no tolerance applied)",
+                         "requirements": f"achieved and margin: {self.achieved_label()}",
+                         "directions": "per requirement, the imposed scenario attaining its worst margin"}
         return out
+
+    def achieved_label(self) -> str:
+        """What a robust solution's "achieved" values and margins are (its requirements' worst over scenarios)."""
+        if self.method == "yield" and self.program is not None:
+            # the active samples were imposed, the rest checked at or above them
+            return (f"worst of the {self.program.samples} sampled actuators" if self.program.converged else
+                    f"worst of the {self.scenarios} imposed sampled actuators")
+        return "worst case over the tolerance box" if self.converged else "worst of the imposed scenarios"
 
     def lines(self) -> list[str]:
         """Terminal lines: worst-case margins and yields, design and nominal side by side."""
         head = "tolerances: worst case over the box" + (" (nominal-optimal design alongside)" if self.nominal else "")
         if not self.converged:
             head += f" — cutting planes stopped after {_ROUNDS} rounds with a box point still worse"
-        out = [head, f"  {'requirement':<24}{'design':>10}{'nominal':>10}  worst scenario (design)"]
+        out = [head, "  margins: 'worst' the design's worst over the box, 'nominal plant' the design's on the "
+                     "untoleranced plant" + (", 'nominal-opt.' the nominal-optimal design's worst over the box"
+                                             if self.nominal else ""),
+               f"  {'requirement':<24}{'worst':>8}{'nominal plant':>15}"
+               + (f"{'nominal-opt.':>14}" if self.nominal else "") + "  worst scenario (design)"]
         for name, (m, s) in self.design.worst.items():
-            nom = f"{self.nominal.worst[name][0]:>10.3f}" if self.nominal else f"{'':>10}"
-            scen = ", ".join(f"{k}={v:.4g}" for k, v in s.items())
-            out.append(f"  {name:<24}{m:>10.3f}{nom}  {scen}")
+            at = self.plant_nominal.get(name)
+            plant = f"{at:>15.3f}" if at is not None else f"{'—':>15}"
+            nom = f"{self.nominal.worst[name][0]:>14.3f}" if self.nominal else ""
+            out.append(f"  {name:<24}{m:>8.3f}{plant}{nom}  {format_scenario(s)}")
         lo, hi = self.design.interval
         ny = f", nominal-optimal design {self.nominal.yield_:.1%}" if self.nominal else ""
         out.append(f"  yield {self.design.yield_:.1%} ({CONFIDENCE:.0%} interval {lo:.1%}–{hi:.1%}, "
@@ -221,8 +260,10 @@ def report(problem: Problem, values: Mapping[str, float], nominal_values: Mappin
     samples = settings.samples if settings else CHECK_SAMPLES
     seed = (settings.seed if settings else 0) + 1  # fresh samples, not those the design was checked on
     nominal = check(problem, nominal_values, samples, seed) if nominal_values is not None else None
+    plant = evaluate(replace(problem, scenarios=()), Design.from_mapping(values)).requirements
     return RobustReport(settings.method if settings else "worst_case", check(problem, values, samples, seed),
-                        nominal, n_scenarios)
+                        nominal, n_scenarios,
+                        plant_nominal=MappingProxyType({n: m.margin for n, m in plant.items()}))
 
 
 def _start(problem: Problem, values) -> list[dict]:
@@ -313,4 +354,22 @@ def solve(problem: Problem, *, seed: int | None = None, start=None):
     if nominal.status == "optimal":
         rep = replace(rep, converged=converged, nominal_margins=MappingProxyType(
             {n: m.margin for n, m in nominal.analysis.requirements.items() if m.margin is not None}))
-    return replace(sol, problem=problem, robust=rep)
+    return replace(sol, problem=problem, robust=rep, analysis=described(problem, sol.analysis, scen))
+
+
+def described(problem: Problem, analysis, coords):
+    """A robust solution's analysis as users read it: ``metrics`` the design's on the nominal plant (a
+    ``yield`` design's first imposed scenario is a random sample, not the nominal plant), margins kept
+    (the worst over the imposed scenarios), each requirement's worst scenario named by its values."""
+    values = analysis.design.to_dict()
+    metrics = evaluate(replace(problem, scenarios=()), analysis.design).metrics
+    directions = {}
+    for name, inst in analysis.directions.items():
+        parts = inst.split(" ", 2)  # "scenario k" or "scenario k extend"
+        if parts[0] != "scenario" or len(parts) < 2 or not parts[1].isdigit() or int(parts[1]) >= len(coords):
+            directions[name] = inst
+            continue
+        c = coords[int(parts[1])]
+        scen = {t.name: float(t.value(values[t.name], c[t.name])) for t in problem.tolerances}
+        directions[name] = format_scenario(scen) + (f" ({parts[2]})" if len(parts) > 2 else "")
+    return replace(analysis, metrics=metrics, directions=MappingProxyType(directions))

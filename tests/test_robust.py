@@ -173,6 +173,9 @@ def test_toy_worst_case_matches_the_closed_form():
     for name in ("force", "speed"):
         assert sol.robust.design.worst[name][0] == pytest.approx(expected, rel=1e-4)
         assert sol.robust.nominal.worst[name][0] == pytest.approx(expected, rel=1e-4)  # same area, same worst
+    # metrics: the nominal plant's (stall force P_s A), the requirements' achieved the worst corner's (0.9 of it)
+    assert sol.analysis.metrics["max_force"] == pytest.approx(P_s * d["piston_area"], rel=1e-9)
+    assert sol.analysis.requirements["force"].achieved == pytest.approx(0.9 * P_s * d["piston_area"], rel=1e-6)
 
 
 # -- solve: the property on a real task ---------------------------------------------------------------
@@ -260,7 +263,10 @@ def test_report_tolerance_section_states_the_closed_form_price_of_robustness(tmp
     from codesign.review import prepare
 
     sol = robust.solve(_toy())
-    out = write_report(prepare(sol, None), tmp_path / "toy")
+    review = prepare(sol, None)
+    out = write_report(review, tmp_path / "toy")
+    stall = next(c.text for c in review.checks if c.name == "stall force")
+    assert stall.startswith(f"stall force {10e6 * sol.analysis.design.piston_area:.4g} N (nominal plant) is")
     md = (out / "report.md").read_text()
     price = md[md.index("Price of robustness"):]
     # the toy's price: the nominal optimum's margin sqrt(P_s Q_o/(F v)) against 0.9 of it, ln(1/0.9) given up
@@ -272,6 +278,15 @@ def test_report_tolerance_section_states_the_closed_form_price_of_robustness(tmp
         assert float(cells[2]) == pytest.approx(0.9 * nominal, abs=1e-3)
         assert float(cells[3]) == pytest.approx(math.log(1 / 0.9), abs=1e-3)
     ET.fromstring((out / "figures" / "tolerance_spread.svg").read_text())
+    # §2: nominal lines and worst-case margins labelled; §5: scenarios in units (the worst force at 9 MPa)
+    assert "spring travel at stall force (nominal plant)" in md and "ω_o (large-force bandwidth, eq 11) (nominal" in md
+    assert "recommended (worst case over the tolerance box)" in md
+    tol = md[md.index("Tolerances"):]
+    force = next(line for line in tol.splitlines() if line.startswith("| force |"))
+    cells = [c.strip() for c in force.strip("|").split("|")]
+    assert "supply_pressure 9 MPa" in cells[4]
+    A = sol.analysis.design.piston_area
+    assert float(cells[2]) == pytest.approx(10e6 * A / 1000.0, abs=1e-3)  # the design on the nominal plant
 
 
 def test_scenario_count_is_the_smallest_meeting_the_binomial_bound():
@@ -286,15 +301,22 @@ def test_scenario_count_is_the_smallest_meeting_the_binomial_bound():
         assert n <= math.ceil(2 / eps * (math.log(1 / b) + d)) == closed_form_count(eps, b, d)
 
 
-def test_yield_by_scenarios_holds_its_stated_bound_on_an_independent_monte_carlo(monkeypatch):
-    from codesign.robust_yield import scenario_count
+@pytest.fixture(scope="module")
+def toy_yield():
     from codesign.spec import RobustSettings
 
     p = _toy()
     p = type(p)(**{**p.__dict__, "robust": RobustSettings("yield", 0.9, 400, 0)})
+    return p, robust.solve(p)
+
+
+@pytest.mark.xdist_group("test_robust:toy_yield")
+def test_yield_by_scenarios_holds_its_stated_bound_on_an_independent_monte_carlo(toy_yield, monkeypatch):
+    from codesign.robust_yield import scenario_count
+
+    p, sol = toy_yield
     monkeypatch.setattr(sys.modules[__name__], "TOLS", {"supply_pressure": "10 %", "valve_rated_flow": "10 %",
                                                        "spring_rate": "10 %"})
-    sol = robust.solve(p)
     assert sol.status == "optimal"
     prog = sol.robust.program
     d_free = 3  # piston_area, kappa, I, and the leximin level
@@ -314,6 +336,62 @@ def test_yield_by_scenarios_holds_its_stated_bound_on_an_independent_monte_carlo
     assert y >= 0.9
     lo, hi = sol.robust.design.interval
     assert lo - 3.3 * math.sqrt(max(y * (1 - y), 1e-4) / 2000) <= y <= hi + 1e-12
+
+
+def _untoleranced_toy():
+    return parse_problem({k: v for k, v in TOY.items() if k not in ("tolerances", "robust")}, "toy")
+
+
+@pytest.mark.xdist_group("test_robust:toy_yield")
+def test_yield_design_metrics_are_its_nominal_analysis_and_the_worst_case_is_labelled(toy_yield):
+    from codesign.report.text import solution_summary
+    from codesign.units import format_quantity
+
+    p, sol = toy_yield
+    out = sol.to_json()
+    d = out["design"]
+    A, P_s, k_s = d["piston_area"], 10e6, 500e3
+    # metrics: the design's nominal analysis (the task without tolerances), by hand the stall force P_s A
+    # and the spring's travel at it P_s A / k_s
+    nominal = analyze(_untoleranced_toy(), d).metrics
+    for key, value in out["metrics"].items():
+        assert value == (pytest.approx(nominal[key], rel=1e-9) if isinstance(value, float) else nominal[key]), key
+    assert out["metrics"]["max_force"] == pytest.approx(P_s * A, rel=1e-9)
+    assert out["metrics"]["spring_travel"] == pytest.approx(P_s * A / k_s, rel=1e-9)
+    # requirements: the worst of the imposed samples, by hand the lowest supply pressure among them
+    lows = [P_s * (0.9 + 0.2 * c["supply_pressure"]) * A for c in sol.robust.coords]
+    assert out["requirements"]["force"]["achieved"] == pytest.approx(min(lows), rel=1e-6)
+    assert out["requirements"]["force"]["achieved"] < out["metrics"]["max_force"]
+    # each requirement's worst scenario by its values, not "scenario k"
+    worst = min(sol.robust.coords, key=lambda c: c["supply_pressure"])
+    assert out["directions"]["force"].startswith(
+        f"supply_pressure {format_quantity(P_s * (0.9 + 0.2 * worst['supply_pressure']), 'pressure')}, ")
+    assert all("scenario" not in v for v in out["directions"].values())
+    assert "nominal plant" in out["robust"]["labels"]["metrics"]
+    text = solution_summary(sol)
+    assert f"spring travel at stall {format_quantity(P_s * A / k_s, 'length')} (nominal plant)" in text
+    assert f"achieved (worst of the {sol.robust.program.samples} sampled actuators)" in text
+
+
+def test_box_table_has_the_design_on_the_nominal_plant_and_scenarios_in_units():
+    p = _toy()
+    A, P_s, Q_o, F, v = 1.2e-4, 10e6, 1e-4, 1000.0, 0.5
+    values = {"spring_rate": 500e3, "piston_area": A, "supply_pressure": P_s, "valve_rated_flow": Q_o,
+              "valve_time_constant": 1e-3, "kappa": 2.0, "I": 0.3}
+    lines = robust.report(p, values).lines()
+    row = {ln.split()[0]: ln.split() for ln in lines if ln.startswith("  ") and ln.split()[0] in ("force", "speed")}
+    # by hand: margins P_s A/F and Q_o/(A v) on the nominal plant, 0.9 of them at the worst corner
+    assert float(row["force"][1]) == pytest.approx(0.9 * P_s * A / F, abs=1e-3)
+    assert float(row["force"][2]) == pytest.approx(P_s * A / F, abs=1e-3)
+    assert float(row["speed"][2]) == pytest.approx(Q_o / (A * v), abs=1e-3)
+    force_line = next(ln for ln in lines if ln.startswith("  force "))
+    assert "supply_pressure 9 MPa" in force_line and "valve_rated_flow" in force_line
+    assert "=" not in force_line  # no raw SI assignments
+
+
+def test_time_constant_scenario_shows_the_valve_bandwidth_in_hz():
+    text = robust.format_scenario({"valve_time_constant": 1.0 / (2 * math.pi * 200.0)})
+    assert text.startswith("valve_time_constant ") and text.endswith(" ms (200 Hz)")
 
 
 # -- fronts of worst-case metrics -------------------------------------------------------------------------

@@ -90,10 +90,11 @@ def _recommendation(doc, review):
         return
     d = a.design
     sp = review.spring
+    nom = " (nominal plant)" if getattr(s, "robust", None) is not None else ""  # issue 14: margins are worst-case
     rows = [
         ["spring rate", format_quantity(sp["rate"], "stiffness")],
-        ["spring travel at stall force", format_quantity(sp["travel_at_stall"], "length")],
-        ["spring force at that travel", format_quantity(sp["force_at_travel"], "force")],
+        ["spring travel at stall force" + nom, format_quantity(sp["travel_at_stall"], "length")],
+        ["spring force at that travel" + nom, format_quantity(sp["force_at_travel"], "force")],
         ["piston area", format_quantity(d.piston_area, "area")],
         ["bore diameter", f"{review.bore_diameter * 1e3:.2f} mm"],
         ["supply pressure", format_quantity(d.supply_pressure, "pressure")],
@@ -101,7 +102,7 @@ def _recommendation(doc, review):
         ["valve bandwidth", _hz(1.0 / d.valve_time_constant)],
         ["κ (loop gain, eq 12)", f"{d.kappa:.4g}"],
         ["I (integral zero over ω_o, eq 12)", f"{d.I:.4g}"],
-        ["ω_o (large-force bandwidth, eq 11)", f"{a.metrics['omega_o']:.4g} rad/s ({_hz(a.metrics['omega_o'])})"],
+        ["ω_o (large-force bandwidth, eq 11)" + nom, f"{a.metrics['omega_o']:.4g} rad/s ({_hz(a.metrics['omega_o'])})"],
     ]
     if s.gains:
         rows.append(["PI gain K (eq 3)", f"{s.gains['K'] * 1e3:.4g} mA/N"])
@@ -164,6 +165,8 @@ def _parts(blocks, choice):
 def _margins(review):
     a, problem, base = review.solution.analysis, review.solution.problem, review.baseline
     label = "recommended" if review.solution.status == "optimal" else "closest design"
+    if getattr(review.solution, "robust", None) is not None:
+        label += f" ({review.solution.robust.achieved_label()})"
     header = ["requirement", "required", label, "margin", ""]
     if base is not None:
         header += ["baseline", "margin", ""]

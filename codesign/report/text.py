@@ -75,13 +75,13 @@ def achieved_cells(req, analysis: Analysis) -> list[str]:
     return [format_quantity(m.achieved, req.dimension, req.unit), "—" if m.margin is None else f"{m.margin:.3f}"]
 
 
-def requirements_table(problem: Problem, analysis: Analysis) -> str:
-    """Requirement, required, achieved, margin, met; in the units the task file used."""
+def requirements_table(problem: Problem, analysis: Analysis, achieved: str = "achieved") -> str:
+    """Requirement, required, achieved, margin, met; in the units the task file used (``achieved``: its header)."""
     rows = []
     for req in problem.requirements:
         met = analysis.requirements[req.name].met
         rows.append([req.name, required_text(req), *achieved_cells(req, analysis), "yes" if met else "NO"])
-    return _table(["requirement", "required", "achieved", "margin", "met"], rows)
+    return _table(["requirement", "required", achieved, "margin", "met"], rows)
 
 
 def metrics_table(analysis: Analysis) -> str:
@@ -136,12 +136,15 @@ def solution_summary(solution) -> str:
     d = analysis.design
     lines.append(f"{problem.name} — recommended design (status: {solution.status})")
     lines.append(design_line(d.to_dict()))
+    robust = getattr(solution, "robust", None)  # issue 14: metrics nominal, margins worst over scenarios
     lines.append(f"piston bore {_bore_mm(d.piston_area):.2f} mm · spring travel at stall "
-                 f"{format_quantity(analysis.metrics['spring_travel'], 'length')}")
+                 f"{format_quantity(analysis.metrics['spring_travel'], 'length')}"
+                 + (" (nominal plant)" if robust is not None else ""))
     if solution.gains:
         g = solution.gains
         lines.append(f"PI gains (eq 3): K = {g['K'] * 1e3:.4g} mA/N, K_i = {g['K_i']:.4g} rad/s")
-    lines += ["", requirements_table(problem, analysis), ""]
+    header = f"achieved ({robust.achieved_label()})" if robust is not None else "achieved"
+    lines += ["", requirements_table(problem, analysis, header), ""]
     order = sorted(solution.levels.items(), key=lambda kv: kv[1])
     lines.append("leximin (ln margin / weight, smallest first): "
                  + ", ".join(f"{n} {v:.4f}" for n, v in order))

@@ -58,7 +58,9 @@ def spread_figure(robust):
 
 
 def _scenario(s) -> str:
-    return ", ".join(f"{k} {v:.4g}" for k, v in s.items())
+    from ..robust import format_scenario
+
+    return format_scenario(s)
 
 
 def add_section(doc, review, available, number: int) -> int:
@@ -83,9 +85,10 @@ def add_section(doc, review, available, number: int) -> int:
     rows = []
     for name, (m, s) in rob.design.worst.items():
         nom = f"{rob.nominal.worst[name][0]:.3f}" if rob.nominal is not None else "—"
-        rows.append([name, f"{m:.3f}", nom, _scenario(s)])
-    blocks.append(("table", ["requirement", "worst margin (design)", "worst margin (nominal-optimal)",
-                             "worst scenario (design), SI"], rows))
+        at = rob.plant_nominal.get(name)
+        rows.append([name, f"{m:.3f}", "—" if at is None else f"{at:.3f}", nom, _scenario(s)])
+    blocks.append(("table", ["requirement", "worst margin (design)", "margin on the nominal plant (design)",
+                             "worst margin (nominal-optimal)", "worst scenario (design)"], rows))
     lo, hi = rob.design.interval
     text = (f"Yield (fraction of sampled actuators meeting every requirement): design {rob.design.yield_:.1%} "
             f"(95 % Clopper–Pearson interval {lo:.1%}–{hi:.1%}, {rob.design.samples} samples)")
