@@ -129,15 +129,14 @@ def _versions() -> dict[str, str]:
 def _checks(solution: Solution) -> tuple[Check, ...]:
     problem, a = solution.problem, solution.analysis
     m, d = a.metrics, a.design
+    nominal = " (nominal plant)" if getattr(solution, "robust", None) is not None else ""  # issue 14
     out = []
     force = problem.requirement("force") or problem.requirement("power")
     if force is not None:
         needed = force.required if force.name == "force" else force.point_force
         ratio = m["max_force"] / needed
         out.append(Check("stall force", ratio >= 1.3,
-                         f"stall force {m['max_force']:.4g} N"
-                         + (" (nominal plant)" if getattr(solution, "robust", None) is not None else "")
-                         + f" is {ratio:.2f}× the required {needed:.4g} N "
+                         f"stall force {m['max_force']:.4g} N{nominal} is {ratio:.2f}× the required {needed:.4g} N "
                          f"(rule of thumb: at least 1.3×)"))
     power = problem.requirement("power")
     if power is not None:
@@ -149,7 +148,8 @@ def _checks(solution: Solution) -> tuple[Check, ...]:
     ratio = valve / m["closed_loop_bandwidth"]
     out.append(Check("valve bandwidth", ratio >= 3.0,
                      f"valve bandwidth {valve / (2 * math.pi):.4g} Hz is {ratio:.2f}× the closed-loop force "
-                     f"bandwidth {m['closed_loop_bandwidth'] / (2 * math.pi):.4g} Hz (rule of thumb: at least 3×)"))
+                     f"bandwidth {m['closed_loop_bandwidth'] / (2 * math.pi):.4g} Hz{nominal} "
+                     f"(rule of thumb: at least 3×)"))
     return tuple(out)
 
 

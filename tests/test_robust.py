@@ -267,6 +267,9 @@ def test_report_tolerance_section_states_the_closed_form_price_of_robustness(tmp
     out = write_report(review, tmp_path / "toy")
     stall = next(c.text for c in review.checks if c.name == "stall force")
     assert stall.startswith(f"stall force {10e6 * sol.analysis.design.piston_area:.4g} N (nominal plant) is")
+    cl = analyze(_untoleranced_toy(), sol.analysis.design.to_dict()).metrics["closed_loop_bandwidth"]
+    valve = next(c.text for c in review.checks if c.name == "valve bandwidth")
+    assert f"bandwidth {cl / (2 * math.pi):.4g} Hz (nominal plant)" in valve
     md = (out / "report.md").read_text()
     price = md[md.index("Price of robustness"):]
     # the toy's price: the nominal optimum's margin sqrt(P_s Q_o/(F v)) against 0.9 of it, ln(1/0.9) given up
@@ -347,7 +350,7 @@ def test_yield_design_metrics_are_its_nominal_analysis_and_the_worst_case_is_lab
     from codesign.report.text import solution_summary
     from codesign.units import format_quantity
 
-    p, sol = toy_yield
+    _, sol = toy_yield
     out = sol.to_json()
     d = out["design"]
     A, P_s, k_s = d["piston_area"], 10e6, 500e3

@@ -169,7 +169,7 @@ def _margins(review):
         label += f" ({review.solution.robust.achieved_label()})"
     header = ["requirement", "required", label, "margin", ""]
     if base is not None:
-        header += ["baseline", "margin", ""]
+        header += ["baseline" + (" (nominal plant)" if problem.tolerances else ""), "margin", ""]
     rows = []
     verdict = lambda an, r: "met" if an.requirements[r.name].met else "**NOT MET**"
     for r in problem.requirements:
