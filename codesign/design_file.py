@@ -32,8 +32,13 @@ def read_design(path: str, problem=None, task_path: str | None = None):
         data = json.loads(path_obj.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise SpecError(path, [("", "no such file")]) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise SpecError(path, [("", f"not a JSON file ({exc.__class__.__name__})")]) from None
+    except json.JSONDecodeError as exc:
+        raise SpecError(path, [("", f"not a JSON file: {exc.msg} at line {exc.lineno}, column {exc.colno} "
+                                    "(expected a solve's design.json)")]) from None
+    except UnicodeDecodeError:
+        raise SpecError(path, [("", "not a JSON file: not UTF-8 text (expected a solve's design.json)")]) from None
+    except OSError as exc:
+        raise SpecError(path, [("", f"cannot be read: {exc.strerror or exc}")]) from None
     design = data.get("design") if isinstance(data, dict) else None
     if not isinstance(design, dict):
         raise SpecError(path, [("design", "missing (expected the design object of a solve's design.json)")])

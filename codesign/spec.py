@@ -896,7 +896,7 @@ def _tolerances(given: dict | None, parameters, errors) -> tuple[Tolerance, ...]
             errors.append((field, str(exc)))
             continue
         if minus >= 1.0:
-            errors.append((field, f"expected a minus below 100 % (a value cannot reach zero), got {minus:.4g}"))
+            errors.append((field, f"expected a minus below 100 % (a value cannot reach zero), got {100.0 * minus:.4g} %"))
             continue
         lo, hi = 1.0 - minus, 1.0 + plus
         if name == "valve_bandwidth":
@@ -954,7 +954,9 @@ def _spring_section(design, base, errors) -> dict | None:
         try:
             out["forces"], out["deflections"] = springs.read_table(path)
         except SpecError as exc:
-            errors.extend(exc.errors if hasattr(exc, "errors") else [("design.spring.file", str(exc))])
+            # The reader names no field for an unreadable file: it is this key's file.
+            errors.extend((f or "design.spring.file", m if f else f"{m} ('{spring.file}', paths are relative to the "
+                           "task file)") for f, m in getattr(exc, "errors", [("", str(exc))]))
             return None
         k0 = springs.Profile("table", forces=out["forces"], deflections=out["deflections"]).rate_at_zero
         out["parameter"] = Parameter("spring_rate", k0, k0, f"{k0:.6g} N/m (k(0) of {spring.file})")

@@ -348,6 +348,8 @@ def format_quantity(value: float | None, dimension: str, unit: str | None = None
     if dim.name == "decibel":
         return f"{value:.3g} dB"
     if dim.name == "dimensionless":
+        if unit in ("%", "percent"):  # written as a percentage: shown as one
+            return f"{100.0 * value:.4g} %"
         return f"{value:.4g}"
     if dim.name == "angle":
         return f"{value:.3g} deg"

@@ -189,6 +189,17 @@ def test_simulate_refuses_the_design_of_another_task(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+def test_a_broken_design_json_names_where_it_breaks(tmp_path, capsys):
+    from codesign.cli import main
+
+    design = tmp_path / "design.json"
+    design.write_text('{"design": {\n  "spring_rate": 1e5,\n}}')  # a trailing comma on line 2
+    assert main(["simulate", PROTOTYPE, "--design", str(design), "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "line 3, column 1" in err and "Error" not in err, err
+    assert not (tmp_path / "o").exists()
+
+
 def test_simulate_refuses_a_design_of_another_version_of_the_task(tmp_path, monkeypatch, capsys):
     from codesign.cli import main
     import codesign.simulate as simulate_module

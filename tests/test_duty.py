@@ -562,3 +562,14 @@ def test_report_duty_figures_data_and_files(hop_report):
         svg = (out / "figures" / f"{name}.svg").read_text()
         assert svg[svg.index("<svg"):] in page
     assert "## 5. Duty cycle" in md
+
+
+def test_a_requirement_written_in_percent_is_shown_in_percent():
+    # The hopping leg's task writes "tracking_error: 15 %": the bound is shown as written, not as 0.15.
+    from codesign.report.text import required_text
+
+    path = Path(__file__).resolve().parent.parent / HOP
+    problem, text = load_problem(path), path.read_text()
+    written = re.search(r"tracking_error:\s*([\d.]+)\s*%", text).group(1)
+    (req,) = [r for r in problem.requirements if r.name == "duty_tracking"]
+    assert required_text(req) == f"≤ {float(written):g} %"

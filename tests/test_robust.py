@@ -105,6 +105,13 @@ def test_bad_tolerances_are_refused_by_name(extra, field):
     assert any(f == field for f, _ in info.value.errors), info.value.errors
 
 
+def test_a_minus_tolerance_is_echoed_in_percent():
+    with pytest.raises(SpecError) as info:
+        _knee(tolerances={"spring_rate": {"minus": "120 %", "plus": "0 %"}})
+    (message,) = [m for f, m in info.value.errors if f == "tolerances.spring_rate"]
+    assert message.endswith("got 120 %"), message
+
+
 def test_bad_tolerance_exits_2_with_one_line(tmp_path):
     data = yaml.safe_load(KNEE.read_text())
     data["tolerances"] = {"oil_volume": "10 %"}

@@ -96,6 +96,15 @@ def _task(**spring):
     }
 
 
+def test_a_missing_table_file_is_named_by_its_key(tmp_path):
+    data = _task()
+    data["design"]["spring"] = {"type": "table", "file": "nothere.csv"}
+    with pytest.raises(SpecError) as exc:
+        parse_problem(data, base=tmp_path)
+    assert [f for f, _ in exc.value.errors] == ["design.spring.file"]
+    assert "nothere.csv" in exc.value.errors[0][1]
+
+
 def test_spec_spring_and_rate_together_is_an_error():
     data = _task(soft_rate="30 kN/m", stiff_rate="300 kN/m", transition_force="200 N")
     data["design"]["spring_rate"] = "100 kN/m"
