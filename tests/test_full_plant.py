@@ -376,3 +376,16 @@ def test_baseline_takes_the_new_keys_and_refuses_absent_ones():
     with pytest.raises(SpecError) as info:
         parse_problem(task)
     assert [p for p, _ in info.value.errors] == ["baseline.piston_mass"]
+
+
+def test_analyze_table_names_the_worse_direction_of_a_single_rod(capsys):
+    # By hand: retracting, the rod takes π d²/4 off the piston area, so the stall force P_s (A − π d²/4)
+    # is the smaller; extending, the larger area gives the smaller speed Q_o / A.
+    from codesign.cli import main
+
+    assert main(["analyze", "problems/mit_leglab_full.yaml"]) in (0, 1)
+    lines = capsys.readouterr().out.splitlines()
+    header = next(line for line in lines if line.startswith("requirement "))
+    assert header.split()[-2:] == ["worse", "direction"]
+    rows = {line.split()[0]: line.split()[-1] for line in lines if line.split()[:1] in (["force"], ["speed"])}
+    assert rows == {"force": "retract", "speed": "extend"}

@@ -78,10 +78,15 @@ def achieved_cells(req, analysis: Analysis) -> list[str]:
 def requirements_table(problem: Problem, analysis: Analysis, achieved: str = "achieved") -> str:
     """Requirement, required, achieved, margin, met; in the units the task file used (``achieved``: its header)."""
     rows = []
+    # A single rod is two plants: say which direction each achieved value is (its worse one).
+    directions = dict(analysis.directions)
+    by_direction = bool(directions) and set(directions.values()) <= {"extend", "retract"}
     for req in problem.requirements:
         met = analysis.requirements[req.name].met
-        rows.append([req.name, required_text(req), *achieved_cells(req, analysis), "yes" if met else "NO"])
-    return _table(["requirement", "required", achieved, "margin", "met"], rows)
+        row = [req.name, required_text(req), *achieved_cells(req, analysis), "yes" if met else "NO"]
+        rows.append(row + [directions.get(req.name, "")] if by_direction else row)
+    header = ["requirement", "required", achieved, "margin", "met"]
+    return _table(header + ["worse direction"] if by_direction else header, rows)
 
 
 def metrics_table(analysis: Analysis) -> str:
