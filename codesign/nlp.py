@@ -153,6 +153,18 @@ class CoDesignNLP:
                 sym[p.name] = ca.DM(p.value)
         return sym
 
+    def _compile(self, x, g, p, q, sym, t, s, rho, c_t):
+        """The solver and its helper functions, the same for either builder: maximise the level
+        ``c_t·t`` less the slack penalty ``ρ·s``; the design keys are ``self._design_keys``."""
+        f = -c_t * t + ca.dot(rho, s)
+        self._nlp = {"x": x, "f": f, "g": g, "p": p}
+        self.solver = ca.nlpsol("codesign", "ipopt", self._nlp, _IPOPT)
+        self._warm_solver = []  # built on first use (warm_solver), shared like the solver
+        self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
+        self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
+        self._design_of = ca.Function("design", [x, q], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
+                                                                        for k in self._design_keys])])
+
     def _build_full(self):
         from .nlp_full import build_full
 
@@ -168,15 +180,8 @@ class CoDesignNLP:
         q = ca.SX.sym("q", 0)  # the completed plant keeps its values as constants (see codesign.nlp_structure)
         p = ca.vertcat(a, b, rho, c_t, *[extra[k] for k in slots], q)
         g = ca.vertcat(*built["g"])
-        f = -c_t * t + ca.dot(rho, s)
-        self._nlp = {"x": x, "f": f, "g": g, "p": p}
-        self.solver = ca.nlpsol("codesign", "ipopt", self._nlp, _IPOPT)
-        self._warm_solver = []  # built on first use (warm_solver), shared like the solver
-        self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
-        self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
         self._design_keys = (*DESIGN_KEYS, *PLANT_KEYS)
-        self._design_of = ca.Function("design", [x, q], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
-                                                                        for k in self._design_keys])])
+        self._compile(x, g, p, q, sym, t, s, rho, c_t)
         self._dense = {name: (ca.Function(f"dense_{k}", [x, p, r], [expr]), rng)
                        for k, (name, (expr, r, rng)) in enumerate(built["dense"].items())}
         self._grids = built["grids"]
@@ -298,14 +303,7 @@ class CoDesignNLP:
         x = ca.vertcat(u, t, w_c, s)
         p = ca.vertcat(a, b, rho, c_t, extra["peak"], extra["bw"], extra["imp"], q)
         g = ca.vertcat(*g)
-        f = -c_t * t + ca.dot(rho, s)
-        self._nlp = {"x": x, "f": f, "g": g, "p": p}
-        self.solver = ca.nlpsol("codesign", "ipopt", self._nlp, _IPOPT)
-        self._warm_solver = []  # built on first use (warm_solver), shared like the solver
-        self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
-        self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
-        self._design_of = ca.Function("design", [x, q], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
-                                                                        for k in DESIGN_KEYS])])
+        self._compile(x, g, p, q, sym, t, s, rho, c_t)
         self.rows = rows
         self.lbg, self.ubg = np.array(lbg), np.array(ubg)
         self.crossover_row = crossover_row
