@@ -254,13 +254,16 @@ class RobustReport:
 
 
 def report(problem: Problem, values: Mapping[str, float], nominal_values: Mapping[str, float] | None = None,
-           n_scenarios: int = 1) -> RobustReport:
-    """The :class:`RobustReport` of a design (and of the nominal-optimal one), on fresh samples."""
+           n_scenarios: int = 1, on_plant=None) -> RobustReport:
+    """The :class:`RobustReport` of a design (and of the nominal-optimal one), on fresh samples;
+    ``on_plant``: the design's analysis on the nominal plant, when the caller has it."""
     settings = problem.robust
     samples = settings.samples if settings else CHECK_SAMPLES
     seed = (settings.seed if settings else 0) + 1  # fresh samples, not those the design was checked on
     nominal = check(problem, nominal_values, samples, seed) if nominal_values is not None else None
-    plant = evaluate(replace(problem, scenarios=()), Design.from_mapping(values)).requirements
+    if on_plant is None:
+        on_plant = evaluate(replace(problem, scenarios=()), Design.from_mapping(values))
+    plant = on_plant.requirements
     return RobustReport(settings.method if settings else "worst_case", check(problem, values, samples, seed),
                         nominal, n_scenarios,
                         plant_nominal=MappingProxyType({n: m.margin for n, m in plant.items()}))
@@ -348,21 +351,24 @@ def solve(problem: Problem, *, seed: int | None = None, start=None):
         converged = program.converged
     if sol.status != "optimal":
         return replace(sol, problem=problem)
+    # The design on the nominal plant, once: the report's margins and the described metrics.
+    on_plant = evaluate(replace(problem, scenarios=()), sol.analysis.design)
     rep = report(problem, sol.analysis.design.to_dict(),
-                 nominal.analysis.design.to_dict() if nominal.status == "optimal" else None, len(scen))
+                 nominal.analysis.design.to_dict() if nominal.status == "optimal" else None, len(scen), on_plant)
     rep = replace(rep, program=program, coords=tuple(scen))
     if nominal.status == "optimal":
         rep = replace(rep, converged=converged, nominal_margins=MappingProxyType(
             {n: m.margin for n, m in nominal.analysis.requirements.items() if m.margin is not None}))
-    return replace(sol, problem=problem, robust=rep, analysis=described(problem, sol.analysis, scen))
+    return replace(sol, problem=problem, robust=rep, analysis=described(problem, sol.analysis, scen, on_plant))
 
 
-def described(problem: Problem, analysis, coords):
+def described(problem: Problem, analysis, coords, on_plant):
     """A robust solution's analysis as users read it: ``metrics`` the design's on the nominal plant (a
     ``yield`` design's first imposed scenario is a random sample, not the nominal plant), margins kept
-    (the worst over the imposed scenarios), each requirement's worst scenario named by its values."""
+    (the worst over the imposed scenarios), each requirement's worst scenario named by its values;
+    ``on_plant``: the design's analysis on that nominal plant."""
     values = analysis.design.to_dict()
-    metrics = evaluate(replace(problem, scenarios=()), analysis.design).metrics
+    metrics = on_plant.metrics
     directions = {}
     for name, inst in analysis.directions.items():
         parts = inst.split(" ", 2)  # "scenario k" or "scenario k extend"
