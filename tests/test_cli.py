@@ -85,15 +85,28 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+@pytest.fixture(scope="module")
+def whole_solve_cpu(tmp_path_factory):
+    """The CPU seconds of one whole uninterrupted ``solve`` with its report, on this machine (the
+    interrupts below land at shares of it: fixed seconds went stale as the solve got faster)."""
+    out = tmp_path_factory.mktemp("whole") / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "codesign", "solve", PROTOTYPE, "-o", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV)
+    _, status, usage = os.wait4(proc.pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
+    return usage.ru_utime + usage.ru_stime
+
+
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to see how far the run is")
-@pytest.mark.parametrize("cpu", [2.0, 2.75, 3.5])  # the whole run is about 5 s of CPU
-def test_ctrl_c_during_the_solve_is_exit_130_at_once_and_writes_nothing(tmp_path, cpu):
+@pytest.mark.xdist_group("whole_solve_cpu")
+@pytest.mark.parametrize("share", [0.45, 0.6, 0.75])
+def test_ctrl_c_during_the_solve_is_exit_130_at_once_and_writes_nothing(tmp_path, share, whole_solve_cpu):
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "codesign", "solve", PROTOTYPE, "-o", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
-    # Wait by the run's own CPU time, not the clock (the machine may be busy): after about
-    # 2 s of CPU the imports and the GP are done, and the solve and the fronts are in IPOPT.
-    while proc.poll() is None and _cpu_seconds(proc.pid) < cpu:
+    # Wait by the run's own CPU time, not the clock (the machine may be busy): past the imports
+    # and the GP, in the solve, the fronts and the report.
+    while proc.poll() is None and _cpu_seconds(proc.pid) < share * whole_solve_cpu:
         time.sleep(0.02)
     assert proc.poll() is None, "the run ended before the interrupt"
     sent, cpu_at_signal = time.monotonic(), _cpu_seconds(proc.pid)
