@@ -18,7 +18,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
 
 from . import plant
 
@@ -83,6 +82,8 @@ def _root(f, a, b):
     fa, fb = f(math.exp(a)), f(math.exp(b))
     if fa == 0.0 or fb == 0.0 or fa * fb > 0.0:  # the bracket is at rounding level: its middle
         return math.exp(a) if fa == 0.0 else math.exp(b) if fb == 0.0 else math.exp(0.5 * (a + b))
+    from scipy.optimize import brentq  # here, not at import: scipy.optimize costs ~0.3 s of every command
+
     return math.exp(brentq(lambda y: f(math.exp(y)), a, b, xtol=1e-13, rtol=1e-13))
 
 
@@ -98,6 +99,8 @@ def _extremum(f, W, values, largest=True):
     k = int(np.argmax(values) if largest else np.argmin(values))
     best = float(values[k])
     if 0 < k < len(W) - 1:
+        from scipy.optimize import minimize_scalar  # here, not at import (see _root)
+
         sign = -1.0 if largest else 1.0
         res = minimize_scalar(lambda y: sign * f(math.exp(y)), bounds=(math.log(W[k - 1]), math.log(W[k + 1])),
                               method="bounded", options={"xatol": 1e-12})

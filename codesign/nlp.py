@@ -463,12 +463,10 @@ class CoDesignNLP:
     def _dense_worst(self, name, values, x, params, slots=None):
         """Smallest row value of a grid requirement on a dense grid, and where (as a ratio).
 
-        The dense grid's minimum is polished by a bounded scalar search between
-        its neighbours, so the value is the row's true minimum to ~1e-12.  With
+        The dense grid's minimum is polished between its neighbours
+        (:func:`_polish_min`), so the value is the row's true minimum to ~1e-12.  With
         ``slots`` (ratios), the row's values there are returned third.
         """
-        from scipy.optimize import minimize_scalar
-
         if self._full:  # the completed plant's rows have their own dense check
             from .nlp_full import dense_worst_full
 
@@ -513,11 +511,33 @@ class CoDesignNLP:
         k = int(np.argmin(vals))
         best_r, best_v = float(ratios[k]), float(vals[k])
         if 0 < k < len(ratios) - 1:
-            res = minimize_scalar(lambda lr: float(row(np.array([math.exp(lr)]))[0]),
-                                  bounds=(math.log(ratios[k - 1]), math.log(ratios[k + 1])),
-                                  method="bounded", options={"xatol": 1e-10})
-            if res.success and res.fun < best_v:
-                best_r, best_v = math.exp(float(res.x)), float(res.fun)
+            best_r, best_v = _polish_min(row, math.log(ratios[k - 1]), math.log(ratios[k + 1]), best_r, best_v)
         if slots is not None:
             return best_r, best_v, row(np.asarray(slots, dtype=float))
         return best_r, best_v
+
+
+#: Zoom of :func:`_polish_min`: points per round and rounds (the bracket shrinks 16× a round).
+_ZOOM_POINTS, _ZOOM_ROUNDS = 33, 7
+
+
+def _polish_min(row, lo: float, hi: float, best_r: float, best_v: float) -> tuple[float, float]:
+    """The minimum of the vectorised ``row(ratios)`` for ``ln ratio`` in ``[lo, hi]``, as (ratio, value).
+
+    A dense grid's bracket zoomed on: each round evaluates 33 points at once and
+    keeps the best one's neighbours, so after 7 rounds the bracket is 16⁻⁷ of
+    its width (≤ 1e-9 in ``ln ratio`` for the widest bracket, ~0.5) and the
+    value is the minimum's to rounding (the row is smooth: the error is
+    quadratic in the bracket).  It replaces a scalar search that cost a
+    Python call per point and scipy.optimize's import in every command that
+    refines a grid.  ``best_r, best_v``: the grid's own minimum, never
+    worsened.
+    """
+    for _ in range(_ZOOM_ROUNDS):
+        logs = np.linspace(lo, hi, _ZOOM_POINTS)
+        vals = np.asarray(row(np.exp(logs)), dtype=float)
+        k = int(np.argmin(vals))
+        if vals[k] < best_v:
+            best_r, best_v = math.exp(float(logs[k])), float(vals[k])
+        lo, hi = logs[max(k - 1, 0)], logs[min(k + 1, _ZOOM_POINTS - 1)]
+    return best_r, best_v
