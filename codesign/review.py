@@ -181,8 +181,10 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
     start = solution.analysis.design.to_dict()
     through = pareto_front(problem, progress=progress, hold=hold, start=start, solver=solver,
                            include=solution.analysis)
-    # The plain front is context, drawn as a line: fewer points do.
-    plain = pareto_front(problem, points=12, solver=solver) if hold else None
+    # The plain front is context, drawn as a line: fewer points do.  Its ends start from the
+    # recommendation too (it meets every requirement and more: the plain front drops the holds),
+    # the multi-start only should that fail, as for the front through it: two cold solves instead of 18.
+    plain = pareto_front(problem, points=12, solver=solver, start=start) if hold else None
     return through, plain
 
 

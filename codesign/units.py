@@ -106,9 +106,13 @@ def _registry():
             del sys.modules["dask"]
 
     try:
-        # The parsed definitions are cached on disk: 0.04 s instead of 0.35 s.
+        # pint's own cache of the parsed definitions, in the user's cache folder (platformdirs'
+        # user_cache_dir, e.g. ~/.cache/pint; never the project's): 0.04 s instead of 0.35 s.
+        # pint skips a folder it cannot write; a cache it cannot read back (a truncated or
+        # foreign file raises ValueError, EOFError, pickle's errors...) must not stop a
+        # command either, so any failure falls back to parsing the definitions.
         return pint.UnitRegistry(cache_folder=":auto:")
-    except OSError:
+    except Exception:  # noqa: BLE001 - see above: the cache is an optimisation only
         return pint.UnitRegistry()
 
 
