@@ -8,8 +8,10 @@ really imported:
 * ``codesign pareto`` imports matplotlib for its one figure, but not scipy.optimize
   (the dense check's polish is numpy), cvxpy (no GP) nor dask;
 * the task parses to the same SI values with pint's cache in a fresh folder (which
-  pint creates), in a folder it may not write, and over a cache whose files are
+  pint creates), in a folder it cannot make, and over a cache whose files are
   garbage (then the definitions are parsed as if there were no cache).
+
+(Unwritable: a cache folder below a file, which not even root can make.)
 """
 
 from __future__ import annotations
@@ -101,13 +103,10 @@ def test_pint_cache_fresh_readonly_and_garbage(tmp_path):
     assert written, "pint wrote no cache in the user cache folder"
     assert not (ROOT / "pint").exists()
     again = _parsed(tmp_path / "fresh")  # read back from the cache
-    readonly = tmp_path / "readonly"
-    readonly.mkdir()
-    readonly.chmod(0o555)
-    try:
-        cannot_write = _parsed(readonly)
-    finally:
-        readonly.chmod(0o755)
+    # A cache folder that cannot be made, even by root (who writes through a mode 555): below a file.
+    blocked = tmp_path / "a_file"
+    blocked.write_text("not a folder\n")
+    cannot_write = _parsed(blocked)
     for path in written:  # a cache that cannot be read back
         path.write_text("garbage\n")
     garbage = _parsed(tmp_path / "fresh")
