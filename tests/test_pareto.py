@@ -1,5 +1,6 @@
 """Pareto fronts: an analytic front, non-dominance and feasibility re-checked independently,
-the front against an independent optimizer, hypervolume against inclusion–exclusion."""
+the front against an independent optimizer, warm points against cold solves on a fresh NLP,
+the report's plain front against the multi-started one, hypervolume against inclusion–exclusion."""
 
 import csv
 import itertools
@@ -191,3 +192,41 @@ def test_pareto_csv_has_a_margin_per_requirement_and_flags_the_recommendation(tm
     # on the front: no other row is better on both objectives (ω_o up, impedance down)
     w, z = float(flagged[0]["omega_o"]), float(flagged[0]["impedance_peak"])
     assert not any(float(r["omega_o"]) > w * (1 + 1e-6) and float(r["impedance_peak"]) < z * (1 - 1e-6) for r in rows)
+
+
+@pytest.mark.xdist_group("test_pareto:prototype_front")  # one worker computes the shared result once
+def test_warm_points_are_cold_solves_of_the_same_scalarised_problem(monkeypatch):
+    """Interior points (warm-started from their neighbour's primal and dual point) against a cold
+    multi-start on a freshly built NLP: max ω_o at the point's own impedance log-margin."""
+    from codesign import nlp as nlp_module
+    from codesign.pareto import front_solver
+
+    front = prototype_front()
+    problem = load_problem(PROTOTYPE)
+    monkeypatch.setattr(nlp_module, "_BUILT", {})  # no solver of the front's structure to reuse
+    fresh = front_solver(problem, tuple(problem.pareto_objectives))
+    assert len(nlp_module._BUILT) == 1  # built here, not taken from the front's
+    interior = front.points[1:-1]
+    for p in interior[:: max(1, len(interior) // 4)]:
+        eps = fresh.margin(1, p.analysis)
+        got = fresh.maximise(0, {1: eps - 1e-9}, fresh.starts)
+        assert got is not None
+        cold = got[1]
+        assert math.isclose(cold.metrics["omega_o"], p.values[0], rel_tol=1e-6)
+        assert cold.metrics["impedance_peak"] <= p.values[1] * (1 + 1e-6)
+
+
+def test_review_plain_front_from_the_recommendation_is_the_multi_started_front():
+    """The report's plain front starts its ends from the recommendation; the same front from
+    the multi-start (no start given)."""
+    from codesign.optimize import solve
+    from codesign.review import fronts
+
+    problem = load_problem(PROTOTYPE)
+    solution = solve(problem)
+    _, plain = fronts(solution)
+    multi = pareto_front(problem, points=12)
+    assert len(plain.points) == len(multi.points) >= 10
+    for a, b in zip(plain.points, multi.points):
+        for x, y in zip(a.values, b.values):
+            assert math.isclose(x, y, rel_tol=1e-7)
