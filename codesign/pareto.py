@@ -288,14 +288,26 @@ def _end(fs: _FrontSolver, first: int, others: Sequence[int], x0s):
     if got is None:
         return None
     x, analysis = got
-    holds = {first: fs.margin(first, analysis) - _LEX_TOL}
+    holds = {first: _level(fs, first, x, analysis)}
     for j in others:
         nxt = fs.maximise(j, holds, [x])
         if nxt is None:
             break
         x, analysis = nxt
-        holds[j] = fs.margin(j, analysis) - _LEX_TOL
+        holds[j] = _level(fs, j, x, analysis)
     return x, analysis
+
+
+def _level(fs: _FrontSolver, k: int, x: np.ndarray, analysis: Analysis) -> float:
+    """The log-margin of objective ``k`` a lexicographic end holds: the NLP's own level at ``x``
+    (it maximised objective k), or the analysis' where that is lower, less :data:`_LEX_TOL`.
+
+    Where the NLP's row is a conservative form of the metric (a duty cycle's energy on its
+    quadrature) the analysis finds a little more margin than the NLP can reach: held at
+    the analysis' value, the next stage is infeasible and IPOPT says so only after a long
+    restoration (226 iterations, 3.7 s, on the hopping leg).
+    """
+    return min(float(x[fs.nlp.n_free]), fs.margin(k, analysis)) - _LEX_TOL
 
 
 def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, points: int | None = None,
