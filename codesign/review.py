@@ -183,7 +183,7 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
                            include=solution.analysis)
     # The plain front is context, drawn as a line: fewer points do.  Its ends start from the
     # recommendation too (it meets every requirement and more: the plain front drops the holds),
-    # the multi-start only should that fail, as for the front through it: two cold solves instead of 18.
+    # the multi-start only should that fail, as for the front through it: 4 cold solves instead of 20.
     plain = pareto_front(problem, points=12, solver=solver, start=start) if hold else None
     return through, plain
 
