@@ -82,7 +82,8 @@ def _root(f, a, b):
     fa, fb = f(math.exp(a)), f(math.exp(b))
     if fa == 0.0 or fb == 0.0 or fa * fb > 0.0:  # the bracket is at rounding level: its middle
         return math.exp(a) if fa == 0.0 else math.exp(b) if fb == 0.0 else math.exp(0.5 * (a + b))
-    from scipy.optimize import brentq  # here, not at import: scipy.optimize costs ~0.3 s of every command
+    # Here, not at import: scipy.optimize costs ~0.3 s of every command.
+    from scipy.optimize import brentq
 
     return math.exp(brentq(lambda y: f(math.exp(y)), a, b, xtol=1e-13, rtol=1e-13))
 

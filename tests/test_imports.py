@@ -56,7 +56,7 @@ def _env(**extra):
 
 def _imported(*args, **env):
     proc = subprocess.run([sys.executable, "-c", _RUN, json.dumps(list(args))], capture_output=True, text=True,
-                          cwd=ROOT, env=_env(**env), timeout=300)
+                          check=False, cwd=ROOT, env=_env(**env), timeout=300)
     assert proc.returncode == 0, proc.stderr
     got = json.loads(proc.stdout.strip().splitlines()[-1])
     return got["code"], set(got["modules"])
@@ -91,8 +91,8 @@ print(json.dumps({"parameters": {q.name: [q.value] if q.fixed else [q.lower, q.u
 
 
 def _parsed(cache_home: Path):
-    proc = subprocess.run([sys.executable, "-c", _PARSE, str(TASK)], capture_output=True, text=True, cwd=ROOT,
-                          env=_env(XDG_CACHE_HOME=str(cache_home)), timeout=300)
+    proc = subprocess.run([sys.executable, "-c", _PARSE, str(TASK)], capture_output=True, text=True, check=False,
+                          cwd=ROOT, env=_env(XDG_CACHE_HOME=str(cache_home)), timeout=300)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout)
 
