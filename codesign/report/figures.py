@@ -1,13 +1,13 @@
 """The report's figures, drawn with matplotlib from a :class:`codesign.review.Review`.
 
 Draws only: every number comes from the review.  Each figure is returned as a
-matplotlib Figure; :func:`render` turns it into SVG text (for the HTML, fonts
-as paths, no external references) and PNG bytes.
+matplotlib Figure; :func:`render` (:mod:`codesign.report.canvas`) turns it into
+SVG text (for the HTML, fonts as paths, no external references) and PNG bytes,
+each drawn once.
 """
 
 from __future__ import annotations
 
-import io
 import math
 
 import matplotlib
@@ -16,6 +16,8 @@ matplotlib.use("Agg")  # files only, never a window (for any pyplot a section im
 import numpy as np  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+
+from .canvas import render  # noqa: E402  (each format drawn once, cropped to its ink)
 
 
 class _Figures:
@@ -62,38 +64,6 @@ _METRIC = {"large_force_bandwidth": "omega_o", "impedance": "impedance_peak",
 _FORBIDDEN = dict(alpha=0.14, lw=0)
 #: One colour per forbidden region (colour-blind safe pairs), so two shaded regions never read as one.
 _REGION_COLOURS = ("#7b3294", "#d95f02", "#1b9e77", "#e7298a")
-
-
-def _tight_box(fig):
-    """The figure's tight bounding box (inches, padded as savefig pads it), from one dry draw.
-
-    ``savefig(bbox_inches="tight")`` draws the whole figure once to measure it
-    and again to write it, for each format: measured once here (on Agg, drawing
-    nothing), each format is drawn once.
-    """
-    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
-    renderer = canvas.get_renderer()
-    with renderer._draw_disabled():
-        fig.draw(renderer)
-    pad = matplotlib.rcParams["savefig.pad_inches"]
-    return fig.get_tightbbox(renderer).padded(pad)
-
-
-def render(fig, svg: bool = True, png: bool = True) -> tuple[str | None, bytes | None]:
-    """SVG text (without the XML prologue) and PNG bytes of ``fig``, each if asked; closes it."""
-    text = data = None
-    box = _tight_box(fig)
-    if svg:
-        buf = io.StringIO()
-        fig.savefig(buf, format="svg", bbox_inches=box, metadata={"Date": None})
-        text = buf.getvalue()
-        text = text[text.index("<svg"):]
-    if png:
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", bbox_inches=box, dpi=130, metadata={"Software": None})
-        data = buf.getvalue()
-    plt.close(fig)
-    return text, data
 
 
 def _plain_ticks(ax):
@@ -179,7 +149,10 @@ def window_figure(review):
     """The spring-rate axis: the window (every requirement, the other parameters free), what ends it on
     each side, the recommended and the baseline spring."""
     w = review.window
-    fig, ax = plt.subplots(figsize=(6.2, 2.6))
+    fig, ax = plt.subplots(figsize=(6.2, 3.4))
+    # The axes 2 in tall as before, with room below on the canvas for the x label and the legend (beyond the
+    # canvas, the PNG could not draw them; the saved figure is cropped to what is drawn).
+    fig.subplots_adjust(bottom=0.32, top=0.91)
     marks = [w.chosen, w.lower, w.upper] + ([review.baseline.design.spring_rate] if review.baseline else [])
     # Room on each side for its region and its label: a factor 6 beyond each end.
     lo = min(marks) / 6.0
