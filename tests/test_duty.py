@@ -573,3 +573,15 @@ def test_a_requirement_written_in_percent_is_shown_in_percent():
     written = re.search(r"tracking_error:\s*([\d.]+)\s*%", text).group(1)
     (req,) = [r for r in problem.requirements if r.name == "duty_tracking"]
     assert required_text(req) == f"≤ {float(written):g} %"
+
+
+def test_duty_figures_saved_whole(hop_report):
+    """Each duty figure's SVG and PNG hold every text it was given, inside their area (tests/test_figure_files.py)."""
+    from test_figure_files import assert_saved_whole
+
+    from codesign.report import duty_section
+
+    review, _ = hop_report
+    for name in duty_section.FIGURES:
+        assert_saved_whole(name, lambda name=name: duty_section.figures(review.duty)[name])
+
