@@ -19,10 +19,12 @@ canvas, and cropped afterwards:
 from __future__ import annotations
 
 import io
+import re
 
 import matplotlib
 import matplotlib.colors
 import matplotlib.image
+import matplotlib.ticker
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.backends.backend_mixed import MixedModeRenderer
@@ -147,6 +149,65 @@ def _canvas(fig):
     return fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
 
 
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+_MATH_LABEL = re.compile(r"\$\\mathdefault\{(.*)\}\$")
+_POWER = re.compile(r"\^\{(-?\d+)\}")
+
+
+def _unicode_label(label: str) -> str:
+    """A log tick label in plain text: ``$\\mathdefault{10^{-1}}$`` as 10⁻¹, ``2\\times10^{1}`` as 2×10¹.
+
+    The label as it was when it holds anything else (a fractional power, other TeX).
+    """
+    m = _MATH_LABEL.fullmatch(label)
+    if m is None:
+        return label
+    body = _POWER.sub(lambda p: p.group(1).translate(_SUPERSCRIPT), m.group(1)).replace(r"\times", "×")
+    if any(c in body for c in "\\{}^$"):
+        return label
+    return "−" + body[1:] if body.startswith("-") else body  # the minus sign, as mathtext draws it
+
+
+class _PlainLogFormatter(matplotlib.ticker.Formatter):
+    """A log axis' formatter whose labels say the same in plain text (no mathtext parse per label)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def set_axis(self, axis):
+        super().set_axis(axis)
+        self.inner.set_axis(axis)
+
+    def set_locs(self, locs):
+        self.inner.set_locs(locs)
+
+    def __call__(self, x, pos=None):
+        return _unicode_label(self.inner(x, pos))
+
+    def format_data(self, value):
+        return self.inner.format_data(value)
+
+    def format_data_short(self, value):
+        return self.inner.format_data_short(value)
+
+    def get_offset(self):
+        return self.inner.get_offset()
+
+
+def _plain_log_labels(fig) -> None:
+    """Log tick labels (10⁻¹, 10⁰, 10¹) in Unicode superscripts instead of mathtext.
+
+    Mathtext parses each label with pyparsing and lays its boxes out: a tenth of a Bode
+    figure's drawing.  DejaVu Sans has the superscript digits; the label reads the same.
+    """
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            for get, set_ in ((axis.get_major_formatter, axis.set_major_formatter),
+                              (axis.get_minor_formatter, axis.set_minor_formatter)):
+                if isinstance(get(), matplotlib.ticker.LogFormatterMathtext):
+                    set_(_PlainLogFormatter(get()))
+
+
 def _light_minor_ticks(fig) -> None:
     """Unlabelled minor ticks as one marker line per axis side instead of a Tick object each.
 
@@ -211,6 +272,7 @@ def svg_text(fig) -> str:
     records what it draws; no date in the metadata, so the same figure gives the same text.
     """
     _canvas(fig)
+    _plain_log_labels(fig)
     _light_minor_ticks(fig)
     dpi = fig.dpi
     width, height = fig.get_size_inches()
@@ -295,6 +357,7 @@ def png_bytes(fig, dpi: int = PNG_DPI) -> bytes:
     measured tight box.
     """
     canvas = _canvas(fig)
+    _plain_log_labels(fig)
     _light_minor_ticks(fig)
     with _Saving(fig, dpi):
         canvas.draw()
