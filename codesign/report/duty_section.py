@@ -42,6 +42,15 @@ CAPTIONS = {
 CYCLE_FILES = ("duty_cycle.json", "duty_cycle.csv", "duty_cycle.png")
 
 
+#: Each report figure's subplot margins, as ``tight_layout`` finds them for the hopping leg: fixed, because
+#: its layout pass cost as much as drawing the figure.  A wider label (a larger force, say) goes past
+#: the canvas edge; the saved figure is cropped to what is drawn (:mod:`codesign.report.canvas`), so it
+#: is kept, not cut.
+_MARGINS = {"duty_cycle": {"left": 0.11642, "right": 0.97891, "bottom": 0.12337, "top": 0.92352, "hspace": 0.11004},
+            "duty_envelope": {"left": 0.11509, "right": 0.9775, "bottom": 0.12337, "top": 0.92352},
+            "duty_energy": {"left": 0.10016, "right": 0.97891, "bottom": 0.1357, "top": 0.91587}}
+
+
 def _kn(k):
     return f"{k / 1e3:.4g} kN/m"
 
@@ -59,7 +68,7 @@ def cycle_figure(d):
     x_ax.set_ylabel("position (mm)")
     x_ax.set_xlabel("time (ms)")
     x_ax.legend(fontsize=8)
-    fig.tight_layout()
+    fig.subplots_adjust(**_MARGINS["duty_cycle"])
     return fig
 
 
@@ -81,7 +90,7 @@ def envelope_figure(d):
     ax.set_ylabel("flow Q (L/min)")
     ax.set_title("Valve envelope, four quadrants")
     ax.legend(fontsize=7, loc="lower left")
-    fig.tight_layout()
+    fig.subplots_adjust(**_MARGINS["duty_envelope"])
     return fig
 
 
@@ -104,7 +113,7 @@ def energy_figure(d):
     ax.set_title("Energy per cycle against spring rate")
     _plain_ticks(ax)
     ax.legend(fontsize=7, loc="upper center")
-    fig.tight_layout()
+    fig.subplots_adjust(**_MARGINS["duty_energy"])
     return fig
 
 
