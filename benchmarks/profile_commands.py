@@ -51,7 +51,7 @@ ROWS = [
     ("write the report", "codesign/report/__init__.py", "write_report"),
     ("write the front (pareto.csv/json/png)", "codesign/report/__init__.py", "write_pareto"),
     ("catalog search (choose_parts)", "codesign/catalog.py", "choose_parts"),
-    ("  figures rendered (savefig)", "matplotlib/figure.py", "savefig"),
+    ("  figures rendered (canvas.render: each format drawn once)", "codesign/report/canvas.py", "render"),
 ]
 
 
