@@ -11,9 +11,14 @@ canvas, and cropped afterwards:
   ``viewBox`` are then set to that box plus the usual padding.  Content that
   lies outside the canvas stays in the file and inside the box.
 * PNG: the canvas is drawn on Agg and the pixels are cropped to the
-  non-background ones plus the padding.  A figure whose ink touches the
-  canvas edge may extend beyond it, which Agg cannot draw: it is drawn the old
-  way (tight box, then the file).
+  non-background ones plus the padding.  A figure reaching beyond its canvas
+  (a title, label, legend or annotation outside it, or ink on its edge), which
+  Agg cannot draw, is drawn the old way (tight box, then the file).
+
+Before drawing, two cheaper equivalents of what matplotlib would draw: unlabelled
+minor ticks as one marker line per axis side (:func:`_light_minor_ticks`, the same
+pixels), and log tick labels in Unicode superscripts instead of mathtext
+(:func:`_plain_log_labels`).
 """
 
 from __future__ import annotations
