@@ -308,7 +308,7 @@ def _levels(problem: Problem, analysis: Analysis, weights) -> dict[str, float]:
     return {n: math.log(analysis.requirements[n].margin) / w for n, w in weights.items()}
 
 
-def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int):
+def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int, stager: "_Stager | None" = None):
     """The leximin, refined until the design passes the independent dense check.
 
     Each round's design is analysed by :mod:`codesign.metrics`; a grid row the
@@ -319,10 +319,13 @@ def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int):
     level is the certificate of infeasibility, a non-negative one gives a point
     meeting every requirement from which the leximin restarts.
 
+    ``stager`` replaces the plain multi-started one (:mod:`codesign.optimize_warm`'s,
+    started from a neighbouring solution).
+
     Returns ``("optimal", analysis, result, stage sensitivities)``,
     ``("infeasible", (level, x, lam_g, params))`` or None when IPOPT gave no answer.
     """
-    stager = _Stager(nlp, weights, starts)
+    stager = stager if stager is not None else _Stager(nlp, weights, starts)
     verified, restored = None, False
     for rnd in range(rounds + 1):
         try:

@@ -6,6 +6,10 @@ with units and a count; the ``N`` values are spaced geometrically, and several
 ``--vary`` make a full factorial.  Each point is one :func:`codesign.solve`,
 submitted as a task to a ``dask.distributed`` Client: a ``LocalCluster`` of
 worker processes by default, or an existing scheduler — the same code path.
+With ``--workers 1`` (and no scheduler) the points are solved in this process
+instead, no cluster started, each from its nearest solved neighbour's design on
+the structure's one NLP (:mod:`codesign.optimize_warm`, guarded by a cold probe
+and falling back to the cold solve): a point then costs a fraction of a solve.
 
 Each finished point is written at once to ``DIR/points/<key>.json`` (whole:
 fsynced, then renamed), so an interrupted sweep resumes where it stopped.  The
@@ -223,22 +227,45 @@ def _failed_row(point, reason: str) -> dict:
     return row
 
 
-def solve_point(task: dict, base_dir: str, source: str, point) -> dict:
-    """Solve one point of a sweep and return its row (run on a worker).
+def solve_point(task: dict, base_dir: str, source: str, point, *, start: dict | None = None,
+                problem=None) -> dict:
+    """Solve one point of a sweep and return its row (run on a worker, or in this process).
 
     A solve that raises becomes a row with status ``failed`` and the reason, so
     that one point cannot end the sweep.
-    """
-    from .optimize import solve
 
-    problem = parse_problem(resolved_task(task, point), source=source, base=Path(base_dir))
+    Parameters
+    ----------
+    task, base_dir, source, point
+        The task mapping, the folder its file references are relative to, its name in
+        messages, and the point (see :func:`grid`).
+    start : dict, optional
+        The design of a neighbouring solved point: the leximin starts from it
+        (:func:`codesign.optimize_warm.solve_from`, guarded), and the cold
+        :func:`codesign.solve` answers only when the guard rejects it.
+    problem : Problem, optional
+        The point's task already parsed (the in-process sweep checked every point so).
+    """
+    from . import optimize
+
+    if problem is None:
+        problem = parse_problem(resolved_task(task, point), source=source, base=Path(base_dir))
     try:
         if problem.tolerances:  # issue 14: a robust solve per point (its own cutting planes)
             from .robust import solve as solve_robust
 
             sol = solve_robust(problem)
         else:
-            sol = solve(problem)
+            sol = None
+            if start is not None:
+                from .optimize_warm import solve_from
+
+                try:
+                    sol = solve_from(problem, start)
+                except Exception:  # noqa: BLE001 - the warm start is an accelerator: the cold solve answers
+                    sol = None
+            if sol is None:
+                sol = optimize.solve(problem)
     except Exception as exc:  # noqa: BLE001 - any failure of one point is that point's row
         return _failed_row(point, f"the solver failed: {exc.__class__.__name__}: {exc}")
     row: dict[str, Any] = {path: value for path, value, _ in point}
@@ -251,6 +278,21 @@ def solve_point(task: dict, base_dir: str, source: str, point) -> dict:
     row["levels"] = dict(sol.levels)
     row["diagnosis"] = " / ".join(sol.infeasibility.sentences()) if sol.infeasibility else ""
     return row
+
+
+def _nearest(done: Sequence[int], k: int, index: Sequence[tuple[int, ...]]) -> int | None:
+    """The solved point nearest to point ``k`` in grid steps (L1), the earliest in grid order on a tie."""
+    if not done:
+        return None
+    return min(done, key=lambda j: (sum(abs(a - b) for a, b in zip(index[j], index[k])), j))
+
+
+def _start_of(row: dict | None) -> dict | None:
+    """A solved row's design, as a start for its neighbours (None for an infeasible or failed row)."""
+    if not row or row.get("status") != "optimal":
+        return None
+    design = {k: row[k] for k in DESIGN_KEYS if isinstance(row.get(k), (int, float))}
+    return design or None
 
 
 def _write_point(points_dir: Path, key: str, row: dict) -> None:
@@ -345,7 +387,12 @@ def _close_quietly(client, cluster) -> None:
 
 def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, workers: int | None = None,
               scheduler: str | None = None, progress: Callable[[int, int], None] | None = None) -> list[dict]:
-    """Solve every point of the grid on dask.distributed; returns the rows in grid order.
+    """Solve every point of the grid; returns the rows in grid order.
+
+    With ``workers == 1`` and no ``scheduler`` the points are solved in this
+    process, one after another, each started from its nearest solved neighbour
+    (:func:`solve_point`'s ``start``; dask is not imported); otherwise on
+    dask.distributed, each point a cold solve.
 
     Parameters
     ----------
@@ -355,7 +402,7 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     out_dir : path
         Receives ``points/`` (one file per finished point, kept for resuming).
     workers : int, optional
-        Worker processes of the LocalCluster (default 2).
+        Worker processes of the LocalCluster (default 2); 1 solves in this process.
     scheduler : str, optional
         Address of an existing scheduler (``tcp://host:port``); no cluster is started.
     progress : callable, optional
@@ -369,15 +416,17 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     Raises
     ------
     DaskMissing
-        dask.distributed is not installed.
+        dask.distributed is not installed (and the sweep needs it).
     SpecError
         The task file, or a point of the grid, is not a valid task; SchedulerError (a
         SpecError) when ``scheduler`` does not answer within :data:`CONNECT_TIMEOUT`.
     """
-    try:
-        from dask.distributed import LocalCluster, as_completed
-    except ImportError:
-        raise DaskMissing("codesign sweep runs on dask.distributed: pip install 'codesign[distributed]'") from None
+    local = workers == 1 and not scheduler
+    if not local:
+        try:
+            from dask.distributed import LocalCluster, as_completed
+        except ImportError:
+            raise DaskMissing("codesign sweep runs on dask.distributed: pip install 'codesign[distributed]'") from None
     task_path = Path(task_path)
     from .spec import load_problem
 
@@ -385,11 +434,11 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     task = read_yaml(task_path)  # the same reader, so the same mapping as the one just checked
     points = grid(axes)
     # each point must be a valid task too: check them all here, not on the workers
-    resolved = []
+    resolved, problems = [], []
     for p in points:
         data = resolved_task(task, p)
-        parse_problem(data, source=f"{task_path} with {', '.join(f'{q}={t}' for q, _, t in p)}",
-                      base=task_path.parent)
+        problems.append(parse_problem(data, source=f"{task_path} with {', '.join(f'{q}={t}' for q, _, t in p)}",
+                                      base=task_path.parent))
         resolved.append(data)
     keys = [point_key(data, task_path.parent) for data in resolved]
     from .report.files import check_output_dir
@@ -402,7 +451,24 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     total, finished = len(points), len(points) - len(todo)
     if progress:
         progress(finished, total)
-    if todo:
+
+    def record(k: int, row: dict) -> None:
+        nonlocal finished
+        if row["status"] != "failed":
+            _write_point(points_dir, keys[k], row)  # failed points are tried again next time
+        rows[k] = row
+        finished += 1
+        if progress:
+            progress(finished, total)
+
+    if todo and local:
+        index = list(itertools.product(*(range(len(a.values)) for a in axes)))
+        for k in todo:
+            solved = [j for j, r in enumerate(rows) if _start_of(r) is not None]
+            near = _nearest(solved, k, index)
+            record(k, solve_point(task, str(task_path.parent), str(task_path), points[k], problem=problems[k],
+                                  start=_start_of(rows[near]) if near is not None else None))
+    elif todo:
         cluster = None
         if scheduler:
             client = _connect(scheduler)
@@ -423,14 +489,7 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
                 except Exception as exc:  # noqa: BLE001 - a worker lost or a point's own error
                     row = _failed_row(points[k], f"the point could not be computed: "
                                                  f"{exc.__class__.__name__}: {exc}")
-                if row["status"] != "failed":
-                    _write_point(points_dir, keys[k], row)  # failed points are tried again next time
-                rows[k] = row
-                finished += 1
-                if progress:
-                    progress(finished, total)
+                record(k, row)
         finally:
             _close_quietly(client, cluster)
     return rows
-
-

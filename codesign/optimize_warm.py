@@ -1,0 +1,134 @@
+"""A solve started from a neighbouring point's design: the points of a sweep (issue 17).
+
+A cold :func:`codesign.optimize.solve` sizes the task by the GP (cvxpy) and
+multi-starts the first leximin stage from the GP's start and a Latin hypercube
+of eight more.  Neighbouring points of a sweep differ in a bound or a fixed
+value, and the neighbour's optimum is a start close to this point's, so here
+the first stage runs from that design alone, on the structure's shared NLP
+(:mod:`codesign.nlp_structure`), and the GP is not solved at all (a sweep row
+needs no windows; a design meeting every requirement certifies feasibility).
+
+The answer is protected by a guard: the first stage from the neighbour must
+succeed with a non-negative level at least as high (to 1e-9, the cold
+multi-start's own tie) as the first stage from a cheap cold probe — the first
+point of the cold multi-start's Latin hypercube — and the leximin must end
+verified by the dense check.  Otherwise :func:`solve_from` returns None and the
+caller solves cold (which also gives an infeasible point its GP certificate and
+its diagnosis).
+"""
+
+from __future__ import annotations
+
+import math
+from types import MappingProxyType
+from typing import Mapping
+
+from .leximin import Stage
+from .nlp import CoDesignNLP
+from .optimize import _N_STARTS, _SEED, Solution, _gains, _levels, _lhs, _optimise, _sensitivities, _Stager
+from .sizing import Sizing
+from .spec import Problem
+
+__all__ = ["solve_from", "warm_values", "PROBE_TIE"]
+
+#: The first stage from the neighbour is kept unless the cold probe beats it by more than this
+#: (the same margin by which a later start of the cold multi-start must beat the GP's start).
+PROBE_TIE = 1e-9
+
+
+class _Rejected(Exception):
+    """The warm first stage is not trusted: the caller solves cold."""
+
+
+class _GuardedStager(_Stager):
+    """The first stage of the first round from the warm start, checked against the cold probe;
+    every later stage and round as in :class:`codesign.optimize._Stager`."""
+
+    def __init__(self, nlp: CoDesignNLP, weights, start, probe):
+        super().__init__(nlp, weights, [start])
+        self.probe = probe
+        self.guarded = False
+
+    def __call__(self, fixed, active, warm):
+        if warm is not None or self.guarded:
+            return super().__call__(fixed, active, warm)
+        self.guarded = True
+        nlp = self.nlp
+        a, b = self.ab(fixed, active)
+        best, statuses = self._best([(self.starts[0], None)], a, b)
+        if best is None:
+            raise _Rejected(f"the warm first stage failed ({', '.join(statuses)})")
+        level = float(best[0][nlp.n_free])
+        if level < 0.0:
+            raise _Rejected("the warm first stage meets no design: the cold solve decides (and diagnoses)")
+        probe, _ = self._best([(self.probe, None)], a, b)
+        if probe is not None and probe[0][nlp.n_free] > level + PROBE_TIE:
+            raise _Rejected("the cold probe reached a higher first level than the warm start")
+        x, lam_g, params = best
+        share, sens = nlp.requirement_multipliers(x, lam_g, params)
+        self.stage_sensitivities = [sens]
+        return Stage(level, {r: share[r] for r in active}, (x, lam_g, params))
+
+
+def warm_values(problem: Problem, design: Mapping[str, float]) -> dict[str, float]:
+    """The start for ``problem`` from a neighbour's ``design``: its free values clipped into this
+    problem's bounds, this problem's own fixed values (a swept fixed value is this point's)."""
+    out = {}
+    for p in problem.parameters:
+        if p.fixed:
+            out[p.name] = p.value
+        else:
+            v = design.get(p.name)
+            ok = isinstance(v, (int, float)) and math.isfinite(v) and v > 0
+            out[p.name] = min(max(float(v), p.lower), p.upper) if ok else math.sqrt(p.lower * p.upper)
+    return out
+
+
+def _probe(nlp: CoDesignNLP, values: Mapping[str, float], seed: int):
+    """The cold multi-start's second start (its Latin hypercube's first point), without the GP:
+    its fixed values are the problem's own, as the GP's start holds them."""
+    row = _lhs(_N_STARTS, nlp.n_free, seed)
+    start = dict(values)
+    if nlp.n_free:
+        for p, ui in zip(nlp.free, row[0]):
+            start[p.name] = math.exp(math.log(p.lower) + ui * (math.log(p.upper) - math.log(p.lower)))
+    return nlp.x0(start)
+
+
+def solve_from(problem: Problem, design: Mapping[str, float], *, seed: int = _SEED,
+               refine_rounds: int = 8) -> Solution | None:
+    """The leximin of ``problem`` started from a neighbouring point's ``design``, or None.
+
+    Parameters
+    ----------
+    problem : Problem
+        A task without tolerances (a robust solve has its own scenarios).
+    design : mapping
+        The recommended design of a neighbouring task of the same structure (SI).
+    seed, refine_rounds
+        As :func:`codesign.optimize.solve`.
+
+    Returns
+    -------
+    Solution or None
+        ``status == "optimal"``, verified by the dense check like a cold solve's; its
+        ``sizing`` holds no GP result (``status`` ``"not solved"``, the task's own bounds as
+        windows, the start used).  None when the guard rejects the warm start, or the
+        leximin does not end optimal: then the cold :func:`codesign.optimize.solve` answers.
+    """
+    nlp = CoDesignNLP(problem)
+    values = warm_values(problem, design)
+    weights = dict(problem.weights)
+    stager = _GuardedStager(nlp, weights, nlp.x0(values), _probe(nlp, values, seed))
+    try:
+        out = _optimise(problem, nlp, weights, list(stager.starts), refine_rounds, stager=stager)
+    except _Rejected:
+        return None
+    if out is None or out[0] != "optimal":
+        return None
+    _, analysis, result, per_stage = out
+    sizing = Sizing(True, "not solved", MappingProxyType({p.name: (p.lower, p.upper) for p in problem.parameters}),
+                    MappingProxyType(values), MappingProxyType({}))
+    return Solution(problem, "optimal", analysis, MappingProxyType(_levels(problem, analysis, weights)),
+                    MappingProxyType(_sensitivities(problem, result, per_stage)), sizing,
+                    gains=MappingProxyType(_gains(problem, analysis)), solves=nlp.solves)
