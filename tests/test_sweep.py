@@ -83,9 +83,34 @@ def test_external_scheduler_gives_the_same_rows(tmp_path, local):
                 p.wait(timeout=30)
 
 
+@pytest.mark.xdist_group("test_sweep:local_sweep")  # one worker computes the shared result once
+def test_in_process_sweep_gives_the_rows_of_the_cluster(tmp_path, local):
+    # --workers 1 solves in this process, each point warm from its neighbour; the cluster's are cold solves
+    proc = _sweep(tmp_path, "--workers", "1")
+    assert proc.returncode == 0, proc.stderr
+    rows = _rows(tmp_path / "sweep.csv")
+    assert [list(r) for r in rows] == [list(r) for r in local]  # the same columns, in the same order
+    for mine, theirs in zip(rows, local):
+        for key, value in theirs.items():
+            try:
+                want = float(value)
+            except ValueError:  # status, stable, diagnosis; leximin as ';'-joined numbers
+                if key == "leximin":
+                    got = [float(v) for v in mine[key].split(";")]
+                    assert all(math.isclose(g, float(w), rel_tol=1e-6)
+                               for g, w in zip(got, value.split(";"), strict=True)), key
+                else:
+                    assert mine[key] == value, key
+                continue
+            assert math.isclose(float(mine[key]), want, rel_tol=1e-6), key
+
+
 def test_interrupted_sweep_resumes_without_loss_or_repeat(tmp_path):
+    # In this process (--workers 1) a warm point takes a fraction of a second: twelve points, so that
+    # the kill after the first lands well before the last.
     out = tmp_path / "res"
-    proc = subprocess.Popen([sys.executable, "-m", "codesign", "sweep", str(PROTOTYPE), "--vary", VARY,
+    vary = ["--vary", VARY, "--vary", "design.valve_bandwidth=80 Hz:150 Hz:3"]
+    proc = subprocess.Popen([sys.executable, "-m", "codesign", "sweep", str(PROTOTYPE), *vary,
                              "--workers", "1", "-o", str(out)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     points = out / "points"
@@ -95,16 +120,16 @@ def test_interrupted_sweep_resumes_without_loss_or_repeat(tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     before = {p.name: p.stat().st_mtime_ns for p in points.glob("*.json")}
-    assert 1 <= len(before) < 4, "the sweep was not interrupted half-way"
+    assert 1 <= len(before) < 12, "the sweep was not interrupted half-way"
     assert not (out / "sweep.csv").exists()
-    done = _sweep(out, "--workers", "1")
+    done = _sweep(out, *vary[2:], "--workers", "1")
     assert done.returncode == 0, done.stderr
     after = {p.name: p.stat().st_mtime_ns for p in points.glob("*.json")}
-    assert len(after) == 4
+    assert len(after) == 12
     assert all(after[name] == mtime for name, mtime in before.items())  # not recomputed
     rows = _rows(out / "sweep.csv")
-    values = [r["requirements.impedance.max"] for r in rows]
-    assert len(values) == 4 == len(set(values))
+    values = [(r["requirements.impedance.max"], r["design.valve_bandwidth"]) for r in rows]
+    assert len(values) == 12 == len(set(values))
 
 
 def test_bad_vary_is_refused_in_one_line():
