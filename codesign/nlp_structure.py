@@ -9,11 +9,12 @@ catalog candidates, the variants of a relaxation — share one ``nlpsol``
 
 from __future__ import annotations
 
+import hashlib
 import math
 
 import numpy as np
 
-__all__ = ["BUILT", "BUILT_MAX", "SHARED", "structure_key", "structure_values"]
+__all__ = ["BUILT", "BUILT_MAX", "SHARED", "cycle_fingerprint", "structure_key", "structure_values"]
 
 #: Built solvers by structure key: the shared attributes, the grids' initial refinement slots
 #: and the problem; the least recently used entry goes first beyond BUILT_MAX.
@@ -32,10 +33,13 @@ def structure_key(nlp) -> tuple:
     every requirement's bound (and power point force, impedance band) as
     CasADi parameters, so problems differing only there — sweep points,
     catalog candidates, a front's or a window's virtual rows of the same
-    kinds — share one ``nlpsol``.  The completed plant's and the duty
-    cycle's rows keep their values as constants: the key then names the
-    problem object itself.  The thread is in the key: a CasADi Function is
-    not to be called from two threads at once.
+    kinds — share one ``nlpsol``.  The completed plant's rows keep their
+    values as constants: the key then names the problem object itself.  A
+    duty cycle's rows keep the cycle's samples and their bound as constants
+    (and nothing else of the problem): the key holds the bound and the
+    cycle's content, so the points of a sweep over the same cycle share one
+    solver too.  The thread is in the key: a CasADi Function is not to be
+    called from two threads at once.
     """
     import threading
 
@@ -49,9 +53,21 @@ def structure_key(nlp) -> tuple:
         row = (r.name, r.metric, r.sense, r.dimension, r.band is None, r.point_force is None,
                getattr(r, "forces", None))
         if r.metric.startswith("duty_"):
-            row += (r.required, id(nlp.problem.duty_cycle), id(nlp.problem))
+            row += (r.required, cycle_fingerprint(nlp.problem.duty_cycle))
         reqs.append(row)
     return ("ideal", params, tuple(reqs), thread)
+
+
+def cycle_fingerprint(cycle) -> str:
+    """SHA-256 of what :func:`codesign.duty.nlp_rows` reads of a duty cycle: its samples (time, force,
+    position), whether it is periodic and its duration — equal cycles read from one file twice agree."""
+    h = hashlib.sha256()
+    for a in (cycle.time, cycle.force, cycle.position):
+        a = np.ascontiguousarray(a, dtype=float)
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    h.update(repr((bool(cycle.periodic), float(cycle.duration))).encode())
+    return h.hexdigest()
 
 
 def structure_values(nlp) -> np.ndarray:

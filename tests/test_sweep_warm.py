@@ -123,3 +123,31 @@ def test_a_warm_stage_that_ipopt_does_not_solve_is_refused(monkeypatch):
     monkeypatch.setattr(CoDesignNLP, "run", failing)
     assert optimize_warm.solve_from(problem, {"spring_rate": 4e5, "piston_area": 1.4e-4, "kappa": 2.5,
                                               "I": 0.4}) is None
+
+
+def test_the_points_of_a_duty_task_share_one_solver_with_the_answer_of_a_fresh_build():
+    from codesign import optimize_warm
+    from codesign.nlp import CoDesignNLP
+
+    hop = PROTOTYPE.parent / "hopping_leg.yaml"
+    task = yaml.safe_load(hop.read_text())
+    points = grid([parse_vary("requirements.impedance.max=30 kN/m:40 kN/m:2")])
+    # each point parsed on its own: two DutyCycle objects read from the one file
+    problems = [parse_problem(resolved_task(task, p), base=hop.parent) for p in points]
+    assert problems[0].duty_cycle is not problems[1].duty_cycle
+    nlp_structure.BUILT.clear()
+    assert CoDesignNLP(problems[0]).solver is CoDesignNLP(problems[1]).solver
+    start = optimize.solve(problems[0]).analysis.design.to_dict()  # the neighbour, on the solver built for it
+    shared = optimize_warm.solve_from(problems[1], start)
+    nlp_structure.BUILT.clear()
+    fresh = optimize_warm.solve_from(problems[1], start)  # the same start on a solver built for this problem
+    assert shared is not None and fresh is not None
+    assert shared.analysis.design.to_dict() == fresh.analysis.design.to_dict()
+    assert dict(shared.levels) == dict(fresh.levels)
+    # and the cold solve of the same task (its own fresh build, the GP and the multi-start) agrees
+    nlp_structure.BUILT.clear()
+    reference = optimize.solve(problems[1])
+    for key, value in reference.analysis.design.to_dict().items():
+        assert math.isclose(shared.analysis.design.to_dict()[key], value, rel_tol=REL), key
+    for name, level in reference.levels.items():
+        assert math.isclose(shared.levels[name], level, rel_tol=REL, abs_tol=1e-12), name
