@@ -239,3 +239,25 @@ def test_ctrl_c_on_a_sweep_is_one_line(tmp_path):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
     assert err == "codesign: interrupted\n"
+
+
+def test_ctrl_c_on_an_in_process_sweep_is_one_line_and_keeps_the_points(tmp_path):
+    # --workers 1: no cluster, the points solved here; the interrupt lands among the warm points
+    proc = subprocess.Popen([sys.executable, "-m", "codesign", "sweep", str(PROTOTYPE), "--vary", VARY,
+                             "--vary", "design.valve_bandwidth=80 Hz:150 Hz:4", "--workers", "1",
+                             "-o", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    points = tmp_path / "points"
+    deadline = time.monotonic() + 120
+    while proc.poll() is None and not (points.exists() and list(points.glob("*.json"))) \
+            and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert proc.poll() is None, "the sweep ended before the interrupt"
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert err == "codesign: interrupted\n"
+    kept = list(points.glob("*.json"))
+    assert 1 <= len(kept) < 16 and not (tmp_path / "sweep.csv").exists()
+    for f in kept:  # each kept point whole
+        assert json.loads(f.read_text())["status"] == "optimal"
