@@ -27,7 +27,6 @@ import contextlib
 import hashlib
 import itertools
 import json
-import logging
 import math
 import os
 import re
@@ -280,11 +279,17 @@ def solve_point(task: dict, base_dir: str, source: str, point, *, start: dict | 
     return row
 
 
-def _nearest(done: Sequence[int], k: int, index: Sequence[tuple[int, ...]]) -> int | None:
-    """The solved point nearest to point ``k`` in grid steps (L1), the earliest in grid order on a tie."""
-    if not done:
+def _nearest(solved: dict[tuple[int, ...], int], at: tuple[int, ...]) -> int | None:
+    """The solved point nearest to grid position ``at`` in grid steps (L1), the earliest in grid order
+    on a tie; ``solved`` maps the grid position of each solved point to its number.  A grid walked in
+    order nearly always has a solved neighbour one step away: those are looked at before all."""
+    steps = [at[:i] + (at[i] + d,) + at[i + 1:] for i in range(len(at)) for d in (-1, 1)]
+    near = [solved[q] for q in steps if q in solved]
+    if near:
+        return min(near)
+    if not solved:
         return None
-    return min(done, key=lambda j: (sum(abs(a - b) for a, b in zip(index[j], index[k])), j))
+    return min(solved.items(), key=lambda item: (sum(abs(a - b) for a, b in zip(item[0], at)), item[1]))[1]
 
 
 def _start_of(row: dict | None) -> dict | None:
@@ -319,70 +324,6 @@ def read_points(out_dir: Path, keys: Sequence[str]) -> list[dict | None]:
         except (OSError, ValueError):
             rows.append(None)
     return rows
-
-
-_SCHEME = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://\S+$")
-
-
-def _connect(address: str):
-    """A Client of an external scheduler, or SchedulerError within a few seconds."""
-    from dask.distributed import Client
-
-    if not _SCHEME.match(address) and not re.match(r"^[A-Za-z0-9.\-\[\]:]+:\d+$", address):
-        raise SchedulerError(f"expected a scheduler address like tcp://host:8786, got '{address}'")
-    try:
-        with _quiet_dask():
-            return Client(address, timeout=CONNECT_TIMEOUT)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise SchedulerError(f"no dask scheduler answered at '{address}' within {CONNECT_TIMEOUT:g} s "
-                             f"({exc.__class__.__name__})") from None
-    except Exception as exc:  # noqa: BLE001 - something answered, but not a scheduler's handshake
-        raise SchedulerError(f"what answers at '{address}' is not a dask scheduler "
-                             f"({exc.__class__.__name__} in the handshake)") from None
-
-
-@contextlib.contextmanager
-def _quiet_dask():
-    """dask.distributed's own log lines off (a sweep reports in its own words)."""
-    logger = logging.getLogger("distributed")
-    level = logger.level
-    logger.setLevel(logging.CRITICAL)
-    try:
-        yield
-    finally:
-        logger.setLevel(level)
-
-
-@contextlib.contextmanager
-def _stderr_to_devnull():
-    """The worker processes started here inherit /dev/null as stderr: a Ctrl-C, which the terminal
-    sends to them too, must not print their tracebacks over the one line of ours."""
-    import sys
-
-    with contextlib.suppress(Exception):
-        sys.stderr.flush()
-    try:
-        saved = os.dup(2)
-    except OSError:
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 2)
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
-
-
-def _close_quietly(client, cluster) -> None:
-    logging.getLogger("distributed").setLevel(logging.CRITICAL)
-    with contextlib.suppress(BaseException):
-        client.close(timeout=5)
-    if cluster is not None:
-        with contextlib.suppress(BaseException), _stderr_to_devnull():
-            cluster.close(timeout=5)
 
 
 def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, workers: int | None = None,
@@ -423,10 +364,9 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     """
     local = workers == 1 and not scheduler
     if not local:
-        try:
-            from dask.distributed import LocalCluster, as_completed
-        except ImportError:
-            raise DaskMissing("codesign sweep runs on dask.distributed: pip install 'codesign[distributed]'") from None
+        from .sweep_dask import check_dask
+
+        check_dask()
     task_path = Path(task_path)
     from .spec import load_problem
 
@@ -462,34 +402,19 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
             progress(finished, total)
 
     if todo and local:
-        index = list(itertools.product(*(range(len(a.values)) for a in axes)))
+        index = list(itertools.product(*(range(len(a.values)) for a in axes)))  # grid() order
+        solved = {index[j]: j for j, r in enumerate(rows) if _start_of(r) is not None}
         for k in todo:
-            solved = [j for j, r in enumerate(rows) if _start_of(r) is not None]
-            near = _nearest(solved, k, index)
+            near = _nearest(solved, index[k])
             record(k, solve_point(task, str(task_path.parent), str(task_path), points[k], problem=problems[k],
                                   start=_start_of(rows[near]) if near is not None else None))
+            if _start_of(rows[k]) is not None:
+                solved[index[k]] = k
     elif todo:
-        cluster = None
-        if scheduler:
-            client = _connect(scheduler)
-        else:
-            from dask.distributed import Client
+        from .sweep_dask import run_on_dask
 
-            with _quiet_dask(), _stderr_to_devnull():
-                cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.CRITICAL)
-                client = Client(cluster)
-        try:
-            futures = {client.submit(solve_point, task, str(task_path.parent), str(task_path), points[k],
-                                     pure=False): k for k in todo}
-            for future in as_completed(futures):
-                k = futures[future]
-                try:
-                    row = future.result()
-                except Exception as exc:  # noqa: BLE001 - a worker lost or a point's own error
-                    row = _failed_row(points[k], f"the point could not be computed: "
-                                                 f"{exc.__class__.__name__}: {exc}")
-                record(k, row)
-        finally:
-            _close_quietly(client, cluster)
+        run_on_dask(solve_point, [(k, (task, str(task_path.parent), str(task_path), points[k])) for k in todo],
+                    record, lambda k, exc: _failed_row(points[k], f"the point could not be computed: "
+                                                                  f"{exc.__class__.__name__}: {exc}"),
+                    workers=workers, scheduler=scheduler)
     return rows

@@ -136,18 +136,31 @@ def test_the_points_of_a_duty_task_share_one_solver_with_the_answer_of_a_fresh_b
     problems = [parse_problem(resolved_task(task, p), base=hop.parent) for p in points]
     assert problems[0].duty_cycle is not problems[1].duty_cycle
     nlp_structure.BUILT.clear()
-    assert CoDesignNLP(problems[0]).solver is CoDesignNLP(problems[1]).solver
-    start = optimize.solve(problems[0]).analysis.design.to_dict()  # the neighbour, on the solver built for it
+    reference = optimize.solve(problems[1])  # cold, on a solver built for this problem
+    assert reference.status == "optimal"
+    # a start near the optimum, as a neighbouring point's design would be
+    moved = {"spring_rate": 1.2, "piston_area": 0.9, "kappa": 0.8, "I": 1.1}
+    start = {k: v * moved.get(k, 1.0) for k, v in reference.analysis.design.to_dict().items()}
+    nlp_structure.BUILT.clear()
+    assert CoDesignNLP(problems[0]).solver is CoDesignNLP(problems[1]).solver  # built for the other point
     shared = optimize_warm.solve_from(problems[1], start)
     nlp_structure.BUILT.clear()
     fresh = optimize_warm.solve_from(problems[1], start)  # the same start on a solver built for this problem
     assert shared is not None and fresh is not None
     assert shared.analysis.design.to_dict() == fresh.analysis.design.to_dict()
     assert dict(shared.levels) == dict(fresh.levels)
-    # and the cold solve of the same task (its own fresh build, the GP and the multi-start) agrees
-    nlp_structure.BUILT.clear()
-    reference = optimize.solve(problems[1])
     for key, value in reference.analysis.design.to_dict().items():
         assert math.isclose(shared.analysis.design.to_dict()[key], value, rel_tol=REL), key
     for name, level in reference.levels.items():
         assert math.isclose(shared.levels[name], level, rel_tol=REL, abs_tol=1e-12), name
+
+
+def test_the_start_of_a_point_is_its_nearest_solved_neighbour():
+    from codesign.sweep import _nearest
+
+    solved = {(0, 0): 0, (0, 1): 1, (2, 3): 11}
+    assert _nearest({}, (0, 0)) is None
+    assert _nearest(solved, (1, 0)) == 0  # one step
+    assert _nearest(solved, (0, 3)) == 1  # two steps from (0, 1), three from (2, 3)
+    assert _nearest({(0, 0): 0, (1, 1): 5}, (1, 0)) == 0  # a tie: the earlier point
+    assert _nearest({(0, 0): 0, (2, 2): 10}, (2, 3)) == 10
