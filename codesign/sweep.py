@@ -6,6 +6,10 @@ with units and a count; the ``N`` values are spaced geometrically, and several
 ``--vary`` make a full factorial.  Each point is one :func:`codesign.solve`,
 submitted as a task to a ``dask.distributed`` Client: a ``LocalCluster`` of
 worker processes by default, or an existing scheduler — the same code path.
+With ``--workers 1`` (and no scheduler) the points are solved in this process
+instead, no cluster started, each from its nearest solved neighbour's design on
+the structure's one NLP (:mod:`codesign.optimize_warm`, guarded by a cold probe
+and falling back to the cold solve): a point then costs a fraction of a solve.
 
 Each finished point is written at once to ``DIR/points/<key>.json`` (whole:
 fsynced, then renamed), so an interrupted sweep resumes where it stopped.  The
@@ -23,7 +27,6 @@ import contextlib
 import hashlib
 import itertools
 import json
-import logging
 import math
 import os
 import re
@@ -223,22 +226,45 @@ def _failed_row(point, reason: str) -> dict:
     return row
 
 
-def solve_point(task: dict, base_dir: str, source: str, point) -> dict:
-    """Solve one point of a sweep and return its row (run on a worker).
+def solve_point(task: dict, base_dir: str, source: str, point, *, start: dict | None = None,
+                problem=None) -> dict:
+    """Solve one point of a sweep and return its row (run on a worker, or in this process).
 
     A solve that raises becomes a row with status ``failed`` and the reason, so
     that one point cannot end the sweep.
-    """
-    from .optimize import solve
 
-    problem = parse_problem(resolved_task(task, point), source=source, base=Path(base_dir))
+    Parameters
+    ----------
+    task, base_dir, source, point
+        The task mapping, the folder its file references are relative to, its name in
+        messages, and the point (see :func:`grid`).
+    start : dict, optional
+        The design of a neighbouring solved point: the leximin starts from it
+        (:func:`codesign.optimize_warm.solve_from`, guarded), and the cold
+        :func:`codesign.solve` answers only when the guard rejects it.
+    problem : Problem, optional
+        The point's task already parsed (the in-process sweep checked every point so).
+    """
+    from . import optimize
+
+    if problem is None:
+        problem = parse_problem(resolved_task(task, point), source=source, base=Path(base_dir))
     try:
         if problem.tolerances:  # issue 14: a robust solve per point (its own cutting planes)
             from .robust import solve as solve_robust
 
             sol = solve_robust(problem)
         else:
-            sol = solve(problem)
+            sol = None
+            if start is not None:
+                from .optimize_warm import solve_from
+
+                try:
+                    sol = solve_from(problem, start)
+                except Exception:  # noqa: BLE001 - the warm start is an accelerator: the cold solve answers
+                    sol = None
+            if sol is None:
+                sol = optimize.solve(problem)
     except Exception as exc:  # noqa: BLE001 - any failure of one point is that point's row
         return _failed_row(point, f"the solver failed: {exc.__class__.__name__}: {exc}")
     row: dict[str, Any] = {path: value for path, value, _ in point}
@@ -251,6 +277,27 @@ def solve_point(task: dict, base_dir: str, source: str, point) -> dict:
     row["levels"] = dict(sol.levels)
     row["diagnosis"] = " / ".join(sol.infeasibility.sentences()) if sol.infeasibility else ""
     return row
+
+
+def _nearest(solved: dict[tuple[int, ...], int], at: tuple[int, ...]) -> int | None:
+    """The solved point nearest to grid position ``at`` in grid steps (L1), the earliest in grid order
+    on a tie; ``solved`` maps the grid position of each solved point to its number.  A grid walked in
+    order nearly always has a solved neighbour one step away: those are looked at before all."""
+    steps = [at[:i] + (at[i] + d,) + at[i + 1:] for i in range(len(at)) for d in (-1, 1)]
+    near = [solved[q] for q in steps if q in solved]
+    if near:
+        return min(near)
+    if not solved:
+        return None
+    return min(solved.items(), key=lambda item: (sum(abs(a - b) for a, b in zip(item[0], at)), item[1]))[1]
+
+
+def _start_of(row: dict | None) -> dict | None:
+    """A solved row's design, as a start for its neighbours (None for an infeasible or failed row)."""
+    if not row or row.get("status") != "optimal":
+        return None
+    design = {k: row[k] for k in DESIGN_KEYS if isinstance(row.get(k), (int, float))}
+    return design or None
 
 
 def _write_point(points_dir: Path, key: str, row: dict) -> None:
@@ -279,73 +326,14 @@ def read_points(out_dir: Path, keys: Sequence[str]) -> list[dict | None]:
     return rows
 
 
-_SCHEME = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://\S+$")
-
-
-def _connect(address: str):
-    """A Client of an external scheduler, or SchedulerError within a few seconds."""
-    from dask.distributed import Client
-
-    if not _SCHEME.match(address) and not re.match(r"^[A-Za-z0-9.\-\[\]:]+:\d+$", address):
-        raise SchedulerError(f"expected a scheduler address like tcp://host:8786, got '{address}'")
-    try:
-        with _quiet_dask():
-            return Client(address, timeout=CONNECT_TIMEOUT)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise SchedulerError(f"no dask scheduler answered at '{address}' within {CONNECT_TIMEOUT:g} s "
-                             f"({exc.__class__.__name__})") from None
-    except Exception as exc:  # noqa: BLE001 - something answered, but not a scheduler's handshake
-        raise SchedulerError(f"what answers at '{address}' is not a dask scheduler "
-                             f"({exc.__class__.__name__} in the handshake)") from None
-
-
-@contextlib.contextmanager
-def _quiet_dask():
-    """dask.distributed's own log lines off (a sweep reports in its own words)."""
-    logger = logging.getLogger("distributed")
-    level = logger.level
-    logger.setLevel(logging.CRITICAL)
-    try:
-        yield
-    finally:
-        logger.setLevel(level)
-
-
-@contextlib.contextmanager
-def _stderr_to_devnull():
-    """The worker processes started here inherit /dev/null as stderr: a Ctrl-C, which the terminal
-    sends to them too, must not print their tracebacks over the one line of ours."""
-    import sys
-
-    with contextlib.suppress(Exception):
-        sys.stderr.flush()
-    try:
-        saved = os.dup(2)
-    except OSError:
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 2)
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
-
-
-def _close_quietly(client, cluster) -> None:
-    logging.getLogger("distributed").setLevel(logging.CRITICAL)
-    with contextlib.suppress(BaseException):
-        client.close(timeout=5)
-    if cluster is not None:
-        with contextlib.suppress(BaseException), _stderr_to_devnull():
-            cluster.close(timeout=5)
-
-
 def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, workers: int | None = None,
               scheduler: str | None = None, progress: Callable[[int, int], None] | None = None) -> list[dict]:
-    """Solve every point of the grid on dask.distributed; returns the rows in grid order.
+    """Solve every point of the grid; returns the rows in grid order.
+
+    With ``workers == 1`` and no ``scheduler`` the points are solved in this
+    process, one after another, each started from its nearest solved neighbour
+    (:func:`solve_point`'s ``start``; dask is not imported); otherwise on
+    dask.distributed, each point a cold solve.
 
     Parameters
     ----------
@@ -355,7 +343,7 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     out_dir : path
         Receives ``points/`` (one file per finished point, kept for resuming).
     workers : int, optional
-        Worker processes of the LocalCluster (default 2).
+        Worker processes of the LocalCluster (default 2); 1 solves in this process.
     scheduler : str, optional
         Address of an existing scheduler (``tcp://host:port``); no cluster is started.
     progress : callable, optional
@@ -369,15 +357,16 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     Raises
     ------
     DaskMissing
-        dask.distributed is not installed.
+        dask.distributed is not installed (and the sweep needs it).
     SpecError
         The task file, or a point of the grid, is not a valid task; SchedulerError (a
         SpecError) when ``scheduler`` does not answer within :data:`CONNECT_TIMEOUT`.
     """
-    try:
-        from dask.distributed import LocalCluster, as_completed
-    except ImportError:
-        raise DaskMissing("codesign sweep runs on dask.distributed: pip install 'codesign[distributed]'") from None
+    local = workers == 1 and not scheduler
+    if not local:
+        from .sweep_dask import check_dask
+
+        check_dask()
     task_path = Path(task_path)
     from .spec import load_problem
 
@@ -385,11 +374,11 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     task = read_yaml(task_path)  # the same reader, so the same mapping as the one just checked
     points = grid(axes)
     # each point must be a valid task too: check them all here, not on the workers
-    resolved = []
+    resolved, problems = [], []
     for p in points:
         data = resolved_task(task, p)
-        parse_problem(data, source=f"{task_path} with {', '.join(f'{q}={t}' for q, _, t in p)}",
-                      base=task_path.parent)
+        problems.append(parse_problem(data, source=f"{task_path} with {', '.join(f'{q}={t}' for q, _, t in p)}",
+                                      base=task_path.parent))
         resolved.append(data)
     keys = [point_key(data, task_path.parent) for data in resolved]
     from .report.files import check_output_dir
@@ -402,35 +391,30 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     total, finished = len(points), len(points) - len(todo)
     if progress:
         progress(finished, total)
-    if todo:
-        cluster = None
-        if scheduler:
-            client = _connect(scheduler)
-        else:
-            from dask.distributed import Client
 
-            with _quiet_dask(), _stderr_to_devnull():
-                cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.CRITICAL)
-                client = Client(cluster)
-        try:
-            futures = {client.submit(solve_point, task, str(task_path.parent), str(task_path), points[k],
-                                     pure=False): k for k in todo}
-            for future in as_completed(futures):
-                k = futures[future]
-                try:
-                    row = future.result()
-                except Exception as exc:  # noqa: BLE001 - a worker lost or a point's own error
-                    row = _failed_row(points[k], f"the point could not be computed: "
-                                                 f"{exc.__class__.__name__}: {exc}")
-                if row["status"] != "failed":
-                    _write_point(points_dir, keys[k], row)  # failed points are tried again next time
-                rows[k] = row
-                finished += 1
-                if progress:
-                    progress(finished, total)
-        finally:
-            _close_quietly(client, cluster)
+    def record(k: int, row: dict) -> None:
+        nonlocal finished
+        if row["status"] != "failed":
+            _write_point(points_dir, keys[k], row)  # failed points are tried again next time
+        rows[k] = row
+        finished += 1
+        if progress:
+            progress(finished, total)
+
+    if todo and local:
+        index = list(itertools.product(*(range(len(a.values)) for a in axes)))  # grid() order
+        solved = {index[j]: j for j, r in enumerate(rows) if _start_of(r) is not None}
+        for k in todo:
+            near = _nearest(solved, index[k])
+            record(k, solve_point(task, str(task_path.parent), str(task_path), points[k], problem=problems[k],
+                                  start=_start_of(rows[near]) if near is not None else None))
+            if _start_of(rows[k]) is not None:
+                solved[index[k]] = k
+    elif todo:
+        from .sweep_dask import run_on_dask
+
+        run_on_dask(solve_point, [(k, (task, str(task_path.parent), str(task_path), points[k])) for k in todo],
+                    record, lambda k, exc: _failed_row(points[k], f"the point could not be computed: "
+                                                                  f"{exc.__class__.__name__}: {exc}"),
+                    workers=workers, scheduler=scheduler)
     return rows
-
-
