@@ -4,7 +4,8 @@ The completed plant has no polynomial form once the digital PI's hold and
 delay are in (they are exact in frequency), and it can have several unit-gain
 crossovers (a lightly damped oil or valve resonance lifts ``|L|`` again), so
 every figure here is found on a dense logarithmic grid, bracketed, and
-polished: crossings by Brent's method, extrema by a bounded scalar search.
+polished: crossings by bisection, extrema by a shrinking search, every bracket
+of one loop at once.
 Stability is decided from the poles of the rational model (each delay a Padé
 approximant, :func:`codesign.plant.rational_loop`) and cross-checked by the
 Nyquist criterion on the exact loop (:func:`nyquist_unstable`).
@@ -18,7 +19,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
 
 from . import plant
 
@@ -55,9 +55,7 @@ class LoopShape:
 
 def response(kappa, I, V, groups, W):
     """Complex ``T``, ``Z/k_s`` and ``L`` at ``S = jW`` (numpy arrays)."""
-    r = plant.full_response_expressions(kappa, I, V, groups, np.asarray(W, dtype=float))
-    return (np.asarray(r["T_re"]) + 1j * np.asarray(r["T_im"]), np.asarray(r["Z_re"]) + 1j * np.asarray(r["Z_im"]),
-            np.asarray(r["L_re"]) + 1j * np.asarray(r["L_im"]))
+    return plant.full_response_complex(kappa, I, V, groups, np.asarray(W, dtype=float))
 
 
 def frequency_span(kappa, I, V, groups) -> tuple[float, float]:
@@ -78,30 +76,96 @@ def _grid(lo, hi):
     return np.geomspace(lo, hi, n)
 
 
-def _root(f, a, b):
-    """Root of ``f`` in log-frequency between ``a`` and ``b`` (the grid's bracket), as a frequency."""
-    fa, fb = f(math.exp(a)), f(math.exp(b))
-    if fa == 0.0 or fb == 0.0 or fa * fb > 0.0:  # the bracket is at rounding level: its middle
-        return math.exp(a) if fa == 0.0 else math.exp(b) if fb == 0.0 else math.exp(0.5 * (a + b))
-    return math.exp(brentq(lambda y: f(math.exp(y)), a, b, xtol=1e-13, rtol=1e-13))
+# Every bracket's root or extremum is polished at once: one call of the response per step
+# evaluates all of them (the response costs its call, not its length), so a loop whose hold
+# and delay wrap the phase a hundred times costs what one with a single crossover does.
+_T2, _LNL2, _IML, _Z2, _PASS = range(5)  # the kinds of polished function
 
 
-def _crossings(f, W, values):
-    """Roots of ``f`` (in log W) between grid points where ``values`` changes sign."""
-    out = []
-    idx = np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)[0]
-    return [_root(f, math.log(W[k]), math.log(W[k + 1])) for k in idx]
+def _values(kappa, I, V, groups, kinds, W):
+    """Each kind's function at its frequency (``kinds``, ``W`` arrays of one length)."""
+    T, Z, L = response(kappa, I, V, groups, W)
+    out = np.empty(len(W))
+    for kind, fn in ((_T2, lambda m: np.abs(T[m]) ** 2 - 0.5), (_LNL2, lambda m: np.log(np.abs(L[m]) ** 2)),
+                     (_IML, lambda m: L[m].imag / np.abs(L[m])), (_Z2, lambda m: np.abs(Z[m]) ** 2),
+                     (_PASS, lambda m: _index(Z[m], W[m]))):
+        m = kinds == kind
+        if m.any():
+            out[m] = fn(m)
+    return out
 
 
-def _extremum(f, W, values, largest=True):
-    """The largest (or smallest) value of ``f`` near the grid's best point, polished."""
-    k = int(np.argmax(values) if largest else np.argmin(values))
-    best = float(values[k])
-    if 0 < k < len(W) - 1:
-        sign = -1.0 if largest else 1.0
-        res = minimize_scalar(lambda y: sign * f(math.exp(y)), bounds=(math.log(W[k - 1]), math.log(W[k + 1])),
-                              method="bounded", options={"xatol": 1e-12})
-        best = max(best, -res.fun) if largest else min(best, res.fun)
+def _index(Z, W):
+    """``Re Z_m/|Z_m|`` of the motion impedance ``Z_m = −Z/(jW)``."""
+    Zm = -Z / (1j * W)
+    return np.real(Zm) / np.abs(Zm)
+
+
+def _roots(f, kinds, a, b):
+    """Roots in log-frequency of each bracket ``[a_k, b_k]`` (the grid's), as frequencies, all at once.
+
+    Bisection on arrays to the tolerance ``brentq`` was given (``1e-13``
+    absolute plus relative in ``ln W``); a bracket without a sign change (at
+    rounding level) gives its middle, an end at zero that end, as before.
+    """
+    a, b = np.asarray(a, float).copy(), np.asarray(b, float).copy()
+    if len(a) == 0:
+        return np.array([])
+    fa = f(np.concatenate([kinds, kinds]), np.exp(np.concatenate([a, b])))
+    fa, fb = fa[:len(a)], fa[len(a):]
+    out = np.exp(0.5 * (a + b))
+    out[fb == 0.0] = np.exp(b[fb == 0.0])
+    out[fa == 0.0] = np.exp(a[fa == 0.0])
+    live = (fa != 0.0) & (fb != 0.0) & (fa * fb < 0.0)
+    a, b, fa, kinds_l, idx = a[live], b[live], fa[live], kinds[live], np.nonzero(live)[0]
+    # ~40 halvings of a grid cell (ln 10/400) reach 1e-13 · (1 + |ln W|).
+    for _ in range(200):
+        if len(a) == 0:
+            break
+        m = 0.5 * (a + b)
+        fm = f(kinds_l, np.exp(m))
+        left = np.sign(fm) == np.sign(fa)  # the root is in [m, b]
+        a, fa = np.where(left, m, a), np.where(left, fm, fa)
+        b = np.where(left, b, m)
+        hit = fm == 0.0
+        done = hit | (b - a <= 2e-13 * (1.0 + np.abs(m)))
+        out[idx[done]] = np.exp(np.where(hit, m, 0.5 * (a + b))[done])
+        keep = ~done
+        a, b, fa, kinds_l, idx = a[keep], b[keep], fa[keep], kinds_l[keep], idx[keep]
+    return out
+
+
+def _extrema(f, kinds, W, values, largest):
+    """Largest (``largest`` True) or smallest value of each kind's function near its grid's best point.
+
+    ``W``, ``values`` and ``largest`` are lists, one entry per kind.  Each best
+    grid point's neighbours bracket the extremum; the bracket is searched on 17
+    points and shrunk to the best point's neighbours (÷8 a step) until it is
+    ``1e-12`` wide in ``ln W`` (the ``xatol`` of the bounded search before).
+    """
+    best = np.array([float(np.max(v) if big else np.min(v)) for v, big in zip(values, largest)])
+    ks = [int(np.argmax(v) if big else np.argmin(v)) for v, big in zip(values, largest)]
+    inner = [j for j, k in enumerate(ks) if 0 < k < len(W[j]) - 1]
+    if not inner:
+        return best
+    sign = np.array([1.0 if largest[j] else -1.0 for j in inner])  # maximise sign·f
+    lo = np.array([math.log(W[j][ks[j] - 1]) for j in inner])
+    hi = np.array([math.log(W[j][ks[j] + 1]) for j in inner])
+    kind = np.asarray(kinds)[inner]
+    t = np.linspace(0.0, 1.0, 17)
+    top = np.full(len(inner), -np.inf)
+    while True:
+        y = lo[:, None] + (hi - lo)[:, None] * t[None, :]
+        v = sign[:, None] * f(np.repeat(kind, len(t)), np.exp(y.ravel())).reshape(y.shape)
+        v = np.where(np.isnan(v), -np.inf, v)
+        k = np.argmax(v, axis=1)
+        top = np.maximum(top, v[np.arange(len(k)), k])
+        if np.all(hi - lo <= 1e-12):
+            break
+        k = np.clip(k, 1, len(t) - 2)
+        lo, hi = y[np.arange(len(k)), k - 1], y[np.arange(len(k)), k + 1]
+    for n, j in enumerate(inner):
+        best[j] = max(best[j], top[n]) if largest[j] else min(best[j], -top[n])
     return best
 
 
@@ -144,67 +208,73 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
     W = _grid(lo, hi)
     T, Z, L = response(kappa, I, V, groups, W)
 
-    def T2(w):
-        return float(abs(response(kappa, I, V, groups, w)[0]) ** 2)
-
-    def lnL2(w):
-        return float(np.log(abs(response(kappa, I, V, groups, w)[2]) ** 2))
-
-    def imL(w):
-        L1 = response(kappa, I, V, groups, w)[2]
-        return float(L1.imag / abs(L1))
+    def f(kinds, w):
+        return _values(kappa, I, V, groups, kinds, w)
 
     p = poles(kappa, I, V, groups)
     unstable = int(np.count_nonzero(p.real >= 0.0))
     nyq = nyquist_unstable(kappa, I, V, groups)
+    lnW = np.log(W)
 
-    below = np.abs(T) ** 2 - 0.5
-    first = np.nonzero(below < 0.0)[0]
+    # Every bracketed root at once: the bandwidth (|T|² = 1/2 below the first grid point under it),
+    # the unit-gain crossovers, and the phase crossovers: Im L changes sign while Re L < 0 on both
+    # sides (a notch of the hold, where L passes through 0, is not one).  All of them are kept, also
+    # those far above the crossover: polished together they cost one response call a step.
+    T2 = np.abs(T) ** 2
+    first = np.nonzero(T2 - 0.5 < 0.0)[0]
+    bw_k = [first[0]] if len(first) and first[0] > 0 else []
+    mag = np.log(np.abs(L) ** 2)
+    cross_k = np.nonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0)[0]
+    im = L.imag / np.abs(L)
+    neg = (L.real[:-1] < 0) & (L.real[1:] < 0)
+    flips = np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & neg)[0]
+    kinds = np.concatenate([np.full(len(bw_k), _T2), np.full(len(cross_k), _LNL2), np.full(len(flips), _IML)])
+    a = np.concatenate([lnW[np.asarray(bw_k, int) - 1], lnW[cross_k], lnW[flips]])
+    b = np.concatenate([lnW[np.asarray(bw_k, int)], lnW[cross_k + 1], lnW[flips + 1]])
+    roots = _roots(f, kinds.astype(int), a, b)
+    n_bw, n_c = len(bw_k), len(cross_k)
     if len(first) == 0:
         bandwidth = math.inf
     elif first[0] == 0:
         bandwidth = W[0]
     else:
-        k = first[0]
-        bandwidth = _root(lambda w: T2(w) - 0.5, math.log(W[k - 1]), math.log(W[k]))
-    peak = max(1.0, _extremum(T2, W, np.abs(T) ** 2))
+        bandwidth = float(roots[0])
+    crossovers = tuple(float(w) for w in roots[n_bw:n_bw + n_c])
+    phase_x = tuple(float(w) for w in roots[n_bw + n_c:])
 
+    # The extrema, polished together: the resonance peak, the impedance peak, the passivity index.
     Wz = _grid(lo, impedance_band) if impedance_band > lo else np.array([impedance_band])
-    Zz = np.abs(response(kappa, I, V, groups, Wz)[1]) ** 2
-    imp = math.sqrt(max(_extremum(lambda w: float(abs(response(kappa, I, V, groups, w)[1]) ** 2), Wz, Zz),
-                        float(np.abs(response(kappa, I, V, groups, impedance_band)[1]) ** 2)))
+    Wp = _grid(lo, passive_band) if passive_band is not None else None
+    ends = [impedance_band] + ([passive_band] if passive_band is not None else [])
+    Tz, Zz, _ = response(kappa, I, V, groups, np.concatenate([Wz, ends] + ([Wp] if Wp is not None else [])))
+    Zz2 = np.abs(Zz[:len(Wz)]) ** 2
+    ext_W, ext_v, ext_k, ext_big = [W, Wz], [T2, Zz2], [_T2, _Z2], [True, True]
+    if Wp is not None:
+        ext_W.append(Wp)
+        ext_v.append(_index(Zz[len(Wz) + 2:], Wp))
+        ext_k.append(_PASS)
+        ext_big.append(False)
+    # _T2's function is |T|² − 1/2 (for its root): its extremum is shifted back below.
+    ext_v[0] = T2 - 0.5
+    best = _extrema(f, ext_k, ext_W, ext_v, ext_big)
+    peak = max(1.0, float(best[0]) + 0.5)
+    imp = math.sqrt(max(float(best[1]), float(np.abs(Zz[len(Wz)]) ** 2)))
 
-    mag = np.log(np.abs(L) ** 2)
-    crossovers = tuple(_crossings(lnL2, W, mag))
-    pms = []
-    for wc in crossovers:
-        L1 = response(kappa, I, V, groups, wc)[2]
-        phase = 180.0 + math.degrees(math.atan2(L1.imag, L1.real))
-        pms.append((phase + 180.0) % 360.0 - 180.0)
+    pms, gms = [], []
+    if crossovers or phase_x:
+        _, _, Lx = response(kappa, I, V, groups, np.array(crossovers + phase_x))
+        for L1 in Lx[:len(crossovers)]:
+            phase = 180.0 + math.degrees(math.atan2(L1.imag, L1.real))
+            pms.append((phase + 180.0) % 360.0 - 180.0)
+        gms = [-10.0 * math.log10(float(abs(L1) ** 2)) for L1 in Lx[len(crossovers):]]
     pm = min(pms) if pms else math.inf
-
-    # Phase crossovers: Im L changes sign while Re L < 0 on both sides (a notch of the hold, where
-    # L passes through 0, is not one).
-    im = L.imag / np.abs(L)
-    neg = (L.real[:-1] < 0) & (L.real[1:] < 0)
-    flips = np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & neg)[0]
-    phase_x = []
-    for k in flips:
-        phase_x.append(_root(imL, math.log(W[k]), math.log(W[k + 1])))
-    gms = [-10.0 * math.log10(float(abs(response(kappa, I, V, groups, w)[2]) ** 2)) for w in phase_x]
     gm = min(gms) if gms else math.inf
 
     passivity = None
     if passive_band is not None:
-        Wp = _grid(lo, passive_band)
-
-        def index(w):
-            Zm = -response(kappa, I, V, groups, w)[1] / (1j * w)
-            return np.real(Zm) / np.abs(Zm)
-
         # The index tends to 0 as W → 0 (the loop's integrators make Z_m mass-like there), so the
         # infimum over the band is at most 0: 0 for a passive actuator, negative otherwise.
-        passivity = min(0.0, _extremum(lambda w: float(index(w)), Wp, index(Wp), largest=False),
-                        float(index(passive_band)))
+        at_band = float(_index(Zz[len(Wz) + 1:len(Wz) + 2], np.array([passive_band]))[0])
+        passivity = min(0.0, float(best[2]), at_band)
     return LoopShape(unstable == 0, unstable, nyq, bandwidth, 10.0 * math.log10(peak), imp,
-                     crossovers, pm, tuple(phase_x), gm, passivity)
+                     crossovers, pm, phase_x, gm, passivity)

@@ -46,6 +46,7 @@ _STAB_GRID = np.logspace(math.log10(1.3), 2.5, 12)  # × W_c: no other crossover
 _GM_GRID = np.logspace(0.0, 2.5, 10)  # × W_180
 _RES_GRID = np.array([0.8, 0.93, 0.98, 1.0, 1.02, 1.07, 1.2])  # × each resonance
 _DENSE = 4000
+_DENSE_MAPS: dict = {}  # id of a dense-check Function -> (it, its map over _DENSE ratios, the ratios)
 _LAG_KEYS = ("Wv", "Wh", "th", "td")
 
 
@@ -259,7 +260,16 @@ def full_x0(nlp, values) -> np.ndarray:
 def dense_worst_full(nlp, name, x, params):
     """Smallest row value of a grid requirement on a dense grid of ratios, and where (the ratio)."""
     fn, (lo, hi) = nlp._dense[name]
-    ratios = np.geomspace(lo, hi, _DENSE)
-    vals = np.array(fn.map(_DENSE)(x, params, ratios.reshape(1, -1))).reshape(-1, _DENSE).min(axis=0)
+    # The mapped Function is built once per NLP and requirement: building a map of 4000 costs ~17 ms,
+    # close to evaluating it, and the refinement checks every grid after each of its solves.
+    # Keyed by the Function itself (NLPs of one structure share it, codesign.nlp_structure).
+    hit = _DENSE_MAPS.get(id(fn))
+    if hit is None or hit[0] is not fn:
+        if len(_DENSE_MAPS) >= 64:
+            _DENSE_MAPS.clear()
+        hit = _DENSE_MAPS[id(fn)] = (fn, fn.map(_DENSE), np.geomspace(lo, hi, _DENSE).reshape(1, -1))
+    _, mapped, ratios = hit
+    vals = np.array(mapped(x, params, ratios)).reshape(-1, _DENSE).min(axis=0)
+    ratios = ratios.ravel()
     k = int(np.argmin(vals))
     return float(ratios[k]), float(vals[k])

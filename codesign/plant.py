@@ -37,6 +37,7 @@ __all__ = [
     "crossover_polynomial",
     "extended_groups",
     "extra_factors",
+    "full_response_complex",
     "full_response_expressions",
     "loop_phase",
     "magnitude_polynomials",
@@ -291,6 +292,42 @@ def extra_factors(groups: dict, W):
         phi = W * groups["td"]
         H_re, H_im = _cmul(H_re, H_im, cos(phi), -sin(phi))
     return H_re, H_im, n_re, n_im
+
+
+def full_response_complex(kappa, I, V, groups: dict, W):
+    """``T``, ``Z/k_s`` and ``L`` of the completed plant at ``S = jW`` as complex numpy arrays.
+
+    The numeric twin of :func:`full_response_expressions` (the same formulas
+    in numpy's complex arithmetic, the same numbers up to rounding): one
+    product per factor instead of the real/imaginary temporaries the CasADi
+    form needs, so the analysis (:mod:`codesign.loopshape`) pays little per call.
+    """
+    W = np.asarray(W, dtype=float)
+    S = 1j * W
+    # The paper's loop κV(S + I)/(S²(S + V)) times H: digital · valve stage · r/N_h.
+    L = kappa * V * (S + I) / (S * S * (S + V))
+    if "Wv" in groups:
+        x = W / groups["Wv"]
+        L = L / (1.0 - x * x + 2j * groups["zv"] * x)
+    r = groups.get("r", 1.0)
+    inv_nh = None
+    if "Wh" in groups:
+        x = W / groups["Wh"]
+        inv_nh = 1.0 / (1.0 - x * x + 2j * groups["zh"] * x)
+        L = L * inv_nh
+    if r != 1.0:
+        L = L * r
+    if "th" in groups:
+        # Zero-order hold (1 − e^{−jWθ})/(jWθ) = e^{−jWθ/2}·sin(Wθ/2)/(Wθ/2).
+        half = 0.5 * W * groups["th"]
+        L = L * (np.sin(half) / half * np.exp(-1j * half))
+    if "td" in groups:
+        L = L * np.exp(-1j * W * groups["td"])
+    one_L = 1.0 + L
+    T = L / one_L
+    # Z/k_s = −(1 − (1 − r)/N_h)/(1 + L)
+    Z = -(1.0 - (1.0 - r) * (1.0 if inv_nh is None else inv_nh)) / one_L
+    return T, Z, L
 
 
 def full_response_expressions(kappa, I, V, groups: dict, W):
