@@ -109,6 +109,12 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
         _, _, kappa, I, V, groups, _ = insts[i]
         return plant.full_response_expressions(kappa, I, V, groups, W)
 
+    def lnL2(i, W):
+        # ln|L|² as the sum of its factors' logs: the gain rows need no phase, and this costs the
+        # Hessian a fraction of ln(L_re² + L_im²) through the complex products (the same value).
+        _, _, kappa, I, V, groups, _ = insts[i]
+        return plant.loop_gain_log2(kappa, I, V, groups, W)
+
     def grid(name, slot, base_grid, scale_of, row_of, which, res=False, dense_range=(1e-3, 1.0)):
         """Rows of ``row_of(i, W, relax)`` at ``W = scale_of(i)·ρ`` on the grid and its refinement slots,
         and around each resonance when ``res``, for the instances ``which``; records the dense check."""
@@ -161,7 +167,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                 exprs.append(pm - math.radians(req.required) * ca.exp(lvl))
 
             def stab(i, W, relax):
-                row = -ca.log(_mag2(resp(i, W), "L"))
+                row = -lnL2(i, W)
                 if relax:  # a resonance below the crossover has |L| > 1 legitimately
                     row = row + 20.0 * _softplus(ca.log(1.3 * ca.exp(w_cs[i])) - ca.log(W))
                 return row
@@ -177,7 +183,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                 continue
 
             def gm_row(i, W, relax):
-                row = -0.5 * ca.log(_mag2(resp(i, W), "L")) - floor - lvl
+                row = -0.5 * lnL2(i, W) - floor - lvl
                 if relax:  # a resonance below the phase crossover is not bounded by the gain margin
                     row = row + 20.0 * _softplus(w_180[i] - ca.log(W))
                 return row
@@ -223,7 +229,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
     g = [ca.vertcat(*g)] if g else []
     for i in every:
         _, _, kappa, I, V, groups, _ = insts[i]
-        g.append(ca.log(_mag2(resp(i, ca.exp(w_cs[i])), "L")))
+        g.append(lnL2(i, ca.exp(w_cs[i])))
         lbg.append(0.0)
         ubg.append(0.0)
         if w_180[i] is not None:

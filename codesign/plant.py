@@ -39,6 +39,7 @@ __all__ = [
     "extra_factors",
     "full_response_complex",
     "full_response_expressions",
+    "loop_gain_log2",
     "loop_phase",
     "magnitude_polynomials",
     "oil_stiffness",
@@ -256,6 +257,27 @@ def _is_symbolic(*values) -> bool:
     return any(isinstance(v, (ca.SX, ca.MX, ca.DM)) for v in values)
 
 
+def _extra_complex(groups: dict, W: np.ndarray):
+    """:func:`extra_factors` in numpy's complex arithmetic: ``(H, 1/N_h)`` as complex arrays."""
+    H = np.ones(W.shape, dtype=complex)
+    if "Wv" in groups:
+        x = W / groups["Wv"]
+        H /= 1.0 - x * x + 2j * groups["zv"] * x
+    if "Wh" in groups:
+        x = W / groups["Wh"]
+        n = 1.0 / (1.0 - x * x + 2j * groups["zh"] * x)
+    else:
+        n = np.ones(W.shape, dtype=complex)
+    H *= groups.get("r", 1.0) * n
+    if "th" in groups:
+        # Zero-order hold (1 − e^{−jWθ})/(jWθ) = e^{−jWθ/2}·sin(Wθ/2)/(Wθ/2).
+        half = 0.5 * W * groups["th"]
+        H *= np.sin(half) / half * np.exp(-1j * half)
+    if "td" in groups:
+        H *= np.exp(-1j * W * groups["td"])
+    return H, n
+
+
 def extra_factors(groups: dict, W):
     """The completed plant's loop factor ``H(jW)`` and oil factor ``1/N_h(jW)``, each (re, im).
 
@@ -270,8 +292,10 @@ def extra_factors(groups: dict, W):
     (H_re, H_im, Nh_re, Nh_im)
         ``H`` = digital · valve stage · ``r/N_h``; ``1/N_h`` (1 without a piston mass).
     """
-    symbolic = _is_symbolic(W, *groups.values())
-    sin, cos = (ca.sin, ca.cos) if symbolic else (np.sin, np.cos)
+    if not _is_symbolic(W, *groups.values()):
+        H, n = _extra_complex(groups, np.asarray(W, dtype=float))
+        return H.real, H.imag, n.real, n.imag
+    sin, cos = ca.sin, ca.cos
     one = 1.0 + 0.0 * W
     H_re, H_im = one, 0.0 * W
     if "Wv" in groups:
@@ -304,30 +328,13 @@ def full_response_complex(kappa, I, V, groups: dict, W):
     """
     W = np.asarray(W, dtype=float)
     S = 1j * W
+    H_re, H_im, n_re, n_im = extra_factors(groups, W)  # looked up here: the tests mutate the model there
     # The paper's loop κV(S + I)/(S²(S + V)) times H: digital · valve stage · r/N_h.
-    L = kappa * V * (S + I) / (S * S * (S + V))
-    if "Wv" in groups:
-        x = W / groups["Wv"]
-        L = L / (1.0 - x * x + 2j * groups["zv"] * x)
-    r = groups.get("r", 1.0)
-    inv_nh = None
-    if "Wh" in groups:
-        x = W / groups["Wh"]
-        inv_nh = 1.0 / (1.0 - x * x + 2j * groups["zh"] * x)
-        L = L * inv_nh
-    if r != 1.0:
-        L = L * r
-    if "th" in groups:
-        # Zero-order hold (1 − e^{−jWθ})/(jWθ) = e^{−jWθ/2}·sin(Wθ/2)/(Wθ/2).
-        half = 0.5 * W * groups["th"]
-        L = L * (np.sin(half) / half * np.exp(-1j * half))
-    if "td" in groups:
-        L = L * np.exp(-1j * W * groups["td"])
+    L = kappa * V * (S + I) / (S * S * (S + V)) * (H_re + 1j * H_im)
     one_L = 1.0 + L
-    T = L / one_L
+    r = groups.get("r", 1.0)
     # Z/k_s = −(1 − (1 − r)/N_h)/(1 + L)
-    Z = -(1.0 - (1.0 - r) * (1.0 if inv_nh is None else inv_nh)) / one_L
-    return T, Z, L
+    return L / one_L, -(1.0 - (1.0 - r) * (n_re + 1j * n_im)) / one_L, L
 
 
 def full_response_expressions(kappa, I, V, groups: dict, W):
@@ -341,6 +348,9 @@ def full_response_expressions(kappa, I, V, groups: dict, W):
     dict
         Keys of :data:`RESPONSE_OUTPUTS`.
     """
+    if not _is_symbolic(kappa, I, V, W, *groups.values()):
+        T, Z, L = full_response_complex(kappa, I, V, groups, W)
+        return {"T_re": T.real, "T_im": T.imag, "Z_re": Z.real, "Z_im": Z.imag, "L_re": L.real, "L_im": L.imag}
     base = response_expressions(kappa, I, V, W)
     H_re, H_im, n_re, n_im = extra_factors(groups, W)
     L_re, L_im = _cmul(base["L_re"], base["L_im"], H_re, H_im)
@@ -350,6 +360,31 @@ def full_response_expressions(kappa, I, V, groups: dict, W):
     z_re, z_im = -(1.0 - (1.0 - r) * n_re), (1.0 - r) * n_im
     Z_re, Z_im = _cdiv(z_re, z_im, 1.0 + L_re, L_im)
     return {"T_re": T_re, "T_im": T_im, "Z_re": Z_re, "Z_im": Z_im, "L_re": L_re, "L_im": L_im}
+
+
+def loop_gain_log2(kappa, I, V, groups: dict, W):
+    """``ln |L(jW)|²`` of the completed plant as the sum of its factors' log-magnitudes.
+
+    The same number as ``ln(L_re² + L_im²)`` from :func:`full_response_expressions`
+    (up to rounding), without the complex products: the delay has no
+    magnitude, the hold only ``sinc²``.  The NLP's gain rows use it, so IPOPT
+    differentiates a sum of logs instead of a chain of products (a smaller Hessian).
+    """
+    symbolic = _is_symbolic(W, kappa, I, V, *groups.values())
+    log, sin = (ca.log, ca.sin) if symbolic else (np.log, np.sin)
+    W2 = W * W
+    # |κV(jW + I)/((jW)²(jW + V))|²
+    out = 2.0 * log(kappa * V) + log(I * I + W2) - 2.0 * log(W2) - log(V * V + W2)
+    for key, z in (("Wv", "zv"), ("Wh", "zh")):
+        if key in groups:
+            x2 = W2 / groups[key] ** 2
+            out = out - log((1.0 - x2) ** 2 + 4.0 * groups[z] ** 2 * x2)
+    if "r" in groups:
+        out = out + 2.0 * log(groups["r"])
+    if "th" in groups:
+        half = 0.5 * W * groups["th"]
+        out = out + log(sin(half) ** 2) - 2.0 * log(half)
+    return out
 
 
 def loop_phase(kappa, I, V, groups: dict, W):
