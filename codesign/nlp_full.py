@@ -54,10 +54,6 @@ def _softplus(x, sharp=30.0):
     return ca.log(1.0 + ca.exp(sharp * x)) / sharp
 
 
-def _mag2(r, which):
-    return r[f"{which}_re"] ** 2 + r[f"{which}_im"] ** 2
-
-
 def _instances(values, problem=None):
     """Per instance: its name, eq 12's groups, the extended groups, ω_o and the static expressions."""
     out = []
@@ -105,15 +101,24 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
         ubg.extend([ca.inf] * (size[0] - start))
         rows.append(_Rows(name, start, size[0]))
 
-    def resp(i, W):
-        _, _, kappa, I, V, groups, _ = insts[i]
-        return plant.full_response_expressions(kappa, I, V, groups, W)
-
     def lnL2(i, W):
         # ln|L|² as the sum of its factors' logs: the gain rows need no phase, and this costs the
         # Hessian a fraction of ln(L_re² + L_im²) through the complex products (the same value).
         _, _, kappa, I, V, groups, _ = insts[i]
         return plant.loop_gain_log2(kappa, I, V, groups, W)
+
+    def polar(i, W):
+        _, _, kappa, I, V, groups, _ = insts[i]
+        return plant.polar_response(kappa, I, V, groups, W)
+
+    def lnT2(i, W):
+        return polar(i, W)["lnT2"]
+
+    def lnZ2(i, W):
+        return polar(i, W)["lnZ2"]
+
+    def minus_z_im_over_abs(i, W):
+        return polar(i, W)["index"]
 
     def grid(name, slot, base_grid, scale_of, row_of, which, res=False, dense_range=(1e-3, 1.0)):
         """Rows of ``row_of(i, W, relax)`` at ``W = scale_of(i)·ρ`` on the grid and its refinement slots,
@@ -192,8 +197,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                            dense_range=(1.0, 1e4)))
         elif metric == "passivity_index":
             def pass_row(i, W, relax):
-                r = resp(i, W)
-                return ca.log(1.0 + (-r["Z_im"]) / ca.sqrt(_mag2(r, "Z"))) - lvl
+                return ca.log(1.0 + minus_z_im_over_abs(i, W)) - lvl
 
             # The index tends to 0 towards 0 Hz, so the check starts where the grid does.
             add(name, grid(name, "pass", _PASS_GRID, lambda i: req.band / insts[i][6], pass_row, every,
@@ -201,16 +205,16 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
         elif metric == "resonance_peak_db":
             ceiling = req.required * math.log(10.0) / 10.0
             add(name, grid(name, "peak", _PEAK_GRID, lambda i: ca.exp(w_cs[i]),
-                           lambda i, W, relax: ceiling - 2.0 * lvl - ca.log(_mag2(resp(i, W), "T")), every,
+                           lambda i, W, relax: ceiling - 2.0 * lvl - lnT2(i, W), every,
                            res=True, dense_range=(1e-3, 1e4)))
         elif metric == "closed_loop_bandwidth":
             add(name, grid(name, "bw", _BW_GRID, lambda i: req.required * ca.exp(lvl) / insts[i][6],
-                           lambda i, W, relax: ca.log(2.0 * _mag2(resp(i, W), "T")), every))
+                           lambda i, W, relax: math.log(2.0) + lnT2(i, W), every))
         elif metric == "impedance_peak":
             add(name, grid(name, "imp", _IMP_GRID,
                            lambda i: (req.band / insts[i][6]) if req.band is not None else 1.0,
                            lambda i, W, relax: ln_req - ca.log(insts[i][1]["spring_rate"])
-                           - 0.5 * ca.log(_mag2(resp(i, W), "Z")) - lvl,
+                           - 0.5 * lnZ2(i, W) - lvl,
                            every))
         elif metric.startswith("duty_"):  # issue 15: the cycle's rows on each instance (codesign.duty)
             from .duty import direction_areas, nlp_rows

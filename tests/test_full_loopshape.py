@@ -109,3 +109,47 @@ def test_complex_response_matches_the_real_and_imaginary_parts(name, args):
         t, z, l1 = plant.full_response_complex(kappa, I, V, groups, np.array([wk]))
         want = np.array([t[0].real, t[0].imag, z[0].real, z[0].imag, l1[0].real, l1[0].imag])
         assert np.allclose(got, want, rtol=1e-12, atol=1e-14 * np.max(np.abs(want)))
+
+
+# -- the NLP's rows: the factors' log-magnitudes and the polar loop against the complex response -------
+
+@pytest.mark.parametrize("name, args", CASES[::3] + RESONANT, ids=[c[0] for c in CASES[::3] + RESONANT])
+def test_polar_rows_match_the_complex_response(name, args):
+    import casadi as ca
+
+    kappa, I, V, groups, *_ = args
+    lo, hi = loopshape.frequency_span(kappa, I, V, groups)
+    W = np.geomspace(lo, hi * 1e-2, 1500)  # the NLP's grids stay decades below the span's top
+    ref = orc._old_full_response(kappa, I, V, groups, W)
+    T, Z, L = (ref[f"{k}_re"] + 1j * ref[f"{k}_im"] for k in "TZL")
+    want = {"lnL2": np.log(np.abs(L) ** 2), "lnT2": np.log(np.abs(T) ** 2), "lnZ2": np.log(np.abs(Z) ** 2),
+            "index": -Z.imag / np.abs(Z)}
+    got = plant.polar_response(kappa, I, V, groups, W)
+    w = ca.SX.sym("w")
+    sym = plant.polar_response(kappa, I, V, groups, w)
+    fn = ca.Function("rows", [w], [sym[k] for k in want])
+    at = [np.array(v).ravel() for v in fn.map(len(W))(W.reshape(1, -1))]
+    for k, (key, ref_k) in enumerate(want.items()):
+        scale = np.maximum(1.0, np.abs(ref_k))
+        assert np.all(np.abs(got[key] - ref_k) <= 1e-9 * scale), key
+        assert np.all(np.abs(at[k] - ref_k) <= 1e-9 * scale), key
+    assert np.allclose(plant.loop_gain_log2(kappa, I, V, groups, W), want["lnL2"], rtol=0, atol=1e-9)
+
+
+def test_dense_check_with_its_map_built_once_matches_a_fresh_map():
+    from codesign import load_problem
+    from codesign.nlp import CoDesignNLP
+    from codesign.nlp_full import _DENSE, dense_worst_full
+
+    nlp = CoDesignNLP(load_problem("problems/mit_leglab_full.yaml"))
+    a, b = nlp.base_ab()
+    params = nlp._params(a, b, np.zeros(nlp.n_req), 1.0)
+    rng = np.random.default_rng(3)
+    for name in nlp._grids:
+        fn, (lo, hi) = nlp._dense[name]
+        for _ in range(2):  # the second call takes the built map
+            x = rng.uniform(0.2, 0.8, nlp.nx)
+            ratios = np.geomspace(lo, hi, _DENSE)
+            fresh = np.array(fn.map(_DENSE)(x, params, ratios.reshape(1, -1))).reshape(-1, _DENSE).min(axis=0)
+            k = int(np.argmin(fresh))
+            assert dense_worst_full(nlp, name, x, params) == (float(ratios[k]), float(fresh[k]))
