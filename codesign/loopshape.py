@@ -188,7 +188,7 @@ def nyquist_unstable(kappa, I, V, groups, n: int = 40000) -> int:
     """
     lo, hi = frequency_span(kappa, I, V, groups)
     W = np.geomspace(lo * 1e-3, hi * 1e2, n)
-    _, _, L = response(kappa, I, V, groups, W)
+    L = plant.full_loop_complex(kappa, I, V, groups, W)
     arg = np.unwrap(np.angle(1.0 + L))
     return int(round(1.0 - (arg[-1] - arg[0]) / math.pi))
 
@@ -206,7 +206,7 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
     """
     lo, hi = frequency_span(kappa, I, V, groups)
     W = _grid(lo, hi)
-    T, Z, L = response(kappa, I, V, groups, W)
+    T, _, L = response(kappa, I, V, groups, W)
 
     def f(kinds, w):
         return _values(kappa, I, V, groups, kinds, w)
@@ -246,7 +246,7 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
     Wz = _grid(lo, impedance_band) if impedance_band > lo else np.array([impedance_band])
     Wp = _grid(lo, passive_band) if passive_band is not None else None
     ends = [impedance_band] + ([passive_band] if passive_band is not None else [])
-    Tz, Zz, _ = response(kappa, I, V, groups, np.concatenate([Wz, ends] + ([Wp] if Wp is not None else [])))
+    _, Zz, _ = response(kappa, I, V, groups, np.concatenate([Wz, ends] + ([Wp] if Wp is not None else [])))
     Zz2 = np.abs(Zz[:len(Wz)]) ** 2
     ext_W, ext_v, ext_k, ext_big = [W, Wz], [T2, Zz2], [_T2, _Z2], [True, True]
     if Wp is not None:

@@ -33,7 +33,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from . import loopshape, plant, scenarios
+from . import loopshape, plant, plant_polar, scenarios
 from .spec import DESIGN_KEYS, PLANT_KEYS
 
 __all__ = ["build_full", "dense_worst_full", "full_x0"]
@@ -105,11 +105,11 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
         # ln|L|² as the sum of its factors' logs: the gain rows need no phase, and this costs the
         # Hessian a fraction of ln(L_re² + L_im²) through the complex products (the same value).
         _, _, kappa, I, V, groups, _ = insts[i]
-        return plant.loop_gain_log2(kappa, I, V, groups, W)
+        return plant_polar.loop_gain_log2(kappa, I, V, groups, W)
 
     def polar(i, W):
         _, _, kappa, I, V, groups, _ = insts[i]
-        return plant.polar_response(kappa, I, V, groups, W)
+        return plant_polar.polar_response(kappa, I, V, groups, W)
 
     def lnT2(i, W):
         return polar(i, W)["lnT2"]

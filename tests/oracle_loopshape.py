@@ -146,7 +146,6 @@ def _root(f, a, b):
 
 def _crossings(f, W, values):
     """Roots of ``f`` (in log W) between grid points where ``values`` changes sign."""
-    out = []
     idx = np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)[0]
     return [_root(f, math.log(W[k]), math.log(W[k + 1])) for k in idx]
 
@@ -163,7 +162,7 @@ def _extremum(f, W, values, largest=True):
     return best
 
 
-def scalar_loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float | None = None) -> LoopShape:
+def scalar_loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float | None = None) -> loopshape.LoopShape:
     """Every figure of one instance's loop (see :class:`LoopShape`).
 
     Parameters
@@ -176,7 +175,7 @@ def scalar_loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: 
     """
     lo, hi = loopshape.frequency_span(kappa, I, V, groups)
     W = _grid(lo, hi)
-    T, Z, L = response(kappa, I, V, groups, W)
+    T, _, L = response(kappa, I, V, groups, W)
 
     def T2(w):
         return float(abs(response(kappa, I, V, groups, w)[0]) ** 2)

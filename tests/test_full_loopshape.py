@@ -16,7 +16,7 @@ import oracle_loopshape as orc
 import pytest
 import test_full_plant as tf
 
-from codesign import loopshape, plant, scenarios
+from codesign import loopshape, plant, plant_polar, scenarios
 
 REL = 1e-9
 
@@ -124,16 +124,16 @@ def test_polar_rows_match_the_complex_response(name, args):
     T, Z, L = (ref[f"{k}_re"] + 1j * ref[f"{k}_im"] for k in "TZL")
     want = {"lnL2": np.log(np.abs(L) ** 2), "lnT2": np.log(np.abs(T) ** 2), "lnZ2": np.log(np.abs(Z) ** 2),
             "index": -Z.imag / np.abs(Z)}
-    got = plant.polar_response(kappa, I, V, groups, W)
+    got = plant_polar.polar_response(kappa, I, V, groups, W)
     w = ca.SX.sym("w")
-    sym = plant.polar_response(kappa, I, V, groups, w)
+    sym = plant_polar.polar_response(kappa, I, V, groups, w)
     fn = ca.Function("rows", [w], [sym[k] for k in want])
     at = [np.array(v).ravel() for v in fn.map(len(W))(W.reshape(1, -1))]
     for k, (key, ref_k) in enumerate(want.items()):
         scale = np.maximum(1.0, np.abs(ref_k))
         assert np.all(np.abs(got[key] - ref_k) <= 1e-9 * scale), key
         assert np.all(np.abs(at[k] - ref_k) <= 1e-9 * scale), key
-    assert np.allclose(plant.loop_gain_log2(kappa, I, V, groups, W), want["lnL2"], rtol=0, atol=1e-9)
+    assert np.allclose(plant_polar.loop_gain_log2(kappa, I, V, groups, W), want["lnL2"], rtol=0, atol=1e-9)
 
 
 def test_dense_check_with_its_map_built_once_matches_a_fresh_map():
