@@ -46,7 +46,7 @@ _STAB_GRID = np.logspace(math.log10(1.3), 2.5, 12)  # × W_c: no other crossover
 _GM_GRID = np.logspace(0.0, 2.5, 10)  # × W_180
 _RES_GRID = np.array([0.8, 0.93, 0.98, 1.0, 1.02, 1.07, 1.2])  # × each resonance
 _DENSE = 4000
-_DENSE_MAPS: dict = {}  # id of a dense-check Function -> (it, its map over _DENSE ratios, the ratios)
+_DENSE_RATIOS: dict = {}  # (lo, hi) of a dense check -> its ratios
 _LAG_KEYS = ("Wv", "Wh", "th", "td")
 
 
@@ -268,18 +268,20 @@ def full_x0(nlp, values) -> np.ndarray:
 
 
 def dense_worst_full(nlp, name, x, params):
-    """Smallest row value of a grid requirement on a dense grid of ratios, and where (the ratio)."""
+    """Smallest row value of a grid requirement on a dense grid of ratios, and where (the ratio).
+
+    The row's Function is called once on the design's numbers with the ratio
+    left symbolic, so CasADi folds everything the design fixes into constants
+    and the map over the dense grid evaluates only what depends on the ratio
+    (about a third of the cost of mapping the whole row, the design's part
+    evaluated 4000 times over).  The values agree with that to rounding (~1e-11).
+    """
     fn, (lo, hi) = nlp._dense[name]
-    # The mapped Function is built once per NLP and requirement: building a map of 4000 costs ~17 ms,
-    # close to evaluating it, and the refinement checks every grid after each of its solves.
-    # Keyed by the Function itself (NLPs of one structure share it, codesign.nlp_structure).
-    hit = _DENSE_MAPS.get(id(fn))
-    if hit is None or hit[0] is not fn:
-        if len(_DENSE_MAPS) >= 64:
-            _DENSE_MAPS.clear()
-        hit = _DENSE_MAPS[id(fn)] = (fn, fn.map(_DENSE), np.geomspace(lo, hi, _DENSE).reshape(1, -1))
-    _, mapped, ratios = hit
-    vals = np.array(mapped(x, params, ratios)).reshape(-1, _DENSE).min(axis=0)
-    ratios = ratios.ravel()
+    ratios = _DENSE_RATIOS.get((lo, hi))
+    if ratios is None:
+        ratios = _DENSE_RATIOS[(lo, hi)] = np.geomspace(lo, hi, _DENSE)
+    rho = ca.SX.sym("rho")
+    at = ca.Function("dense_at", [rho], [fn(ca.DM(x), ca.DM(params), rho)])
+    vals = np.array(at.map(_DENSE)(ratios.reshape(1, -1))).reshape(-1, _DENSE).min(axis=0)
     k = int(np.argmin(vals))
     return float(ratios[k]), float(vals[k])

@@ -136,7 +136,9 @@ def test_polar_rows_match_the_complex_response(name, args):
     assert np.allclose(plant_polar.loop_gain_log2(kappa, I, V, groups, W), want["lnL2"], rtol=0, atol=1e-9)
 
 
-def test_dense_check_with_its_map_built_once_matches_a_fresh_map():
+def test_dense_check_on_the_design_s_numbers_matches_the_whole_row_mapped():
+    """The dense check folds the design into constants (nlp_full.dense_worst_full): against the row's
+    Function mapped with the design as an input, as the refinement evaluated it before."""
     from codesign import load_problem
     from codesign.nlp import CoDesignNLP
     from codesign.nlp_full import _DENSE, dense_worst_full
@@ -147,9 +149,12 @@ def test_dense_check_with_its_map_built_once_matches_a_fresh_map():
     rng = np.random.default_rng(3)
     for name in nlp._grids:
         fn, (lo, hi) = nlp._dense[name]
-        for _ in range(2):  # the second call takes the built map
+        for _ in range(3):
             x = rng.uniform(0.2, 0.8, nlp.nx)
             ratios = np.geomspace(lo, hi, _DENSE)
-            fresh = np.array(fn.map(_DENSE)(x, params, ratios.reshape(1, -1))).reshape(-1, _DENSE).min(axis=0)
-            k = int(np.argmin(fresh))
-            assert dense_worst_full(nlp, name, x, params) == (float(ratios[k]), float(fresh[k]))
+            whole = np.array(fn.map(_DENSE)(x, params, ratios.reshape(1, -1))).reshape(-1, _DENSE).min(axis=0)
+            ratio, worst = dense_worst_full(nlp, name, x, params)
+            tol = 1e-9 * max(1.0, abs(whole.min()))
+            assert abs(worst - whole.min()) <= tol, name
+            k = int(np.nonzero(ratios == ratio)[0][0])  # a grid ratio, whose whole-row value is the minimum
+            assert whole[k] <= whole.min() + tol, name
