@@ -154,7 +154,7 @@ def _extrema(f, kinds, W, values, largest):
     kind = np.asarray(kinds)[inner]
     t = np.linspace(0.0, 1.0, 17)
     top = np.full(len(inner), -np.inf)
-    while True:
+    for _ in range(30):  # ÷8 a step: 30 steps take a grid cell far below 1e-12
         y = lo[:, None] + (hi - lo)[:, None] * t[None, :]
         v = sign[:, None] * f(np.repeat(kind, len(t)), np.exp(y.ravel())).reshape(y.shape)
         v = np.where(np.isnan(v), -np.inf, v)
@@ -219,7 +219,11 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
     # Every bracketed root at once: the bandwidth (|T|² = 1/2 below the first grid point under it),
     # the unit-gain crossovers, and the phase crossovers: Im L changes sign while Re L < 0 on both
     # sides (a notch of the hold, where L passes through 0, is not one).  All of them are kept, also
-    # those far above the crossover: polished together they cost one response call a step.
+    # those far above the crossover: polished together they cost one response call a step.  Where
+    # the hold and delay turn the phase by more than π in one grid cell (decades above the
+    # crossover, |L| ≪ 1), a cell can hold several sign changes; bisection may then settle on
+    # another of them than Brent's method did.  The count is the same (one per cell), and the gain
+    # margin, the smallest −20 log|L| over them, is set far below such cells, so no figure moves.
     T2 = np.abs(T) ** 2
     first = np.nonzero(T2 - 0.5 < 0.0)[0]
     bw_k = [first[0]] if len(first) and first[0] > 0 else []

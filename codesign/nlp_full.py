@@ -24,6 +24,12 @@ instances.  Per instance:
 Each grid requirement has a dense check (``dense_worst``) through a CasADi
 Function of the same row at one frequency ratio, so the refinement of
 :meth:`CoDesignNLP.refine` works unchanged.
+
+The rows are written for IPOPT's exact Hessian (issue 17): ``|L|`` as the sum
+of its factors' log-magnitudes and everything through ``1 + L`` from ``L`` in
+polar form (:mod:`codesign.plant_polar`), the same values as the complex
+products of :func:`codesign.plant.full_response_expressions` at about half
+the Hessian's cost.
 """
 
 from __future__ import annotations
