@@ -16,7 +16,8 @@ Frequencies are over ``ω_o`` (``W``); the caller turns them into rad/s.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -37,12 +38,13 @@ class LoopShape:
     ``impedance_peak`` is ``max |Z/k_s|`` over the impedance band;
     ``passivity_index`` ``min Re{Z_m}/|Z_m|`` over the passive band (None
     without a band); ``unstable_poles`` from the rational model and
-    ``nyquist_unstable`` from the exact loop.
+    ``nyquist_unstable`` from the exact loop (counted when first asked: the
+    metrics decide stability from the poles, and the count's 40 000-point
+    sweep was two fifths of an analysis).
     """
 
     stable: bool
     unstable_poles: int
-    nyquist_unstable: int
     bandwidth: float
     resonance_peak_db: float
     impedance_peak: float
@@ -51,6 +53,12 @@ class LoopShape:
     phase_crossovers: tuple[float, ...]
     gain_margin_db: float
     passivity_index: float | None
+    loop: tuple = field(default=(), repr=False, compare=False)  # (kappa, I, V, groups) of the instance
+
+    @cached_property
+    def nyquist_unstable(self) -> int:
+        """Closed-loop poles in the right half plane by the Nyquist criterion (:func:`nyquist_unstable`)."""
+        return nyquist_unstable(*self.loop)
 
 
 def response(kappa, I, V, groups, W):
@@ -213,7 +221,6 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
 
     p = poles(kappa, I, V, groups)
     unstable = int(np.count_nonzero(p.real >= 0.0))
-    nyq = nyquist_unstable(kappa, I, V, groups)
     lnW = np.log(W)
 
     # Every bracketed root at once: the bandwidth (|T|² = 1/2 below the first grid point under it),
@@ -280,5 +287,5 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
         # infimum over the band is at most 0: 0 for a passive actuator, negative otherwise.
         at_band = float(_index(Zz[len(Wz) + 1:len(Wz) + 2], np.array([passive_band]))[0])
         passivity = min(0.0, float(best[2]), at_band)
-    return LoopShape(unstable == 0, unstable, nyq, bandwidth, 10.0 * math.log10(peak), imp,
-                     crossovers, pm, phase_x, gm, passivity)
+    return LoopShape(unstable == 0, unstable, bandwidth, 10.0 * math.log10(peak), imp,
+                     crossovers, pm, phase_x, gm, passivity, (kappa, I, V, dict(groups)))

@@ -189,7 +189,6 @@ def scalar_loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: 
 
     p = loopshape.poles(kappa, I, V, groups)
     unstable = int(np.count_nonzero(p.real >= 0.0))
-    nyq = loopshape.nyquist_unstable(kappa, I, V, groups)
 
     below = np.abs(T) ** 2 - 0.5
     first = np.nonzero(below < 0.0)[0]
@@ -239,5 +238,5 @@ def scalar_loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: 
         # infimum over the band is at most 0: 0 for a passive actuator, negative otherwise.
         passivity = min(0.0, _extremum(lambda w: float(index(w)), Wp, index(Wp), largest=False),
                         float(index(passive_band)))
-    return loopshape.LoopShape(unstable == 0, unstable, nyq, bandwidth, 10.0 * math.log10(peak), imp,
-                     crossovers, pm, tuple(phase_x), gm, passivity)
+    return loopshape.LoopShape(unstable == 0, unstable, bandwidth, 10.0 * math.log10(peak), imp,
+                     crossovers, pm, tuple(phase_x), gm, passivity, (kappa, I, V, dict(groups)))
