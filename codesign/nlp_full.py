@@ -24,6 +24,12 @@ instances.  Per instance:
 Each grid requirement has a dense check (``dense_worst``) through a CasADi
 Function of the same row at one frequency ratio, so the refinement of
 :meth:`CoDesignNLP.refine` works unchanged.
+
+The rows are written for IPOPT's exact Hessian (issue 17): ``|L|`` as the sum
+of its factors' log-magnitudes and everything through ``1 + L`` from ``L`` in
+polar form (:mod:`codesign.plant_polar`), the same values as the complex
+products of :func:`codesign.plant.full_response_expressions` at about half
+the Hessian's cost.
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from . import loopshape, plant, scenarios
+from . import loopshape, plant, plant_polar, scenarios
 from .spec import DESIGN_KEYS, PLANT_KEYS
 
 __all__ = ["build_full", "dense_worst_full", "full_x0"]
@@ -46,15 +52,12 @@ _STAB_GRID = np.logspace(math.log10(1.3), 2.5, 12)  # × W_c: no other crossover
 _GM_GRID = np.logspace(0.0, 2.5, 10)  # × W_180
 _RES_GRID = np.array([0.8, 0.93, 0.98, 1.0, 1.02, 1.07, 1.2])  # × each resonance
 _DENSE = 4000
+_DENSE_RATIOS: dict = {}  # (lo, hi) of a dense check -> its ratios
 _LAG_KEYS = ("Wv", "Wh", "th", "td")
 
 
 def _softplus(x, sharp=30.0):
     return ca.log(1.0 + ca.exp(sharp * x)) / sharp
-
-
-def _mag2(r, which):
-    return r[f"{which}_re"] ** 2 + r[f"{which}_im"] ** 2
 
 
 def _instances(values, problem=None):
@@ -104,9 +107,24 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
         ubg.extend([ca.inf] * (size[0] - start))
         rows.append(_Rows(name, start, size[0]))
 
-    def resp(i, W):
+    def lnL2(i, W):
+        # ln|L|² as the sum of its factors' logs: the gain rows need no phase, and this costs the
+        # Hessian a fraction of ln(L_re² + L_im²) through the complex products (the same value).
         _, _, kappa, I, V, groups, _ = insts[i]
-        return plant.full_response_expressions(kappa, I, V, groups, W)
+        return plant_polar.loop_gain_log2(kappa, I, V, groups, W)
+
+    def polar(i, W):
+        _, _, kappa, I, V, groups, _ = insts[i]
+        return plant_polar.polar_response(kappa, I, V, groups, W)
+
+    def lnT2(i, W):
+        return polar(i, W)["lnT2"]
+
+    def lnZ2(i, W):
+        return polar(i, W)["lnZ2"]
+
+    def minus_z_im_over_abs(i, W):
+        return polar(i, W)["index"]
 
     def grid(name, slot, base_grid, scale_of, row_of, which, res=False, dense_range=(1e-3, 1.0)):
         """Rows of ``row_of(i, W, relax)`` at ``W = scale_of(i)·ρ`` on the grid and its refinement slots,
@@ -160,7 +178,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                 exprs.append(pm - math.radians(req.required) * ca.exp(lvl))
 
             def stab(i, W, relax):
-                row = -ca.log(_mag2(resp(i, W), "L"))
+                row = -lnL2(i, W)
                 if relax:  # a resonance below the crossover has |L| > 1 legitimately
                     row = row + 20.0 * _softplus(ca.log(1.3 * ca.exp(w_cs[i])) - ca.log(W))
                 return row
@@ -176,7 +194,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                 continue
 
             def gm_row(i, W, relax):
-                row = -0.5 * ca.log(_mag2(resp(i, W), "L")) - floor - lvl
+                row = -0.5 * lnL2(i, W) - floor - lvl
                 if relax:  # a resonance below the phase crossover is not bounded by the gain margin
                     row = row + 20.0 * _softplus(w_180[i] - ca.log(W))
                 return row
@@ -185,8 +203,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                            dense_range=(1.0, 1e4)))
         elif metric == "passivity_index":
             def pass_row(i, W, relax):
-                r = resp(i, W)
-                return ca.log(1.0 + (-r["Z_im"]) / ca.sqrt(_mag2(r, "Z"))) - lvl
+                return ca.log(1.0 + minus_z_im_over_abs(i, W)) - lvl
 
             # The index tends to 0 towards 0 Hz, so the check starts where the grid does.
             add(name, grid(name, "pass", _PASS_GRID, lambda i: req.band / insts[i][6], pass_row, every,
@@ -194,16 +211,16 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
         elif metric == "resonance_peak_db":
             ceiling = req.required * math.log(10.0) / 10.0
             add(name, grid(name, "peak", _PEAK_GRID, lambda i: ca.exp(w_cs[i]),
-                           lambda i, W, relax: ceiling - 2.0 * lvl - ca.log(_mag2(resp(i, W), "T")), every,
+                           lambda i, W, relax: ceiling - 2.0 * lvl - lnT2(i, W), every,
                            res=True, dense_range=(1e-3, 1e4)))
         elif metric == "closed_loop_bandwidth":
             add(name, grid(name, "bw", _BW_GRID, lambda i: req.required * ca.exp(lvl) / insts[i][6],
-                           lambda i, W, relax: ca.log(2.0 * _mag2(resp(i, W), "T")), every))
+                           lambda i, W, relax: math.log(2.0) + lnT2(i, W), every))
         elif metric == "impedance_peak":
             add(name, grid(name, "imp", _IMP_GRID,
                            lambda i: (req.band / insts[i][6]) if req.band is not None else 1.0,
                            lambda i, W, relax: ln_req - ca.log(insts[i][1]["spring_rate"])
-                           - 0.5 * ca.log(_mag2(resp(i, W), "Z")) - lvl,
+                           - 0.5 * lnZ2(i, W) - lvl,
                            every))
         elif metric.startswith("duty_"):  # issue 15: the cycle's rows on each instance (codesign.duty)
             from .duty import direction_areas, nlp_rows
@@ -222,7 +239,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
     g = [ca.vertcat(*g)] if g else []
     for i in every:
         _, _, kappa, I, V, groups, _ = insts[i]
-        g.append(ca.log(_mag2(resp(i, ca.exp(w_cs[i])), "L")))
+        g.append(lnL2(i, ca.exp(w_cs[i])))
         lbg.append(0.0)
         ubg.append(0.0)
         if w_180[i] is not None:
@@ -257,9 +274,20 @@ def full_x0(nlp, values) -> np.ndarray:
 
 
 def dense_worst_full(nlp, name, x, params):
-    """Smallest row value of a grid requirement on a dense grid of ratios, and where (the ratio)."""
+    """Smallest row value of a grid requirement on a dense grid of ratios, and where (the ratio).
+
+    The row's Function is called once on the design's numbers with the ratio
+    left symbolic, so CasADi folds everything the design fixes into constants
+    and the map over the dense grid evaluates only what depends on the ratio
+    (about a third of the cost of mapping the whole row, the design's part
+    evaluated 4000 times over).  The values agree with that to rounding (~1e-11).
+    """
     fn, (lo, hi) = nlp._dense[name]
-    ratios = np.geomspace(lo, hi, _DENSE)
-    vals = np.array(fn.map(_DENSE)(x, params, ratios.reshape(1, -1))).reshape(-1, _DENSE).min(axis=0)
+    ratios = _DENSE_RATIOS.get((lo, hi))
+    if ratios is None:
+        ratios = _DENSE_RATIOS[(lo, hi)] = np.geomspace(lo, hi, _DENSE)
+    rho = ca.SX.sym("rho")
+    at = ca.Function("dense_at", [rho], [fn(ca.DM(x), ca.DM(params), rho)])
+    vals = np.array(at.map(_DENSE)(ratios.reshape(1, -1))).reshape(-1, _DENSE).min(axis=0)
     k = int(np.argmin(vals))
     return float(ratios[k]), float(vals[k])

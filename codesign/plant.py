@@ -37,6 +37,8 @@ __all__ = [
     "crossover_polynomial",
     "extended_groups",
     "extra_factors",
+    "full_loop_complex",
+    "full_response_complex",
     "full_response_expressions",
     "loop_phase",
     "magnitude_polynomials",
@@ -255,6 +257,27 @@ def _is_symbolic(*values) -> bool:
     return any(isinstance(v, (ca.SX, ca.MX, ca.DM)) for v in values)
 
 
+def _extra_complex(groups: dict, W: np.ndarray):
+    """:func:`extra_factors` in numpy's complex arithmetic: ``(H, 1/N_h)`` as complex arrays."""
+    H = np.ones(W.shape, dtype=complex)
+    if "Wv" in groups:
+        x = W / groups["Wv"]
+        H /= 1.0 - x * x + 2j * groups["zv"] * x
+    if "Wh" in groups:
+        x = W / groups["Wh"]
+        n = 1.0 / (1.0 - x * x + 2j * groups["zh"] * x)
+    else:
+        n = np.ones(W.shape, dtype=complex)
+    H *= groups.get("r", 1.0) * n
+    if "th" in groups:
+        # Zero-order hold (1 − e^{−jWθ})/(jWθ) = e^{−jWθ/2}·sin(Wθ/2)/(Wθ/2).
+        half = 0.5 * W * groups["th"]
+        H *= np.sin(half) / half * np.exp(-1j * half)
+    if "td" in groups:
+        H *= np.exp(-1j * W * groups["td"])
+    return H, n
+
+
 def extra_factors(groups: dict, W):
     """The completed plant's loop factor ``H(jW)`` and oil factor ``1/N_h(jW)``, each (re, im).
 
@@ -269,8 +292,10 @@ def extra_factors(groups: dict, W):
     (H_re, H_im, Nh_re, Nh_im)
         ``H`` = digital · valve stage · ``r/N_h``; ``1/N_h`` (1 without a piston mass).
     """
-    symbolic = _is_symbolic(W, *groups.values())
-    sin, cos = (ca.sin, ca.cos) if symbolic else (np.sin, np.cos)
+    if not _is_symbolic(W, *groups.values()):
+        H, n = _extra_complex(groups, np.asarray(W, dtype=float))
+        return H.real, H.imag, n.real, n.imag
+    sin, cos = ca.sin, ca.cos
     one = 1.0 + 0.0 * W
     H_re, H_im = one, 0.0 * W
     if "Wv" in groups:
@@ -293,6 +318,35 @@ def extra_factors(groups: dict, W):
     return H_re, H_im, n_re, n_im
 
 
+def _loop_complex(kappa, I, V, groups: dict, W: np.ndarray):
+    """``L(jW)`` as a complex array, and ``1/N_h`` (re, im) for the impedance."""
+    S = 1j * W
+    H_re, H_im, n_re, n_im = extra_factors(groups, W)  # looked up here: the tests mutate the model there
+    # The paper's loop κV(S + I)/(S²(S + V)) times H: digital · valve stage · r/N_h.
+    return kappa * V * (S + I) / (S * S * (S + V)) * (H_re + 1j * H_im), n_re, n_im
+
+
+def full_loop_complex(kappa, I, V, groups: dict, W):
+    """``L(jW)`` of the completed plant alone, a complex numpy array (what the Nyquist count needs)."""
+    return _loop_complex(kappa, I, V, groups, np.asarray(W, dtype=float))[0]
+
+
+def full_response_complex(kappa, I, V, groups: dict, W):
+    """``T``, ``Z/k_s`` and ``L`` of the completed plant at ``S = jW`` as complex numpy arrays.
+
+    The numeric twin of :func:`full_response_expressions` (the same formulas
+    in numpy's complex arithmetic, the same numbers up to rounding): one
+    product per factor instead of the real/imaginary temporaries the CasADi
+    form needs, so the analysis (:mod:`codesign.loopshape`) pays little per call.
+    """
+    W = np.asarray(W, dtype=float)
+    L, n_re, n_im = _loop_complex(kappa, I, V, groups, W)
+    one_L = 1.0 + L
+    r = groups.get("r", 1.0)
+    # Z/k_s = −(1 − (1 − r)/N_h)/(1 + L)
+    return L / one_L, -(1.0 - (1.0 - r) * (n_re + 1j * n_im)) / one_L, L
+
+
 def full_response_expressions(kappa, I, V, groups: dict, W):
     """``T``, ``Z/k_s`` and ``L`` of the completed plant at ``S = jW``, in real and imaginary parts.
 
@@ -304,6 +358,9 @@ def full_response_expressions(kappa, I, V, groups: dict, W):
     dict
         Keys of :data:`RESPONSE_OUTPUTS`.
     """
+    if not _is_symbolic(kappa, I, V, W, *groups.values()):
+        T, Z, L = full_response_complex(kappa, I, V, groups, W)
+        return {"T_re": T.real, "T_im": T.imag, "Z_re": Z.real, "Z_im": Z.imag, "L_re": L.real, "L_im": L.imag}
     base = response_expressions(kappa, I, V, W)
     H_re, H_im, n_re, n_im = extra_factors(groups, W)
     L_re, L_im = _cmul(base["L_re"], base["L_im"], H_re, H_im)
