@@ -83,7 +83,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vary", action="append", required=True, type=_vary, metavar="PATH=START:STOP:N",
                    help="a dotted path into the task file, two quantities with units, a count (repeatable)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=_workers, metavar="N", help="worker processes of a local dask cluster (default 2); 1 solves the points in this process, without dask")
+    where.add_argument("--workers", type=_workers, metavar="N",
+                       help="worker processes of a local dask cluster (default 2); 1 solves the points in this "
+                            "process, without dask")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="an existing dask scheduler, tcp://host:port (exit 2 if it does not answer in 3 s)")
     p.add_argument("-o", "--output", metavar="DIR", help="results folder (default: results/<task file stem>/sweep/)")
