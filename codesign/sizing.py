@@ -42,6 +42,12 @@ MONOMIAL_REQUIREMENTS = ("force", "speed", "power", "large_force_bandwidth", "fo
 
 _HOLD_TOL = 1e-8
 
+#: Clarabel's tolerances, tighter than its defaults (1e-8): a later leximin stage holds the
+#: earlier levels just below their optimum (``_HOLD_TOL``), where the defaults left its
+#: level uncertain by ~1e-5 and the answer depending on the GP's form (parametric or not)
+#: by ~1e-6; with these, by ~1e-7, at the same cost.
+_CLARABEL = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "tol_ktratio": 1e-8}
+
 # The paper's prototype loop (section IV-C), a stable start for the controller.
 _PAPER_KAPPA, _PAPER_I = 2.0, 0.3
 
@@ -156,27 +162,170 @@ def _values(problem: Problem, variables) -> dict:
         elif p.fixed:
             out[sym] = p.value
         else:
-            out[sym] = variables[key]
+            out[sym] = variables.get(key)
     return out
 
 
-def _solve(prob, what: str) -> str:
+def _solve(prob, what: str, checked: bool = False) -> str:
+    """Solve the GP ``prob`` and return its status (``checked``: its DGP form is known good)."""
     cp = _cvxpy()
 
-    if not prob.is_dgp():
+    if not checked and not prob.is_dgp():
         raise SizingError(f"{what}: the static model is not a geometric program")
     try:
         with warnings.catch_warnings():
             # cvxpy warns of inaccurate solutions; the status is checked instead.
             warnings.simplefilter("ignore", UserWarning)
-            prob.solve(gp=True)
+            prob.solve(gp=True, solver="CLARABEL", **_CLARABEL)
     except cp.SolverError as exc:
         raise SizingError(f"{what}: the GP solver failed ({exc})") from None
     return prob.status
 
 
+#: The model symbols each static requirement involves: one over fixed values only is a constant.
+_SYMBOLS = {
+    "force": ("P_s", "A"),
+    "speed": ("Q_o", "A"),
+    "power": ("P_s", "A", "Q_o"),
+    "large_force_bandwidth": ("k_s", "Q_o", "P_s", "A"),
+    "force_resolution": ("k_s", "delta"),
+    "spring_travel": ("P_s", "A", "k_s"),
+}
+
+
+class _Static:
+    """What the GPs of one problem are built from: their structure (``key``) and numbers.
+
+    Problems of one structure (the same free keys, present requirements, senses and
+    weights: catalog candidates, sweep points) share the compiled GPs of
+    :mod:`codesign.gp_cache` and pass their own numbers.
+    """
+
+    def __init__(self, problem: Problem):
+        import threading
+
+        self.free = [k for k in GP_KEYS if problem.parameter(k) is not None and not problem.parameter(k).fixed]
+        free_syms = {GP_KEYS[k] for k in self.free}
+        self.present = [n for n in MONOMIAL_REQUIREMENTS if problem.requirement(n) is not None]
+        weights = {n: w for n, w in problem.weights if n in self.present}
+        self.weights = weights or {n: 1.0 for n in self.present}
+        self.weighted = bool(weights)
+        self.absent = tuple(s for k, s in GP_KEYS.items() if problem.parameter(k) is None)
+        self.rod = problem.parameter("rod_diameter") is not None
+        # A requirement over fixed parameters only is a plain comparison, not a
+        # constraint: it holds or it makes the task infeasible, and cvxpy never sees it.
+        floats = _values(problem, {k: 1.0 for k in self.free})  # the free ones unused by a constant
+        self.constant = [n for n in self.present if not free_syms & set(_SYMBOLS[n])]
+        self.holds = all(_constraint(problem, n, floats, 1.0) for n in self.constant)
+        self.varied = [n for n in self.present if n not in self.constant]
+        self.senses = tuple(problem.requirement(n).sense for n in self.present)
+        self.key = (threading.get_ident(), tuple(self.free), tuple(self.present), self.senses, self.absent,
+                    self.rod, tuple(self.weights.items()), tuple(self.constant))
+        n = {}
+        for key in self.free:
+            p = problem.parameter(key)
+            n[f"lo:{key}"], n[f"hi:{key}"] = p.lower, p.upper
+        for key, sym in GP_KEYS.items():
+            p = problem.parameter(key)
+            if p is not None and p.fixed:
+                n[f"fix:{sym}"] = p.value
+        for name in self.present:  # a constant one may still be pushed, if weighted
+            req = problem.requirement(name)
+            n[f"req:{name}"] = req.required
+            if name == "power":
+                n["point_force"] = req.point_force
+        if self.rod:
+            n["rod"] = math.pi * problem.parameter("rod_diameter").lower ** 2 / 4.0
+        self.numbers = n
+
+    def base(self, gp):
+        """The free variables, their bounds and the model's symbols, into ``gp``."""
+        cp = gp.cp
+        variables = {k: cp.Variable(pos=True, name=k) for k in self.free}
+        bounds = []
+        for key in self.free:
+            bounds += [variables[key] >= gp.num(f"lo:{key}"), variables[key] <= gp.num(f"hi:{key}")]
+        v = {}
+        for key, sym in GP_KEYS.items():
+            v[sym] = variables[key] if key in variables else (None if sym in self.absent else gp.num(f"fix:{sym}"))
+        gp.handles["variables"] = variables
+        return variables, bounds, v
+
+    def constraint(self, gp, v, name, scale=None):
+        """``margin_name ≥ scale`` as a DGP constraint, its numbers ``gp``'s (``scale`` None: 1)."""
+        sense = self.senses[self.present.index(name)]
+        req = gp.num(f"req:{name}")
+        if name == "force" and self.rod:
+            # A single rod retracts on the annulus: P_s (A − πd²/4) ≥ F, a posynomial ≤ 1 (the rod at its
+            # thinnest, so the certificate stays a necessary condition).
+            pushed = req if scale is None else req * scale
+            return pushed / (v["P_s"] * v["A"]) + gp.num("rod") / v["A"] <= 1
+        if name == "power":
+            P_s, A, Q_o = v["P_s"], v["A"], v["Q_o"]
+            pushed = req if scale is None else req * scale
+            return gp.num("point_force") / (P_s * A) + pushed ** 2 * A**2 / Q_o**2 <= 1
+        achieved = _exprs(v)[name]
+        if sense == "min":
+            return achieved >= (req if scale is None else req * scale)
+        return (achieved if scale is None else achieved * scale) <= req
+
+    def hard(self, gp, v, names):
+        return [self.constraint(gp, v, n) for n in names if n in self.varied]
+
+    def gp(self, cp, kind: tuple, build, extra=None):
+        """The compiled GP of ``kind`` for this structure, loaded with this problem's numbers."""
+        from .gp_cache import compiled
+
+        numbers = self.numbers if extra is None else {**self.numbers, **extra}
+        return compiled(cp, self.key + kind, numbers, build)
+
+
+def _feasibility_gp(cp, st: _Static):
+    def build(gp):
+        _, bounds, v = st.base(gp)
+        gp.prob = cp.Problem(cp.Minimize(1), bounds + st.hard(gp, v, st.present))
+
+    return st.gp(cp, ("check",), build)
+
+
+def _window_gp(cp, st: _Static, key: str, sense: str):
+    def build(gp):
+        variables, bounds, v = st.base(gp)
+        objective = (cp.Minimize if sense == "min" else cp.Maximize)(variables[key])
+        gp.prob = cp.Problem(objective, bounds + st.hard(gp, v, st.present))
+
+    return st.gp(cp, ("window", key, sense), build)
+
+
+def _stage_gp(cp, st: _Static, fixed: Mapping[str, float], active: tuple[str, ...]):
+    """A static leximin stage: ``active`` pushed to ``τ^w``, ``fixed`` held just below its level."""
+    held = tuple(n for n in fixed if n in st.varied)
+
+    def build(gp):
+        _, bounds, v = st.base(gp)
+        tau = cp.Variable(pos=True, name="tau")
+        cons = bounds + [tau >= math.exp(-LEVEL_CAP), tau <= math.exp(LEVEL_CAP)]
+        cons += st.hard(gp, v, [n for n in st.present if n not in st.weights])
+        cons += [st.constraint(gp, v, n, gp.num(f"hold:{n}")) for n in held]
+        pushed = {n: st.constraint(gp, v, n, tau ** st.weights[n]) for n in active}
+        gp.prob = cp.Problem(cp.Maximize(tau), cons + list(pushed.values()))
+        gp.handles.update(tau=tau, pushed=pushed)
+
+    # Held just below the level reached: held exactly at a flat optimum
+    # (the power point's, in A) the set has no interior for the solver.
+    extra = {f"hold:{n}": math.exp(st.weights[n] * fixed[n] - _HOLD_TOL) for n in held}
+    return st.gp(cp, ("stage", held, tuple(active)), build, extra)
+
+
+def _ok(cp, status) -> bool:
+    return status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+
+
 def size(problem: Problem, windows: bool = True) -> Sizing:
     """Feasible windows and the static leximin start for ``problem``.
+
+    Each GP is compiled once per structure (:mod:`codesign.gp_cache`): a
+    problem of a structure met before re-solves the kept GPs with its numbers.
 
     Parameters
     ----------
@@ -195,33 +344,19 @@ def size(problem: Problem, windows: bool = True) -> Sizing:
         The solver failed without an answer.
     """
     cp = _cvxpy()
-
-    present = [n for n in MONOMIAL_REQUIREMENTS if problem.requirement(n) is not None]
-    free = [k for k in GP_KEYS if problem.parameter(k) is not None and not problem.parameter(k).fixed]
-    variables = {k: cp.Variable(pos=True, name=k) for k in free}
-    bounds = []
-    for key in free:
-        p = problem.parameter(key)
-        bounds += [variables[key] >= p.lower, variables[key] <= p.upper]
-    v = _values(problem, variables)
-
-    # A requirement over fixed parameters only is a plain comparison, not a
-    # constraint: it holds or it makes the task infeasible, and cvxpy never sees it.
-    constant = [c for c in (_constraint(problem, n, v, 1.0) for n in present) if isinstance(c, bool)]
-
-    def hard(names):
-        return [c for c in (_constraint(problem, n, v, 1.0) for n in names) if not isinstance(c, bool)]
+    st = _Static(problem)
+    free = st.free
 
     want_windows = windows
     windows: dict[str, tuple[float, float]] = {}
-    if not all(constant):
+    if not st.holds:
         status = "infeasible"
     elif free:
-        check = cp.Problem(cp.Minimize(1), bounds + hard(present))
-        status = _solve(check, "feasibility")
+        check, checked = _feasibility_gp(cp, st)
+        status = _solve(check.prob, "feasibility", checked)
     else:  # nothing free: every requirement was a constant comparison, and all held
         status = "optimal"
-    feasible = status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+    feasible = _ok(cp, status)
     if not feasible and status != cp.INFEASIBLE:
         raise SizingError(f"feasibility: unexpected GP status '{status}'")
 
@@ -230,45 +365,35 @@ def size(problem: Problem, windows: bool = True) -> Sizing:
     if feasible and want_windows:
         for key in free:
             ends = []
-            for sense in (cp.Minimize, cp.Maximize):
-                prob = cp.Problem(sense(variables[key]), bounds + hard(present))
-                st = _solve(prob, f"window of {key}")
-                if st not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-                    raise SizingError(f"window of {key}: unexpected GP status '{st}'")
-                ends.append(float(variables[key].value))
+            for sense in ("min", "max"):
+                gp, checked = _window_gp(cp, st, key, sense)
+                status_end = _solve(gp.prob, f"window of {key}", checked)
+                if not _ok(cp, status_end):
+                    raise SizingError(f"window of {key}: unexpected GP status '{status_end}'")
+                ends.append(float(gp.handles["variables"][key].value))
             windows[key] = (min(ends), max(ends))
 
-    weights = {n: w for n, w in problem.weights if n in present}
-    if not weights:
-        weights = {n: 1.0 for n in present}
+    weights = st.weights
     levels: dict[str, float] = {}
     start = {p.name: (p.value if p.fixed else math.sqrt(p.lower * p.upper)) for p in problem.parameters}
     if feasible and free and weights:
 
         def stage(fixed, active, warm):
-            tau = cp.Variable(pos=True, name="tau")
-            cons = bounds + [tau >= math.exp(-LEVEL_CAP), tau <= math.exp(LEVEL_CAP)]
-            cons += hard([n for n in present if n not in weights])
-            # Held just below the level reached: held exactly at a flat optimum
-            # (the power point's, in A) the set has no interior for the solver.
-            cons += [c for c in (_constraint(problem, n, v, math.exp(weights[n] * lvl - _HOLD_TOL))
-                                 for n, lvl in fixed.items()) if not isinstance(c, bool)]
-            pushed = {n: _constraint(problem, n, v, tau ** weights[n]) for n in active}
-            prob = cp.Problem(cp.Maximize(tau), cons + list(pushed.values()))
+            gp, checked = _stage_gp(cp, st, fixed, active)
             try:
-                st = _solve(prob, "static leximin")
+                status_stage = _solve(gp.prob, "static leximin", checked)
             except SizingError:
-                st = "solver_error"
-            if st not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+                status_stage = "solver_error"
+            if not _ok(cp, status_stage):
                 if warm is None:
-                    raise SizingError(f"static leximin: unexpected GP status '{st}'")
+                    raise SizingError(f"static leximin: unexpected GP status '{status_stage}'")
                 # A later stage the solver could not finish (badly scaled): the previous
                 # stage's design is a start as good, its levels held for the rest.
                 return Stage(math.log(float(warm["tau"])), {n: 1.0 for n in active}, warm)
-            lam = {n: float(c.dual_value) for n, c in pushed.items()}
-            sol = {k: float(variables[k].value) for k in free}
-            sol["tau"] = float(tau.value)
-            return Stage(math.log(float(tau.value)), lam, sol)
+            lam = {n: float(c.dual_value) for n, c in gp.handles["pushed"].items()}
+            sol = {k: float(gp.handles["variables"][k].value) for k in free}
+            sol["tau"] = float(gp.handles["tau"].value)
+            return Stage(math.log(sol["tau"]), lam, sol)
 
         try:
             result = leximin(stage, weights)
@@ -276,9 +401,9 @@ def size(problem: Problem, windows: bool = True) -> Sizing:
             start.update({k: v for k, v in result.solution.items() if k != "tau"})
         except SizingError:
             # The static leximin is only the NLP's start: the feasibility check's point will do.
-            check = cp.Problem(cp.Minimize(1), bounds + hard(present))
-            if _solve(check, "feasibility") in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-                start.update({k: float(variables[k].value) for k in free})
+            check, checked = _feasibility_gp(cp, st)
+            if _ok(cp, _solve(check.prob, "feasibility", checked)):
+                start.update({k: float(check.handles["variables"][k].value) for k in free})
     for name, default in (("kappa", _PAPER_KAPPA), ("I", _PAPER_I)):
         p = problem.parameter(name)
         if not p.fixed:
