@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
-__all__ = ["CompiledGP", "compiled", "clear", "CACHE_MAX", "PARAMETRIC"]
+__all__ = ["CACHE_MAX", "PARAMETRIC", "CompiledGP", "clear", "compiled"]
 
 #: Compiled GPs kept (least recently used first out).
 CACHE_MAX = 64

@@ -8,17 +8,14 @@ unique; there both starts are checked to reach the same static levels, by the fo
 """
 
 import math
-import sys
 from pathlib import Path
 
 import pytest
+from random_tasks import random_tasks
 
-from codesign import gp_cache, load_problem, parse_problem
+from codesign import SpecError, gp_cache, load_problem, parse_problem
 from codesign.catalog import Candidate, ValvePart, _variant, load_springs
 from codesign.sizing import size
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from random_tasks import random_tasks  # noqa: E402
 
 SHIPPED = sorted(str(p) for p in Path("problems").glob("*.yaml"))
 REL = 1e-6
@@ -129,8 +126,8 @@ def test_kept_gp_equals_a_fresh_plain_one_on_random_tasks():
     for task in random_tasks(24, seed=5):
         try:
             tasks.append(parse_problem(task, source="random.yaml"))
-        except Exception:  # noqa: BLE001 - a task the parser refuses is not this test's subject
-            continue
+        except SpecError:  # a task the parser refuses is not this test's subject
+            pass
     assert len(tasks) >= 15
     feasible = 0
     for problem in tasks:
