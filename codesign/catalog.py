@@ -7,13 +7,19 @@ A valve catalog lists ``rated_flow`` at ``rated_pressure_drop``, ``bandwidth``
 and optionally ``rated_current``; at the task's supply pressure the no-load
 flow is ``rated_flow √(P_s / rated_pressure_drop)``.
 
-The search is exact over the discrete choices: every combination is either
-skipped for a reason that is certain — its rate lies outside the GP's global
-window of spring rates for the static requirements, or the part's travel
-cannot hold the stall force even at the smallest piston — or solved in full
-(the leximin NLP with every other free parameter re-optimised).  The best
-combination is the one whose sorted weighted log-margins are lexicographically
-largest.
+Every combination is either skipped for a stated reason or solved in full (the
+leximin NLP with every other free parameter re-optimised).  Most reasons are
+certain: its rate lies outside the GP's global window of spring rates for the
+static requirements, the part's travel cannot hold the stall force even at the
+smallest piston, another combination has the same rate with more travel, or the
+GP's global bound on its first leximin level is below the chosen combination's.
+One is local (issue 17: a full solve costs some ten NLP runs, and the GP's bound
+knows nothing of the dynamic requirements): its first leximin stage, run from its
+GP start and from the chosen design (:mod:`codesign.catalog_screen`), falls short
+of the chosen combination's first level by more than
+:data:`~codesign.catalog_screen.SCREEN_MARGIN`.  The combinations are solved in
+the order of that screen, the likely winner first.  The best combination is the
+one whose sorted weighted log-margins are lexicographically largest.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from .catalog_screen import SCREEN_MARGIN, screen_level
 from .errors import printable
 from .optimize import Solution, SolveError, solve
 from .sizing import SizingError, size
@@ -420,14 +427,28 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
         weighted = set(dict(problem.weights))
         bound = min(vs.levels.values()) if vs.levels and set(vs.levels) <= weighted else math.inf
         bounded.append((bound, c, vs))
-    bounded.sort(key=lambda bc: -bc[0])
+    # The full solves go in the order of each combination's first level by the screen (one local
+    # NLP stage from its GP start; the GP's bound where there is none), the likely winner first,
+    # so that the bounds below skip the rest.
+    screens = {id(c): screen_level(_variant(problem, c), vs) for _, c, vs in bounded}
+    bounded.sort(key=lambda bc: -(screens[id(bc[1])] if screens[id(bc[1])] is not None else bc[0]))
     solved = []
-    first_best = -math.inf
+    first_best, chosen = -math.inf, None
     for k, (bound, c, vs) in enumerate(bounded):
         if bound < first_best - 1e-6:
             outcomes.append(Outcome(c, None, f"cannot beat the chosen combination: its static margins reach at most "
                                              f"level {bound:.4f}, below the chosen {first_best:.4f}"))
             continue
+        screen = screens[id(c)]
+        if screen is not None and chosen is not None and screen < first_best - SCREEN_MARGIN:
+            # Short by more than the margin from its GP start: from the chosen design too, before it is skipped.
+            again = screen_level(_variant(problem, c), vs, also=chosen.solution.analysis.design.to_dict())
+            screen = max(screen, again) if again is not None else screen
+            if screen < first_best - SCREEN_MARGIN:
+                outcomes.append(Outcome(c, None, f"cannot beat the chosen combination: its first leximin level from "
+                                                 f"the GP's start and the chosen design (a local NLP stage) is "
+                                                 f"{screen:.4f}, below the chosen {first_best:.4f}"))
+                continue
         try:
             # Diagnosed only if it ends up the closest infeasible one (below): cheaper.
             # The bound's GP is the solve's: its start and certificate (its windows, only the
@@ -439,8 +460,8 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
                 progress(k + 1, len(bounded))
             continue
         solved.append(o)
-        if o.feasible:
-            first_best = max(first_best, o.solution.leximin[0])
+        if o.feasible and o.solution.leximin[0] > first_best:
+            first_best, chosen = o.solution.leximin[0], o
         if progress:
             progress(k + 1, len(bounded))
     feasible = [o for o in solved if o.feasible]

@@ -1,4 +1,4 @@
-"""Catalog parts: the pruned search against brute force, the chosen rate and travel, the files."""
+"""Catalog parts: the pruned search against an exhaustive one, the chosen rate and travel, the files."""
 
 import json
 import math
@@ -35,32 +35,6 @@ def _task(tmp_path, springs=SPRINGS, valves=VALVES, n=2):
     path = tmp_path / "task.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
-
-
-def _lex_better(a, b, tol=1e-6):
-    for x, y in zip(a, b):
-        if abs(x - y) > tol:
-            return x > y
-    return False
-
-
-def test_pruned_search_agrees_with_brute_force(tmp_path):
-    problem = load_problem(_task(tmp_path))
-    choice = choose_parts(problem)
-    springs, valves = load_springs(tmp_path / "springs.yaml"), load_valves(tmp_path / "valves.yaml")
-    best = None
-    for s in springs:
-        for n in (1, 2):
-            for v in valves:
-                # the verdict and the leximin are all this needs: no relaxations of the infeasible ones
-                sol = solve(_variant(problem, Candidate(s, n, v)), diagnose=False)
-                if sol.status == "optimal" and (best is None or _lex_better(sol.leximin, best[1])):
-                    best = ((s.part, n, v.part), sol.leximin)
-    assert best is not None and choice.best is not None
-    c = choice.best.candidate
-    # ties (same rate and travel) may pick either; the leximin vectors must agree
-    assert all(abs(x - y) < 1e-6 for x, y in zip(choice.best.solution.leximin, best[1]))
-    assert (c.spring.part, c.count, c.valve.part) == best[0] or choice.best.solution.leximin == best[1]
 
 
 def test_chosen_combination_is_built_from_the_parts(tmp_path):
@@ -156,3 +130,42 @@ def test_parts_task_without_objective_solves():
     solution = choose_parts(problem).solution()
     assert solution.status == "optimal"
     assert min(ind.log_margins(solution.problem, solution.analysis.design.to_dict()).values()) >= -1e-12
+
+
+def test_choice_equals_an_exhaustive_search_and_the_screen_is_the_first_level(tmp_path):
+    """Every combination's full leximin (no pruning, no screen), the best by ``catalog.better``.
+
+    The screen (one local NLP stage) skips combinations; each skipped one's full first level is
+    checked to be no higher than its screen level (what skipping by the screen relies on), and
+    the chosen combination to be the exhaustive search's best.
+    """
+    from codesign.catalog import better
+    from codesign.catalog_screen import screen_level
+    from codesign.sizing import size
+
+    springs = {"springs": [
+        {"part": "S-soft", "rate": "60 N/mm", "max_travel": "22 mm"},
+        {"part": "S-mid", "rate": "110 N/mm", "max_travel": "19 mm"},
+        {"part": "S-stiff", "rate": "400 N/mm", "max_travel": "5 mm"},
+    ]}
+    problem = load_problem(_task(tmp_path, springs=springs, n=4))
+    choice = choose_parts(problem)
+    screened = [o for o in choice.outcomes if o.reason and "local NLP stage" in o.reason]
+    assert screened  # the screen is exercised
+    parts_s, parts_v = load_springs(tmp_path / "springs.yaml"), load_valves(tmp_path / "valves.yaml")
+    best = None
+    for s in parts_s:
+        for n in (1, 2, 3, 4):
+            for v in parts_v:
+                c = Candidate(s, n, v)
+                sol = solve(_variant(problem, c), diagnose=False)
+                if sol.status == "optimal" and (best is None or better(sol, best[1])):
+                    best = (c, sol)
+                label = c.label()
+                if any(o.candidate.label() == label for o in screened) and sol.status == "optimal":
+                    variant = _variant(problem, c)
+                    level = screen_level(variant, size(variant, windows=False))
+                    assert level is not None and sol.leximin[0] <= level + 1e-6
+    assert best is not None and choice.best is not None
+    assert not better(best[1], choice.best.solution) and not better(choice.best.solution, best[1])
+    assert all(abs(x - y) < 1e-6 for x, y in zip(choice.best.solution.leximin, best[1].leximin))
