@@ -265,7 +265,7 @@ def _parts_lines(choice) -> list[str]:
                      f"{v.bandwidth / (2 * math.pi):.4g} Hz")
     solved = sum(o.solution is not None for o in choice.outcomes)
     lines.append(f"  ({len(choice.outcomes)} combinations: {solved} solved, {len(choice.outcomes) - solved} "
-                 "skipped for a certain reason)")
+                 "skipped for a stated reason)")
     return lines
 
 
