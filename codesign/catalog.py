@@ -430,8 +430,18 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
     # The full solves go in the order of each combination's first level by the screen (one local
     # NLP stage from its GP start; the GP's bound where there is none), the likely winner first,
     # so that the bounds below skip the rest.
-    screens = {id(c): screen_level(_variant(problem, c), vs) for _, c, vs in bounded}
-    bounded.sort(key=lambda bc: -(screens[id(bc[1])] if screens[id(bc[1])] is not None else bc[0]))
+    # Screened in the order of the bounds, and only while a bound reaches the best screen so far
+    # (the screen is about the first level, which the bound caps): the rest follow, unscreened,
+    # and are screened below only if the bound of the one chosen by then does not skip them.
+    bounded.sort(key=lambda bc: -bc[0])
+    screens: dict = {}
+    for bound, c, vs in bounded:
+        reached = max((x for x in screens.values() if x is not None), default=-math.inf)
+        if bound < reached:
+            break
+        screens[id(c)] = screen_level(_variant(problem, c), vs)
+    bounded.sort(key=lambda bc: (id(bc[1]) not in screens, -(screens.get(id(bc[1])) if screens.get(id(bc[1]))
+                                                               is not None else bc[0])))
     solved = []
     first_best, chosen = -math.inf, None
     for k, (bound, c, vs) in enumerate(bounded):
@@ -439,7 +449,9 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
             outcomes.append(Outcome(c, None, f"cannot beat the chosen combination: its static margins reach at most "
                                              f"level {bound:.4f}, below the chosen {first_best:.4f}"))
             continue
-        screen = screens[id(c)]
+        if chosen is not None and id(c) not in screens:
+            screens[id(c)] = screen_level(_variant(problem, c), vs)
+        screen = screens.get(id(c))
         if screen is not None and chosen is not None and screen < first_best - SCREEN_MARGIN:
             # Short by more than the margin from its GP start: from the chosen design too, before it is skipped.
             again = screen_level(_variant(problem, c), vs, also=chosen.solution.analysis.design.to_dict())

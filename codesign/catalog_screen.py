@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from .nlp import CoDesignNLP
-from .optimize import _Stager, _starts
+from .optimize import _Stager
 from .spec import Problem
 
 __all__ = ["SCREEN_MARGIN", "screen_level"]
@@ -26,7 +26,7 @@ SCREEN_MARGIN = 0.05
 
 
 def screen_level(problem: Problem, sizing, also: Mapping[str, float] | None = None) -> float | None:
-    """The best first-stage level of ``problem``'s leximin NLP from the GP's start (and ``also``).
+    """The first-stage level of ``problem``'s leximin NLP from the GP's start (or from ``also``).
 
     Parameters
     ----------
@@ -35,8 +35,8 @@ def screen_level(problem: Problem, sizing, also: Mapping[str, float] | None = No
     sizing : Sizing
         Its GP sizing (feasible): the start.
     also : mapping, optional
-        Another design (SI) to start from, e.g. the chosen combination's; this
-        combination's fixed values replace its own.
+        Another design (SI) to start from instead, e.g. the chosen combination's;
+        this combination's fixed values replace its own.
 
     Returns
     -------
@@ -49,11 +49,10 @@ def screen_level(problem: Problem, sizing, also: Mapping[str, float] | None = No
     if not weights:
         return None
     nlp = CoDesignNLP(problem)  # the structure's built solver, shared with the full solves
-    starts = _starts(nlp, sizing, n=0)
+    values = dict(sizing.start)
     if also is not None:
-        values = dict(sizing.start)
         values.update({p.name: also[p.name] for p in nlp.free if p.name in also})
-        starts.append(nlp.x0(values))
+    starts = [nlp.x0(values)]  # what _starts puts first: the GP's start, with the paper's loop
     stager = _Stager(nlp, weights, starts)
     a, b = stager.ab({}, tuple(weights))
     best, _ = stager._best([(x0, None) for x0 in starts], a, b)

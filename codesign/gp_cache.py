@@ -72,9 +72,12 @@ class CompiledGP:
 
     def load(self, numbers: Mapping[str, float]) -> None:
         """Set every parameter to its value in ``numbers`` (a re-solve with another problem's numbers)."""
-        self.numbers = dict(numbers)
+        old, self.numbers = self.numbers, dict(numbers)
         for name, p in self.params.items():
-            p.value = numbers[name]
+            # Only the changed ones: cvxpy validates every value set (~0.1 ms each), and the
+            # problems of one structure passed in turn (catalog candidates) share most numbers.
+            if numbers[name] != old[name]:
+                p.value = numbers[name]
 
 
 def _positive(numbers: Mapping[str, float]) -> bool:
