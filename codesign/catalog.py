@@ -390,7 +390,7 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
         else:
             # the window depends on the valve's flow: the GP of this valve's variant decides
             if c.valve not in by_valve:
-                by_valve[c.valve] = size(_variant(problem, Candidate(None, 1, c.valve)))
+                by_valve[c.valve] = size(_variant(problem, Candidate(None, 1, c.valve)), start=False)
             vs = by_valve[c.valve]
             if not vs.feasible:
                 reason = "with this valve the static requirements cannot be met at any spring rate"

@@ -321,7 +321,7 @@ def _ok(cp, status) -> bool:
     return status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 
 
-def size(problem: Problem, windows: bool = True) -> Sizing:
+def size(problem: Problem, windows: bool = True, start: bool = True) -> Sizing:
     """Feasible windows and the static leximin start for ``problem``.
 
     Each GP is compiled once per structure (:mod:`codesign.gp_cache`): a
@@ -333,6 +333,9 @@ def size(problem: Problem, windows: bool = True) -> Sizing:
     windows : bool
         Compute the window of each free parameter (two GPs each); without,
         ``windows`` holds the parameters' own bounds.
+    start : bool
+        Compute the static leximin (a GP per stage); without, ``start`` is the
+        centre of the bounds (in log) and ``levels`` is empty.
 
     Returns
     -------
@@ -375,8 +378,9 @@ def size(problem: Problem, windows: bool = True) -> Sizing:
 
     weights = st.weights
     levels: dict[str, float] = {}
-    start = {p.name: (p.value if p.fixed else math.sqrt(p.lower * p.upper)) for p in problem.parameters}
-    if feasible and free and weights:
+    want_start, start = start, {p.name: (p.value if p.fixed else math.sqrt(p.lower * p.upper))
+                                for p in problem.parameters}
+    if feasible and free and weights and want_start:
 
         def stage(fixed, active, warm):
             gp, checked = _stage_gp(cp, st, fixed, active)
