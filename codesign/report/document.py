@@ -129,8 +129,8 @@ def _recommendation(doc, review):
 
 def _parts(blocks, choice):
     c = choice.best.candidate
-    blocks.append(_p("Parts chosen from the catalogs (an exact search: every combination solved in full or "
-                     "skipped for a stated reason). Check that the catalogs hold your supplier's data."))
+    blocks.append(_p("Parts chosen from the catalogs (every combination solved in full or skipped for a stated "
+                     "reason). Check that the catalogs hold your supplier's data."))
     rows = []
     if c.spring is not None:
         sp = c.spring
@@ -157,8 +157,9 @@ def _parts(blocks, choice):
     blocks.append(_table(["combination", "ln(margin)/weight, smallest first"], rows))
     skipped = [o for o in choice.outcomes if o.solution is None]
     if skipped:
-        blocks.append(_p(f"{len(skipped)} combinations were skipped without a full solve, each for a reason that "
-                         f"is certain; the first few:"))
+        blocks.append(_p(f"{len(skipped)} combinations were skipped without a full solve, each for a stated reason "
+                         f"(certain, but for a first leximin stage run locally that falls short of the chosen "
+                         f"one's); the first few:"))
         blocks.append(_list([f"{o.candidate.label()}: {o.reason}" for o in skipped[:8]]))
 
 
