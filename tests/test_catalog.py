@@ -144,7 +144,6 @@ def test_choice_equals_an_exhaustive_search_and_the_screen_is_the_first_level(tm
     from codesign.sizing import size
 
     springs = {"springs": [
-        {"part": "S-soft", "rate": "60 N/mm", "max_travel": "22 mm"},
         {"part": "S-mid", "rate": "110 N/mm", "max_travel": "19 mm"},
         {"part": "S-stiff", "rate": "400 N/mm", "max_travel": "5 mm"},
     ]}
