@@ -428,11 +428,10 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
         bound = min(vs.levels.values()) if vs.levels and set(vs.levels) <= weighted else math.inf
         bounded.append((bound, c, vs))
     # The full solves go in the order of each combination's first level by the screen (one local
-    # NLP stage from its GP start; the GP's bound where there is none), the likely winner first,
-    # so that the bounds below skip the rest.
-    # Screened in the order of the bounds, and only while a bound reaches the best screen so far
-    # (the screen is about the first level, which the bound caps): the rest follow, unscreened,
-    # and are screened below only if the bound of the one chosen by then does not skip them.
+    # NLP stage from its GP start, codesign.catalog_screen), the likely winner first, so that the
+    # bounds and screens below skip the rest.  Screened up front in the order of the bounds, and
+    # only while a bound reaches the best screen so far (the bound caps the first level): the rest
+    # follow unscreened, and are screened below only if the chosen one's level does not skip them.
     bounded.sort(key=lambda bc: -bc[0])
     screens: dict = {}
     for bound, c, vs in bounded:
