@@ -45,7 +45,9 @@ _HOLD_TOL = 1e-8
 #: Clarabel's tolerances, tighter than its defaults (1e-8): a later leximin stage holds the
 #: earlier levels just below their optimum (``_HOLD_TOL``), where the defaults left its
 #: level uncertain by ~1e-5 and the answer depending on the GP's form (parametric or not)
-#: by ~1e-6; with these, by ~1e-7, at the same cost.
+#: by ~1e-6; with these, by ~1e-7, at the same cost.  Never warm (``warm_start=False`` below):
+#: cvxpy would otherwise update the last Clarabel solver of a kept GP in place, whose answer
+#: differs from a fresh solve's by ~1e-9 and so depends on what was solved before.
 _CLARABEL = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "tol_ktratio": 1e-8}
 
 # The paper's prototype loop (section IV-C), a stable start for the controller.
@@ -176,7 +178,7 @@ def _solve(prob, what: str, checked: bool = False) -> str:
         with warnings.catch_warnings():
             # cvxpy warns of inaccurate solutions; the status is checked instead.
             warnings.simplefilter("ignore", UserWarning)
-            prob.solve(gp=True, solver="CLARABEL", **_CLARABEL)
+            prob.solve(gp=True, solver="CLARABEL", warm_start=False, **_CLARABEL)
     except cp.SolverError as exc:
         raise SizingError(f"{what}: the GP solver failed ({exc})") from None
     return prob.status

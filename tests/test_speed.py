@@ -120,9 +120,6 @@ def test_cvxpy_without_scipy_stats_and_pint_without_dask():
     assert not got["dask_after_pint"] and not got["stats_after_cvxpy"]
     import scipy.stats  # noqa: F401 - here cvxpy's ordinary import path (scipy.stats already loaded)
 
-    from codesign import gp_cache
-
-    gp_cache.clear()  # built afresh as in the child: a kept GP re-solved agrees to the solver's ~1e-9 only
     ordinary = size(load_problem(TASK)).windows
     for k, (lo, hi) in ordinary.items():
         assert math.isclose(got["windows"][k][0], lo, rel_tol=1e-9)
