@@ -151,3 +151,15 @@ def test_kept_gp_equals_a_fresh_plain_one_on_random_tasks():
                 reached = min(levels[n] / weights.get(n, 1.0) for n in got.levels)
                 assert abs(reached - first) < 1e-5
     assert feasible >= 8
+
+
+@pytest.mark.parametrize("path", ["problems/mit_leglab_prototype.yaml", "problems/mit_leglab_parts.yaml"])
+def test_a_kept_gp_answers_bit_for_bit_as_a_fresh_build(path):
+    """Solved cold, a kept GP's answer does not depend on what it was last loaded with."""
+    problem = load_problem(path)
+    gp_cache.clear()
+    fresh = size(problem)
+    for factor in (0.8, 1.3):
+        size(_other(problem, factor))
+    again = size(problem)
+    assert again == fresh
