@@ -138,8 +138,9 @@ def test_the_points_of_a_duty_task_share_one_solver_with_the_answer_of_a_fresh_b
     nlp_structure.BUILT.clear()
     reference = optimize.solve(problems[1])  # cold, on a solver built for this problem
     assert reference.status == "optimal"
-    # a start near the optimum, as a neighbouring point's design would be
-    moved = {"spring_rate": 1.2, "piston_area": 0.9, "kappa": 0.8, "I": 1.1}
+    # a start near the optimum, as a neighbouring point's design would be (a few per cent away: from
+    # 20 % away IPOPT may stop at Infeasible_Problem_Detected, which the guard turns into a cold solve)
+    moved = {"spring_rate": 1.05, "piston_area": 0.95, "kappa": 0.95, "I": 1.05}
     start = {k: v * moved.get(k, 1.0) for k, v in reference.analysis.design.to_dict().items()}
     nlp_structure.BUILT.clear()
     assert CoDesignNLP(problems[0]).solver is CoDesignNLP(problems[1]).solver  # built for the other point
