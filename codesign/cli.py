@@ -17,6 +17,7 @@ import os
 import sys
 import unicodedata
 from pathlib import Path
+from typing import ClassVar
 
 __all__ = ["main"]
 
@@ -149,7 +150,7 @@ class _Progress:
     Called as ``progress(done, total)`` by the compute functions.
     """
 
-    _open: list["_Progress"] = []
+    _open: ClassVar[list[_Progress]] = []  # the bars on screen, closed together on an interrupt
 
     def __init__(self, what: str):
         self.what = what
@@ -316,7 +317,7 @@ def _cmd_solve(args) -> int:
             simulation = simulate(solution.analysis.design, progress=_Progress("nonlinear check"))
         review = prepare(solution, front, context, simulation)
         out = write_report(review, out)
-        written = [out / "design.json", out / "report.html", out / "report.md"]
+        written = _report_written(out)
         warnings = [c.text for c in review.checks if not c.passed]
     if args.json:
         print(json.dumps(solution.to_json(), indent=2, allow_nan=False))
@@ -331,6 +332,20 @@ def _cmd_solve(args) -> int:
             print("\n".join(f"  {w}" for w in warnings))
         print("\nwritten: " + ", ".join(str(w) for w in written))
     return EXIT_OK if solution.status == "optimal" else EXIT_INFEASIBLE
+
+
+def _report_written(out: Path) -> list:
+    """What a report run wrote, from its manifest (a report replaces the folder's earlier results, so the
+    manifest holds this run's files only): the top-level files, then each subfolder with its count."""
+    from .report.files import read_manifest
+
+    rels = sorted(read_manifest(out)["files"])
+    top = [out / r for r in rels if "/" not in r]
+    folders: dict[str, int] = {}
+    for r in rels:
+        if "/" in r:
+            folders[r.split("/", 1)[0]] = folders.get(r.split("/", 1)[0], 0) + 1
+    return top + [f"{out / d}/ ({n} file{'s' if n > 1 else ''})" for d, n in sorted(folders.items())]
 
 
 def _cmd_simulate(args) -> int:

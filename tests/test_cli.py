@@ -271,3 +271,24 @@ def test_progress_shows_only_on_a_terminal_and_on_long_runs(monkeypatch):
         bar(1, 3)
         bar.close()
         assert ("1/3" in stream.getvalue()) == shown, stream.getvalue()
+
+
+def test_the_written_line_of_a_report_names_every_file_the_run_left(tmp_path):
+    # Against the folder itself (walked here), not the manifest the line is read from; a user's file beside
+    # the results is not ours and is not named.
+    from codesign.cli import _report_written
+    from codesign.report.files import write_atomically
+
+    def fill(tmp):
+        (tmp / "figures").mkdir()
+        for rel in ("design.json", "report.md", "figures/a.svg", "figures/b.svg"):
+            (tmp / rel).write_text(rel)
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    write_atomically(out, fill)
+    names = [str(p) for p in _report_written(out)]
+    top = sorted(str(p) for p in out.iterdir() if p.is_file() and not p.name.startswith(".") and p.name != "notes.txt")
+    figures = [p for p in (out / "figures").iterdir()]
+    assert names == top + [f"{out / 'figures'}/ ({len(figures)} files)"]
