@@ -101,6 +101,8 @@ class Outcome:
     solution: Solution | None
     reason: str | None = None
     failed: bool = False
+    #: The first leximin level the local screen reached, for a combination skipped by it (else None).
+    screen: float | None = None
 
     @property
     def status(self) -> str:
@@ -145,6 +147,8 @@ class PartsChoice:
                 row["leximin"] = list(o.solution.leximin)
             if o.solution is None:
                 row["reason"] = o.reason
+            if o.screen is not None:
+                row["screened_first_level"] = o.screen
             rows.append(row)
         return {"combinations": rows, "continuous": {"leximin": list(self.continuous.leximin),
                                                     "design": self.continuous.analysis.design.to_dict()
@@ -458,7 +462,8 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
             if screen < first_best - SCREEN_MARGIN:
                 outcomes.append(Outcome(c, None, f"cannot beat the chosen combination: its first leximin level from "
                                                  f"the GP's start and the chosen design (a local NLP stage) is "
-                                                 f"{screen:.4f}, below the chosen {first_best:.4f}"))
+                                                 f"{screen:.4f}, below the chosen {first_best:.4f}",
+                                        screen=screen))
                 continue
         try:
             # Diagnosed only if it ends up the closest infeasible one (below): cheaper.

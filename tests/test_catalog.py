@@ -165,6 +165,11 @@ def test_choice_equals_an_exhaustive_search_and_the_screen_is_the_first_level(tm
                     variant = _variant(problem, c)
                     level = screen_level(variant, size(variant, windows=False))
                     assert level is not None and sol.leximin[0] <= level + 1e-6
+                    # the level the report and design.json show for it, against its full solve
+                    shown = next(o.screen for o in screened if o.candidate.label() == label)
+                    assert shown is not None and sol.leximin[0] <= shown + 1e-6
+                    row = next(r for r in choice.catalog_json()["combinations"] if r["combination"] == label)
+                    assert row["status"] == "skipped" and row["screened_first_level"] == shown
     assert best is not None and choice.best is not None
     assert not better(best[1], choice.best.solution) and not better(choice.best.solution, best[1])
     assert all(abs(x - y) < 1e-6 for x, y in zip(choice.best.solution.leximin, best[1].leximin))

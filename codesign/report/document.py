@@ -151,6 +151,11 @@ def _parts(blocks, choice):
     ranked = [o for o in choice.outcomes if o.feasible]
     cont = choice.continuous
     rows = [[o.candidate.label(), ", ".join(f"{x:.4f}" for x in o.solution.leximin)] for o in ranked[:6]]
+    # The runners-up the screen skipped: their first level only (one local NLP stage), so that a review
+    # still sees how close the alternatives came.
+    screened = sorted((o for o in choice.outcomes if o.screen is not None), key=lambda o: -o.screen)
+    rows += [[f"{o.candidate.label()} (screened, not solved in full)", f"{o.screen:.4f} (first level, local)"]
+             for o in screened[:max(0, 6 - len(rows))]]
     if cont.status == "optimal":
         rows.append(["continuous optimum (no catalog)", ", ".join(f"{x:.4f}" for x in cont.leximin)])
     blocks.append(_p("The best combinations by their sorted weighted log-margins (the leximin, smallest first):"))
