@@ -267,8 +267,9 @@ def _parts_lines(choice) -> list[str]:
                      f"{format_quantity(v.rated_pressure_drop, 'pressure')}, bandwidth "
                      f"{v.bandwidth / (2 * math.pi):.4g} Hz")
     solved = sum(o.solution is not None for o in choice.outcomes)
-    lines.append(f"  ({len(choice.outcomes)} combinations: {solved} solved, {len(choice.outcomes) - solved} "
-                 "skipped for a stated reason)")
+    local = sum(o.screen is not None for o in choice.outcomes)
+    lines.append(f"  ({len(choice.outcomes)} combinations: {solved} solved, {len(choice.outcomes) - solved - local} "
+                 f"skipped for a certain reason, {local} by the local screen; design.json gives each reason)")
     return lines
 
 
@@ -467,7 +468,7 @@ def _cmd_pareto(args) -> int:
         baseline = None
     out = write_pareto(front, problem, out, baseline=baseline)
     print(front_summary(front))
-    print(f"\nwritten: {out / 'pareto.csv'}, {out / 'pareto.png'}")
+    print(f"\nwritten: {out / 'pareto.csv'}, {out / 'pareto.json'}, {out / 'pareto.png'}")
     return EXIT_OK if front.points else EXIT_INFEASIBLE
 
 

@@ -243,14 +243,15 @@ def test_a_catalog_solve_prints_the_parts_it_chose():
 
     spring = SpringPart("DS-32-blue", 110e3, 0.019, standard="ISO 10243")
     valve = ValvePart("SV-9", 9.5 / 60e3, 7e6, 2 * math.pi * 90)
-    best = SimpleNamespace(candidate=Candidate(spring, 4, valve))
-    outcomes = (best, SimpleNamespace(solution=None), SimpleNamespace(solution=object()))
+    best = SimpleNamespace(candidate=Candidate(spring, 4, valve), screen=None)
+    outcomes = (best, SimpleNamespace(solution=None, screen=None), SimpleNamespace(solution=None, screen=0.5),
+                SimpleNamespace(solution=object(), screen=None))
     best.solution = object()
     lines = _parts_lines(SimpleNamespace(best=best, outcomes=outcomes))
     text = "\n".join(lines)
     assert "4 × DS-32-blue" in text and "440 kN/m" in text and "each 110 kN/m" in text  # 4 × 110 kN/m in parallel
     assert "SV-9" in text and "9.5 L/min" in text and "90 Hz" in text
-    assert "3 combinations: 2 solved, 1 skipped" in text
+    assert "4 combinations: 2 solved, 1 skipped for a certain reason, 1 by the local screen" in text
 
 
 def test_progress_shows_only_on_a_terminal_and_on_long_runs(monkeypatch):

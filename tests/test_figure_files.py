@@ -160,3 +160,23 @@ def test_light_minor_ticks_draw_what_matplotlib_draws(name):
     lines = [a for ax in fig.axes for a in ax.get_children() if a.get_label() == "_minor ticks"]
     assert lines, name  # the figure has unlabelled minor ticks, now drawn as lines
     assert np.array_equal(pixels(fig), own), name
+
+
+def test_a_sweep_without_a_feasible_point_marks_each_point_at_its_value():
+    # Every point infeasible: no spring rate to plot, so each point a line at its own varied value (the
+    # rows' values, set here), on both panels, and no empty legend (matplotlib warns of one).
+    import warnings
+
+    from codesign.report.figures import sweep_figure
+    from codesign.sweep import parse_vary
+
+    axis = parse_vary("design.spring_rate=100 kN/m:200 kN/m:2")
+    rows = [{"status": "infeasible", axis.path: v} for v in axis.values]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fig = sweep_figure(rows, [axis])
+    for panel in fig.axes:
+        marked = sorted(float(line.get_xdata()[0]) for line in panel.get_lines() if line.get_linestyle() == ":")
+        assert marked == sorted(axis.values)
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    assert "no feasible point" in texts

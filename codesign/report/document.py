@@ -157,14 +157,17 @@ def _parts(blocks, choice):
     rows += [[f"{o.candidate.label()} (screened, not solved in full)", f"{o.screen:.4f} (first level, local)"]
              for o in screened[:max(0, 6 - len(rows))]]
     if cont.status == "optimal":
-        rows.append(["continuous optimum (no catalog)", ", ".join(f"{x:.4f}" for x in cont.leximin)])
+        rows.append(["continuous optimum (no catalog: the task as written, its own valve and fixed values)",
+                     ", ".join(f"{x:.4f}" for x in cont.leximin)])
     blocks.append(_p("The best combinations by their sorted weighted log-margins (the leximin, smallest first):"))
     blocks.append(_table(["combination", "ln(margin)/weight, smallest first"], rows))
     skipped = [o for o in choice.outcomes if o.solution is None]
     if skipped:
-        blocks.append(_p(f"{len(skipped)} combinations were skipped without a full solve, each for a stated reason "
-                         f"(certain, but for a first leximin stage run locally that falls short of the chosen "
-                         f"one's); the first few:"))
+        local = sum(o.screen is not None for o in skipped)
+        blocks.append(_p(f"{len(skipped)} combinations were skipped without a full solve, each for a stated reason: "
+                         f"{len(skipped) - local} for a certain one, {local} by the local screen (a first leximin "
+                         f"stage run locally that falls short of the chosen one's; the closest are among the "
+                         f"runners-up above); the first few:"))
         blocks.append(_list([f"{o.candidate.label()}: {o.reason}" for o in skipped[:8]]))
 
 

@@ -354,22 +354,36 @@ def sweep_figure(rows, axes):
         a = axes[0]
         fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.2, 5.4), sharex=True)
         x = np.array([r[a.path] for r in ok])
-        top.loglog(x, [r["spring_rate"] / 1e3 for r in ok], "o-", color="#2ca02c")
+        top.set_xscale("log")
+        top.set_yscale("log")
+        bottom.set_xscale("log")
+        # The span of every point, feasible or not (a line alone would give identical limits).
+        top.set_xlim(min(a.values) / 1.15, max(a.values) * 1.15)
+        if ok:
+            top.plot(x, [r["spring_rate"] / 1e3 for r in ok], "o-", color="#2ca02c")
+        else:
+            top.text(0.5, 0.5, "no feasible point", transform=top.transAxes, ha="center", va="center")
+        # An infeasible point has no spring rate to plot: a dotted line at its value, on both panels.
         bad = [r[a.path] for r in rows if r["status"] != "optimal"]
+        for k, xb in enumerate(bad):
+            for panel in (top, bottom):
+                panel.axvline(xb, color="#d62728", ls=":", lw=1.2,
+                              label="infeasible (see sweep.md)" if k == 0 and panel is top else None)
         if bad:
-            top.plot(bad, [top.get_ylim()[0]] * len(bad), "x", color="#d62728", ms=9, ls="none",
-                     label="infeasible")
             top.legend(fontsize=8)
         top.set_ylabel("recommended spring rate (kN/m)")
         names = sorted({n for r in ok for n in r["levels"]})
         for n in names:
-            bottom.semilogx(x, [r["levels"].get(n, np.nan) for r in ok], "o-", ms=3, label=n)
+            bottom.plot(x, [r["levels"].get(n, np.nan) for r in ok], "o-", ms=3, label=n)
         bottom.axhline(0.0, color="0.4", lw=0.8)
         _plain_ticks(top)
+        if len(a.values) <= 8:  # a short sweep: a tick at every varied value
+            top.set_xticks(list(a.values))
         bottom.xaxis.set_major_formatter(top.xaxis.get_major_formatter())
         bottom.set_ylabel("ln(margin)/weight")
         bottom.set_xlabel(a.path + " (SI)")
-        bottom.legend(fontsize=7)
+        if names:
+            bottom.legend(fontsize=7)
         top.set_title("Sweep: the recommendation against " + a.path)
         return fig
     a, b = axes[0], axes[1]
