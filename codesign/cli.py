@@ -338,15 +338,14 @@ def _cmd_solve(args) -> int:
 def _report_written(out: Path) -> list:
     """What a report run wrote, from its manifest (a report replaces the folder's earlier results, so the
     manifest holds this run's files only): the top-level files, then each subfolder with its count."""
+    from collections import Counter
+
     from .report.files import read_manifest
 
     rels = sorted(read_manifest(out)["files"])
-    top = [out / r for r in rels if "/" not in r]
-    folders: dict[str, int] = {}
-    for r in rels:
-        if "/" in r:
-            folders[r.split("/", 1)[0]] = folders.get(r.split("/", 1)[0], 0) + 1
-    return top + [f"{out / d}/ ({n} file{'s' if n > 1 else ''})" for d, n in sorted(folders.items())]
+    folders = Counter(r.split("/", 1)[0] for r in rels if "/" in r)
+    return [out / r for r in rels if "/" not in r] + [f"{out / d}/ ({n} file{'s' if n > 1 else ''})"
+                                                      for d, n in sorted(folders.items())]
 
 
 def _cmd_simulate(args) -> int:

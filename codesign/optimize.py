@@ -416,11 +416,16 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
         raise SolveError("IPOPT gave no answer from any start, nor did the feasibility phase")
     if out[0] == "infeasible":
         return infeasible(static=False, found=out[1])
+    return _optimal(problem, nlp, weights, out, sizing)
+
+
+def _optimal(problem: Problem, nlp: CoDesignNLP, weights, out, sizing: Sizing) -> Solution:
+    """The optimal Solution from :func:`_optimise`'s ``("optimal", analysis, result, per_stage)``
+    (the cold solve's and the warm start's, :func:`codesign.optimize_warm.solve_from`)."""
     _, analysis, result, per_stage = out
-    sens = _sensitivities(problem, result, per_stage)
     return Solution(problem, "optimal", analysis, MappingProxyType(_levels(problem, analysis, weights)),
-                    MappingProxyType(sens), sizing, gains=MappingProxyType(_gains(problem, analysis)),
-                    solves=nlp.solves)
+                    MappingProxyType(_sensitivities(problem, result, per_stage)), sizing,
+                    gains=MappingProxyType(_gains(problem, analysis)), solves=nlp.solves)
 
 
 def _sensitivities(problem: Problem, result, per_stage) -> dict[str, Sensitivity]:

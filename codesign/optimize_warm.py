@@ -25,7 +25,7 @@ from typing import Mapping
 
 from .leximin import Stage
 from .nlp import CoDesignNLP
-from .optimize import _N_STARTS, _SEED, Solution, _gains, _levels, _lhs, _optimise, _sensitivities, _Stager
+from .optimize import _N_STARTS, _SEED, Solution, _lhs, _optimal, _optimise, _Stager
 from .sizing import Sizing
 from .spec import Problem
 
@@ -126,9 +126,6 @@ def solve_from(problem: Problem, design: Mapping[str, float], *, seed: int = _SE
         return None
     if out is None or out[0] != "optimal":
         return None
-    _, analysis, result, per_stage = out
     sizing = Sizing(True, "not solved", MappingProxyType({p.name: (p.lower, p.upper) for p in problem.parameters}),
                     MappingProxyType(values), MappingProxyType({}))
-    return Solution(problem, "optimal", analysis, MappingProxyType(_levels(problem, analysis, weights)),
-                    MappingProxyType(_sensitivities(problem, result, per_stage)), sizing,
-                    gains=MappingProxyType(_gains(problem, analysis)), solves=nlp.solves)
+    return _optimal(problem, nlp, weights, out, sizing)
