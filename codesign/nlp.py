@@ -76,6 +76,13 @@ _IPOPT_WARM = {**_IPOPT, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 
                "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
                "ipopt.warm_start_mult_bound_push": 1e-9}
 
+#: IPOPT screening one start of a multi-start (:meth:`CoDesignNLP.run` with ``screen``): the cold
+#: solve's path, stopped after a few iterations or at a loose tolerance.  It only says whether the
+#: start may beat the best found; a start that may is solved again in full from the same point,
+#: so every answer still comes from the cold solve at ``tol`` 1e-10.
+_IPOPT_SCREEN = {**_IPOPT, "ipopt.max_iter": 20, "ipopt.tol": 1e-5, "ipopt.constr_viol_tol": 1e-5,
+                 "ipopt.acceptable_tol": 1e-4}
+
 
 class SolveError(RuntimeError):
     """The optimizer failed without an answer (not an infeasible task)."""
@@ -159,7 +166,8 @@ class CoDesignNLP:
         f = -c_t * t + ca.dot(rho, s)
         self._nlp = {"x": x, "f": f, "g": g, "p": p}
         self.solver = ca.nlpsol("codesign", "ipopt", self._nlp, _IPOPT)
-        self._warm_solver = []  # built on first use (warm_solver), shared like the solver
+        # The option variants, built on first use (warm_solver, screen_solver) and shared like the solver.
+        self._warm_solver: dict[str, ca.Function] = {}
         self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
         self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
         self._design_of = ca.Function("design", [x, q], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
@@ -356,15 +364,37 @@ class CoDesignNLP:
         ubx = np.concatenate([np.ones(self.n_free), [t_bounds[1], math.log(1e4)], slack_ub, np.full(n, math.log(1e6))])
         return lbx, ubx
 
+    def _variant(self, name: str, options: dict):
+        """The same NLP under other IPOPT options, on the cold solver's own derivative functions.
+
+        Handed ``grad_f``, ``jac_g`` and ``hess_lag``, ``nlpsol`` skips deriving them
+        again (0.02 s instead of 0.08–0.15 s on the paper's NLP); they are the same
+        CasADi functions, so the variant's iterates are those of one built afresh.
+        """
+        derived = {k: self.solver.get_function(f) for k, f in
+                   (("grad_f", "nlp_grad_f"), ("jac_g", "nlp_jac_g"), ("hess_lag", "nlp_hess_l"))}
+        return ca.nlpsol(name, "ipopt", self._nlp, {**options, **derived})
+
     def warm_solver(self):
         """The same NLP with IPOPT's warm-start options (see :data:`_IPOPT_WARM`), built once per structure."""
-        if not self._warm_solver:
-            self._warm_solver.append(ca.nlpsol("codesign_warm", "ipopt", self._nlp, _IPOPT_WARM))
-        return self._warm_solver[0]
+        if "warm" not in self._warm_solver:
+            self._warm_solver["warm"] = self._variant("codesign_warm", _IPOPT_WARM)
+        return self._warm_solver["warm"]
+
+    def screen_solver(self):
+        """The same NLP with the screening options (see :data:`_IPOPT_SCREEN`), built once per structure."""
+        if "screen" not in self._warm_solver:
+            self._warm_solver["screen"] = self._variant("codesign_screen", _IPOPT_SCREEN)
+        return self._warm_solver["screen"]
 
     def run(self, x0, a, b, *, rho=None, c_t=1.0, t_bounds=(-50.0, LEVEL_CAP), slack_ub=None, lam=None,
-            u_bounds=None, warm=None):
+            u_bounds=None, warm=None, screen=False):
         """One IPOPT solve.  Returns (ok, status, x, lam_g, objective, params).
+
+        ``screen``: a few iterations only, on :meth:`screen_solver` (no warm
+        start, no continuation): ``status`` is ``Maximum_Iterations_Exceeded``
+        when the start is still on its way, and ``ok`` says the loose tolerance
+        was met, not the solve's.
 
         ``warm`` (``lam_g``, ``lam_x`` of a neighbouring solve) starts IPOPT from
         that dual point too, on :meth:`warm_solver`; should the warm solve not
@@ -389,7 +419,9 @@ class CoDesignNLP:
             args["lam_g0"] = lam
         from . import interrupt
 
-        plan = [(self.solver, args)]
+        plan = [(self.screen_solver() if screen else self.solver, args)]
+        if screen:
+            warm = None
         if warm is not None and np.all(np.isfinite(warm[0])) and np.all(np.isfinite(warm[1])):
             plan.insert(0, (self.warm_solver(), dict(args, lam_g0=warm[0], lam_x0=warm[1])))
         continued, k = False, 0
@@ -417,7 +449,7 @@ class CoDesignNLP:
                 if status in SOLVED and finite:
                     break
                 continue
-            if status in SOLVED or status not in _CONTINUE or not finite or continued:
+            if status in SOLVED or status not in _CONTINUE or not finite or continued or screen:
                 break
             continued = True
             more = dict(kwargs, x0=np.clip(x, lbx, ubx))

@@ -213,12 +213,8 @@ class _FrontSolver:
             a[self.rows[k]], b[self.rows[k]] = 1.0, 0.0
             for j, level in holds.items():
                 b[self.rows[j]] = level
-            best = None
             dual = getattr(self, "_dual", None) if warm and len(x0s) == 1 else None
-            for x0 in x0s:
-                ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, t_bounds=(INACTIVE, 40.0), warm=dual)
-                if ok and (best is None or x[nlp.n_free] > best[0][nlp.n_free]):
-                    best = (x, params, (lam_g, nlp.last_lam_x.copy()))
+            best = self._best_start(x0s, a, b, dual)
             if best is None:
                 return None
             x, params, self._dual = best
@@ -229,6 +225,44 @@ class _FrontSolver:
         if not analysis.feasible:
             return None
         return x, analysis
+
+
+    def _best_start(self, x0s, a, b, dual):
+        """The best full solve over the starts ``x0s``: (x, params, (lam_g, lam_x)), or None.
+
+        The first start is solved in full; each further start is screened
+        (:meth:`codesign.nlp.CoDesignNLP.run` with ``screen``) and solved in full
+        from the same point only if the screen may beat the best so far: it
+        converged, or is still on its way, at a level above the best's by more
+        than :data:`_SCREEN_MARGIN`.  A start the screen finds infeasible, or
+        lower, would at best tie (a tie ends in the same design: the end's next
+        stage decides) or lose.  Should the first start fail, every start is
+        solved in full, as without the screen.
+        """
+        nlp = self.nlp
+        bounds = (INACTIVE, 40.0)
+
+        def full(x0):
+            ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, t_bounds=bounds, warm=dual)
+            return (x, params, (lam_g, nlp.last_lam_x.copy())) if ok else None
+
+        best = full(x0s[0])
+        for x0 in x0s[1:]:
+            if best is not None:
+                ok, status, x = nlp.run(x0, a, b, t_bounds=bounds, screen=True)[:3]
+                on_way = ok or status == "Maximum_Iterations_Exceeded"
+                if not (on_way and np.all(np.isfinite(x))
+                        and x[nlp.n_free] > best[0][nlp.n_free] + _SCREEN_MARGIN):
+                    continue
+            got = full(x0)
+            if got is not None and (best is None or got[0][nlp.n_free] > best[0][nlp.n_free]):
+                best = got
+        return best
+
+
+#: How far above the best level a screened start must be to be solved in full: above the
+#: screen's own accuracy (its tolerance 1e-5), so that a start tying the best is not solved again.
+_SCREEN_MARGIN = 1e-4
 
 
 @dataclass(frozen=True)
