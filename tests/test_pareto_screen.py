@@ -1,0 +1,86 @@
+"""The front's cheaper routes against the plain ones they replace: the ends' screened multi-start
+against every start solved in full on a freshly built NLP, and the IPOPT variants built on the cold
+solver's derivative functions against the same options built afresh by ``nlpsol``."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from codesign import load_problem
+from codesign import nlp as nlp_module
+from codesign import pareto
+
+PROTOTYPE = "problems/mit_leglab_prototype.yaml"
+KNEE = "problems/quadruped_knee.yaml"  # a start IPOPT finds infeasible, and a flat first stage
+
+
+def _every_start_in_full(self, x0s, a, b, dual):
+    """The multi-start before the screen: every start solved in full, the first best kept."""
+    nlp, best = self.nlp, None
+    for x0 in x0s:
+        ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, t_bounds=(nlp_module.INACTIVE, 40.0), warm=dual)
+        if ok and (best is None or x[nlp.n_free] > best[0][nlp.n_free]):
+            best = (x, params, (lam_g, nlp.last_lam_x.copy()))
+    return best
+
+
+def _ends(problem, monkeypatch):
+    monkeypatch.setattr(nlp_module, "_BUILT", {})  # a fresh build: no grid refined by an earlier front
+    fs = pareto.front_solver(problem, tuple(problem.pareto_objectives))
+    return fs, [pareto._end(fs, k, [1 - k], fs.starts) for k in range(2)]
+
+
+@pytest.mark.parametrize("path", [PROTOTYPE, KNEE])
+def test_screened_ends_are_the_ends_of_every_start_solved_in_full(path, monkeypatch):
+    problem = load_problem(path)
+    calls = []
+    run = nlp_module.CoDesignNLP.run
+
+    def counted(self, *args, **kwargs):
+        calls.append(bool(kwargs.get("screen")))
+        return run(self, *args, **kwargs)
+
+    monkeypatch.setattr(nlp_module.CoDesignNLP, "run", counted)
+    fs_screened, screened = _ends(problem, monkeypatch)
+    screens, full_screened = sum(calls), len(calls) - sum(calls)
+    calls.clear()
+    monkeypatch.setattr(pareto._FrontSolver, "_best_start", _every_start_in_full)
+    fs_full, full = _ends(problem, monkeypatch)
+    assert fs_full.nlp.solver is not fs_screened.nlp.solver  # two builds
+    assert sum(calls) == 0 and screens > 0 and full_screened < len(calls)  # the screen did replace full solves
+    for k, (got, want) in enumerate(zip(screened, full)):
+        assert got is not None and want is not None
+        mine, theirs = got[1].design.to_dict(), want[1].design.to_dict()
+        assert mine.keys() == theirs.keys()
+        for key in theirs:
+            assert math.isclose(mine[key], theirs[key], rel_tol=1e-8, abs_tol=0.0), (k, key)
+        for obj in fs_full.objectives:
+            assert math.isclose(pareto.objective_value(got[1], obj), pareto.objective_value(want[1], obj),
+                                rel_tol=1e-9)
+
+
+@pytest.mark.parametrize("variant, options", [("warm_solver", nlp_module._IPOPT_WARM),
+                                              ("screen_solver", nlp_module._IPOPT_SCREEN)])
+def test_variant_on_shared_derivatives_iterates_as_one_built_afresh(variant, options):
+    """The same IPOPT iterates, bit for bit, from the variant and from ``nlpsol`` deriving everything anew."""
+    problem = load_problem(PROTOTYPE)
+    fs = pareto.front_solver(problem, tuple(problem.pareto_objectives))
+    nlp = fs.nlp
+    a, b = nlp.base_ab()
+    a[fs.rows[0]], b[fs.rows[0]] = 1.0, 0.0
+    ok, status, x, lam_g, _, params = nlp.run(fs.starts[0], a, b, t_bounds=(nlp_module.INACTIVE, 40.0))
+    assert ok
+    lbx, ubx = nlp._bounds((nlp_module.INACTIVE, 40.0), np.zeros(nlp.n_req))
+    afresh = ca.nlpsol("afresh", "ipopt", nlp._nlp, options)
+    for x0 in fs.starts[1:4]:  # cold starts: many iterations to agree on
+        args = dict(x0=np.clip(x0, lbx, ubx), p=params, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+        if variant == "warm_solver":
+            args.update(x0=x, lam_g0=lam_g, lam_x0=nlp.last_lam_x)
+        mine_solver = getattr(nlp, variant)()
+        mine = np.array(mine_solver(**args)["x"]).ravel()
+        theirs = np.array(afresh(**args)["x"]).ravel()
+        assert mine_solver.stats()["return_status"] == afresh.stats()["return_status"]
+        assert mine_solver.stats()["iter_count"] == afresh.stats()["iter_count"]
+        np.testing.assert_array_equal(mine, theirs)
