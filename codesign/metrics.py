@@ -11,13 +11,17 @@ cubic.  Values at those frequencies come from the plant's own expressions.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from types import MappingProxyType
 from typing import Mapping
 
 import numpy as np
 
 from . import loopshape, plant, scenarios
+from .exact_poly import Coef as _Coef
+from .exact_poly import closed_loop_bandwidth as _closed_loop_bandwidth
+from .exact_poly import peak as _peak
+from .exact_poly import positive_roots as _positive_roots
 from .spec import DESIGN_KEYS, PLANT_KEYS, Problem, Requirement
 
 __all__ = ["Design", "Margin", "Analysis", "METRIC_KEYS", "PLANT_METRIC_KEYS", "PLANT_METRIC_DIMENSIONS", "analyze", "evaluate", "margin_of",
@@ -123,7 +127,11 @@ class Design:
 
     def to_dict(self) -> dict[str, float]:
         """Design keys to SI values, leaving out ``sensor_resolution`` when unknown."""
-        return {k: v for k, v in asdict(self).items() if v is not None}
+        # Not dataclasses.asdict: its deep copy of each float was a tenth of an analysis.
+        return {k: v for k in _DESIGN_FIELDS if (v := getattr(self, k)) is not None}
+
+
+_DESIGN_FIELDS = tuple(f.name for f in fields(Design))
 
 
 @dataclass(frozen=True)
@@ -193,53 +201,6 @@ def _finite(value):
     return value
 
 
-def _polish(poly: np.polynomial.Polynomial, x: float) -> float:
-    d = poly.deriv()
-    for _ in range(3):
-        slope = d(x)
-        if slope == 0.0:
-            break
-        step = poly(x) / slope
-        if not math.isfinite(step) or abs(step) > 0.1 * abs(x):
-            break
-        x -= step
-    return x
-
-
-def _positive_roots(poly: np.polynomial.Polynomial, upper: float = math.inf) -> list[float]:
-    if poly.degree() < 1:
-        return []
-    out = []
-    for r in poly.roots():
-        if abs(r.imag) <= 1e-7 * max(1.0, abs(r.real)) and r.real > 0.0:
-            x = _polish(poly, float(r.real))
-            if 0.0 < x < upper:
-                out.append(x)
-    return sorted(out)
-
-
-def _closed_loop_bandwidth(N_T, D) -> float:
-    """Lowest Ω where |T|² falls below 1/2: the first sign change of 2N_T − D."""
-    h = 2.0 * N_T - D
-    for x in _positive_roots(h):
-        if h(x * (1.0 + 1e-7)) < 0.0:
-            return math.sqrt(x)
-    return math.inf
-
-
-def _peak(N, D, upper: float = math.inf) -> float:
-    """max N/D over 0 ≤ x ≤ upper, from the end points and the stationary points."""
-    candidates = [0.0] + _positive_roots(N.deriv() * D - N * D.deriv(), upper)
-    if math.isfinite(upper):
-        candidates.append(upper)
-    best = 0.0
-    for x in candidates:
-        den = D(x)
-        value = N(x) / den if den > 0.0 else math.inf
-        best = max(best, value)
-    return best
-
-
 def _response(kappa, I, V, W):
     return plant.response_expressions(kappa, I, V, np.asarray(W, dtype=float))
 
@@ -306,9 +267,9 @@ def _ideal_metrics(problem: Problem, design: Design) -> dict:
     kappa, I = design.kappa, design.I
 
     poles = np.roots(plant.characteristic_polynomial(kappa, I, V))
-    N_T, N_Z, D = plant.magnitude_polynomials(kappa, I, V)
+    N_T, N_Z, D = (_Coef(q.coef) for q in plant.magnitude_polynomials(kappa, I, V))
 
-    x_c = _positive_roots(plant.crossover_polynomial(kappa, I, V))[0]
+    x_c = _positive_roots(_Coef(plant.crossover_polynomial(kappa, I, V).coef))[0]
     L = _response(kappa, I, V, math.sqrt(x_c))
     phase = 180.0 + math.degrees(math.atan2(float(L["L_im"]), float(L["L_re"])))
     phase_margin = (phase + 180.0) % 360.0 - 180.0

@@ -243,7 +243,7 @@ class _FrontSolver:
         bounds = (INACTIVE, 40.0)
 
         def full(x0):
-            ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, t_bounds=bounds, warm=dual)
+            ok, _, x, lam_g, _, params = nlp.run(x0, a, b, t_bounds=bounds, warm=dual)
             return (x, params, (lam_g, nlp.last_lam_x.copy())) if ok else None
 
         best = full(x0s[0])

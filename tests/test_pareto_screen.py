@@ -8,9 +8,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codesign import load_problem
+from codesign import load_problem, pareto
 from codesign import nlp as nlp_module
-from codesign import pareto
 
 PROTOTYPE = "problems/mit_leglab_prototype.yaml"
 KNEE = "problems/quadruped_knee.yaml"  # a start IPOPT finds infeasible, and a flat first stage
@@ -20,7 +19,7 @@ def _every_start_in_full(self, x0s, a, b, dual):
     """The multi-start before the screen: every start solved in full, the first best kept."""
     nlp, best = self.nlp, None
     for x0 in x0s:
-        ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, t_bounds=(nlp_module.INACTIVE, 40.0), warm=dual)
+        ok, _, x, lam_g, _, params = nlp.run(x0, a, b, t_bounds=(nlp_module.INACTIVE, 40.0), warm=dual)
         if ok and (best is None or x[nlp.n_free] > best[0][nlp.n_free]):
             best = (x, params, (lam_g, nlp.last_lam_x.copy()))
     return best
@@ -70,12 +69,12 @@ def test_variant_on_shared_derivatives_iterates_as_one_built_afresh(variant, opt
     nlp = fs.nlp
     a, b = nlp.base_ab()
     a[fs.rows[0]], b[fs.rows[0]] = 1.0, 0.0
-    ok, status, x, lam_g, _, params = nlp.run(fs.starts[0], a, b, t_bounds=(nlp_module.INACTIVE, 40.0))
+    ok, _, x, lam_g, _, params = nlp.run(fs.starts[0], a, b, t_bounds=(nlp_module.INACTIVE, 40.0))
     assert ok
     lbx, ubx = nlp._bounds((nlp_module.INACTIVE, 40.0), np.zeros(nlp.n_req))
     afresh = ca.nlpsol("afresh", "ipopt", nlp._nlp, options)
     for x0 in fs.starts[1:4]:  # cold starts: many iterations to agree on
-        args = dict(x0=np.clip(x0, lbx, ubx), p=params, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+        args = {"x0": np.clip(x0, lbx, ubx), "p": params, "lbx": lbx, "ubx": ubx, "lbg": nlp.lbg, "ubg": nlp.ubg}
         if variant == "warm_solver":
             args.update(x0=x, lam_g0=lam_g, lam_x0=nlp.last_lam_x)
         mine_solver = getattr(nlp, variant)()
