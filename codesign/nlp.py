@@ -41,6 +41,9 @@ _BW_GRID = np.logspace(-2.0, 0.0, 16)  # × the target bandwidth
 _IMP_GRID = np.logspace(-2.0, 0.0, 12)  # × the impedance band
 _EXTRA = 4  # refinement slots per grid
 _DENSE = 4000  # points of the dense check
+# The dense check's ratios: to Ω_c for the resonance peak, to the band's end for the others.
+_DENSE_PEAK = np.logspace(-3.0, 1.5, _DENSE)
+_DENSE_BAND = np.linspace(1e-3, 1.0, _DENSE)
 
 #: Every constraint holds with this much log-margin to spare, so a solution
 #: within IPOPT's tolerance still meets every requirement strictly.
@@ -518,27 +521,28 @@ class CoDesignNLP:
                                           values["valve_rated_flow"], values["valve_time_constant"], 0.0, 1.0)
         omega_o, V = float(static["omega_o"]), float(static["V"])
         kappa, I = values["kappa"], values["I"]
+        # plant.response_part: only the response the row needs, by response_expressions' own arithmetic.
         if req.metric == "resonance_peak_db":
-            ratios = np.logspace(-3.0, 1.5, _DENSE)
+            ratios = _DENSE_PEAK
 
             def row(r):
-                m = plant.response_expressions(kappa, I, V, math.exp(w_c) * r)
-                return req.required * math.log(10.0) / 10.0 - 2.0 * lvl - np.log(m["T_re"] ** 2 + m["T_im"] ** 2)
+                T_re, T_im = plant.response_part(kappa, I, V, math.exp(w_c) * r, "T")
+                return req.required * math.log(10.0) / 10.0 - 2.0 * lvl - np.log(T_re ** 2 + T_im ** 2)
         elif req.metric == "closed_loop_bandwidth":
-            ratios = np.linspace(1e-3, 1.0, _DENSE)
+            ratios = _DENSE_BAND
             target = req.required * math.exp(lvl) / omega_o
 
             def row(r):
-                m = plant.response_expressions(kappa, I, V, target * r)
-                return np.log(2.0 * (m["T_re"] ** 2 + m["T_im"] ** 2))
+                T_re, T_im = plant.response_part(kappa, I, V, target * r, "T")
+                return np.log(2.0 * (T_re ** 2 + T_im ** 2))
         else:
-            ratios = np.linspace(1e-3, 1.0, _DENSE)
+            ratios = _DENSE_BAND
             band = (req.band / omega_o) if req.band is not None else 1.0
 
             def row(r):
-                m = plant.response_expressions(kappa, I, V, band * r)
+                Z_re, Z_im = plant.response_part(kappa, I, V, band * r, "Z")
                 return (math.log(req.required) - math.log(values["spring_rate"])
-                        - 0.5 * np.log(m["Z_re"] ** 2 + m["Z_im"] ** 2) - lvl)
+                        - 0.5 * np.log(Z_re ** 2 + Z_im ** 2) - lvl)
         vals = row(ratios)
         k = int(np.argmin(vals))
         best_r, best_v = float(ratios[k]), float(vals[k])

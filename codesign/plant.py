@@ -143,6 +143,19 @@ def response_expressions(kappa, I, V, W):
     return {"T_re": T_re, "T_im": T_im, "Z_re": Z_re, "Z_im": Z_im, "L_re": L_re, "L_im": L_im}
 
 
+def response_part(kappa, I, V, W, which: str):
+    """One of ``T``, ``Z/k_s``, ``L`` (``which``: ``"T"``, ``"Z"``, ``"L"``) of
+    :func:`response_expressions` as (real, imaginary), by the same arithmetic, so to the bit
+    the same numbers, without the other two (a dense check of 4000 frequencies needs one)."""
+    if which == "L":
+        return _cdiv(kappa * V * I, kappa * V * W, -V * W**2, -(W**3))
+    den_re = kappa * I * V - V * W**2
+    den_im = kappa * V * W - W**3
+    if which == "T":
+        return _cdiv(kappa * V * I, kappa * V * W, den_re, den_im)
+    return _cdiv(V * W**2, W**3, den_re, den_im)
+
+
 @lru_cache(maxsize=1)
 def static_function() -> ca.Function:
     """CasADi Function ``static(k_s, A, P_s, Q_o, tau_v, kappa, I, F_p, delta)``.

@@ -1,6 +1,7 @@
 """The analysis on bare coefficients (``metrics._Coef``) against the same analysis through
 ``numpy.polynomial.Polynomial``, which it replaced: every metric and margin, on random designs of
-every shipped task (met, unmet, unstable), to the bit; and ``Design.to_dict`` against ``asdict``."""
+every shipped task (met, unmet, unstable), to the bit; ``Design.to_dict`` against ``asdict``; the dense
+check's single responses (``plant.response_part``) against ``plant.response_expressions``."""
 
 import dataclasses
 import glob
@@ -61,3 +62,18 @@ def test_to_dict_is_asdict_without_the_nones():
     d = Design(1e5, 1e-4, 2e7, 1e-4, 1e-3, 2.0, 0.3, sensor_resolution=None, bulk_modulus=1.5e9)
     assert d.to_dict() == {k: v for k, v in dataclasses.asdict(d).items() if v is not None}
     assert list(d.to_dict()) == [k for k, v in dataclasses.asdict(d).items() if v is not None]
+
+
+def test_response_part_is_response_expressions():
+    """The dense check's single responses against the full set they are taken from, to the bit."""
+    from codesign import plant
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        kappa, I, V = np.exp(rng.uniform(-3.0, 5.0, 3))
+        W = np.exp(rng.uniform(-7.0, 4.0, 200))
+        full = plant.response_expressions(kappa, I, V, W)
+        for which in ("T", "Z", "L"):
+            re, im = plant.response_part(kappa, I, V, W, which)
+            np.testing.assert_array_equal(re, full[f"{which}_re"])
+            np.testing.assert_array_equal(im, full[f"{which}_im"])
