@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-__all__ = ["Coef", "closed_loop_bandwidth", "peak", "polish", "positive_roots"]
+__all__ = ["Coef", "closed_loop_bandwidth", "magnitude_coefs", "peak", "polish", "positive_roots"]
 
 
 class Coef:
@@ -58,7 +58,22 @@ class Coef:
         return Coef(self._trim(np.convolve(self._trim(self.coef), self._trim(other.coef))))
 
     def __rmul__(self, scalar: float) -> Coef:
-        return Coef(self._trim(float(scalar) * self._trim(self.coef)))
+        return Coef(self._trim(np.convolve(np.array([float(scalar)]), self._trim(self.coef))))
+
+    def __pow__(self, power: int) -> Coef:
+        c = self._trim(self.coef)
+        out = c
+        for _ in range(2, int(power) + 1):
+            out = np.convolve(out, c)
+        return Coef(out)
+
+    def __add__(self, other: Coef) -> Coef:
+        c1, c2 = self._trim(self.coef).copy(), self._trim(other.coef).copy()
+        if len(c1) > len(c2):
+            c1[:len(c2)] += c2
+            return Coef(self._trim(c1))
+        c2[:len(c1)] += c1
+        return Coef(self._trim(c2))
 
     def __sub__(self, other: Coef) -> Coef:
         c1, c2 = self._trim(self.coef).copy(), self._trim(other.coef).copy()
@@ -72,6 +87,14 @@ class Coef:
     def roots(self) -> np.ndarray:
         # numpy's own root finder (its companion matrix differs between numpy versions).
         return np.polynomial.polynomial.polyroots(self.coef)
+
+
+def magnitude_coefs(kappa: float, I: float, V: float) -> tuple[Coef, Coef, Coef]:
+    """:func:`codesign.plant.magnitude_polynomials` on :class:`Coef`, by the same arithmetic."""
+    D = V**2 * Coef([kappa * I, -1.0]) ** 2 + Coef([0.0, 1.0]) * Coef([kappa * V, -1.0]) ** 2
+    N_T = (kappa * V) ** 2 * Coef([I**2, 1.0])
+    N_Z = Coef([0.0, 0.0, 1.0]) * Coef([V**2, 1.0])
+    return N_T, N_Z, D
 
 
 def polish(poly: Coef, x: float) -> float:

@@ -20,6 +20,7 @@ import numpy as np
 from . import loopshape, plant, scenarios
 from .exact_poly import Coef as _Coef
 from .exact_poly import closed_loop_bandwidth as _closed_loop_bandwidth
+from .exact_poly import magnitude_coefs as _magnitude
 from .exact_poly import peak as _peak
 from .exact_poly import positive_roots as _positive_roots
 from .spec import DESIGN_KEYS, PLANT_KEYS, Problem, Requirement
@@ -267,7 +268,7 @@ def _ideal_metrics(problem: Problem, design: Design) -> dict:
     kappa, I = design.kappa, design.I
 
     poles = np.roots(plant.characteristic_polynomial(kappa, I, V))
-    N_T, N_Z, D = (_Coef(q.coef) for q in plant.magnitude_polynomials(kappa, I, V))
+    N_T, N_Z, D = _magnitude(kappa, I, V)  # plant.magnitude_polynomials' numbers, on bare coefficients
 
     x_c = _positive_roots(_Coef(plant.crossover_polynomial(kappa, I, V).coef))[0]
     L = _response(kappa, I, V, math.sqrt(x_c))

@@ -83,7 +83,7 @@ _IPOPT_WARM = {**_IPOPT, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 
 #: solve's path, stopped after a few iterations or at a loose tolerance.  It only says whether the
 #: start may beat the best found; a start that may is solved again in full from the same point,
 #: so every answer still comes from the cold solve at ``tol`` 1e-10.
-_IPOPT_SCREEN = {**_IPOPT, "ipopt.max_iter": 20, "ipopt.tol": 1e-5, "ipopt.constr_viol_tol": 1e-5,
+_IPOPT_SCREEN = {**_IPOPT, "ipopt.max_iter": 12, "ipopt.tol": 1e-5, "ipopt.constr_viol_tol": 1e-5,
                  "ipopt.acceptable_tol": 1e-4}
 
 

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from codesign import load_problem, metrics
+from codesign import load_problem, metrics, plant
 from codesign.metrics import Design, evaluate
 
 TASKS = sorted(glob.glob("problems/*.yaml"))
@@ -46,7 +46,9 @@ def test_coefficient_analysis_is_the_polynomial_class_analysis(path, monkeypatch
     rng = np.random.default_rng(17)
     designs = _random_designs(problem, 30 if "full" not in path and "toleranced" not in path else 8, rng)
     fast = [evaluate(problem, d) for d in designs]
-    monkeypatch.setattr(metrics, "_Coef", np.polynomial.Polynomial)  # the route before: the class itself
+    # The route before: the class itself, and plant's polynomials built with it.
+    monkeypatch.setattr(metrics, "_Coef", np.polynomial.Polynomial)
+    monkeypatch.setattr(metrics, "_magnitude", plant.magnitude_polynomials)
     slow = [evaluate(problem, d) for d in designs]
     unmet = 0
     for f, s in zip(fast, slow):
