@@ -495,12 +495,16 @@ class CoDesignNLP:
                 refined = True
         return refined
 
-    def _dense_worst(self, name, values, x, params, slots=None):
+    def _dense_worst(self, name, values, x, params, slots=None, polish=False):
         """Smallest row value of a grid requirement on a dense grid, and where (as a ratio).
 
         The dense grid's minimum is polished between its neighbours
-        (:func:`_polish_min`), so the value is the row's true minimum to ~1e-12.  With
-        ``slots`` (ratios), the row's values there are returned third.
+        (:func:`_polish_min`), so the value is the row's true minimum to ~1e-12 —
+        unless the grid finds the row clearly met (:func:`_clearly_met`), where the
+        polish could not bring the value near zero and the grid's minimum is
+        returned (the refinement asks only whether the row fails); ``polish``
+        polishes always.  With ``slots`` (ratios), the row's values there are
+        returned third.
         """
         if self._full:  # the completed plant's rows have their own dense check
             from .nlp_full import dense_worst_full
@@ -546,11 +550,23 @@ class CoDesignNLP:
         vals = row(ratios)
         k = int(np.argmin(vals))
         best_r, best_v = float(ratios[k]), float(vals[k])
-        if 0 < k < len(ratios) - 1:
+        if 0 < k < len(ratios) - 1 and (polish or not _clearly_met(vals, k)):
             best_r, best_v = _polish_min(row, math.log(ratios[k - 1]), math.log(ratios[k + 1]), best_r, best_v)
         if slots is not None:
             return best_r, best_v, row(np.asarray(slots, dtype=float))
         return best_r, best_v
+
+
+def _clearly_met(vals: np.ndarray, k: int) -> bool:
+    """Whether a dense grid's minimum ``vals[k]`` (an interior point) leaves no room for a violation
+    between its neighbours: above zero by 100 times what the parabola through the three points can
+    dip below its middle one (an eighth of their second difference), and by 1e-6 at least.
+
+    The row is smooth, and the grid fine beside its features (4000 points), so between two
+    points the row stays within a parabola's reach of them; the factor 100 covers a sharp
+    resonance's higher derivatives."""
+    curvature = max(float(vals[k - 1] - 2.0 * vals[k] + vals[k + 1]), 0.0)
+    return float(vals[k]) > max(1e-6, 100.0 * curvature / 8.0)
 
 
 #: Zoom of :func:`_polish_min`: points per round and rounds (the bracket shrinks 16× a round).

@@ -1,6 +1,7 @@
 """The front's cheaper routes against the plain ones they replace: the ends' screened multi-start
-against every start solved in full on a freshly built NLP, and the IPOPT variants built on the cold
-solver's derivative functions against the same options built afresh by ``nlpsol``."""
+against every start solved in full on a freshly built NLP, the IPOPT variants built on the cold
+solver's derivative functions against the same options built afresh by ``nlpsol``, and the dense
+check that skips its polish where the row is clearly met against the check that always polishes."""
 
 import math
 
@@ -83,3 +84,31 @@ def test_variant_on_shared_derivatives_iterates_as_one_built_afresh(variant, opt
         assert mine_solver.stats()["return_status"] == afresh.stats()["return_status"]
         assert mine_solver.stats()["iter_count"] == afresh.stats()["iter_count"]
         np.testing.assert_array_equal(mine, theirs)
+
+
+@pytest.mark.parametrize("path", [PROTOTYPE, KNEE, "problems/rehab_exoskeleton.yaml", "problems/hopping_leg.yaml"])
+def test_dense_check_skips_its_polish_only_where_the_polished_minimum_is_met(path):
+    """Where the grid finds a row clearly met and skips the polish, the polished minimum (the
+    route before) is met too, so the refinement decides alike; elsewhere the values are the same."""
+    problem = load_problem(path)
+    fs = pareto.front_solver(problem, tuple(problem.pareto_objectives))
+    nlp = fs.nlp
+    a, b = nlp.base_ab()
+    for row in fs.rows:
+        b[row] = 0.0  # the objectives' rows at their reference: some met, some not
+    params = nlp._params(a, b, np.zeros(nlp.n_req), 1.0)
+    rng = np.random.default_rng(5)
+    skipped = 0
+    for _ in range(40):
+        values = {}
+        for p in problem.parameters:
+            values[p.name] = p.value if p.fixed else math.exp(rng.uniform(math.log(p.lower), math.log(p.upper)))
+        x = nlp.x0(values)
+        design = nlp.design(x)
+        for name in nlp._grids:
+            r_fast, v_fast = nlp._dense_worst(name, design, x, params)
+            r_full, v_full = nlp._dense_worst(name, design, x, params, polish=True)
+            if (r_fast, v_fast) != (r_full, v_full):
+                skipped += 1
+                assert v_full > 0.0 and v_fast >= v_full
+    assert skipped > 0
