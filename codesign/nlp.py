@@ -391,7 +391,7 @@ class CoDesignNLP:
         return self._warm_solver["screen"]
 
     def run(self, x0, a, b, *, rho=None, c_t=1.0, t_bounds=(-50.0, LEVEL_CAP), slack_ub=None, lam=None,
-            u_bounds=None, warm=None, screen=False):
+            u_bounds=None, warm=None, warm_x=None, screen=False):
         """One IPOPT solve.  Returns (ok, status, x, lam_g, objective, params).
 
         ``screen``: a few iterations only, on :meth:`screen_solver` (no warm
@@ -400,8 +400,9 @@ class CoDesignNLP:
         was met, not the solve's.
 
         ``warm`` (``lam_g``, ``lam_x`` of a neighbouring solve) starts IPOPT from
-        that dual point too, on :meth:`warm_solver`; should the warm solve not
-        succeed, the ordinary cold solve from ``x0`` follows.
+        that dual point too, on :meth:`warm_solver`, and from ``warm_x`` rather
+        than ``x0`` when given (a point predicted from the neighbours); should the
+        warm solve not succeed, the ordinary cold solve from ``x0`` follows.
 
         ``u_bounds`` (lower, upper arrays) replaces the box ``0 ≤ u ≤ 1`` of the
         free parameters: beyond it the log-linear map extrapolates, which moves a
@@ -426,7 +427,8 @@ class CoDesignNLP:
         if screen:
             warm = None
         if warm is not None and np.all(np.isfinite(warm[0])) and np.all(np.isfinite(warm[1])):
-            plan.insert(0, (self.warm_solver(), dict(args, lam_g0=warm[0], lam_x0=warm[1])))
+            start = x0 if warm_x is None else np.clip(warm_x, lbx, ubx)
+            plan.insert(0, (self.warm_solver(), dict(args, x0=start, lam_g0=warm[0], lam_x0=warm[1])))
         continued, k = False, 0
         while k < len(plan):
             solver, kwargs = plan[k]

@@ -198,15 +198,17 @@ class _FrontSolver:
         value = float(analysis.metrics[v.metric])
         return math.log(value / v.required) if v.sense == "min" else math.log(v.required / value)
 
-    def maximise(self, k: int, holds: Mapping[int, float], x0s, warm: bool = False
+    def maximise(self, k: int, holds: Mapping[int, float], x0s, warm: bool = False, guess=None
                  ) -> tuple[np.ndarray, Analysis] | None:
         """max objective k with objective j ≥ holds[j] (log-margins); every requirement hard.
 
         ``warm``: start IPOPT from the multipliers of the last solve here too (a
         front's next point beside the last); a failed warm solve is re-run cold.
+        ``guess`` (x, (lam_g, lam_x)): the warm solve's primal and dual start instead
+        (predicted from the front's last two points), the cold one still from ``x0s``.
         """
         nlp = self.nlp
-        for _ in range(4):
+        for round_ in range(4):
             a, b = nlp.base_ab()
             for name, level in self.hold.items():
                 b[nlp.index(name)] = max(level, b[nlp.index(name)])
@@ -214,7 +216,8 @@ class _FrontSolver:
             for j, level in holds.items():
                 b[self.rows[j]] = level
             dual = getattr(self, "_dual", None) if warm and len(x0s) == 1 else None
-            best = self._best_start(x0s, a, b, dual)
+            predicted = guess if dual is not None and round_ == 0 else None
+            best = self._best_start(x0s, a, b, dual, predicted)
             if best is None:
                 return None
             x, params, self._dual = best
@@ -227,8 +230,11 @@ class _FrontSolver:
         return x, analysis
 
 
-    def _best_start(self, x0s, a, b, dual):
+    def _best_start(self, x0s, a, b, dual, guess=None):
         """The best full solve over the starts ``x0s``: (x, params, (lam_g, lam_x)), or None.
+
+        ``dual`` warm-starts each full solve (:meth:`codesign.nlp.CoDesignNLP.run`'s
+        ``warm``); ``guess`` (x, dual) replaces it and the warm solve's primal start.
 
         The first start is solved in full; each further start is screened
         (:meth:`codesign.nlp.CoDesignNLP.run` with ``screen``) and solved in full
@@ -243,7 +249,8 @@ class _FrontSolver:
         bounds = (INACTIVE, 40.0)
 
         def full(x0):
-            ok, _, x, lam_g, _, params = nlp.run(x0, a, b, t_bounds=bounds, warm=dual)
+            warm, warm_x = (guess[1], guess[0]) if guess is not None else (dual, None)
+            ok, _, x, lam_g, _, params = nlp.run(x0, a, b, t_bounds=bounds, warm=warm, warm_x=warm_x)
             return (x, params, (lam_g, nlp.last_lam_x.copy())) if ok else None
 
         best = full(x0s[0])
@@ -418,11 +425,21 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
         lo, hi = margins[0, 1], margins[1, 1]
         grid = np.linspace(lo, hi, points)[1:-1] if hi > lo + 1e-9 else np.array([])
         x = ends[0][0]
+        # The last two points in a row, (x, dual) each: the next one's warm start is their secant
+        # (the grid is uniform), which IPOPT finishes in one iteration where the last point took two.
+        history: list = []
         for i, eps in enumerate(grid):
-            got = fs.maximise(0, {1: eps}, [x], warm=True) or fs.maximise(0, {1: eps}, fs.starts)
+            guess = None
+            if len(history) == 2:
+                (x1, d1), (x2, d2) = history
+                guess = (2.0 * x2 - x1, tuple(2.0 * p - q for p, q in zip(d2, d1)))
+            got = fs.maximise(0, {1: eps}, [x], warm=True, guess=guess) or fs.maximise(0, {1: eps}, fs.starts)
             if got is not None:
                 x, analysis = got
                 found.append(analysis)
+                history = [*history, (x, fs._dual)][-2:]
+            else:
+                history = []
             if progress:
                 progress(i + 1, len(grid))
     else:

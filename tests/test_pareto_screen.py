@@ -112,3 +112,25 @@ def test_dense_check_skips_its_polish_only_where_the_polished_minimum_is_met(pat
                 skipped += 1
                 assert v_full > 0.0 and v_fast >= v_full
     assert skipped > 0
+
+
+def test_secant_warm_starts_give_the_front_of_plain_warm_starts(monkeypatch):
+    """The chain's points warm-started from the secant of the last two against the same chain
+    warm-started from the last point alone (the route before), on freshly built NLPs."""
+    problem = load_problem(PROTOTYPE)
+    monkeypatch.setattr(nlp_module, "_BUILT", {})
+    secant = pareto.pareto_front(problem, points=40)
+    plain_maximise = pareto._FrontSolver.maximise
+
+    def without_guess(self, k, holds, x0s, warm=False, guess=None):
+        return plain_maximise(self, k, holds, x0s, warm)
+
+    monkeypatch.setattr(pareto._FrontSolver, "maximise", without_guess)
+    monkeypatch.setattr(nlp_module, "_BUILT", {})
+    plain = pareto.pareto_front(problem, points=40)
+    assert len(secant.points) == len(plain.points) == 40
+    for mine, theirs in zip(secant.points, plain.points):
+        for key, value in theirs.design.items():
+            assert math.isclose(mine.design[key], value, rel_tol=1e-8), key
+        for v, w in zip(mine.values, theirs.values):
+            assert math.isclose(v, w, rel_tol=1e-9)
