@@ -16,7 +16,7 @@ PROTOTYPE = "problems/mit_leglab_prototype.yaml"
 KNEE = "problems/quadruped_knee.yaml"  # a start IPOPT finds infeasible, and a flat first stage
 
 
-def _every_start_in_full(self, x0s, a, b, dual):
+def _every_start_in_full(self, x0s, a, b, dual, guess=None):
     """The multi-start before the screen: every start solved in full, the first best kept."""
     nlp, best = self.nlp, None
     for x0 in x0s:
