@@ -5,7 +5,11 @@ Each objective is a *virtual* row of :class:`codesign.optimize.CoDesignNLP`
 requirement of the task stays a hard constraint and one solver serves every
 point.  Two objectives: the two ends are found first, each lexicographically
 (the best of one objective, then the best of the other at that value), and ε
-runs on a log grid between them, each point warm-started from its neighbour.
+runs on a log grid between them, each point warm-started from its neighbour
+(from the secant of the last two, once there are two).  An end's multi-start
+solves its first start in full and screens the others (a dozen iterations):
+only a start whose screen may beat the best is solved in full, from the same
+point, so an end is the full multi-start's (``_FrontSolver._best_start``).
 Three objectives: a grid of ε pairs between the extremes of the payoff table.
 Every point is a KKT point of the NLP, checked on a dense frequency grid (and
 re-solved after refinement) and re-analysed by :mod:`codesign.metrics`; then a
