@@ -193,10 +193,12 @@ def _version() -> str:
 
 def _cmd_validate(args) -> int:
     from . import load_problem
-    from .catalog import load_catalogs
 
     problem = load_problem(args.problem)
-    load_catalogs(problem)
+    if problem.catalog:  # the catalog module brings the optimizer (CasADi, numpy): only for a task with one
+        from .catalog import load_catalogs
+
+        load_catalogs(problem)
     print("ok")
     return EXIT_OK
 
@@ -509,11 +511,25 @@ def _broken_pipe() -> int:
     return EXIT_PIPE
 
 
+#: (module, class) of the solvers' own failures, exit 1 with "the solver failed".
+_SOLVER_ERRORS = ((f"{__package__}.nlp", "SolveError"), (f"{__package__}.sizing", "SizingError"))
+
+
+def _solver_failure(exc: BaseException) -> bool:
+    """Whether ``exc`` is a :class:`~codesign.nlp.SolveError` or :class:`~codesign.sizing.SizingError`.
+
+    Looked up in ``sys.modules``, not imported: neither can have been raised unless its module
+    was imported, and importing them here would make ``validate`` pay for the optimizer (CasADi).
+    """
+    for module, name in _SOLVER_ERRORS:
+        cls = getattr(sys.modules.get(module), name, None)
+        if cls is not None and isinstance(exc, cls):
+            return True
+    return False
+
+
 def _main(argv):
-    # cvxpy is imported only inside sizing's functions, so these imports stay light.
     from . import interrupt
-    from .optimize import SolveError
-    from .sizing import SizingError
     from .spec import SpecError
 
     args = _build_parser().parse_args(argv)
@@ -529,18 +545,15 @@ def _main(argv):
         for line in exc.lines():
             _err(line)
         return EXIT_BAD_INPUT
-    except (SolveError, SizingError) as exc:
-        _Progress.close_all()
-        if interrupt.requested():
-            raise KeyboardInterrupt from None
-        _err(f"codesign: the solver failed: {exc}")
-        return EXIT_INTERNAL
     except (KeyboardInterrupt, BrokenPipeError):
         raise
-    except Exception as exc:  # a bug of ours: say so in one line unless debugging
+    except Exception as exc:  # a solver's failure, or a bug of ours: say so in one line unless debugging
         _Progress.close_all()
         if interrupt.requested():  # an error that the interrupt itself caused on its way out
             raise KeyboardInterrupt from None
+        if _solver_failure(exc):
+            _err(f"codesign: the solver failed: {exc}")
+            return EXIT_INTERNAL
         if os.environ.get("CODESIGN_DEBUG"):
             raise
         _err(f"codesign: internal error: {exc.__class__.__name__}: {exc} (set CODESIGN_DEBUG=1 for the traceback)")

@@ -212,8 +212,22 @@ def _text(longest: int):
     return Annotated[str, AfterValidator(check)]
 
 
+@dataclass(frozen=True)
+class _LazyJsonSchema:
+    """``WithJsonSchema`` whose schema is made only when a JSON Schema is asked for (``codesign schema``),
+    not at import: a model's JSON Schema costs more than building the model."""
+
+    make: Any
+
+    def __get_pydantic_json_schema__(self, core_schema, handler):
+        return self.make()
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+    # defer_build: a model's validator is built when it first validates, not at import.  A task is
+    # validated through _TaskFile, whose one validator holds the sections; a section's own (only
+    # _AtForce's is ever used alone) is then never built.
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True, defer_build=True)
 
 
 class _Power(_Strict):
@@ -263,9 +277,11 @@ def _floor_at_force():
             return _AtForce.model_validate(raw)
         return _positive(raw, "frequency")
 
-    schema = {"anyOf": [{"type": "string"}, _AtForce.model_json_schema()],
-              "description": _described("frequency") + "; or {min, at_force} / {min, force_range}"}
-    return Annotated[Any, BeforeValidator(parse), WithJsonSchema(schema)]
+    def schema():
+        return {"anyOf": [{"type": "string"}, _AtForce.model_json_schema()],
+                "description": _described("frequency") + "; or {min, at_force} / {min, force_range}"}
+
+    return Annotated[Any, BeforeValidator(parse), _LazyJsonSchema(schema)]
 
 
 class _Spring(_Strict):
