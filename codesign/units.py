@@ -25,6 +25,7 @@ import re
 from dataclasses import dataclass
 from functools import lru_cache
 
+from . import units_memo
 from .errors import shown
 
 __all__ = [
@@ -258,30 +259,59 @@ def parse_quantity(raw: object, dimension: str) -> float:
         if unit != "dB":
             raise _expected(dim, raw)
         return number
+    key = f"{dim.name}|{unit}"
+    kept = units_memo.get(key)
+    if kept is not None:  # pint's answer for this unit, from an earlier run: pint not imported
+        factor, angular = kept
+        value = number * factor
+    else:
+        value, angular = _ask_pint(number, unit, dim, raw, key)
+    if dim.name == "frequency":
+        return value if angular else 2.0 * math.pi * value
+    return value
+
+
+def _ask_pint(number: float, unit: str, dim: Dimension, raw: object, key: str) -> tuple[float, bool]:
+    """pint's value of ``number unit`` in the dimension's SI unit (a frequency per second, and whether the
+    unit is angular); kept in :mod:`codesign.units_memo` when it is ``number`` times a factor."""
     ureg = _registry()
     try:
-        quantity = ureg.Quantity(number, ureg.parse_units(unit))
+        units = ureg.parse_units(unit)
+        quantity = ureg.Quantity(number, units)
     except Exception as exc:  # pint raises many kinds for unknown units
         raise _expected(dim, raw) from exc
     try:
+        angular = dim.name in ("dimensionless", "angle", "frequency") and _angular(quantity)
         if dim.name == "dimensionless":
-            if not quantity.dimensionless or _angular(quantity):
+            if not quantity.dimensionless or angular:
                 raise _expected(dim, raw)
-            return float(quantity.to("").magnitude)
-        if dim.name == "angle":
-            if not quantity.dimensionless or not _angular(quantity):
+            target = ""
+        elif dim.name == "angle":
+            if not quantity.dimensionless or not angular:
                 raise _expected(dim, raw)
-            return float(quantity.to("deg").magnitude)
-        if quantity.dimensionality != ureg.Quantity(1, dim.pint_dim).dimensionality:
+            target = "deg"
+        elif quantity.dimensionality != ureg.Quantity(1, dim.pint_dim).dimensionality:
             raise _expected(dim, raw)
-        if dim.name == "frequency":
-            per_second = float(quantity.to("1/s").magnitude)
-            return per_second if _angular(quantity) else 2.0 * math.pi * per_second
-        return float(quantity.to(dim.pint_dim).magnitude)
+        else:
+            target = "1/s" if dim.name == "frequency" else dim.pint_dim
+        value = float(quantity.to(target).magnitude)
     except QuantityError:
         raise
     except Exception as exc:  # logarithmic or offset units pint will not convert
         raise _expected(dim, raw) from exc
+    _keep(key, ureg, units, target, number, value, angular)
+    return value, angular
+
+
+def _keep(key, ureg, units, target, number, value, angular) -> None:
+    """Keep pint's factor from ``units`` to ``target`` if pint's conversion is that one multiplication."""
+    try:
+        factor = float(ureg.Quantity(1.0, units).to(target).magnitude)
+        zero = float(ureg.Quantity(0.0, units).to(target).magnitude)
+    except Exception:  # noqa: BLE001 - not kept: the next run asks pint again
+        return
+    if zero == 0.0 and number * factor == value and math.isfinite(factor) and factor != 0.0:
+        units_memo.put(key, factor, angular)
 
 
 def parse_in_span(raw: object, dimension: str, span: Span | None = None) -> float:
@@ -358,16 +388,30 @@ def format_quantity(value: float | None, dimension: str, unit: str | None = None
     if dim.name == "angle":
         return f"{value:.3g} deg"
     unit = unit or _DEFAULT_DISPLAY.get(dim.name, dim.si)
+    key = f"show|{dim.name}|{unit}"
+    kept = units_memo.get(key)
+    if kept is not None:  # pint's factor from an earlier run: pint not imported
+        factor, angular = kept
+        if dim.name == "frequency":
+            shown = (value if angular else value / (2.0 * math.pi)) * factor
+        else:
+            shown = value * factor
+        return f"{shown:.4g} {unit}"
     ureg = _registry()
     try:
         target = ureg.Quantity(1, unit)
     except Exception:
         unit, target = dim.si, ureg.Quantity(1, dim.si)
+        key = None  # the display unit pint refused: not kept, pint asked again next time
+    angular = dim.name == "frequency" and _angular(target)
     if dim.name == "frequency":
-        per_second = value if _angular(target) else value / (2.0 * math.pi)
-        shown = ureg.Quantity(per_second, "1/s").to(unit).magnitude
+        per_second = value if angular else value / (2.0 * math.pi)
+        source, number = "1/s", per_second
     else:
-        shown = ureg.Quantity(value, dim.pint_dim).to(unit).magnitude
+        source, number = dim.pint_dim, value
+    shown = ureg.Quantity(number, source).to(unit).magnitude
+    if key is not None:
+        _keep(key, ureg, ureg.parse_units(source), unit, number, shown, angular)
     return f"{shown:.4g} {unit}"
 
 

@@ -102,6 +102,9 @@ def test_pint_cache_fresh_readonly_and_garbage(tmp_path):
     written = sorted((tmp_path / "fresh" / "pint").iterdir())
     assert written, "pint wrote no cache in the user cache folder"
     assert not (ROOT / "pint").exists()
+    memo = tmp_path / "fresh" / "codesign" / "units.json"  # codesign's own memo of pint's answers
+    assert memo.is_file()
+    memo.unlink()  # (else pint, every unit known, is not even imported: tests/test_units_memo.py)
     again = _parsed(tmp_path / "fresh")  # read back from the cache
     # A cache folder that cannot be made, even by root (who writes through a mode 555): below a file.
     blocked = tmp_path / "a_file"
@@ -109,5 +112,6 @@ def test_pint_cache_fresh_readonly_and_garbage(tmp_path):
     cannot_write = _parsed(blocked)
     for path in written:  # a cache that cannot be read back
         path.write_text("garbage\n")
+    memo.unlink()
     garbage = _parsed(tmp_path / "fresh")
     assert fresh == again == cannot_write == garbage
