@@ -8,16 +8,45 @@ each drawn once.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import matplotlib
 
 matplotlib.use("Agg")  # files only, never a window (for any pyplot a section imports itself)
+import matplotlib.artist  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
 
-from .canvas import render  # noqa: E402  (each format drawn once, cropped to its ink)
+
+@contextlib.contextmanager
+def _property_lists_not_written():
+    """matplotlib's imports without the property lists of its docstrings (a quarter of their time).
+
+    Each Artist subclass matplotlib defines writes the docstring of its ``set()``, and some
+    functions theirs, from :func:`matplotlib.artist.kwdoc`: an inspection of every setter's
+    docstring, 0.06–0.08 s of CPU per command that draws, for ``help()`` text codesign never
+    shows.  While matplotlib's modules are first imported here, ``kwdoc`` returns a pointer
+    instead (what ``python -OO`` would leave is less); the signatures of ``set()``, and
+    everything drawn, are matplotlib's own.  Restored at once: ``kwdoc`` itself, and a class
+    defined later, are as matplotlib has them.
+    """
+    real = matplotlib.artist.kwdoc
+
+    def pointer(artist):
+        return "    (the property list is not written in codesign's process: see matplotlib.artist.kwdoc)"
+
+    matplotlib.artist.kwdoc = pointer
+    try:
+        yield
+    finally:
+        matplotlib.artist.kwdoc = real
+
+
+with _property_lists_not_written():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .canvas import render  # (each format drawn once, cropped to its ink)
 
 
 class _Figures:
