@@ -560,9 +560,19 @@ def _main(argv):
         return EXIT_INTERNAL
 
 
+#: The cyclic collector's thresholds for a command's process: a full collection after 100 collections of
+#: the middle generation instead of 10.  A full collection walks every object alive — CasADi's, cvxpy's,
+#: matplotlib's modules — and a solve made three, 0.15 s of CPU (a 16-point sweep 0.26 s); the young
+#: generations still free the short-lived cycles, and a long run still collects in full now and then
+#: (the peak memory of a solve, a front and a sweep was unchanged).
+GC_THRESHOLDS = (700, 10, 100)
+
+
 def _entry() -> None:
+    import gc
     import signal
 
+    gc.set_threshold(*GC_THRESHOLDS)  # the process is the command's own (main() called in-process is not)
     try:
         code = main()
         # The run is over: a late Ctrl-C, or the KeyboardInterrupt CasADi left pending and

@@ -180,3 +180,22 @@ def test_a_sweep_without_a_feasible_point_marks_each_point_at_its_value():
         assert marked == sorted(axis.values)
     texts = [t.get_text() for t in fig.axes[0].texts]
     assert "no feasible point" in texts
+
+
+def test_matplotlib_is_left_as_matplotlib_has_it():
+    # codesign.report.figures imports matplotlib without writing the property lists of its docstrings
+    # (matplotlib.artist.kwdoc, issue 17); kwdoc is matplotlib's own again afterwards, and each set()'s
+    # signature is what matplotlib's inspector of the class's setters gives.
+    import inspect
+
+    import matplotlib.artist as artist
+    from matplotlib.lines import Line2D
+    from matplotlib.text import Text
+
+    import codesign.report.figures  # noqa: F401
+
+    assert artist.kwdoc.__module__ == "matplotlib.artist" and artist.kwdoc.__qualname__ == "kwdoc"
+    assert "linewidth" in artist.kwdoc(Line2D)
+    for cls in (Line2D, Text):
+        setters = set(artist.ArtistInspector(cls).get_setters()) - set(artist.Artist._PROPERTIES_EXCLUDED_FROM_SET)
+        assert set(inspect.signature(cls.set).parameters) - {"self"} == setters
