@@ -99,7 +99,7 @@ import json, sys
 from codesign import load_problem
 from codesign.sizing import size
 from codesign.units import parse_quantity
-out = {"force": parse_quantity("2 kN", "force"), "dask_after_pint": "dask" in sys.modules}
+out = {"force": parse_quantity("2 kN", "force"), "dask_after_pint": "dask" in sys.modules, "pint": "pint" in sys.modules}
 s = size(load_problem(sys.argv[1]))
 out["stats_after_cvxpy"] = "scipy.stats" in sys.modules
 out["windows"] = {k: list(v) for k, v in s.windows.items()}
@@ -112,12 +112,13 @@ print(json.dumps(out))
 """
 
 
-def test_cvxpy_without_scipy_stats_and_pint_without_dask():
-    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+def test_cvxpy_without_scipy_stats_and_pint_without_dask(tmp_path):
+    # A fresh cache folder: codesign's memo of pint's answers is empty, so pint is imported (units_memo).
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "XDG_CACHE_HOME": str(tmp_path)}
     got = json.loads(subprocess.run([sys.executable, "-c", _FRESH, str(TASK)], capture_output=True, text=True,
                                     check=True, env=env, cwd=ROOT).stdout)
     assert got["force"] == 2000.0
-    assert not got["dask_after_pint"] and not got["stats_after_cvxpy"]
+    assert got["pint"] and not got["dask_after_pint"] and not got["stats_after_cvxpy"]
     import scipy.stats  # noqa: F401 - here cvxpy's ordinary import path (scipy.stats already loaded)
 
     ordinary = size(load_problem(TASK)).windows
