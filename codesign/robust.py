@@ -48,6 +48,7 @@ __all__ = [
     "described",
     "format_scenario",
     "margins_at",
+    "margins_each",
     "report",
     "solve",
 ]
@@ -85,6 +86,17 @@ def margins_at(problem: Problem, values: Mapping[str, float], points: np.ndarray
 
     A margin the metrics cannot give (an unstable loop) counts as 0.
     """
+    from .robust_batch import margins as batched
+
+    design = Design.from_mapping(values)
+    base = replace(problem, scenarios=())
+    # The paper's model: every point at once, the same arithmetic on arrays (codesign.robust_batch).
+    fast = batched(base, design.to_dict(), points)
+    return fast if fast is not None else margins_each(problem, values, points)
+
+
+def margins_each(problem: Problem, values: Mapping[str, float], points: np.ndarray) -> np.ndarray:
+    """:func:`margins_at` one point at a time, each by :func:`codesign.metrics.evaluate`."""
     design = Design.from_mapping(values)
     base = replace(problem, scenarios=())
     # The paper's model has one instance per scenario: its plant evaluated directly (the same figures).

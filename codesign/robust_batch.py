@@ -1,0 +1,225 @@
+"""The paper's model over many box points at once: the margins of :func:`codesign.robust.margins_at`.
+
+The dense checks of a toleranced task (:func:`codesign.robust.check`, the fronts' point checks, the
+yield's constraint generation) evaluate one design on thousands of built plants.  On the paper's
+model (no term of the completed plant) each plant's analysis is :func:`codesign.metrics.evaluate`'s
+polynomial root finding; done one plant at a time it is almost all of a toleranced solve (the
+``numpy.polynomial`` objects cost far more than the roots).  This module does the same arithmetic
+on arrays, one row per plant:
+
+* the built plant by :func:`codesign.scenarios.toleranced_values` (which takes arrays as it takes floats)
+  and its static metrics by :func:`codesign.plant.static_expressions`;
+* the polynomials of :func:`codesign.plant.magnitude_polynomials` and
+  :func:`codesign.plant.crossover_polynomial` as coefficient arrays, their roots as the eigenvalues of
+  the same companion matrices ``numpy.polynomial.polynomial.polyroots`` builds (batched), kept and
+  polished by the same rules (:func:`codesign.metrics._positive_roots`);
+* the margins by :func:`codesign.metrics.margin_of`'s rules, a margin the metrics cannot give counted 0.
+
+The figures agree with the one-at-a-time route to rounding (``tests/test_robust_batch.py``).  A task
+this does not cover (the completed plant, a duty cycle's metrics) returns None from :func:`margins`,
+and the caller takes the one-at-a-time route.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from . import plant, scenarios
+from .spec import Problem
+
+__all__ = ["SUPPORTED_METRICS", "margins", "supported"]
+
+_STATIC = ("omega_o", "V", "max_force", "no_load_speed", "speed_at_power_point", "max_power",
+           "hydraulic_power", "force_resolution", "spring_travel")
+_DYNAMIC = ("closed_loop_bandwidth", "resonance_peak_db", "phase_margin_deg", "impedance_peak")
+#: Metrics a requirement of a batched task may bound.
+SUPPORTED_METRICS = frozenset(_STATIC + _DYNAMIC + ("kappa", "I"))
+
+
+def supported(problem: Problem, values: Mapping[str, float]) -> bool:
+    """True when ``problem`` (without scenarios) is analysed in the paper's model and every requirement's
+    metric is one of :data:`SUPPORTED_METRICS`."""
+    if problem.scenarios or scenarios.is_extended(problem, values):
+        return False
+    return all(r.metric in SUPPORTED_METRICS for r in problem.requirements)
+
+
+def _horner(c: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``Σ c[:, i] x^i`` row by row, in ``numpy.polynomial.polynomial.polyval``'s order."""
+    out = c[:, -1] + 0.0 * x
+    for i in range(2, c.shape[1] + 1):
+        out = c[:, -i] + out * x
+    return out
+
+
+def _deriv(c: np.ndarray) -> np.ndarray:
+    return c[:, 1:] * np.arange(1, c.shape[1], dtype=float)
+
+
+def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.zeros((a.shape[0], a.shape[1] + b.shape[1] - 1))
+    for i in range(a.shape[1]):
+        out[:, i:i + b.shape[1]] += a[:, i:i + 1] * b
+    return out
+
+
+def _sub(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    n = max(a.shape[1], b.shape[1])
+    out = np.zeros((a.shape[0], n))
+    out[:, :a.shape[1]] += a
+    out[:, :b.shape[1]] -= b
+    return out
+
+
+def _roots(c: np.ndarray):
+    """Every root of each row's polynomial (trailing zero coefficients trimmed, as ``polyroots`` does).
+
+    Returns (row index, root) arrays, the roots complex."""
+    nz = c != 0.0
+    length = np.where(nz.any(axis=1), c.shape[1] - np.argmax(nz[:, ::-1], axis=1), 0)
+    rows, found = [], []
+    for n in np.unique(length):
+        if n < 2:
+            continue
+        idx = np.flatnonzero(length == n)
+        cc = c[idx, :n]
+        if n == 2:
+            r = (-cc[:, 0] / cc[:, 1]).astype(complex)[:, None]
+        else:
+            d = n - 1
+            mat = np.zeros((len(idx), d, d))
+            mat[:, np.arange(1, d), np.arange(d - 1)] = 1.0
+            mat[:, :, -1] -= cc[:, :-1] / cc[:, -1:]
+            r = np.linalg.eigvals(mat).astype(complex)
+        rows.append(np.repeat(idx, r.shape[1]))
+        found.append(r.reshape(-1))
+    if not rows:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=complex)
+    return np.concatenate(rows), np.concatenate(found)
+
+
+def _positive_roots(c: np.ndarray, upper=math.inf):
+    """(row, x) of each row's positive real roots below ``upper`` (scalar or per row), Newton-polished
+    by :func:`codesign.metrics._polish`'s rule."""
+    rows, r = _roots(c)
+    keep = (np.abs(r.imag) <= 1e-7 * np.maximum(1.0, np.abs(r.real))) & (r.real > 0.0)
+    rows, x = rows[keep], r.real[keep].copy()
+    cr, dr = c[rows], _deriv(c)[rows]
+    active = np.ones(len(x), dtype=bool)
+    for _ in range(3):
+        slope = _horner(dr, x)
+        active &= slope != 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = _horner(cr, x) / slope
+        active &= np.isfinite(step) & ~(np.abs(step) > 0.1 * np.abs(x))
+        x = np.where(active, x - step, x)
+    up = np.broadcast_to(np.asarray(upper, dtype=float), (c.shape[0],))[rows]
+    ok = (x > 0.0) & (x < up)
+    return rows[ok], x[ok]
+
+
+def _peak(N: np.ndarray, D: np.ndarray, upper=None) -> np.ndarray:
+    """Row by row, max N/D over 0 ≤ x ≤ upper (:func:`codesign.metrics._peak`); None: no upper end."""
+    n = N.shape[0]
+    best = np.zeros(n)
+
+    def offer(rows, x):
+        den = _horner(D[rows], x)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            value = np.where(den > 0.0, _horner(N[rows], x) / den, math.inf)
+        np.fmax.at(best, rows, value)  # a NaN value leaves the best, as Python's max does
+
+    everyone = np.arange(n)
+    offer(everyone, np.zeros(n))
+    stationary = _sub(_mul(_deriv(N), D), _mul(N, _deriv(D)))
+    offer(*_positive_roots(stationary, math.inf if upper is None else upper))
+    if upper is not None:
+        offer(everyone, np.broadcast_to(np.asarray(upper, dtype=float), (n,)).copy())
+    return best
+
+
+def _dynamic(kappa, I, V, band) -> dict:
+    """The loop metrics of :func:`codesign.metrics._ideal_metrics`, over ``omega_o`` (frequencies
+    normalised, the impedance over the spring rate), one row per plant."""
+    n = len(V)
+    a, b = kappa * I, kappa * V
+    V2 = V**2
+    # plant.magnitude_polynomials, low order first: |den|² = V²(κI − x)² + x(κV − x)²
+    D = np.column_stack([V2 * (a * a), V2 * (-2.0 * a) + b * b, V2 - 2.0 * b, np.ones(n)])
+    N_T = np.column_stack([b**2 * I**2, b**2])
+    N_Z = np.column_stack([np.zeros(n), np.zeros(n), V2, np.ones(n)])
+    # metrics._closed_loop_bandwidth: the first positive root where 2N_T − D turns negative
+    h = _sub(2.0 * N_T, D)
+    rows, x = _positive_roots(h)
+    falls = _horner(h[rows], x * (1.0 + 1e-7)) < 0.0
+    first = np.full(n, math.inf)
+    np.minimum.at(first, rows[falls], x[falls])
+    # plant.crossover_polynomial: its single positive root is the unit-gain crossover
+    kVI = b * I
+    cross = np.column_stack([-(kVI**2), -(b**2), V2, np.ones(n)])
+    rows, x = _positive_roots(cross)
+    x_c = np.full(n, math.nan)
+    np.fmin.at(x_c, rows, x)
+    L = plant.response_expressions(kappa, I, V, np.sqrt(x_c))
+    phase = 180.0 + np.degrees(np.arctan2(L["L_im"], L["L_re"]))
+    return {"closed_loop_bandwidth": np.sqrt(first),
+            "resonance_peak_db": 10.0 * np.log10(_peak(N_T, D)),
+            "phase_margin_deg": np.mod(phase + 180.0, 360.0) - 180.0,
+            "impedance_peak": np.sqrt(_peak(N_Z, D, band**2))}
+
+
+def _margin(requirement, achieved: np.ndarray) -> np.ndarray:
+    """:func:`codesign.metrics.margin_of`'s margin, 0 where the metric is missing (as ``margins_at``)."""
+    req = requirement.required
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        if requirement.dimension == "decibel":
+            diff = (achieved - req) if requirement.sense == "min" else (req - achieved)
+            out = 10.0 ** (diff / 20.0)
+        elif requirement.sense == "min":
+            out = achieved / req
+        else:
+            out = np.where(achieved > 0.0, req / achieved, math.inf)
+    return np.where(np.isnan(achieved), 0.0, out)
+
+
+def margins(problem: Problem, values: Mapping[str, float], points: np.ndarray) -> np.ndarray | None:
+    """Margins (rows: box points, columns: requirements) of a design, as :func:`codesign.robust.margins_at`.
+
+    Returns None when the task is not :func:`supported`.
+    """
+    if not supported(problem, values):
+        return None
+    points = np.asarray(points, dtype=float).reshape(-1, len(problem.tolerances))
+    n = points.shape[0]
+    coords = {t.name: points[:, j] for j, t in enumerate(problem.tolerances)}
+    built = scenarios.toleranced_values(problem, dict(values), coords)
+
+    def col(key):
+        v = built.get(key)
+        return None if v is None else np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()
+
+    power = problem.requirement("power")
+    impedance = problem.requirement("impedance")
+    delta = col("sensor_resolution")
+    k_s = col("spring_rate")
+    static = plant.static_expressions(k_s, col("piston_area"), col("supply_pressure"), col("valve_rated_flow"),
+                                      col("valve_time_constant"), power.point_force if power else 0.0,
+                                      delta if delta is not None else math.nan)
+    metrics = {k: np.broadcast_to(np.asarray(static[k], dtype=float), (n,)) for k in _STATIC}
+    omega_o, V = metrics["omega_o"], metrics["V"]
+    metrics.update(kappa=col("kappa"), I=col("I"))
+    if delta is None:
+        metrics["force_resolution"] = np.full(n, math.nan)
+    if not power:
+        metrics["speed_at_power_point"] = np.full(n, math.nan)
+    if any(r.metric in _DYNAMIC for r in problem.requirements):
+        band = (impedance.band if impedance else omega_o) / omega_o
+        dyn = _dynamic(metrics["kappa"], metrics["I"], V, band)
+        dyn["closed_loop_bandwidth"] = dyn["closed_loop_bandwidth"] * omega_o
+        dyn["impedance_peak"] = k_s * dyn["impedance_peak"]
+        metrics.update(dyn)
+    return np.column_stack([_margin(r, metrics[r.metric]) for r in problem.requirements]) if problem.requirements \
+        else np.zeros((n, 0))
