@@ -1,0 +1,79 @@
+"""The batched box check (:mod:`codesign.robust_batch`) against the one-at-a-time route.
+
+Each point's margins by :func:`codesign.robust.margins_each` (one :func:`codesign.metrics.evaluate` per
+built plant, ``numpy.polynomial`` root finding) are the reference; the batched arrays must give the same
+figures to rounding and the same worst point per requirement.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from codesign import robust, robust_batch, robust_front
+from codesign.spec import parse_problem
+
+ROOT = Path(__file__).resolve().parents[1]
+KNEE = ROOT / "problems" / "quadruped_knee_toleranced.yaml"
+#: A design near the task's robust optimum and the task's own stiff baseline.
+DESIGNS = [
+    {"spring_rate": 909.09e3, "piston_area": 1.7361e-4, "valve_rated_flow": 1.3333e-4, "kappa": 3.2523, "I": 0.66539},
+    {"spring_rate": 1e6, "piston_area": 1.8e-4, "valve_rated_flow": 8.333e-5, "kappa": 2.0, "I": 0.3},
+    # a loose loop (high gain, large integral zero): unstable on part of the box
+    {"spring_rate": 2e5, "piston_area": 3e-4, "valve_rated_flow": 1.2e-4, "kappa": 60.0, "I": 8.0},
+]
+
+
+def _task(**changes):
+    data = yaml.safe_load(KNEE.read_text())
+    for key, value in changes.items():
+        if value is None:
+            data.get("requirements", {}).pop(key, None)
+            data.get("design", {}).pop(key, None)
+            data["objective"]["weights"].pop(key, None)
+        else:
+            data.setdefault("requirements", {})[key] = value
+    return parse_problem(data, "knee", base=KNEE.parent)
+
+
+def _values(problem, design):
+    values = problem.baseline_values()
+    values.update(design)
+    return values
+
+
+@pytest.mark.parametrize("design", DESIGNS)
+@pytest.mark.parametrize("variant", ["as written", "objective rows", "no power, no sensor, no impedance"])
+def test_batched_margins_match_the_one_at_a_time_route(design, variant):
+    if variant == "no power, no sensor, no impedance":
+        problem = _task(power=None, impedance=None, force_resolution=None, sensor_resolution=None)
+    else:
+        problem = _task()
+    if variant == "objective rows":
+        problem = robust_front._augmented(problem, ("large_force_bandwidth", "impedance", "force_bandwidth",
+                                                    "hydraulic_power"))
+    values = _values(problem, design)
+    pts = robust.box_points(problem, 150, seed=7)
+    each = robust.margins_each(problem, values, pts)
+    fast = robust_batch.margins(problem, values, pts)
+    assert fast is not None and fast.shape == each.shape
+    np.testing.assert_allclose(fast, each, rtol=1e-11, atol=0.0)
+    # the batched worst point of each requirement is a worst point of the reference (the box has exact
+    # ties, e.g. vertices apart only in a parameter the loop's groups do not see: either may be named)
+    for j in range(each.shape[1]):
+        assert each[int(np.argmin(fast[:, j])), j] <= each[:, j].min() * (1.0 + 1e-12)
+    # margins_at takes the batched route here
+    np.testing.assert_array_equal(robust.margins_at(problem, values, pts), fast)
+
+
+def test_the_completed_plant_is_left_to_the_one_at_a_time_route():
+    problem = _task()
+    values = _values(problem, DESIGNS[0]) | {"rod_diameter": 0.006}
+    assert not robust_batch.supported(problem, values)
+    assert robust_batch.margins(problem, values, robust.box_points(problem, 3)) is None
+    assert robust_batch.margins(replace(problem, scenarios=({"spring_rate": 0.5},)), _values(problem, DESIGNS[0]),
+                                np.zeros((1, len(problem.tolerances)))) is None
