@@ -30,7 +30,7 @@ import numpy as np
 from . import plant, scenarios
 from .spec import Problem
 
-__all__ = ["SUPPORTED_METRICS", "margins", "supported"]
+__all__ = ["SUPPORTED_METRICS", "ideal_metrics", "margins", "plants_supported", "supported"]
 
 _STATIC = ("omega_o", "V", "max_force", "no_load_speed", "speed_at_power_point", "max_power",
            "hydraulic_power", "force_resolution", "spring_travel")
@@ -60,10 +60,15 @@ def _deriv(c: np.ndarray) -> np.ndarray:
 
 
 def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    out = np.zeros((a.shape[0], a.shape[1] + b.shape[1] - 1))
-    for i in range(a.shape[1]):
-        out[:, i:i + b.shape[1]] += a[:, i:i + 1] * b
-    return out
+    # numpy.convolve row by row, as polymul does: its sums' order (a dot product) is kept, so the
+    # coefficients are the one-at-a-time route's to the last bit
+    return np.array([np.convolve(x, y) for x, y in zip(a, b)]).reshape(a.shape[0], a.shape[1] + b.shape[1] - 1)
+
+
+def _scalar(fn, *arrays) -> np.ndarray:
+    """``fn`` of Python's math module element by element: numpy's vectorised atan2 and log10 may differ
+    from libm's in the last bit, and metrics.py takes math's."""
+    return np.array([fn(*xs) for xs in zip(*(a.tolist() for a in arrays))], dtype=float).reshape(arrays[0].shape)
 
 
 def _sub(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -146,10 +151,10 @@ def _dynamic(kappa, I, V, band) -> dict:
     normalised, the impedance over the spring rate), one row per plant."""
     n = len(V)
     a, b = kappa * I, kappa * V
-    V2 = V**2
+    V2 = _sq(V)
     # plant.magnitude_polynomials, low order first: |den|² = V²(κI − x)² + x(κV − x)²
     D = np.column_stack([V2 * (a * a), V2 * (-2.0 * a) + b * b, V2 - 2.0 * b, np.ones(n)])
-    N_T = np.column_stack([b**2 * I**2, b**2])
+    N_T = np.column_stack([_sq(b) * _sq(I), _sq(b)])
     N_Z = np.column_stack([np.zeros(n), np.zeros(n), V2, np.ones(n)])
     # metrics._closed_loop_bandwidth: the first positive root where 2N_T − D turns negative
     h = _sub(2.0 * N_T, D)
@@ -159,16 +164,42 @@ def _dynamic(kappa, I, V, band) -> dict:
     np.minimum.at(first, rows[falls], x[falls])
     # plant.crossover_polynomial: its single positive root is the unit-gain crossover
     kVI = b * I
-    cross = np.column_stack([-(kVI**2), -(b**2), V2, np.ones(n)])
+    cross = np.column_stack([-_sq(kVI), -_sq(b), V2, np.ones(n)])
     rows, x = _positive_roots(cross)
     x_c = np.full(n, math.nan)
     np.fmin.at(x_c, rows, x)
     L = plant.response_expressions(kappa, I, V, np.sqrt(x_c))
-    phase = 180.0 + np.degrees(np.arctan2(L["L_im"], L["L_re"]))
+    phase = 180.0 + np.degrees(_scalar(_atan2, L["L_im"], L["L_re"]))
     return {"closed_loop_bandwidth": np.sqrt(first),
-            "resonance_peak_db": 10.0 * np.log10(_peak(N_T, D)),
+            "resonance_peak_db": 10.0 * _scalar(_log10, _peak(N_T, D)),
             "phase_margin_deg": np.mod(phase + 180.0, 360.0) - 180.0,
-            "impedance_peak": np.sqrt(_peak(N_Z, D, band**2))}
+            "impedance_peak": np.sqrt(_peak(N_Z, D, _sq(band)))}
+
+
+def _sq(x: np.ndarray) -> np.ndarray:
+    """``x**2`` as Python computes it on a float (C ``pow``, which is not always ``x*x`` to the last bit)."""
+    return _scalar(_pow2, np.asarray(x, dtype=float))
+
+
+def _pow2(x: float) -> float:
+    return x**2
+
+
+def _exp10(x: float) -> float:
+    try:
+        return 10.0**x
+    except OverflowError:
+        return math.inf
+
+
+def _atan2(y: float, x: float) -> float:
+    return math.atan2(y, x) if not (math.isnan(y) or math.isnan(x)) else math.nan
+
+
+def _log10(x: float) -> float:
+    if math.isnan(x) or x < 0.0:
+        return math.nan
+    return math.log10(x) if x > 0.0 else -math.inf
 
 
 def _margin(requirement, achieved: np.ndarray) -> np.ndarray:
@@ -177,12 +208,76 @@ def _margin(requirement, achieved: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if requirement.dimension == "decibel":
             diff = (achieved - req) if requirement.sense == "min" else (req - achieved)
-            out = 10.0 ** (diff / 20.0)
+            out = _scalar(_exp10, diff / 20.0)
         elif requirement.sense == "min":
             out = achieved / req
         else:
             out = np.where(achieved > 0.0, req / achieved, math.inf)
     return np.where(np.isnan(achieved), 0.0, out)
+
+
+def plants_supported(problem: Problem, plants) -> bool:
+    """True when each of ``plants`` (design mappings) is analysed in the paper's model by ``problem``
+    (no scenarios, no completed-plant term) and every requirement's metric is in :data:`SUPPORTED_METRICS`."""
+    if problem.scenarios or any(scenarios.is_extended(problem, p) for p in plants):
+        return False
+    return all(r.metric in SUPPORTED_METRICS for r in problem.requirements)
+
+
+def ideal_metrics(problem: Problem, plants) -> dict[str, np.ndarray]:
+    """The metrics of :data:`SUPPORTED_METRICS` of many plants of the paper's model, one entry per plant.
+
+    Parameters
+    ----------
+    problem : Problem
+        Supplies the power point's force and the impedance band, as :func:`codesign.metrics.evaluate`.
+    plants : sequence of mapping, or mapping of arrays
+        Design keys to SI values: one mapping per plant, or one array (or float) per key.
+
+    Returns
+    -------
+    dict
+        Metric name to an array over the plants; NaN where :func:`codesign.metrics.evaluate` gives None.
+    """
+    if not isinstance(plants, Mapping):
+        keys = {k for p in plants for k, v in p.items() if v is not None}
+        plants = {k: np.array([float(p[k]) if p.get(k) is not None else math.nan for p in plants]) for k in keys}
+    n = max((np.size(v) for v in plants.values()), default=0)
+
+    def col(key):
+        v = plants.get(key)
+        return None if v is None else np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()
+
+    power = problem.requirement("power")
+    impedance = problem.requirement("impedance")
+    delta = col("sensor_resolution")
+    k_s = col("spring_rate")
+    static = plant.static_expressions(k_s, col("piston_area"), col("supply_pressure"), col("valve_rated_flow"),
+                                      col("valve_time_constant"), power.point_force if power else 0.0,
+                                      delta if delta is not None else math.nan)
+    metrics = {k: np.broadcast_to(np.asarray(static[k], dtype=float), (n,)).copy() for k in _STATIC}
+    # static_expressions squares the area: numpy's x*x where a float's ** takes C pow; redo those rows
+    A = col("piston_area")
+    for i in np.flatnonzero(_sq(A) != A * A):
+        one = plant.static_expressions(*(float(c[i]) for c in (k_s, A, col("supply_pressure"),
+                                                               col("valve_rated_flow"), col("valve_time_constant"))),
+                                       power.point_force if power else 0.0,
+                                       float(delta[i]) if delta is not None else math.nan)
+        for k in _STATIC:
+            metrics[k][i] = float(one[k])
+    omega_o, V = metrics["omega_o"], metrics["V"]
+    metrics.update(kappa=col("kappa"), I=col("I"))
+    if delta is None:
+        metrics["force_resolution"] = np.full(n, math.nan)
+    if not power:
+        metrics["speed_at_power_point"] = np.full(n, math.nan)
+    if any(r.metric in _DYNAMIC for r in problem.requirements):
+        band = (impedance.band if impedance else omega_o) / omega_o
+        dyn = _dynamic(metrics["kappa"], metrics["I"], V, band)
+        dyn["closed_loop_bandwidth"] = dyn["closed_loop_bandwidth"] * omega_o
+        dyn["impedance_peak"] = k_s * dyn["impedance_peak"]
+        metrics.update(dyn)
+    return metrics
 
 
 def margins(problem: Problem, values: Mapping[str, float], points: np.ndarray) -> np.ndarray | None:
@@ -196,30 +291,8 @@ def margins(problem: Problem, values: Mapping[str, float], points: np.ndarray) -
     n = points.shape[0]
     coords = {t.name: points[:, j] for j, t in enumerate(problem.tolerances)}
     built = scenarios.toleranced_values(problem, dict(values), coords)
-
-    def col(key):
-        v = built.get(key)
-        return None if v is None else np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()
-
-    power = problem.requirement("power")
-    impedance = problem.requirement("impedance")
-    delta = col("sensor_resolution")
-    k_s = col("spring_rate")
-    static = plant.static_expressions(k_s, col("piston_area"), col("supply_pressure"), col("valve_rated_flow"),
-                                      col("valve_time_constant"), power.point_force if power else 0.0,
-                                      delta if delta is not None else math.nan)
-    metrics = {k: np.broadcast_to(np.asarray(static[k], dtype=float), (n,)) for k in _STATIC}
-    omega_o, V = metrics["omega_o"], metrics["V"]
-    metrics.update(kappa=col("kappa"), I=col("I"))
-    if delta is None:
-        metrics["force_resolution"] = np.full(n, math.nan)
-    if not power:
-        metrics["speed_at_power_point"] = np.full(n, math.nan)
-    if any(r.metric in _DYNAMIC for r in problem.requirements):
-        band = (impedance.band if impedance else omega_o) / omega_o
-        dyn = _dynamic(metrics["kappa"], metrics["I"], V, band)
-        dyn["closed_loop_bandwidth"] = dyn["closed_loop_bandwidth"] * omega_o
-        dyn["impedance_peak"] = k_s * dyn["impedance_peak"]
-        metrics.update(dyn)
-    return np.column_stack([_margin(r, metrics[r.metric]) for r in problem.requirements]) if problem.requirements \
-        else np.zeros((n, 0))
+    built = {k: np.broadcast_to(np.asarray(v, dtype=float), (n,)) for k, v in built.items() if v is not None}
+    metrics = ideal_metrics(problem, built)
+    if not problem.requirements:
+        return np.zeros((n, 0))
+    return np.column_stack([_margin(r, metrics[r.metric]) for r in problem.requirements])

@@ -111,27 +111,47 @@ def analyze_profile(problem: Problem, values: Mapping[str, float], *, smooth: bo
     profile = springs.profile_of(problem, values)
     values["spring_rate"] = profile.stiffness(0.0, smooth)
     extra = extra or {}
-    cache: dict[float, Mapping] = {}
+    forces = {r.name: _forces_for(problem, values, profile, r, extra, dense)
+              for r in problem.requirements if r.metric != "spring_travel"}
+    # Keyed by k(F): only the spring rate and I (fixed by it) move with force, and most forces
+    # of a range share a rate (a dual rate is piecewise constant away from its transition).
+    plants: dict[float, dict] = {}
+    rate_at: dict[float, float] = {}
+    for fs in forces.values():
+        for F in fs:
+            if F not in rate_at:
+                at = springs.design_at_force(values, profile, F, smooth)
+                rate_at[F] = at["spring_rate"]
+                plants.setdefault(at["spring_rate"], at)
+    table = _metrics_of(problem, plants)
 
     def metrics_at(F):
-        # Keyed by k(F): only the spring rate and I (fixed by it) move with force, and most forces
-        # of a range share a rate (a dual rate is piecewise constant away from its transition).
-        at = springs.design_at_force(values, profile, F, smooth)
-        key = at["spring_rate"]
-        if key not in cache:
-            cache[key] = evaluate(problem, Design.from_mapping(at)).metrics
-        return cache[key]
+        return table[rate_at[F]]
 
     margins, worst_force, per = {}, {}, {}
     for r in problem.requirements:
         if r.metric == "spring_travel":  # the deflection at the largest force, on the profile
             pairs = [(_max_force(values), margin_of(r, abs(profile.deflection(_max_force(values)))))]
         else:
-            pairs = [(F, margin_of(r, metrics_at(F)[r.metric]))
-                     for F in _forces_for(problem, values, profile, r, extra, dense)]
+            pairs = [(F, margin_of(r, metrics_at(F)[r.metric])) for F in forces[r.name]]
         F, m = min(pairs, key=lambda p: -math.inf if p[1].margin is None else p[1].margin)
         margins[r.name], worst_force[r.name], per[r.name] = m, F, tuple(pairs)
     return ProfileAnalysis(values, profile, margins, worst_force, per)
+
+
+def _metrics_of(problem: Problem, plants: Mapping[float, Mapping[str, float]]) -> dict:
+    """Each plant's metrics by its key: all at once on arrays in the paper's model
+    (:func:`codesign.robust_batch.ideal_metrics`, the same figures), else one
+    :func:`codesign.metrics.evaluate` each."""
+    from .robust_batch import ideal_metrics, plants_supported
+
+    keys = list(plants)
+    designs = [Design.from_mapping(plants[k]).to_dict() for k in keys]
+    if not plants_supported(problem, designs):
+        return {k: evaluate(problem, Design.from_mapping(d)).metrics for k, d in zip(keys, designs)}
+    arrays = ideal_metrics(problem, designs)
+    wanted = {r.metric for r in problem.requirements if r.metric in arrays}
+    return {k: {m: float(arrays[m][i]) for m in wanted} for i, k in enumerate(keys)}
 
 
 def profile_parameters(problem: Problem) -> list[Parameter]:

@@ -61,9 +61,9 @@ def test_batched_margins_match_the_one_at_a_time_route(design, variant):
     each = robust.margins_each(problem, values, pts)
     fast = robust_batch.margins(problem, values, pts)
     assert fast is not None and fast.shape == each.shape
-    np.testing.assert_allclose(fast, each, rtol=1e-11, atol=0.0)
+    np.testing.assert_array_equal(fast, each)  # the same arithmetic: equal to the last bit
     # the batched worst point of each requirement is a worst point of the reference (the box has exact
-    # ties, e.g. vertices apart only in a parameter the loop's groups do not see: either may be named)
+    # ties, e.g. vertices apart only in the supply pressure)
     for j in range(each.shape[1]):
         assert each[int(np.argmin(fast[:, j])), j] <= each[:, j].min() * (1.0 + 1e-12)
     # margins_at takes the batched route here
@@ -77,3 +77,29 @@ def test_the_completed_plant_is_left_to_the_one_at_a_time_route():
     assert robust_batch.margins(problem, values, robust.box_points(problem, 3)) is None
     assert robust_batch.margins(replace(problem, scenarios=({"spring_rate": 0.5},)), _values(problem, DESIGNS[0]),
                                 np.zeros((1, len(problem.tolerances)))) is None
+
+
+SPRING = ROOT / "problems" / "springs" / "dual_rate_spring.yaml"
+
+
+@pytest.mark.parametrize("smooth, dense", [(True, False), (False, True)])
+def test_a_nonlinear_springs_operating_forces_match_one_evaluate_each(monkeypatch, smooth, dense):
+    """analyze_profile's batched plants (every operating force at once) against one evaluate per plant."""
+    from codesign import springs_solve
+    from codesign.spec import load_problem
+
+    problem = load_problem(SPRING)
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        values = {"supply_pressure": 7e6, "valve_time_constant": 1 / (2 * np.pi * 100),
+                  "valve_rated_flow": float(rng.uniform(1e-5, 3e-4)), "piston_area": float(rng.uniform(1e-4, 1e-3)),
+                  "kappa": float(np.exp(rng.uniform(-2, 4))), "I": float(np.exp(rng.uniform(-4, 2))),
+                  "soft_rate": float(rng.uniform(5e3, 5e5)), "stiff_rate": float(rng.uniform(5e5, 5e6)),
+                  "transition_force": float(rng.uniform(50, 1500))}
+        assert robust_batch.plants_supported(problem, [values])  # the batched route is the one taken
+        fast = springs_solve.analyze_profile(problem, values, smooth=smooth, dense=dense)
+        with monkeypatch.context() as m:
+            m.setattr("codesign.robust_batch.plants_supported", lambda *a: False)
+            each = springs_solve.analyze_profile(problem, values, smooth=smooth, dense=dense)
+        assert fast.per_force == each.per_force  # every (force, Margin), to the last bit
+        assert fast.worst_force == each.worst_force
