@@ -30,7 +30,7 @@ import numpy as np
 from . import plant, scenarios
 from .spec import Problem
 
-__all__ = ["SUPPORTED_METRICS", "ideal_metrics", "margins", "plants_supported", "supported"]
+__all__ = ["SUPPORTED_METRICS", "ideal_metrics", "margins", "metrics_of", "plants_supported", "supported"]
 
 _STATIC = ("omega_o", "V", "max_force", "no_load_speed", "speed_at_power_point", "max_power",
            "hydraulic_power", "force_resolution", "spring_travel")
@@ -296,3 +296,18 @@ def margins(problem: Problem, values: Mapping[str, float], points: np.ndarray) -
     if not problem.requirements:
         return np.zeros((n, 0))
     return np.column_stack([_margin(r, metrics[r.metric]) for r in problem.requirements])
+
+
+def metrics_of(problem: Problem, plants: Mapping) -> dict:
+    """Each plant's metrics by its key (``plants``: key to design mapping): all at once on arrays in the
+    paper's model (:func:`ideal_metrics`; only the requirements' metrics), else one
+    :func:`codesign.metrics.evaluate` each."""
+    from .metrics import Design, evaluate
+
+    keys = list(plants)
+    designs = [Design.from_mapping(plants[k]).to_dict() for k in keys]
+    if not plants_supported(problem, designs):
+        return {k: evaluate(problem, Design.from_mapping(d)).metrics for k, d in zip(keys, designs)}
+    arrays = ideal_metrics(problem, designs)
+    wanted = {r.metric for r in problem.requirements if r.metric in arrays}
+    return {k: {m: float(arrays[m][i]) for m in wanted} for i, k in enumerate(keys)}

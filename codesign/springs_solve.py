@@ -3,8 +3,8 @@
 Each requirement holds at the operating forces of :func:`codesign.springs.operating_forces`
 (its ``force_range`` or ``at_force``; loop-shape requirements over ``|F| ≤ max_force``),
 each force the linear plant of :func:`codesign.springs.design_at_force`, evaluated by
-:func:`codesign.metrics.evaluate` (the first wave's exact polynomial metrics, or the
-completed plant's on each direction).  A requirement's margin is the worst over its
+:func:`codesign.metrics.evaluate` (the first wave's exact polynomial metrics, every force at once by
+:func:`codesign.robust_batch.metrics_of`; or the completed plant's on each direction).  A requirement's margin is the worst over its
 forces.
 
 :func:`solve_profile` is the lexicographic max–min of weighted log-margins over the
@@ -28,7 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import springs
-from .metrics import Design, evaluate, margin_of
+from .metrics import margin_of
+from .robust_batch import metrics_of
 from .spec import LOOP_SHAPE_REQUIREMENTS, Parameter, Problem
 
 __all__ = [
@@ -123,7 +124,7 @@ def analyze_profile(problem: Problem, values: Mapping[str, float], *, smooth: bo
                 at = springs.design_at_force(values, profile, F, smooth)
                 rate_at[F] = at["spring_rate"]
                 plants.setdefault(at["spring_rate"], at)
-    table = _metrics_of(problem, plants)
+    table = metrics_of(problem, plants)
 
     def metrics_at(F):
         return table[rate_at[F]]
@@ -137,21 +138,6 @@ def analyze_profile(problem: Problem, values: Mapping[str, float], *, smooth: bo
         F, m = min(pairs, key=lambda p: -math.inf if p[1].margin is None else p[1].margin)
         margins[r.name], worst_force[r.name], per[r.name] = m, F, tuple(pairs)
     return ProfileAnalysis(values, profile, margins, worst_force, per)
-
-
-def _metrics_of(problem: Problem, plants: Mapping[float, Mapping[str, float]]) -> dict:
-    """Each plant's metrics by its key: all at once on arrays in the paper's model
-    (:func:`codesign.robust_batch.ideal_metrics`, the same figures), else one
-    :func:`codesign.metrics.evaluate` each."""
-    from .robust_batch import ideal_metrics, plants_supported
-
-    keys = list(plants)
-    designs = [Design.from_mapping(plants[k]).to_dict() for k in keys]
-    if not plants_supported(problem, designs):
-        return {k: evaluate(problem, Design.from_mapping(d)).metrics for k, d in zip(keys, designs)}
-    arrays = ideal_metrics(problem, designs)
-    wanted = {r.metric for r in problem.requirements if r.metric in arrays}
-    return {k: {m: float(arrays[m][i]) for m in wanted} for i, k in enumerate(keys)}
 
 
 def profile_parameters(problem: Problem) -> list[Parameter]:
