@@ -253,7 +253,7 @@ def duty_metrics(cycle: DutyCycle, params: Mapping[str, float]) -> dict[str, flo
 # ---------------------------------------------------------------------------
 
 
-def nlp_rows(cycle: DutyCycle, metric: str, required: float, sym: Mapping, level, smoothing: float = SMOOTHING):
+def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoothing: float = SMOOTHING):
     """Rows ``g ≥ 0`` of one duty requirement, each meaning ``ln margin ≥ level``.
 
     Parameters
@@ -262,8 +262,9 @@ def nlp_rows(cycle: DutyCycle, metric: str, required: float, sym: Mapping, level
     metric : str
         A key of :data:`DUTY_METRIC_KEYS` that a requirement bounds
         (``duty_flow_margin`` as a floor, the others as ceilings).
-    required : float
-        The bound (SI).
+    required : float or casadi.SX
+        The bound (SI); a CasADi parameter lets the problems of one cycle that differ in the bound (a
+        sweep over it) share one built NLP (:mod:`codesign.nlp_structure`).
     sym : mapping
         CasADi expressions ``k_s, A, P_s, Q_o, kappa, I, V, omega_o`` and
         optionally ``A_ret`` (as :func:`analyze_cycle`'s ``params``).
@@ -290,7 +291,7 @@ def nlp_rows(cycle: DutyCycle, metric: str, required: float, sym: Mapping, level
     F = cycle.force
     xdot, Fdot = cycle.rates()
     peak_force = float(np.max(np.abs(F)))
-    ln_req = math.log(required)
+    ln_req = ca.log(required) if not isinstance(required, (int, float)) else math.log(required)
     if metric == "duty_spring_travel":
         return [ln_req - (math.log(peak_force) - ca.log(k_s)) - level]
     if metric == "duty_flow_margin":

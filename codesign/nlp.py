@@ -289,7 +289,7 @@ class CoDesignNLP:
             elif metric.startswith("duty_"):  # issue 15: the cycle's rows (codesign.duty)
                 from .duty import nlp_rows
 
-                add(name, nlp_rows(problem.duty_cycle, metric, req.required, {
+                add(name, nlp_rows(problem.duty_cycle, metric, required, {
                     "k_s": k_s, "A": A, "P_s": P_s, "Q_o": Q_o, "kappa": kappa, "I": I, "V": V,
                     "omega_o": omega_o}, lvl))
             else:  # pragma: no cover - the spec admits no other requirement

@@ -35,9 +35,9 @@ def structure_key(nlp) -> tuple:
     catalog candidates, a front's or a window's virtual rows of the same
     kinds — share one ``nlpsol``.  The completed plant's rows keep their
     values as constants: the key then names the problem object itself.  A
-    duty cycle's rows keep the cycle's samples and their bound as constants
-    (and nothing else of the problem): the key holds the bound and the
-    cycle's content, so the points of a sweep over the same cycle share one
+    duty cycle's rows keep the cycle's samples as constants (their bound is
+    a parameter like the others'): the key holds the cycle's content, so the
+    points of a sweep over the same cycle, or over its bounds, share one
     solver too.  The thread is in the key: a CasADi Function is not to be
     called from two threads at once.
     """
@@ -53,7 +53,7 @@ def structure_key(nlp) -> tuple:
         row = (r.name, r.metric, r.sense, r.dimension, r.band is None, r.point_force is None,
                getattr(r, "forces", None))
         if r.metric.startswith("duty_"):
-            row += (r.required, cycle_fingerprint(nlp.problem.duty_cycle))
+            row += (cycle_fingerprint(nlp.problem.duty_cycle),)  # the bound is a parameter, as the others'
         reqs.append(row)
     return ("ideal", params, tuple(reqs), thread)
 
