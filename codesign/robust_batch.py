@@ -303,9 +303,12 @@ def metrics_of(problem: Problem, plants: Mapping) -> dict:
     paper's model (:func:`ideal_metrics`; only the requirements' metrics), else one
     :func:`codesign.metrics.evaluate` each."""
     from .metrics import Design, evaluate
+    from .spec import DESIGN_KEYS, PLANT_KEYS
 
     keys = list(plants)
-    designs = [Design.from_mapping(plants[k]).to_dict() for k in keys]
+    # Design.from_mapping(...).to_dict() without the dataclass round trip (asdict copies deeply)
+    names = (*DESIGN_KEYS, *PLANT_KEYS)
+    designs = [{n: float(plants[k][n]) for n in names if plants[k].get(n) is not None} for k in keys]
     if not plants_supported(problem, designs):
         return {k: evaluate(problem, Design.from_mapping(d)).metrics for k, d in zip(keys, designs)}
     arrays = ideal_metrics(problem, designs)
