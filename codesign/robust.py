@@ -84,7 +84,9 @@ def _coords(problem: Problem, row) -> dict:
 def margins_at(problem: Problem, values: Mapping[str, float], points: np.ndarray) -> np.ndarray:
     """Margins (rows: points, columns: requirements) of a design on each scenario, by :mod:`codesign.metrics`.
 
-    A margin the metrics cannot give (an unstable loop) counts as 0.
+    A margin the metrics cannot give (an unstable loop) counts as 0.  In the paper's model every point is
+    analysed at once (:func:`codesign.robust_batch.margins`, the same figures to the last bit); otherwise
+    one point at a time (:func:`margins_each`).
     """
     from .robust_batch import margins as batched
 
