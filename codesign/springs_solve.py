@@ -38,6 +38,7 @@ __all__ = [
     "ProfileAnalysis",
     "ProfileSolution",
     "analyze_profile",
+    "analyze_profiles",
     "linear_comparison",
     "profile_parameters",
     "solve_profile",
@@ -108,36 +109,44 @@ def _forces_for(problem, values, profile, req, extra, dense: bool):
 def analyze_profile(problem: Problem, values: Mapping[str, float], *, smooth: bool = False, dense: bool = True,
                     extra: Mapping[str, tuple] | None = None) -> ProfileAnalysis:
     """Every requirement's margin at its operating forces (dense grid and exact profile by default)."""
-    values = dict(values)
-    profile = springs.profile_of(problem, values)
-    values["spring_rate"] = profile.stiffness(0.0, smooth)
+    return analyze_profiles(problem, [values], smooth=smooth, dense=dense, extra=extra)[0]
+
+
+def analyze_profiles(problem: Problem, designs, *, smooth: bool = False, dense: bool = True,
+                     extra: Mapping[str, tuple] | None = None) -> list[ProfileAnalysis]:
+    """:func:`analyze_profile` of several designs, their plants' metrics computed together (each
+    plant's figures are its own, whatever else is in the batch)."""
     extra = extra or {}
-    forces = {r.name: _forces_for(problem, values, profile, r, extra, dense)
-              for r in problem.requirements if r.metric != "spring_travel"}
-    # Keyed by k(F): only the spring rate and I (fixed by it) move with force, and most forces
-    # of a range share a rate (a dual rate is piecewise constant away from its transition).
-    plants: dict[float, dict] = {}
-    rate_at: dict[float, float] = {}
-    for fs in forces.values():
-        for F in fs:
-            if F not in rate_at:
-                at = springs.design_at_force(values, profile, F, smooth)
-                rate_at[F] = at["spring_rate"]
-                plants.setdefault(at["spring_rate"], at)
+    prepared, plants = [], {}
+    for j, values in enumerate(designs):
+        values = dict(values)
+        profile = springs.profile_of(problem, values)
+        values["spring_rate"] = profile.stiffness(0.0, smooth)
+        forces = {r.name: _forces_for(problem, values, profile, r, extra, dense)
+                  for r in problem.requirements if r.metric != "spring_travel"}
+        # Keyed by k(F): only the spring rate and I (fixed by it) move with force, and most forces
+        # of a range share a rate (a dual rate is piecewise constant away from its transition).
+        rate_at: dict[float, float] = {}
+        for fs in forces.values():
+            for F in fs:
+                if F not in rate_at:
+                    at = springs.design_at_force(values, profile, F, smooth)
+                    rate_at[F] = at["spring_rate"]
+                    plants.setdefault((j, at["spring_rate"]), at)
+        prepared.append((values, profile, forces, rate_at))
     table = metrics_of(problem, plants)
-
-    def metrics_at(F):
-        return table[rate_at[F]]
-
-    margins, worst_force, per = {}, {}, {}
-    for r in problem.requirements:
-        if r.metric == "spring_travel":  # the deflection at the largest force, on the profile
-            pairs = [(_max_force(values), margin_of(r, abs(profile.deflection(_max_force(values)))))]
-        else:
-            pairs = [(F, margin_of(r, metrics_at(F)[r.metric])) for F in forces[r.name]]
-        F, m = min(pairs, key=lambda p: -math.inf if p[1].margin is None else p[1].margin)
-        margins[r.name], worst_force[r.name], per[r.name] = m, F, tuple(pairs)
-    return ProfileAnalysis(values, profile, margins, worst_force, per)
+    out = []
+    for j, (values, profile, forces, rate_at) in enumerate(prepared):
+        margins, worst_force, per = {}, {}, {}
+        for r in problem.requirements:
+            if r.metric == "spring_travel":  # the deflection at the largest force, on the profile
+                pairs = [(_max_force(values), margin_of(r, abs(profile.deflection(_max_force(values)))))]
+            else:
+                pairs = [(F, margin_of(r, table[j, rate_at[F]][r.metric])) for F in forces[r.name]]
+            F, m = min(pairs, key=lambda p: -math.inf if p[1].margin is None else p[1].margin)
+            margins[r.name], worst_force[r.name], per[r.name] = m, F, tuple(pairs)
+        out.append(ProfileAnalysis(values, profile, margins, worst_force, per))
+    return out
 
 
 def profile_parameters(problem: Problem) -> list[Parameter]:
@@ -241,9 +250,18 @@ class _Search:
         return {n: logs[n] / self.weights.get(n, 1.0) for n in self.names}
 
     def rows(self, z, held, active):
+        a = analyze_profile(self.problem, self.values_of(z[:-1]), smooth=True, dense=False, extra=self.extra)
+        return self._rows_of(a, z, held, active)
+
+    def rows_many(self, zs, held, active) -> list:
+        """:meth:`rows` at several points, their plants analysed together (a finite-difference Jacobian's)."""
+        analyses = analyze_profiles(self.problem, [self.values_of(z[:-1]) for z in zs], smooth=True, dense=False,
+                                    extra=self.extra)
+        return [self._rows_of(a, z, held, active) for a, z in zip(analyses, zs)]
+
+    def _rows_of(self, a, z, held, active):
         # Active requirements must reach w t, held ones their level, the others (loop-shape constraints,
         # unweighted requirements) must hold.
-        a = analyze_profile(self.problem, self.values_of(z[:-1]), smooth=True, dense=False, extra=self.extra)
         out = []
         for n in self.names:
             per = sorted(math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR for _, m in a.per_force[n])
@@ -268,11 +286,15 @@ class _Search:
         a0 = analyze_profile(self.problem, self.values_of(u0), smooth=True, dense=False, extra=self.extra)
         t0 = min(self.levels(a0)[n] for n in active)
         z0 = np.concatenate([u0, [max(min(t0, _LEVEL_CAP), -30.0)]])
+        from .springs_jacobian import slsqp_jacobian
+
         nf = len(self.free)
+        bounds = [(0.0, 1.0)] * nf + [(-30.0, _LEVEL_CAP)]
+        fun = lambda z: self.rows(z, held, active)  # noqa: E731
+        jac = slsqp_jacobian(fun, lambda zs: self.rows_many(zs, held, active), bounds)
         res = minimize(lambda z: -z[-1], z0, jac=lambda z: np.concatenate([np.zeros(nf), [-1.0]]),
-                       method="SLSQP", constraints=[{"type": "ineq", "fun": lambda z: self.rows(z, held, active)}],
-                       bounds=[(0.0, 1.0)] * nf + [(-30.0, _LEVEL_CAP)],
-                       options={"maxiter": 150, "ftol": 1e-9})
+                       method="SLSQP", constraints=[{"type": "ineq", "fun": fun, "jac": jac}],
+                       bounds=bounds, options={"maxiter": 150, "ftol": 1e-9})
         self.record["runs"] += 1
         self.record["converged"] += int(res.status == 0)
         return res
