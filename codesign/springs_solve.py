@@ -4,8 +4,8 @@ Each requirement holds at the operating forces of :func:`codesign.springs.operat
 (its ``force_range`` or ``at_force``; loop-shape requirements over ``|F| ≤ max_force``),
 each force the linear plant of :func:`codesign.springs.design_at_force`, evaluated by
 :func:`codesign.metrics.evaluate` (the first wave's exact polynomial metrics, every force at once by
-:func:`codesign.robust_batch.metrics_of`; or the completed plant's on each direction).  A requirement's margin is the worst over its
-forces.
+:func:`codesign.robust_batch.metrics_of`; or the completed plant's on each direction), in
+:mod:`codesign.springs_analysis`.  A requirement's margin is the worst over its forces.
 
 :func:`solve_profile` is the lexicographic max–min of weighted log-margins over the
 profile's and the design's free parameters (scaled logarithms), every (requirement, force)
@@ -28,9 +28,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import springs
-from .metrics import margin_of
-from .robust_batch import metrics_of
-from .spec import LOOP_SHAPE_REQUIREMENTS, Parameter, Problem
+from .spec import Parameter, Problem
+
+# The analysis at operating forces lives in codesign.springs_analysis; its names are this module's too.
+from .springs_analysis import (
+    _FLOOR,
+    _WHOLE_RANGE,
+    DENSE_FORCES,
+    ProfileAnalysis,
+    _max_force,
+    analyze_profile,
+    analyze_profiles,
+)
 
 __all__ = [
     "DENSE_FORCES",
@@ -46,107 +55,8 @@ __all__ = [
     "worst_force_text",
 ]
 
-#: Forces of the dense check per requirement range.
-DENSE_FORCES = 201
 _LEVEL_CAP = 10.0  # as codesign.leximin.LEVEL_CAP: a factor 22 000 is as good as unbounded
-_FLOOR = -20.0  # ln margin of an unstable or undefined metric
 _ROWS = 12  # rows per requirement in the SLSQP
-_WHOLE_RANGE = (*LOOP_SHAPE_REQUIREMENTS, "force_resolution")  # held over |F| ≤ max_force
-
-
-@dataclass(frozen=True)
-class ProfileAnalysis:
-    """Margins of one nonlinear-spring design, each the worst over its operating forces.
-
-    Attributes
-    ----------
-    values : Mapping[str, float]
-        The design (SI), with the profile's keys and ``spring_rate = k(0)``.
-    profile : springs.Profile
-    margins : Mapping[str, Margin]
-        By requirement: the worst margin over its forces.
-    worst_force : Mapping[str, float]
-        By requirement: the force (N) of that worst margin.
-    per_force : Mapping[str, tuple]
-        By requirement: ``(force, margin)`` pairs checked.
-    """
-
-    values: Mapping[str, float]
-    profile: springs.Profile
-    margins: Mapping
-    worst_force: Mapping[str, float]
-    per_force: Mapping[str, tuple]
-
-    @property
-    def feasible(self) -> bool:
-        return all(m.met for m in self.margins.values())
-
-    def log_margins(self) -> dict[str, float]:
-        return {n: (math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR) for n, m in self.margins.items()}
-
-
-def _max_force(values):
-    return values["supply_pressure"] * values["piston_area"]
-
-
-def _forces_for(problem, values, profile, req, extra, dense: bool):
-    if not dense:
-        return springs.operating_forces(problem, values, profile, req, extra.get(req.name, ()))
-    forces = getattr(req, "forces", None)
-    if forces is None and req.name in _WHOLE_RANGE:
-        forces = (0.0, _max_force(values))
-    if forces is None:
-        return [0.0]
-    if len(forces) == 1:
-        return [forces[0]]
-    pts = list(np.linspace(forces[0], forces[1], DENSE_FORCES))
-    if profile.type == "dual_rate":  # both sides of the exact step
-        Ft = profile.transition_force
-        pts += [f for f in (Ft * (1 - 1e-9), Ft) if forces[0] <= f <= forces[1]]
-    return sorted(set(pts))
-
-
-def analyze_profile(problem: Problem, values: Mapping[str, float], *, smooth: bool = False, dense: bool = True,
-                    extra: Mapping[str, tuple] | None = None) -> ProfileAnalysis:
-    """Every requirement's margin at its operating forces (dense grid and exact profile by default)."""
-    return analyze_profiles(problem, [values], smooth=smooth, dense=dense, extra=extra)[0]
-
-
-def analyze_profiles(problem: Problem, designs, *, smooth: bool = False, dense: bool = True,
-                     extra: Mapping[str, tuple] | None = None) -> list[ProfileAnalysis]:
-    """:func:`analyze_profile` of several designs, their plants' metrics computed together (each
-    plant's figures are its own, whatever else is in the batch)."""
-    extra = extra or {}
-    prepared, plants = [], {}
-    for j, values in enumerate(designs):
-        values = dict(values)
-        profile = springs.profile_of(problem, values)
-        values["spring_rate"] = profile.stiffness(0.0, smooth)
-        forces = {r.name: _forces_for(problem, values, profile, r, extra, dense)
-                  for r in problem.requirements if r.metric != "spring_travel"}
-        # Keyed by k(F): only the spring rate and I (fixed by it) move with force, and most forces
-        # of a range share a rate (a dual rate is piecewise constant away from its transition).
-        rate_at: dict[float, float] = {}
-        for fs in forces.values():
-            for F in fs:
-                if F not in rate_at:
-                    at = springs.design_at_force(values, profile, F, smooth)
-                    rate_at[F] = at["spring_rate"]
-                    plants.setdefault((j, at["spring_rate"]), at)
-        prepared.append((values, profile, forces, rate_at))
-    table = metrics_of(problem, plants)
-    out = []
-    for j, (values, profile, forces, rate_at) in enumerate(prepared):
-        margins, worst_force, per = {}, {}, {}
-        for r in problem.requirements:
-            if r.metric == "spring_travel":  # the deflection at the largest force, on the profile
-                pairs = [(_max_force(values), margin_of(r, abs(profile.deflection(_max_force(values)))))]
-            else:
-                pairs = [(F, margin_of(r, table[j, rate_at[F]][r.metric])) for F in forces[r.name]]
-            F, m = min(pairs, key=lambda p: -math.inf if p[1].margin is None else p[1].margin)
-            margins[r.name], worst_force[r.name], per[r.name] = m, F, tuple(pairs)
-        out.append(ProfileAnalysis(values, profile, margins, worst_force, per))
-    return out
 
 
 def profile_parameters(problem: Problem) -> list[Parameter]:
@@ -290,7 +200,7 @@ class _Search:
 
         nf = len(self.free)
         bounds = [(0.0, 1.0)] * nf + [(-30.0, _LEVEL_CAP)]
-        fun = lambda z: self.rows(z, held, active)  # noqa: E731
+        fun = lambda z: self.rows(z, held, active)
         jac = slsqp_jacobian(fun, lambda zs: self.rows_many(zs, held, active), bounds)
         res = minimize(lambda z: -z[-1], z0, jac=lambda z: np.concatenate([np.zeros(nf), [-1.0]]),
                        method="SLSQP", constraints=[{"type": "ineq", "fun": fun, "jac": jac}],

@@ -28,7 +28,7 @@ def test_batched_rows_and_jacobian_equal_slsqps_own():
     rng = np.random.default_rng(5)
     nf = len(search.free)
     bounds = [(0.0, 1.0)] * nf + [(-30.0, _LEVEL_CAP)]
-    fun = lambda z: search.rows(z, held, active)  # noqa: E731
+    fun = lambda z: search.rows(z, held, active)
     jac = slsqp_jacobian(fun, lambda zs: search.rows_many(zs, held, active), bounds)
     # interior points, and one on the upper bounds (the steps turn inwards there)
     points = [np.append(rng.random(nf), rng.uniform(-1, 1)) for _ in range(3)] + [np.append(np.ones(nf), _LEVEL_CAP)]
