@@ -15,9 +15,12 @@ on arrays, one row per plant:
   polished by the same rules (:func:`codesign.metrics._positive_roots`);
 * the margins by :func:`codesign.metrics.margin_of`'s rules, a margin the metrics cannot give counted 0.
 
-The figures agree with the one-at-a-time route to rounding (``tests/test_robust_batch.py``).  A task
-this does not cover (the completed plant, a duty cycle's metrics) returns None from :func:`margins`,
-and the caller takes the one-at-a-time route.
+The figures are the one-at-a-time route's to the last bit (``tests/test_robust_batch.py``): where
+numpy's vectorised functions may round otherwise (``arctan2``, ``log10``, ``**``) Python's are taken
+element by element, as :mod:`codesign.metrics` takes them.  A task this does not cover (the completed
+plant, a duty cycle's metrics) returns None from :func:`margins`, and the caller takes the
+one-at-a-time route.  :func:`metrics_of` serves a nonlinear spring's plants at its operating forces
+(:mod:`codesign.springs_analysis`) the same way.
 """
 
 from __future__ import annotations
