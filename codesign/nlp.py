@@ -359,7 +359,11 @@ class CoDesignNLP:
     def warm_solver(self):
         """The same NLP with IPOPT's warm-start options (see :data:`_IPOPT_WARM`), built once per structure."""
         if not self._warm_solver:
-            self._warm_solver.append(ca.nlpsol("codesign_warm", "ipopt", self._nlp, _IPOPT_WARM))
+            # The cold solver's derivative Functions, not generated again: the same Functions (so the
+            # same answers bit for bit) at a fifth of the build (the completed plant's Hessian: ~0.35 s).
+            derivatives = {option: self.solver.get_function(name) for option, name in
+                           (("hess_lag", "nlp_hess_l"), ("jac_g", "nlp_jac_g"), ("grad_f", "nlp_grad_f"))}
+            self._warm_solver.append(ca.nlpsol("codesign_warm", "ipopt", self._nlp, {**_IPOPT_WARM, **derivatives}))
         return self._warm_solver[0]
 
     def run(self, x0, a, b, *, rho=None, c_t=1.0, t_bounds=(-50.0, LEVEL_CAP), slack_ub=None, lam=None,
@@ -470,13 +474,7 @@ class CoDesignNLP:
         if self._full:  # the completed plant's rows have their own dense check
             from .nlp_full import dense_worst_full
 
-            ratio, worst = dense_worst_full(self, name, x, params)
-            if slots is None:
-                return ratio, worst
-            fn, _ = self._dense[name]
-            n = len(slots)
-            at = np.array(fn.map(n)(x, params, np.asarray(slots, float).reshape(1, -1))).reshape(-1, n).min(axis=0)
-            return ratio, worst, at
+            return dense_worst_full(self, name, x, params, slots)
         j = self.index(name)
         req = self.requirements[j]
         a, b = params[j], params[self.n_req + j]

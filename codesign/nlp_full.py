@@ -73,6 +73,79 @@ def _instances(values, problem=None):
     return out
 
 
+class _GridRows:
+    """The grid requirements' rows on a design's instances: symbolic for the NLP, numeric for its dense check.
+
+    ``insts`` as :func:`_instances` gives them, ``w_cs`` each instance's log crossover and ``w_180``
+    each one's log phase crossover (None where it has none): CasADi expressions when building the NLP,
+    floats when checking a design, so the dense check evaluates the very rows the NLP imposes (in
+    numpy, over the dense ratios at once) instead of a CasADi map of them.
+    """
+
+    def __init__(self, insts, w_cs, w_180, symbolic: bool):
+        self.insts, self.w_cs, self.w_180 = insts, w_cs, w_180
+        self.log, self.exp = (ca.log, ca.exp) if symbolic else (np.log, np.exp)
+
+    def lnL2(self, i, W):
+        # ln|L|² as the sum of its factors' logs: the gain rows need no phase, and this costs the
+        # Hessian a fraction of ln(L_re² + L_im²) through the complex products (the same value).
+        _, _, kappa, I, V, groups, _ = self.insts[i]
+        return plant_polar.loop_gain_log2(kappa, I, V, groups, W)
+
+    def polar(self, i, W):
+        _, _, kappa, I, V, groups, _ = self.insts[i]
+        return plant_polar.polar_response(kappa, I, V, groups, W)
+
+    def spec(self, req, lvl, which):
+        """``(slot, base grid, scale_of, row_of, res, dense range)`` of a grid requirement on the
+        instances ``which``: its rows are ``row_of(i, W, relax)`` at ``W = scale_of(i)·ρ``, and around
+        each resonance when ``res`` (``relax`` there; the NLP only).  None for a requirement without a grid."""
+        log, exp, metric = self.log, self.exp, req.metric
+        w_cs, w_180, insts = self.w_cs, self.w_180, self.insts
+        if metric == "phase_margin_deg":
+            def stab(i, W, relax):
+                row = -self.lnL2(i, W)
+                if relax:  # a resonance below the crossover has |L| > 1 legitimately
+                    row = row + 20.0 * _softplus(ca.log(1.3 * ca.exp(w_cs[i])) - ca.log(W))
+                return row
+
+            return "stab", _STAB_GRID, lambda i: exp(w_cs[i]), stab, True, (1.3, 1e4)
+        if metric == "gain_margin_db":
+            floor = req.required * math.log(10.0) / 20.0
+
+            def gm_row(i, W, relax):
+                row = -0.5 * self.lnL2(i, W) - floor - lvl
+                if relax:  # a resonance below the phase crossover is not bounded by the gain margin
+                    row = row + 20.0 * _softplus(w_180[i] - ca.log(W))
+                return row
+
+            return "gm", _GM_GRID, lambda i: exp(w_180[i]), gm_row, True, (1.0, 1e4)
+        if metric == "passivity_index":
+            def pass_row(i, W, relax):
+                return log(1.0 + self.polar(i, W)["index"]) - lvl
+
+            # The index tends to 0 towards 0 Hz, so the check starts where the grid does.
+            return "pass", _PASS_GRID, lambda i: req.band / insts[i][6], pass_row, False, (1e-2, 1.0)
+        if metric == "resonance_peak_db":
+            ceiling = req.required * math.log(10.0) / 10.0
+            return ("peak", _PEAK_GRID, lambda i: exp(w_cs[i]),
+                    lambda i, W, relax: ceiling - 2.0 * lvl - self.polar(i, W)["lnT2"], True, (1e-3, 1e4))
+        if metric == "closed_loop_bandwidth":
+            return ("bw", _BW_GRID, lambda i: req.required * exp(lvl) / insts[i][6],
+                    lambda i, W, relax: math.log(2.0) + self.polar(i, W)["lnT2"], False, (1e-3, 1.0))
+        if metric == "impedance_peak":
+            ln_req = math.log(req.required)
+            return ("imp", _IMP_GRID, lambda i: (req.band / insts[i][6]) if req.band is not None else 1.0,
+                    lambda i, W, relax: ln_req - log(insts[i][1]["spring_rate"]) - 0.5 * self.polar(i, W)["lnZ2"]
+                    - lvl, False, (1e-3, 1.0))
+        return None
+
+
+def _lagged(insts) -> list[bool]:
+    """Per instance: a lag beyond the paper's loop (valve stage, oil resonance, hold, delay), so a phase crossover."""
+    return [any(k in inst[5] for k in _LAG_KEYS) for inst in insts]
+
+
 def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
     """Rows, structural rows and extra variables of the completed plant (see the module docstring).
 
@@ -87,10 +160,11 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
 
     insts = _instances(dict(sym), nlp.problem)
     has_gm = any(r.metric == "gain_margin_db" for r in nlp.requirements)
-    lag = [any(k in inst[5] for k in _LAG_KEYS) for inst in insts]
+    lag = _lagged(insts)
     w_cs = [w_c] + [ca.SX.sym(f"w_c{i}") for i in range(1, len(insts))]
     w_180 = [ca.SX.sym(f"w_180_{i}") if has_gm and lag[i] else None for i in range(len(insts))]
     extra_x = w_cs[1:] + [w for w in w_180 if w is not None]
+    rows_of = _GridRows(insts, w_cs, w_180, symbolic=True)
 
     g, lbg, ubg, rows = [], [], [], []
     grids, dense = {}, {}
@@ -107,28 +181,10 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
         ubg.extend([ca.inf] * (size[0] - start))
         rows.append(_Rows(name, start, size[0]))
 
-    def lnL2(i, W):
-        # ln|L|² as the sum of its factors' logs: the gain rows need no phase, and this costs the
-        # Hessian a fraction of ln(L_re² + L_im²) through the complex products (the same value).
-        _, _, kappa, I, V, groups, _ = insts[i]
-        return plant_polar.loop_gain_log2(kappa, I, V, groups, W)
-
-    def polar(i, W):
-        _, _, kappa, I, V, groups, _ = insts[i]
-        return plant_polar.polar_response(kappa, I, V, groups, W)
-
-    def lnT2(i, W):
-        return polar(i, W)["lnT2"]
-
-    def lnZ2(i, W):
-        return polar(i, W)["lnZ2"]
-
-    def minus_z_im_over_abs(i, W):
-        return polar(i, W)["index"]
-
-    def grid(name, slot, base_grid, scale_of, row_of, which, res=False, dense_range=(1e-3, 1.0)):
+    def grid(name, spec, which):
         """Rows of ``row_of(i, W, relax)`` at ``W = scale_of(i)·ρ`` on the grid and its refinement slots,
         and around each resonance when ``res``, for the instances ``which``; records the dense check."""
+        slot, base_grid, scale_of, row_of, res, dense_range = spec
         # Each grid is one vector expression: the response is elementwise in W.
         ratios = ca.vertcat(ca.DM(base_grid), extra_syms[slot])
         exprs = []
@@ -176,52 +232,15 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                 _, _, kappa, I, V, groups, _ = insts[i]
                 pm = math.pi + plant.loop_phase(kappa, I, V, groups, ca.exp(w_cs[i]))
                 exprs.append(pm - math.radians(req.required) * ca.exp(lvl))
-
-            def stab(i, W, relax):
-                row = -lnL2(i, W)
-                if relax:  # a resonance below the crossover has |L| > 1 legitimately
-                    row = row + 20.0 * _softplus(ca.log(1.3 * ca.exp(w_cs[i])) - ca.log(W))
-                return row
-
-            exprs += grid(name, "stab", _STAB_GRID, lambda i: ca.exp(w_cs[i]), stab, every, res=True,
-                          dense_range=(1.3, 1e4))
-            add(name, exprs)
+            add(name, exprs + grid(name, rows_of.spec(req, lvl, every), every))
         elif metric == "gain_margin_db":
-            floor = req.required * math.log(10.0) / 20.0
             lagged = [i for i in every if lag[i]]
             if not lagged:  # no lag beyond the paper's loop: no phase crossover, an infinite margin
                 add(name, [50.0 - lvl])
                 continue
-
-            def gm_row(i, W, relax):
-                row = -0.5 * lnL2(i, W) - floor - lvl
-                if relax:  # a resonance below the phase crossover is not bounded by the gain margin
-                    row = row + 20.0 * _softplus(w_180[i] - ca.log(W))
-                return row
-
-            add(name, grid(name, "gm", _GM_GRID, lambda i: ca.exp(w_180[i]), gm_row, lagged, res=True,
-                           dense_range=(1.0, 1e4)))
-        elif metric == "passivity_index":
-            def pass_row(i, W, relax):
-                return ca.log(1.0 + minus_z_im_over_abs(i, W)) - lvl
-
-            # The index tends to 0 towards 0 Hz, so the check starts where the grid does.
-            add(name, grid(name, "pass", _PASS_GRID, lambda i: req.band / insts[i][6], pass_row, every,
-                           dense_range=(1e-2, 1.0)))
-        elif metric == "resonance_peak_db":
-            ceiling = req.required * math.log(10.0) / 10.0
-            add(name, grid(name, "peak", _PEAK_GRID, lambda i: ca.exp(w_cs[i]),
-                           lambda i, W, relax: ceiling - 2.0 * lvl - lnT2(i, W), every,
-                           res=True, dense_range=(1e-3, 1e4)))
-        elif metric == "closed_loop_bandwidth":
-            add(name, grid(name, "bw", _BW_GRID, lambda i: req.required * ca.exp(lvl) / insts[i][6],
-                           lambda i, W, relax: math.log(2.0) + lnT2(i, W), every))
-        elif metric == "impedance_peak":
-            add(name, grid(name, "imp", _IMP_GRID,
-                           lambda i: (req.band / insts[i][6]) if req.band is not None else 1.0,
-                           lambda i, W, relax: ln_req - ca.log(insts[i][1]["spring_rate"])
-                           - 0.5 * lnZ2(i, W) - lvl,
-                           every))
+            add(name, grid(name, rows_of.spec(req, lvl, lagged), lagged))
+        elif metric in ("passivity_index", "resonance_peak_db", "closed_loop_bandwidth", "impedance_peak"):
+            add(name, grid(name, rows_of.spec(req, lvl, every), every))
         elif metric.startswith("duty_"):  # issue 15: the cycle's rows on each instance (codesign.duty)
             from .duty import direction_areas, nlp_rows
 
@@ -239,7 +258,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
     g = [ca.vertcat(*g)] if g else []
     for i in every:
         _, _, kappa, I, V, groups, _ = insts[i]
-        g.append(lnL2(i, ca.exp(w_cs[i])))
+        g.append(rows_of.lnL2(i, ca.exp(w_cs[i])))
         lbg.append(0.0)
         ubg.append(0.0)
         if w_180[i] is not None:
@@ -273,21 +292,42 @@ def full_x0(nlp, values) -> np.ndarray:
     return np.array(out_c), np.array(out_180)
 
 
-def dense_worst_full(nlp, name, x, params):
+def dense_worst_full(nlp, name, x, params, slots=None):
     """Smallest row value of a grid requirement on a dense grid of ratios, and where (the ratio).
 
-    The row's Function is called once on the design's numbers with the ratio
-    left symbolic, so CasADi folds everything the design fixes into constants
-    and the map over the dense grid evaluates only what depends on the ratio
-    (about a third of the cost of mapping the whole row, the design's part
-    evaluated 4000 times over).  The values agree with that to rounding (~1e-11).
+    The rows are the NLP's own (:class:`_GridRows`) evaluated in numpy on the
+    design's numbers, over the dense ratios at once: the same values as the
+    row's CasADi Function mapped over them, to rounding (~1e-13), at a fraction
+    of its cost (a check is called after every solve of a front).  With
+    ``slots`` (ratios), the row's values there are returned third.
     """
-    fn, (lo, hi) = nlp._dense[name]
+    _, (lo, hi) = nlp._dense[name]
     ratios = _DENSE_RATIOS.get((lo, hi))
     if ratios is None:
         ratios = _DENSE_RATIOS[(lo, hi)] = np.geomspace(lo, hi, _DENSE)
-    rho = ca.SX.sym("rho")
-    at = ca.Function("dense_at", [rho], [fn(ca.DM(x), ca.DM(params), rho)])
-    vals = np.array(at.map(_DENSE)(ratios.reshape(1, -1))).reshape(-1, _DENSE).min(axis=0)
-    k = int(np.argmin(vals))
-    return float(ratios[k]), float(vals[k])
+    j = nlp.index(name)
+    req = nlp.requirements[j]
+    x = np.asarray(x, dtype=float).ravel()
+    params = np.asarray(params, dtype=float).ravel()
+    n_free, n_req = nlp.n_free, nlp.n_req
+    t, s_j = float(x[n_free]), float(x[n_free + 2 + j])
+    lvl = float(params[j]) * t + float(params[n_req + j]) - s_j
+    insts = _instances(nlp.design(x), nlp.problem)
+    n = len(insts)
+    extra = x[n_free + 2 + n_req:]
+    w_cs = [float(x[n_free + 1])] + [float(v) for v in extra[:n - 1]]
+    later = iter(float(v) for v in extra[n - 1:])
+    w_180 = [next(later) if has else None for has in nlp._has_w180]
+    which = [i for i in range(n) if w_180[i] is not None] if req.metric == "gain_margin_db" else range(n)
+    _, _, scale_of, row_of, _, _ = _GridRows(insts, w_cs, w_180, symbolic=False).spec(req, lvl, which)
+
+    def worst_at(r):
+        return np.min([row_of(i, scale_of(i) * r, False) for i in which], axis=0)
+
+    with np.errstate(all="ignore"):  # a hold's notch or a passivity index of −1 gives −inf, as CasADi does
+        vals = worst_at(ratios)
+        k = int(np.argmin(vals))
+        out = (float(ratios[k]), float(vals[k]))
+        if slots is not None:
+            out += (worst_at(np.asarray(slots, dtype=float)),)
+    return out

@@ -137,8 +137,9 @@ def test_polar_rows_match_the_complex_response(name, args):
 
 
 def test_dense_check_on_the_design_s_numbers_matches_the_whole_row_mapped():
-    """The dense check folds the design into constants (nlp_full.dense_worst_full): against the row's
-    Function mapped with the design as an input, as the refinement evaluated it before."""
+    """The dense check evaluates the NLP's rows in numpy on the design's numbers (nlp_full.dense_worst_full):
+    against the row's CasADi Function mapped with the design as an input, as the refinement evaluated it
+    before; and the values at the refinement slots against that Function's there."""
     from codesign import load_problem
     from codesign.nlp import CoDesignNLP
     from codesign.nlp_full import _DENSE, dense_worst_full
@@ -158,3 +159,8 @@ def test_dense_check_on_the_design_s_numbers_matches_the_whole_row_mapped():
             assert abs(worst - whole.min()) <= tol, name
             k = int(np.nonzero(ratios == ratio)[0][0])  # a grid ratio, whose whole-row value is the minimum
             assert whole[k] <= whole.min() + tol, name
+            slots = rng.uniform(lo, min(hi, 10.0), 4)
+            at = np.array(fn.map(4)(x, params, slots.reshape(1, -1))).reshape(-1, 4).min(axis=0)
+            got = dense_worst_full(nlp, name, x, params, slots)
+            assert got[:2] == (ratio, worst), name
+            assert np.all(np.abs(got[2] - at) <= 1e-9 * np.maximum(1.0, np.abs(at))), name
