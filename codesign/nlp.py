@@ -166,7 +166,7 @@ class CoDesignNLP:
                                                                         for k in self._design_keys])])
 
     def _build_full(self):
-        from .nlp_full import build_full
+        from .nlp_full import DenseRow, build_full
 
         n_free, n_req = len(self.free), len(self.requirements)
         u, t, w_c = ca.SX.sym("u", n_free), ca.SX.sym("t"), ca.SX.sym("w_c")
@@ -182,8 +182,8 @@ class CoDesignNLP:
         g = ca.vertcat(*built["g"])
         self._design_keys = (*DESIGN_KEYS, *PLANT_KEYS)
         self._compile(x, g, p, q, sym, t, s, rho, c_t)
-        self._dense = {name: (ca.Function(f"dense_{k}", [x, p, r], [expr]), rng)
-                       for k, (name, (expr, r, rng)) in enumerate(built["dense"].items())}
+        self._dense = {name: (DenseRow(f"dense_{k}", x, p, r, make), rng)
+                       for k, (name, (make, r, rng)) in enumerate(built["dense"].items())}
         self._grids = built["grids"]
         self._has_w180 = built["w_180"]
         self.rows = built["rows"]

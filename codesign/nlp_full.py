@@ -21,9 +21,10 @@ instances.  Per instance:
 * the resonance peak, force bandwidth and impedance on grids scaled as in the
   ideal NLP, and the peak also around each resonance.
 
-Each grid requirement has a dense check (``dense_worst``) through a CasADi
-Function of the same row at one frequency ratio, so the refinement of
-:meth:`CoDesignNLP.refine` works unchanged.
+Each grid requirement has a dense check (:func:`dense_worst_full`): the same
+row (one builder, :class:`_GridRows`, writes it for the NLP and for the check)
+evaluated in numpy on the design's numbers over the dense ratios, so the
+refinement of :meth:`CoDesignNLP.refine` works unchanged.
 
 The rows are written for IPOPT's exact Hessian (issue 17): ``|L|`` as the sum
 of its factors' log-magnitudes and everything through ``1 + L`` from ``L`` in
@@ -42,7 +43,7 @@ import numpy as np
 from . import loopshape, plant, plant_polar, scenarios
 from .spec import DESIGN_KEYS, PLANT_KEYS
 
-__all__ = ["build_full", "dense_worst_full", "full_x0"]
+__all__ = ["DenseRow", "build_full", "dense_worst_full", "full_x0"]
 
 _PEAK_GRID = np.logspace(-1.5, 1.0, 20)  # × W_c
 _BW_GRID = np.logspace(-2.0, 0.0, 10)  # × the target bandwidth
@@ -141,6 +142,29 @@ class _GridRows:
         return None
 
 
+class DenseRow:
+    """A grid requirement's row at one ratio as a CasADi Function of ``(x, p, ρ)``, built on first use.
+
+    The dense check evaluates the rows in numpy (:func:`dense_worst_full`); this Function, the
+    row as the NLP's expression graph, is the tests' oracle for it, so a build does not pay for it.
+    """
+
+    def __init__(self, name: str, x, p, rho, make):
+        self._args, self._make, self._fn = (name, x, p, rho), make, None
+
+    def function(self) -> ca.Function:
+        if self._fn is None:
+            name, x, p, rho = self._args
+            self._fn = ca.Function(name, [x, p, rho], [self._make()])
+        return self._fn
+
+    def map(self, n: int) -> ca.Function:
+        return self.function().map(n)
+
+    def __call__(self, *args):
+        return self.function()(*args)
+
+
 def _lagged(insts) -> list[bool]:
     """Per instance: a lag beyond the paper's loop (valve stage, oil resonance, hold, delay), so a phase crossover."""
     return [any(k in inst[5] for k in _LAG_KEYS) for inst in insts]
@@ -154,7 +178,8 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
     dict
         ``g, lbg, ubg`` (row expressions and bounds), ``rows`` (per requirement, contiguous),
         ``extra_x`` (the variables after the slacks), ``grids`` (requirement → refinement slot),
-        ``dense`` (requirement → (row at ratio ``rho`` over the instances, ``rho``, dense range)).
+        ``dense`` (requirement → (a callable giving the row at ratio ``rho`` over the instances, ``rho``,
+        dense range)).
     """
     from .nlp import _Rows  # the builder's row record
 
@@ -195,7 +220,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                     if key in insts[i][5]:
                         exprs.append(row_of(i, insts[i][5][key] * ca.DM(_RES_GRID), True))
         grids[name] = slot
-        dense[name] = (ca.vertcat(*[row_of(i, scale_of(i) * rho, False) for i in which]), rho, dense_range)
+        dense[name] = (lambda: ca.vertcat(*[row_of(i, scale_of(i) * rho, False) for i in which]), rho, dense_range)
         return exprs
 
     every = range(len(insts))

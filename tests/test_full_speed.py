@@ -30,12 +30,12 @@ def test_warm_solver_sharing_the_cold_one_s_derivatives_answers_as_one_built_alo
     a, b = nlp.base_ab()
     a[front.rows[0]], b[front.rows[0]] = 1.0, 0.0
     b[front.rows[1]] = front.margin(1, got[1]) + 0.05
-    ok, status, x, lam_g, _, params = nlp.run(got[0], a, b, t_bounds=(cn.INACTIVE, 40.0))
+    ok, status, x, lam_g, *_ = nlp.run(got[0], a, b, t_bounds=(cn.INACTIVE, 40.0))
     assert ok, status
     b[front.rows[1]] += 0.02  # the next ε
     lbx, ubx = nlp._bounds((cn.INACTIVE, 40.0), np.zeros(nlp.n_req))
-    args = dict(x0=x, p=nlp._params(a, b, np.zeros(nlp.n_req), 1.0), lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg,
-                lam_g0=lam_g, lam_x0=nlp.last_lam_x.copy())
+    args = {"x0": x, "p": nlp._params(a, b, np.zeros(nlp.n_req), 1.0), "lbx": lbx, "ubx": ubx, "lbg": nlp.lbg,
+            "ubg": nlp.ubg, "lam_g0": lam_g, "lam_x0": nlp.last_lam_x.copy()}
     alone = ca.nlpsol("alone", "ipopt", nlp._nlp, cn._IPOPT_WARM)
     shared = nlp.warm_solver()
     want, have = alone(**args), shared(**args)
