@@ -143,16 +143,6 @@ class CoDesignNLP:
         else:
             self._build_ideal()
 
-    def _symbols(self, u):
-        sym: dict[str, ca.SX] = {}
-        for i, p in enumerate(self.free):
-            lo, hi = math.log(p.lower), math.log(p.upper)
-            sym[p.name] = ca.exp(lo + u[i] * (hi - lo))
-        for p in self.problem.parameters:
-            if p.fixed:
-                sym[p.name] = ca.DM(p.value)
-        return sym
-
     def _compile(self, x, g, p, q, sym, t, s, rho, c_t):
         """The solver and its helper functions, the same for either builder: maximise the level
         ``c_t·t`` less the slack penalty ``ρ·s``; the design keys are ``self._design_keys``."""
@@ -166,7 +156,7 @@ class CoDesignNLP:
                                                                         for k in self._design_keys])])
 
     def _build_full(self):
-        from .nlp_full import DenseRow, build_full
+        from .nlp_full import DenseRow, build_full, full_symbols
 
         n_free, n_req = len(self.free), len(self.requirements)
         u, t, w_c = ca.SX.sym("u", n_free), ca.SX.sym("t"), ca.SX.sym("w_c")
@@ -174,10 +164,9 @@ class CoDesignNLP:
         c_t = ca.SX.sym("c_t")
         slots = ("peak", "bw", "imp", "stab", "gm", "pass")
         extra = {k: ca.SX.sym(f"extra_{k}", _EXTRA) for k in slots}
-        sym = self._symbols(u)
-        built = build_full(self, sym, t, w_c, s, a, b, extra)
+        sym, q, q_req = full_symbols(self, u)  # the values as parameters: one build per structure
+        built = build_full(self, sym, t, w_c, s, a, b, extra, q_req)
         x = ca.vertcat(u, t, w_c, s, *built["extra_x"])
-        q = ca.SX.sym("q", 0)  # the completed plant keeps its values as constants (see codesign.nlp_structure)
         p = ca.vertcat(a, b, rho, c_t, *[extra[k] for k in slots], q)
         g = ca.vertcat(*built["g"])
         self._design_keys = (*DESIGN_KEYS, *PLANT_KEYS)

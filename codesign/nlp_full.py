@@ -43,7 +43,8 @@ import numpy as np
 from . import loopshape, plant, plant_polar, scenarios
 from .spec import DESIGN_KEYS, PLANT_KEYS
 
-__all__ = ["DenseRow", "build_full", "dense_worst_full", "full_x0"]
+__all__ = ["REQUIREMENT_NUMBERS", "DenseRow", "build_full", "dense_worst_full", "full_symbols", "full_x0",
+           "requirement_numbers", "structure_key", "structure_values"]
 
 _PEAK_GRID = np.logspace(-1.5, 1.0, 20)  # × W_c
 _BW_GRID = np.logspace(-2.0, 0.0, 10)  # × the target bandwidth
@@ -74,6 +75,30 @@ def _instances(values, problem=None):
     return out
 
 
+#: The numbers of a requirement the rows read (:func:`requirement_numbers`), in this order.
+REQUIREMENT_NUMBERS = ("ln_required", "required", "point_force", "band", "radians", "floor", "ceiling")
+
+
+def requirement_numbers(req) -> tuple[float, ...]:
+    """The numbers of ``req`` the completed plant's rows read, as :data:`REQUIREMENT_NUMBERS` (0 where unused).
+
+    Computed here in Python as the rows once computed them, so the NLP that takes
+    them as parameters (one build per structure, :mod:`codesign.nlp_structure`)
+    evaluates bit for bit what the NLP with them as constants did.
+    """
+    r = req.required
+    ln_req = math.log(r) if req.dimension != "decibel" and r > 0 else 0.0
+    return (ln_req, r, req.point_force if req.point_force is not None else 0.0,
+            req.band if req.band is not None else 0.0, math.radians(r), r * math.log(10.0) / 20.0,
+            r * math.log(10.0) / 10.0)
+
+
+def _numbers(req, q=None) -> dict:
+    """The requirement's numbers by name: symbols ``q`` (its slice of the NLP's parameters) or plain numbers."""
+    vals = requirement_numbers(req) if q is None else [q[k] for k in range(len(REQUIREMENT_NUMBERS))]
+    return dict(zip(REQUIREMENT_NUMBERS, vals))
+
+
 class _GridRows:
     """The grid requirements' rows on a design's instances: symbolic for the NLP, numeric for its dense check.
 
@@ -97,11 +122,13 @@ class _GridRows:
         _, _, kappa, I, V, groups, _ = self.insts[i]
         return plant_polar.polar_response(kappa, I, V, groups, W)
 
-    def spec(self, req, lvl, which):
+    def spec(self, req, lvl, which, nums=None):
         """``(slot, base grid, scale_of, row_of, res, dense range)`` of a grid requirement on the
         instances ``which``: its rows are ``row_of(i, W, relax)`` at ``W = scale_of(i)·ρ``, and around
-        each resonance when ``res`` (``relax`` there; the NLP only).  None for a requirement without a grid."""
+        each resonance when ``res`` (``relax`` there; the NLP only).  None for a requirement without a grid.
+        ``nums``: the requirement's numbers (:func:`_numbers`), its own by default."""
         log, exp, metric = self.log, self.exp, req.metric
+        nums = _numbers(req) if nums is None else nums
         w_cs, w_180, insts = self.w_cs, self.w_180, self.insts
         if metric == "phase_margin_deg":
             def stab(i, W, relax):
@@ -112,7 +139,7 @@ class _GridRows:
 
             return "stab", _STAB_GRID, lambda i: exp(w_cs[i]), stab, True, (1.3, 1e4)
         if metric == "gain_margin_db":
-            floor = req.required * math.log(10.0) / 20.0
+            floor = nums["floor"]
 
             def gm_row(i, W, relax):
                 row = -0.5 * self.lnL2(i, W) - floor - lvl
@@ -126,20 +153,72 @@ class _GridRows:
                 return log(1.0 + self.polar(i, W)["index"]) - lvl
 
             # The index tends to 0 towards 0 Hz, so the check starts where the grid does.
-            return "pass", _PASS_GRID, lambda i: req.band / insts[i][6], pass_row, False, (1e-2, 1.0)
+            return "pass", _PASS_GRID, lambda i: nums["band"] / insts[i][6], pass_row, False, (1e-2, 1.0)
         if metric == "resonance_peak_db":
-            ceiling = req.required * math.log(10.0) / 10.0
+            ceiling = nums["ceiling"]
             return ("peak", _PEAK_GRID, lambda i: exp(w_cs[i]),
                     lambda i, W, relax: ceiling - 2.0 * lvl - self.polar(i, W)["lnT2"], True, (1e-3, 1e4))
         if metric == "closed_loop_bandwidth":
-            return ("bw", _BW_GRID, lambda i: req.required * exp(lvl) / insts[i][6],
+            return ("bw", _BW_GRID, lambda i: nums["required"] * exp(lvl) / insts[i][6],
                     lambda i, W, relax: math.log(2.0) + self.polar(i, W)["lnT2"], False, (1e-3, 1.0))
         if metric == "impedance_peak":
-            ln_req = math.log(req.required)
-            return ("imp", _IMP_GRID, lambda i: (req.band / insts[i][6]) if req.band is not None else 1.0,
+            ln_req = nums["ln_required"]
+            return ("imp", _IMP_GRID, lambda i: (nums["band"] / insts[i][6]) if req.band is not None else 1.0,
                     lambda i, W, relax: ln_req - log(insts[i][1]["spring_rate"]) - 0.5 * self.polar(i, W)["lnZ2"]
                     - lvl, False, (1e-3, 1.0))
         return None
+
+
+def full_symbols(nlp, u):
+    """The design's values as CasADi expressions of the free parameters ``u`` and the structure's values ``q``.
+
+    ``q`` (:func:`structure_values`): each fixed value as it is, each free parameter's
+    log bounds, then each requirement's :data:`REQUIREMENT_NUMBERS`; every number of the
+    problem that is not structural is a parameter, so problems that differ only there
+    (sweep points, catalog candidates, a front's or a window's references) share one build.
+    Returns ``(sym, q, q_req)``.
+    """
+    n_q = sum(1 if p.fixed else 2 for p in nlp.problem.parameters) + len(REQUIREMENT_NUMBERS) * len(nlp.requirements)
+    q = ca.SX.sym("q", n_q)
+    sym, k, i = {}, 0, 0
+    for p in nlp.problem.parameters:
+        if p.fixed:
+            sym[p.name] = q[k]
+            k += 1
+        else:
+            sym[p.name] = ca.exp(q[k] + u[i] * (q[k + 1] - q[k]))
+            k, i = k + 2, i + 1
+    n = len(REQUIREMENT_NUMBERS)
+    q_req = [q[k + n * j:k + n * (j + 1)] for j in range(len(nlp.requirements))]
+    return sym, q, q_req
+
+
+def structure_values(nlp) -> np.ndarray:
+    """The values of ``q`` (:func:`full_symbols`) for this problem."""
+    out = []
+    for p in nlp.problem.parameters:
+        out += [p.value] if p.fixed else [math.log(p.lower), math.log(p.upper)]
+    for r in nlp.requirements:
+        out += list(requirement_numbers(r))
+    return np.array(out, dtype=float)
+
+
+def structure_key(nlp) -> tuple:
+    """What the completed plant's built NLP depends on beyond ``q``: the parameters (which are fixed
+    and which present: the terms and groups), the requirements' kinds, the tolerance scenarios
+    (their factors are constants), a duty cycle's content and bound (its rows' constants)."""
+    from .nlp_structure import cycle_fingerprint
+
+    problem = nlp.problem
+    reqs = []
+    for r in nlp.requirements:
+        row = (r.name, r.metric, r.sense, r.dimension, r.band is None, r.point_force is None,
+               getattr(r, "forces", None), r.required > 0)
+        if r.metric.startswith("duty_"):
+            row += (r.required, cycle_fingerprint(problem.duty_cycle))
+        reqs.append(row)
+    params = tuple((p.name, p.fixed) for p in problem.parameters)
+    return ("full", params, tuple(reqs), tuple(nlp.virtual), repr(problem.tolerances), repr(problem.scenarios))
 
 
 class DenseRow:
@@ -170,8 +249,11 @@ def _lagged(insts) -> list[bool]:
     return [any(k in inst[5] for k in _LAG_KEYS) for inst in insts]
 
 
-def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
+def build_full(nlp, sym, t, w_c, s, a, b, extra_syms, q_req=None):
     """Rows, structural rows and extra variables of the completed plant (see the module docstring).
+
+    ``q_req``: per requirement, its numbers (:data:`REQUIREMENT_NUMBERS`) as symbols, so one
+    build serves every problem of the structure; the requirements' own numbers as constants by default.
 
     Returns
     -------
@@ -226,7 +308,8 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
     every = range(len(insts))
     for j, req in enumerate(nlp.requirements):
         lvl = a[j] * t + b[j] - s[j]
-        ln_req = math.log(req.required) if req.dimension != "decibel" and req.required > 0 else None
+        nums = _numbers(req, None if q_req is None else q_req[j])
+        ln_req = nums["ln_required"]
         name, metric = req.name, req.metric
         if metric in ("max_force", "no_load_speed", "omega_o", "spring_travel", "speed_at_power_point"):
             exprs = []
@@ -241,7 +324,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                 elif metric == "spring_travel":
                     exprs.append(ln_req - ca.log(P_s * A / k_s) - lvl)
                 else:  # eq 7's power point, squared: a posynomial ≤ 1
-                    exprs.append(1.0 - req.point_force / (P_s * A) - (req.required * ca.exp(lvl) * A / Q_o) ** 2)
+                    exprs.append(1.0 - nums["point_force"] / (P_s * A) - (nums["required"] * ca.exp(lvl) * A / Q_o) ** 2)
             add(name, exprs)
         elif metric in ("force_resolution", "hydraulic_power", "spring_rate"):
             exprs = []
@@ -256,16 +339,16 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
             for i in every:
                 _, _, kappa, I, V, groups, _ = insts[i]
                 pm = math.pi + plant.loop_phase(kappa, I, V, groups, ca.exp(w_cs[i]))
-                exprs.append(pm - math.radians(req.required) * ca.exp(lvl))
-            add(name, exprs + grid(name, rows_of.spec(req, lvl, every), every))
+                exprs.append(pm - nums["radians"] * ca.exp(lvl))
+            add(name, exprs + grid(name, rows_of.spec(req, lvl, every, nums), every))
         elif metric == "gain_margin_db":
             lagged = [i for i in every if lag[i]]
             if not lagged:  # no lag beyond the paper's loop: no phase crossover, an infinite margin
                 add(name, [50.0 - lvl])
                 continue
-            add(name, grid(name, rows_of.spec(req, lvl, lagged), lagged))
+            add(name, grid(name, rows_of.spec(req, lvl, lagged, nums), lagged))
         elif metric in ("passivity_index", "resonance_peak_db", "closed_loop_bandwidth", "impedance_peak"):
-            add(name, grid(name, rows_of.spec(req, lvl, every), every))
+            add(name, grid(name, rows_of.spec(req, lvl, every, nums), every))
         elif metric.startswith("duty_"):  # issue 15: the cycle's rows on each instance (codesign.duty)
             from .duty import direction_areas, nlp_rows
 

@@ -33,8 +33,9 @@ def structure_key(nlp) -> tuple:
     every requirement's bound (and power point force, impedance band) as
     CasADi parameters, so problems differing only there — sweep points,
     catalog candidates, a front's or a window's virtual rows of the same
-    kinds — share one ``nlpsol``.  The completed plant's rows keep their
-    values as constants: the key then names the problem object itself.  A
+    kinds — share one ``nlpsol``.  The completed plant's NLP takes its values
+    likewise (:func:`codesign.nlp_full.structure_key`; its key adds the
+    tolerance scenarios, whose factors are constants).  A
     duty cycle's rows keep the cycle's samples and their bound as constants
     (and nothing else of the problem): the key holds the bound and the
     cycle's content, so the points of a sweep over the same cycle share one
@@ -44,9 +45,10 @@ def structure_key(nlp) -> tuple:
     import threading
 
     thread = threading.get_ident()
-    if nlp._full:
-        return ("full", id(nlp.problem), tuple(nlp.virtual), thread,
-                tuple((r.name, r.metric, r.sense, r.required, r.band) for r in nlp.requirements))
+    if nlp._full:  # its own values and structure (codesign.nlp_full)
+        from .nlp_full import structure_key as full_key
+
+        return (*full_key(nlp), thread)
     params = tuple((p.name, p.fixed) for p in nlp.problem.parameters)
     reqs = []
     for r in nlp.requirements:
@@ -73,7 +75,9 @@ def cycle_fingerprint(cycle) -> str:
 def structure_values(nlp) -> np.ndarray:
     """The values of the structure's parameters for this problem (see :func:`structure_key`)."""
     if nlp._full:
-        return np.zeros(0)
+        from .nlp_full import structure_values as full_values
+
+        return full_values(nlp)
     out = []
     for p in nlp.problem.parameters:
         out += [math.log(p.value)] if p.fixed else [math.log(p.lower), math.log(p.upper)]

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import casadi as ca
 import numpy as np
 import pytest
 
-from codesign import load_problem
+from codesign import load_problem, nlp_structure
 from codesign import nlp as cn
+from codesign.metrics import evaluate
+from codesign.optimize import solve
 from codesign.pareto import front_solver
 
 
@@ -43,3 +47,32 @@ def test_warm_solver_sharing_the_cold_one_s_derivatives_answers_as_one_built_alo
     assert shared.stats()["return_status"] == alone.stats()["return_status"]
     assert shared.stats()["iter_count"] == alone.stats()["iter_count"]
     assert _same(want, have)
+
+
+def _variant(problem):
+    """The task with other values only: a softer oil (a fixed plant value) and a looser impedance ceiling."""
+    params = tuple(replace(p, lower=0.8 * p.value, upper=0.8 * p.value) if p.name == "bulk_modulus" else p
+                   for p in problem.parameters)
+    reqs = tuple(replace(r, required=1.2 * r.required) if r.name == "impedance" else r for r in problem.requirements)
+    return replace(problem, parameters=params, requirements=reqs)
+
+
+def test_one_completed_plant_nlp_per_structure_answers_as_a_fresh_build():
+    """A completed-plant task with other values takes the built NLP of the first (its values are parameters);
+    its solve on that NLP against its solve on one built for it alone: the same design and levels, bit for bit."""
+    base = load_problem("problems/mit_leglab_full.yaml")
+    variant = _variant(base)
+    first = cn.CoDesignNLP(base)
+    assert cn.CoDesignNLP(variant).solver is first.solver
+    shared = solve(variant)
+    nlp_structure.BUILT.clear()
+    fresh = solve(variant)
+    assert shared.status == fresh.status == "optimal"
+    assert shared.analysis.design.to_dict() == fresh.analysis.design.to_dict()
+    assert shared.levels == fresh.levels
+    # The variant's own values reached the rows: its softer oil and looser ceiling, met by the analysis.
+    design = shared.analysis.design
+    assert design.bulk_modulus == 0.8 * base.parameter("bulk_modulus").value
+    assert evaluate(variant, design).feasible
+    imp = shared.analysis.requirements["impedance"]
+    assert imp.achieved <= 1.2 * base.requirement("impedance").required * (1 + 1e-9)
