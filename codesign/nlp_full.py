@@ -5,7 +5,9 @@
 and a task that uses the completed plant here.  The variables are those of
 the ideal NLP, ``[u, t, ln W_c, s]``, followed by the crossover of every
 further instance and, with a gain-margin requirement, each instance's phase
-crossover ``ln W_180`` (``∠L = −180°``).  Every requirement's rows are the
+crossover ``ln W_180`` (``∠L = −180°``).  The problem's numbers (fixed values,
+free bounds, requirement bounds) are parameters (:func:`full_symbols`), so
+one build serves every problem of a structure.  Every requirement's rows are the
 rows of each instance in turn (contiguous), so its margin is the worst over
 instances.  Per instance:
 
