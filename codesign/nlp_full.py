@@ -5,7 +5,9 @@
 and a task that uses the completed plant here.  The variables are those of
 the ideal NLP, ``[u, t, ln W_c, s]``, followed by the crossover of every
 further instance and, with a gain-margin requirement, each instance's phase
-crossover ``ln W_180`` (``∠L = −180°``).  Every requirement's rows are the
+crossover ``ln W_180`` (``∠L = −180°``).  The problem's numbers (fixed values,
+free bounds, requirement bounds) are parameters (:func:`full_symbols`), so
+one build serves every problem of a structure.  Every requirement's rows are the
 rows of each instance in turn (contiguous), so its margin is the worst over
 instances.  Per instance:
 
@@ -21,9 +23,10 @@ instances.  Per instance:
 * the resonance peak, force bandwidth and impedance on grids scaled as in the
   ideal NLP, and the peak also around each resonance.
 
-Each grid requirement has a dense check (``dense_worst``) through a CasADi
-Function of the same row at one frequency ratio, so the refinement of
-:meth:`CoDesignNLP.refine` works unchanged.
+Each grid requirement has a dense check (:func:`dense_worst_full`): the same
+row (one builder, :class:`_GridRows`, writes it for the NLP and for the check)
+evaluated in numpy on the design's numbers over the dense ratios, so the
+refinement of :meth:`CoDesignNLP.refine` works unchanged.
 
 The rows are written for IPOPT's exact Hessian (issue 17): ``|L|`` as the sum
 of its factors' log-magnitudes and everything through ``1 + L`` from ``L`` in
@@ -42,7 +45,8 @@ import numpy as np
 from . import loopshape, plant, plant_polar, scenarios
 from .spec import DESIGN_KEYS, PLANT_KEYS
 
-__all__ = ["build_full", "dense_worst_full", "full_x0"]
+__all__ = ["REQUIREMENT_NUMBERS", "DenseRow", "build_full", "dense_worst_full", "full_symbols", "full_x0",
+           "requirement_numbers", "structure_key", "structure_values"]
 
 _PEAK_GRID = np.logspace(-1.5, 1.0, 20)  # × W_c
 _BW_GRID = np.logspace(-2.0, 0.0, 10)  # × the target bandwidth
@@ -73,24 +77,203 @@ def _instances(values, problem=None):
     return out
 
 
-def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
+#: The numbers of a requirement the rows read (:func:`requirement_numbers`), in this order.
+REQUIREMENT_NUMBERS = ("ln_required", "required", "point_force", "band", "radians", "floor", "ceiling")
+
+
+def requirement_numbers(req) -> tuple[float, ...]:
+    """The numbers of ``req`` the completed plant's rows read, as :data:`REQUIREMENT_NUMBERS` (0 where unused).
+
+    Computed here in Python as the rows once computed them, so the NLP that takes
+    them as parameters (one build per structure, :mod:`codesign.nlp_structure`)
+    evaluates bit for bit what the NLP with them as constants did.
+    """
+    r = req.required
+    ln_req = math.log(r) if req.dimension != "decibel" and r > 0 else 0.0
+    return (ln_req, r, req.point_force if req.point_force is not None else 0.0,
+            req.band if req.band is not None else 0.0, math.radians(r), r * math.log(10.0) / 20.0,
+            r * math.log(10.0) / 10.0)
+
+
+def _numbers(req, q=None) -> dict:
+    """The requirement's numbers by name: symbols ``q`` (its slice of the NLP's parameters) or plain numbers."""
+    vals = requirement_numbers(req) if q is None else [q[k] for k in range(len(REQUIREMENT_NUMBERS))]
+    return dict(zip(REQUIREMENT_NUMBERS, vals))
+
+
+class _GridRows:
+    """The grid requirements' rows on a design's instances: symbolic for the NLP, numeric for its dense check.
+
+    ``insts`` as :func:`_instances` gives them, ``w_cs`` each instance's log crossover and ``w_180``
+    each one's log phase crossover (None where it has none): CasADi expressions when building the NLP,
+    floats when checking a design, so the dense check evaluates the very rows the NLP imposes (in
+    numpy, over the dense ratios at once) instead of a CasADi map of them.
+    """
+
+    def __init__(self, insts, w_cs, w_180, symbolic: bool):
+        self.insts, self.w_cs, self.w_180 = insts, w_cs, w_180
+        self.log, self.exp = (ca.log, ca.exp) if symbolic else (np.log, np.exp)
+
+    def lnL2(self, i, W):
+        # ln|L|² as the sum of its factors' logs: the gain rows need no phase, and this costs the
+        # Hessian a fraction of ln(L_re² + L_im²) through the complex products (the same value).
+        _, _, kappa, I, V, groups, _ = self.insts[i]
+        return plant_polar.loop_gain_log2(kappa, I, V, groups, W)
+
+    def polar(self, i, W):
+        _, _, kappa, I, V, groups, _ = self.insts[i]
+        return plant_polar.polar_response(kappa, I, V, groups, W)
+
+    def spec(self, req, lvl, which, nums=None):
+        """``(slot, base grid, scale_of, row_of, res, dense range)`` of a grid requirement on the
+        instances ``which``: its rows are ``row_of(i, W, relax)`` at ``W = scale_of(i)·ρ``, and around
+        each resonance when ``res`` (``relax`` there; the NLP only).  None for a requirement without a grid.
+        ``nums``: the requirement's numbers (:func:`_numbers`), its own by default."""
+        log, exp, metric = self.log, self.exp, req.metric
+        nums = _numbers(req) if nums is None else nums
+        w_cs, w_180, insts = self.w_cs, self.w_180, self.insts
+        if metric == "phase_margin_deg":
+            def stab(i, W, relax):
+                row = -self.lnL2(i, W)
+                if relax:  # a resonance below the crossover has |L| > 1 legitimately
+                    row = row + 20.0 * _softplus(ca.log(1.3 * ca.exp(w_cs[i])) - ca.log(W))
+                return row
+
+            return "stab", _STAB_GRID, lambda i: exp(w_cs[i]), stab, True, (1.3, 1e4)
+        if metric == "gain_margin_db":
+            floor = nums["floor"]
+
+            def gm_row(i, W, relax):
+                row = -0.5 * self.lnL2(i, W) - floor - lvl
+                if relax:  # a resonance below the phase crossover is not bounded by the gain margin
+                    row = row + 20.0 * _softplus(w_180[i] - ca.log(W))
+                return row
+
+            return "gm", _GM_GRID, lambda i: exp(w_180[i]), gm_row, True, (1.0, 1e4)
+        if metric == "passivity_index":
+            def pass_row(i, W, relax):
+                return log(1.0 + self.polar(i, W)["index"]) - lvl
+
+            # The index tends to 0 towards 0 Hz, so the check starts where the grid does.
+            return "pass", _PASS_GRID, lambda i: nums["band"] / insts[i][6], pass_row, False, (1e-2, 1.0)
+        if metric == "resonance_peak_db":
+            ceiling = nums["ceiling"]
+            return ("peak", _PEAK_GRID, lambda i: exp(w_cs[i]),
+                    lambda i, W, relax: ceiling - 2.0 * lvl - self.polar(i, W)["lnT2"], True, (1e-3, 1e4))
+        if metric == "closed_loop_bandwidth":
+            return ("bw", _BW_GRID, lambda i: nums["required"] * exp(lvl) / insts[i][6],
+                    lambda i, W, relax: math.log(2.0) + self.polar(i, W)["lnT2"], False, (1e-3, 1.0))
+        if metric == "impedance_peak":
+            ln_req = nums["ln_required"]
+            return ("imp", _IMP_GRID, lambda i: (nums["band"] / insts[i][6]) if req.band is not None else 1.0,
+                    lambda i, W, relax: ln_req - log(insts[i][1]["spring_rate"]) - 0.5 * self.polar(i, W)["lnZ2"]
+                    - lvl, False, (1e-3, 1.0))
+        return None
+
+
+def full_symbols(nlp, u):
+    """The design's values as CasADi expressions of the free parameters ``u`` and the structure's values ``q``.
+
+    ``q`` (:func:`structure_values`): each fixed value as it is, each free parameter's
+    log bounds, then each requirement's :data:`REQUIREMENT_NUMBERS`; every number of the
+    problem that is not structural is a parameter, so problems that differ only there
+    (sweep points, catalog candidates, a front's or a window's references) share one build.
+    Returns ``(sym, q, q_req)``.
+    """
+    n_q = sum(1 if p.fixed else 2 for p in nlp.problem.parameters) + len(REQUIREMENT_NUMBERS) * len(nlp.requirements)
+    q = ca.SX.sym("q", n_q)
+    sym, k, i = {}, 0, 0
+    for p in nlp.problem.parameters:
+        if p.fixed:
+            sym[p.name] = q[k]
+            k += 1
+        else:
+            sym[p.name] = ca.exp(q[k] + u[i] * (q[k + 1] - q[k]))
+            k, i = k + 2, i + 1
+    n = len(REQUIREMENT_NUMBERS)
+    q_req = [q[k + n * j:k + n * (j + 1)] for j in range(len(nlp.requirements))]
+    return sym, q, q_req
+
+
+def structure_values(nlp) -> np.ndarray:
+    """The values of ``q`` (:func:`full_symbols`) for this problem."""
+    out = []
+    for p in nlp.problem.parameters:
+        out += [p.value] if p.fixed else [math.log(p.lower), math.log(p.upper)]
+    for r in nlp.requirements:
+        out += list(requirement_numbers(r))
+    return np.array(out, dtype=float)
+
+
+def structure_key(nlp) -> tuple:
+    """What the completed plant's built NLP depends on beyond ``q``: the parameters (which are fixed
+    and which present: the terms and groups), the requirements' kinds, the tolerance scenarios
+    (their factors are constants), a duty cycle's content and bound (its rows' constants)."""
+    from .nlp_structure import cycle_fingerprint
+
+    problem = nlp.problem
+    reqs = []
+    for r in nlp.requirements:
+        row = (r.name, r.metric, r.sense, r.dimension, r.band is None, r.point_force is None,
+               getattr(r, "forces", None), r.required > 0)
+        if r.metric.startswith("duty_"):
+            row += (r.required, cycle_fingerprint(problem.duty_cycle))
+        reqs.append(row)
+    params = tuple((p.name, p.fixed) for p in problem.parameters)
+    return ("full", params, tuple(reqs), tuple(nlp.virtual), repr(problem.tolerances), repr(problem.scenarios))
+
+
+class DenseRow:
+    """A grid requirement's row at one ratio as a CasADi Function of ``(x, p, ρ)``, built on first use.
+
+    The dense check evaluates the rows in numpy (:func:`dense_worst_full`); this Function, the
+    row as the NLP's expression graph, is the tests' oracle for it, so a build does not pay for it.
+    """
+
+    def __init__(self, name: str, x, p, rho, make):
+        self._args, self._make, self._fn = (name, x, p, rho), make, None
+
+    def function(self) -> ca.Function:
+        if self._fn is None:
+            name, x, p, rho = self._args
+            self._fn = ca.Function(name, [x, p, rho], [self._make()])
+        return self._fn
+
+    def map(self, n: int) -> ca.Function:
+        return self.function().map(n)
+
+    def __call__(self, *args):
+        return self.function()(*args)
+
+
+def _lagged(insts) -> list[bool]:
+    """Per instance: a lag beyond the paper's loop (valve stage, oil resonance, hold, delay), so a phase crossover."""
+    return [any(k in inst[5] for k in _LAG_KEYS) for inst in insts]
+
+
+def build_full(nlp, sym, t, w_c, s, a, b, extra_syms, q_req=None):
     """Rows, structural rows and extra variables of the completed plant (see the module docstring).
+
+    ``q_req``: per requirement, its numbers (:data:`REQUIREMENT_NUMBERS`) as symbols, so one
+    build serves every problem of the structure; the requirements' own numbers as constants by default.
 
     Returns
     -------
     dict
         ``g, lbg, ubg`` (row expressions and bounds), ``rows`` (per requirement, contiguous),
         ``extra_x`` (the variables after the slacks), ``grids`` (requirement → refinement slot),
-        ``dense`` (requirement → (row at ratio ``rho`` over the instances, ``rho``, dense range)).
+        ``dense`` (requirement → (a callable giving the row at ratio ``rho`` over the instances, ``rho``,
+        dense range)).
     """
     from .nlp import _Rows  # the builder's row record
 
     insts = _instances(dict(sym), nlp.problem)
     has_gm = any(r.metric == "gain_margin_db" for r in nlp.requirements)
-    lag = [any(k in inst[5] for k in _LAG_KEYS) for inst in insts]
+    lag = _lagged(insts)
     w_cs = [w_c] + [ca.SX.sym(f"w_c{i}") for i in range(1, len(insts))]
     w_180 = [ca.SX.sym(f"w_180_{i}") if has_gm and lag[i] else None for i in range(len(insts))]
     extra_x = w_cs[1:] + [w for w in w_180 if w is not None]
+    rows_of = _GridRows(insts, w_cs, w_180, symbolic=True)
 
     g, lbg, ubg, rows = [], [], [], []
     grids, dense = {}, {}
@@ -107,28 +290,10 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
         ubg.extend([ca.inf] * (size[0] - start))
         rows.append(_Rows(name, start, size[0]))
 
-    def lnL2(i, W):
-        # ln|L|² as the sum of its factors' logs: the gain rows need no phase, and this costs the
-        # Hessian a fraction of ln(L_re² + L_im²) through the complex products (the same value).
-        _, _, kappa, I, V, groups, _ = insts[i]
-        return plant_polar.loop_gain_log2(kappa, I, V, groups, W)
-
-    def polar(i, W):
-        _, _, kappa, I, V, groups, _ = insts[i]
-        return plant_polar.polar_response(kappa, I, V, groups, W)
-
-    def lnT2(i, W):
-        return polar(i, W)["lnT2"]
-
-    def lnZ2(i, W):
-        return polar(i, W)["lnZ2"]
-
-    def minus_z_im_over_abs(i, W):
-        return polar(i, W)["index"]
-
-    def grid(name, slot, base_grid, scale_of, row_of, which, res=False, dense_range=(1e-3, 1.0)):
+    def grid(name, spec, which):
         """Rows of ``row_of(i, W, relax)`` at ``W = scale_of(i)·ρ`` on the grid and its refinement slots,
         and around each resonance when ``res``, for the instances ``which``; records the dense check."""
+        slot, base_grid, scale_of, row_of, res, dense_range = spec
         # Each grid is one vector expression: the response is elementwise in W.
         ratios = ca.vertcat(ca.DM(base_grid), extra_syms[slot])
         exprs = []
@@ -139,13 +304,14 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                     if key in insts[i][5]:
                         exprs.append(row_of(i, insts[i][5][key] * ca.DM(_RES_GRID), True))
         grids[name] = slot
-        dense[name] = (ca.vertcat(*[row_of(i, scale_of(i) * rho, False) for i in which]), rho, dense_range)
+        dense[name] = (lambda: ca.vertcat(*[row_of(i, scale_of(i) * rho, False) for i in which]), rho, dense_range)
         return exprs
 
     every = range(len(insts))
     for j, req in enumerate(nlp.requirements):
         lvl = a[j] * t + b[j] - s[j]
-        ln_req = math.log(req.required) if req.dimension != "decibel" and req.required > 0 else None
+        nums = _numbers(req, None if q_req is None else q_req[j])
+        ln_req = nums["ln_required"]
         name, metric = req.name, req.metric
         if metric in ("max_force", "no_load_speed", "omega_o", "spring_travel", "speed_at_power_point"):
             exprs = []
@@ -160,7 +326,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
                 elif metric == "spring_travel":
                     exprs.append(ln_req - ca.log(P_s * A / k_s) - lvl)
                 else:  # eq 7's power point, squared: a posynomial ≤ 1
-                    exprs.append(1.0 - req.point_force / (P_s * A) - (req.required * ca.exp(lvl) * A / Q_o) ** 2)
+                    exprs.append(1.0 - nums["point_force"] / (P_s * A) - (nums["required"] * ca.exp(lvl) * A / Q_o) ** 2)
             add(name, exprs)
         elif metric in ("force_resolution", "hydraulic_power", "spring_rate"):
             exprs = []
@@ -175,53 +341,16 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
             for i in every:
                 _, _, kappa, I, V, groups, _ = insts[i]
                 pm = math.pi + plant.loop_phase(kappa, I, V, groups, ca.exp(w_cs[i]))
-                exprs.append(pm - math.radians(req.required) * ca.exp(lvl))
-
-            def stab(i, W, relax):
-                row = -lnL2(i, W)
-                if relax:  # a resonance below the crossover has |L| > 1 legitimately
-                    row = row + 20.0 * _softplus(ca.log(1.3 * ca.exp(w_cs[i])) - ca.log(W))
-                return row
-
-            exprs += grid(name, "stab", _STAB_GRID, lambda i: ca.exp(w_cs[i]), stab, every, res=True,
-                          dense_range=(1.3, 1e4))
-            add(name, exprs)
+                exprs.append(pm - nums["radians"] * ca.exp(lvl))
+            add(name, exprs + grid(name, rows_of.spec(req, lvl, every, nums), every))
         elif metric == "gain_margin_db":
-            floor = req.required * math.log(10.0) / 20.0
             lagged = [i for i in every if lag[i]]
             if not lagged:  # no lag beyond the paper's loop: no phase crossover, an infinite margin
                 add(name, [50.0 - lvl])
                 continue
-
-            def gm_row(i, W, relax):
-                row = -0.5 * lnL2(i, W) - floor - lvl
-                if relax:  # a resonance below the phase crossover is not bounded by the gain margin
-                    row = row + 20.0 * _softplus(w_180[i] - ca.log(W))
-                return row
-
-            add(name, grid(name, "gm", _GM_GRID, lambda i: ca.exp(w_180[i]), gm_row, lagged, res=True,
-                           dense_range=(1.0, 1e4)))
-        elif metric == "passivity_index":
-            def pass_row(i, W, relax):
-                return ca.log(1.0 + minus_z_im_over_abs(i, W)) - lvl
-
-            # The index tends to 0 towards 0 Hz, so the check starts where the grid does.
-            add(name, grid(name, "pass", _PASS_GRID, lambda i: req.band / insts[i][6], pass_row, every,
-                           dense_range=(1e-2, 1.0)))
-        elif metric == "resonance_peak_db":
-            ceiling = req.required * math.log(10.0) / 10.0
-            add(name, grid(name, "peak", _PEAK_GRID, lambda i: ca.exp(w_cs[i]),
-                           lambda i, W, relax: ceiling - 2.0 * lvl - lnT2(i, W), every,
-                           res=True, dense_range=(1e-3, 1e4)))
-        elif metric == "closed_loop_bandwidth":
-            add(name, grid(name, "bw", _BW_GRID, lambda i: req.required * ca.exp(lvl) / insts[i][6],
-                           lambda i, W, relax: math.log(2.0) + lnT2(i, W), every))
-        elif metric == "impedance_peak":
-            add(name, grid(name, "imp", _IMP_GRID,
-                           lambda i: (req.band / insts[i][6]) if req.band is not None else 1.0,
-                           lambda i, W, relax: ln_req - ca.log(insts[i][1]["spring_rate"])
-                           - 0.5 * lnZ2(i, W) - lvl,
-                           every))
+            add(name, grid(name, rows_of.spec(req, lvl, lagged, nums), lagged))
+        elif metric in ("passivity_index", "resonance_peak_db", "closed_loop_bandwidth", "impedance_peak"):
+            add(name, grid(name, rows_of.spec(req, lvl, every, nums), every))
         elif metric.startswith("duty_"):  # issue 15: the cycle's rows on each instance (codesign.duty)
             from .duty import direction_areas, nlp_rows
 
@@ -239,7 +368,7 @@ def build_full(nlp, sym, t, w_c, s, a, b, extra_syms):
     g = [ca.vertcat(*g)] if g else []
     for i in every:
         _, _, kappa, I, V, groups, _ = insts[i]
-        g.append(lnL2(i, ca.exp(w_cs[i])))
+        g.append(rows_of.lnL2(i, ca.exp(w_cs[i])))
         lbg.append(0.0)
         ubg.append(0.0)
         if w_180[i] is not None:
@@ -273,21 +402,42 @@ def full_x0(nlp, values) -> np.ndarray:
     return np.array(out_c), np.array(out_180)
 
 
-def dense_worst_full(nlp, name, x, params):
+def dense_worst_full(nlp, name, x, params, slots=None):
     """Smallest row value of a grid requirement on a dense grid of ratios, and where (the ratio).
 
-    The row's Function is called once on the design's numbers with the ratio
-    left symbolic, so CasADi folds everything the design fixes into constants
-    and the map over the dense grid evaluates only what depends on the ratio
-    (about a third of the cost of mapping the whole row, the design's part
-    evaluated 4000 times over).  The values agree with that to rounding (~1e-11).
+    The rows are the NLP's own (:class:`_GridRows`) evaluated in numpy on the
+    design's numbers, over the dense ratios at once: the same values as the
+    row's CasADi Function mapped over them, to rounding (~1e-13), at a fraction
+    of its cost (a check is called after every solve of a front).  With
+    ``slots`` (ratios), the row's values there are returned third.
     """
-    fn, (lo, hi) = nlp._dense[name]
+    _, (lo, hi) = nlp._dense[name]
     ratios = _DENSE_RATIOS.get((lo, hi))
     if ratios is None:
         ratios = _DENSE_RATIOS[(lo, hi)] = np.geomspace(lo, hi, _DENSE)
-    rho = ca.SX.sym("rho")
-    at = ca.Function("dense_at", [rho], [fn(ca.DM(x), ca.DM(params), rho)])
-    vals = np.array(at.map(_DENSE)(ratios.reshape(1, -1))).reshape(-1, _DENSE).min(axis=0)
-    k = int(np.argmin(vals))
-    return float(ratios[k]), float(vals[k])
+    j = nlp.index(name)
+    req = nlp.requirements[j]
+    x = np.asarray(x, dtype=float).ravel()
+    params = np.asarray(params, dtype=float).ravel()
+    n_free, n_req = nlp.n_free, nlp.n_req
+    t, s_j = float(x[n_free]), float(x[n_free + 2 + j])
+    lvl = float(params[j]) * t + float(params[n_req + j]) - s_j
+    insts = _instances(nlp.design(x), nlp.problem)
+    n = len(insts)
+    extra = x[n_free + 2 + n_req:]
+    w_cs = [float(x[n_free + 1])] + [float(v) for v in extra[:n - 1]]
+    later = iter(float(v) for v in extra[n - 1:])
+    w_180 = [next(later) if has else None for has in nlp._has_w180]
+    which = [i for i in range(n) if w_180[i] is not None] if req.metric == "gain_margin_db" else range(n)
+    _, _, scale_of, row_of, _, _ = _GridRows(insts, w_cs, w_180, symbolic=False).spec(req, lvl, which)
+
+    def worst_at(r):
+        return np.min([row_of(i, scale_of(i) * r, False) for i in which], axis=0)
+
+    with np.errstate(all="ignore"):  # a hold's notch or a passivity index of −1 gives −inf, as CasADi does
+        vals = worst_at(ratios)
+        k = int(np.argmin(vals))
+        out = (float(ratios[k]), float(vals[k]))
+        if slots is not None:
+            out += (worst_at(np.asarray(slots, dtype=float)),)
+    return out
