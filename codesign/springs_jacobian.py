@@ -31,12 +31,26 @@ def slsqp_jacobian(fun: Callable, many: Callable, bounds: Sequence[tuple[float, 
         The rows at each of a list of points, equal to ``fun`` at each.
     bounds : sequence of (float, float)
         The bounds given to ``scipy.optimize.minimize``.
-    """
-    from scipy.optimize._constraints import old_bound_to_new
-    from scipy.optimize._numdiff import approx_derivative
-    from scipy.optimize._optimize import _check_clip_x
-    from scipy.optimize._slsqp_py import _epsilon
 
+    Returns
+    -------
+    callable or None
+        None where this SciPy does not have the private functions SLSQP's own
+        differencing uses (the caller then leaves the Jacobian to SLSQP: the
+        same differences, one point at a time).
+    """
+    try:  # SciPy's private names (1.17): where another SciPy lacks them, SLSQP differentiates itself
+        import inspect
+
+        from scipy.optimize._constraints import old_bound_to_new
+        from scipy.optimize._numdiff import approx_derivative
+        from scipy.optimize._optimize import _check_clip_x
+        from scipy.optimize._slsqp_py import _epsilon
+
+        if "workers" not in inspect.signature(approx_derivative).parameters:
+            return None
+    except (ImportError, AttributeError, TypeError, ValueError):
+        return None
     new_bounds = old_bound_to_new(bounds)
 
     def together(_wrapped, points):

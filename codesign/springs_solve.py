@@ -203,7 +203,7 @@ class _Search:
         fun = lambda z: self.rows(z, held, active)
         jac = slsqp_jacobian(fun, lambda zs: self.rows_many(zs, held, active), bounds)
         res = minimize(lambda z: -z[-1], z0, jac=lambda z: np.concatenate([np.zeros(nf), [-1.0]]),
-                       method="SLSQP", constraints=[{"type": "ineq", "fun": fun, "jac": jac}],
+                       method="SLSQP", constraints=[{"type": "ineq", "fun": fun, **({"jac": jac} if jac else {})}],
                        bounds=bounds, options={"maxiter": 150, "ftol": 1e-9})
         self.record["runs"] += 1
         self.record["converged"] += int(res.status == 0)

@@ -30,7 +30,10 @@ def _property_lists_not_written():
     everything drawn, are matplotlib's own.  Restored at once: ``kwdoc`` itself, and a class
     defined later, are as matplotlib has them.
     """
-    real = matplotlib.artist.kwdoc
+    real = getattr(matplotlib.artist, "kwdoc", None)
+    if real is None:  # another matplotlib: nothing to leave out
+        yield
+        return
 
     def pointer(artist):
         return "    (the property list is not written in codesign's process: see matplotlib.artist.kwdoc)"
