@@ -14,7 +14,8 @@ import math
 
 import numpy as np
 
-__all__ = ["BUILT", "BUILT_MAX", "SHARED", "cycle_fingerprint", "structure_key", "structure_values"]
+__all__ = ["BUILT", "BUILT_MAX", "SHARED", "SHARE_ROWS", "cycle_fingerprint", "front_refs", "front_rows", "shared_front_extra",
+           "shared_window_rows", "solve_rows", "structure_key", "structure_values", "window_refs", "window_rows"]
 
 #: Built solvers by structure key: the shared attributes, the grids' initial refinement slots
 #: and the problem; the least recently used entry goes first beyond BUILT_MAX.
@@ -24,6 +25,101 @@ BUILT_MAX = 24
 #: The attributes of a built CoDesignNLP that every NLP of its structure shares.
 SHARED = ("solver", "_nlp", "_warm_solver", "_dg_dt", "_dg_ds", "_design_of", "rows", "lbg", "ubg",
           "crossover_row", "n_free", "n_req", "nx", "_grids", "_design_keys", "_n_extra", "_dense", "_has_w180")
+
+
+#: Whether a solve, the report's fronts and its spring window carry each other's virtual rows (inactive
+#: where unused), so that the three share one built NLP.  False only to check against the separate
+#: structures (tests/test_shared_structure.py): the answers agree to the solver's tolerance.
+SHARE_ROWS = True
+
+
+def front_rows(problem, objectives, refs=None) -> tuple:
+    """The virtual rows of a front of ``objectives`` (:class:`codesign.pareto._FrontSolver`'s form).
+
+    Each is a log-margin of the objective's metric against ``refs`` (a reference value per
+    objective, 1.0 by default: inactive, a row's value only sets its zero).
+    """
+    from .pareto import OBJECTIVES
+    from .spec import Requirement
+
+    impedance = problem.requirement("impedance")
+    refs = [1.0] * len(objectives) if refs is None else refs
+    out = []
+    for obj, ref in zip(objectives, refs):
+        metric, sense, dimension = OBJECTIVES[obj]
+        out.append(Requirement(f"objective.{obj}", metric, "min" if sense == "max" else "max", ref,
+                               dimension, f"{ref}", band=impedance.band if impedance else None))
+    return tuple(out)
+
+
+def window_rows(problem, refs=(1.0, 1.0)) -> tuple:
+    """The spring window's two virtual rows (push the spring rate down / up), or none when it is fixed."""
+    from .spec import Requirement
+
+    p = problem.parameter("spring_rate")
+    if p is None or p.fixed:
+        return ()
+    return (Requirement("window.lower", "spring_rate", "max", refs[0], "stiffness", ""),
+            Requirement("window.upper", "spring_rate", "min", refs[1], "stiffness", ""))
+
+
+def _fronted(problem) -> bool:
+    """The report draws this problem's front on the shared structure (:func:`codesign.review.fronts`;
+    a task with tolerances has its own fronts, of worst-case metrics)."""
+    from .pareto import OBJECTIVES
+
+    objectives = tuple(problem.pareto_objectives or ())
+    return len(objectives) >= 2 and all(o in OBJECTIVES for o in objectives) and not problem.tolerances
+
+
+def front_refs(problem, sizing) -> list[float] | None:
+    """The report front's reference values: its objectives' metrics at the GP's start, as
+    :class:`codesign.pareto._FrontSolver` computes them from the same sizing (None without one)."""
+    if sizing is None or not sizing.feasible:
+        return None
+    from .metrics import Design, evaluate
+    from .pareto import OBJECTIVES
+
+    start = evaluate(problem, Design.from_mapping(dict(sizing.start)))
+    return [float(start.metrics[OBJECTIVES[o][0]]) for o in problem.pareto_objectives]
+
+
+def window_refs(problem, sizing) -> tuple[float, float]:
+    """The spring window's reference values: the GP's static window of the spring rate (see
+    :func:`codesign.optimize.spring_window`), 1.0 without it."""
+    static = tuple(sizing.windows["spring_rate"]) if sizing is not None else None
+    return static if static else (1.0, 1.0)
+
+
+def solve_rows(problem, sizing) -> tuple:
+    """The virtual rows a solve's NLP carries, inactive in the solve: those of the report's front
+    (in the task's objective order) and of the spring window, so that solve, front and window
+    share one built solver (one structure, :func:`structure_key`) instead of three.
+
+    The rows' values are those the front and the window compute from ``sizing``: the paper's NLP
+    takes most values as parameters, but a duty cycle's rows and the completed plant's keep
+    theirs as constants, in the key.
+    """
+    if not SHARE_ROWS:
+        return ()
+    rows = front_rows(problem, tuple(problem.pareto_objectives), front_refs(problem, sizing)) \
+        if _fronted(problem) else ()
+    return rows + window_rows(problem, window_refs(problem, sizing))
+
+
+def shared_front_extra(problem, objectives, sizing) -> tuple:
+    """The rows the report's front adds after its objectives' own: the window's (see :func:`solve_rows`)."""
+    if not SHARE_ROWS or tuple(objectives) != tuple(problem.pareto_objectives) or not _fronted(problem):
+        return ()
+    return window_rows(problem, window_refs(problem, sizing))
+
+
+def shared_window_rows(problem, sizing, targets) -> tuple:
+    """The spring window's NLP rows: the report front's (inactive) then its own two ``targets``
+    (see :func:`solve_rows`)."""
+    if not SHARE_ROWS or not _fronted(problem):
+        return tuple(targets)
+    return front_rows(problem, tuple(problem.pareto_objectives), front_refs(problem, sizing)) + tuple(targets)
 
 
 def structure_key(nlp) -> tuple:

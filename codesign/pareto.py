@@ -153,7 +153,7 @@ class _FrontSolver:
     """The NLP with one virtual row per objective, and ε-constraint solves on it."""
 
     def __init__(self, problem: Problem, objectives: Sequence[str], hold: Mapping[str, float] | None = None,
-                 sizing=None):
+                 sizing=None, extra: Sequence[Requirement] = ()):
         self.problem = problem
         self.hold = dict(hold or {})
         self.objectives = tuple(objectives)
@@ -178,7 +178,8 @@ class _FrontSolver:
             virtual.append(Requirement(f"objective.{obj}", metric, "min" if sense == "max" else "max", ref,
                                        dimension, f"{ref}", band=impedance.band if impedance else None))
         self.virtual = virtual
-        self.nlp = CoDesignNLP(problem, tuple(virtual))
+        # ``extra``: further virtual rows after the objectives' (a solve's, so that its built solver serves).
+        self.nlp = CoDesignNLP(problem, tuple(virtual) + tuple(extra))
         self.rows = [self.nlp.index(v.name) for v in virtual]
         self.starts = _starts(self.nlp, sizing if sizing is not None else _Start(centre))
         if sizing is None:
@@ -267,13 +268,15 @@ def _nlp_start(problem: Problem, nlp: CoDesignNLP, starts):
     return None
 
 
-def front_solver(problem: Problem, objectives: Sequence[str], sizing=None) -> "_FrontSolver | None":
+def front_solver(problem: Problem, objectives: Sequence[str], sizing=None,
+                 extra: Sequence[Requirement] = ()) -> "_FrontSolver | None":
     """The NLP for fronts of ``objectives``, to share between calls; None if the task is infeasible.
 
-    ``sizing``: the problem's GP sizing when the caller has it (a solve's).
+    ``sizing``: the problem's GP sizing when the caller has it (a solve's).  ``extra``: virtual
+    rows after the objectives', inactive (a solve's window rows: its built solver then serves).
     """
     try:
-        return _FrontSolver(problem, tuple(objectives), sizing=sizing)
+        return _FrontSolver(problem, tuple(objectives), sizing=sizing, extra=extra)
     except _Infeasible:
         return None
 

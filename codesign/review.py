@@ -16,6 +16,7 @@ from importlib import metadata
 from typing import Mapping
 
 from .metrics import Analysis, ForceSpeedCurve, FrequencyResponse, analyze, force_speed_curve, frequency_response
+from .nlp_structure import shared_front_extra
 from .optimize import Solution, SpringWindow, spring_window
 from .pareto import ParetoFront
 from .spec import SpecError
@@ -175,7 +176,9 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
     weights = dict(problem.weights)
     hold = {n: w * lvl - 1e-7 for n, lvl in solution.levels.items() if n not in objectives
             for w in [weights[n]] if w * lvl > 1e-6}
-    solver = front_solver(problem, problem.pareto_objectives, sizing=solution.sizing)
+    # With the window's rows after the objectives' (inactive): the solve's built solver, not a second one.
+    solver = front_solver(problem, problem.pareto_objectives, sizing=solution.sizing,
+                          extra=shared_front_extra(problem, problem.pareto_objectives, solution.sizing))
     if solver is None:
         return None, None
     start = solution.analysis.design.to_dict()
