@@ -443,8 +443,10 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
         if bound < reached:
             break
         screens[id(c)] = screen_level(_variant(problem, c), vs)
-    bounded.sort(key=lambda bc: (id(bc[1]) not in screens, -(screens.get(id(bc[1])) if screens.get(id(bc[1]))
-                                                               is not None else bc[0])))
+    # A screen that found no level from the GP's start (IPOPT found its first stage infeasible from
+    # there) says nothing of the combination's level: it follows the screened ones, as if unscreened.
+    bounded.sort(key=lambda bc: (screens.get(id(bc[1])) is None, -(screens.get(id(bc[1])) if screens.get(id(bc[1]))
+                                                                   is not None else bc[0])))
     solved = []
     first_best, chosen = -math.inf, None
     for k, (bound, c, vs) in enumerate(bounded):
@@ -455,11 +457,13 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
         if chosen is not None and id(c) not in screens:
             screens[id(c)] = screen_level(_variant(problem, c), vs)
         screen = screens.get(id(c))
-        if screen is not None and chosen is not None and screen < first_best - SCREEN_MARGIN:
-            # Short by more than the margin from its GP start: from the chosen design too, before it is skipped.
+        if chosen is not None and (screen is None or screen < first_best - SCREEN_MARGIN):
+            # Short by more than the margin from its GP start (or no level from there): from the chosen
+            # design too, before it is skipped.
             again = screen_level(_variant(problem, c), vs, also=chosen.solution.analysis.design.to_dict())
-            screen = max(screen, again) if again is not None else screen
-            if screen < first_best - SCREEN_MARGIN:
+            if again is not None:
+                screen = again if screen is None else max(screen, again)
+            if screen is not None and screen < first_best - SCREEN_MARGIN:
                 outcomes.append(Outcome(c, None, f"cannot beat the chosen combination: its first leximin level from "
                                                  f"the GP's start and the chosen design (a local NLP stage) is "
                                                  f"{screen:.4f}, below the chosen {first_best:.4f}",

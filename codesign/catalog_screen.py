@@ -15,7 +15,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from .nlp import CoDesignNLP
-from .nlp_structure import solve_rows
 from .optimize import _Stager
 from .spec import Problem
 
@@ -49,7 +48,7 @@ def screen_level(problem: Problem, sizing, also: Mapping[str, float] | None = No
     weights = dict(problem.weights)
     if not weights:
         return None
-    nlp = CoDesignNLP(problem, solve_rows(problem, sizing))  # the structure's built solver, shared with the full solves
+    nlp = CoDesignNLP(problem)  # the structure's built solver, shared with the full solves
     values = dict(sizing.start)
     if also is not None:
         values.update({p.name: also[p.name] for p in nlp.free if p.name in also})

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 __all__ = ["BUILT", "BUILT_MAX", "SHARED", "SHARE_ROWS", "cycle_fingerprint", "front_refs", "front_rows", "shared_front_extra",
-           "shared_window_rows", "solve_rows", "structure_key", "structure_values", "window_refs", "window_rows"]
+           "shared_window_rows", "structure_key", "structure_values", "window_refs", "window_rows"]
 
 #: Built solvers by structure key: the shared attributes, the grids' initial refinement slots
 #: and the problem; the least recently used entry goes first beyond BUILT_MAX.
@@ -27,9 +27,11 @@ SHARED = ("solver", "_nlp", "_warm_solver", "_dg_dt", "_dg_ds", "_design_of", "r
           "crossover_row", "n_free", "n_req", "nx", "_grids", "_design_keys", "_n_extra", "_dense", "_has_w180")
 
 
-#: Whether a solve, the report's fronts and its spring window carry each other's virtual rows (inactive
-#: where unused), so that the three share one built NLP.  False only to check against the separate
-#: structures (tests/test_shared_structure.py): the answers agree to the solver's tolerance.
+#: Whether the report's front and its spring window carry each other's virtual rows (inactive where
+#: unused), so that the two share one built NLP.  False only to check against the separate structures
+#: (tests/test_shared_structure.py): the answers agree to the solver's tolerance.  The solve's own NLP
+#: carries none: with them (one build fewer) IPOPT's path changes enough that the catalog's screens
+#: failed from two GP starts, and the leximin's later levels moved by up to 3e-7; no CPU was saved.
 SHARE_ROWS = True
 
 
@@ -91,32 +93,21 @@ def window_refs(problem, sizing) -> tuple[float, float]:
     return static if static else (1.0, 1.0)
 
 
-def solve_rows(problem, sizing) -> tuple:
-    """The virtual rows a solve's NLP carries, inactive in the solve: those of the report's front
-    (in the task's objective order) and of the spring window, so that solve, front and window
-    share one built solver (one structure, :func:`structure_key`) instead of three.
-
-    The rows' values are those the front and the window compute from ``sizing``: the paper's NLP
-    takes most values as parameters, but a duty cycle's rows and the completed plant's keep
-    theirs as constants, in the key.
-    """
-    if not SHARE_ROWS:
-        return ()
-    rows = front_rows(problem, tuple(problem.pareto_objectives), front_refs(problem, sizing)) \
-        if _fronted(problem) else ()
-    return rows + window_rows(problem, window_refs(problem, sizing))
-
-
 def shared_front_extra(problem, objectives, sizing) -> tuple:
-    """The rows the report's front adds after its objectives' own: the window's (see :func:`solve_rows`)."""
+    """The rows the report's front adds after its objectives' own: the spring window's, inactive, so
+    that the window's NLP (:func:`shared_window_rows`) is the front's built solver.
+
+    Their values are those the window computes from ``sizing``: the paper's NLP takes them as
+    parameters, but the completed plant's keeps them as constants, in its structure key.
+    """
     if not SHARE_ROWS or tuple(objectives) != tuple(problem.pareto_objectives) or not _fronted(problem):
         return ()
     return window_rows(problem, window_refs(problem, sizing))
 
 
 def shared_window_rows(problem, sizing, targets) -> tuple:
-    """The spring window's NLP rows: the report front's (inactive) then its own two ``targets``
-    (see :func:`solve_rows`)."""
+    """The spring window's NLP rows: the report front's (inactive, valued as the front values them
+    from ``sizing``) then its own two ``targets`` (see :func:`shared_front_extra`)."""
     if not SHARE_ROWS or not _fronted(problem):
         return tuple(targets)
     return front_rows(problem, tuple(problem.pareto_objectives), front_refs(problem, sizing)) + tuple(targets)

@@ -22,7 +22,7 @@ from .leximin import LEVEL_CAP, Stage, leximin
 from .metrics import Analysis, Design, evaluate
 from .diagnosis import Infeasibility, Relaxation, relaxed_bound
 from .nlp import BACKOFF, INACTIVE, CoDesignNLP, SolveError
-from .nlp_structure import shared_window_rows, solve_rows
+from .nlp_structure import shared_window_rows
 from .sizing import Sizing, size
 from .spec import Problem, Requirement
 
@@ -398,8 +398,7 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
     from .diagnosis import diagnose as _diagnose
 
     sizing = sizing if sizing is not None else size(problem)
-    # With the report's front and window rows (inactive here): the three share one built solver.
-    nlp = CoDesignNLP(problem, solve_rows(problem, sizing))
+    nlp = CoDesignNLP(problem)
     starts = _starts(nlp, sizing, seed)
     weights = dict(problem.weights)
 
@@ -439,8 +438,6 @@ def _sensitivities(problem: Problem, result, per_stage) -> dict[str, Sensitivity
                      math.isclose(lvl, min(stage.level, LEVEL_CAP), abs_tol=1e-9))
         fixed_before.update(held)
         for name, value in sens.items():
-            if problem.requirement(name) is None:
-                continue  # a virtual row (the report's front or window), inactive in the solve
             gain = value * _percent_delta(problem.requirement(name))
             if name not in out and gain > 1e-6:
                 out[name] = Sensitivity(k + 1, gain, held)

@@ -25,7 +25,6 @@ from typing import Mapping
 
 from .leximin import Stage
 from .nlp import CoDesignNLP
-from .nlp_structure import solve_rows
 from .optimize import _N_STARTS, _SEED, Solution, _lhs, _optimal, _optimise, _Stager
 from .sizing import Sizing
 from .spec import Problem
@@ -117,10 +116,8 @@ def solve_from(problem: Problem, design: Mapping[str, float], *, seed: int = _SE
         windows, the start used).  None when the guard rejects the warm start, or the
         leximin does not end optimal: then the cold :func:`codesign.optimize.solve` answers.
     """
+    nlp = CoDesignNLP(problem)
     values = warm_values(problem, design)
-    sizing = Sizing(True, "not solved", MappingProxyType({p.name: (p.lower, p.upper) for p in problem.parameters}),
-                    MappingProxyType(values), MappingProxyType({}))
-    nlp = CoDesignNLP(problem, solve_rows(problem, sizing))  # the cold solve's structure
     weights = dict(problem.weights)
     stager = _GuardedStager(nlp, weights, nlp.x0(values), _probe(nlp, values, seed))
     try:
@@ -129,4 +126,6 @@ def solve_from(problem: Problem, design: Mapping[str, float], *, seed: int = _SE
         return None
     if out is None or out[0] != "optimal":
         return None
+    sizing = Sizing(True, "not solved", MappingProxyType({p.name: (p.lower, p.upper) for p in problem.parameters}),
+                    MappingProxyType(values), MappingProxyType({}))
     return _optimal(problem, nlp, weights, out, sizing)
