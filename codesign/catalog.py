@@ -29,9 +29,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from .catalog_screen import SCREEN_MARGIN, screen_level
+from .catalog_screen import SCREEN_MARGIN, first_stage, screen_level
 from .errors import printable
 from .optimize import Solution, SolveError, solve
+from .optimize_warm import solve_seeded
 from .sizing import SizingError, size
 from .spec import Parameter, Problem, Requirement, SpecError, read_yaml
 from .units import QuantityError, format_quantity, parse_in_span
@@ -438,11 +439,19 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
     # follow unscreened, and are screened below only if the chosen one's level does not skip them.
     bounded.sort(key=lambda bc: -bc[0])
     screens: dict = {}
+    seeds: dict = {}  # a screen's first stage from the GP's start: the full solve's first run
+
+    def screen(c, vs):
+        found = first_stage(_variant(problem, c), vs)
+        screens[id(c)] = found[0] if found is not None else None
+        if found is not None:
+            seeds[id(c)] = found[1]
+
     for bound, c, vs in bounded:
         reached = max((x for x in screens.values() if x is not None), default=-math.inf)
         if bound < reached:
             break
-        screens[id(c)] = screen_level(_variant(problem, c), vs)
+        screen(c, vs)
     # A screen that found no level from the GP's start (IPOPT found its first stage infeasible from
     # there) says nothing of the combination's level: it follows the screened ones, as if unscreened.
     bounded.sort(key=lambda bc: (screens.get(id(bc[1])) is None, -(screens.get(id(bc[1])) if screens.get(id(bc[1]))
@@ -455,25 +464,29 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
                                              f"level {bound:.4f}, below the chosen {first_best:.4f}"))
             continue
         if chosen is not None and id(c) not in screens:
-            screens[id(c)] = screen_level(_variant(problem, c), vs)
-        screen = screens.get(id(c))
-        if chosen is not None and (screen is None or screen < first_best - SCREEN_MARGIN):
+            screen(c, vs)
+        level = screens.get(id(c))
+        if chosen is not None and (level is None or level < first_best - SCREEN_MARGIN):
             # Short by more than the margin from its GP start (or no level from there): from the chosen
             # design too, before it is skipped.
             again = screen_level(_variant(problem, c), vs, also=chosen.solution.analysis.design.to_dict())
             if again is not None:
-                screen = again if screen is None else max(screen, again)
-            if screen is not None and screen < first_best - SCREEN_MARGIN:
+                level = again if level is None else max(level, again)
+            if level is not None and level < first_best - SCREEN_MARGIN:
                 outcomes.append(Outcome(c, None, f"cannot beat the chosen combination: its first leximin level from "
                                                  f"the GP's start and the chosen design (a local NLP stage) is "
-                                                 f"{screen:.4f}, below the chosen {first_best:.4f}",
-                                        screen=screen))
+                                                 f"{level:.4f}, below the chosen {first_best:.4f}",
+                                        screen=level))
                 continue
         try:
             # Diagnosed only if it ends up the closest infeasible one (below): cheaper.
             # The bound's GP is the solve's: its start and certificate (its windows, only the
             # chosen combination shows, are added below).
-            o = Outcome(c, solve(_variant(problem, c), diagnose=False, sizing=vs))
+            # Seeded by its screen's first stage (the same first run) and guarded by the hypercube's
+            # first point (codesign.optimize_warm.solve_seeded); cold when the guard refuses.
+            variant = _variant(problem, c)
+            seeded = solve_seeded(variant, vs, seeds[id(c)]) if id(c) in seeds else None
+            o = Outcome(c, seeded if seeded is not None else solve(variant, diagnose=False, sizing=vs))
         except (SolveError, SizingError) as exc:
             outcomes.append(Outcome(c, None, f"the solve failed: {exc}", failed=True))
             if progress:

@@ -18,7 +18,7 @@ from .nlp import CoDesignNLP
 from .optimize import _Stager
 from .spec import Problem
 
-__all__ = ["SCREEN_MARGIN", "screen_level"]
+__all__ = ["SCREEN_MARGIN", "first_stage", "screen_level"]
 
 #: A combination is skipped by its screen only when its first level is this far (in ln
 #: margin / weight, ~5 %) below the chosen combination's first level.
@@ -45,6 +45,16 @@ def screen_level(problem: Problem, sizing, also: Mapping[str, float] | None = No
         None when the problem has no weights or no start converged (IPOPT's status is
         checked: only a solved run counts).
     """
+    found = first_stage(problem, sizing, also)
+    return None if found is None else found[0]
+
+
+def first_stage(problem: Problem, sizing, also: Mapping[str, float] | None = None):
+    """:func:`screen_level` with the stage's answer: ``(level, (x, lam_g, params))`` or None.
+
+    From the GP's start (no ``also``) it is the cold solve's first run, bit for bit, so it can
+    seed the combination's full solve (:func:`codesign.optimize_warm.solve_seeded`).
+    """
     weights = dict(problem.weights)
     if not weights:
         return None
@@ -52,8 +62,6 @@ def screen_level(problem: Problem, sizing, also: Mapping[str, float] | None = No
     values = dict(sizing.start)
     if also is not None:
         values.update({p.name: also[p.name] for p in nlp.free if p.name in also})
-    starts = [nlp.x0(values)]  # what _starts puts first: the GP's start, with the paper's loop
-    stager = _Stager(nlp, weights, starts)
-    a, b = stager.ab({}, tuple(weights))
-    best, _ = stager._best([(x0, None) for x0 in starts], a, b)
-    return None if best is None else float(best[0][nlp.n_free])
+    # What _starts puts first: the GP's start, with the paper's loop.
+    best = _Stager(nlp, weights, []).first_level(nlp.x0(values))
+    return None if best is None else (float(best[0][nlp.n_free]), best)

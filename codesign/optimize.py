@@ -234,6 +234,17 @@ class _Stager:
                 b[j] += self.weights[req.name] * fixed[req.name] - hold_tol
         return a, b
 
+    def first_level(self, start: np.ndarray):
+        """The first leximin stage (every weighted requirement pushed, nothing held) from ``start``
+        alone, as the multi-start runs it from each of its starts.
+
+        Returns ``(x, lam_g, params)`` of a solved run (IPOPT's status checked), or None; the
+        level is ``x[nlp.n_free]``.
+        """
+        a, b = self.ab({}, tuple(self.weights))
+        best, _ = self._best([(start, None)], a, b)
+        return best
+
     def _best(self, candidates, a, b):
         best, statuses = None, []
         for x0, lam in candidates:

@@ -25,11 +25,11 @@ from typing import Mapping
 
 from .leximin import Stage
 from .nlp import CoDesignNLP
-from .optimize import _N_STARTS, _SEED, Solution, _lhs, _optimal, _optimise, _Stager
+from .optimize import _N_STARTS, _SEED, Solution, _lhs, _optimal, _optimise, _Stager, _starts
 from .sizing import Sizing
 from .spec import Problem
 
-__all__ = ["solve_from", "warm_values", "PROBE_TIE"]
+__all__ = ["solve_from", "solve_seeded", "warm_values", "PROBE_TIE"]
 
 #: The first stage from the neighbour is kept unless the cold probe beats it by more than this
 #: (the same margin by which a later start of the cold multi-start must beat the GP's start).
@@ -44,10 +44,11 @@ class _GuardedStager(_Stager):
     """The first stage of the first round from the warm start, checked against the cold probe;
     every later stage and round as in :class:`codesign.optimize._Stager`."""
 
-    def __init__(self, nlp: CoDesignNLP, weights, start, probe):
+    def __init__(self, nlp: CoDesignNLP, weights, start, probe, first=None):
         super().__init__(nlp, weights, [start])
         self.probe = probe
         self.guarded = False
+        self.first = first  # the first stage from ``start``, when already run (a catalog screen's)
 
     def __call__(self, fixed, active, warm):
         if warm is not None or self.guarded:
@@ -55,7 +56,10 @@ class _GuardedStager(_Stager):
         self.guarded = True
         nlp = self.nlp
         a, b = self.ab(fixed, active)
-        best, statuses = self._best([(self.starts[0], None)], a, b)
+        if self.first is not None:
+            best, statuses = self.first, []
+        else:
+            best, statuses = self._best([(self.starts[0], None)], a, b)
         if best is None:
             raise _Rejected(f"the warm first stage failed ({', '.join(statuses)})")
         level = float(best[0][nlp.n_free])
@@ -128,4 +132,36 @@ def solve_from(problem: Problem, design: Mapping[str, float], *, seed: int = _SE
         return None
     sizing = Sizing(True, "not solved", MappingProxyType({p.name: (p.lower, p.upper) for p in problem.parameters}),
                     MappingProxyType(values), MappingProxyType({}))
+    return _optimal(problem, nlp, weights, out, sizing)
+
+
+def solve_seeded(problem: Problem, sizing: Sizing, first, *, seed: int = _SEED,
+                 refine_rounds: int = 8) -> Solution | None:
+    """The cold solve of ``problem`` whose first run is already done (a catalog screen's), or None.
+
+    The cold :func:`codesign.optimize.solve` runs its first leximin stage from the GP's start,
+    then from each of its Latin hypercube's eight points, keeping a later start's answer only
+    where it beats the GP start's by more than 1e-9.  ``first`` is that first run, from
+    :func:`codesign.catalog_screen.first_stage` on ``problem`` and ``sizing`` (the same NLP, the
+    same start: bit for bit).  Here the hypercube's first point is the guard (:data:`PROBE_TIE`,
+    as for a sweep's warm start) instead of all eight: where it does not beat the GP's start, the
+    leximin continues from ``first`` exactly as the cold solve does when the GP's start wins.
+
+    Returns
+    -------
+    Solution or None
+        As the cold ``solve(problem, sizing=sizing)``'s (``sizing`` kept); None when the
+        guard rejects the first stage or the leximin does not end optimal: then the
+        caller solves cold (which also diagnoses an infeasible task).
+    """
+    nlp = CoDesignNLP(problem)
+    weights = dict(problem.weights)
+    starts = _starts(nlp, sizing, seed)
+    stager = _GuardedStager(nlp, weights, starts[0], starts[1] if len(starts) > 1 else starts[0], first=first)
+    try:
+        out = _optimise(problem, nlp, weights, starts, refine_rounds, stager=stager)
+    except _Rejected:
+        return None
+    if out is None or out[0] != "optimal":
+        return None
     return _optimal(problem, nlp, weights, out, sizing)
