@@ -32,7 +32,6 @@ from typing import Any
 from .catalog_screen import SCREEN_MARGIN, first_stage, screen_level
 from .errors import printable
 from .optimize import Solution, SolveError, solve
-from .optimize_warm import solve_seeded
 from .sizing import SizingError, size
 from .spec import Parameter, Problem, Requirement, SpecError, read_yaml
 from .units import QuantityError, format_quantity, parse_in_span
@@ -484,9 +483,7 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
             # chosen combination shows, are added below).
             # Seeded by its screen's first stage (the same first run) and guarded by the hypercube's
             # first point (codesign.optimize_warm.solve_seeded); cold when the guard refuses.
-            variant = _variant(problem, c)
-            seeded = solve_seeded(variant, vs, seeds[id(c)]) if id(c) in seeds else None
-            o = Outcome(c, seeded if seeded is not None else solve(variant, diagnose=False, sizing=vs))
+            o = Outcome(c, solve(_variant(problem, c), diagnose=False, sizing=vs, first=seeds.get(id(c))))
         except (SolveError, SizingError) as exc:
             outcomes.append(Outcome(c, None, f"the solve failed: {exc}", failed=True))
             if progress:

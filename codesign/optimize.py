@@ -371,7 +371,7 @@ def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int, 
 
 
 def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing: Sizing | None = None,
-          diagnose: bool = True) -> Solution:
+          diagnose: bool = True, first=None) -> Solution:
     """Recommend a design: the leximin of weighted log-margins with every requirement met.
 
     The answer is always optimal (the design passing the independent dense
@@ -393,6 +393,12 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
     diagnose : bool
         Compute the relaxations of an infeasible task (each re-solved); without,
         the verdict carries its certificate and the closest design only.
+    first : tuple, optional
+        The first leximin stage from the GP's start of ``sizing``, already run
+        (``(x, lam_g, params)``, a catalog screen's,
+        :func:`codesign.catalog_screen.first_stage`): the multi-start is then
+        guarded by its hypercube's first point instead of run from all eight
+        (:func:`codesign.optimize_warm.solve_seeded`), cold should the guard refuse.
 
     Returns
     -------
@@ -409,6 +415,12 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
     from .diagnosis import diagnose as _diagnose
 
     sizing = sizing if sizing is not None else size(problem)
+    if first is not None and sizing.feasible:
+        from .optimize_warm import solve_seeded
+
+        seeded = solve_seeded(problem, sizing, first, seed=seed, refine_rounds=refine_rounds)
+        if seeded is not None:
+            return seeded
     nlp = CoDesignNLP(problem)
     starts = _starts(nlp, sizing, seed)
     weights = dict(problem.weights)
