@@ -63,7 +63,7 @@ def test_seeded_solve_is_the_cold_solve(label, variant, vs):
 
 def test_the_guard_refuses_a_seed_the_probe_beats():
     """A first stage far below what the hypercube's first point reaches is refused (None)."""
-    label, variant, vs = next(c for c in COMBINATIONS if first_stage(c[1], c[2]) is not None)
+    _label, variant, vs = next(c for c in COMBINATIONS if first_stage(c[1], c[2]) is not None)
     x, lam_g, params = first_stage(variant, vs)[1]
     worse = x.copy()
     nlp = optimize.CoDesignNLP(variant)

@@ -25,7 +25,9 @@ def _fresh(monkeypatch, share: bool):
     from codesign import nlp as nlp_module
 
     monkeypatch.setattr(nlp_module, "_BUILT", nlp_structure.BUILT)
-    monkeypatch.setattr(optimize, "_WINDOW_CACHE", {})
+    from codesign import window
+
+    monkeypatch.setattr(window, "_WINDOW_CACHE", {})
     monkeypatch.setattr(nlp_structure, "SHARE_ROWS", share)
 
 
