@@ -66,12 +66,18 @@ def window_rows(problem, refs=(1.0, 1.0)) -> tuple:
 
 
 def _fronted(problem) -> bool:
-    """The report draws this problem's front on the shared structure (:func:`codesign.review.fronts`;
-    a task with tolerances has its own fronts, of worst-case metrics)."""
+    """The report's front and window share a structure (:func:`codesign.review.fronts`).
+
+    Not with tolerances (their fronts are of worst-case metrics, on their own NLPs), nor with
+    a duty-cycle objective: its row sums the cycle's samples, which every window solve would
+    then evaluate, and on the hopping leg it moved IPOPT's path (the window's four solves took
+    225 iterations instead of 129), costing more than the build it saves.
+    """
     from .pareto import OBJECTIVES
 
     objectives = tuple(problem.pareto_objectives or ())
-    return len(objectives) >= 2 and all(o in OBJECTIVES for o in objectives) and not problem.tolerances
+    return (len(objectives) >= 2 and all(o in OBJECTIVES for o in objectives) and not problem.tolerances
+            and not any(OBJECTIVES[o][0].startswith("duty_") for o in objectives))
 
 
 def front_refs(problem, sizing) -> list[float] | None:
