@@ -118,8 +118,16 @@ def provenance(problem) -> dict:
 
 
 def _versions() -> dict[str, str]:
+    """The installed versions the report names: an imported package's own ``__version__`` where it
+    is that of its installed distribution (reading each distribution's metadata costs ~10 ms)."""
+    import sys
+
     out = {"python": platform.python_version()}
     for name in ("codesign", "casadi", "cvxpy", "numpy", "scipy", "pint", "pydantic", "matplotlib"):
+        own = getattr(sys.modules.get(name), "__version__", None)
+        if isinstance(own, str) and own and name != "codesign":
+            out[name] = own
+            continue
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
