@@ -69,3 +69,34 @@ def test_the_guard_refuses_a_seed_the_probe_beats():
     nlp = optimize.CoDesignNLP(variant)
     worse[nlp.n_free] -= 10.0  # the same point, claiming a level 10 below its own
     assert solve_seeded(variant, vs, (worse, lam_g, params)) is None
+
+
+def test_a_screen_without_a_level_is_screened_from_the_chosen_design(monkeypatch):
+    """Where the screen from a combination's GP start finds no level (IPOPT's first stage failing
+    there), the combination waits behind the screened ones and is screened from the chosen design
+    before a full solve: the choice is unchanged, and a combination skipped so has a full first
+    level no higher than the level shown (against its cold full solve)."""
+    import codesign.catalog as catalog
+
+    problem = load_problem(PARTS)
+    reference = catalog.choose_parts(problem)
+    chosen = reference.best.candidate.label()
+    real = catalog.first_stage
+
+    def failing(variant, sizing, also=None):
+        # every GP-start screen but the reference choice's finds nothing
+        is_chosen = any(o.candidate.label() == chosen and o.solution is not None
+                        and variant.parameter("spring_rate").value == o.candidate.rate
+                        for o in reference.outcomes)
+        return real(variant, sizing, also) if is_chosen or also is not None else None
+
+    monkeypatch.setattr(catalog, "first_stage", failing)
+    choice = catalog.choose_parts(problem)
+    assert choice.best.candidate.label() == chosen
+    assert choice.best.solution.leximin == reference.best.solution.leximin
+    screened = [o for o in choice.outcomes if o.reason and "local NLP stage" in o.reason]
+    assert screened  # screened from the chosen design alone
+    for o in screened[:3]:
+        cold = optimize.solve(_variant(problem, o.candidate), diagnose=False)
+        if cold.status == "optimal":
+            assert cold.leximin[0] <= o.screen + 1e-6
