@@ -16,6 +16,7 @@ from importlib import metadata
 from typing import Mapping
 
 from .metrics import Analysis, ForceSpeedCurve, FrequencyResponse, analyze, force_speed_curve, frequency_response
+from .nlp_structure import shared_front_extra
 from .optimize import Solution, SpringWindow, spring_window
 from .pareto import ParetoFront
 from .spec import SpecError
@@ -117,8 +118,16 @@ def provenance(problem) -> dict:
 
 
 def _versions() -> dict[str, str]:
+    """The installed versions the report names: an imported package's own ``__version__`` where it
+    is that of its installed distribution (reading each distribution's metadata costs ~10 ms)."""
+    import sys
+
     out = {"python": platform.python_version()}
     for name in ("codesign", "casadi", "cvxpy", "numpy", "scipy", "pint", "pydantic", "matplotlib"):
+        own = getattr(sys.modules.get(name), "__version__", None)
+        if isinstance(own, str) and own and name != "codesign":
+            out[name] = own
+            continue
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
@@ -175,7 +184,9 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
     weights = dict(problem.weights)
     hold = {n: w * lvl - 1e-7 for n, lvl in solution.levels.items() if n not in objectives
             for w in [weights[n]] if w * lvl > 1e-6}
-    solver = front_solver(problem, problem.pareto_objectives, sizing=solution.sizing)
+    # With the window's rows after the objectives' (inactive): the solve's built solver, not a second one.
+    solver = front_solver(problem, problem.pareto_objectives, sizing=solution.sizing,
+                          extra=shared_front_extra(problem, problem.pareto_objectives, solution.sizing))
     if solver is None:
         return None, None
     start = solution.analysis.design.to_dict()
