@@ -20,6 +20,7 @@ import numpy as np
 from . import plant
 from .leximin import LEVEL_CAP, Stage, leximin
 from .metrics import Analysis, Design, evaluate
+from .multistart import best_start
 from .diagnosis import Infeasibility, Relaxation, relaxed_bound
 from .nlp import BACKOFF, INACTIVE, CoDesignNLP, SolveError
 from .sizing import Sizing, size
@@ -262,10 +263,11 @@ class _Stager:
             # (infeasible, or a point to restart from) before the other starts are spent.
             best, statuses = self._best([(self.starts[0], None)], a, b)
             if best is not None:
-                rest, more = self._best([(x0, None) for x0 in self.starts[1:]], a, b)
-                statuses += more
-                if rest is not None and rest[0][nlp.n_free] > best[0][nlp.n_free] + 1e-9:
-                    best = rest
+                # The other starts screened (codesign.multistart): only one that may beat the
+                # GP start's level is solved in full, so the best is the full multi-start's.
+                best = best_start(self.starts[1:], lambda x0: self._best([(x0, None)], a, b)[0],
+                                  lambda x0: nlp.run(x0, a, b, screen=True), lambda got: got[0][nlp.n_free],
+                                  nlp.n_free, improve=1e-9, best=best)
             if best is None:
                 raise _StageFailed(", ".join(sorted(set(statuses))))
             if best[0][nlp.n_free] < 0.0:

@@ -29,6 +29,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .metrics import Analysis, Design, evaluate
+from .multistart import best_start
 from .nlp import INACTIVE, CoDesignNLP, SolveError
 from .optimize import _starts
 from .sizing import size
@@ -245,7 +246,8 @@ class _FrontSolver:
         (:meth:`codesign.nlp.CoDesignNLP.run` with ``screen``) and solved in full
         from the same point only if the screen may beat the best so far: it
         converged, or is still on its way, at a level above the best's by more
-        than :data:`_SCREEN_MARGIN`.  A start the screen finds infeasible, or
+        than :data:`codesign.multistart.SCREEN_MARGIN` (:func:`codesign.multistart.best_start`,
+        shared with the solve's first stage).  A start the screen finds infeasible, or
         lower, would at best tie (a tie ends in the same design: the end's next
         stage decides) or lose.  Should the first start fail, every start is
         solved in full, as without the screen.
@@ -258,23 +260,8 @@ class _FrontSolver:
             ok, _, x, lam_g, _, params = nlp.run(x0, a, b, t_bounds=bounds, warm=warm, warm_x=warm_x)
             return (x, params, (lam_g, nlp.last_lam_x.copy())) if ok else None
 
-        best = full(x0s[0])
-        for x0 in x0s[1:]:
-            if best is not None:
-                ok, status, x = nlp.run(x0, a, b, t_bounds=bounds, screen=True)[:3]
-                on_way = ok or status == "Maximum_Iterations_Exceeded"
-                if not (on_way and np.all(np.isfinite(x))
-                        and x[nlp.n_free] > best[0][nlp.n_free] + _SCREEN_MARGIN):
-                    continue
-            got = full(x0)
-            if got is not None and (best is None or got[0][nlp.n_free] > best[0][nlp.n_free]):
-                best = got
-        return best
-
-
-#: How far above the best level a screened start must be to be solved in full: above the
-#: screen's own accuracy (its tolerance 1e-5), so that a start tying the best is not solved again.
-_SCREEN_MARGIN = 1e-4
+        return best_start(x0s, full, lambda x0: nlp.run(x0, a, b, t_bounds=bounds, screen=True),
+                          lambda got: got[0][nlp.n_free], nlp.n_free)
 
 
 @dataclass(frozen=True)

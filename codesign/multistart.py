@@ -1,0 +1,69 @@
+"""A screened multi-start: the best full solve over several starts, most starts only screened.
+
+A cold multi-start (a front's ends, :mod:`codesign.pareto`; the solve's first
+leximin stage, :mod:`codesign.optimize`) solves its first start in full and
+then only *screens* each further start: a dozen IPOPT iterations at a loose
+tolerance (:meth:`codesign.nlp.CoDesignNLP.run` with ``screen``,
+:data:`codesign.nlp._IPOPT_SCREEN`).  A start is solved in full, from the same
+point, only where its screen may beat the best found so far: it converged, or
+is still on its way, at a level above the best's by more than
+:data:`SCREEN_MARGIN`.  A start the screen finds infeasible, or lower, would
+at best tie or lose, so the answer is the full multi-start's while most of its
+solves cost a dozen iterations.  Should the first start fail, every start is
+solved in full, as without the screen.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+__all__ = ["SCREEN_MARGIN", "best_start", "may_beat"]
+
+#: How far above the best level a screened start must be to be solved in full: above the
+#: screen's own accuracy (its tolerance 1e-5), so that a start tying the best is not solved again.
+SCREEN_MARGIN = 1e-4
+
+
+def may_beat(screened, level_index: int, best_level: float, margin: float = SCREEN_MARGIN) -> bool:
+    """Whether a screen ``(ok, status, x)`` may beat ``best_level``: converged or still on its
+    way (the iteration limit), finite, at a level ``x[level_index]`` above it by ``margin``."""
+    ok, status, x = screened[:3]
+    on_way = ok or status == "Maximum_Iterations_Exceeded"
+    return bool(on_way and np.all(np.isfinite(x)) and x[level_index] > best_level + margin)
+
+
+def best_start(x0s: Sequence[np.ndarray], full: Callable, screen: Callable, level: Callable,
+               level_index: int, improve: float = 0.0, best=None):
+    """The best full solve over ``x0s`` (the first best kept), most starts only screened.
+
+    Parameters
+    ----------
+    x0s : sequence of arrays
+        The starts, the preferred one first (it is always solved in full).
+    full : callable
+        ``full(x0)``: the full solve from ``x0``, its result or None when IPOPT failed
+        (its return status checked by the caller).
+    screen : callable
+        ``screen(x0)``: the screen's ``(ok, status, x, ...)`` from ``x0``.
+    level : callable
+        ``level(result)``: the level a full result reached (larger is better).
+    level_index : int
+        Where the level sits in the screen's ``x``.
+    improve : float
+        By how much a later full result must beat the best to replace it (the caller's tie).
+    best : optional
+        The best full result so far (a first start the caller solved already, not in ``x0s``).
+
+    Returns
+    -------
+    The best full result, or None when no start solved.
+    """
+    for x0 in x0s:
+        if best is not None and not may_beat(screen(x0), level_index, level(best)):
+            continue
+        got = full(x0)
+        if got is not None and (best is None or level(got) > level(best) + improve):
+            best = got
+    return best
