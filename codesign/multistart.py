@@ -11,6 +11,11 @@ is still on its way, at a level above the best's by more than
 at best tie or lose, so the answer is the full multi-start's while most of its
 solves cost a dozen iterations.  Should the first start fail, every start is
 solved in full, as without the screen.
+
+The screen suits a multi-start whose starts end at distinct levels, or tie
+at one design.  The solve's feasibility phase (:func:`codesign.optimize._feasibility`)
+keeps every start in full: its flat max-min optimum ties starts at different
+designs, and which one it reports is the multi-start's answer.
 """
 
 from __future__ import annotations
