@@ -1,7 +1,7 @@
 """Whole-process wall time and peak memory of every command, the issue-17 ratios, and where solve's time goes.
 
 Usage: ``python benchmarks/commands.py [--runs N] [--task FILE] [--catalog-task FILE] [--tests]
-[--only ratios|commands|breakdown]``.  Prints figures; asserts nothing.
+[--only ratios|commands|breakdown|second-wave]``.  Prints figures; asserts nothing.
 
 * commands: each command as a fresh process on the task (imports and model building
   included); peak memory is the child's maximum resident set size.
@@ -16,6 +16,12 @@ Usage: ``python benchmarks/commands.py [--runs N] [--task FILE] [--catalog-task 
   - a 16-point ``sweep --workers 1`` (4 impedance ceilings × 4 valve bandwidths) / one
     ``solve --no-report`` — target ≤ 4;
   - with ``--tests``: the whole test suite (``pytest -q -x -p no:cacheprovider``), target < 6 min.
+* second-wave: the same targets on the tasks of the second wave (the completed plant, tolerances,
+  a duty cycle, a nonlinear spring; :data:`SECOND_WAVE`): ``solve`` with its report / the bare
+  import; ``solve --no-report`` / the paper task's (what the features cost); ``pareto --points
+  100`` / the paper task's NSGA-II (the vectorised runner models the paper's plant only, so it is
+  the rival of the paper task, the nearest one there is); on the completed plant, a 16-point
+  sweep / one ``solve --no-report``.
 * breakdown: the stages of ``solve`` with its report inside one process.
 """
 
@@ -39,6 +45,11 @@ ROOT = Path(__file__).resolve().parents[1]
 TASK = "problems/mit_leglab_prototype.yaml"
 CATALOG_TASK = "problems/mit_leglab_parts.yaml"
 DEPENDENCIES = "import casadi, numpy, scipy, cvxpy, yaml, pint, matplotlib, pydantic"
+#: Tasks of the second wave, by feature; the targets "hold also on" them (issue 17).
+SECOND_WAVE = [("completed plant", "problems/mit_leglab_full.yaml"),
+               ("tolerances", "problems/quadruped_knee_toleranced.yaml"),
+               ("duty cycle", "problems/hopping_leg.yaml"),
+               ("nonlinear spring", "problems/springs/dual_rate_spring.yaml")]
 SWEEP = ["--vary", "requirements.impedance.max=5 kN/m:20 kN/m:4", "--vary", "design.valve_bandwidth=80 Hz:150 Hz:4"]
 
 # Runs the command in a child and reports its own peak RSS (kB on Linux) on the last stderr line.
@@ -136,6 +147,35 @@ def ratios(task, catalog_task, runs, tests):
         yield ("test suite (pytest -q -x), minutes / 1 minute", wall / 60.0, 1.0, cpu / 60.0, 1.0, load, "< 6")
 
 
+def second_wave(task, runs):
+    """Yield (name, wall a, wall b, CPU a, CPU b, load, target) on the second wave's tasks."""
+    py, cs = sys.executable, [sys.executable, "-m", "codesign"]
+    from codesign import load_problem
+
+    with tempfile.TemporaryDirectory() as tmp:
+        numbers = Path(tmp) / "task.json"
+        numbers.write_text(json.dumps(task_numbers(load_problem(ROOT / task))))
+        seeds = iter(range(1, 1000))
+
+        def nsga():
+            r = run_runner(numbers, "--generations", 400, "--population", 100, "--seed", next(seeds))
+            return r["wall"], r["cpu"], r["load"]
+
+        for feature, path in SECOND_WAVE:
+            name = Path(path).name
+            *t, = pair(lambda: timed([*cs, "solve", path]), lambda: timed([py, "-c", DEPENDENCIES], False), runs)
+            yield (f"{feature}: solve with its report / bare import ({name})", *t, "≤ 2")
+            *t, = pair(lambda: timed([*cs, "solve", path, "--no-report"]),
+                       lambda: timed([*cs, "solve", task, "--no-report"]), runs)
+            yield (f"{feature}: solve --no-report / the paper task's", *t, "—")
+            *t, = pair(lambda: timed([*cs, "pareto", path, "--points", "100"]), nsga, runs)
+            yield (f"{feature}: pareto --points 100 / NSGA-II on the paper task", *t, "≤ 0.25")
+        full = SECOND_WAVE[0][1]
+        *t, = pair(lambda: timed([*cs, "sweep", full, *SWEEP, "--workers", "1"]),
+                   lambda: timed([*cs, "solve", full, "--no-report"]), runs)
+        yield ("completed plant: 16-point sweep, 1 worker / one solve --no-report", *t, "≤ 4")
+
+
 def breakdown(task):
     t0 = time.perf_counter()
     import codesign  # noqa: F401
@@ -172,7 +212,7 @@ def main() -> None:
     parser.add_argument("--task", default=TASK, help="task file, relative to the repository (default: %(default)s)")
     parser.add_argument("--catalog-task", default=CATALOG_TASK, help="a task with a catalog (default: %(default)s)")
     parser.add_argument("--tests", action="store_true", help="also time the whole test suite (minutes)")
-    parser.add_argument("--only", choices=("commands", "ratios", "breakdown"), action="append",
+    parser.add_argument("--only", choices=("commands", "ratios", "breakdown", "second-wave"), action="append",
                         help="run only these parts (repeatable)")
     parser.add_argument("--breakdown-here", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -195,6 +235,13 @@ def main() -> None:
                   f"{target:>7} {load:5.2f}", flush=True)
         print("(wall: seconds of the whole process; CPU: its user + system seconds, children included; "
               "targets apply to wall time on an idle machine)")
+    if "second-wave" in parts:
+        print(f"\nthe same ratios on the second wave's tasks, medians of {args.runs}, run alternately; printed, not asserted")
+        print(f"{'ratio a / b':<78} {'wall a':>7} {'wall b':>7} {'a/b':>6} {'CPU a':>7} {'CPU b':>7} {'a/b':>6} "
+              f"{'target':>7} {'load':>5}")
+        for name, wa, wb, ca, cb, load, target in second_wave(args.task, args.runs):
+            print(f"{name:<78} {wa:7.2f} {wb:7.2f} {wa / wb:6.2f} {ca:7.2f} {cb:7.2f} {ca / cb:6.2f} "
+                  f"{target:>7} {load:5.2f}", flush=True)
     if args.breakdown_here:
         for name, t in breakdown(args.task):
             print(f"  {name:<46} {t:6.2f} s")
