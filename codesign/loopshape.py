@@ -23,7 +23,7 @@ import numpy as np
 
 from . import plant
 
-__all__ = ["LoopShape", "frequency_span", "loop_shape", "nyquist_unstable", "poles", "response"]
+__all__ = ["LoopShape", "frequency_span", "gain_margin_db", "loop_shape", "nyquist_unstable", "poles", "response"]
 
 _PER_DECADE = 400
 
@@ -88,6 +88,48 @@ def _grid(lo, hi):
 # evaluates all of them (the response costs its call, not its length), so a loop whose hold
 # and delay wrap the phase a hundred times costs what one with a single crossover does.
 _T2, _LNL2, _IML, _Z2, _PASS = range(5)  # the kinds of polished function
+
+
+def _phase_flips(L):
+    """Grid cells where ``Im L`` changes sign while ``Re L < 0`` on both sides (phase crossovers)."""
+    im = L.imag / np.abs(L)
+    neg = (L.real[:-1] < 0) & (L.real[1:] < 0)
+    return np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & neg)[0]
+
+
+def _gain_margins(Lx) -> list[float]:
+    """``−20 log10 |L|`` at each phase crossover's ``L``."""
+    return [-10.0 * math.log10(float(abs(L1) ** 2)) for L1 in Lx]
+
+
+def gain_margin_db(kappa, I, V) -> float:
+    """:class:`LoopShape`'s ``gain_margin_db`` of the paper's loop (no completed-plant term) alone.
+
+    The same grid, brackets and bisection as :func:`loop_shape`, without the bandwidth, crossovers,
+    peaks and poles, for a caller that takes those from the exact polynomial analysis (the paper's
+    loop on tolerance scenarios, :func:`codesign.metrics._instance_metrics`).  It is the same number
+    to the last bit because each bracket's iterates depend on that bracket alone and, for the
+    paper's loop, numpy's arithmetic here does not depend on how many brackets share an array.
+    Not so for the completed plant: numpy's in-place complex product of a one-element array rounds
+    otherwise than of a longer one (``plant._extra_complex``'s hold and delay factors), so which
+    brackets are polished together can move the last bit; that plant keeps :func:`loop_shape`.
+    ``tests/test_loopshape_gain.py`` compares the two.
+    """
+    groups: dict = {}
+    lo, hi = frequency_span(kappa, I, V, groups)
+    W = _grid(lo, hi)
+    L = plant.full_loop_complex(kappa, I, V, groups, W)
+    flips = _phase_flips(L)
+    if len(flips) == 0:  # the usual case: the paper's loop reaches −180° only in its limits
+        return math.inf
+    lnW = np.log(W)
+
+    def f(kinds, w):
+        L = plant.full_loop_complex(kappa, I, V, groups, w)
+        return L.imag / np.abs(L)  # _values' _IML
+
+    roots = _roots(f, np.full(len(flips), _IML), lnW[flips], lnW[flips + 1])
+    return min(_gain_margins(plant.full_loop_complex(kappa, I, V, groups, roots)))
 
 
 def _values(kappa, I, V, groups, kinds, W):
@@ -236,9 +278,7 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
     bw_k = [first[0]] if len(first) and first[0] > 0 else []
     mag = np.log(np.abs(L) ** 2)
     cross_k = np.nonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0)[0]
-    im = L.imag / np.abs(L)
-    neg = (L.real[:-1] < 0) & (L.real[1:] < 0)
-    flips = np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & neg)[0]
+    flips = _phase_flips(L)
     kinds = np.concatenate([np.full(len(bw_k), _T2), np.full(len(cross_k), _LNL2), np.full(len(flips), _IML)])
     a = np.concatenate([lnW[np.asarray(bw_k, int) - 1], lnW[cross_k], lnW[flips]])
     b = np.concatenate([lnW[np.asarray(bw_k, int)], lnW[cross_k + 1], lnW[flips + 1]])
@@ -277,7 +317,7 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
         for L1 in Lx[:len(crossovers)]:
             phase = 180.0 + math.degrees(math.atan2(L1.imag, L1.real))
             pms.append((phase + 180.0) % 360.0 - 180.0)
-        gms = [-10.0 * math.log10(float(abs(L1) ** 2)) for L1 in Lx[len(crossovers):]]
+        gms = _gain_margins(Lx[len(crossovers):])
     pm = min(pms) if pms else math.inf
     gm = min(gms) if gms else math.inf
 

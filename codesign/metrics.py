@@ -311,15 +311,24 @@ def _instance_metrics(problem: Problem, values: Mapping[str, float], instance: s
     kappa, I = values["kappa"], values["I"]
     k_h = values.get("oil_stiffness")
     groups = plant.extended_groups(values, omega_o, k_s, k_h)
-    band = (impedance.band if impedance else omega_o) / omega_o
-    shape = loopshape.loop_shape(kappa, I, V, groups, band, passive.band / omega_o if passive else None)
+    if groups or passive is not None:
+        band = (impedance.band if impedance else omega_o) / omega_o
+        shape = loopshape.loop_shape(kappa, I, V, groups, band, passive.band / omega_o if passive else None)
+        dynamic = {"stable": shape.stable, "closed_loop_bandwidth": shape.bandwidth * omega_o,
+                   "resonance_peak_db": shape.resonance_peak_db, "phase_margin_deg": shape.phase_margin_deg,
+                   "impedance_peak": k_s * shape.impedance_peak}
+        gain_margin, passivity = shape.gain_margin_db, shape.passivity_index
+    else:
+        # The paper's loop (a tolerance scenario): the dynamic figures are the exact polynomial ones
+        # (below), so of the loop-shape analysis only its gain margin is wanted, and only that is
+        # computed (loopshape.gain_margin_db, the same number; the whole analysis was a quarter of
+        # a toleranced task's front).
+        dynamic = dict.fromkeys(("stable", "closed_loop_bandwidth", "resonance_peak_db", "phase_margin_deg",
+                                 "impedance_peak"))
+        gain_margin, passivity = loopshape.gain_margin_db(kappa, I, V), None
     out = {
         "omega_o": omega_o, "kappa": kappa, "I": I, "V": V,
-        "stable": shape.stable,
-        "closed_loop_bandwidth": shape.bandwidth * omega_o,
-        "resonance_peak_db": shape.resonance_peak_db,
-        "phase_margin_deg": shape.phase_margin_deg,
-        "impedance_peak": k_s * shape.impedance_peak,
+        **dynamic,
         "max_force": float(static["max_force"]),
         "no_load_speed": float(static["no_load_speed"]),
         "speed_at_power_point": float(static["speed_at_power_point"]) if power else None,
@@ -327,10 +336,10 @@ def _instance_metrics(problem: Problem, values: Mapping[str, float], instance: s
         "hydraulic_power": float(static["hydraulic_power"]),
         "force_resolution": float(static["force_resolution"]) if delta is not None else None,
         "spring_travel": float(static["spring_travel"]),
-        "gain_margin_db": shape.gain_margin_db,
+        "gain_margin_db": gain_margin,
         "hydraulic_stiffness": float(k_h) if k_h is not None else math.inf,
         "oil_resonance": float(groups["Wh"] * omega_o) if "Wh" in groups else None,
-        "passivity_index": shape.passivity_index,
+        "passivity_index": passivity,
     }
     if not groups:
         # The paper's loop: the exact polynomial figures, the first wave's numbers.
