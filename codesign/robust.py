@@ -132,12 +132,18 @@ def format_scenario(scenario: Mapping[str, float]) -> str:
 
 
 def clopper_pearson(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
-    """Exact two-sided binomial interval of a proportion ``k/n`` at ``confidence``."""
-    from scipy.stats import beta
+    """Exact two-sided binomial interval of a proportion ``k/n`` at ``confidence``.
+
+    The ends are quantiles of beta distributions, taken as the inverse regularised incomplete beta
+    function (:func:`scipy.special.betaincinv`, what ``scipy.stats.beta.ppf`` returns: the same
+    numbers, ``tests/test_robust_interval.py``): importing ``scipy.stats`` for them was 0.3–0.4 s of
+    CPU of every toleranced solve, and nothing else of a solve imports it.
+    """
+    from scipy.special import betaincinv
 
     alpha = 1.0 - confidence
-    lo = 0.0 if k == 0 else float(beta.ppf(alpha / 2.0, k, n - k + 1))
-    hi = 1.0 if k == n else float(beta.ppf(1.0 - alpha / 2.0, k + 1, n - k))
+    lo = 0.0 if k == 0 else float(betaincinv(k, n - k + 1, alpha / 2.0))
+    hi = 1.0 if k == n else float(betaincinv(k + 1, n - k, 1.0 - alpha / 2.0))
     return lo, hi
 
 
