@@ -133,14 +133,24 @@ def gain_margin_db(kappa, I, V) -> float:
 
 
 def _values(kappa, I, V, groups, kinds, W):
-    """Each kind's function at its frequency (``kinds``, ``W`` arrays of one length)."""
-    T, Z, L = response(kappa, I, V, groups, W)
+    """Each kind's function at its frequency (``kinds``, ``W`` arrays of one length, ``kinds`` integers).
+
+    Only what the kinds present need is computed: the roots' steps need ``T`` and ``L`` but not the
+    impedance, so they take ``L`` alone and ``T = L/(1 + L)`` as :func:`codesign.plant.full_response_complex`
+    forms it (the same operations on the same arrays: the same numbers; a tenth of an analysis).
+    """
+    present = np.bincount(kinds, minlength=5)
+    if present[_Z2] or present[_PASS]:
+        T, Z, L = response(kappa, I, V, groups, W)
+    else:
+        L = plant.full_loop_complex(kappa, I, V, groups, W)
+        T, Z = (L / (1.0 + L) if present[_T2] else None), None
     out = np.empty(len(W))
     for kind, fn in ((_T2, lambda m: np.abs(T[m]) ** 2 - 0.5), (_LNL2, lambda m: np.log(np.abs(L[m]) ** 2)),
                      (_IML, lambda m: L[m].imag / np.abs(L[m])), (_Z2, lambda m: np.abs(Z[m]) ** 2),
                      (_PASS, lambda m: _index(Z[m], W[m]))):
-        m = kinds == kind
-        if m.any():
+        if present[kind]:
+            m = kinds == kind
             out[m] = fn(m)
     return out
 
@@ -179,6 +189,8 @@ def _roots(f, kinds, a, b):
         b = np.where(left, b, m)
         hit = fm == 0.0
         done = hit | (b - a <= 2e-13 * (1.0 + np.abs(m)))
+        if not done.any():  # most steps: no bracket is finished (they finish together, ~40 halvings in)
+            continue
         out[idx[done]] = np.exp(np.where(hit, m, 0.5 * (a + b))[done])
         keep = ~done
         a, b, fa, kinds_l, idx = a[keep], b[keep], fa[keep], kinds_l[keep], idx[keep]
@@ -256,7 +268,8 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
     """
     lo, hi = frequency_span(kappa, I, V, groups)
     W = _grid(lo, hi)
-    T, _, L = response(kappa, I, V, groups, W)
+    L = plant.full_loop_complex(kappa, I, V, groups, W)
+    T = L / (1.0 + L)  # as plant.full_response_complex forms it (no impedance wanted on this grid)
 
     def f(kinds, w):
         return _values(kappa, I, V, groups, kinds, w)
@@ -313,7 +326,7 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
 
     pms, gms = [], []
     if crossovers or phase_x:
-        _, _, Lx = response(kappa, I, V, groups, np.array(crossovers + phase_x))
+        Lx = plant.full_loop_complex(kappa, I, V, groups, np.array(crossovers + phase_x))
         for L1 in Lx[:len(crossovers)]:
             phase = 180.0 + math.degrees(math.atan2(L1.imag, L1.real))
             pms.append((phase + 180.0) % 360.0 - 180.0)

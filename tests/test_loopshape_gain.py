@@ -70,3 +70,34 @@ def test_a_scenarios_metrics_are_the_whole_loop_shapes(design):
     # and the analysis over the scenarios: the worst gain margin of the instances' whole loop shapes
     worst = min(_reference(problem, inst.values)["gain_margin_db"] for inst in insts)
     assert metrics.evaluate(problem, metrics.Design.from_mapping(values)).metrics["gain_margin_db"] == worst
+
+
+def _values_reference(kappa, I, V, groups, kinds, W):
+    """The polished functions from the whole response (T, Z/k_s, L), kind by kind."""
+    T, Z, L = loopshape.response(kappa, I, V, groups, W)
+    fns = {loopshape._T2: lambda m: np.abs(T[m]) ** 2 - 0.5, loopshape._LNL2: lambda m: np.log(np.abs(L[m]) ** 2),
+           loopshape._IML: lambda m: L[m].imag / np.abs(L[m]), loopshape._Z2: lambda m: np.abs(Z[m]) ** 2,
+           loopshape._PASS: lambda m: loopshape._index(Z[m], W[m])}
+    out = np.empty(len(W))
+    for kind, fn in fns.items():
+        m = kinds == kind
+        if m.any():
+            out[m] = fn(m)
+    return out
+
+
+@pytest.mark.parametrize("groups", [{}, {"Wv": 30.0, "zv": 0.2, "th": 0.08, "td": 0.015, "r": 0.95, "Wh": 50.0, "zh": 0.1},
+                                    {"th": 0.05, "td": 0.01}])
+def test_the_polished_functions_are_the_whole_responses(groups):
+    """:func:`codesign.loopshape._values` computes only what its kinds need: the same numbers, also on
+    one-element arrays (where numpy's in-place complex product rounds otherwise than on longer ones)."""
+    rng = np.random.default_rng(5)
+    kappa, I, V = 2.0, 0.3, 4.4
+    for n in (1, 2, 3, 17, 160):
+        W = np.exp(rng.uniform(-5.0, 8.0, n))
+        for kinds in ([loopshape._T2], [loopshape._LNL2], [loopshape._IML], [loopshape._T2, loopshape._LNL2,
+                      loopshape._IML], [loopshape._Z2], [loopshape._PASS], [loopshape._T2, loopshape._Z2, loopshape._PASS]):
+            k = rng.choice(np.array(kinds), n)
+            got = loopshape._values(kappa, I, V, groups, k, W)
+            want = _values_reference(kappa, I, V, groups, k, W)
+            assert np.array_equal(got, want, equal_nan=True), (n, kinds)
