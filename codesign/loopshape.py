@@ -23,7 +23,7 @@ import numpy as np
 
 from . import plant
 
-__all__ = ["LoopShape", "frequency_span", "loop_shape", "nyquist_unstable", "poles", "response"]
+__all__ = ["LoopShape", "frequency_span", "gain_margin_db", "loop_shape", "nyquist_unstable", "poles", "response"]
 
 _PER_DECADE = 400
 
@@ -90,15 +90,67 @@ def _grid(lo, hi):
 _T2, _LNL2, _IML, _Z2, _PASS = range(5)  # the kinds of polished function
 
 
+def _phase_flips(L):
+    """Grid cells where ``Im L`` changes sign while ``Re L < 0`` on both sides (phase crossovers)."""
+    im = L.imag / np.abs(L)
+    neg = (L.real[:-1] < 0) & (L.real[1:] < 0)
+    return np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & neg)[0]
+
+
+def _gain_margins(Lx) -> list[float]:
+    """``−20 log10 |L|`` at each phase crossover's ``L``."""
+    return [-10.0 * math.log10(float(abs(L1) ** 2)) for L1 in Lx]
+
+
+def gain_margin_db(kappa, I, V) -> float:
+    """:class:`LoopShape`'s ``gain_margin_db`` of the paper's loop (no completed-plant term) alone.
+
+    The same grid, brackets and bisection as :func:`loop_shape`, without the bandwidth, crossovers,
+    peaks and poles, for a caller that takes those from the exact polynomial analysis (the paper's
+    loop on tolerance scenarios, :func:`codesign.metrics._instance_metrics`).  It is the same number
+    to the last bit because each bracket's iterates depend on that bracket alone and, for the
+    paper's loop, numpy's arithmetic here does not depend on how many brackets share an array.
+    Not so for the completed plant: numpy's in-place complex product of a one-element array rounds
+    otherwise than of a longer one (``plant._extra_complex``'s hold and delay factors), so which
+    brackets are polished together can move the last bit; that plant keeps :func:`loop_shape`.
+    ``tests/test_loopshape_gain.py`` compares the two.
+    """
+    groups: dict = {}
+    lo, hi = frequency_span(kappa, I, V, groups)
+    W = _grid(lo, hi)
+    L = plant.full_loop_complex(kappa, I, V, groups, W)
+    flips = _phase_flips(L)
+    if len(flips) == 0:  # the usual case: the paper's loop reaches −180° only in its limits
+        return math.inf
+    lnW = np.log(W)
+
+    def f(kinds, w):
+        L = plant.full_loop_complex(kappa, I, V, groups, w)
+        return L.imag / np.abs(L)  # _values' _IML
+
+    roots = _roots(f, np.full(len(flips), _IML), lnW[flips], lnW[flips + 1])
+    return min(_gain_margins(plant.full_loop_complex(kappa, I, V, groups, roots)))
+
+
 def _values(kappa, I, V, groups, kinds, W):
-    """Each kind's function at its frequency (``kinds``, ``W`` arrays of one length)."""
-    T, Z, L = response(kappa, I, V, groups, W)
+    """Each kind's function at its frequency (``kinds``, ``W`` arrays of one length, ``kinds`` integers).
+
+    Only what the kinds present need is computed: the roots' steps need ``T`` and ``L`` but not the
+    impedance, so they take ``L`` alone and ``T = L/(1 + L)`` as :func:`codesign.plant.full_response_complex`
+    forms it (the same operations on the same arrays: the same numbers; a tenth of an analysis).
+    """
+    present = np.bincount(kinds, minlength=5)
+    if present[_Z2] or present[_PASS]:
+        T, Z, L = response(kappa, I, V, groups, W)
+    else:
+        L = plant.full_loop_complex(kappa, I, V, groups, W)
+        T, Z = (L / (1.0 + L) if present[_T2] else None), None
     out = np.empty(len(W))
     for kind, fn in ((_T2, lambda m: np.abs(T[m]) ** 2 - 0.5), (_LNL2, lambda m: np.log(np.abs(L[m]) ** 2)),
                      (_IML, lambda m: L[m].imag / np.abs(L[m])), (_Z2, lambda m: np.abs(Z[m]) ** 2),
                      (_PASS, lambda m: _index(Z[m], W[m]))):
-        m = kinds == kind
-        if m.any():
+        if present[kind]:
+            m = kinds == kind
             out[m] = fn(m)
     return out
 
@@ -137,6 +189,8 @@ def _roots(f, kinds, a, b):
         b = np.where(left, b, m)
         hit = fm == 0.0
         done = hit | (b - a <= 2e-13 * (1.0 + np.abs(m)))
+        if not done.any():  # most steps: no bracket is finished (they finish together, ~40 halvings in)
+            continue
         out[idx[done]] = np.exp(np.where(hit, m, 0.5 * (a + b))[done])
         keep = ~done
         a, b, fa, kinds_l, idx = a[keep], b[keep], fa[keep], kinds_l[keep], idx[keep]
@@ -214,7 +268,8 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
     """
     lo, hi = frequency_span(kappa, I, V, groups)
     W = _grid(lo, hi)
-    T, _, L = response(kappa, I, V, groups, W)
+    L = plant.full_loop_complex(kappa, I, V, groups, W)
+    T = L / (1.0 + L)  # as plant.full_response_complex forms it (no impedance wanted on this grid)
 
     def f(kinds, w):
         return _values(kappa, I, V, groups, kinds, w)
@@ -236,9 +291,7 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
     bw_k = [first[0]] if len(first) and first[0] > 0 else []
     mag = np.log(np.abs(L) ** 2)
     cross_k = np.nonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0)[0]
-    im = L.imag / np.abs(L)
-    neg = (L.real[:-1] < 0) & (L.real[1:] < 0)
-    flips = np.nonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & neg)[0]
+    flips = _phase_flips(L)
     kinds = np.concatenate([np.full(len(bw_k), _T2), np.full(len(cross_k), _LNL2), np.full(len(flips), _IML)])
     a = np.concatenate([lnW[np.asarray(bw_k, int) - 1], lnW[cross_k], lnW[flips]])
     b = np.concatenate([lnW[np.asarray(bw_k, int)], lnW[cross_k + 1], lnW[flips + 1]])
@@ -273,11 +326,11 @@ def loop_shape(kappa, I, V, groups, impedance_band: float, passive_band: float |
 
     pms, gms = [], []
     if crossovers or phase_x:
-        _, _, Lx = response(kappa, I, V, groups, np.array(crossovers + phase_x))
+        Lx = plant.full_loop_complex(kappa, I, V, groups, np.array(crossovers + phase_x))
         for L1 in Lx[:len(crossovers)]:
             phase = 180.0 + math.degrees(math.atan2(L1.imag, L1.real))
             pms.append((phase + 180.0) % 360.0 - 180.0)
-        gms = [-10.0 * math.log10(float(abs(L1) ** 2)) for L1 in Lx[len(crossovers):]]
+        gms = _gain_margins(Lx[len(crossovers):])
     pm = min(pms) if pms else math.inf
     gm = min(gms) if gms else math.inf
 
