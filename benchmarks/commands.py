@@ -52,13 +52,6 @@ SECOND_WAVE = [("completed plant", "problems/mit_leglab_full.yaml"),
                ("nonlinear spring", "problems/springs/dual_rate_spring.yaml")]
 SWEEP = ["--vary", "requirements.impedance.max=5 kN/m:20 kN/m:4", "--vary", "design.valve_bandwidth=80 Hz:150 Hz:4"]
 
-# Runs the command in a child and reports its own peak RSS (kB on Linux) on the last stderr line.
-_WRAP = ("import resource, runpy, sys; sys.argv = ['codesign'] + sys.argv[1:]\n"
-         "try:\n    runpy.run_module('codesign', run_name='__main__')\n"
-         "except SystemExit:\n    pass\n"
-         "print('maxrss', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)")
-
-
 def _env():
     return {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
 
@@ -78,10 +71,11 @@ def measure(args, runs):
         with tempfile.TemporaryDirectory() as tmp:
             writes = args[0] in ("solve", "pareto", "simulate")
             start = time.perf_counter()
-            proc = subprocess.run([sys.executable, "-c", _WRAP, *args, *(["-o", tmp] if writes else [])],
-                                  check=False, capture_output=True, text=True, cwd=ROOT, env=_env())
+            proc = subprocess.Popen([sys.executable, "-m", "codesign", *args, *(["-o", tmp] if writes else [])],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT, env=_env())
+            _, _, usage = os.wait4(proc.pid, 0)  # the child's own peak resident set (kB on Linux)
             times.append(time.perf_counter() - start)
-            rss.append(int(proc.stderr.strip().splitlines()[-1].split()[1]) / 1024)
+            rss.append(usage.ru_maxrss / 1024)
     return statistics.median(times), max(times), max(rss)
 
 

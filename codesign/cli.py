@@ -569,6 +569,7 @@ GC_THRESHOLDS = (700, 10, 100)
 
 
 def _entry() -> None:
+    import atexit
     import gc
     import signal
 
@@ -581,16 +582,22 @@ def _entry() -> None:
     except KeyboardInterrupt:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         code = EXIT_INTERRUPTED
-    if code == EXIT_INTERRUPTED:
-        # Stop now: every results folder was left whole by the finally blocks on the way here,
-        # and tearing down CasADi's and matplotlib's state at exit takes seconds on a busy machine.
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except (OSError, ValueError):
-                pass
-        os._exit(code)
-    sys.exit(code)
+    # Stop now, whatever the outcome: every file was written whole and closed by the command (and
+    # on an interrupt, every results folder left whole by the finally blocks on the way here), while
+    # tearing down CasADi's built solvers, matplotlib's and numpy's state at exit costs 0.5–0.7 s of
+    # CPU after the last line is printed, seconds on a busy machine.  What is registered to run at
+    # exit (the units memo's write, temporary folders' clean-up) runs first.
+    if code != EXIT_INTERRUPTED:
+        try:
+            atexit._run_exitfuncs()
+        except BaseException:  # noqa: BLE001 - as at a normal exit, a failing exit hook changes no result
+            pass
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, BrokenPipeError):
+            pass
+    os._exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -15,7 +15,9 @@ offset or logarithmic unit does not), and keeps nothing otherwise.
 The memo is one JSON file in the user's cache folder (platformdirs' ``user_cache_path("codesign")``,
 e.g. ``~/.cache/codesign/units.json``), stamped with pint's installation (the size and time of its
 ``__init__.py`` and definition files): another pint, or a file that cannot be read back (missing,
-garbage, foreign, another format), is ignored and written anew.  A folder that cannot be written
+garbage, foreign, another format), is ignored and written anew.  Each entry carries a digest of its
+key, its value and the stamp: an entry edited by hand, or damaged into another well-formed value, no
+longer matches its digest and is asked of pint again, so the file can make a run slower, never wrong.  A folder that cannot be written
 leaves the memo in memory only.  It is written once, at exit, merged with what other processes wrote
 meanwhile, replaced atomically.
 """
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import hashlib
 import json
 import math
 import os
@@ -33,7 +36,7 @@ from pathlib import Path
 __all__ = ["FORMAT", "MAX_ENTRIES", "get", "memo_path", "put", "save"]
 
 #: Version of the file's layout (and of what an entry means); another one is ignored.
-FORMAT = 1
+FORMAT = 2
 
 #: Entries kept at most (a task names a few dozen units); beyond, the memo starts afresh.
 MAX_ENTRIES = 2000
@@ -80,6 +83,22 @@ def _valid(value) -> bool:
             and value[0] != 0.0 and type(value[1]) is bool)
 
 
+def _digest(key: str, value: list, stamp) -> str:
+    """What an entry's value must hash to with its key and the stamp (the factor's exact repr)."""
+    text = json.dumps([key, repr(value[0]), value[1], stamp], ensure_ascii=True)
+    return hashlib.sha256(text.encode("ascii")).hexdigest()[:20]
+
+
+def _kept(key, stored, stamp) -> list | None:
+    """The ``[factor, angular]`` of a stored ``[factor, angular, digest]`` whose digest matches; else None."""
+    if not (isinstance(key, str) and isinstance(stored, list) and len(stored) == 3):
+        return None
+    value = stored[:2]
+    if not _valid(value) or stored[2] != _digest(key, value, stamp):
+        return None
+    return value
+
+
 def _read(path: Path | None, stamp) -> dict[str, list]:
     """The entries of the file at ``path`` if it is ours, of this pint; else none."""
     if path is None or stamp is None:
@@ -94,7 +113,12 @@ def _read(path: Path | None, stamp) -> dict[str, list]:
     entries = data["entries"]
     if len(entries) > MAX_ENTRIES:
         return {}
-    return {k: v for k, v in entries.items() if isinstance(k, str) and _valid(v)}
+    out = {}
+    for k, stored in entries.items():
+        value = _kept(k, stored, stamp)
+        if value is not None:
+            out[k] = value
+    return out
 
 
 def _load() -> dict[str, list]:
@@ -140,7 +164,7 @@ def save() -> None:
         fd, tmp = tempfile.mkstemp(prefix=".units-", suffix=".tmp", dir=path.parent)
         try:
             with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                json.dump({"stamp": stamp, "entries": entries}, fh)
+                json.dump({"stamp": stamp, "entries": {k: [*v, _digest(k, v, stamp)] for k, v in entries.items()}}, fh)
             os.replace(tmp, path)
         except BaseException:
             with contextlib.suppress(OSError):

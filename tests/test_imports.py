@@ -29,14 +29,14 @@ TASK = ROOT / "problems" / "mit_leglab_prototype.yaml"
 HEAVY = ("scipy.optimize", "cvxpy", "matplotlib", "dask")
 
 _RUN = """
-import contextlib, io, json, runpy, sys
+import contextlib, io, json, sys
 args = json.loads(sys.argv[1])
 out = io.StringIO()
-if args:
-    sys.argv = ["codesign", *args]
+if args:  # what the command runs (its entry point then leaves by os._exit, so the modules are read here)
+    from codesign.cli import main
     with contextlib.redirect_stdout(out):
         try:
-            runpy.run_module("codesign", run_name="__main__")
+            code = main(args)
         except SystemExit as e:
             code = e.code
 else:

@@ -163,6 +163,12 @@ def test_every_task_parses_the_same_with_and_without_the_memo(tmp_path):
         "wrong types": json.dumps({**data, "entries": {k: ["1e3", False] for k in data["entries"]}}),
         "zero factors": json.dumps({**data, "entries": {k: [0.0, False] for k in data["entries"]}}),
         "not an object": "[1, 2, 3]\n",
+        # well-formed but edited by hand: each factor doubled (or angular flipped), its digest kept
+        "edited factors": json.dumps({**data, "entries": {k: [2.0 * v[0], v[1], v[2]]
+                                                          for k, v in data["entries"].items()}}),
+        "edited angular": json.dumps({**data, "entries": {k: [v[0], not v[1], v[2]]
+                                                          for k, v in data["entries"].items()}}),
+        "no digests": json.dumps({**data, "entries": {k: v[:2] for k, v in data["entries"].items()}}),
     }
     for name, text in variants.items():
         memo.write_text(text, encoding="utf-8")

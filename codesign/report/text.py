@@ -186,7 +186,11 @@ def front_summary(front) -> str:
     slope = front.slope()
     if slope is not None:
         lines.append(f"log–log slope of the front: {slope:.4f}")
+    from ..pareto import OBJECTIVES
+
     first, last = front.points[0].values, front.points[-1].values
-    lines.append("ends: " + " … ".join(", ".join(f"{o} {v:.4g}" for o, v in zip(front.objectives, vals))
-                                       for vals in (first, last)) + " (SI)")
+    # In the units the report and solve's summary use (a frequency in Hz, a stiffness in kN/m), not SI.
+    lines.append("ends: " + " … ".join(
+        ", ".join(f"{o} {format_quantity(float(v), OBJECTIVES[o][2])}" for o, v in zip(front.objectives, vals))
+        for vals in (first, last)))
     return "\n".join(lines)
