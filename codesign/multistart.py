@@ -1,21 +1,20 @@
 """A screened multi-start: the best full solve over several starts, most starts only screened.
 
-A cold multi-start (a front's ends, :mod:`codesign.pareto`; the solve's first
-leximin stage, :mod:`codesign.optimize`) solves its first start in full and
-then only *screens* each further start: a dozen IPOPT iterations at a loose
-tolerance (:meth:`codesign.nlp.CoDesignNLP.run` with ``screen``,
-:data:`codesign.nlp._IPOPT_SCREEN`).  A start is solved in full, from the same
-point, only where its screen may beat the best found so far: it converged, or
-is still on its way, at a level above the best's by more than
-:data:`SCREEN_MARGIN`.  A start the screen finds infeasible, or lower, would
-at best tie or lose, so the answer is the full multi-start's while most of its
-solves cost a dozen iterations.  Should the first start fail, every start is
-solved in full, as without the screen.
+A front's cold multi-start at its ends (:mod:`codesign.pareto`) solves its first start in full and
+then only *screens* each further start: a dozen IPOPT iterations at a loose tolerance
+(:meth:`codesign.nlp.CoDesignNLP.run` with ``screen``, :data:`codesign.nlp._IPOPT_SCREEN`).  A start
+is solved in full, from the same point, only where its screen may beat the best found so far: it
+converged, or is still on its way, at a level above the best's by more than :data:`SCREEN_MARGIN`.
+Should the first start fail, every start is solved in full, as without the screen.
 
-The screen suits a multi-start whose starts end at distinct levels, or tie
-at one design.  The solve's feasibility phase (:func:`codesign.optimize._feasibility`)
-keeps every start in full: its flat max-min optimum ties starts at different
-designs, and which one it reports is the multi-start's answer.
+The screen is local, not a bound: a start still below the best after a dozen iterations can end
+above it.  On every shipped task the screened ends are those of every start solved in full
+(tests/test_pareto_screen.py), and a front's end that was only a local optimum would shorten the
+front, every point of it still meeting every requirement.  The solve's own first leximin stage, whose
+level *is* the recommendation, keeps every start in full: screened, it lost its optimum on a variant
+of the completed plant's task (tests/test_solve_screen.py).  The feasibility phase
+(:func:`codesign.optimize._feasibility`) keeps every start in full too: its flat max-min optimum ties
+starts at different designs, and which one it reports is the multi-start's answer.
 """
 
 from __future__ import annotations

@@ -19,9 +19,8 @@ import numpy as np
 
 from . import plant
 from .leximin import LEVEL_CAP, Stage, leximin
-from .diagnosis import Infeasibility, Relaxation, relaxed_bound
 from .metrics import Analysis, Design, evaluate
-from .multistart import best_start
+from .diagnosis import Infeasibility, Relaxation, relaxed_bound
 from .nlp import BACKOFF, INACTIVE, CoDesignNLP, SolveError
 from .sizing import Sizing, size
 from .spec import Problem, Requirement
@@ -207,12 +206,6 @@ def _starts(nlp: CoDesignNLP, sizing: Sizing, seed: int = _SEED, n: int = _N_STA
 class _Stager:
     """Leximin stages on the NLP: the first multi-started, the rest warm.
 
-    The first stage solves the GP's start in full and screens the others
-    (:func:`codesign.multistart.best_start`): only a start whose screen may beat
-    the best level by more than :data:`codesign.multistart.SCREEN_MARGIN` is
-    solved in full, and replaces the best where it beats it by more than 1e-9,
-    as in the multi-start of every start solved in full.
-
     A warm stage that fails (IPOPT finding the holds of the earlier stages
     infeasible, which they are not: the previous stage's point meets them) is
     retried with the holds loosened a little and from the previous point; if
@@ -269,11 +262,10 @@ class _Stager:
             # (infeasible, or a point to restart from) before the other starts are spent.
             best, statuses = self._best([(self.starts[0], None)], a, b)
             if best is not None:
-                # The other starts screened (codesign.multistart): only one that may beat the
-                # GP start's level is solved in full, so the best is the full multi-start's.
-                best = best_start(self.starts[1:], lambda x0: self._best([(x0, None)], a, b)[0],
-                                  lambda x0: nlp.run(x0, a, b, screen=True), lambda got: got[0][nlp.n_free],
-                                  nlp.n_free, improve=1e-9, best=best)
+                rest, more = self._best([(x0, None) for x0 in self.starts[1:]], a, b)
+                statuses += more
+                if rest is not None and rest[0][nlp.n_free] > best[0][nlp.n_free] + 1e-9:
+                    best = rest
             if best is None:
                 raise _StageFailed(", ".join(sorted(set(statuses))))
             if best[0][nlp.n_free] < 0.0:
@@ -300,10 +292,6 @@ class _Stager:
 
 def _feasibility(nlp: CoDesignNLP, starts):
     """max t with every requirement at ``ln m ≥ t``: t* ≥ 0 iff feasible (the feasibility phase).
-
-    Every start is solved in full, not screened (:mod:`codesign.multistart`): the phase's
-    max-min optimum is flat, so starts tie to 1e-12 in level at different designs, and the
-    later one kept (a strict ``>``) is the closest design reported; a screen skips ties.
 
     Returns the best ``(level, x, lam_g, params, lam_x)``, or None when no start converged.
     """

@@ -1,75 +1,31 @@
-"""The solve's screened first-stage multi-start against every start solved in full on a freshly
-built NLP (the route before the screen), and the shared screen's choice on hand-made results."""
+"""The shared screen's choice on hand-made results, and why the solve's first stage does not use it:
+a loosened requirement never lowers the leximin optimum (a design meeting the tighter task meets the
+looser one at margins as large or larger), which a screened first stage broke on the completed plant."""
 
-import math
+import yaml
 
 import numpy as np
-import pytest
 
-from codesign import load_problem, multistart, optimize
-from codesign import nlp as nlp_module
+from codesign import load_problem, multistart, solve
 
-PROTOTYPE = "problems/mit_leglab_prototype.yaml"
-KNEE = "problems/quadruped_knee.yaml"  # a start IPOPT finds infeasible
-FULL = "problems/mit_leglab_full.yaml"  # starts at IPOPT's iteration limit, one infeasible
+FULL = "problems/mit_leglab_full.yaml"
 
 
-def _every_start_in_full(self, fixed, active, warm):
-    """The first stage before the screen: the GP's start, then every other start solved in full."""
-    if warm is not None:
-        return _stager_call(self, fixed, active, warm)
-    nlp = self.nlp
-    a, b = self.ab(fixed, active)
-    best, statuses = self._best([(self.starts[0], None)], a, b)
-    if best is not None:
-        rest, more = self._best([(x0, None) for x0 in self.starts[1:]], a, b)
-        statuses += more
-        if rest is not None and rest[0][nlp.n_free] > best[0][nlp.n_free] + 1e-9:
-            best = rest
-    if best is None:
-        raise optimize._StageFailed(", ".join(sorted(set(statuses))))
-    if best[0][nlp.n_free] < 0.0:
-        raise optimize._StageFailed("a weighted requirement cannot be met")
-    self.stage_sensitivities = []
-    x, lam_g, params = best
-    share, sens = nlp.requirement_multipliers(x, lam_g, params)
-    self.stage_sensitivities.append(sens)
-    return optimize.Stage(float(x[nlp.n_free]), {r: share[r] for r in active}, (x, lam_g, params))
-
-
-_stager_call = optimize._Stager.__call__
-
-
-def _solve(problem, monkeypatch, calls):
-    monkeypatch.setattr(nlp_module, "_BUILT", {})  # a fresh build: no grid refined by an earlier solve
-    calls.clear()
-    return optimize.solve(problem)
-
-
-@pytest.mark.parametrize("path", [PROTOTYPE, KNEE, FULL])
-def test_screened_first_stage_gives_the_solve_of_every_start_in_full(path, monkeypatch):
-    problem = load_problem(path)
-    calls = []
-    run = nlp_module.CoDesignNLP.run
-
-    def counted(self, *args, **kwargs):
-        calls.append(bool(kwargs.get("screen")))
-        return run(self, *args, **kwargs)
-
-    monkeypatch.setattr(nlp_module.CoDesignNLP, "run", counted)
-    screened = _solve(problem, monkeypatch, calls)
-    screens, full_screened = sum(calls), len(calls) - sum(calls)
-    monkeypatch.setattr(optimize._Stager, "__call__", _every_start_in_full)
-    full = _solve(problem, monkeypatch, calls)
-    assert sum(calls) == 0 and screens > 0 and full_screened < len(calls)  # the screen replaced full solves
-    assert screened.status == full.status == "optimal"
-    mine, theirs = screened.analysis.design.to_dict(), full.analysis.design.to_dict()
-    assert mine.keys() == theirs.keys()
-    for key in theirs:
-        assert math.isclose(mine[key], theirs[key], rel_tol=1e-9, abs_tol=0.0), key
-    assert screened.levels.keys() == full.levels.keys()
-    for name, level in full.levels.items():
-        assert math.isclose(screened.levels[name], level, rel_tol=1e-9, abs_tol=1e-12), name
+def test_a_looser_impedance_ceiling_never_lowers_the_completed_plant_s_optimum(tmp_path):
+    """With the valve at 619.8 rad/s, the first stage's screen dropped the start that leads to the
+    optimum at a 20 kN/m ceiling (levels 0.1018 instead of 0.2019), below the 12.6 kN/m task's 0.1922."""
+    levels = {}
+    for ceiling in ("12.6 kN/m", "20 kN/m"):
+        data = yaml.safe_load(open(FULL, encoding="utf-8"))
+        data["requirements"]["impedance"]["max"] = ceiling
+        data["design"]["valve_bandwidth"] = "619.8266987928839 rad/s"
+        path = tmp_path / f"full_{ceiling.split()[0]}.yaml"
+        path.write_text(yaml.safe_dump(data, sort_keys=False, allow_unicode=True), encoding="utf-8")
+        solution = solve(load_problem(path))
+        assert solution.status == "optimal", ceiling
+        levels[ceiling] = solution.leximin
+    tight, loose = levels["12.6 kN/m"], levels["20 kN/m"]
+    assert loose[0] >= tight[0] - 1e-7, (tight, loose)
 
 
 def _fake(levels, screens):
