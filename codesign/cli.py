@@ -582,6 +582,8 @@ def _entry() -> None:
     except KeyboardInterrupt:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         code = EXIT_INTERRUPTED
+    if code != EXIT_INTERRUPTED and (sys.getprofile() is not None or sys.gettrace() is not None):
+        sys.exit(code)  # under a profiler or a tracer (cProfile, coverage): its report is written at exit
     # Stop now, whatever the outcome: every file was written whole and closed by the command (and
     # on an interrupt, every results folder left whole by the finally blocks on the way here), while
     # tearing down CasADi's built solvers, matplotlib's and numpy's state at exit costs 0.5–0.7 s of

@@ -293,3 +293,16 @@ def test_the_written_line_of_a_report_names_every_file_the_run_left(tmp_path):
     top = sorted(str(p) for p in out.iterdir() if p.is_file() and not p.name.startswith(".") and p.name != "notes.txt")
     figures = [p for p in (out / "figures").iterdir()]
     assert names == top + [f"{out / 'figures'}/ ({len(figures)} files)"]
+
+
+def test_the_command_under_cprofile_still_writes_its_profile(tmp_path):
+    """The command leaves by os._exit (no interpreter teardown) except under a profiler or a tracer,
+    whose report is written at exit: the profile is there and pstats reads the command's calls."""
+    import pstats
+
+    prof = tmp_path / "validate.prof"
+    proc = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(prof), "-m", "codesign", "validate", PROTOTYPE],
+                          capture_output=True, text=True, env=ENV, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    stats = pstats.Stats(str(prof))
+    assert any(name == "_cmd_validate" for (_, _, name) in stats.stats), "the command's own function profiled"
