@@ -453,8 +453,11 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
         screen(c, vs)
     # A screen that found no level from the GP's start (IPOPT found its first stage infeasible from
     # there) says nothing of the combination's level: it follows the screened ones, as if unscreened.
-    bounded.sort(key=lambda bc: (screens.get(id(bc[1])) is None, -(screens.get(id(bc[1])) if screens.get(id(bc[1]))
-                                                                   is not None else bc[0])))
+    def order(bc):
+        level = screens.get(id(bc[1]))
+        return (level is None, -(level if level is not None else bc[0]))
+
+    bounded.sort(key=order)
     solved = []
     first_best, chosen = -math.inf, None
     for k, (bound, c, vs) in enumerate(bounded):

@@ -597,7 +597,7 @@ def _entry() -> None:
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
-        except (OSError, ValueError, BrokenPipeError):
+        except (OSError, ValueError):  # a closed pipe (BrokenPipeError) is an OSError
             pass
     os._exit(code)
 

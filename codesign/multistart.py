@@ -38,8 +38,7 @@ def may_beat(screened, level_index: int, best_level: float, margin: float = SCRE
     return bool(on_way and np.all(np.isfinite(x)) and x[level_index] > best_level + margin)
 
 
-def best_start(x0s: Sequence[np.ndarray], full: Callable, screen: Callable, level: Callable,
-               level_index: int, improve: float = 0.0, best=None):
+def best_start(x0s: Sequence[np.ndarray], full: Callable, screen: Callable, level: Callable, level_index: int):
     """The best full solve over ``x0s`` (the first best kept), most starts only screened.
 
     Parameters
@@ -55,19 +54,16 @@ def best_start(x0s: Sequence[np.ndarray], full: Callable, screen: Callable, leve
         ``level(result)``: the level a full result reached (larger is better).
     level_index : int
         Where the level sits in the screen's ``x``.
-    improve : float
-        By how much a later full result must beat the best to replace it (the caller's tie).
-    best : optional
-        The best full result so far (a first start the caller solved already, not in ``x0s``).
 
     Returns
     -------
     The best full result, or None when no start solved.
     """
+    best = None
     for x0 in x0s:
         if best is not None and not may_beat(screen(x0), level_index, level(best)):
             continue
         got = full(x0)
-        if got is not None and (best is None or level(got) > level(best) + improve):
+        if got is not None and (best is None or level(got) > level(best)):
             best = got
     return best

@@ -9,7 +9,7 @@ runs on a log grid between them, each point warm-started from its neighbour
 (from the secant of the last two, once there are two).  An end's multi-start
 solves its first start in full and screens the others (a dozen iterations):
 only a start whose screen may beat the best is solved in full, from the same
-point, so an end is the full multi-start's (``_FrontSolver._best_start``).
+point (``_FrontSolver._best_start``; the screen is local, see :mod:`codesign.multistart`).
 Three objectives: a grid of ε pairs between the extremes of the payoff table.
 Every point is a KKT point of the NLP, checked on a dense frequency grid (and
 re-solved after refinement) and re-analysed by :mod:`codesign.metrics`; then a
@@ -31,6 +31,7 @@ import numpy as np
 from .metrics import Analysis, Design, evaluate
 from .multistart import best_start
 from .nlp import INACTIVE, CoDesignNLP, SolveError
+from .nlp_structure import front_rows
 from .optimize import _starts
 from .sizing import size
 from .spec import PARETO_OBJECTIVES, Problem, Requirement
@@ -166,7 +167,6 @@ class _FrontSolver:
         if sizing is not None and not sizing.feasible:
             raise _Infeasible()
         centre = dict(sizing.start) if sizing is not None else _centre(problem)
-        impedance = problem.requirement("impedance")
         start = evaluate(problem, Design.from_mapping(centre))
         refs = [float(start.metrics[OBJECTIVES[obj][0]]) for obj in self.objectives]
         if sizing is None and not all(math.isfinite(r) and r > 0.0 for r in refs):
@@ -176,12 +176,8 @@ class _FrontSolver:
             centre = dict(sizing.start)
             start = evaluate(problem, Design.from_mapping(centre))
             refs = [float(start.metrics[OBJECTIVES[obj][0]]) for obj in self.objectives]
-        virtual = []
-        for obj, ref in zip(self.objectives, refs):
-            metric, sense, dimension = OBJECTIVES[obj]
-            # The reference only sets the zero of the row's log-margin.
-            virtual.append(Requirement(f"objective.{obj}", metric, "min" if sense == "max" else "max", ref,
-                                       dimension, f"{ref}", band=impedance.band if impedance else None))
+        # One row per objective; its reference only sets the zero of the row's log-margin.
+        virtual = list(front_rows(problem, self.objectives, refs))
         self.virtual = virtual
         # ``extra``: further virtual rows after the objectives' (a solve's, so that its built solver serves).
         self.nlp = CoDesignNLP(problem, tuple(virtual) + tuple(extra))
@@ -235,7 +231,6 @@ class _FrontSolver:
             return None
         return x, analysis
 
-
     def _best_start(self, x0s, a, b, dual, guess=None):
         """The best full solve over the starts ``x0s``: (x, params, (lam_g, lam_x)), or None.
 
@@ -246,10 +241,9 @@ class _FrontSolver:
         (:meth:`codesign.nlp.CoDesignNLP.run` with ``screen``) and solved in full
         from the same point only if the screen may beat the best so far: it
         converged, or is still on its way, at a level above the best's by more
-        than :data:`codesign.multistart.SCREEN_MARGIN` (:func:`codesign.multistart.best_start`,
-        shared with the solve's first stage).  A start the screen finds infeasible, or
-        lower, would at best tie (a tie ends in the same design: the end's next
-        stage decides) or lose.  Should the first start fail, every start is
+        than :data:`codesign.multistart.SCREEN_MARGIN` (:func:`codesign.multistart.best_start`).
+        The screen is local: a start it drops could still have ended higher (see
+        :mod:`codesign.multistart`).  Should the first start fail, every start is
         solved in full, as without the screen.
         """
         nlp = self.nlp

@@ -14,9 +14,9 @@ from typing import Mapping
 
 from .metrics import Analysis, Design, evaluate
 from .nlp import INACTIVE, CoDesignNLP
-from .nlp_structure import shared_window_rows
+from .nlp_structure import shared_window_rows, window_rows
 from .sizing import Sizing
-from .spec import Problem, Requirement
+from .spec import Problem
 
 __all__ = ["SpringWindow", "spring_window"]
 
@@ -113,8 +113,7 @@ def spring_window(problem: Problem, analysis: Analysis, sizing: Sizing | None = 
         ends, binding, values = {}, {}, {}
         refs = static if static else (design["spring_rate"], design["spring_rate"])
         # One NLP, two virtual rows (push the spring down / up); the unused one stays inactive.
-        targets = (Requirement("window.lower", "spring_rate", "max", refs[0], "stiffness", ""),
-                   Requirement("window.upper", "spring_rate", "min", refs[1], "stiffness", ""))
+        targets = window_rows(problem, refs)
         # Behind the report front's rows (inactive), so that it is the front's built solver (one build for the two).
         nlp = CoDesignNLP(problem, shared_window_rows(problem, sizing, targets))
         for kind, target, better in (("lower", targets[0], min), ("upper", targets[1], max)):

@@ -2,9 +2,8 @@
 a loosened requirement never lowers the leximin optimum (a design meeting the tighter task meets the
 looser one at margins as large or larger), which a screened first stage broke on the completed plant."""
 
-import yaml
-
 import numpy as np
+import yaml
 
 from codesign import load_problem, multistart, solve
 
@@ -16,7 +15,8 @@ def test_a_looser_impedance_ceiling_never_lowers_the_completed_plant_s_optimum(t
     optimum at a 20 kN/m ceiling (levels 0.1018 instead of 0.2019), below the 12.6 kN/m task's 0.1922."""
     levels = {}
     for ceiling in ("12.6 kN/m", "20 kN/m"):
-        data = yaml.safe_load(open(FULL, encoding="utf-8"))
+        with open(FULL, encoding="utf-8") as fh:
+            data = yaml.safe_load(fh)
         data["requirements"]["impedance"]["max"] = ceiling
         data["design"]["valve_bandwidth"] = "619.8266987928839 rad/s"
         path = tmp_path / f"full_{ceiling.split()[0]}.yaml"
@@ -47,7 +47,7 @@ def test_best_start_solves_in_full_only_where_the_screen_may_beat_the_best():
     levels = [1.0, 0.5, 2.0, 1.0 + 1e-12, None, 3.0]
     screens = [(True, 1.0), (True, 0.5), (True, 1.9), (True, 1.0 + 1e-5), (False, 9.0), (True, 2.0)]
     full, screen, solved = _fake(levels, screens)
-    got = multistart.best_start(range(6), full, screen, lambda r: r[1], 0, improve=1e-9)
+    got = multistart.best_start(range(6), full, screen, lambda r: r[1], 0)
     assert got == (2, 2.0)
     assert solved == [0, 2]  # 1 lower, 3 a tie, 4 infeasible, 5 not above 2.0 by the margin
     # The first start failing: every start in full, as without the screen.
