@@ -67,6 +67,8 @@ __all__ = [
     "analyze_cycle",
     "duty_metrics",
     "nlp_rows",
+    "fft_pays",
+    "synthesis_rows",
     "SMOOTHING",
 ]
 
@@ -253,6 +255,90 @@ def duty_metrics(cycle: DutyCycle, params: Mapping[str, float]) -> dict[str, flo
 # ---------------------------------------------------------------------------
 
 
+def _cmul(a, b):
+    """``a·b`` of complex ``(re, im)`` pairs, ``None`` a structural zero (no expression made for it)."""
+    if a is None or b is None:
+        return None
+    return a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0]
+
+
+def _cadd(a, b, sign=1.0):
+    if b is None:
+        return a
+    if a is None:
+        return b if sign > 0 else (-b[0], -b[1])
+    return (a[0] + b[0], a[1] + b[1]) if sign > 0 else (a[0] - b[0], a[1] - b[1])
+
+
+def _twiddle(k: int, n: int):
+    """``e^{2πik/n}``, exact at the quarter turns (a constant 1 or 0 makes no expression)."""
+    q, r = divmod(4 * k, n)
+    if r == 0:
+        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[q % 4]
+    return math.cos(2.0 * math.pi * k / n), math.sin(2.0 * math.pi * k / n)
+
+
+def _times_constant(a, c):
+    """``a·c``, ``c`` a constant complex pair; the quarter turns without arithmetic."""
+    if a is None:
+        return None
+    if c == (1.0, 0.0):
+        return a
+    if c == (-1.0, 0.0):
+        return -a[0], -a[1]
+    if c == (0.0, 1.0):
+        return -a[1], a[0]
+    if c == (0.0, -1.0):
+        return a[1], -a[0]
+    return a[0] * c[0] - a[1] * c[1], a[0] * c[1] + a[1] * c[0]
+
+
+def _idft(y: list) -> list:
+    """``Y_k = Σ_j y_j e^{2πijk/N}`` of complex pairs (``None`` zero): radix 2 while ``N`` is even,
+    the plain sum at an odd length."""
+    N = len(y)
+    if N == 1:
+        return list(y)
+    if N % 2:
+        out = []
+        for k in range(N):
+            acc = None
+            for j, v in enumerate(y):
+                acc = _cadd(acc, _times_constant(v, _twiddle(j * k % N, N)))
+            out.append(acc)
+        return out
+    even, odd = _idft(y[0::2]), _idft(y[1::2])
+    out = [None] * N
+    for k in range(N // 2):
+        t = _times_constant(odd[k], _twiddle(k, N))
+        out[k], out[k + N // 2] = _cadd(even[k], t), _cadd(even[k], t, -1.0)
+    return out
+
+
+def fft_pays(n: int) -> bool:
+    """Whether :func:`synthesis_rows` beats the matrices for ``n`` points: its odd factor, summed
+    plainly at the FFT's base, is small (every power of two; 60 = 4·15 still pays, 2·149 does not)."""
+    odd = n
+    while odd % 2 == 0 and odd > 1:
+        odd //= 2
+    return n >= 4 and odd <= 16
+
+
+def synthesis_rows(re, im, n: int, m: int) -> list:
+    """``e_k = Re Σ_h (re_h + i im_h) e^{2πikh/n}`` for ``k < m``: the real inverse transform of
+    weighted rfft coefficients (:func:`_synthesis`'s ``C @ re + S @ im``) as a radix-2 FFT.
+
+    The same sum, grouped otherwise (rounding apart): ``n log n`` operations instead of the
+    matrices' ``m·n`` (the hopping leg's 128 samples: a fifth of the expression graph).
+    ``re, im``: CasADi column vectors or sequences, the ``n//2 + 1`` coefficients already
+    weighted (``w_h/n``).
+    """
+    H = int(re.numel()) if hasattr(re, "numel") else len(re)
+    y = [(re[h], im[h]) for h in range(H)] + [None] * (n - H)
+    out = _idft(y)[:m]
+    return [v[0] if v is not None else 0.0 for v in out]
+
+
 def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoothing: float = SMOOTHING):
     """Rows ``g ≥ 0`` of one duty requirement, each meaning ``ln margin ≥ level``.
 
@@ -324,15 +410,22 @@ def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoot
         power = P_s * ca.dot(ca.DM(cycle.weights()), absQ) / cycle.duration
         return [ln_req - ca.log(power) - level]
     if metric == "duty_tracking_error":
-        Fh, Xh, _, _, w1 = _harmonics(cycle)
-        C, S = _synthesis(cycle)
+        Fh, Xh, w, n, w1 = _harmonics(cycle)
         Omega = ca.DM(w1 * np.arange(Fh.size)) / sym["omega_o"]
         Sr, Si = _sensitivity(sym["kappa"], sym["I"], sym["V"], Omega)
         Yr = ca.DM(Fh.real) + k_s * ca.DM(Xh.real)
         Yi = ca.DM(Fh.imag) + k_s * ca.DM(Xh.imag)
-        e = ca.mtimes(ca.DM(C), Sr * Yr - Si * Yi) + ca.mtimes(ca.DM(S), Sr * Yi + Si * Yr)
+        re, im = Sr * Yr - Si * Yi, Sr * Yi + Si * Yr  # E = (1 − T)·Y, eq 13 on k_s x_p's series
+        if fft_pays(n):
+            # irfft's sum (the synthesis C, S of _synthesis) as a radix-2 FFT: a fraction of the
+            # matrix products' expression graph, so of the NLP's Jacobian and Hessian (issue 17).
+            e = synthesis_rows((w / n) * re, (w / n) * im, n, cycle.time.size)
+        else:
+            C, S = _synthesis(cycle)
+            e = ca.mtimes(ca.DM(C), re) + ca.mtimes(ca.DM(S), im)
+            e = [e[k] for k in range(e.numel())]
         # |e_k| ≤ bound e^(−level) as two rows, ± e_k: exact and smooth.
         bound = required * ca.exp(-level)
-        e = e / peak_force
-        return [bound - e[k] for k in range(e.numel())] + [bound + e[k] for k in range(e.numel())]
+        e = [v / peak_force for v in e]
+        return [bound - v for v in e] + [bound + v for v in e]
     raise ValueError(f"no duty row for the metric '{metric}'")

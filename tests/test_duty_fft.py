@@ -1,0 +1,54 @@
+"""The tracking error's rows as a radix-2 FFT (issue 17) against the synthesis matrices and numpy's irfft.
+
+:func:`codesign.duty.synthesis_rows` regroups the sum ``C @ re + S @ im`` of :func:`codesign.duty._synthesis`;
+the reference here is that matrix product in numpy, and ``numpy.fft.irfft`` of the same coefficients (what
+:func:`codesign.duty.analyze_cycle` computes), on periodic and open cycles, even and odd lengths.  The NLP's
+rows themselves are checked against the numpy analysis in tests/test_duty.py.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from codesign import duty
+
+
+def _cycle(n_samples: int, periodic: bool, seed: int = 1):
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 0.4, n_samples + 1 if periodic else n_samples)
+    F = 600.0 + 200.0 * np.sin(2 * np.pi * t / 0.4) + 50.0 * rng.standard_normal(t.size)
+    x = 1e-2 * np.cos(2 * np.pi * t / 0.4) + 1e-3 * rng.standard_normal(t.size)
+    if periodic:
+        F[-1], x[-1] = F[0], x[0]
+    return duty.make_cycle(t, F, x) if periodic else duty.make_cycle(t, F, x, periodic=False)
+
+
+@pytest.mark.parametrize("n_samples, periodic", [(128, True), (60, True), (7, True), (33, False), (64, False)])
+def test_fft_rows_equal_the_synthesis_matrices(n_samples, periodic):
+    cycle = _cycle(n_samples, periodic)
+    Fh, _, w, n, _ = duty._harmonics(cycle)
+    m = cycle.time.size
+    rng = np.random.default_rng(n_samples)
+    c = rng.standard_normal(Fh.size) + 1j * rng.standard_normal(Fh.size)
+    re, im = ca.SX.sym("re", Fh.size), ca.SX.sym("im", Fh.size)
+    rows = ca.Function("rows", [re, im], [ca.vertcat(*duty.synthesis_rows((w / n) * re, (w / n) * im, n, m))])
+    got = np.array(rows(c.real, c.imag)).ravel()
+    C, S = duty._synthesis(cycle)
+    scale = np.max(np.abs(C @ c.real + S @ c.imag))
+    np.testing.assert_allclose(got, C @ c.real + S @ c.imag, rtol=0, atol=1e-13 * scale)
+    np.testing.assert_allclose(got, np.fft.irfft(c, n)[:m], rtol=0, atol=1e-13 * scale)
+
+
+def test_fft_is_used_where_it_pays():
+    assert duty.fft_pays(128) and duty.fft_pays(60) and duty.fft_pays(64)
+    assert not duty.fft_pays(298) and not duty.fft_pays(97)
+    # the hopping leg's 128-sample cycle: the rows' graph is a fraction of the matrices'
+    cycle = _cycle(128, True)
+    Fh, _, w, n, _ = duty._harmonics(cycle)
+    re, im = ca.SX.sym("re", Fh.size), ca.SX.sym("im", Fh.size)
+    fft = ca.Function("fft", [re, im], [ca.vertcat(*duty.synthesis_rows((w / n) * re, (w / n) * im, n, n))])
+    C, S = duty._synthesis(cycle)
+    mat = ca.Function("mat", [re, im], [ca.mtimes(ca.DM(C), re) + ca.mtimes(ca.DM(S), im)])
+    assert fft.n_nodes() < 0.2 * mat.n_nodes()
