@@ -333,10 +333,29 @@ def synthesis_rows(re, im, n: int, m: int) -> list:
     ``re, im``: CasADi column vectors or sequences, the ``n//2 + 1`` coefficients already
     weighted (``w_h/n``).
     """
-    H = int(re.numel()) if hasattr(re, "numel") else len(re)
-    y = [(re[h], im[h]) for h in range(H)] + [None] * (n - H)
-    out = _idft(y)[:m]
-    return [v[0] if v is not None else 0.0 for v in out]
+    import casadi as ca
+
+    re, im = ca.vertcat(*re) if isinstance(re, (list, tuple)) else re, ca.vertcat(*im) if isinstance(im, (list, tuple)) else im
+    e = _synthesis_function(int(re.numel()), n, m)(re, im)
+    return [e[k] for k in range(m)]
+
+
+#: (coefficients, n, m) -> the FFT of :func:`synthesis_rows` as a CasADi Function, built once: writing it
+#: is Python's work (~0.07 s for 128 samples), calling it on a build's expressions is CasADi's (the same graph).
+_SYNTHESIS: dict = {}
+
+
+def _synthesis_function(H: int, n: int, m: int):
+    key = (H, n, m)
+    fn = _SYNTHESIS.get(key)
+    if fn is None:
+        import casadi as ca
+
+        re, im = ca.SX.sym("re", H), ca.SX.sym("im", H)
+        out = _idft([(re[h], im[h]) for h in range(H)] + [None] * (n - H))[:m]
+        fn = _SYNTHESIS[key] = ca.Function("synthesis", [re, im], [ca.vertcat(*[v[0] if v is not None else 0.0
+                                                                               for v in out])])
+    return fn
 
 
 def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoothing: float = SMOOTHING):
