@@ -340,13 +340,17 @@ def synthesis_rows(re, im, n: int, m: int) -> list:
     return [e[k] for k in range(m)]
 
 
-#: (coefficients, n, m) -> the FFT of :func:`synthesis_rows` as a CasADi Function, built once: writing it
-#: is Python's work (~0.07 s for 128 samples), calling it on a build's expressions is CasADi's (the same graph).
+#: (coefficients, n, m, thread) -> the FFT of :func:`synthesis_rows` as a CasADi Function, built once:
+#: writing it is Python's work (~0.07 s for 128 samples), calling it on a build's expressions is CasADi's
+#: (the same graph).  The thread is in the key, as in :func:`codesign.nlp_structure.structure_key`: a
+#: CasADi Function is not to be called from two threads at once.
 _SYNTHESIS: dict = {}
 
 
 def _synthesis_function(H: int, n: int, m: int):
-    key = (H, n, m)
+    import threading
+
+    key = (H, n, m, threading.get_ident())
     fn = _SYNTHESIS.get(key)
     if fn is None:
         import casadi as ca

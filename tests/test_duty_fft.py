@@ -3,16 +3,22 @@
 :func:`codesign.duty.synthesis_rows` regroups the sum ``C @ re + S @ im`` of :func:`codesign.duty._synthesis`;
 the reference here is that matrix product in numpy, and ``numpy.fft.irfft`` of the same coefficients (what
 :func:`codesign.duty.analyze_cycle` computes), on periodic and open cycles, even and odd lengths.  The NLP's
-rows themselves are checked against the numpy analysis in tests/test_duty.py.
+rows themselves are checked against the numpy analysis in tests/test_duty.py, and here against the
+matrix rows they replace, as rows and through the hopping leg's whole solve.
 """
 
 from __future__ import annotations
+
+import math
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 
-from codesign import duty
+from codesign import duty, nlp_structure
+from codesign.optimize import solve
+from codesign.spec import load_problem
 
 
 def _cycle(n_samples: int, periodic: bool, seed: int = 1):
@@ -52,3 +58,46 @@ def test_fft_is_used_where_it_pays():
     C, S = duty._synthesis(cycle)
     mat = ca.Function("mat", [re, im], [ca.mtimes(ca.DM(C), re) + ca.mtimes(ca.DM(S), im)])
     assert fft.n_nodes() < 0.2 * mat.n_nodes()
+
+
+HOP = Path(__file__).resolve().parents[1] / "problems" / "hopping_leg.yaml"
+
+
+def _tracking_rows(cycle, monkeypatch, fft: bool):
+    monkeypatch.setattr(duty, "fft_pays", lambda n: fft)
+    names = ("k_s", "A", "P_s", "Q_o", "kappa", "I")
+    xs = {k: ca.SX.sym(k) for k in names}
+    omega_o = xs["k_s"] * xs["Q_o"] / (xs["P_s"] * xs["A"] ** 2)
+    sym = dict(xs, omega_o=omega_o, V=omega_o / 4.0)
+    lvl = ca.SX.sym("level")
+    rows = duty.nlp_rows(cycle, "duty_tracking_error", 0.15, sym, lvl)
+    return ca.Function("rows", [*xs.values(), lvl], [ca.vertcat(*rows)])
+
+
+def test_the_nlp_tracking_rows_equal_the_matrix_rows(monkeypatch):
+    """The hopping leg's tracking rows through the FFT against the same rows through the matrices (the
+    form before issue 17's round 6), at several designs."""
+    cycle = load_problem(HOP).duty_cycle
+    assert duty.fft_pays(duty._harmonics(cycle)[3])
+    fft, mat = _tracking_rows(cycle, monkeypatch, True), _tracking_rows(cycle, monkeypatch, False)
+    assert fft.n_nodes() < 0.3 * mat.n_nodes()
+    for k_s, A, kappa, I in ((20e3, 1e-4, 2.0, 0.3), (2e6, 4.6e-4, 0.5, 3.0), (5e3, 5e-5, 50.0, 0.02)):
+        args = (k_s, A, 20e6, 1.6e-4, kappa, I, 0.1)
+        got, ref = np.array(fft(*args)).ravel(), np.array(mat(*args)).ravel()
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(ref))))
+
+
+def test_the_hopping_solve_with_the_fft_rows_is_the_matrix_rows_solve(monkeypatch):
+    """The whole solve, each NLP built afresh: the FFT rows give the matrix rows' leximin and design."""
+    problem = load_problem(HOP)
+    nlp_structure.BUILT.clear()
+    with_fft = solve(problem)
+    monkeypatch.setattr(duty, "fft_pays", lambda n: False)
+    nlp_structure.BUILT.clear()
+    with_matrices = solve(problem)
+    nlp_structure.BUILT.clear()
+    assert with_fft.status == with_matrices.status == "optimal"
+    for name, level in with_matrices.levels.items():
+        assert math.isclose(with_fft.levels[name], level, rel_tol=1e-7, abs_tol=1e-9), name
+    for key, value in with_matrices.analysis.design.to_dict().items():
+        assert math.isclose(with_fft.analysis.design.to_dict()[key], value, rel_tol=1e-7), key
