@@ -390,7 +390,9 @@ def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoot
         without a logarithm, ``1 − s̃ P_L/P_s − (m e^level)² Q²/Q_o² ≥ 0``
         (defined, and smooth, even where the valve has no pressure left);
         the tracking error gives two rows per sample,
-        ``m e^(−level) ∓ e_k/max|F| ≥ 0``; the others are log-margins.
+        ``m e^(−level) ∓ e_k/max|F| ≥ 0``, ``e_k`` synthesised from the harmonics by
+        :func:`synthesis_rows` (an FFT) where :func:`fft_pays`, else by the matrices of
+        :func:`_synthesis`; the others are log-margins.
     """
     import casadi as ca
 
