@@ -460,14 +460,21 @@ def _cmd_pareto(args) -> int:
     out = _checked_output(args, _FRONT_FILES)
     if problem.tolerances:  # issue 14: a front of worst-case metrics
         from .robust_front import robust_front as pareto_front
-    front = pareto_front(problem, objectives=args.objectives, points=args.points, progress=_Progress("Pareto front"))
-    try:
-        from . import analyze
+    from .report.painter import front_painter
 
-        baseline = analyze(problem)
-    except SpecError:
-        baseline = None
-    out = write_pareto(front, problem, out, baseline=baseline)
+    painter = front_painter()  # matplotlib's import in a child while the front is solved (issue 17)
+    try:
+        front = pareto_front(problem, objectives=args.objectives, points=args.points,
+                             progress=_Progress("Pareto front"))
+        try:
+            from . import analyze
+
+            baseline = analyze(problem)
+        except SpecError:
+            baseline = None
+        out = write_pareto(front, problem, out, baseline=baseline, painter=painter)
+    finally:
+        painter.close()
     print(front_summary(front))
     print(f"\nwritten: {out / 'pareto.csv'}, {out / 'pareto.json'}, {out / 'pareto.png'}")
     return EXIT_OK if front.points else EXIT_INFEASIBLE

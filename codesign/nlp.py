@@ -228,8 +228,10 @@ class CoDesignNLP:
         W_c = ca.exp(w_c)
 
         def mag2(W, which):
-            r = plant.response_expressions(kappa, I, V, W)
-            return r[f"{which}_re"] ** 2 + r[f"{which}_im"] ** 2
+            # Only the response the row needs (plant.response_part, response_expressions' own arithmetic):
+            # the other two were built in SX and thrown away, two thirds of the rows' construction.
+            re, im = plant.response_part(kappa, I, V, W, which)
+            return re**2 + im**2
 
         rows, g, lbg, ubg = [], [], [], []
         self._grids: dict[str, str] = {}  # requirement -> its grid's refinement slots

@@ -67,12 +67,26 @@ def write_solution(solution, out_dir):
     return write_atomically(out_dir, lambda tmp: write_json(tmp / "design.json", solution.to_json()))
 
 
-def write_pareto(front, problem, out_dir, baseline=None):
+def write_pareto(front, problem, out_dir, baseline=None, painter=None):
     """Write ``pareto.csv``, ``pareto.json`` and ``pareto.png`` into ``out_dir``, whole or not at all.
 
-    Other files already in ``out_dir`` (a solve's report) are kept.
+    Other files already in ``out_dir`` (a solve's report) are kept.  ``painter``: where the
+    figure is drawn (:func:`codesign.report.painter.front_painter`, a child process started
+    before the front was computed), closed here; its failure raises and nothing is written.
     """
-    return write_atomically(out_dir, lambda tmp: _write_front(tmp, front, problem, baseline=baseline), merge=True)
+    def fill(tmp: Path) -> None:
+        png = None
+        if painter is not None and front.points:
+            from .painter import front_plot
+
+            png = painter.png(front_plot(front, problem, None, baseline, None))
+        _write_front(tmp, front, problem, baseline=baseline, png=png)
+
+    try:
+        return write_atomically(out_dir, fill, merge=True)
+    finally:
+        if painter is not None:
+            painter.close()
 
 
 def write_report(review, out_dir):

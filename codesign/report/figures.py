@@ -17,6 +17,10 @@ matplotlib.use("Agg")  # files only, never a window (for any pyplot a section im
 import matplotlib.artist  # noqa: E402
 import numpy as np  # noqa: E402
 
+# objective -> (axis label, SI -> display factor, matching requirement): in the matplotlib-free module that
+# takes the front figure's numbers (the figure's child process is sent those alone).
+from .painter import AXES as _AXES  # noqa: E402
+
 
 @contextlib.contextmanager
 def _property_lists_not_written():
@@ -75,24 +79,13 @@ class _Figures:
 #: ``plt.subplots`` and ``plt.close`` for the report's figures (the sections import it from here).
 plt = _Figures()
 
-__all__ = ["front_figure", "window_figure", "bode_figure", "force_speed_figure", "simulation_figure",
+__all__ = ["front_figure", "draw_front", "window_figure", "bode_figure", "force_speed_figure", "simulation_figure",
            "sweep_figure", "render", "FIGURES"]
 
 # A fixed salt and no date: the same results draw the same bytes, so reports can be diffed.
 plt.rcParams.update({"svg.fonttype": "path", "svg.hashsalt": "codesign", "font.size": 9, "axes.grid": True,
                      "grid.alpha": 0.3, "figure.dpi": 110})
 
-# objective -> (axis label, SI -> display factor, matching requirement)
-_AXES = {
-    "large_force_bandwidth": ("large-force bandwidth ω_o (Hz)", 1 / (2 * math.pi), "large_force_bandwidth"),
-    "impedance": ("impedance peak (kN/m)", 1e-3, "impedance"),
-    "hydraulic_power": ("hydraulic power P_s Q_o (kW)", 1e-3, None),
-    "force_bandwidth": ("closed-loop force bandwidth (Hz)", 1 / (2 * math.pi), "force_bandwidth"),
-    "duty_mean_power": ("mean power over the duty cycle (W)", 1.0, "duty_power"),  # issue 15
-}
-_METRIC = {"large_force_bandwidth": "omega_o", "impedance": "impedance_peak",
-           "hydraulic_power": "hydraulic_power", "force_bandwidth": "closed_loop_bandwidth",
-           "duty_mean_power": "duty_mean_power"}
 _FORBIDDEN = dict(alpha=0.14, lw=0)
 #: One colour per forbidden region (colour-blind safe pairs), so two shaded regions never read as one.
 _REGION_COLOURS = ("#7b3294", "#d95f02", "#1b9e77", "#e7298a")
@@ -130,44 +123,50 @@ def front_figure(front, problem, recommended=None, baseline=None, context=None):
 
     ``context``, when given, is a second front drawn faintly: the front of the
     requirements alone, beside a front held at the recommendation's margins.
+    The numbers are taken by :func:`codesign.report.painter.front_plot` and drawn by
+    :func:`draw_front` (which the figure's child process runs alone).
     """
-    o = front.objectives
-    (xl, xf, xr), (yl, yf, yr) = _AXES[o[0]], _AXES[o[1]]
+    from .painter import front_plot
+
+    return draw_front(front_plot(front, problem, recommended, baseline, context))
+
+
+_MARK_STYLES = {"recommended": dict(marker="*", ms=14, color="#2ca02c"),
+                "baseline": dict(marker="s", ms=8, color="#ff7f0e")}
+
+
+def draw_front(plot):
+    """The figure of a :class:`codesign.report.painter.FrontPlot` (see :func:`front_figure`)."""
+    o = plot.objectives
+    (xl, xf, _), (yl, yf, _) = _AXES[o[0]], _AXES[o[1]]
     fig, ax = plt.subplots(figsize=(6.2, 4.4))
-    if context is not None and context.points and len(o) == 2:
-        cv = np.array([p.values for p in context.points])
+    if plot.context is not None:
+        cv = plot.context
         ax.plot(cv[:, 0] * xf, cv[:, 1] * yf, "-", lw=1.0, color="0.6",
                 label="front with every requirement just met")
-    vals = np.array([p.values for p in front.points])
+    vals = plot.values
     if len(o) == 3:
         zl, zf, _ = _AXES[o[2]]
         sc = ax.scatter(vals[:, 0] * xf, vals[:, 1] * yf, c=vals[:, 2] * zf, cmap="viridis", s=18,
                         label="Pareto points")
         fig.colorbar(sc, ax=ax, label=zl)
     else:
-        label = ("Pareto front" if not front.held else
-                 f"front at the recommended margin of {', '.join(front.held)}")
+        label = ("Pareto front" if not plot.held else
+                 f"front at the recommended margin of {', '.join(plot.held)}")
         ax.plot(vals[:, 0] * xf, vals[:, 1] * yf, "o-", ms=3, lw=1.2, color="#1f77b4", label=label)
-    marks = [("recommended", recommended, dict(marker="*", ms=14, color="#2ca02c")),
-             ("baseline", baseline, dict(marker="s", ms=8, color="#ff7f0e"))]
-    for label, analysis, style in marks:
-        if analysis is not None:
-            x, y = analysis.metrics[_METRIC[o[0]]], analysis.metrics[_METRIC[o[1]]]
-            if label == "recommended" and front.recommended is not None:  # the front's own values (worst-case
-                x, y = front.points[front.recommended].values[:2]  # ones with tolerances, issue 14)
-            ax.plot(x * xf, y * yf, ls="none", label=label, mec="k", **style)
+    for label, (x, y) in plot.marks:
+        ax.plot(x * xf, y * yf, ls="none", label=label, mec="k", **_MARK_STYLES[label])
     ax.set_xscale("log")
     ax.set_yscale("log")
     _plain_ticks(ax)
     ax.margins(0.15)
     ax.autoscale_view()
-    _shade(ax, "x", problem.requirement(xr) if xr else None, xf, _REGION_COLOURS[0])
-    _shade(ax, "y", problem.requirement(yr) if yr else None, yf, _REGION_COLOURS[1])
+    _shade(ax, "x", plot.bounds[0], xf, _REGION_COLOURS[0])
+    _shade(ax, "y", plot.bounds[1], yf, _REGION_COLOURS[1])
     ax.set_xlabel(xl)
     ax.set_ylabel(yl)
-    slope = front.slope()
-    slope = f", slope {slope:.3f} in log–log" if slope is not None else ""
-    ax.set_title(f"Pareto front ({len(front.points)} points{slope})")
+    slope = f", slope {plot.slope:.3f} in log–log" if plot.slope is not None else ""
+    ax.set_title(f"Pareto front ({len(vals)} points{slope})")
     ax.legend(loc="best", fontsize=8)
     return fig
 

@@ -1,0 +1,199 @@
+"""The front's figure drawn in a child process that imports matplotlib while the front is computed.
+
+``codesign pareto`` spends about 0.3 s of CPU importing matplotlib (and codesign's figure
+modules) before it can draw its one figure, and the draw itself needs only the front's
+numbers.  :func:`front_painter` forks a child as the command starts; the child imports the
+figure modules while the parent builds and solves the NLP, then waits for the numbers it is
+to plot (:class:`FrontPlot`: plain floats, strings and arrays, no matplotlib), draws them with
+:func:`codesign.report.figures.draw_front` and hands the PNG bytes back.  On a machine with a
+free core the import is then off the command's wall time; its CPU time is the same (the
+child's is the command's, as ``wait4`` counts it).
+
+Failures fail the run cleanly: an exception in the child comes back as its traceback and is
+raised in the parent as :class:`FigureProcessError` inside the results writer, which then
+commits nothing (:func:`codesign.report.files.write_atomically`); a child that died without a
+word is the same error.  The child ignores Ctrl-C (the parent handles it) and ends when its
+pipe closes, so it never outlives the command.  Where ``fork`` is not the platform's own
+(anything but Linux) the figure is drawn in the parent, as before.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sys
+import traceback
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["AXES", "METRIC", "Bound", "ChildPainter", "FigureProcessError", "FrontPlot", "InProcessPainter",
+           "front_painter", "front_plot"]
+
+#: objective -> (axis label, SI -> display factor, matching requirement)
+AXES = {
+    "large_force_bandwidth": ("large-force bandwidth ω_o (Hz)", 1 / (2 * math.pi), "large_force_bandwidth"),
+    "impedance": ("impedance peak (kN/m)", 1e-3, "impedance"),
+    "hydraulic_power": ("hydraulic power P_s Q_o (kW)", 1e-3, None),
+    "force_bandwidth": ("closed-loop force bandwidth (Hz)", 1 / (2 * math.pi), "force_bandwidth"),
+    "duty_mean_power": ("mean power over the duty cycle (W)", 1.0, "duty_power"),  # issue 15
+}
+#: objective -> the metric it reads
+METRIC = {"large_force_bandwidth": "omega_o", "impedance": "impedance_peak",
+          "hydraulic_power": "hydraulic_power", "force_bandwidth": "closed_loop_bandwidth",
+          "duty_mean_power": "duty_mean_power"}
+
+#: Set to "0" to draw the front's figure in the command's own process (no child).
+ENV = "CODESIGN_FIGURE_PROCESS"
+
+
+class FigureProcessError(RuntimeError):
+    """The figure's child process failed, or ended without the figure (``child_traceback``: the
+    child's own traceback, when it raised)."""
+
+    child_traceback: str | None = None
+
+
+@dataclass(frozen=True)
+class Bound:
+    """What the figure shades of a requirement: its name, bound (SI) and sense."""
+
+    name: str
+    required: float
+    sense: str
+
+
+@dataclass(frozen=True)
+class FrontPlot:
+    """The numbers :func:`codesign.report.figures.draw_front` plots, in SI (no matplotlib needed).
+
+    ``values``: the front's objective values, a row per point; ``context``: the faint second
+    front's first two objectives, or None; ``marks``: (label, (x, y)) of the recommendation and
+    the baseline where given; ``bounds``: the requirements matching the x and y objectives.
+    """
+
+    objectives: tuple
+    values: np.ndarray
+    held: tuple
+    slope: float | None
+    context: np.ndarray | None
+    marks: tuple
+    bounds: tuple
+
+
+def front_plot(front, problem, recommended=None, baseline=None, context=None) -> FrontPlot:
+    """What the front's figure shows (see :func:`codesign.report.figures.front_figure`'s arguments)."""
+    o = tuple(front.objectives)
+    cv = None
+    if context is not None and context.points and len(o) == 2:
+        cv = np.array([p.values for p in context.points])
+    marks = []
+    for label, analysis in (("recommended", recommended), ("baseline", baseline)):
+        if analysis is not None:
+            x, y = analysis.metrics[METRIC[o[0]]], analysis.metrics[METRIC[o[1]]]
+            if label == "recommended" and front.recommended is not None:  # the front's own values (worst-case
+                x, y = front.points[front.recommended].values[:2]  # ones with tolerances, issue 14)
+            marks.append((label, (x, y)))
+    bounds = []
+    for obj in o[:2]:
+        name = AXES[obj][2]
+        req = problem.requirement(name) if name else None
+        bounds.append(None if req is None else Bound(req.name, float(req.required), req.sense))
+    return FrontPlot(o, np.array([p.values for p in front.points]), tuple(front.held), front.slope(), cv,
+                     tuple(marks), tuple(bounds))
+
+
+class InProcessPainter:
+    """Draws the figure in this process (no fork, or asked not to)."""
+
+    def png(self, plot: FrontPlot) -> bytes:
+        from .figures import draw_front, render
+
+        return render(draw_front(plot), svg=False)[1]
+
+    def close(self) -> None:
+        """Nothing to end."""
+
+
+def _child(conn) -> None:
+    """The child's work: import the figure modules, then draw the one plot it is sent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C, and closes the pipe
+    try:
+        from .figures import draw_front, render
+
+        plot = conn.recv()
+        if plot is None:  # the command had no figure to draw
+            return
+        reply = ("png", render(draw_front(plot), svg=False)[1])
+    except EOFError:  # the parent went away: nothing to draw for
+        return
+    except BaseException:  # noqa: BLE001 - every failure goes back to the parent, which raises it
+        reply = ("error", traceback.format_exc())
+    try:
+        conn.send(reply)
+    except OSError:  # the parent went away meanwhile
+        pass
+
+
+class ChildPainter:
+    """The figure drawn in a forked child (see the module docstring); :meth:`png` once, then done."""
+
+    def __init__(self):
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("fork")
+        self._conn, theirs = ctx.Pipe()
+        # The child inherits the streams' buffers: empty them first, or it would write them a second time.
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError, AttributeError):
+                pass
+        self._proc = ctx.Process(target=_child, args=(theirs,), name="codesign-figure", daemon=True)
+        self._proc.start()
+        theirs.close()
+
+    def png(self, plot: FrontPlot) -> bytes:
+        """The PNG bytes of ``plot``, drawn in the child; raises :class:`FigureProcessError` should it fail."""
+        try:
+            self._conn.send(plot)
+            kind, payload = self._conn.recv()
+        except (EOFError, OSError) as exc:
+            self._proc.join(5.0)
+            raise FigureProcessError(f"the figure's process ended without the figure (exit code "
+                                     f"{self._proc.exitcode})") from exc
+        finally:
+            self.close()
+        if kind != "png":  # the child's traceback: its last line says what failed, the whole rides along
+            err = FigureProcessError(f"drawing the front's figure failed in its process: "
+                                     f"{payload.strip().splitlines()[-1]}")
+            err.child_traceback = payload
+            raise err
+        return payload
+
+    def close(self) -> None:
+        """End the child (if it still waits) and reap it."""
+        if self._proc is None:
+            return
+        proc, self._proc = self._proc, None
+        try:
+            if proc.is_alive():
+                try:
+                    self._conn.send(None)
+                except OSError:
+                    pass
+            proc.join(5.0)
+            if proc.is_alive():  # pragma: no cover - a child stuck in its import
+                proc.terminate()
+                proc.join(5.0)
+        finally:
+            self._conn.close()
+
+
+def front_painter():
+    """A painter for the front's figure: a forked child on Linux (unless ``CODESIGN_FIGURE_PROCESS=0``),
+    else this process."""
+    if sys.platform.startswith("linux") and os.environ.get(ENV, "1") != "0":
+        return ChildPainter()
+    return InProcessPainter()

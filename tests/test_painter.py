@@ -1,0 +1,118 @@
+"""The front's figure drawn in a child process (codesign.report.painter, issue 17).
+
+* the child's PNG is byte for byte the one drawn in this process by the old route,
+  ``render(front_figure(...))``, with and without the recommendation, baseline and context marks;
+* the figure's data are the front's numbers (each drawn line against the values it plots);
+* a child that raises, or dies without a word, fails ``write_pareto`` and the command cleanly:
+  an error naming it, nothing written, no child left behind;
+* a painter closed unused ends its child.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codesign import analyze, load_problem, pareto_front
+from codesign.report import painter as painter_mod
+from codesign.report import write_pareto
+from codesign.report.painter import (
+    ChildPainter,
+    FigureProcessError,
+    InProcessPainter,
+    front_plot,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+TASK = ROOT / "problems" / "mit_leglab_prototype.yaml"
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return load_problem(TASK)
+
+
+@pytest.fixture(scope="module")
+def front(problem):
+    return pareto_front(problem, points=12)
+
+
+def _old_route(front, problem, recommended=None, baseline=None, context=None) -> bytes:
+    from codesign.report.figures import front_figure, render
+
+    return render(front_figure(front, problem, recommended, baseline, context), svg=False)[1]
+
+
+@pytest.mark.parametrize("marks", [False, True], ids=["plain", "marked"])
+def test_child_png_is_the_in_process_png(problem, front, marks):
+    args = (front.points[3].analysis, analyze(problem), front) if marks else (None, None, None)
+    want = _old_route(front, problem, *args)
+    child = ChildPainter()
+    got = child.png(front_plot(front, problem, *args))
+    assert child._proc is None  # reaped
+    assert got == want
+    assert InProcessPainter().png(front_plot(front, problem, *args)) == want
+
+
+def test_front_plot_draws_the_fronts_numbers(problem, front):
+    from codesign.report.figures import draw_front
+
+    base = analyze(problem)
+    plot = front_plot(front, problem, None, base, None)
+    assert np.array_equal(plot.values, np.array([p.values for p in front.points]))
+    assert plot.marks == (("baseline", (base.metrics["omega_o"], base.metrics["impedance_peak"])),)
+    assert plot.slope == front.slope()
+    fig = draw_front(plot)
+    lines = {ln.get_label(): ln for ln in fig.axes[0].get_lines()}
+    line = lines["Pareto front"]
+    assert np.allclose(line.get_xdata(), plot.values[:, 0] / (2 * np.pi), rtol=1e-15)
+    assert np.allclose(line.get_ydata(), plot.values[:, 1] * 1e-3, rtol=1e-15)
+    mark = lines["baseline"]
+    assert np.allclose([mark.get_xdata()[0], mark.get_ydata()[0]],
+                       [base.metrics["omega_o"] / (2 * np.pi), base.metrics["impedance_peak"] * 1e-3])
+
+
+def _raise(plot):
+    raise ValueError("drawing went wrong on purpose")
+
+
+def _die(plot):
+    os._exit(3)
+
+
+@pytest.mark.parametrize("failure, words", [(_raise, "drawing went wrong on purpose"),
+                                            (_die, "ended without the figure")], ids=["raises", "dies"])
+def test_a_failed_child_writes_nothing(problem, front, tmp_path, monkeypatch, failure, words):
+    from codesign.report import figures
+
+    monkeypatch.setattr(figures, "draw_front", failure)  # the forked child inherits the patch
+    child = ChildPainter()
+    out = tmp_path / "out"
+    with pytest.raises(FigureProcessError, match=words):
+        write_pareto(front, problem, out, baseline=None, painter=child)
+    assert child._proc is None  # reaped, not left behind
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_command_fails_cleanly_when_the_child_fails(tmp_path, monkeypatch, capsys):
+    from codesign.cli import main
+    from codesign.report import figures
+
+    monkeypatch.setattr(figures, "draw_front", _raise)
+    monkeypatch.setenv(painter_mod.ENV, "1")
+    out = tmp_path / "out"
+    code = main(["pareto", str(TASK), "--points", "5", "-o", str(out)])
+    assert code != 0
+    assert "drawing went wrong on purpose" in capsys.readouterr().err
+    assert not out.exists() or not [p for p in out.iterdir() if p.name.startswith("pareto")]
+
+
+def test_unused_painter_ends_its_child():
+    child = ChildPainter()
+    proc = child._proc
+    child.close()
+    assert not proc.is_alive() and proc.exitcode == 0
+    child.close()  # twice: nothing more
