@@ -10,6 +10,8 @@ runs on a log grid between them, each point warm-started from its neighbour
 solves its first start in full and screens the others (a dozen iterations):
 only a start whose screen may beat the best is solved in full, from the same
 point (``_FrontSolver._best_start``; the screen is local, see :mod:`codesign.multistart`).
+The command's own front (``parallel_ends``) solves the ends after the first in a forked child
+beside it, taking its answers only where they are the sequential ones (:mod:`codesign.pareto_ends`).
 Three objectives: a grid of ε pairs between the extremes of the payoff table.
 Every point is a KKT point of the NLP, checked on a dense frequency grid (and
 re-solved after refinement) and re-analysed by :mod:`codesign.metrics`; then a
@@ -32,6 +34,7 @@ from .metrics import Analysis, Design, evaluate
 from .multistart import best_start
 from .nlp import INACTIVE, CoDesignNLP, SolveError
 from .nlp_structure import front_rows
+from .pareto_ends import LaterEnds, forkable
 from .optimize import _starts
 from .sizing import size
 from .spec import PARETO_OBJECTIVES, Problem, Requirement
@@ -341,7 +344,8 @@ def _level(fs: _FrontSolver, k: int, x: np.ndarray, analysis: Analysis) -> float
 
 def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, points: int | None = None,
                  progress=None, hold: Mapping[str, float] | None = None, start: Mapping[str, float] | None = None,
-                 solver: "_FrontSolver | None" = None, include: Analysis | None = None) -> ParetoFront:
+                 solver: "_FrontSolver | None" = None, include: Analysis | None = None,
+                 parallel_ends: bool = False) -> ParetoFront:
     """The Pareto front of ``problem`` over two or three objectives.
 
     Parameters
@@ -367,6 +371,10 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
         A design that meets every requirement (the recommendation) to offer
         to the front as a point; it is kept if nothing found dominates it, and
         :attr:`ParetoFront.recommended` then gives its index.
+    parallel_ends : bool, optional
+        Solve the ends after the first in a forked child beside it (Linux; the
+        same numbers, see :mod:`codesign.pareto_ends`): for a command's own
+        process, not for a library caller's (a sweep's worker, a thread).
 
     Returns
     -------
@@ -398,15 +406,32 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
     ends = []
     # A known design near the front is tried first; the multi-start only if it fails.
     first = [fs.nlp.x0(start)] if start is not None else []
-    for k in range(n):
-        end = _end(fs, k, [j for j in range(n) if j != k], first) if first else None
-        if end is None:
-            end = _end(fs, k, [j for j in range(n) if j != k], fs.starts)
-        if end is None:
-            if k == 0:
-                return ParetoFront(problem.name, objectives, senses, (), (), 0.0, fs.nlp.solves - solves_before)
-            raise SolveError(f"the front's end for '{objectives[k]}' did not converge from any start")
-        ends.append(end)
+
+    def solve_end(k):
+        others = [j for j in range(n) if j != k]
+        end = _end(fs, k, others, first) if first else None
+        return end if end is not None else _end(fs, k, others, fs.starts)
+
+    later = LaterEnds(fs, n, solve_end) if parallel_ends and not first and n > 1 and forkable() else None
+    try:
+        for k in range(n):
+            if k == 1 and later is not None:
+                xs, later = later.result(fs), None
+                if xs is not None:  # the sequential answers (codesign.pareto_ends), solved beside end 0
+                    for j, x in enumerate(xs, start=1):
+                        if x is None:
+                            raise SolveError(f"the front's end for '{objectives[j]}' did not converge from any start")
+                        ends.append((x, evaluate(problem, Design.from_mapping(fs.nlp.design(x)))))
+                    break
+            end = solve_end(k)
+            if end is None:
+                if k == 0:
+                    return ParetoFront(problem.name, objectives, senses, (), (), 0.0, fs.nlp.solves - solves_before)
+                raise SolveError(f"the front's end for '{objectives[k]}' did not converge from any start")
+            ends.append(end)
+    finally:
+        if later is not None:
+            later.cancel()
     found: list[Analysis] = [a for _, a in ends]
     margins = np.array([[fs.margin(j, a) for j in range(n)] for a in found])
     if n == 2:

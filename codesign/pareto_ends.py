@@ -1,0 +1,125 @@
+"""A front's later ends solved in a forked child while the parent solves the first (issue 17).
+
+The ends of a front (:func:`codesign.pareto._end`, each a screened multi-start and a lexicographic
+stage) are a third of ``codesign pareto``'s solving, and end ``k`` depends on the ends before
+it only through the state they leave on the NLP: the grids' refinement slots
+(:meth:`codesign.nlp.CoDesignNLP.refine`).  :class:`LaterEnds` forks a child that solves ends
+1…n−1 from the state the parent has before end 0, exactly as the parent would after end 0
+*if end 0 refined no grid*, which is the common case.  The parent then checks that condition
+bit for bit: where end 0 refined a grid, the child's answers are dropped and the later ends are
+solved in the parent, as before.  Either way every number is the one the sequential code gives.
+
+The child hands back, per end, its design vector (or None: no start solved), and the state its
+last solve left (the slots, the duals that warm-start the front's first point, the bound
+multipliers and the solve count), which the parent takes over.  A child that fails or dies is
+the same as a dropped answer: the parent solves the later ends itself (and raises what they
+raise).  The child ignores Ctrl-C; the parent ends it (:meth:`LaterEnds.cancel`) on any way out.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import traceback
+
+import numpy as np
+
+__all__ = ["LaterEnds", "forkable"]
+
+
+def forkable() -> bool:
+    """Whether a child can be forked here (Linux: ``fork`` is the platform's own start method)."""
+    return sys.platform.startswith("linux")
+
+
+def _state(fs):
+    nlp = fs.nlp
+    return {"extra": {k: v.copy() for k, v in nlp.extra.items()}, "dual": getattr(fs, "_dual", None),
+            "lam_x": getattr(nlp, "last_lam_x", None), "solves": nlp.solves}
+
+
+def _work(conn, fs, n, solve_end):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends this process
+    try:
+        xs = []
+        for k in range(1, n):
+            got = solve_end(k)
+            xs.append(None if got is None else got[0])
+            if got is None:  # the parent raises for it, as the sequential code does
+                break
+        reply = ("ok", xs, _state(fs))
+    except BaseException:  # noqa: BLE001 - any failure: the parent solves the later ends itself
+        reply = ("error", traceback.format_exc(), None)
+    try:
+        conn.send(reply)
+    except OSError:  # the parent went away
+        pass
+
+
+class LaterEnds:
+    """Ends 1…n−1 of a front solved in a forked child (see the module docstring).
+
+    Parameters
+    ----------
+    fs : codesign.pareto._FrontSolver
+        The front's solver, in the state before end 0.
+    n : int
+        The number of objectives (ends).
+    solve_end : callable
+        ``solve_end(k)``: end k as the sequential code solves it, ``(x, analysis)`` or None.
+    """
+
+    def __init__(self, fs, n: int, solve_end):
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("fork")
+        self._conn, theirs = ctx.Pipe(duplex=False)
+        self._before = {k: v.copy() for k, v in fs.nlp.extra.items()}
+        self._solves = fs.nlp.solves
+        for stream in (sys.stdout, sys.stderr):  # the child inherits their buffers: empty them first
+            try:
+                stream.flush()
+            except (OSError, ValueError, AttributeError):
+                pass
+        self._proc = ctx.Process(target=_work, args=(theirs, fs, n, solve_end), name="codesign-ends", daemon=True)
+        self._proc.start()
+        theirs.close()
+
+    def result(self, fs):
+        """The child's design vectors of ends 1…n−1 (None entries: no start solved), its state taken
+        over by ``fs``; or None where they are not the sequential answers (end 0 refined a grid) or
+        the child failed: then solve them here."""
+        try:
+            same = all(np.array_equal(fs.nlp.extra[k], v) for k, v in self._before.items())
+            if not same:
+                return None
+            try:
+                kind, xs, state = self._conn.recv()
+            except (EOFError, OSError):
+                return None
+            if kind != "ok":
+                return None
+            nlp = fs.nlp
+            nlp.extra = state["extra"]
+            fs._dual = state["dual"]
+            if state["lam_x"] is not None:
+                nlp.last_lam_x = state["lam_x"]
+            nlp.solves += state["solves"] - self._solves
+            self.cancel(wait=True)  # it has answered: let it leave on its own
+            return xs
+        finally:
+            self.cancel()
+
+    def cancel(self, wait: bool = False) -> None:
+        """End the child (at once, or ``wait`` a moment for it to leave) and reap it."""
+        proc, self._proc = self._proc, None
+        if proc is None:
+            return
+        try:
+            if wait:
+                proc.join(5.0)
+            if proc.is_alive():
+                proc.terminate()
+            proc.join(5.0)
+        finally:
+            self._conn.close()

@@ -1,0 +1,74 @@
+"""A front's later ends solved in a forked child (codesign.pareto_ends, issue 17).
+
+Every check compares against the sequential route of the same front (``parallel_ends=False``,
+each end after the last in this process): the points' objective values, their metrics and
+the solve count are equal to the bit
+
+* when the child's answers are used (the common case: end 0 refines no grid);
+* when end 0 did refine a grid (simulated: the child's answers are dropped, the later ends
+  solved here);
+* when the child dies without a word (its answers missing: the same fallback).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from codesign import load_problem, pareto_ends, pareto_front
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _numbers(front):
+    return ([p.values for p in front.points], [tuple(p.analysis.metrics.items()) for p in front.points],
+            front.solves, front.hypervolume)
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return load_problem(ROOT / "problems" / "mit_leglab_prototype.yaml")
+
+
+@pytest.fixture(scope="module")
+def sequential(problem):
+    return _numbers(pareto_front(problem, points=25))
+
+
+def test_child_answers_are_the_sequential_ones(problem, sequential, monkeypatch):
+    used = []
+    real = pareto_ends.LaterEnds.result
+
+    def result(self, fs):
+        got = real(self, fs)
+        used.append(got is not None)
+        return got
+
+    monkeypatch.setattr(pareto_ends.LaterEnds, "result", result)
+    assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
+    assert used == [True]
+
+
+def test_dropped_when_end_zero_refined(problem, sequential, monkeypatch):
+    real = pareto_ends.LaterEnds.__init__
+
+    def init(self, fs, n, solve_end):
+        real(self, fs, n, solve_end)
+        key = next(iter(self._before))
+        self._before[key] = self._before[key] * 1.5  # as if end 0 had moved that grid's slots
+
+    monkeypatch.setattr(pareto_ends.LaterEnds, "__init__", init)
+    assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
+
+
+def test_a_dead_child_falls_back(problem, sequential, monkeypatch):
+    monkeypatch.setattr(pareto_ends, "_work", lambda *args: os._exit(3))
+    assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
+
+
+def test_other_task_same_numbers():
+    problem = load_problem(ROOT / "problems" / "quadruped_knee.yaml")
+    assert _numbers(pareto_front(problem, points=15, parallel_ends=True)) == _numbers(
+        pareto_front(problem, points=15))
