@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 import traceback
 
 import numpy as np
@@ -84,14 +85,18 @@ class LaterEnds:
         self._proc = ctx.Process(target=_work, args=(theirs, fs, n, solve_end), name="codesign-ends", daemon=True)
         self._proc.start()
         theirs.close()
+        self._start, self._n = time.perf_counter(), n
 
     def result(self, fs):
         """The child's design vectors of ends 1…n−1 (None entries: no start solved), its state taken
         over by ``fs``; or None where they are not the sequential answers (end 0 refined a grid) or
-        the child failed: then solve them here."""
+        the child failed or is far slower than end 0 was here: then solve them here."""
         try:
             same = all(np.array_equal(fs.nlp.extra[k], v) for k, v in self._before.items())
             if not same:
+                return None
+            # A child that hangs (never seen; a fork of a threaded process could) must not hang the command.
+            if not self._conn.poll(max(30.0, 20.0 * (time.perf_counter() - self._start) * (self._n - 1))):
                 return None
             try:
                 kind, xs, state = self._conn.recv()

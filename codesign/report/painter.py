@@ -44,6 +44,9 @@ METRIC = {"large_force_bandwidth": "omega_o", "impedance": "impedance_peak",
           "hydraulic_power": "hydraulic_power", "force_bandwidth": "closed_loop_bandwidth",
           "duty_mean_power": "duty_mean_power"}
 
+#: Seconds the command waits for the child's figure (it takes a tenth of a second) before it fails.
+WAIT = 120.0
+
 #: Set to "0" to draw the front's figure in the command's own process (no child).
 ENV = "CODESIGN_FIGURE_PROCESS"
 
@@ -158,6 +161,8 @@ class ChildPainter:
         """The PNG bytes of ``plot``, drawn in the child; raises :class:`FigureProcessError` should it fail."""
         try:
             self._conn.send(plot)
+            if not self._conn.poll(WAIT):  # a child that hangs (never seen) must not hang the command
+                raise FigureProcessError(f"the figure's process gave no figure within {WAIT:.0f} s")
             kind, payload = self._conn.recv()
         except (EOFError, OSError) as exc:
             self._proc.join(5.0)
