@@ -18,6 +18,7 @@ raise).  The child ignores Ctrl-C; the parent ends it (:meth:`LaterEnds.cancel`)
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -25,12 +26,18 @@ import traceback
 
 import numpy as np
 
-__all__ = ["LaterEnds", "forkable"]
+__all__ = ["ENV", "LaterEnds", "forkable"]
+
+
+#: Set to "0" for a command that forks no child: the front's figure drawn and every end solved in
+#: its own process (the one-process route, to compare against).
+ENV = "CODESIGN_FORK"
 
 
 def forkable() -> bool:
-    """Whether a child can be forked here (Linux: ``fork`` is the platform's own start method)."""
-    return sys.platform.startswith("linux")
+    """Whether a child may be forked here: Linux (``fork`` is the platform's own start method),
+    unless ``CODESIGN_FORK=0``."""
+    return sys.platform.startswith("linux") and os.environ.get(ENV, "1") != "0"
 
 
 def _state(fs):

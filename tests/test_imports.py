@@ -6,7 +6,7 @@ really imported:
 * ``import codesign.cli`` and ``codesign validate`` import none of scipy.optimize,
   cvxpy, matplotlib, dask;
 * ``codesign pareto`` imports matplotlib for its one figure (in the figure's child process, or in
-  its own with ``CODESIGN_FIGURE_PROCESS=0``), but not scipy.optimize (the dense check's polish is
+  its own with ``CODESIGN_FORK=0``), but not scipy.optimize (the dense check's polish is
   numpy), cvxpy (no GP) nor dask;
 * the task parses to the same SI values with pint's cache in a fresh folder (which
   pint creates), in a folder it cannot make, and over a cache whose files are
@@ -77,9 +77,9 @@ def test_cli_and_validate_import_nothing_heavy(args):
 @pytest.mark.parametrize("child", ["1", "0"], ids=["figure-process", "in-process"])
 def test_pareto_imports_matplotlib_only_for_its_figure(tmp_path, child):
     # With the figure's child process (codesign.report.painter) matplotlib is imported there, not in the
-    # command's own process; drawn in-process (CODESIGN_FIGURE_PROCESS=0) the command imports it itself.
+    # command's own process; drawn in-process (CODESIGN_FORK=0) the command imports it itself.
     code, modules = _imported("pareto", str(TASK), "--points", "5", "-o", str(tmp_path / "out"),
-                              CODESIGN_FIGURE_PROCESS=child)
+                              CODESIGN_FORK=child)
     assert code in (0, None)
     assert (tmp_path / "out" / "pareto.png").is_file()
     assert _loaded(modules, "matplotlib") == (child == "0")

@@ -16,8 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codesign import analyze, load_problem, pareto_front
-from codesign.report import painter as painter_mod
+from codesign import analyze, load_problem, pareto_ends, pareto_front
 from codesign.report import write_pareto
 from codesign.report.painter import (
     ChildPainter,
@@ -102,7 +101,7 @@ def test_command_fails_cleanly_when_the_child_fails(tmp_path, monkeypatch, capsy
     from codesign.report import figures
 
     monkeypatch.setattr(figures, "draw_front", _raise)
-    monkeypatch.setenv(painter_mod.ENV, "1")
+    monkeypatch.setenv(pareto_ends.ENV, "1")
     out = tmp_path / "out"
     code = main(["pareto", str(TASK), "--points", "5", "-o", str(out)])
     assert code != 0

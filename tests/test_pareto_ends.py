@@ -7,7 +7,9 @@ the solve count are equal to the bit
 * when the child's answers are used (the common case: end 0 refines no grid);
 * when end 0 did refine a grid (simulated: the child's answers are dropped, the later ends
   solved here);
-* when the child dies without a word (its answers missing: the same fallback).
+* when the child dies without a word (its answers missing: the same fallback);
+
+and the command's files are those of its one-process route (``CODESIGN_FORK=0``), byte for byte.
 """
 
 from __future__ import annotations
@@ -72,3 +74,21 @@ def test_other_task_same_numbers():
     problem = load_problem(ROOT / "problems" / "quadruped_knee.yaml")
     assert _numbers(pareto_front(problem, points=15, parallel_ends=True)) == _numbers(
         pareto_front(problem, points=15))
+
+
+def test_command_files_equal_the_one_process_route(tmp_path):
+    """``codesign pareto`` with its two children (figure, later ends) writes the bytes the
+    one-process route (``CODESIGN_FORK=0``) writes."""
+    import subprocess
+    import sys
+
+    got = {}
+    for fork in ("1", "0"):
+        out = tmp_path / f"fork{fork}"
+        env = {**os.environ, "PYTHONPATH": str(ROOT), pareto_ends.ENV: fork}
+        proc = subprocess.run([sys.executable, "-m", "codesign", "pareto", str(ROOT / "problems" / "quadruped_knee.yaml"),
+                               "--points", "30", "-o", str(out)], capture_output=True, text=True, env=env, cwd=ROOT,
+                              timeout=300, check=False)
+        assert proc.returncode == 0, proc.stderr
+        got[fork] = {name: (out / name).read_bytes() for name in ("pareto.csv", "pareto.json", "pareto.png")}
+    assert got["1"] == got["0"]

@@ -14,13 +14,12 @@ raised in the parent as :class:`FigureProcessError` inside the results writer, w
 commits nothing (:func:`codesign.report.files.write_atomically`); a child that died without a
 word is the same error.  The child ignores Ctrl-C (the parent handles it) and ends when its
 pipe closes, so it never outlives the command.  Where ``fork`` is not the platform's own
-(anything but Linux) the figure is drawn in the parent, as before.
+(anything but Linux), or with ``CODESIGN_FORK=0``, the figure is drawn in the parent, as before.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import signal
 import sys
 import traceback
@@ -47,8 +46,6 @@ METRIC = {"large_force_bandwidth": "omega_o", "impedance": "impedance_peak",
 #: Seconds the command waits for the child's figure (it takes a tenth of a second) before it fails.
 WAIT = 120.0
 
-#: Set to "0" to draw the front's figure in the command's own process (no child).
-ENV = "CODESIGN_FIGURE_PROCESS"
 
 
 class FigureProcessError(RuntimeError):
@@ -197,8 +194,10 @@ class ChildPainter:
 
 
 def front_painter():
-    """A painter for the front's figure: a forked child on Linux (unless ``CODESIGN_FIGURE_PROCESS=0``),
-    else this process."""
-    if sys.platform.startswith("linux") and os.environ.get(ENV, "1") != "0":
+    """A painter for the front's figure: a forked child on Linux (unless ``CODESIGN_FORK=0``,
+    :func:`codesign.pareto_ends.forkable`), else this process."""
+    from ..pareto_ends import forkable
+
+    if forkable():
         return ChildPainter()
     return InProcessPainter()
