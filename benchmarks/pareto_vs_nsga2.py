@@ -4,13 +4,18 @@ Usage: ``python benchmarks/pareto_vs_nsga2.py [--repeats 5] [--quick] [--task FI
 pymoo).  Prints a table, asserts nothing; a full run writes
 ``benchmarks/results/pareto_vs_nsga2.md``.
 
-Both sides run as fresh processes in the same run, interleaved (ours, then each NSGA-II
+Both sides run as fresh processes in the same run, interleaved (ours, ours in one process, then each NSGA-II
 budget, repeat after repeat) so that the load of a shared machine falls on both alike; the
 table gives the median wall time, its range and the 1-minute load average around the runs.
 
 * ours: ``python -m codesign pareto TASK --points 100 -o DIR`` (parsing, the NLP's
   feasibility phase — the GP only should it fail —, NLP build and solves, analysis, files and
-  figure: the whole command);
+  figure: the whole command).  The command forks two children (matplotlib's import and the
+  figure, :mod:`codesign.report.painter`; the front's later ends, :mod:`codesign.pareto_ends`)
+  and waits for both, so their CPU time is in its CPU column; with a free core they are off
+  its wall time.  The command forks them only with a core free (the load average); here it is
+  made to (``CODESIGN_FORK=1``), and its one-process route (``CODESIGN_FORK=0``, the same files)
+  is timed beside it;
 * NSGA-II: ``python benchmarks/_nsga2_run.py`` — pymoo's ``Problem`` with ``_evaluate(X, out)``
   on whole populations, the model vectorised in numpy (exact metrics: batched polynomial
   roots of eqs 13–14's magnitudes), every requirement a constraint, given the task's numbers
@@ -102,24 +107,26 @@ def _cpu():
     return r.ru_utime + r.ru_stime
 
 
-def timed(cmd):
+def timed(cmd, **env):
     """(wall s, CPU s, load) of one whole process: CPU = user + system of it and the children it waited for.
 
     On a shared machine the wall time grows with the others' load; the CPU time much less so.
     """
     load, cpu = os.getloadavg()[0], _cpu()
     start = time.perf_counter()
-    proc = subprocess.run(cmd, check=False, capture_output=True, text=True, cwd=ROOT, env=_env())
+    proc = subprocess.run(cmd, check=False, capture_output=True, text=True, cwd=ROOT, env={**_env(), **env})
     wall = time.perf_counter() - start
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(map(str, cmd))}: exit {proc.returncode}\n{proc.stderr[-3000:]}")
     return wall, _cpu() - cpu, (load + os.getloadavg()[0]) / 2
 
 
-def run_ours(task: Path, points: int):
+def run_ours(task: Path, points: int, fork: str = "1"):
+    """Our command; ``fork="0"``: its one-process route (``CODESIGN_FORK=0``: no figure process, the
+    ends solved one after the other), the same files."""
     with tempfile.TemporaryDirectory() as tmp:
         wall, cpu, load = timed([sys.executable, "-m", "codesign", "pareto", str(task), "--points", str(points),
-                                 "-o", tmp])
+                                 "-o", tmp], CODESIGN_FORK=fork)
         meta = json.loads((Path(tmp) / "pareto.json").read_text())
         with open(Path(tmp) / "pareto.csv") as fh:
             rows = list(csv.DictReader(fh))
@@ -204,13 +211,14 @@ def main() -> None:
         numbers = Path(tmp) / "task.json"
         numbers.write_text(json.dumps(task_numbers(problem)))
         check_model(problem, task_numbers(problem))
-        ours, nsga, rand = [], {g: [] for g in gens}, []
+        ours, single, nsga, rand = [], [], {g: [] for g in gens}, []
         for r in range(repeats):
             ours.append(run_ours(args.task, points))
+            single.append(run_ours(args.task, points, fork="0"))
             for g in gens:
                 nsga[g].append(run_runner(numbers, "--generations", g, "--population", pop, "--seed", r + 1))
             rand.append(run_runner(numbers, "--random", budget, "--seed", r + 1))
-            print(f"repeat {r + 1}/{repeats}: ours {ours[-1]['wall']:.2f} s, "
+            print(f"repeat {r + 1}/{repeats}: ours {ours[-1]['wall']:.2f} s (one process {single[-1]['wall']:.2f} s), "
                   + ", ".join(f"NSGA-II {g} gen {nsga[g][-1]['wall']:.2f} s" for g in gens)
                   + f" (load {ours[-1]['load']:.2f})", file=sys.stderr)
     front = ours[len(ours) // 2]  # the fronts are deterministic; any repeat serves as the exact front
@@ -219,6 +227,11 @@ def main() -> None:
     ours_hv = hypervolume(nondominated(exact), np.asarray(reference))
     rows.append((f"ε-constraint, `codesign pareto --points {points}`", [o["wall"] for o in ours],
                  [o["cpu"] for o in ours], None, [o["load"] for o in ours], front["evaluations"], [ours_hv], [0.0], [0.0], [0.0], [len(exact)], [0]))
+    if any(not np.array_equal(o["y"], exact) for o in ours + single):
+        raise SystemExit("our front differs between repeats or between the forked and the one-process route")
+    rows.append(("the same, one process (`CODESIGN_FORK=0`)", [o["wall"] for o in single],
+                 [o["cpu"] for o in single], None, [o["load"] for o in single], front["evaluations"], [ours_hv], [0.0],
+                 [0.0], [0.0], [len(exact)], [0]))
 
     def method(name, runs):
         hv, med, worst, best, n, bad = [], [], [], [], [], []
@@ -250,9 +263,11 @@ def main() -> None:
                      f"| {int(statistics.median(n))} "
                      f"| {max(bad)} |")
     ours_wall, ours_cpu = statistics.median(rows[0][1]), statistics.median(rows[0][2])
+    one_wall, one_cpu = statistics.median(rows[1][1]), statistics.median(rows[1][2])
     ratios = [f"- `codesign pareto --points {points}` / NSGA-II {g} generations (whole processes, medians): "
-              f"wall **{ours_wall / statistics.median(r[1]):.2f}×**, CPU {ours_cpu / statistics.median(r[2]):.2f}×"
-              for g, r in zip(gens, rows[1:])]
+              f"wall **{ours_wall / statistics.median(r[1]):.2f}×**, CPU {ours_cpu / statistics.median(r[2]):.2f}× "
+              f"(one process: wall {one_wall / statistics.median(r[1]):.2f}×, CPU {one_cpu / statistics.median(r[2]):.2f}×)"
+              for g, r in zip(gens, rows[2:])]
     target = gens[len(gens) // 2]
     head = (f"Task: `{args.task.relative_to(ROOT) if args.task.is_relative_to(ROOT) else args.task}` — max ω_o, "
             f"min impedance peak, every requirement a constraint. {repeats} repeats, interleaved, each NSGA-II "

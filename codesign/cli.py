@@ -458,14 +458,16 @@ def _cmd_pareto(args) -> int:
 
         return cli_pareto(args, problem, _checked_output(args, _FRONT_FILES))
     out = _checked_output(args, _FRONT_FILES)
-    forked = {"parallel_ends": True}  # the ends after the first in a forked child (codesign.pareto_ends)
+    from .pareto_ends import worth_forking
+    from .report.painter import front_painter
+
+    fork = worth_forking()  # children only with a core free (issue 17; the same files either way)
+    forked = {"parallel_ends": fork}  # the ends after the first in a forked child (codesign.pareto_ends)
     if problem.tolerances:  # issue 14: a front of worst-case metrics
         from .robust_front import robust_front as pareto_front
 
         forked = {}
-    from .report.painter import front_painter
-
-    painter = front_painter()  # matplotlib's import in a child while the front is solved (issue 17)
+    painter = front_painter(fork)  # matplotlib's import in a child while the front is solved
     try:
         front = pareto_front(problem, objectives=args.objectives, points=args.points,
                              progress=_Progress("Pareto front"), **forked)

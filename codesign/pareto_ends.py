@@ -18,6 +18,7 @@ raise).  The child ignores Ctrl-C; the parent ends it (:meth:`LaterEnds.cancel`)
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -26,11 +27,12 @@ import traceback
 
 import numpy as np
 
-__all__ = ["ENV", "LaterEnds", "forkable"]
+__all__ = ["ENV", "LaterEnds", "forkable", "worth_forking"]
 
 
-#: Set to "0" for a command that forks no child: the front's figure drawn and every end solved in
-#: its own process (the one-process route, to compare against).
+#: "0": the command forks no child (the front's figure drawn and every end solved in its own process:
+#: the one-process route, to compare against); "1": it forks them whatever the load; unset: only with a
+#: core free (:func:`worth_forking`).
 ENV = "CODESIGN_FORK"
 
 
@@ -38,6 +40,24 @@ def forkable() -> bool:
     """Whether a child may be forked here: Linux (``fork`` is the platform's own start method),
     unless ``CODESIGN_FORK=0``."""
     return sys.platform.startswith("linux") and os.environ.get(ENV, "1") != "0"
+
+
+def worth_forking() -> bool:
+    """Whether the command's children may pay off: :func:`forkable`, and a core free by the 1-minute
+    load average (below the core count less a half), unless ``CODESIGN_FORK=1`` asks for them anyway.
+
+    A child saves wall time only on a free core; on a saturated machine it costs its fork (about
+    5 % more CPU) for nothing.  The files are the same either way (tests/test_pareto_ends.py).
+    """
+    if not forkable():
+        return False
+    if os.environ.get(ENV) == "1":
+        return True
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        return True
+    return load < (os.cpu_count() or 1) - 0.5
 
 
 def _state(fs):
@@ -48,6 +68,7 @@ def _state(fs):
 
 def _work(conn, fs, n, solve_end):
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends this process
+    gc.freeze()  # the objects it inherits are never scanned here: their pages stay shared with the parent's
     try:
         xs = []
         for k in range(1, n):

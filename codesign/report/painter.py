@@ -14,11 +14,13 @@ raised in the parent as :class:`FigureProcessError` inside the results writer, w
 commits nothing (:func:`codesign.report.files.write_atomically`); a child that died without a
 word is the same error.  The child ignores Ctrl-C (the parent handles it) and ends when its
 pipe closes, so it never outlives the command.  Where ``fork`` is not the platform's own
-(anything but Linux), or with ``CODESIGN_FORK=0``, the figure is drawn in the parent, as before.
+(anything but Linux), with ``CODESIGN_FORK=0``, or with no core free (the load average; see
+:func:`codesign.pareto_ends.worth_forking`), the figure is drawn in the parent, as before.
 """
 
 from __future__ import annotations
 
+import gc
 import math
 import signal
 import sys
@@ -119,6 +121,7 @@ class InProcessPainter:
 def _child(conn) -> None:
     """The child's work: import the figure modules, then draw the one plot it is sent."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C, and closes the pipe
+    gc.freeze()  # the objects it inherits are never scanned here: their pages stay shared with the parent's
     try:
         from .figures import draw_front, render
 
@@ -193,11 +196,12 @@ class ChildPainter:
             self._conn.close()
 
 
-def front_painter():
-    """A painter for the front's figure: a forked child on Linux (unless ``CODESIGN_FORK=0``,
-    :func:`codesign.pareto_ends.forkable`), else this process."""
-    from ..pareto_ends import forkable
+def front_painter(fork: bool | None = None):
+    """A painter for the front's figure: a forked child where ``fork`` (by default
+    :func:`codesign.pareto_ends.worth_forking`: Linux, a core free, unless ``CODESIGN_FORK``
+    says otherwise), else this process."""
+    from ..pareto_ends import forkable, worth_forking
 
-    if forkable():
+    if (worth_forking() if fork is None else fork and forkable()):
         return ChildPainter()
     return InProcessPainter()
