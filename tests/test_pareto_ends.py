@@ -76,6 +76,12 @@ def test_other_task_same_numbers():
         pareto_front(problem, points=15))
 
 
+def test_three_objectives_two_ends_in_the_child(problem):
+    objectives = ("large_force_bandwidth", "impedance", "hydraulic_power")
+    assert _numbers(pareto_front(problem, objectives, points=9, parallel_ends=True)) == _numbers(
+        pareto_front(problem, objectives, points=9))
+
+
 def test_command_files_equal_the_one_process_route(tmp_path):
     """``codesign pareto`` with its two children (figure, later ends) writes the bytes the
     one-process route (``CODESIGN_FORK=0``) writes."""
