@@ -45,6 +45,11 @@ def _old_route(front, problem, recommended=None, baseline=None, context=None) ->
     return render(front_figure(front, problem, recommended, baseline, context), svg=False)[1]
 
 
+def test_three_objective_child_png_is_the_in_process_png(problem):
+    front = pareto_front(problem, ("large_force_bandwidth", "impedance", "hydraulic_power"), points=9)
+    assert ChildPainter().png(front_plot(front, problem)) == _old_route(front, problem)
+
+
 @pytest.mark.parametrize("marks", [False, True], ids=["plain", "marked"])
 def test_child_png_is_the_in_process_png(problem, front, marks):
     args = (front.points[3].analysis, analyze(problem), front) if marks else (None, None, None)
@@ -74,11 +79,11 @@ def test_front_plot_draws_the_fronts_numbers(problem, front):
                        [base.metrics["omega_o"] / (2 * np.pi), base.metrics["impedance_peak"] * 1e-3])
 
 
-def _raise(plot):
+def _raise(plot, axes=None):
     raise ValueError("drawing went wrong on purpose")
 
 
-def _die(plot):
+def _die(plot, axes=None):
     os._exit(3)
 
 

@@ -79,8 +79,8 @@ class _Figures:
 #: ``plt.subplots`` and ``plt.close`` for the report's figures (the sections import it from here).
 plt = _Figures()
 
-__all__ = ["front_figure", "draw_front", "window_figure", "bode_figure", "force_speed_figure", "simulation_figure",
-           "sweep_figure", "render", "FIGURES"]
+__all__ = ["front_figure", "front_axes", "draw_front", "FRONT_SIZE", "window_figure", "bode_figure",
+           "force_speed_figure", "simulation_figure", "sweep_figure", "render", "FIGURES"]
 
 # A fixed salt and no date: the same results draw the same bytes, so reports can be diffed.
 plt.rcParams.update({"svg.fonttype": "path", "svg.hashsalt": "codesign", "font.size": 9, "axes.grid": True,
@@ -135,11 +135,22 @@ _MARK_STYLES = {"recommended": dict(marker="*", ms=14, color="#2ca02c"),
                 "baseline": dict(marker="s", ms=8, color="#ff7f0e")}
 
 
-def draw_front(plot):
-    """The figure of a :class:`codesign.report.painter.FrontPlot` (see :func:`front_figure`)."""
+#: The front figure's size (inches).
+FRONT_SIZE = (6.2, 4.4)
+
+
+def front_axes():
+    """The front figure's empty canvas and axes (``plt.subplots``), which :func:`draw_front` fills:
+    made ahead by the figure's child process, while it waits for the numbers."""
+    return plt.subplots(figsize=FRONT_SIZE)
+
+
+def draw_front(plot, axes=None):
+    """The figure of a :class:`codesign.report.painter.FrontPlot` (see :func:`front_figure`), on
+    ``axes`` (``(fig, ax)`` from :func:`front_axes`, unused so far) or on new ones."""
     o = plot.objectives
     (xl, xf, _), (yl, yf, _) = _AXES[o[0]], _AXES[o[1]]
-    fig, ax = plt.subplots(figsize=(6.2, 4.4))
+    fig, ax = axes if axes is not None else front_axes()
     if plot.context is not None:
         cv = plot.context
         ax.plot(cv[:, 0] * xf, cv[:, 1] * yf, "-", lw=1.0, color="0.6",

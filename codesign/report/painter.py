@@ -123,12 +123,13 @@ def _child(conn) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C, and closes the pipe
     gc.freeze()  # the objects it inherits are never scanned here: their pages stay shared with the parent's
     try:
-        from .figures import draw_front, render
+        from .figures import draw_front, front_axes, render
 
+        axes = front_axes()  # made while the parent still solves: they do not depend on the numbers
         plot = conn.recv()
         if plot is None:  # the command had no figure to draw
             return
-        reply = ("png", render(draw_front(plot), svg=False)[1])
+        reply = ("png", render(draw_front(plot, axes), svg=False)[1])
     except EOFError:  # the parent went away: nothing to draw for
         return
     except BaseException:  # noqa: BLE001 - every failure goes back to the parent, which raises it
