@@ -458,16 +458,28 @@ def _cmd_pareto(args) -> int:
 
         return cli_pareto(args, problem, _checked_output(args, _FRONT_FILES))
     out = _checked_output(args, _FRONT_FILES)
+    from .pareto_ends import worth_forking
+    from .report.painter import front_painter
+
+    fork = worth_forking()  # children only with a core free (issue 17; the same files either way)
+    forked = {"parallel_ends": fork}  # the ends after the first in a forked child (codesign.pareto_ends)
     if problem.tolerances:  # issue 14: a front of worst-case metrics
         from .robust_front import robust_front as pareto_front
-    front = pareto_front(problem, objectives=args.objectives, points=args.points, progress=_Progress("Pareto front"))
-    try:
-        from . import analyze
 
-        baseline = analyze(problem)
-    except SpecError:
-        baseline = None
-    out = write_pareto(front, problem, out, baseline=baseline)
+        forked = {}
+    painter = front_painter(fork)  # matplotlib's import in a child while the front is solved
+    try:
+        front = pareto_front(problem, objectives=args.objectives, points=args.points,
+                             progress=_Progress("Pareto front"), **forked)
+        try:
+            from . import analyze
+
+            baseline = analyze(problem)
+        except SpecError:
+            baseline = None
+        out = write_pareto(front, problem, out, baseline=baseline, painter=painter)
+    finally:
+        painter.close()
     print(front_summary(front))
     print(f"\nwritten: {out / 'pareto.csv'}, {out / 'pareto.json'}, {out / 'pareto.png'}")
     return EXIT_OK if front.points else EXIT_INFEASIBLE

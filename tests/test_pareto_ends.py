@@ -1,0 +1,100 @@
+"""A front's later ends solved in a forked child (codesign.pareto_ends, issue 17).
+
+Every check compares against the sequential route of the same front (``parallel_ends=False``,
+each end after the last in this process): the points' objective values, their metrics and
+the solve count are equal to the bit
+
+* when the child's answers are used (the common case: end 0 refines no grid);
+* when end 0 did refine a grid (simulated: the child's answers are dropped, the later ends
+  solved here);
+* when the child dies without a word (its answers missing: the same fallback);
+
+and the command's files are those of its one-process route (``CODESIGN_FORK=0``), byte for byte.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from codesign import load_problem, pareto_ends, pareto_front
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _numbers(front):
+    return ([p.values for p in front.points], [tuple(p.analysis.metrics.items()) for p in front.points],
+            front.solves, front.hypervolume)
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return load_problem(ROOT / "problems" / "mit_leglab_prototype.yaml")
+
+
+@pytest.fixture(scope="module")
+def sequential(problem):
+    return _numbers(pareto_front(problem, points=25))
+
+
+def test_child_answers_are_the_sequential_ones(problem, sequential, monkeypatch):
+    used = []
+    real = pareto_ends.LaterEnds.result
+
+    def result(self, fs):
+        got = real(self, fs)
+        used.append(got is not None)
+        return got
+
+    monkeypatch.setattr(pareto_ends.LaterEnds, "result", result)
+    assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
+    assert used == [True]
+
+
+def test_dropped_when_end_zero_refined(problem, sequential, monkeypatch):
+    real = pareto_ends.LaterEnds.__init__
+
+    def init(self, fs, n, solve_end):
+        real(self, fs, n, solve_end)
+        key = next(iter(self._before))
+        self._before[key] = self._before[key] * 1.5  # as if end 0 had moved that grid's slots
+
+    monkeypatch.setattr(pareto_ends.LaterEnds, "__init__", init)
+    assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
+
+
+def test_a_dead_child_falls_back(problem, sequential, monkeypatch):
+    monkeypatch.setattr(pareto_ends, "_work", lambda *args: os._exit(3))
+    assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
+
+
+def test_other_task_same_numbers():
+    problem = load_problem(ROOT / "problems" / "quadruped_knee.yaml")
+    assert _numbers(pareto_front(problem, points=15, parallel_ends=True)) == _numbers(
+        pareto_front(problem, points=15))
+
+
+def test_three_objectives_two_ends_in_the_child(problem):
+    objectives = ("large_force_bandwidth", "impedance", "hydraulic_power")
+    assert _numbers(pareto_front(problem, objectives, points=9, parallel_ends=True)) == _numbers(
+        pareto_front(problem, objectives, points=9))
+
+
+def test_command_files_equal_the_one_process_route(tmp_path):
+    """``codesign pareto`` with its two children (figure, later ends) writes the bytes the
+    one-process route (``CODESIGN_FORK=0``) writes."""
+    import subprocess
+    import sys
+
+    got = {}
+    for fork in ("1", "0"):
+        out = tmp_path / f"fork{fork}"
+        env = {**os.environ, "PYTHONPATH": str(ROOT), pareto_ends.ENV: fork}
+        proc = subprocess.run([sys.executable, "-m", "codesign", "pareto", str(ROOT / "problems" / "quadruped_knee.yaml"),
+                               "--points", "30", "-o", str(out)], capture_output=True, text=True, env=env, cwd=ROOT,
+                              timeout=300, check=False)
+        assert proc.returncode == 0, proc.stderr
+        got[fork] = {name: (out / name).read_bytes() for name in ("pareto.csv", "pareto.json", "pareto.png")}
+    assert got["1"] == got["0"]
