@@ -236,7 +236,10 @@ def solution_fronts(solution, progress=None):
     hold = {n: w * lvl - 1e-7 for n, lvl in solution.levels.items() if n not in objectives
             for w in [weights[n]] if w * lvl > 1e-6}
     scen = solution.robust.coords
-    through = robust_front(problem, progress=progress, hold=hold, start=solution.analysis.design.to_dict(),
-                           include=solution.analysis, scenarios=scen)
-    plain = robust_front(problem, points=12, scenarios=scen) if hold else None
+    start = solution.analysis.design.to_dict()
+    through = robust_front(problem, progress=progress, hold=hold, start=start, include=solution.analysis,
+                           scenarios=scen)
+    # The plain front's ends start from the recommendation too (it meets every requirement on the
+    # scenarios, and more: the plain front drops the holds), the multi-start only should that fail.
+    plain = robust_front(problem, points=12, scenarios=scen, start=start) if hold else None
     return through, plain

@@ -503,3 +503,20 @@ def test_catalog_parts_of_a_toleranced_task_meet_every_requirement_on_the_box(tm
     assert box.min() >= -1e-6
     # the worst case is the closed form's whichever spring (force and speed do not see it)
     assert math.exp(box[:, 0].min()) == pytest.approx(0.9 * math.sqrt(10e6 * 1e-4 / 500.0), rel=1e-4)
+
+
+@pytest.mark.xdist_group("test_robust:knee_solved")
+def test_report_plain_front_from_the_recommendation_is_the_multi_started_one(knee_solved):
+    """The report's plain worst-case front starts its ends from the recommendation (issue 17): the same
+    front as the multi-start from the hypercube, which it replaced, finds."""
+    from codesign.robust_front import robust_front, solution_fronts
+
+    p, sol = knee_solved
+    _, plain = solution_fronts(sol)
+    cold = robust_front(p, points=12, scenarios=sol.robust.coords)
+    assert len(plain.points) == len(cold.points) >= 3
+    for got, want in zip(plain.points, cold.points):
+        assert got.values == pytest.approx(want.values, rel=1e-7)
+        assert got.design == pytest.approx(want.design, rel=1e-6)
+    assert plain.hypervolume == pytest.approx(cold.hypervolume, rel=1e-7)
+    assert plain.solves < cold.solves
