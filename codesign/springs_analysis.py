@@ -20,12 +20,13 @@ from .metrics import margin_of
 from .robust_batch import metrics_of
 from .spec import LOOP_SHAPE_REQUIREMENTS, Problem
 
-__all__ = ["DENSE_FORCES", "ProfileAnalysis", "analyze_profile", "analyze_profiles"]
+__all__ = ["DENSE_FORCES", "OperatingAnalyses", "ProfileAnalysis", "analyze_profile", "analyze_profiles"]
 
 #: Forces of the dense check per requirement range.
 DENSE_FORCES = 201
 _FLOOR = -20.0  # ln margin of an unstable or undefined metric
 _WHOLE_RANGE = (*LOOP_SHAPE_REQUIREMENTS, "force_resolution")  # held over |F| ≤ max_force
+_MEMO_MAX = 256  # analyses an OperatingAnalyses keeps (SLSQP's repeats are a few calls apart)
 
 
 @dataclass(frozen=True)
@@ -121,3 +122,45 @@ def analyze_profiles(problem: Problem, designs, *, smooth: bool = False, dense: 
             margins[r.name], worst_force[r.name], per[r.name] = m, F, tuple(pairs)
         out.append(ProfileAnalysis(values, profile, margins, worst_force, per))
     return out
+
+
+class OperatingAnalyses:
+    """The smoothed analyses at the operating forces of a search's points, each point analysed once.
+
+    SLSQP evaluates its constraint at a point and then differentiates it there: SciPy's
+    ``approx_derivative`` evaluates the centre again (its ``f0``), and the step in the level ``t``
+    leaves the design, hence its analysis, unchanged; a run's first analysis (its start) is its
+    first evaluation's too.  About a third of a spring solve's analyses were such repeats.  A repeat
+    is the same computation on the same numbers (a point's figures do not depend on the rest of
+    its batch, :func:`analyze_profiles`), so it is returned from here, the same object.
+
+    Parameters
+    ----------
+    problem : Problem
+    values_of : callable
+        A point's design (SI) from its scaled coordinates ``u``.
+    extra : dict
+        The search's added operating forces by requirement, read at each call: where they have
+        changed since the last, every kept analysis is dropped.
+    """
+
+    def __init__(self, problem: Problem, values_of, extra: Mapping[str, tuple]):
+        self.problem, self.values_of, self.extra = problem, values_of, extra
+        self._memo: dict[bytes, ProfileAnalysis] = {}
+        self._state: tuple | None = None
+        self.computed = 0  # analyses made (not returned from the memo)
+
+    def __call__(self, us) -> list[ProfileAnalysis]:
+        """The analyses (``smooth``, at the operating forces) at each of the scaled points ``us``."""
+        state = tuple(sorted(self.extra.items()))
+        if state != self._state or len(self._memo) > _MEMO_MAX:
+            self._memo.clear()
+            self._state = state
+        keys = [np.ascontiguousarray(u, dtype=float).tobytes() for u in us]
+        missing = {k: u for k, u in zip(keys, us) if k not in self._memo}
+        if missing:
+            got = analyze_profiles(self.problem, [self.values_of(u) for u in missing.values()], smooth=True,
+                                   dense=False, extra=self.extra)
+            self._memo.update(zip(missing, got))
+            self.computed += len(got)
+        return [self._memo[k] for k in keys]

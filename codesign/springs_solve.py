@@ -35,6 +35,7 @@ from .springs_analysis import (
     _FLOOR,
     _WHOLE_RANGE,
     DENSE_FORCES,
+    OperatingAnalyses,
     ProfileAnalysis,
     _max_force,
     analyze_profile,
@@ -148,6 +149,8 @@ class _Search:
         # where the ranges overlap it is one more row, ln k_stiff − ln k_soft ≥ 0, after the requirements'.
         spring = problem.spring or {}
         self.ordered = spring.get("type") == "dual_rate" and spring["stiff_rate"][0] < spring["soft_rate"][1]
+        # Each point's smoothed analysis once, however often SLSQP and its differences ask for it.
+        self.analyses = OperatingAnalyses(problem, self.values_of, self.extra)
 
     def values_of(self, u) -> dict:
         v = dict(self.fixed_values)
@@ -160,13 +163,11 @@ class _Search:
         return {n: logs[n] / self.weights.get(n, 1.0) for n in self.names}
 
     def rows(self, z, held, active):
-        a = analyze_profile(self.problem, self.values_of(z[:-1]), smooth=True, dense=False, extra=self.extra)
-        return self._rows_of(a, z, held, active)
+        return self._rows_of(self.analyses([z[:-1]])[0], z, held, active)
 
     def rows_many(self, zs, held, active) -> list:
         """:meth:`rows` at several points, their plants analysed together (a finite-difference Jacobian's)."""
-        analyses = analyze_profiles(self.problem, [self.values_of(z[:-1]) for z in zs], smooth=True, dense=False,
-                                    extra=self.extra)
+        analyses = self.analyses([z[:-1] for z in zs])
         return [self._rows_of(a, z, held, active) for a, z in zip(analyses, zs)]
 
     def _rows_of(self, a, z, held, active):
@@ -193,7 +194,7 @@ class _Search:
         """Maximise ``t`` from ``u0``; SLSQP's result (its status is counted, the exact check decides)."""
         from scipy.optimize import minimize
 
-        a0 = analyze_profile(self.problem, self.values_of(u0), smooth=True, dense=False, extra=self.extra)
+        a0 = self.analyses([np.asarray(u0, dtype=float)])[0]
         t0 = min(self.levels(a0)[n] for n in active)
         z0 = np.concatenate([u0, [max(min(t0, _LEVEL_CAP), -30.0)]])
         from .springs_jacobian import slsqp_jacobian

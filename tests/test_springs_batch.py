@@ -37,3 +37,50 @@ def test_batched_rows_and_jacobian_equal_slsqps_own():
     for z in points:
         own = approx_derivative(fun, z, method="2-point", abs_step=_epsilon, bounds=old_bound_to_new(bounds))
         np.testing.assert_array_equal(jac(z), own)
+
+
+def _fresh(search, us):
+    """The analyses at ``us`` computed anew, as the search made them before it kept them."""
+    from codesign.springs_analysis import analyze_profiles
+
+    return analyze_profiles(search.problem, [search.values_of(u) for u in us], smooth=True, dense=False,
+                            extra=search.extra)
+
+
+def _figures(a):
+    return {n: [(F, m.margin) for F, m in pairs] for n, pairs in a.per_force.items()}
+
+
+def test_kept_analyses_are_fresh_ones_and_follow_the_added_forces():
+    search = _Search(load_problem(TASK))
+    rng = np.random.default_rng(11)
+    us = [rng.random(len(search.free)) for _ in range(3)]
+    first = search.analyses(us)
+    again = search.analyses([us[1], us[0].copy(), us[2]])  # repeats (a copy: the same numbers)
+    assert again[0] is first[1] and again[1] is first[0] and search.analyses.computed == 3
+    for got, u in zip(first, us):
+        assert _figures(got) == _figures(_fresh(search, [u])[0])
+    # an added operating force changes the analysis: nothing kept from before it
+    name = search.names[0]
+    search.extra[name] = (0.5 * first[0].worst_force[name] + 1.0,)
+    after = search.analyses(us[:1])
+    assert search.analyses.computed == 4
+    assert _figures(after[0]) == _figures(_fresh(search, us[:1])[0])
+
+
+def test_an_slsqp_run_with_kept_analyses_is_the_run_without():
+    problem = load_problem(TASK)
+    search, plain = _Search(problem), _Search(problem)
+    made = []
+
+    def every(us):  # every evaluation computed, as before
+        made.extend(us)
+        return _fresh(plain, us)
+
+    plain.analyses = every
+    active = tuple(search.weights)
+    u0 = np.full(len(search.free), 0.5)
+    got, want = search.run(u0, {}, active), plain.run(u0, {}, active)
+    np.testing.assert_array_equal(got.x, want.x)
+    assert (got.status, got.nit, got.nfev) == (want.status, want.nit, want.nfev)
+    assert search.analyses.computed < len(made)
