@@ -149,9 +149,13 @@ def _peak(N: np.ndarray, D: np.ndarray, upper=None) -> np.ndarray:
     return best
 
 
-def _dynamic(kappa, I, V, band) -> dict:
+def _dynamic(kappa, I, V, band, wanted=_DYNAMIC) -> dict:
     """The loop metrics of :func:`codesign.metrics._ideal_metrics`, over ``omega_o`` (frequencies
-    normalised, the impedance over the spring rate), one row per plant."""
+    normalised, the impedance over the spring rate), one row per plant.
+
+    ``wanted``: the closed-loop bandwidth only if named there (the other three share the crossover
+    and the peaks' denominator, and a loop-shape requirement is every task's); NaN otherwise.
+    """
     n = len(V)
     a, b = kappa * I, kappa * V
     V2 = _sq(V)
@@ -160,11 +164,12 @@ def _dynamic(kappa, I, V, band) -> dict:
     N_T = np.column_stack([_sq(b) * _sq(I), _sq(b)])
     N_Z = np.column_stack([np.zeros(n), np.zeros(n), V2, np.ones(n)])
     # metrics._closed_loop_bandwidth: the first positive root where 2N_T − D turns negative
-    h = _sub(2.0 * N_T, D)
-    rows, x = _positive_roots(h)
-    falls = _horner(h[rows], x * (1.0 + 1e-7)) < 0.0
-    first = np.full(n, math.inf)
-    np.minimum.at(first, rows[falls], x[falls])
+    first = np.full(n, math.inf if "closed_loop_bandwidth" in wanted else math.nan)
+    if "closed_loop_bandwidth" in wanted:  # a nonlinear spring's task may bound no bandwidth
+        h = _sub(2.0 * N_T, D)
+        rows, x = _positive_roots(h)
+        falls = _horner(h[rows], x * (1.0 + 1e-7)) < 0.0
+        np.minimum.at(first, rows[falls], x[falls])
     # plant.crossover_polynomial: its single positive root is the unit-gain crossover
     kVI = b * I
     cross = np.column_stack([-_sq(kVI), -_sq(b), V2, np.ones(n)])
@@ -227,7 +232,7 @@ def plants_supported(problem: Problem, plants) -> bool:
     return all(r.metric in SUPPORTED_METRICS for r in problem.requirements)
 
 
-def ideal_metrics(problem: Problem, plants) -> dict[str, np.ndarray]:
+def ideal_metrics(problem: Problem, plants, wanted=None) -> dict[str, np.ndarray]:
     """The metrics of :data:`SUPPORTED_METRICS` of many plants of the paper's model, one entry per plant.
 
     Parameters
@@ -236,6 +241,9 @@ def ideal_metrics(problem: Problem, plants) -> dict[str, np.ndarray]:
         Supplies the power point's force and the impedance band, as :func:`codesign.metrics.evaluate`.
     plants : sequence of mapping, or mapping of arrays
         Design keys to SI values: one mapping per plant, or one array (or float) per key.
+    wanted : collection of str, optional
+        The metrics the caller reads; the closed-loop bandwidth is computed only if it is among them
+        (NaN otherwise).  Every metric by default.
 
     Returns
     -------
@@ -276,7 +284,7 @@ def ideal_metrics(problem: Problem, plants) -> dict[str, np.ndarray]:
         metrics["speed_at_power_point"] = np.full(n, math.nan)
     if any(r.metric in _DYNAMIC for r in problem.requirements):
         band = (impedance.band if impedance else omega_o) / omega_o
-        dyn = _dynamic(metrics["kappa"], metrics["I"], V, band)
+        dyn = _dynamic(metrics["kappa"], metrics["I"], V, band, _DYNAMIC if wanted is None else frozenset(wanted))
         dyn["closed_loop_bandwidth"] = dyn["closed_loop_bandwidth"] * omega_o
         dyn["impedance_peak"] = k_s * dyn["impedance_peak"]
         metrics.update(dyn)
@@ -295,7 +303,7 @@ def margins(problem: Problem, values: Mapping[str, float], points: np.ndarray) -
     coords = {t.name: points[:, j] for j, t in enumerate(problem.tolerances)}
     built = scenarios.toleranced_values(problem, dict(values), coords)
     built = {k: np.broadcast_to(np.asarray(v, dtype=float), (n,)) for k, v in built.items() if v is not None}
-    metrics = ideal_metrics(problem, built)
+    metrics = ideal_metrics(problem, built, {r.metric for r in problem.requirements})
     if not problem.requirements:
         return np.zeros((n, 0))
     return np.column_stack([_margin(r, metrics[r.metric]) for r in problem.requirements])
@@ -314,6 +322,6 @@ def metrics_of(problem: Problem, plants: Mapping) -> dict:
     designs = [{n: float(plants[k][n]) for n in names if plants[k].get(n) is not None} for k in keys]
     if not plants_supported(problem, designs):
         return {k: evaluate(problem, Design.from_mapping(d)).metrics for k, d in zip(keys, designs)}
-    arrays = ideal_metrics(problem, designs)
-    wanted = {r.metric for r in problem.requirements if r.metric in arrays}
+    wanted = {r.metric for r in problem.requirements if r.metric in SUPPORTED_METRICS}
+    arrays = ideal_metrics(problem, designs, wanted)
     return {k: {m: float(arrays[m][i]) for m in wanted} for i, k in enumerate(keys)}

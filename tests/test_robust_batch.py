@@ -47,10 +47,13 @@ def _values(problem, design):
 
 
 @pytest.mark.parametrize("design", DESIGNS)
-@pytest.mark.parametrize("variant", ["as written", "objective rows", "no power, no sensor, no impedance"])
+@pytest.mark.parametrize("variant", ["as written", "objective rows", "no power, no sensor, no impedance",
+                                     "no force bandwidth"])
 def test_batched_margins_match_the_one_at_a_time_route(design, variant):
     if variant == "no power, no sensor, no impedance":
         problem = _task(power=None, impedance=None, force_resolution=None, sensor_resolution=None)
+    elif variant == "no force bandwidth":  # the closed-loop bandwidth is then not computed
+        problem = _task(force_bandwidth=None)
     else:
         problem = _task()
     if variant == "objective rows":
