@@ -48,6 +48,7 @@ __all__ = [
     "described",
     "format_scenario",
     "margins_at",
+    "margins_at_many",
     "margins_each",
     "report",
     "solve",
@@ -95,6 +96,16 @@ def margins_at(problem: Problem, values: Mapping[str, float], points: np.ndarray
     # The paper's model: every point at once, the same arithmetic on arrays (codesign.robust_batch).
     fast = batched(base, design.to_dict(), points)
     return fast if fast is not None else margins_each(problem, values, points)
+
+
+def margins_at_many(problem: Problem, designs, points: np.ndarray) -> list[np.ndarray]:
+    """:func:`margins_at` of each of several designs at the same points: in the paper's model all their
+    plants at once (:func:`codesign.robust_batch.margins_many`, each design's figures to the last bit)."""
+    from .robust_batch import margins_many
+
+    base = replace(problem, scenarios=())
+    fast = margins_many(base, [Design.from_mapping(v).to_dict() for v in designs], points)
+    return fast if fast is not None else [margins_at(problem, v, points) for v in designs]
 
 
 def margins_each(problem: Problem, values: Mapping[str, float], points: np.ndarray) -> np.ndarray:

@@ -33,7 +33,8 @@ import numpy as np
 from . import plant, scenarios
 from .spec import Problem
 
-__all__ = ["SUPPORTED_METRICS", "ideal_metrics", "margins", "metrics_of", "plants_supported", "supported"]
+__all__ = ["SUPPORTED_METRICS", "ideal_metrics", "margins", "margins_many", "metrics_of", "plants_supported",
+           "supported"]
 
 _STATIC = ("omega_o", "V", "max_force", "no_load_speed", "speed_at_power_point", "max_power",
            "hydraulic_power", "force_resolution", "spring_travel")
@@ -307,6 +308,38 @@ def margins(problem: Problem, values: Mapping[str, float], points: np.ndarray) -
     if not problem.requirements:
         return np.zeros((n, 0))
     return np.column_stack([_margin(r, metrics[r.metric]) for r in problem.requirements])
+
+
+def margins_many(problem: Problem, designs, points: np.ndarray) -> list[np.ndarray] | None:
+    """:func:`margins` of each of several designs at the same box points, every plant analysed at once.
+
+    Each design's plants are built as :func:`margins` builds them (its own floats, the points' arrays),
+    then all are analysed in one batch: a plant's figures do not depend on the rest of its batch, so each
+    design's array is :func:`margins`' to the last bit, for one call's overhead instead of one per design
+    (a front's point checks, :func:`codesign.robust_front.robust_front`).
+
+    Returns None when the task is not :func:`supported` for every design (or their plants' keys differ).
+    """
+    designs = [dict(v) for v in designs]
+    if not designs:
+        return []
+    if not all(supported(problem, v) for v in designs):
+        return None
+    points = np.asarray(points, dtype=float).reshape(-1, len(problem.tolerances))
+    n = points.shape[0]
+    coords = {t.name: points[:, j] for j, t in enumerate(problem.tolerances)}
+    built = []
+    for values in designs:
+        one = scenarios.toleranced_values(problem, values, coords)
+        built.append({k: np.broadcast_to(np.asarray(v, dtype=float), (n,)) for k, v in one.items() if v is not None})
+    if any(set(b) != set(built[0]) for b in built):
+        return None
+    together = {k: np.concatenate([b[k] for b in built]) for k in built[0]}
+    metrics = ideal_metrics(problem, together, {r.metric for r in problem.requirements})
+    if not problem.requirements:
+        return [np.zeros((n, 0)) for _ in designs]
+    allm = np.column_stack([_margin(r, metrics[r.metric]) for r in problem.requirements])
+    return [allm[i * n:(i + 1) * n] for i in range(len(designs))]
 
 
 def metrics_of(problem: Problem, plants: Mapping) -> dict:

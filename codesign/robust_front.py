@@ -43,7 +43,8 @@ from .pareto import (
 )
 from .spec import Problem, Requirement
 
-__all__ = ["FRONT_SAMPLES", "ROUNDS", "choose_parts_robust", "robust_front", "solution_fronts", "worst_objectives"]
+__all__ = ["FRONT_SAMPLES", "ROUNDS", "choose_parts_robust", "robust_front", "solution_fronts", "worst_objectives",
+           "worst_objectives_many"]
 
 #: Interior samples of each front point's check (besides every vertex).
 FRONT_SAMPLES = 100
@@ -72,12 +73,21 @@ def worst_objectives(problem: Problem, values: Mapping[str, float], objectives: 
 
     Returns (requirement margins, points × requirements; objective values, points × objectives).
     """
+    return worst_objectives_many(problem, [values], objectives, points)[0]
+
+
+def worst_objectives_many(problem: Problem, designs, objectives: Sequence[str],
+                          points: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`worst_objectives` of each of several designs, their plants analysed together
+    (:func:`codesign.robust.margins_at_many`: each design's figures are its own to the last bit)."""
     aug = _augmented(problem, objectives)
-    m = robust.margins_at(aug, values, points)
     n = len(problem.requirements)
     senses = [OBJECTIVES[o][1] for o in objectives]
-    vals = np.array([[_value(x, s) for x, s in zip(row, senses)] for row in m[:, n:]])
-    return m[:, :n], vals
+    out = []
+    for m in robust.margins_at_many(aug, designs, points):
+        vals = np.array([[_value(x, s) for x, s in zip(row, senses)] for row in m[:, n:]])
+        out.append((m[:, :n], vals))
+    return out
 
 
 def _worst(vals: np.ndarray, senses) -> np.ndarray:
@@ -127,9 +137,11 @@ def robust_front(problem: Problem, objectives: Sequence[str] | None = None, poin
         front = pareto_front(replace(base, scenarios=tuple(scen)), objectives, points, progress, hold, start)
         solves += front.solves
         checked, added = [], False
-        for pt in front.points:
-            rm, ov = worst_objectives(base, pt.design, objectives, box)
-            _, ov_s = worst_objectives(base, pt.design, objectives, _rows(base, scen))
+        # Every point on the box and on the scenarios, in one batch (each point's figures its own).
+        at = np.vstack([box, _rows(base, scen)])
+        figures = worst_objectives_many(base, [pt.design for pt in front.points], objectives, at)
+        for pt, (rm_all, ov_all) in zip(front.points, figures):
+            rm, ov, ov_s = rm_all[:len(box)], ov_all[:len(box)], ov_all[len(box):]
             checked.append((pt, rm, ov))
             new = [int(np.argmin(rm[:, j])) for j in range(rm.shape[1]) if rm[:, j].min() < 1.0 - _TOL]
             w_box, w_scen = _worst(ov, senses), _worst(ov_s, senses)
@@ -190,7 +202,8 @@ def _valued(analysis, objectives, worst):
 
 
 def _rows(problem: Problem, scen) -> np.ndarray:
-    return np.array([[c[t.name] for t in problem.tolerances] for c in scen], dtype=float)
+    return np.array([[c[t.name] for t in problem.tolerances] for c in scen], dtype=float).reshape(
+        -1, len(problem.tolerances))
 
 
 def choose_parts_robust(problem: Problem, progress=None):

@@ -73,6 +73,38 @@ def test_batched_margins_match_the_one_at_a_time_route(design, variant):
     np.testing.assert_array_equal(robust.margins_at(problem, values, pts), fast)
 
 
+@pytest.mark.parametrize("variant", ["as written", "objective rows"])
+def test_several_designs_checked_together_are_each_checked_alone(variant):
+    """A front's point checks in one batch (margins_many) against margins of each design alone."""
+    problem = _task()
+    if variant == "objective rows":
+        problem = robust_front._augmented(problem, ("large_force_bandwidth", "impedance"))
+    designs = [_values(problem, d) for d in DESIGNS]
+    pts = robust.box_points(problem, 40, seed=9)
+    together = robust_batch.margins_many(problem, designs, pts)
+    assert together is not None and len(together) == len(designs)
+    for got, values in zip(together, designs):
+        np.testing.assert_array_equal(got, robust_batch.margins(problem, values, pts))
+    for got, values in zip(robust.margins_at_many(problem, designs, pts), designs):
+        np.testing.assert_array_equal(got, robust.margins_at(problem, values, pts))
+    # the objective values too, as the front reads them
+    objectives = ("large_force_bandwidth", "impedance")
+    base = _task()
+    for (rm, ov), values in zip(robust_front.worst_objectives_many(base, designs, objectives, pts), designs):
+        rm1, ov1 = robust_front.worst_objectives(base, values, objectives, pts)
+        np.testing.assert_array_equal(rm, rm1)
+        np.testing.assert_array_equal(ov, ov1)
+
+
+def test_several_completed_plants_are_left_to_the_one_at_a_time_route():
+    problem = _task()
+    designs = [_values(problem, d) | {"rod_diameter": 0.006} for d in DESIGNS[:2]]
+    pts = robust.box_points(problem, 2)
+    assert robust_batch.margins_many(problem, designs, pts) is None
+    for got, values in zip(robust.margins_at_many(problem, designs, pts), designs):
+        np.testing.assert_array_equal(got, robust.margins_each(problem, values, pts))
+
+
 def test_the_completed_plant_is_left_to_the_one_at_a_time_route():
     problem = _task()
     values = _values(problem, DESIGNS[0]) | {"rod_diameter": 0.006}
