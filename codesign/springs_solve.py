@@ -327,7 +327,12 @@ def linear_comparison(problem: Problem) -> dict:
     """The best linear spring's leximin on the same task, or ``"infeasible"``."""
     from .optimize import solve
 
-    sol = solve(linear_problem(problem))
+    linear = linear_problem(problem)
+    # Only the verdict and the closest design are read here, not the relaxations (each re-solved, about
+    # half of this solve); where the closest design comes from a relaxation, they are computed after all.
+    sol = solve(linear, diagnose=False)
+    if sol.status != "optimal" and sol.analysis is None:
+        sol = solve(linear)
     out = {"status": sol.status, "leximin": list(sol.leximin) if sol.status == "optimal" else "infeasible"}
     if sol.analysis is not None:
         out["spring_rate"] = sol.analysis.design.spring_rate

@@ -84,3 +84,20 @@ def test_an_slsqp_run_with_kept_analyses_is_the_run_without():
     np.testing.assert_array_equal(got.x, want.x)
     assert (got.status, got.nit, got.nfev) == (want.status, want.nit, want.nfev)
     assert search.analyses.computed < len(made)
+
+
+def test_the_linear_comparison_without_relaxations_is_the_diagnosed_ones():
+    """linear_comparison skips the relaxations of an infeasible linear spring: its numbers are those of
+    the full solve with its diagnosis (the route it replaced)."""
+    import math
+
+    from codesign.optimize import solve
+    from codesign.springs_solve import _FLOOR, linear_comparison, linear_problem
+
+    problem = load_problem(TASK)
+    got = linear_comparison(problem)
+    sol = solve(linear_problem(problem))  # with the diagnosis, as before
+    assert sol.status == got["status"] == "infeasible" and got["leximin"] == "infeasible"
+    assert got["spring_rate"] == sol.analysis.design.spring_rate
+    logs = [math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR for m in sol.analysis.requirements.values()]
+    assert got["closest_smallest_log_margin"] == min(logs)
