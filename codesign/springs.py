@@ -209,10 +209,13 @@ def profile_of(problem, values: Mapping[str, float]) -> Profile:
                    transition_force=values["transition_force"])
 
 
-def design_at_force(values: Mapping[str, float], profile: Profile, force: float, smooth: bool = False) -> dict:
-    """The linear plant at one operating force: ``spring_rate = k(F)``, ``I`` scaled (module docstring)."""
+def design_at_force(values: Mapping[str, float], profile: Profile, force: float, smooth: bool = False,
+                    rate: float | None = None) -> dict:
+    """The linear plant at one operating force: ``spring_rate = k(F)``, ``I`` scaled (module docstring);
+    ``rate``: ``profile.stiffness(force, smooth)`` when the caller has it already."""
     out = {k: v for k, v in values.items() if k not in SPRING_KEYS}
-    k0, kF = profile.rate_at_zero if not smooth else profile.stiffness(0.0, True), profile.stiffness(force, smooth)
+    k0 = profile.rate_at_zero if not smooth else profile.stiffness(0.0, True)
+    kF = profile.stiffness(force, smooth) if rate is None else rate
     out["spring_rate"] = kF
     out["I"] = values["I"] * k0 / kF
     return out

@@ -101,13 +101,14 @@ def analyze_profiles(problem: Problem, designs, *, smooth: bool = False, dense: 
                   for r in problem.requirements if r.metric != "spring_travel"}
         # Keyed by k(F): only the spring rate and I (fixed by it) move with force, and most forces
         # of a range share a rate (a dual rate is piecewise constant away from its transition).
+        # The plant (design_at_force, whose rate is this k(F)) is built once per rate.
         rate_at: dict[float, float] = {}
         for fs in forces.values():
             for F in fs:
                 if F not in rate_at:
-                    at = springs.design_at_force(values, profile, F, smooth)
-                    rate_at[F] = at["spring_rate"]
-                    plants.setdefault((j, at["spring_rate"]), at)
+                    rate_at[F] = rate = profile.stiffness(F, smooth)
+                    if (j, rate) not in plants:
+                        plants[(j, rate)] = springs.design_at_force(values, profile, F, smooth, rate)
         prepared.append((values, profile, forces, rate_at))
     table = metrics_of(problem, plants)
     out = []
@@ -116,8 +117,11 @@ def analyze_profiles(problem: Problem, designs, *, smooth: bool = False, dense: 
         for r in problem.requirements:
             if r.metric == "spring_travel":  # the deflection at the largest force, on the profile
                 pairs = [(_max_force(values), margin_of(r, abs(profile.deflection(_max_force(values)))))]
-            else:
-                pairs = [(F, margin_of(r, table[j, rate_at[F]][r.metric])) for F in forces[r.name]]
+            else:  # one Margin per rate: the forces of a rate share its metric, hence its margin
+                by_rate: dict[float, object] = {}
+                for rate in {rate_at[F] for F in forces[r.name]}:
+                    by_rate[rate] = margin_of(r, table[j, rate][r.metric])
+                pairs = [(F, by_rate[rate_at[F]]) for F in forces[r.name]]
             F, m = min(pairs, key=lambda p: -math.inf if p[1].margin is None else p[1].margin)
             margins[r.name], worst_force[r.name], per[r.name] = m, F, tuple(pairs)
         out.append(ProfileAnalysis(values, profile, margins, worst_force, per))

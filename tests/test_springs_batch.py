@@ -101,3 +101,30 @@ def test_the_linear_comparison_without_relaxations_is_the_diagnosed_ones():
     assert got["spring_rate"] == sol.analysis.design.spring_rate
     logs = [math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR for m in sol.analysis.requirements.values()]
     assert got["closest_smallest_log_margin"] == min(logs)
+
+
+def test_operating_force_margins_against_a_plant_per_force():
+    """analyze_profile (one plant per rate, one Margin per rate) against a plant built and evaluated for
+    every (requirement, force) pair on its own: the same figures to the last bit."""
+    from codesign import springs
+    from codesign.metrics import Design, evaluate, margin_of
+    from codesign.springs_analysis import _forces_for, analyze_profile
+
+    problem = load_problem(TASK)
+    search = _Search(problem)
+    rng = np.random.default_rng(21)
+    for smooth, dense in ((True, False), (False, True)):
+        values = search.values_of(rng.random(len(search.free)))
+        got = analyze_profile(problem, values, smooth=smooth, dense=dense)
+        profile = springs.profile_of(problem, values)
+        at_zero = dict(values, spring_rate=profile.stiffness(0.0, smooth))
+        for r in problem.requirements:
+            if r.metric == "spring_travel":
+                continue
+            want = []
+            for F in _forces_for(problem, at_zero, profile, r, {}, dense):
+                plant = springs.design_at_force(at_zero, profile, F, smooth)
+                names = {k: v for k, v in plant.items() if k in Design.__dataclass_fields__}
+                metric = evaluate(problem, Design.from_mapping(names)).metrics[r.metric]
+                want.append((F, margin_of(r, metric)))
+            assert got.per_force[r.name] == tuple(want), r.name
