@@ -130,8 +130,30 @@ def _positive_roots(c: np.ndarray, upper=math.inf):
     return rows[ok], x[ok]
 
 
-def _peak(N: np.ndarray, D: np.ndarray, upper=None) -> np.ndarray:
-    """Row by row, max N/D over 0 ≤ x ≤ upper (:func:`codesign.metrics._peak`); None: no upper end."""
+def _positive_roots_of(stacks) -> list:
+    """:func:`_positive_roots` (no upper end) of each of several stacks of polynomials of one width, found
+    in one call: each row's roots are its own whatever else is in the batch (its companion matrix is
+    its own, and the order of the pairs found is not read: their minima and maxima are), and one
+    call's overhead is most of a few plants' root finding.  Returns each stack's (row, x)."""
+    rows, x = _positive_roots(np.vstack(stacks))
+    out, start = [], 0
+    for c in stacks:
+        mine = (rows >= start) & (rows < start + c.shape[0])
+        out.append((rows[mine] - start, x[mine]))
+        start += c.shape[0]
+    return out
+
+
+def _stationary(N: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """The numerator of d(N/D)/dx: N'D − ND'."""
+    return _sub(_mul(_deriv(N), D), _mul(N, _deriv(D)))
+
+
+def _peak(N: np.ndarray, D: np.ndarray, upper=None, roots=None) -> np.ndarray:
+    """Row by row, max N/D over 0 ≤ x ≤ upper (:func:`codesign.metrics._peak`); None: no upper end.
+
+    ``roots``: the positive roots (row, x) of :func:`_stationary` when the caller found them (no upper end).
+    """
     n = N.shape[0]
     best = np.zeros(n)
 
@@ -143,8 +165,9 @@ def _peak(N: np.ndarray, D: np.ndarray, upper=None) -> np.ndarray:
 
     everyone = np.arange(n)
     offer(everyone, np.zeros(n))
-    stationary = _sub(_mul(_deriv(N), D), _mul(N, _deriv(D)))
-    offer(*_positive_roots(stationary, math.inf if upper is None else upper))
+    if roots is None:
+        roots = _positive_roots(_stationary(N, D), math.inf if upper is None else upper)
+    offer(*roots)
     if upper is not None:
         offer(everyone, np.broadcast_to(np.asarray(upper, dtype=float), (n,)).copy())
     return best
@@ -164,23 +187,27 @@ def _dynamic(kappa, I, V, band, wanted=_DYNAMIC) -> dict:
     D = np.column_stack([V2 * (a * a), V2 * (-2.0 * a) + b * b, V2 - 2.0 * b, np.ones(n)])
     N_T = np.column_stack([_sq(b) * _sq(I), _sq(b)])
     N_Z = np.column_stack([np.zeros(n), np.zeros(n), V2, np.ones(n)])
-    # metrics._closed_loop_bandwidth: the first positive root where 2N_T − D turns negative
-    first = np.full(n, math.inf if "closed_loop_bandwidth" in wanted else math.nan)
-    if "closed_loop_bandwidth" in wanted:  # a nonlinear spring's task may bound no bandwidth
-        h = _sub(2.0 * N_T, D)
-        rows, x = _positive_roots(h)
-        falls = _horner(h[rows], x * (1.0 + 1e-7)) < 0.0
-        np.minimum.at(first, rows[falls], x[falls])
     # plant.crossover_polynomial: its single positive root is the unit-gain crossover
     kVI = b * I
     cross = np.column_stack([-_sq(kVI), -_sq(b), V2, np.ones(n)])
-    rows, x = _positive_roots(cross)
+    # The crossover's, the resonance peak's stationary points and (if wanted) the bandwidth's: one width
+    # (four coefficients), their roots found together.
+    bandwidth = "closed_loop_bandwidth" in wanted  # a nonlinear spring's task may bound no bandwidth
+    h = _sub(2.0 * N_T, D)
+    found = _positive_roots_of([cross, _stationary(N_T, D)] + ([h] if bandwidth else []))
+    # metrics._closed_loop_bandwidth: the first positive root where 2N_T − D turns negative
+    first = np.full(n, math.inf if bandwidth else math.nan)
+    if bandwidth:
+        rows, x = found[2]
+        falls = _horner(h[rows], x * (1.0 + 1e-7)) < 0.0
+        np.minimum.at(first, rows[falls], x[falls])
+    rows, x = found[0]
     x_c = np.full(n, math.nan)
     np.fmin.at(x_c, rows, x)
     L = plant.response_expressions(kappa, I, V, np.sqrt(x_c))
     phase = 180.0 + np.degrees(_scalar(_atan2, L["L_im"], L["L_re"]))
     return {"closed_loop_bandwidth": np.sqrt(first),
-            "resonance_peak_db": 10.0 * _scalar(_log10, _peak(N_T, D)),
+            "resonance_peak_db": 10.0 * _scalar(_log10, _peak(N_T, D, roots=found[1])),
             "phase_margin_deg": np.mod(phase + 180.0, 360.0) - 180.0,
             "impedance_peak": np.sqrt(_peak(N_Z, D, _sq(band)))}
 
