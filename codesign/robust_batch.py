@@ -130,12 +130,20 @@ def _positive_roots(c: np.ndarray, upper=math.inf):
     return rows[ok], x[ok]
 
 
-def _positive_roots_of(stacks) -> list:
-    """:func:`_positive_roots` (no upper end) of each of several stacks of polynomials of one width, found
-    in one call: each row's roots are its own whatever else is in the batch (its companion matrix is
-    its own, and the order of the pairs found is not read: their minima and maxima are), and one
-    call's overhead is most of a few plants' root finding.  Returns each stack's (row, x)."""
-    rows, x = _positive_roots(np.vstack(stacks))
+def _positive_roots_of(stacks, uppers=None) -> list:
+    """:func:`_positive_roots` of each of several stacks of polynomials (``uppers``: each stack's upper
+    end, scalar or per row; none by default), found in one call.  Each row's roots are its own whatever
+    else is in the batch: its companion matrix is its own (trailing zero coefficients trimmed, so a
+    narrower stack is padded with zeros at the high end), Horner's rule on a padded row is exact (its
+    leading zeros stay zero at a finite x), and the order of the pairs found is not read (their minima
+    and maxima are).  One call's overhead is most of a few plants' root finding.  Returns each stack's
+    (row, x)."""
+    width = max(c.shape[1] for c in stacks)
+    padded = [np.hstack([c, np.zeros((c.shape[0], width - c.shape[1]))]) if c.shape[1] < width else c
+              for c in stacks]
+    uppers = [math.inf] * len(stacks) if uppers is None else uppers
+    upper = np.concatenate([np.broadcast_to(np.asarray(u, dtype=float), (c.shape[0],)) for c, u in zip(stacks, uppers)])
+    rows, x = _positive_roots(np.vstack(padded), upper)
     out, start = [], 0
     for c in stacks:
         mine = (rows >= start) & (rows < start + c.shape[0])
@@ -152,7 +160,7 @@ def _stationary(N: np.ndarray, D: np.ndarray) -> np.ndarray:
 def _peak(N: np.ndarray, D: np.ndarray, upper=None, roots=None) -> np.ndarray:
     """Row by row, max N/D over 0 ≤ x ≤ upper (:func:`codesign.metrics._peak`); None: no upper end.
 
-    ``roots``: the positive roots (row, x) of :func:`_stationary` when the caller found them (no upper end).
+    ``roots``: the positive roots (row, x) of :func:`_stationary` below ``upper``, when the caller found them.
     """
     n = N.shape[0]
     best = np.zeros(n)
@@ -190,15 +198,15 @@ def _dynamic(kappa, I, V, band, wanted=_DYNAMIC) -> dict:
     # plant.crossover_polynomial: its single positive root is the unit-gain crossover
     kVI = b * I
     cross = np.column_stack([-_sq(kVI), -_sq(b), V2, np.ones(n)])
-    # The crossover's, the resonance peak's stationary points and (if wanted) the bandwidth's: one width
-    # (four coefficients), their roots found together.
+    # The crossover's, the two peaks' stationary points and (if wanted) the bandwidth's roots, together.
     bandwidth = "closed_loop_bandwidth" in wanted  # a nonlinear spring's task may bound no bandwidth
-    h = _sub(2.0 * N_T, D)
-    found = _positive_roots_of([cross, _stationary(N_T, D)] + ([h] if bandwidth else []))
+    h, band2 = _sub(2.0 * N_T, D), _sq(band)
+    found = _positive_roots_of([cross, _stationary(N_T, D), _stationary(N_Z, D)] + ([h] if bandwidth else []),
+                               [math.inf, math.inf, band2, math.inf])
     # metrics._closed_loop_bandwidth: the first positive root where 2N_T − D turns negative
     first = np.full(n, math.inf if bandwidth else math.nan)
     if bandwidth:
-        rows, x = found[2]
+        rows, x = found[3]
         falls = _horner(h[rows], x * (1.0 + 1e-7)) < 0.0
         np.minimum.at(first, rows[falls], x[falls])
     rows, x = found[0]
@@ -209,7 +217,7 @@ def _dynamic(kappa, I, V, band, wanted=_DYNAMIC) -> dict:
     return {"closed_loop_bandwidth": np.sqrt(first),
             "resonance_peak_db": 10.0 * _scalar(_log10, _peak(N_T, D, roots=found[1])),
             "phase_margin_deg": np.mod(phase + 180.0, 360.0) - 180.0,
-            "impedance_peak": np.sqrt(_peak(N_Z, D, _sq(band)))}
+            "impedance_peak": np.sqrt(_peak(N_Z, D, band2, roots=found[2]))}
 
 
 def _sq(x: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ figures to rounding and the same worst point per requirement.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -138,3 +139,19 @@ def test_a_nonlinear_springs_operating_forces_match_one_evaluate_each(monkeypatc
             each = springs_solve.analyze_profile(problem, values, smooth=smooth, dense=dense)
         assert fast.per_force == each.per_force  # every (force, Margin), to the last bit
         assert fast.worst_force == each.worst_force
+
+
+def test_roots_found_together_are_each_stacks_own():
+    """Stacks of polynomials of several widths (padded with zeros) and upper ends, their roots found in one
+    call, against one call per stack: the same (row, root) pairs to the last bit."""
+    rng = np.random.default_rng(4)
+    stacks = [rng.normal(size=(7, 4)), rng.normal(size=(5, 6)), rng.normal(size=(6, 2))]
+    stacks[1][2, 4:] = 0.0  # a row whose own degree is lower (trailing zeros, as polyroots trims)
+    stacks[0][3] = [1.0, -3.0, 3.0, -1.0]  # a triple root at 1
+    uppers = [math.inf, rng.uniform(0.5, 3.0, size=5), 2.0]
+    together = robust_batch._positive_roots_of(stacks, uppers)
+    assert all(len(rows) > 0 for rows, _ in together)
+    for c, u, (rows, x) in zip(stacks, uppers, together):
+        want_rows, want_x = robust_batch._positive_roots(c, u)
+        got = sorted(zip(rows.tolist(), x.tolist()))
+        assert got == sorted(zip(want_rows.tolist(), want_x.tolist()))
