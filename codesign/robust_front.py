@@ -239,7 +239,8 @@ def solution_fronts(solution, progress=None):
     """:func:`codesign.review.fronts` of a robust solution: the worst-case front through it, and the plain one.
 
     As there, the weighted requirements that are not objectives are held at the solution's (worst-case)
-    margins so that the recommendation lies on the first front; both start from its scenarios.
+    margins so that the recommendation lies on the first front; both start from its scenarios, their ends
+    from its design (the multi-start only should that fail).
     """
     if solution.status != "optimal":
         return None, None
