@@ -143,12 +143,12 @@ class OperatingAnalyses:
     problem : Problem
     values_of : callable
         A point's design (SI) from its scaled coordinates ``u``.
-    extra : dict
-        The search's added operating forces by requirement, read at each call: where they have
-        changed since the last, every kept analysis is dropped.
+    extra : callable
+        The search's added operating forces by requirement (a mapping), asked for at each call: where
+        they have changed since the last, every kept analysis is dropped.
     """
 
-    def __init__(self, problem: Problem, values_of, extra: Mapping[str, tuple]):
+    def __init__(self, problem: Problem, values_of, extra):
         self.problem, self.values_of, self.extra = problem, values_of, extra
         self._memo: dict[bytes, ProfileAnalysis] = {}
         self._state: tuple | None = None
@@ -156,7 +156,8 @@ class OperatingAnalyses:
 
     def __call__(self, us) -> list[ProfileAnalysis]:
         """The analyses (``smooth``, at the operating forces) at each of the scaled points ``us``."""
-        state = tuple(sorted(self.extra.items()))
+        extra = self.extra()
+        state = tuple(sorted(extra.items()))
         if state != self._state or len(self._memo) > _MEMO_MAX:
             self._memo.clear()
             self._state = state
@@ -164,7 +165,7 @@ class OperatingAnalyses:
         missing = {k: u for k, u in zip(keys, us) if k not in self._memo}
         if missing:
             got = analyze_profiles(self.problem, [self.values_of(u) for u in missing.values()], smooth=True,
-                                   dense=False, extra=self.extra)
+                                   dense=False, extra=extra)
             self._memo.update(zip(missing, got))
             self.computed += len(got)
         return [self._memo[k] for k in keys]

@@ -150,7 +150,7 @@ class _Search:
         spring = problem.spring or {}
         self.ordered = spring.get("type") == "dual_rate" and spring["stiff_rate"][0] < spring["soft_rate"][1]
         # Each point's smoothed analysis once, however often SLSQP and its differences ask for it.
-        self.analyses = OperatingAnalyses(problem, self.values_of, self.extra)
+        self.analyses = OperatingAnalyses(problem, self.values_of, lambda: self.extra)
 
     def values_of(self, u) -> dict:
         v = dict(self.fixed_values)
@@ -468,8 +468,8 @@ def baseline_values(problem: Problem) -> dict:
     errors += [(f"baseline.{p.name}", f"missing (design.{p.name} is a range, so analyze needs a value)")
                for p in problem.parameters if p.name != "spring_rate" and p.name not in values]
     if not errors and problem.spring["type"] == "dual_rate" and values["stiff_rate"] < values["soft_rate"]:
-        errors.append(("baseline.stiff_rate", f"expected at least baseline.soft_rate ({values['soft_rate']:.6g} N/m), "
-                       f"got {values['stiff_rate']:.6g} N/m"))
+        errors.append(("baseline.stiff_rate", (f"expected at least baseline.soft_rate ({values['soft_rate']:.6g} "
+                                               f"N/m), got {values['stiff_rate']:.6g} N/m")))
     if errors:
         raise SpecError(problem.source, errors)
     return values
