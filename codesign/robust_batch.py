@@ -33,7 +33,8 @@ import numpy as np
 from . import plant, scenarios
 from .spec import Problem
 
-__all__ = ["SUPPORTED_METRICS", "ideal_metrics", "margins", "metrics_of", "plants_supported", "supported"]
+__all__ = ["SUPPORTED_METRICS", "ideal_metrics", "margins", "margins_many", "metrics_of", "plants_supported",
+           "supported"]
 
 _STATIC = ("omega_o", "V", "max_force", "no_load_speed", "speed_at_power_point", "max_power",
            "hydraulic_power", "force_resolution", "spring_travel")
@@ -129,8 +130,38 @@ def _positive_roots(c: np.ndarray, upper=math.inf):
     return rows[ok], x[ok]
 
 
-def _peak(N: np.ndarray, D: np.ndarray, upper=None) -> np.ndarray:
-    """Row by row, max N/D over 0 ≤ x ≤ upper (:func:`codesign.metrics._peak`); None: no upper end."""
+def _positive_roots_of(stacks, uppers=None) -> list:
+    """:func:`_positive_roots` of each of several stacks of polynomials (``uppers``: each stack's upper
+    end, scalar or per row; none by default), found in one call.  Each row's roots are its own whatever
+    else is in the batch: its companion matrix is its own (trailing zero coefficients trimmed, so a
+    narrower stack is padded with zeros at the high end), Horner's rule on a padded row is exact (its
+    leading zeros stay zero at a finite x), and the order of the pairs found is not read (their minima
+    and maxima are).  One call's overhead is most of a few plants' root finding.  Returns each stack's
+    (row, x)."""
+    width = max(c.shape[1] for c in stacks)
+    padded = [np.hstack([c, np.zeros((c.shape[0], width - c.shape[1]))]) if c.shape[1] < width else c
+              for c in stacks]
+    uppers = [math.inf] * len(stacks) if uppers is None else uppers
+    upper = np.concatenate([np.broadcast_to(np.asarray(u, dtype=float), (c.shape[0],)) for c, u in zip(stacks, uppers)])
+    rows, x = _positive_roots(np.vstack(padded), upper)
+    out, start = [], 0
+    for c in stacks:
+        mine = (rows >= start) & (rows < start + c.shape[0])
+        out.append((rows[mine] - start, x[mine]))
+        start += c.shape[0]
+    return out
+
+
+def _stationary(N: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """The numerator of d(N/D)/dx: N'D − ND'."""
+    return _sub(_mul(_deriv(N), D), _mul(N, _deriv(D)))
+
+
+def _peak(N: np.ndarray, D: np.ndarray, upper=None, roots=None) -> np.ndarray:
+    """Row by row, max N/D over 0 ≤ x ≤ upper (:func:`codesign.metrics._peak`); None: no upper end.
+
+    ``roots``: the positive roots (row, x) of :func:`_stationary` below ``upper``, when the caller found them.
+    """
     n = N.shape[0]
     best = np.zeros(n)
 
@@ -142,16 +173,21 @@ def _peak(N: np.ndarray, D: np.ndarray, upper=None) -> np.ndarray:
 
     everyone = np.arange(n)
     offer(everyone, np.zeros(n))
-    stationary = _sub(_mul(_deriv(N), D), _mul(N, _deriv(D)))
-    offer(*_positive_roots(stationary, math.inf if upper is None else upper))
+    if roots is None:
+        roots = _positive_roots(_stationary(N, D), math.inf if upper is None else upper)
+    offer(*roots)
     if upper is not None:
         offer(everyone, np.broadcast_to(np.asarray(upper, dtype=float), (n,)).copy())
     return best
 
 
-def _dynamic(kappa, I, V, band) -> dict:
+def _dynamic(kappa, I, V, band, wanted=_DYNAMIC) -> dict:
     """The loop metrics of :func:`codesign.metrics._ideal_metrics`, over ``omega_o`` (frequencies
-    normalised, the impedance over the spring rate), one row per plant."""
+    normalised, the impedance over the spring rate), one row per plant.
+
+    ``wanted``: the closed-loop bandwidth only if named there (the other three share the crossover
+    and the peaks' denominator, and a loop-shape requirement is every task's); NaN otherwise.
+    """
     n = len(V)
     a, b = kappa * I, kappa * V
     V2 = _sq(V)
@@ -159,24 +195,29 @@ def _dynamic(kappa, I, V, band) -> dict:
     D = np.column_stack([V2 * (a * a), V2 * (-2.0 * a) + b * b, V2 - 2.0 * b, np.ones(n)])
     N_T = np.column_stack([_sq(b) * _sq(I), _sq(b)])
     N_Z = np.column_stack([np.zeros(n), np.zeros(n), V2, np.ones(n)])
-    # metrics._closed_loop_bandwidth: the first positive root where 2N_T − D turns negative
-    h = _sub(2.0 * N_T, D)
-    rows, x = _positive_roots(h)
-    falls = _horner(h[rows], x * (1.0 + 1e-7)) < 0.0
-    first = np.full(n, math.inf)
-    np.minimum.at(first, rows[falls], x[falls])
     # plant.crossover_polynomial: its single positive root is the unit-gain crossover
     kVI = b * I
     cross = np.column_stack([-_sq(kVI), -_sq(b), V2, np.ones(n)])
-    rows, x = _positive_roots(cross)
+    # The crossover's, the two peaks' stationary points and (if wanted) the bandwidth's roots, together.
+    bandwidth = "closed_loop_bandwidth" in wanted  # a nonlinear spring's task may bound no bandwidth
+    h, band2 = _sub(2.0 * N_T, D), _sq(band)
+    found = _positive_roots_of([cross, _stationary(N_T, D), _stationary(N_Z, D)] + ([h] if bandwidth else []),
+                               [math.inf, math.inf, band2, math.inf])
+    # metrics._closed_loop_bandwidth: the first positive root where 2N_T − D turns negative
+    first = np.full(n, math.inf if bandwidth else math.nan)
+    if bandwidth:
+        rows, x = found[3]
+        falls = _horner(h[rows], x * (1.0 + 1e-7)) < 0.0
+        np.minimum.at(first, rows[falls], x[falls])
+    rows, x = found[0]
     x_c = np.full(n, math.nan)
     np.fmin.at(x_c, rows, x)
     L = plant.response_expressions(kappa, I, V, np.sqrt(x_c))
     phase = 180.0 + np.degrees(_scalar(_atan2, L["L_im"], L["L_re"]))
     return {"closed_loop_bandwidth": np.sqrt(first),
-            "resonance_peak_db": 10.0 * _scalar(_log10, _peak(N_T, D)),
+            "resonance_peak_db": 10.0 * _scalar(_log10, _peak(N_T, D, roots=found[1])),
             "phase_margin_deg": np.mod(phase + 180.0, 360.0) - 180.0,
-            "impedance_peak": np.sqrt(_peak(N_Z, D, _sq(band)))}
+            "impedance_peak": np.sqrt(_peak(N_Z, D, band2, roots=found[2]))}
 
 
 def _sq(x: np.ndarray) -> np.ndarray:
@@ -227,7 +268,7 @@ def plants_supported(problem: Problem, plants) -> bool:
     return all(r.metric in SUPPORTED_METRICS for r in problem.requirements)
 
 
-def ideal_metrics(problem: Problem, plants) -> dict[str, np.ndarray]:
+def ideal_metrics(problem: Problem, plants, wanted=None) -> dict[str, np.ndarray]:
     """The metrics of :data:`SUPPORTED_METRICS` of many plants of the paper's model, one entry per plant.
 
     Parameters
@@ -236,6 +277,9 @@ def ideal_metrics(problem: Problem, plants) -> dict[str, np.ndarray]:
         Supplies the power point's force and the impedance band, as :func:`codesign.metrics.evaluate`.
     plants : sequence of mapping, or mapping of arrays
         Design keys to SI values: one mapping per plant, or one array (or float) per key.
+    wanted : collection of str, optional
+        The metrics the caller reads; the closed-loop bandwidth is computed only if it is among them
+        (NaN otherwise).  Every metric by default.
 
     Returns
     -------
@@ -276,7 +320,7 @@ def ideal_metrics(problem: Problem, plants) -> dict[str, np.ndarray]:
         metrics["speed_at_power_point"] = np.full(n, math.nan)
     if any(r.metric in _DYNAMIC for r in problem.requirements):
         band = (impedance.band if impedance else omega_o) / omega_o
-        dyn = _dynamic(metrics["kappa"], metrics["I"], V, band)
+        dyn = _dynamic(metrics["kappa"], metrics["I"], V, band, _DYNAMIC if wanted is None else frozenset(wanted))
         dyn["closed_loop_bandwidth"] = dyn["closed_loop_bandwidth"] * omega_o
         dyn["impedance_peak"] = k_s * dyn["impedance_peak"]
         metrics.update(dyn)
@@ -295,10 +339,42 @@ def margins(problem: Problem, values: Mapping[str, float], points: np.ndarray) -
     coords = {t.name: points[:, j] for j, t in enumerate(problem.tolerances)}
     built = scenarios.toleranced_values(problem, dict(values), coords)
     built = {k: np.broadcast_to(np.asarray(v, dtype=float), (n,)) for k, v in built.items() if v is not None}
-    metrics = ideal_metrics(problem, built)
+    metrics = ideal_metrics(problem, built, {r.metric for r in problem.requirements})
     if not problem.requirements:
         return np.zeros((n, 0))
     return np.column_stack([_margin(r, metrics[r.metric]) for r in problem.requirements])
+
+
+def margins_many(problem: Problem, designs, points: np.ndarray) -> list[np.ndarray] | None:
+    """:func:`margins` of each of several designs at the same box points, every plant analysed at once.
+
+    Each design's plants are built as :func:`margins` builds them (its own floats, the points' arrays),
+    then all are analysed in one batch: a plant's figures do not depend on the rest of its batch, so each
+    design's array is :func:`margins`' to the last bit, for one call's overhead instead of one per design
+    (a front's point checks, :func:`codesign.robust_front.robust_front`).
+
+    Returns None when the task is not :func:`supported` for every design (or their plants' keys differ).
+    """
+    designs = [dict(v) for v in designs]
+    if not designs:
+        return []
+    if not all(supported(problem, v) for v in designs):
+        return None
+    points = np.asarray(points, dtype=float).reshape(-1, len(problem.tolerances))
+    n = points.shape[0]
+    coords = {t.name: points[:, j] for j, t in enumerate(problem.tolerances)}
+    built = []
+    for values in designs:
+        one = scenarios.toleranced_values(problem, values, coords)
+        built.append({k: np.broadcast_to(np.asarray(v, dtype=float), (n,)) for k, v in one.items() if v is not None})
+    if any(set(b) != set(built[0]) for b in built):
+        return None
+    together = {k: np.concatenate([b[k] for b in built]) for k in built[0]}
+    metrics = ideal_metrics(problem, together, {r.metric for r in problem.requirements})
+    if not problem.requirements:
+        return [np.zeros((n, 0)) for _ in designs]
+    allm = np.column_stack([_margin(r, metrics[r.metric]) for r in problem.requirements])
+    return [allm[i * n:(i + 1) * n] for i in range(len(designs))]
 
 
 def metrics_of(problem: Problem, plants: Mapping) -> dict:
@@ -314,6 +390,6 @@ def metrics_of(problem: Problem, plants: Mapping) -> dict:
     designs = [{n: float(plants[k][n]) for n in names if plants[k].get(n) is not None} for k in keys]
     if not plants_supported(problem, designs):
         return {k: evaluate(problem, Design.from_mapping(d)).metrics for k, d in zip(keys, designs)}
-    arrays = ideal_metrics(problem, designs)
-    wanted = {r.metric for r in problem.requirements if r.metric in arrays}
+    wanted = {r.metric for r in problem.requirements if r.metric in SUPPORTED_METRICS}
+    arrays = ideal_metrics(problem, designs, wanted)
     return {k: {m: float(arrays[m][i]) for m in wanted} for i, k in enumerate(keys)}

@@ -7,6 +7,7 @@ figures to rounding and the same worst point per requirement.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -47,10 +48,13 @@ def _values(problem, design):
 
 
 @pytest.mark.parametrize("design", DESIGNS)
-@pytest.mark.parametrize("variant", ["as written", "objective rows", "no power, no sensor, no impedance"])
+@pytest.mark.parametrize("variant", ["as written", "objective rows", "no power, no sensor, no impedance",
+                                     "no force bandwidth"])
 def test_batched_margins_match_the_one_at_a_time_route(design, variant):
     if variant == "no power, no sensor, no impedance":
         problem = _task(power=None, impedance=None, force_resolution=None, sensor_resolution=None)
+    elif variant == "no force bandwidth":  # the closed-loop bandwidth is then not computed
+        problem = _task(force_bandwidth=None)
     else:
         problem = _task()
     if variant == "objective rows":
@@ -68,6 +72,38 @@ def test_batched_margins_match_the_one_at_a_time_route(design, variant):
         assert each[int(np.argmin(fast[:, j])), j] <= each[:, j].min() * (1.0 + 1e-12)
     # margins_at takes the batched route here
     np.testing.assert_array_equal(robust.margins_at(problem, values, pts), fast)
+
+
+@pytest.mark.parametrize("variant", ["as written", "objective rows"])
+def test_several_designs_checked_together_are_each_checked_alone(variant):
+    """A front's point checks in one batch (margins_many) against margins of each design alone."""
+    problem = _task()
+    if variant == "objective rows":
+        problem = robust_front._augmented(problem, ("large_force_bandwidth", "impedance"))
+    designs = [_values(problem, d) for d in DESIGNS]
+    pts = robust.box_points(problem, 40, seed=9)
+    together = robust_batch.margins_many(problem, designs, pts)
+    assert together is not None and len(together) == len(designs)
+    for got, values in zip(together, designs):
+        np.testing.assert_array_equal(got, robust_batch.margins(problem, values, pts))
+    for got, values in zip(robust.margins_at_many(problem, designs, pts), designs):
+        np.testing.assert_array_equal(got, robust.margins_at(problem, values, pts))
+    # the objective values too, as the front reads them
+    objectives = ("large_force_bandwidth", "impedance")
+    base = _task()
+    for (rm, ov), values in zip(robust_front.worst_objectives_many(base, designs, objectives, pts), designs):
+        rm1, ov1 = robust_front.worst_objectives(base, values, objectives, pts)
+        np.testing.assert_array_equal(rm, rm1)
+        np.testing.assert_array_equal(ov, ov1)
+
+
+def test_several_completed_plants_are_left_to_the_one_at_a_time_route():
+    problem = _task()
+    designs = [_values(problem, d) | {"rod_diameter": 0.006} for d in DESIGNS[:2]]
+    pts = robust.box_points(problem, 2)
+    assert robust_batch.margins_many(problem, designs, pts) is None
+    for got, values in zip(robust.margins_at_many(problem, designs, pts), designs):
+        np.testing.assert_array_equal(got, robust.margins_each(problem, values, pts))
 
 
 def test_the_completed_plant_is_left_to_the_one_at_a_time_route():
@@ -103,3 +139,19 @@ def test_a_nonlinear_springs_operating_forces_match_one_evaluate_each(monkeypatc
             each = springs_solve.analyze_profile(problem, values, smooth=smooth, dense=dense)
         assert fast.per_force == each.per_force  # every (force, Margin), to the last bit
         assert fast.worst_force == each.worst_force
+
+
+def test_roots_found_together_are_each_stacks_own():
+    """Stacks of polynomials of several widths (padded with zeros) and upper ends, their roots found in one
+    call, against one call per stack: the same (row, root) pairs to the last bit."""
+    rng = np.random.default_rng(4)
+    stacks = [rng.normal(size=(7, 4)), rng.normal(size=(5, 6)), rng.normal(size=(6, 2))]
+    stacks[1][2, 4:] = 0.0  # a row whose own degree is lower (trailing zeros, as polyroots trims)
+    stacks[0][3] = [1.0, -3.0, 3.0, -1.0]  # a triple root at 1
+    uppers = [math.inf, rng.uniform(0.5, 3.0, size=5), 2.0]
+    together = robust_batch._positive_roots_of(stacks, uppers)
+    assert all(len(rows) > 0 for rows, _ in together)
+    for c, u, (rows, x) in zip(stacks, uppers, together):
+        want_rows, want_x = robust_batch._positive_roots(c, u)
+        got = sorted(zip(rows.tolist(), x.tolist()))
+        assert got == sorted(zip(want_rows.tolist(), want_x.tolist()))
