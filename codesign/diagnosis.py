@@ -29,11 +29,21 @@ from typing import Mapping
 import numpy as np
 
 from .metrics import Design, evaluate
-from .nlp import BACKOFF, CoDesignNLP
+from .nlp import BACKOFF, INACTIVE, CoDesignNLP
 from .relaxations import STATIC, apply_changes, log_move, moved, printed, relaxed_bound, task_items
 from .spec import Problem
 
-__all__ = ["Relaxation", "Infeasibility", "diagnose", "relaxed_bound", "apply_changes"]
+__all__ = ["Relaxation", "Infeasibility", "diagnose", "relaxed_bound", "apply_changes", "SCREEN_ALONE",
+           "SCREEN_LEVEL"]
+
+#: Ask the feasibility NLP without a requirement's row before pushing that requirement alone
+#: (:meth:`_Context.without`); False runs the pushed NLP from every start, as before (the tests'
+#: reference route).
+SCREEN_ALONE = True
+
+#: Below this level of the feasibility phase without a row, pushing that row alone is not tried:
+#: some other row still falls short by more than 0.1 % (in log-margin) at the best point reached.
+SCREEN_LEVEL = -1e-3
 
 
 @dataclass(frozen=True)
@@ -160,13 +170,40 @@ class _Context:
         return a, b, (lo, hi)
 
     def feasibility(self, deltas, push=None, starts=None):
-        """Best (level, x, lam_g, params, lam_x) of the feasibility phase, or None."""
+        """Best (level, x, lam_g, params, lam_x, ends) of the feasibility phase, or None
+        (``ends``: where each converged start ended, in start order)."""
         a, b, ub = self.rows(deltas, push)
-        best = None
+        best, ends = None, []
         for x0 in (starts if starts is not None else self.points[-1:] + self.starts[:2]):
             ok, status, x, lam_g, fval, params = self.nlp.run(x0, a, b, u_bounds=ub)
+            if ok:
+                ends.append(x)
             if ok and (best is None or x[self.nlp.n_free] > best[0]):
                 best = (float(x[self.nlp.n_free]), x, lam_g, params, self.nlp.last_lam_x.copy())
+        return None if best is None else best + (tuple(ends),)
+
+    def without(self, name: str, points, enough: float = math.inf) -> float | None:
+        """The feasibility phase with requirement ``name`` dropped: the largest smallest
+        log-margin of every other row reached from ``points`` (the best; the first at or
+        above ``enough``, the others then not run), or None.
+
+        Pushing ``name`` alone (:meth:`feasibility` with ``push``) holds every other row at
+        ``ln m ≥ 0``: it has a solution exactly where this level is ≥ 0.  This NLP always has
+        one (the level is free), so IPOPT answers it in a few dozen iterations from the
+        feasibility phase's own ends, where the pushed NLP, infeasible, costs a restoration
+        phase that fails from each start.
+        """
+        nlp = self.nlp
+        a, b, ub = self.rows({})
+        j = nlp.index(name)
+        a[j], b[j] = 0.0, INACTIVE
+        best = None
+        for x0 in points:
+            ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, u_bounds=ub)
+            if ok and (best is None or x[nlp.n_free] > best):
+                best = float(x[nlp.n_free])
+                if best >= enough:
+                    break
         return best
 
     def confirm(self, changes: Mapping[str, float], start=None) -> dict | None:
@@ -412,7 +449,15 @@ def _dynamic(ctx: _Context, found):
     alone = []
     names = _binding(nlp, found) if found is not None else [r.name for j, r in enumerate(nlp.requirements)
                                                             if nlp.real(j)]
+    ends = _distinct(ctx.points[:1] + list(found[5] if found is not None and len(found) > 5 else ctx.starts[:4]))
     for name in names:
+        if SCREEN_ALONE and ends:
+            # Pushing ``name`` alone cannot help unless the other rows can all be met at once:
+            # asked first of the feasibility NLP without that row, from each end of the
+            # feasibility phase.  Where it may, the pushed NLP runs from the same starts as always.
+            level = ctx.without(name, ends, enough=SCREEN_LEVEL)
+            if level is not None and level < SCREEN_LEVEL:
+                continue
         got = ctx.feasibility({}, push=name, starts=ctx.points[:1])
         if got is None:
             got = ctx.feasibility({}, push=name, starts=ctx.starts[:4])
@@ -442,6 +487,15 @@ def _dynamic(ctx: _Context, found):
     if joint is None and alone:
         joint = [alone[0]]
     return alone, joint or []
+
+
+def _distinct(points, tol: float = 1e-6) -> list[np.ndarray]:
+    """``points`` without those equal to an earlier one to ``tol`` (the same end, reached twice)."""
+    out: list[np.ndarray] = []
+    for x in points:
+        if not any(x.shape == y.shape and np.allclose(x, y, rtol=0.0, atol=tol) for y in out):
+            out.append(x)
+    return out
 
 
 def _bisect_bound(ctx: _Context, key: str, far: float = math.log(100.0), steps: int = 8) -> float | None:

@@ -293,18 +293,28 @@ class _Stager:
 def _feasibility(nlp: CoDesignNLP, starts):
     """max t with every requirement at ``ln m ≥ t``: t* ≥ 0 iff feasible (the feasibility phase).
 
-    Returns the best ``(level, x, lam_g, params, lam_x)``, or None when no start converged.
+    A start equal to an earlier one is not run again: IPOPT is deterministic, the
+    same NLP from the same point ends at the same point.
+
+    Returns the best ``(level, x, lam_g, params, lam_x, ends)``, or None when no start
+    converged; ``ends`` holds the point every converged start ended at, in start order
+    (the diagnosis asks its questions from each, :mod:`codesign.diagnosis`).
     """
     a, b = nlp.base_ab()
     for j in range(nlp.n_req):
         if nlp.real(j):
             a[j], b[j] = 1.0, 0.0
-    best = None
+    best, ends, seen = None, [], []
     for x0 in starts:
+        if any(np.array_equal(x0, y) for y in seen):
+            continue
+        seen.append(x0)
         ok, status, x, lam_g, fval, params = nlp.run(x0, a, b)
+        if ok:
+            ends.append(x)
         if ok and (best is None or x[nlp.n_free] > best[0]):
             best = (float(x[nlp.n_free]), x, lam_g, params, nlp.last_lam_x.copy())
-    return best
+    return None if best is None else best + (tuple(ends),)
 
 
 def _gains(problem: Problem, analysis: Analysis) -> dict[str, float]:
