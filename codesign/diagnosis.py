@@ -8,7 +8,10 @@ diagnosis gives
 * each item that, moved alone, makes the task feasible, and how far (for a
   static conflict by the GP of :func:`codesign.sizing.relax_static`, global; for
   a dynamic one by the NLP's feasibility phase with only that item pushed, or a
-  bisection on a bound);
+  bisection on a bound).  A requirement is pushed alone only where the
+  feasibility phase without its row finds every other row met, from one of the
+  feasibility phase's ends (:data:`SCREEN_ALONE`): pushed where the others
+  cannot be met, the NLP has no solution and IPOPT's restoration fails slowly;
 * the smallest joint move (least total log-relaxation; the GP's, then the
   NLP's slacks for what the dynamic requirements still lack).
 
@@ -188,10 +191,12 @@ class _Context:
         above ``enough``, the others then not run), or None.
 
         Pushing ``name`` alone (:meth:`feasibility` with ``push``) holds every other row at
-        ``ln m ≥ 0``: it has a solution exactly where this level is ≥ 0.  This NLP always has
-        one (the level is free), so IPOPT answers it in a few dozen iterations from the
-        feasibility phase's own ends, where the pushed NLP, infeasible, costs a restoration
-        phase that fails from each start.
+        ``ln m ≥`` :data:`~codesign.nlp.BACKOFF`: that NLP has a solution exactly where this
+        level can reach ``BACKOFF``.  This one always has a solution (its level is free), so
+        IPOPT answers it in a few dozen iterations from the feasibility phase's own ends,
+        where the pushed NLP, when infeasible, costs a restoration phase that fails from each
+        start (on the completed plant 1–5 s a requirement).  Both are local answers to the
+        same question; the screen only says where the pushed NLP is not worth running.
         """
         nlp = self.nlp
         a, b, ub = self.rows({})

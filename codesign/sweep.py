@@ -10,6 +10,8 @@ With ``--workers 1`` (and no scheduler) the points are solved in this process
 instead, no cluster started, each from its nearest solved neighbour's design on
 the structure's one NLP (:mod:`codesign.optimize_warm`, guarded by a cold probe
 and falling back to the cold solve): a point then costs a fraction of a solve.
+Before any point is solved, the nearest infeasible point's closest design is
+the start, under the same guard.
 
 Each finished point is written at once to ``DIR/points/<key>.json`` (whole:
 fsynced, then renamed), so an interrupted sweep resumes where it stopped.  The
@@ -239,7 +241,7 @@ def solve_point(task: dict, base_dir: str, source: str, point, *, start: dict | 
         The task mapping, the folder its file references are relative to, its name in
         messages, and the point (see :func:`grid`).
     start : dict, optional
-        The design of a neighbouring solved point: the leximin starts from it
+        The design of a neighbouring solved point (or an infeasible one's closest design): the leximin starts from it
         (:func:`codesign.optimize_warm.solve_from`, guarded), and the cold
         :func:`codesign.solve` answers only when the guard rejects it.
     problem : Problem, optional
@@ -300,6 +302,17 @@ def _start_of(row: dict | None) -> dict | None:
     return design or None
 
 
+def _closest_of(row: dict | None) -> dict | None:
+    """An infeasible row's closest design (its feasibility phase's), as a start for a neighbour that
+    has no solved one: the guard of :func:`codesign.optimize_warm.solve_from` judges it as any start
+    (a level below zero sends the point to the cold solve), so it only saves a cold solve where it
+    leads to a verified optimum (the completed plant's 5 kN/m row: feasible only at 150 Hz)."""
+    if not row or row.get("status") != "infeasible":
+        return None
+    design = {k: row[k] for k in DESIGN_KEYS if isinstance(row.get(k), (int, float)) and math.isfinite(row[k])}
+    return design or None
+
+
 def _write_point(points_dir: Path, key: str, row: dict) -> None:
     fd, tmp = tempfile.mkstemp(dir=points_dir, prefix=f".{key}.", suffix=".tmp")
     try:
@@ -332,7 +345,8 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
 
     With ``workers == 1`` and no ``scheduler`` the points are solved in this
     process, one after another, each started from its nearest solved neighbour
-    (:func:`solve_point`'s ``start``; dask is not imported); otherwise on
+    (:func:`solve_point`'s ``start``; dask is not imported), or while none is solved,
+    from the nearest infeasible point's closest design; otherwise on
     dask.distributed, each point a cold solve.
 
     Parameters
@@ -404,12 +418,19 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     if todo and local:
         index = list(itertools.product(*(range(len(a.values)) for a in axes)))  # grid() order
         solved = {index[j]: j for j, r in enumerate(rows) if _start_of(r) is not None}
+        closest = {index[j]: j for j, r in enumerate(rows) if _closest_of(r) is not None}
         for k in todo:
             near = _nearest(solved, index[k])
+            start = _start_of(rows[near]) if near is not None else None
+            if start is None:  # no solved point yet: the nearest infeasible one's closest design
+                near = _nearest(closest, index[k])
+                start = _closest_of(rows[near]) if near is not None else None
             record(k, solve_point(task, str(task_path.parent), str(task_path), points[k], problem=problems[k],
-                                  start=_start_of(rows[near]) if near is not None else None))
+                                  start=start))
             if _start_of(rows[k]) is not None:
                 solved[index[k]] = k
+            elif _closest_of(rows[k]) is not None:
+                closest[index[k]] = k
     elif todo:
         from .sweep_dask import run_on_dask
 

@@ -165,3 +165,32 @@ def test_the_start_of_a_point_is_its_nearest_solved_neighbour():
     assert _nearest(solved, (0, 3)) == 1  # two steps from (0, 1), three from (2, 3)
     assert _nearest({(0, 0): 0, (1, 1): 5}, (1, 0)) == 0  # a tie: the earlier point
     assert _nearest({(0, 0): 0, (2, 2): 10}, (2, 3)) == 10
+
+
+def test_a_point_with_no_solved_neighbour_starts_from_an_infeasible_one_s_closest_design(tmp_path):
+    """The grid starts at the infeasible corner (1 kN/m with the 80 Hz valve): the next point, feasible with
+    the 150 Hz valve, has no solved neighbour and starts from that corner's closest design; every row is
+    still a cold solve's, and only the infeasible corner was solved cold."""
+    calls = []
+    real = optimize.solve
+
+    def counted(problem, **kwargs):
+        calls.append((problem.requirement("impedance").required, problem.parameter("valve_time_constant").value))
+        return real(problem, **kwargs)
+
+    axes = [parse_vary("requirements.impedance.max=1 kN/m:4 kN/m:2"), parse_vary("design.valve_bandwidth=80 Hz:150 Hz:2")]
+    optimize.solve = counted
+    try:
+        rows = run_sweep(PROTOTYPE, axes, tmp_path / "corner", workers=1)
+    finally:
+        optimize.solve = real
+    task = yaml.safe_load(PROTOTYPE.read_text())
+    statuses = []
+    for row, point in zip(rows, grid(axes)):
+        sol = _cold(task, point)
+        _assert_row_is(row, sol)
+        if sol.status == "infeasible":
+            assert row["diagnosis"] == " / ".join(sol.infeasibility.sentences())
+        statuses.append(sol.status)
+    assert statuses == ["infeasible", "optimal", "optimal", "optimal"]
+    assert len(calls) == 1 and calls[0][0] == 1e3  # the corner alone went cold
