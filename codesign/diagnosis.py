@@ -32,21 +32,13 @@ from typing import Mapping
 import numpy as np
 
 from .metrics import Design, evaluate
-from .nlp import BACKOFF, INACTIVE, CoDesignNLP
+from .diagnosis_screen import SCREEN_ALONE, SCREEN_LEVEL, distinct, level_without
+from .nlp import BACKOFF, CoDesignNLP
 from .relaxations import STATIC, apply_changes, log_move, moved, printed, relaxed_bound, task_items
 from .spec import Problem
 
 __all__ = ["Relaxation", "Infeasibility", "diagnose", "relaxed_bound", "apply_changes", "SCREEN_ALONE",
            "SCREEN_LEVEL"]
-
-#: Ask the feasibility NLP without a requirement's row before pushing that requirement alone
-#: (:meth:`_Context.without`); False runs the pushed NLP from every start, as before (the tests'
-#: reference route).
-SCREEN_ALONE = True
-
-#: Below this level of the feasibility phase without a row, pushing that row alone is not tried:
-#: some other row still falls short by more than 0.1 % (in log-margin) at the best point reached.
-SCREEN_LEVEL = -1e-3
 
 
 @dataclass(frozen=True)
@@ -186,30 +178,8 @@ class _Context:
         return None if best is None else best + (tuple(ends),)
 
     def without(self, name: str, points, enough: float = math.inf) -> float | None:
-        """The feasibility phase with requirement ``name`` dropped: the largest smallest
-        log-margin of every other row reached from ``points`` (the best; the first at or
-        above ``enough``, the others then not run), or None.
-
-        Pushing ``name`` alone (:meth:`feasibility` with ``push``) holds every other row at
-        ``ln m ≥`` :data:`~codesign.nlp.BACKOFF`: that NLP has a solution exactly where this
-        level can reach ``BACKOFF``.  This one always has a solution (its level is free), so
-        IPOPT answers it in a few dozen iterations from the feasibility phase's own ends,
-        where the pushed NLP, when infeasible, costs a restoration phase that fails from each
-        start (on the completed plant 1–5 s a requirement).  Both are local answers to the
-        same question; the screen only says where the pushed NLP is not worth running.
-        """
-        nlp = self.nlp
-        a, b, ub = self.rows({})
-        j = nlp.index(name)
-        a[j], b[j] = 0.0, INACTIVE
-        best = None
-        for x0 in points:
-            ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, u_bounds=ub)
-            if ok and (best is None or x[nlp.n_free] > best):
-                best = float(x[nlp.n_free])
-                if best >= enough:
-                    break
-        return best
+        """:func:`codesign.diagnosis_screen.level_without` on this task's rows."""
+        return level_without(self.nlp, self.rows({}), name, points, enough)
 
     def confirm(self, changes: Mapping[str, float], start=None) -> dict | None:
         """A design meeting the task with ``changes`` applied (item → SI value), or None.
@@ -454,7 +424,7 @@ def _dynamic(ctx: _Context, found):
     alone = []
     names = _binding(nlp, found) if found is not None else [r.name for j, r in enumerate(nlp.requirements)
                                                             if nlp.real(j)]
-    ends = _distinct(ctx.points[:1] + list(found[5] if found is not None and len(found) > 5 else ctx.starts[:4]))
+    ends = distinct(ctx.points[:1] + list(found[5] if found is not None and len(found) > 5 else ctx.starts[:4]))
     for name in names:
         if SCREEN_ALONE and ends:
             # Pushing ``name`` alone cannot help unless the other rows can all be met at once:
@@ -492,15 +462,6 @@ def _dynamic(ctx: _Context, found):
     if joint is None and alone:
         joint = [alone[0]]
     return alone, joint or []
-
-
-def _distinct(points, tol: float = 1e-6) -> list[np.ndarray]:
-    """``points`` without those equal to an earlier one to ``tol`` (the same end, reached twice)."""
-    out: list[np.ndarray] = []
-    for x in points:
-        if not any(x.shape == y.shape and np.allclose(x, y, rtol=0.0, atol=tol) for y in out):
-            out.append(x)
-    return out
 
 
 def _bisect_bound(ctx: _Context, key: str, far: float = math.log(100.0), steps: int = 8) -> float | None:

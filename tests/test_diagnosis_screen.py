@@ -44,7 +44,7 @@ def _problem(path, changes):
 
 def _diagnosed(problem, nlp, starts, found, extra):
     nlp.extra = {k: v.copy() for k, v in extra.items()}  # the grids as the feasibility phase left them
-    inf, closest = diagnosis.diagnose(problem, nlp, starts, static=False, found=found)
+    inf, _ = diagnosis.diagnose(problem, nlp, starts, static=False, found=found)
     return inf
 
 
