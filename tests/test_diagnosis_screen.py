@@ -16,7 +16,7 @@ import yaml
 
 from codesign import diagnosis, nlp_structure, parse_problem
 from codesign.nlp import CoDesignNLP
-from codesign.optimize import _optimise, _starts
+from codesign.optimize import _feasibility, _starts
 from codesign.sizing import size
 
 FULL = Path("problems/mit_leglab_full.yaml")
@@ -54,9 +54,9 @@ def test_the_screened_diagnosis_is_the_one_that_pushes_every_requirement(case, m
     nlp_structure.BUILT.clear()
     nlp = CoDesignNLP(problem)
     starts = _starts(nlp, size(problem))
-    out = _optimise(problem, nlp, dict(problem.weights), starts, 8)
-    assert out is not None and out[0] == "infeasible"
-    found = out[1]
+    # the feasibility phase as the solve runs it when its first leximin stage fails (from every start)
+    found = _feasibility(nlp, starts)
+    assert found is not None and found[0] < 0.0
     extra = {k: v.copy() for k, v in nlp.extra.items()}
 
     pushed = []
