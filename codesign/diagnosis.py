@@ -9,9 +9,10 @@ diagnosis gives
   static conflict by the GP of :func:`codesign.sizing.relax_static`, global; for
   a dynamic one by the NLP's feasibility phase with only that item pushed, or a
   bisection on a bound).  A requirement is pushed alone only where the
-  feasibility phase without its row finds every other row met, from one of the
-  feasibility phase's ends (:data:`SCREEN_ALONE`): pushed where the others
-  cannot be met, the NLP has no solution and IPOPT's restoration fails slowly;
+  feasibility phase without its row finds every other row met (to 0.1 %), from
+  one of the feasibility phase's ends (:mod:`codesign.diagnosis_screen`): pushed
+  where the others cannot be met, the NLP has no solution and IPOPT's
+  restoration fails slowly;
 * the smallest joint move (least total log-relaxation; the GP's, then the
   NLP's slacks for what the dynamic requirements still lack).
 
