@@ -8,7 +8,11 @@ diagnosis gives
 * each item that, moved alone, makes the task feasible, and how far (for a
   static conflict by the GP of :func:`codesign.sizing.relax_static`, global; for
   a dynamic one by the NLP's feasibility phase with only that item pushed, or a
-  bisection on a bound);
+  bisection on a bound).  A requirement is pushed alone only where the
+  feasibility phase without its row finds every other row met (to 0.1 %), from
+  one of the feasibility phase's ends (:mod:`codesign.diagnosis_screen`): pushed
+  where the others cannot be met, the NLP has no solution and IPOPT's
+  restoration fails slowly;
 * the smallest joint move (least total log-relaxation; the GP's, then the
   NLP's slacks for what the dynamic requirements still lack).
 
@@ -29,11 +33,13 @@ from typing import Mapping
 import numpy as np
 
 from .metrics import Design, evaluate
+from .diagnosis_screen import SCREEN_ALONE, SCREEN_LEVEL, distinct, level_without
 from .nlp import BACKOFF, CoDesignNLP
 from .relaxations import STATIC, apply_changes, log_move, moved, printed, relaxed_bound, task_items
 from .spec import Problem
 
-__all__ = ["Relaxation", "Infeasibility", "diagnose", "relaxed_bound", "apply_changes"]
+__all__ = ["Relaxation", "Infeasibility", "diagnose", "relaxed_bound", "apply_changes", "SCREEN_ALONE",
+           "SCREEN_LEVEL"]
 
 
 @dataclass(frozen=True)
@@ -160,14 +166,21 @@ class _Context:
         return a, b, (lo, hi)
 
     def feasibility(self, deltas, push=None, starts=None):
-        """Best (level, x, lam_g, params, lam_x) of the feasibility phase, or None."""
+        """Best (level, x, lam_g, params, lam_x, ends) of the feasibility phase, or None
+        (``ends``: where each converged start ended, in start order)."""
         a, b, ub = self.rows(deltas, push)
-        best = None
+        best, ends = None, []
         for x0 in (starts if starts is not None else self.points[-1:] + self.starts[:2]):
             ok, status, x, lam_g, fval, params = self.nlp.run(x0, a, b, u_bounds=ub)
+            if ok:
+                ends.append(x)
             if ok and (best is None or x[self.nlp.n_free] > best[0]):
                 best = (float(x[self.nlp.n_free]), x, lam_g, params, self.nlp.last_lam_x.copy())
-        return best
+        return None if best is None else best + (tuple(ends),)
+
+    def without(self, name: str, points, enough: float = math.inf) -> float | None:
+        """:func:`codesign.diagnosis_screen.level_without` on this task's rows."""
+        return level_without(self.nlp, self.rows({}), name, points, enough)
 
     def confirm(self, changes: Mapping[str, float], start=None) -> dict | None:
         """A design meeting the task with ``changes`` applied (item → SI value), or None.
@@ -412,7 +425,15 @@ def _dynamic(ctx: _Context, found):
     alone = []
     names = _binding(nlp, found) if found is not None else [r.name for j, r in enumerate(nlp.requirements)
                                                             if nlp.real(j)]
+    ends = distinct(ctx.points[:1] + list(found[5] if found is not None and len(found) > 5 else ctx.starts[:4]))
     for name in names:
+        if SCREEN_ALONE and ends:
+            # Pushing ``name`` alone cannot help unless the other rows can all be met at once:
+            # asked first of the feasibility NLP without that row, from each end of the
+            # feasibility phase.  Where it may, the pushed NLP runs from the same starts as always.
+            level = ctx.without(name, ends, enough=SCREEN_LEVEL)
+            if level is not None and level < SCREEN_LEVEL:
+                continue
         got = ctx.feasibility({}, push=name, starts=ctx.points[:1])
         if got is None:
             got = ctx.feasibility({}, push=name, starts=ctx.starts[:4])
