@@ -157,7 +157,7 @@ class CoDesignNLP:
         self._nlp = {"x": x, "f": f, "g": g, "p": p}
         self.solver = ca.nlpsol("codesign", "ipopt", self._nlp, _IPOPT)
         # The option variants, built on first use (warm_solver, screen_solver) and shared like the solver.
-        self._warm_solver: dict[str, ca.Function] = {}
+        self._warm_solver: dict[str, object] = {}  # and the threads' instances
         self._dg_dt = ca.Function("dg_dt", [x, p], [ca.jacobian(g, t)])
         self._dg_ds = ca.Function("dg_ds", [x, p], [ca.jacobian(g, s)])
         self._design_of = ca.Function("design", [x, q], [ca.vertcat(*[sym[k] if k in sym else ca.DM(math.nan)
@@ -397,8 +397,11 @@ class CoDesignNLP:
         parameter past its task bounds (how a bound's relaxation is found).  An
         iteration limit or a failed restoration is continued once from where
         IPOPT stopped before the status is returned; the bound multipliers of
-        the last solve are left in ``last_lam_x``.
+        the last solve are left in ``last_lam_x``.  Every solver call is
+        guarded against a second thread (:func:`codesign.parallel.exclusive`).
         """
+        from .parallel import exclusive
+
         rho = np.zeros(self.n_req) if rho is None else rho
         slack_ub = np.zeros(self.n_req) if slack_ub is None else slack_ub
         params = self._params(a, b, rho, c_t)
@@ -421,7 +424,7 @@ class CoDesignNLP:
         while k < len(plan):
             solver, kwargs = plan[k]
             k += 1
-            with interrupt.watch():
+            with interrupt.watch(), exclusive(solver):
                 try:
                     sol = solver(**kwargs)
                     status = solver.stats()["return_status"]

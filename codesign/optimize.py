@@ -22,6 +22,7 @@ from .leximin import LEVEL_CAP, Stage, leximin
 from .metrics import Analysis, Design, evaluate
 from .diagnosis import Infeasibility, Relaxation, relaxed_bound
 from .nlp import BACKOFF, INACTIVE, CoDesignNLP, SolveError
+from .parallel import run_all
 from .sizing import Sizing, size
 from .spec import Problem, Requirement
 from .window import SpringWindow, spring_window
@@ -246,9 +247,14 @@ class _Stager:
         return best
 
     def _best(self, candidates, a, b):
+        """The best run over ``candidates`` (the first best kept) and every run's status.
+
+        The runs are independent: they go to a thread pool (:func:`codesign.parallel.run_all`),
+        which returns them in the candidates' order, so the choice is the sequential one.
+        """
         best, statuses = None, []
-        for x0, lam in candidates:
-            ok, status, x, lam_g, fval, params = self.nlp.run(x0, a, b, lam=lam)
+        runs = run_all(self.nlp, [((x0, a, b), {"lam": lam}) for x0, lam in candidates])
+        for ok, status, x, lam_g, fval, params in runs:
             statuses.append(status)
             if ok and (best is None or x[self.nlp.n_free] > best[0][self.nlp.n_free] + 1e-9):
                 best = (x, lam_g, params)

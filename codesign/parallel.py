@@ -1,0 +1,171 @@
+"""A multi-start's independent IPOPT runs on a small thread pool (issue 17).
+
+CasADi releases the GIL while an ``nlpsol`` runs, so starts solved on two threads use two cores.
+One ``nlpsol`` instance must never run on two threads at once (casadi 3.8 segfaults), so every
+thread holds its own: the cold solver itself or a variant of it with the same options, built on
+the cold solver's derivative functions (:meth:`codesign.nlp.CoDesignNLP._variant`), which
+iterates bit for bit as the cold solver does.  The instances are kept with the NLP's structure
+(built once per extra thread, reused by every NLP of that structure) and checked out one thread
+at a time (:func:`checkout`); :func:`exclusive` guards every solver call, the sequential one too.
+
+:func:`run_all` returns the runs in the order of their starts, and folds what
+:meth:`codesign.nlp.CoDesignNLP.run` records (``solves``, ``last_lam_x``) into the NLP in that
+order, so a caller choosing among them by its own rule gets the sequential route's answer to the
+bit.  ``CODESIGN_THREADS=1`` forces the sequential route (``N`` asks for ``N`` threads, at most
+:data:`MAX_THREADS`); unset, the pool has one thread per usable core, at most :data:`MAX_THREADS`.
+
+Ctrl-C: the pool's threads block SIGINT, so it reaches the main thread, which waits for the
+runs in short slices and raises ``KeyboardInterrupt`` at once; runs not yet started are
+cancelled, those inside IPOPT end with the process (the command line exits at once) or finish
+in the background.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import os
+import signal
+import threading
+
+__all__ = ["ENV", "MAX_THREADS", "checkout", "exclusive", "pool_size", "run_all"]
+
+#: The environment variable that sets the pool's size ("1": the sequential route).
+ENV = "CODESIGN_THREADS"
+
+#: The most threads a multi-start uses (a first leximin stage has 8 starts after the GP's).
+MAX_THREADS = 4
+
+#: The main thread's wait for a run, in seconds: a signal delivered elsewhere is still handled.
+_POLL = 0.1
+
+_LOCK = threading.Lock()
+_BUSY: set[int] = set()
+
+
+def pool_size() -> int:
+    """The threads a multi-start may use: ``CODESIGN_THREADS`` when set (at least 1, at most
+    :data:`MAX_THREADS`), else the cores this process may run on, at most :data:`MAX_THREADS`."""
+    env = os.environ.get(ENV, "").strip()
+    if env:
+        try:
+            return max(1, min(MAX_THREADS, int(env)))
+        except ValueError:
+            pass  # not a number: as if unset
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(MAX_THREADS, cores))
+
+
+@contextlib.contextmanager
+def exclusive(solver):
+    """Around one call of ``solver``: raise RuntimeError rather than let a second thread call the
+    same ``nlpsol`` instance while another runs it (which crashes the process)."""
+    key = id(solver)
+    with _LOCK:
+        if key in _BUSY:
+            raise RuntimeError("an nlpsol instance was called from two threads at once")
+        _BUSY.add(key)
+    try:
+        yield solver
+    finally:
+        with _LOCK:
+            _BUSY.discard(key)
+
+
+@contextlib.contextmanager
+def checkout(nlp):
+    """A cold-option solver of ``nlp``'s structure that no other thread holds: the cold solver
+    when free, else a kept variant, else a new one (kept for the next multi-start)."""
+    with _LOCK:
+        free = nlp._warm_solver.setdefault("threads", [nlp.solver])
+        solver = free.pop() if free else None
+    if solver is None:
+        from .nlp import _IPOPT
+
+        solver = nlp._variant("codesign_thread", _IPOPT)
+    try:
+        yield solver
+    finally:
+        with _LOCK:
+            free.append(solver)
+
+
+def _block_sigint() -> None:
+    """A pool thread's initializer: SIGINT goes to the main thread, which raises it."""
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+
+def run_all(nlp, calls: list[tuple[tuple, dict]]) -> list[tuple]:
+    """``[nlp.run(*args, **kwargs) for args, kwargs in calls]``, the runs on a thread pool.
+
+    Parameters
+    ----------
+    nlp : codesign.nlp.CoDesignNLP
+    calls : list of (args, kwargs)
+        Independent runs (none depends on another's result).  Runs with a warm start or a
+        screen use the NLP's one shared variant of those options, so such a list is run in turn.
+
+    Returns
+    -------
+    list of tuple
+        Each run's ``(ok, status, x, lam_g, objective, params)``, in the order of ``calls``;
+        ``nlp.solves`` counts every solve and ``nlp.last_lam_x`` is the last run's, as in turn.
+        A run that raises raises here (the first in order), after the runs before it are counted.
+    """
+    n = min(pool_size(), len(calls))
+    if n <= 1 or any(kw.get("warm") is not None or kw.get("screen") for _, kw in calls):
+        return [nlp.run(*args, **kwargs) for args, kwargs in calls]
+    from concurrent.futures import ThreadPoolExecutor, TimeoutError, wait
+
+    stop = threading.Event()
+
+    def task(args, kwargs):
+        if stop.is_set():
+            raise KeyboardInterrupt  # never seen by a caller: the main thread raised already
+        with checkout(nlp) as solver:
+            view = _view(nlp, solver)
+            out = view.run(*args, **kwargs)
+            return out, view.last_lam_x, view.solves
+
+    pool = ThreadPoolExecutor(n, thread_name_prefix="codesign-start", initializer=_block_sigint)
+    futures = [pool.submit(task, args, kwargs) for args, kwargs in calls]
+    done = []
+    try:
+        for fut in futures:
+            while True:
+                try:
+                    done.append(fut.result(timeout=_POLL))
+                    break
+                except TimeoutError:
+                    continue
+    except Exception:
+        stop.set()
+        wait(futures)  # the later runs are ignored, as in turn they never ran
+        pool.shutdown()
+        _fold(nlp, done)
+        raise
+    except BaseException:  # Ctrl-C: no waiting for the runs inside IPOPT
+        stop.set()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+    _fold(nlp, done)
+    return [out for out, _, _ in done]
+
+
+def _view(nlp, solver):
+    """``nlp`` as one thread sees it: the same NLP (a shallow copy: its grids, values and
+    derivative functions shared, read only by a run) on the thread's own solver, counting its
+    own solves; :meth:`codesign.nlp.CoDesignNLP.run` itself runs on it (also where a test
+    replaced it)."""
+    view = copy.copy(nlp)
+    view.solver, view.solves = solver, 0
+    return view
+
+
+def _fold(nlp, done) -> None:
+    """What each run records on the NLP, in the order of the runs."""
+    for _, lam_x, solves in done:
+        nlp.solves += solves
+        nlp.last_lam_x = lam_x
