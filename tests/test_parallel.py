@@ -57,7 +57,7 @@ def test_the_threaded_solve_is_the_sequential_one_to_the_bit(monkeypatch, path):
 
 
 def test_run_all_returns_the_runs_and_counters_of_the_runs_in_turn(monkeypatch):
-    problem = load_problem(FULL)
+    problem = load_problem(PROTOTYPE)
     nlp = CoDesignNLP(problem)
     starts = _starts(nlp, size(problem))
     a, b = nlp.base_ab()
