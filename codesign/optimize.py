@@ -306,10 +306,10 @@ def _feasibility(nlp: CoDesignNLP, starts):
         if nlp.real(j):
             a[j], b[j] = 1.0, 0.0
     best = None
-    for x0 in starts:
-        ok, status, x, lam_g, fval, params = nlp.run(x0, a, b)
+    # Independent starts: on the thread pool, taken in their order (codesign.parallel.run_all).
+    for (ok, status, x, lam_g, fval, params), lam_x in run_all(nlp, [((x0, a, b), {}) for x0 in starts], lam_x=True):
         if ok and (best is None or x[nlp.n_free] > best[0]):
-            best = (float(x[nlp.n_free]), x, lam_g, params, nlp.last_lam_x.copy())
+            best = (float(x[nlp.n_free]), x, lam_g, params, lam_x.copy())
     return best
 
 

@@ -96,7 +96,7 @@ def _block_sigint() -> None:
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
 
 
-def run_all(nlp, calls: list[tuple[tuple, dict]]) -> list[tuple]:
+def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False) -> list[tuple]:
     """``[nlp.run(*args, **kwargs) for args, kwargs in calls]``, the runs on a thread pool.
 
     Parameters
@@ -105,17 +105,22 @@ def run_all(nlp, calls: list[tuple[tuple, dict]]) -> list[tuple]:
     calls : list of (args, kwargs)
         Independent runs (none depends on another's result).  Runs with a warm start or a
         screen use the NLP's one shared variant of those options, so such a list is run in turn.
+    lam_x : bool
+        Return each run's bound multipliers beside it (``last_lam_x`` after that run in turn).
 
     Returns
     -------
     list of tuple
-        Each run's ``(ok, status, x, lam_g, objective, params)``, in the order of ``calls``;
+        Each run's ``(ok, status, x, lam_g, objective, params)`` (with ``lam_x``: the pair of it
+        and its bound multipliers), in the order of ``calls``;
         ``nlp.solves`` counts every solve and ``nlp.last_lam_x`` is the last run's, as in turn.
         A run that raises raises here (the first in order), after the runs before it are counted.
     """
     n = min(pool_size(), len(calls))
     if n <= 1 or any(kw.get("warm") is not None or kw.get("screen") for _, kw in calls):
-        return [nlp.run(*args, **kwargs) for args, kwargs in calls]
+        if not lam_x:
+            return [nlp.run(*args, **kwargs) for args, kwargs in calls]
+        return [(nlp.run(*args, **kwargs), nlp.last_lam_x) for args, kwargs in calls]
     from concurrent.futures import ThreadPoolExecutor, TimeoutError, wait
 
     stop = threading.Event()
@@ -151,7 +156,7 @@ def run_all(nlp, calls: list[tuple[tuple, dict]]) -> list[tuple]:
         raise
     pool.shutdown()
     _fold(nlp, done)
-    return [out for out, _, _ in done]
+    return [(out, multipliers) if lam_x else out for out, multipliers, _ in done]
 
 
 def _view(nlp, solver):

@@ -9,8 +9,9 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 
-from codesign import load_problem, parallel, size, solve
+from codesign import load_problem, parallel, parse_problem, size, solve
 from codesign.nlp import CoDesignNLP
 from codesign.optimize import _starts
 
@@ -185,3 +186,26 @@ def test_ctrl_c_ends_a_threaded_multi_start_at_once(monkeypatch):
         time.sleep(0.05)
     assert not any(t.name.startswith("codesign-start") for t in threading.enumerate())
     assert nlp.run(starts[0], a, b)[1]
+
+
+def test_an_infeasible_task_threaded_is_the_sequential_one_to_the_bit(monkeypatch):
+    """The feasibility phase's starts on the pool too: its certificate and the diagnosis unchanged."""
+    from codesign import optimize
+
+    data = yaml.safe_load(open(PROTOTYPE).read())
+    data["requirements"].update(phase_margin="89.9 deg", force_bandwidth="100 Hz")  # past the GP, not the NLP
+    problem = parse_problem(data, source="variant.yaml")
+    sequential = _solve_with(monkeypatch, 1, problem)
+    pooled = []
+    real = optimize.run_all
+
+    def spy(nlp, calls, lam_x=False):
+        pooled.append(lam_x)
+        return real(nlp, calls, lam_x=lam_x)
+
+    monkeypatch.setattr(optimize, "run_all", spy)
+    names = _pool_threads(monkeypatch)
+    threaded = _solve_with(monkeypatch, 3, problem)
+    assert sequential.status == "infeasible" and sequential.infeasibility.level < 0.0
+    assert True in pooled and names  # the feasibility phase ran, on the pool
+    assert _answer(threaded) == _answer(sequential)
