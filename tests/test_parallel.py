@@ -6,6 +6,7 @@ import os
 import signal
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -94,7 +95,7 @@ def _failing_start(monkeypatch, problem, exc=None):
             hit.append(threading.current_thread().name)
             if exc is not None:
                 raise exc
-            ok, status, *rest = real(self, x0, a, b, **kw)
+            _, _, *rest = real(self, x0, a, b, **kw)
             return False, "Restoration_Failed", *rest
         return real(self, x0, a, b, **kw)
 
@@ -135,9 +136,8 @@ def test_one_nlpsol_instance_is_never_run_on_two_threads():
     other.start()
     assert entered.wait(5.0)
     try:
-        with pytest.raises(RuntimeError, match="two threads"):
-            with parallel.exclusive(solver):
-                errors.append("entered")
+        with pytest.raises(RuntimeError, match="two threads"), parallel.exclusive(solver):
+            errors.append("entered")
     finally:
         release.set()
         other.join()
@@ -192,7 +192,7 @@ def test_an_infeasible_task_threaded_is_the_sequential_one_to_the_bit(monkeypatc
     """The feasibility phase's starts on the pool too: its certificate and the diagnosis unchanged."""
     from codesign import optimize
 
-    data = yaml.safe_load(open(PROTOTYPE).read())
+    data = yaml.safe_load(Path(PROTOTYPE).read_text())
     data["requirements"].update(phase_margin="89.9 deg", force_bandwidth="100 Hz")  # past the GP, not the NLP
     problem = parse_problem(data, source="variant.yaml")
     sequential = _solve_with(monkeypatch, 1, problem)
