@@ -26,6 +26,7 @@ import contextlib
 import copy
 import os
 import signal
+import sys
 import threading
 
 __all__ = ["ENV", "MAX_THREADS", "checkout", "exclusive", "pool_size", "run_all"]
@@ -117,10 +118,45 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False) -> list[t
         A run that raises raises here (the first in order), after the runs before it are counted.
     """
     n = min(pool_size(), len(calls))
-    if n <= 1 or any(kw.get("warm") is not None or kw.get("screen") for _, kw in calls):
+    backend = _backend() if n > 1 else None
+    done = None
+    if backend == "fork":
+        from .parallel_fork import run_forked
+
+        done = run_forked(nlp, calls, n)
+    elif backend == "threads" and not any(kw.get("warm") is not None or kw.get("screen") for _, kw in calls):
+        done = _run_threaded(nlp, calls, n)
+    if done is None:
         if not lam_x:
             return [nlp.run(*args, **kwargs) for args, kwargs in calls]
         return [(nlp.run(*args, **kwargs), nlp.last_lam_x) for args, kwargs in calls]
+    _fold(nlp, done)
+    return [(out, multipliers) if lam_x else out for out, multipliers, _ in done]
+
+
+def _backend() -> str | None:
+    """How a multi-start of several runs shares them out: ``"fork"`` (Linux, this process on one
+    thread, a core free by the 1-minute load average unless ``CODESIGN_THREADS`` asks for a
+    number, and not ``CODESIGN_FORK=0``), ``"threads"`` where fork is not the platform's way but
+    ``CODESIGN_THREADS`` asks for more than one, else None (in turn)."""
+    from .pareto_ends import forkable
+
+    asked = bool(os.environ.get(ENV, "").strip())
+    if forkable() and threading.active_count() == 1:
+        if asked:
+            return "fork"
+        try:
+            load = os.getloadavg()[0]
+        except OSError:
+            return "fork"
+        return "fork" if load < pool_size() - 0.5 else None
+    return "threads" if asked and not sys.platform.startswith("linux") else None
+
+
+def _run_threaded(nlp, calls, n):
+    """The runs on ``n`` threads, each on its own solver instance: ``(run, lam_x, solves)`` each,
+    in order.  Slower than in turn by CPU (see :mod:`codesign.parallel_fork`), kept for a
+    platform without fork where more than one thread is asked for."""
     from concurrent.futures import ThreadPoolExecutor, TimeoutError, wait
 
     stop = threading.Event()
@@ -155,8 +191,7 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False) -> list[t
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown()
-    _fold(nlp, done)
-    return [(out, multipliers) if lam_x else out for out, multipliers, _ in done]
+    return done
 
 
 def _view(nlp, solver):

@@ -4,6 +4,7 @@ the guard that keeps one nlpsol instance on one thread, and Ctrl-C."""
 
 import os
 import signal
+import subprocess
 import threading
 import time
 from pathlib import Path
@@ -34,26 +35,28 @@ def _solve_with(monkeypatch, threads, problem):
     return solve(problem)
 
 
-def _pool_threads(monkeypatch):
-    """The names of the pool threads that ran a start (the threaded route was taken, not in turn)."""
-    names = set()
-    real = parallel._view
+def _forks(monkeypatch):
+    """The children forked to share runs out (the route taken was not in turn)."""
+    pids = []
+    real = os.fork
 
-    def spy(nlp, solver):
-        names.add(threading.current_thread().name)
-        return real(nlp, solver)
+    def spy():
+        pid = real()
+        if pid:
+            pids.append(pid)
+        return pid
 
-    monkeypatch.setattr(parallel, "_view", spy)
-    return names
+    monkeypatch.setattr(os, "fork", spy)
+    return pids
 
 
 @pytest.mark.parametrize("path", [PROTOTYPE, FULL, HOPPING])
 def test_the_threaded_solve_is_the_sequential_one_to_the_bit(monkeypatch, path):
     problem = load_problem(path)
     sequential = _solve_with(monkeypatch, 1, problem)
-    names = _pool_threads(monkeypatch)
-    threaded = _solve_with(monkeypatch, 3, problem)  # 3: a pool even on a machine of one core
-    assert len(names) >= 2, names
+    forks = _forks(monkeypatch)
+    threaded = _solve_with(monkeypatch, 3, problem)  # asked for: shared out whatever the load
+    assert forks
     assert sequential.status == "optimal"
     assert _answer(threaded) == _answer(sequential)
 
@@ -68,9 +71,9 @@ def test_run_all_returns_the_runs_and_counters_of_the_runs_in_turn(monkeypatch):
     fresh = CoDesignNLP(problem)  # its own counters, the same solver (one build per structure)
     in_turn = [fresh.run(*args, **kw) for args, kw in calls]
     monkeypatch.setenv(parallel.ENV, "4")
-    names = _pool_threads(monkeypatch)
+    forks = _forks(monkeypatch)
     pooled = parallel.run_all(nlp, calls)
-    assert len(names) >= 2
+    assert len(forks) == 3
     assert len(pooled) == len(in_turn)
     for got, want in zip(pooled, in_turn):
         assert got[:2] == want[:2]  # ok, status
@@ -78,9 +81,14 @@ def test_run_all_returns_the_runs_and_counters_of_the_runs_in_turn(monkeypatch):
             assert np.array_equal(g, w)
     assert nlp.solves == fresh.solves
     assert np.array_equal(nlp.last_lam_x, fresh.last_lam_x)
-    # the threads' instances are the cold solver and kept variants, never called by two threads
-    kept = nlp._warm_solver["threads"]
-    assert nlp.solver in kept and len({id(s) for s in kept}) == len(kept) <= 4
+    # the thread route (where fork is not the platform's way): the same runs, each thread on its
+    # own solver (the cold one or a kept variant), none called by two threads at once
+    threaded = CoDesignNLP(problem)
+    done = parallel._run_threaded(threaded, calls, 3)
+    for (got, _, _), want in zip(done, in_turn):
+        assert got[1] == want[1] and np.array_equal(got[2], want[2])
+    kept = threaded._warm_solver["threads"]
+    assert threaded.solver in kept and len({id(s) for s in kept}) == len(kept) <= 3
 
 
 def _failing_start(monkeypatch, problem, exc=None):
@@ -107,10 +115,29 @@ def test_a_start_failing_in_a_thread_is_a_failed_start_as_in_turn(monkeypatch):
     problem = load_problem(PROTOTYPE)
     hit = _failing_start(monkeypatch, problem)
     sequential = _solve_with(monkeypatch, 1, problem)
-    assert hit and hit[-1] == threading.main_thread().name
-    threaded = _solve_with(monkeypatch, 3, problem)
-    assert len(hit) == 2 and hit[-1] != threading.main_thread().name  # failed on a pool thread
-    assert _answer(threaded) == _answer(sequential)
+    assert hit
+    forks = _forks(monkeypatch)
+    shared = _solve_with(monkeypatch, 3, problem)
+    assert forks
+    assert _answer(shared) == _answer(sequential)
+
+
+def test_the_runs_of_a_child_that_dies_are_solved_in_the_parent(monkeypatch):
+    problem = load_problem(PROTOTYPE)
+    sequential = _solve_with(monkeypatch, 1, problem)
+    parent = os.getpid()
+    real = CoDesignNLP.run
+
+    def run(self, x0, a, b, **kw):
+        if os.getpid() != parent:
+            os._exit(3)  # every child dies at its first run
+        return real(self, x0, a, b, **kw)
+
+    monkeypatch.setattr(CoDesignNLP, "run", run)
+    forks = _forks(monkeypatch)
+    shared = _solve_with(monkeypatch, 3, problem)
+    assert forks
+    assert _answer(shared) == _answer(sequential)
 
 
 def test_a_start_raising_in_a_thread_raises_from_the_solve(monkeypatch):
@@ -119,7 +146,7 @@ def test_a_start_raising_in_a_thread_raises_from_the_solve(monkeypatch):
     for threads in (1, 3):
         with pytest.raises(RuntimeError, match="start 3 broke"):
             _solve_with(monkeypatch, threads, problem)
-    assert len(hit) == 2
+    assert hit
 
 
 def test_one_nlpsol_instance_is_never_run_on_two_threads():
@@ -158,33 +185,34 @@ def test_the_pool_size(monkeypatch):
     assert parallel.pool_size() == max(1, min(parallel.MAX_THREADS, cores))
 
 
-def test_ctrl_c_ends_a_threaded_multi_start_at_once(monkeypatch):
-    """SIGINT while the pool's threads are inside IPOPT: KeyboardInterrupt in the caller at once,
-    not after the remaining starts (here 48 of the completed plant's, several seconds' work)."""
+def test_ctrl_c_ends_a_shared_multi_start_at_once(monkeypatch):
+    """SIGINT while the parent and its children are inside IPOPT: KeyboardInterrupt in the caller at
+    once, not after the remaining starts (here 48 of the completed plant's, seconds of work), and
+    no child left behind."""
     problem = load_problem(FULL)
     nlp = CoDesignNLP(problem)
     starts = _starts(nlp, size(problem), n=47)
     a, b = nlp.base_ab()
     a[:] = [1.0 if nlp.real(j) else 0.0 for j in range(nlp.n_req)]
     monkeypatch.setenv(parallel.ENV, "2")
+    forks = _forks(monkeypatch)
     previous = signal.getsignal(signal.SIGINT)
     signal.signal(signal.SIGINT, signal.default_int_handler)  # as in any Python program
-    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
+    # sent from another process: a thread here would keep this one from forking
+    sender = subprocess.Popen(["sh", "-c", f"sleep 0.5; kill -INT {os.getpid()}"])
     try:
         start = time.monotonic()
-        timer.start()
         with pytest.raises(KeyboardInterrupt):
             parallel.run_all(nlp, [((x0, a, b), {}) for x0 in starts])
         took = time.monotonic() - start
     finally:
-        timer.cancel()
+        sender.wait()
         signal.signal(signal.SIGINT, previous)
     assert took < 1.5, took
-    # the threads inside IPOPT finish their start and stop; the next run may use the solvers
-    deadline = time.monotonic() + 30.0
-    while any(t.name.startswith("codesign-start") for t in threading.enumerate()) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not any(t.name.startswith("codesign-start") for t in threading.enumerate())
+    assert forks
+    for pid in forks:  # killed and reaped
+        with pytest.raises(ChildProcessError):
+            os.waitpid(pid, os.WNOHANG)
     assert nlp.run(starts[0], a, b)[1]
 
 
@@ -204,8 +232,8 @@ def test_an_infeasible_task_threaded_is_the_sequential_one_to_the_bit(monkeypatc
         return real(nlp, calls, lam_x=lam_x)
 
     monkeypatch.setattr(optimize, "run_all", spy)
-    names = _pool_threads(monkeypatch)
+    forks = _forks(monkeypatch)
     threaded = _solve_with(monkeypatch, 3, problem)
     assert sequential.status == "infeasible" and sequential.infeasibility.level < 0.0
-    assert True in pooled and names  # the feasibility phase ran, on the pool
+    assert True in pooled and forks  # the feasibility phase ran, shared out
     assert _answer(threaded) == _answer(sequential)

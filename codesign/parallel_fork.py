@@ -1,0 +1,152 @@
+"""A multi-start's independent runs shared with forked children (issue 17).
+
+Threads do not pay off for IPOPT under CasADi's Python binding (casadi 3.8.2, Ipopt 3.14.19): a
+solve on a second thread takes the GIL several times per IPOPT iteration, and Ipopt itself lets
+one MUMPS factorisation run at a time, so two threads solving the completed plant's nine starts
+took 3.1–3.3 s of wall and 5.1–5.4 s of CPU where one took 3.4–4.0 s of both (an idle machine).
+Processes share neither: :func:`run_forked` forks children that solve starts beside the parent.
+
+The runs are handed out one at a time through a pipe of run numbers, so a slow start does not
+hold up the others: each process (the parent too, in its main thread, where Ctrl-C reaches IPOPT
+as before) reads the next number, solves that run on its copy of the NLP (the same built solver,
+copied by the fork, so the same iterates to the bit) and, when the pipe is empty, the children send
+their runs back.  A run a child did not return (it died) is solved again in the parent, in order.
+The children take SIGINT's default action (they end at once); the parent, interrupted, kills them
+before it raises.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pickle
+import select
+import signal
+
+__all__ = ["run_forked"]
+
+#: Seconds the parent waits for a child's answers after its own runs before solving the
+#: missing runs itself (a child that hangs must not hang the command).
+_PATIENCE = 300.0
+
+#: Run numbers are sent as two bytes; more runs than this go in turn.
+_MAX_RUNS = 2048
+
+
+def run_forked(nlp, calls, workers: int) -> list[tuple] | None:
+    """The runs ``calls`` (``(args, kwargs)`` of :meth:`codesign.nlp.CoDesignNLP.run`) shared by
+    this process and ``workers − 1`` forked children.
+
+    Returns
+    -------
+    list of (run, lam_x, solves), in the order of ``calls``, or None when nothing was forked
+    (too many runs); a run that raised raises here, the first in order.  Nothing is recorded
+    on ``nlp``: the caller folds the counters in.
+    """
+    if len(calls) > _MAX_RUNS:
+        return None
+    claims_r, claims_w = os.pipe()
+    os.write(claims_w, b"".join(i.to_bytes(2, "little") for i in range(len(calls))))
+    os.close(claims_w)  # the pipe ends once every number is read
+    children: dict[int, int] = {}  # pid -> the read end of its answers
+    try:
+        for _ in range(workers - 1):
+            answers_r, answers_w = os.pipe()
+            pid = os.fork()
+            if pid == 0:  # the child: never returns
+                os.close(answers_r)
+                _child(nlp, calls, claims_r, answers_w)
+            os.close(answers_w)
+            children[pid] = answers_r
+        got = {i: item for i, *item in _claim(nlp, calls, claims_r)}
+        for pid, fd in list(children.items()):
+            for i, *item in _answers(fd):
+                got[i] = item
+            os.close(fd)
+            del children[pid]
+            _end(pid)
+    finally:
+        os.close(claims_r)
+        for pid, fd in children.items():  # interrupted, or an error: the children end now
+            os.close(fd)
+            _end(pid)
+    done = []
+    for i, (args, kwargs) in enumerate(calls):
+        if i not in got:  # its child died: solved here
+            before = nlp.solves
+            out = nlp.run(*args, **kwargs)
+            got[i] = (out, nlp.last_lam_x, nlp.solves - before, None)
+            nlp.solves = before
+        out, lam_x, solves, exc = got[i]
+        if exc is not None:
+            raise exc
+        done.append((out, lam_x, solves))
+    return done
+
+
+def _claim(nlp, calls, claims_r):
+    """Solve runs by the numbers read from the pipe until it is empty: ``(i, run, lam_x, solves,
+    exception)`` each; after a run that raised, none more (as in turn)."""
+    out = []
+    while True:
+        raw = os.read(claims_r, 2)
+        if len(raw) < 2:
+            return out
+        i = int.from_bytes(raw, "little")
+        args, kwargs = calls[i]
+        before = nlp.solves
+        try:
+            run = nlp.run(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - raised by the parent, in the runs' order
+            out.append((i, None, None, 0, exc))
+            return out
+        finally:
+            solves, nlp.solves = nlp.solves - before, before
+        out.append((i, run, nlp.last_lam_x, solves, None))
+
+
+def _child(nlp, calls, claims_r, answers_w) -> None:
+    """A forked child's whole life: SIGINT ends it, its runs go back pickled, then ``os._exit``
+    (no exit handlers, no flushing of the parent's buffers)."""
+    code = 1
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        done = _claim(nlp, calls, claims_r)
+        try:
+            data = pickle.dumps(done)
+        except Exception:  # noqa: BLE001 - an exception that does not pickle: said in words
+            done = [(i, run, lam, n, exc if exc is None else RuntimeError(repr(exc))) for i, run, lam, n, exc in done]
+            data = pickle.dumps(done)
+        with os.fdopen(answers_w, "wb") as stream:
+            stream.write(data)
+        code = 0
+    finally:
+        os._exit(code)
+
+
+def _answers(fd) -> list:
+    """A child's pickled runs, or none when it died or did not answer in time."""
+    chunks, waited = [], 0.0
+    while True:
+        ready, _, _ = select.select([fd], [], [], 1.0)
+        if not ready:
+            waited += 1.0
+            if waited >= _PATIENCE:
+                return []
+            continue
+        chunk = os.read(fd, 1 << 16)
+        if not chunk:
+            break
+        chunks.append(chunk)
+    try:
+        return pickle.loads(b"".join(chunks))
+    except Exception:  # noqa: BLE001 - a child killed half-way: its runs are solved here
+        return []
+
+
+def _end(pid: int) -> None:
+    """Kill a child (it has answered, or it will not: no waiting for a hung one) and reap it."""
+    with contextlib.suppress(OSError):
+        os.kill(pid, signal.SIGKILL)
+    with contextlib.suppress(ChildProcessError):
+        os.waitpid(pid, 0)
