@@ -1,23 +1,27 @@
-"""A multi-start's independent IPOPT runs on a small thread pool (issue 17).
+"""A multi-start's independent IPOPT runs on several cores (issue 17).
 
-CasADi releases the GIL while an ``nlpsol`` runs, so starts solved on two threads use two cores.
-One ``nlpsol`` instance must never run on two threads at once (casadi 3.8 segfaults), so every
-thread holds its own: the cold solver itself or a variant of it with the same options, built on
-the cold solver's derivative functions (:meth:`codesign.nlp.CoDesignNLP._variant`), which
-iterates bit for bit as the cold solver does.  The instances are kept with the NLP's structure
-(built once per extra thread, reused by every NLP of that structure) and checked out one thread
-at a time (:func:`checkout`); :func:`exclusive` guards every solver call, the sequential one too.
+:func:`run_all` is ``[nlp.run(*args, **kwargs) for args, kwargs in calls]`` with the runs shared
+out: with forked children on Linux (:mod:`codesign.parallel_fork`; threads do not pay off for
+IPOPT under CasADi's binding, see there), on threads where fork is not the platform's way and more
+than one is asked for.  Either way the runs come back in the order of ``calls`` and what
+:meth:`codesign.nlp.CoDesignNLP.run` records (``solves``, ``last_lam_x``) is folded into the NLP
+in that order, so a caller choosing among them by its own rule gets the sequential route's answer
+to the bit: every child solves on the parent's built solver (copied by the fork), every thread on
+its own instance with the cold options (the cold solver or a variant on its derivative functions,
+:meth:`codesign.nlp.CoDesignNLP._variant`, which iterates bit for bit as it does).
 
-:func:`run_all` returns the runs in the order of their starts, and folds what
-:meth:`codesign.nlp.CoDesignNLP.run` records (``solves``, ``last_lam_x``) into the NLP in that
-order, so a caller choosing among them by its own rule gets the sequential route's answer to the
-bit.  ``CODESIGN_THREADS=1`` forces the sequential route (``N`` asks for ``N`` threads, at most
-:data:`MAX_THREADS`); unset, the pool has one thread per usable core, at most :data:`MAX_THREADS`.
+How many: ``CODESIGN_THREADS=1`` solves in turn, ``N`` asks for ``N`` workers (at most
+:data:`MAX_THREADS`, shared out whatever the load); unset, one per core this process may use (at
+most :data:`MAX_THREADS`), forked only when a core is free by the 1-minute load average (on a
+saturated machine a fork costs CPU for no wall time) and never with ``CODESIGN_FORK=0``.  A
+process running more than one thread never forks (a lock held by another thread would stay held
+in the child): it solves in turn.
 
-Ctrl-C: the pool's threads block SIGINT, so it reaches the main thread, which waits for the
-runs in short slices and raises ``KeyboardInterrupt`` at once; runs not yet started are
-cancelled, those inside IPOPT end with the process (the command line exits at once) or finish
-in the background.
+One ``nlpsol`` instance must never run on two threads at once (casadi 3.8 segfaults):
+:func:`exclusive` guards every solver call, the sequential ones too, and :func:`checkout` gives
+each thread its own instance.  Ctrl-C: the parent solves runs in its main thread, where SIGINT
+reaches IPOPT as before; the children end at SIGINT or are killed; pool threads block SIGINT,
+so it reaches the main thread, which waits for them in short slices.
 """
 
 from __future__ import annotations
@@ -31,10 +35,10 @@ import threading
 
 __all__ = ["ENV", "MAX_THREADS", "checkout", "exclusive", "pool_size", "run_all"]
 
-#: The environment variable that sets the pool's size ("1": the sequential route).
+#: The environment variable that sets how many workers share a multi-start out ("1": in turn).
 ENV = "CODESIGN_THREADS"
 
-#: The most threads a multi-start uses (a first leximin stage has 8 starts after the GP's).
+#: The most workers a multi-start uses (a first leximin stage has 8 starts after the GP's).
 MAX_THREADS = 4
 
 #: The main thread's wait for a run, in seconds: a signal delivered elsewhere is still handled.
@@ -45,7 +49,7 @@ _BUSY: set[int] = set()
 
 
 def pool_size() -> int:
-    """The threads a multi-start may use: ``CODESIGN_THREADS`` when set (at least 1, at most
+    """The workers a multi-start may use: ``CODESIGN_THREADS`` when set (at least 1, at most
     :data:`MAX_THREADS`), else the cores this process may run on, at most :data:`MAX_THREADS`."""
     env = os.environ.get(ENV, "").strip()
     if env:
@@ -98,14 +102,14 @@ def _block_sigint() -> None:
 
 
 def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False) -> list[tuple]:
-    """``[nlp.run(*args, **kwargs) for args, kwargs in calls]``, the runs on a thread pool.
+    """``[nlp.run(*args, **kwargs) for args, kwargs in calls]``, the runs shared out (see the module docstring).
 
     Parameters
     ----------
     nlp : codesign.nlp.CoDesignNLP
     calls : list of (args, kwargs)
-        Independent runs (none depends on another's result).  Runs with a warm start or a
-        screen use the NLP's one shared variant of those options, so such a list is run in turn.
+        Independent runs (none depends on another's result).  On threads, runs with a warm start
+        or a screen (the NLP's one shared variant of those options) go in turn.
     lam_x : bool
         Return each run's bound multipliers beside it (``last_lam_x`` after that run in turn).
 
