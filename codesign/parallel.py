@@ -45,7 +45,7 @@ MAX_THREADS = 4
 _POLL = 0.1
 
 _LOCK = threading.Lock()
-_BUSY: set[int] = set()
+_BUSY: dict[int, int] = {}  # id of a solver being called -> the thread calling it
 
 
 def pool_size() -> int:
@@ -65,16 +65,18 @@ def pool_size() -> int:
 def exclusive(solver):
     """Around one call of ``solver``: raise RuntimeError rather than let a second thread call the
     same ``nlpsol`` instance while another runs it (which crashes the process)."""
-    key = id(solver)
+    key, me = id(solver), threading.get_ident()
     with _LOCK:
-        if key in _BUSY:
+        # Only another thread is refused: an entry of this very thread can only be one that a
+        # KeyboardInterrupt left behind between the check and the try below.
+        if _BUSY.get(key, me) != me:
             raise RuntimeError("an nlpsol instance was called from two threads at once")
-        _BUSY.add(key)
+        _BUSY[key] = me
     try:
         yield solver
     finally:
         with _LOCK:
-            _BUSY.discard(key)
+            _BUSY.pop(key, None)
 
 
 @contextlib.contextmanager

@@ -1,6 +1,7 @@
-"""The multi-start on a thread pool (codesign.parallel): the same answers, to the bit, as the starts
-solved one after another (``CODESIGN_THREADS=1``), the NLP's counters as in turn, a failing start,
-the guard that keeps one nlpsol instance on one thread, and Ctrl-C."""
+"""A multi-start's runs shared out (codesign.parallel, codesign.parallel_fork): the same answers, to
+the bit, as the starts solved one after another (``CODESIGN_THREADS=1``), the NLP's counters as in
+turn, a failing, raising or dying worker, the thread route, the guard that keeps one nlpsol
+instance on one thread, and Ctrl-C."""
 
 import os
 import signal
@@ -51,7 +52,7 @@ def _forks(monkeypatch):
 
 
 @pytest.mark.parametrize("path", [PROTOTYPE, FULL, HOPPING])
-def test_the_threaded_solve_is_the_sequential_one_to_the_bit(monkeypatch, path):
+def test_the_shared_out_solve_is_the_sequential_one_to_the_bit(monkeypatch, path):
     problem = load_problem(path)
     sequential = _solve_with(monkeypatch, 1, problem)
     forks = _forks(monkeypatch)
@@ -111,7 +112,7 @@ def _failing_start(monkeypatch, problem, exc=None):
     return hit
 
 
-def test_a_start_failing_in_a_thread_is_a_failed_start_as_in_turn(monkeypatch):
+def test_a_start_failing_in_a_worker_is_a_failed_start_as_in_turn(monkeypatch):
     problem = load_problem(PROTOTYPE)
     hit = _failing_start(monkeypatch, problem)
     sequential = _solve_with(monkeypatch, 1, problem)
@@ -140,7 +141,7 @@ def test_the_runs_of_a_child_that_dies_are_solved_in_the_parent(monkeypatch):
     assert _answer(shared) == _answer(sequential)
 
 
-def test_a_start_raising_in_a_thread_raises_from_the_solve(monkeypatch):
+def test_a_start_raising_in_a_worker_raises_from_the_solve(monkeypatch):
     problem = load_problem(PROTOTYPE)
     hit = _failing_start(monkeypatch, problem, exc=RuntimeError("start 3 broke"))
     for threads in (1, 3):
@@ -216,7 +217,7 @@ def test_ctrl_c_ends_a_shared_multi_start_at_once(monkeypatch):
     assert nlp.run(starts[0], a, b)[1]
 
 
-def test_an_infeasible_task_threaded_is_the_sequential_one_to_the_bit(monkeypatch):
+def test_an_infeasible_task_shared_out_is_the_sequential_one_to_the_bit(monkeypatch):
     """The feasibility phase's starts on the pool too: its certificate and the diagnosis unchanged."""
     from codesign import optimize
 
