@@ -249,8 +249,8 @@ class _Stager:
     def _best(self, candidates, a, b):
         """The best run over ``candidates`` (the first best kept) and every run's status.
 
-        The runs are independent: they go to a thread pool (:func:`codesign.parallel.run_all`),
-        which returns them in the candidates' order, so the choice is the sequential one.
+        The runs are independent: they are shared out (:func:`codesign.parallel.run_all`, forked
+        children), which returns them in the candidates' order, so the choice is the sequential one.
         """
         best, statuses = None, []
         runs = run_all(self.nlp, [((x0, a, b), {"lam": lam}) for x0, lam in candidates])
@@ -306,10 +306,10 @@ def _feasibility(nlp: CoDesignNLP, starts):
         if nlp.real(j):
             a[j], b[j] = 1.0, 0.0
     best = None
-    # Independent starts: on the thread pool, taken in their order (codesign.parallel.run_all).
-    for (ok, status, x, lam_g, fval, params), lam_x in run_all(nlp, [((x0, a, b), {}) for x0 in starts], lam_x=True):
+    for x0 in starts:
+        ok, status, x, lam_g, fval, params = nlp.run(x0, a, b)
         if ok and (best is None or x[nlp.n_free] > best[0]):
-            best = (float(x[nlp.n_free]), x, lam_g, params, lam_x.copy())
+            best = (float(x[nlp.n_free]), x, lam_g, params, nlp.last_lam_x.copy())
     return best
 
 

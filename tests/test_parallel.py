@@ -218,23 +218,12 @@ def test_ctrl_c_ends_a_shared_multi_start_at_once(monkeypatch):
 
 
 def test_an_infeasible_task_shared_out_is_the_sequential_one_to_the_bit(monkeypatch):
-    """The feasibility phase's starts on the pool too: its certificate and the diagnosis unchanged."""
-    from codesign import optimize
-
+    """An infeasible task past the GP (the first stage fails, the feasibility phase decides, the
+    diagnosis relaxes): its certificate, closest design and relaxations unchanged."""
     data = yaml.safe_load(Path(PROTOTYPE).read_text())
     data["requirements"].update(phase_margin="89.9 deg", force_bandwidth="100 Hz")  # past the GP, not the NLP
     problem = parse_problem(data, source="variant.yaml")
     sequential = _solve_with(monkeypatch, 1, problem)
-    pooled = []
-    real = optimize.run_all
-
-    def spy(nlp, calls, lam_x=False):
-        pooled.append(lam_x)
-        return real(nlp, calls, lam_x=lam_x)
-
-    monkeypatch.setattr(optimize, "run_all", spy)
-    forks = _forks(monkeypatch)
-    threaded = _solve_with(monkeypatch, 3, problem)
+    shared = _solve_with(monkeypatch, 3, problem)
     assert sequential.status == "infeasible" and sequential.infeasibility.level < 0.0
-    assert True in pooled and forks  # the feasibility phase ran, shared out
-    assert _answer(threaded) == _answer(sequential)
+    assert _answer(shared) == _answer(sequential)
