@@ -310,16 +310,17 @@ def _feasibility(nlp: CoDesignNLP, starts):
     for j in range(nlp.n_req):
         if nlp.real(j):
             a[j], b[j] = 1.0, 0.0
-    best, ends, seen = None, [], []
+    seen = []
     for x0 in starts:
-        if any(np.array_equal(x0, y) for y in seen):
-            continue
-        seen.append(x0)
-        ok, status, x, lam_g, fval, params = nlp.run(x0, a, b)
+        if not any(np.array_equal(x0, y) for y in seen):
+            seen.append(x0)
+    best, ends = None, []
+    # The starts are independent: shared out over free cores (codesign.parallel), taken in start order.
+    for (ok, status, x, lam_g, fval, params), lam_x in run_all(nlp, [((x0, a, b), {}) for x0 in seen], lam_x=True):
         if ok:
             ends.append(x)
         if ok and (best is None or x[nlp.n_free] > best[0]):
-            best = (float(x[nlp.n_free]), x, lam_g, params, nlp.last_lam_x.copy())
+            best = (float(x[nlp.n_free]), x, lam_g, params, lam_x.copy())
     return None if best is None else best + (tuple(ends),)
 
 
