@@ -125,6 +125,32 @@ def design_metrics(d, power_force=None, band=None):
     return out
 
 
+def _cycle_arrays(t, F, x):
+    """What :func:`duty_metrics` needs of a sampled cycle alone, not of the design: the DFT matrix and its
+    conjugate transpose, the harmonic numbers, and the derivatives of ``x`` and ``F``.  Kept per cycle (by
+    its bytes), because an SLSQP oracle asks for thousands of designs on one cycle and building the n×n
+    matrix each time was most of the suite's time on the hopping leg; each array is the one the formulas
+    below made per call, so the metrics are the same to the bit."""
+    key = (t.tobytes(), F.tobytes(), x.tobytes())
+    got = _CYCLES.get(key)
+    if got is None:
+        n, h = len(t), t[1] - t[0]
+        harm = np.fft.fftfreq(n, d=1.0 / n)
+        if n % 2 == 0:
+            harm[n // 2] = 0.0  # the Nyquist mode: no derivative, and tracked as at DC
+        W = np.exp(2j * np.pi * np.outer(np.arange(n), np.fft.fftfreq(n, d=1.0 / n)) / n)
+        Wh = np.conj(W).T
+        w1 = 2 * np.pi / (n * h)
+        deriv = lambda y: np.real(W @ (1j * harm * w1 * (Wh @ y / n)))
+        if len(_CYCLES) >= 8:  # a few cycles at a time: an n×n matrix each
+            _CYCLES.pop(next(iter(_CYCLES)))
+        got = _CYCLES[key] = (W, Wh, deriv(x), deriv(F))
+    return got
+
+
+_CYCLES: dict = {}  # the arrays of the cycles last asked for, oldest first
+
+
 def duty_metrics(t, F, x, d):
     """The duty metrics of DESIGN.md of a design dict on one period sampled at uniform ``t`` (no closing
     sample): derivatives and the closed loop through an explicit DFT (complex exponentials, Nyquist
@@ -132,14 +158,10 @@ def duty_metrics(t, F, x, d):
     k_s, A, P_s, Q_o, tau = (d["spring_rate"], d["piston_area"], d["supply_pressure"],
                              d["valve_rated_flow"], d["valve_time_constant"])
     n, h = len(t), t[1] - t[0]
-    harm = np.fft.fftfreq(n, d=1.0 / n)
-    if n % 2 == 0:
-        harm[n // 2] = 0.0  # the Nyquist mode: no derivative, and tracked as at DC
-    W = np.exp(2j * np.pi * np.outer(np.arange(n), np.fft.fftfreq(n, d=1.0 / n)) / n)
-    coef = lambda y: np.conj(W).T @ y / n
+    W, Wh, dx, dF = _cycle_arrays(t, F, x)
+    coef = lambda y: Wh @ y / n
     w1 = 2 * np.pi / (n * h)
-    deriv = lambda y: np.real(W @ (1j * harm * w1 * coef(y)))
-    Q = A * (deriv(x) + deriv(F) / k_s)
+    Q = A * (dx + dF / k_s)
     P_L = F / A
     resisting = Q * P_L >= 0
     left = np.where(resisting, P_s - np.abs(P_L), P_s + np.abs(P_L))
