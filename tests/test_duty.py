@@ -16,6 +16,7 @@ from pathlib import Path
 import casadi as ca
 import independent as ind
 import numpy as np
+import shared
 import pytest
 import yaml
 
@@ -376,11 +377,12 @@ def test_analyze_json_has_the_duty_metrics():
 
 @pytest.fixture(scope="module")
 def hop_solution():
-    from codesign.optimize import solve
+    """The hopping leg's solve, shared with tests/test_solve.py and tests/test_report.py (tests/shared.py);
+    every test reading it is in that solve's xdist group."""
+    return shared.solved(HOP)
 
-    return solve(load_problem(HOP))
 
-
+@shared.on_hop()
 def test_solve_hopping_leg_meets_the_cycle(hop_solution):
     problem, sol = hop_solution.problem, hop_solution
     assert sol.status == "optimal"
@@ -499,6 +501,7 @@ def _energy_by_differences(k_s, A, P_s=P_S):
     return P_s * A * np.sum(np.abs(v)) * h
 
 
+@shared.on_hop()
 def test_report_sentence_recomputed_from_analyses(hop_report):
     import html
 
@@ -523,6 +526,7 @@ def test_report_sentence_recomputed_from_analyses(hop_report):
             assert math.isclose(got, want, rel_tol=5e-3), (got, want)
 
 
+@shared.on_hop()
 def test_report_duty_figures_data_and_files(hop_report):
     from codesign.report.files import read_manifest
 
@@ -575,6 +579,7 @@ def test_a_requirement_written_in_percent_is_shown_in_percent():
     assert required_text(req) == f"≤ {float(written):g} %"
 
 
+@shared.on_hop()
 def test_duty_figures_saved_whole(hop_report):
     """Each duty figure's SVG and PNG hold every text it was given, inside their area (tests/test_figure_files.py)."""
     from test_figure_files import assert_saved_whole

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 import independent as ind
+import shared
 from codesign import load_problem, prepare, solve, write_report
 from codesign.pareto import pareto_front
 from codesign.report.files import write_atomically
@@ -19,16 +20,16 @@ from codesign.report.files import write_atomically
 PROBLEMS = sorted(str(p) for p in Path("problems").glob("*.yaml") if not p.stem.endswith("_full"))
 
 
-@lru_cache(maxsize=None)
 def solved(path):
-    """One solve of each task for all the tests here (the same input gives the same output:
-    tests/test_solve.py checks it)."""
-    return solve(load_problem(path))
+    """One solve of each task for all the tests here, and for the other files that read it
+    (tests/shared.py; the same input gives the same output: tests/test_solve.py checks it)."""
+    return shared.solved(path)
 
 
 def _on_report(path):
-    """Tests of one task's cached report run in one worker (pytest-xdist): it is made once."""
-    return pytest.mark.xdist_group(f"report:{path}")
+    """Tests of one task's cached report run in one worker (pytest-xdist): it is made once (the
+    hopping leg's in the group of its shared solve, tests/shared.py)."""
+    return shared.on_hop() if path == shared.HOP else pytest.mark.xdist_group(f"report:{path}")
 
 
 def _report_paths():

@@ -14,6 +14,7 @@ import pytest
 import yaml
 
 import independent as ind
+import shared
 from codesign import load_problem, parse_problem, size, solve
 
 # The paper's model only: tasks of the completed plant (*_full.yaml) are checked against their own
@@ -34,12 +35,14 @@ def _load(path):
 
 @lru_cache(maxsize=None)
 def solved(path):
-    return solve(_load(path))
+    # a shipped task's solve is the one tests/shared.py keeps for the other files too
+    return solve(_load(path)) if path == "bandwidth-weighted" else shared.solved(path)
 
 
 def _on_solved(path):
-    """Tests of the same cached solve run in one worker (pytest-xdist), so it is solved once."""
-    return pytest.mark.xdist_group(f"solved:{path}")
+    """Tests of the same cached solve run in one worker (pytest-xdist), so it is solved once (the
+    hopping leg's group is tests/shared.py's, with the report's and the duty cycle's tests)."""
+    return shared.on_hop() if path == shared.HOP else pytest.mark.xdist_group(f"solved:{path}")
 
 
 def _solved_paths():
