@@ -9,6 +9,7 @@ gives the same tasks every time.
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from pathlib import Path
 
@@ -110,8 +111,15 @@ def random_tasks(n: int, seed: int = 0, catalog_dir: Path | None = None, catalog
     return out
 
 
-def _prototype() -> dict:
+@functools.lru_cache(maxsize=1)
+def _prototype_read() -> dict:
     return yaml.safe_load(PROTOTYPE.read_text())
+
+
+def _prototype() -> dict:
+    """The prototype's task as read, a copy of its own each call: read once (each test process made
+    the 49 scan tasks twice at collection, and pure-Python YAML made that seconds)."""
+    return copy.deepcopy(_prototype_read())
 
 
 #: The issue's scans on the paper's prototype task: 24 phase margins and 25 resonance peaks.

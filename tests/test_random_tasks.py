@@ -108,7 +108,10 @@ def test_random_task(k):
             assert again.status == "optimal", f"{path}: {text} alone leaves the task infeasible"
 
 
-@pytest.mark.parametrize("label,task", scan_tasks(), ids=[label for label, _ in scan_tasks()])
+_SCANS = scan_tasks()
+
+
+@pytest.mark.parametrize("label,task", _SCANS, ids=[label for label, _ in _SCANS])
 def test_scan(label, task):
     problem = parse_problem(task)
     sizing, solution = _solve_sized(problem)
