@@ -8,8 +8,10 @@ rest go out in collection order, changed here only by file: the files whose test
 long (sweeps on dask, catalog searches, whole solve-report-simulate runs in a subprocess)
 first, the files of many short tests (the 200 random tasks and the scans, the model and
 task-file checks) last, so both workers finish together instead of one running a
-minute-long test alone at the end.  Within a file the order is the file's own, and no
-test depends on another's having run.
+minute-long test alone at the end.  Within a file the order is the file's own, but for the
+random catalog searches (several seconds each), which go before the random tasks of their
+file rather than after its scans, the last tests handed out; no test depends on another's
+having run.
 """
 
 import os
@@ -30,13 +32,17 @@ _FIRST = ("test_sweep.py", "test_catalog.py", "test_springs.py", "test_folder_sa
 _LAST = ("test_hostile.py", "test_spec.py", "test_model.py", "test_random_tasks.py")
 
 
-def _rank(item) -> tuple[int, int]:
+# Long tests of a _LAST file, moved to its front (the file's short tests then fill the tail).
+_LONG_IN_LAST = ("test_random_catalog_tasks",)
+
+
+def _rank(item) -> tuple[int, int, int]:
     name = item.path.name
     if name in _FIRST:
-        return 0, _FIRST.index(name)
+        return 0, _FIRST.index(name), 0
     if name in _LAST:
-        return 2, _LAST.index(name)
-    return 1, 0
+        return 2, _LAST.index(name), int(item.originalname not in _LONG_IN_LAST)
+    return 1, 0, 0
 
 
 def pytest_collection_modifyitems(config, items):
