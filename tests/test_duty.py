@@ -292,6 +292,29 @@ def test_analyze_matches_an_independent_computation(tmp_path):
     assert math.isclose(m["duty_spring_travel"], np.max(np.abs(FF)) / k_s, rel_tol=1e-6)
 
 
+
+def test_the_independent_duty_oracle_keeps_nothing_that_changes_a_design_s_metrics(monkeypatch):
+    """tests/independent.py keeps each cycle's DFT matrix and the derivatives of its force and position
+    between designs (an SLSQP over it asks for thousands): every design's metrics, asked in turn on three
+    cycles (the first read again after the others), equal the metrics with nothing kept, to the bit."""
+    cycles = [tuple(a[:-1] for a in c) for c in (_wavy(n=150, seed=3), _wavy(n=151, seed=4), _hop_file())]
+    rng = np.random.default_rng(17)
+    designs = [{"spring_rate": math.exp(rng.uniform(math.log(5e3), math.log(2e6))),
+                "piston_area": math.exp(rng.uniform(math.log(0.5e-4), math.log(5e-4))), "supply_pressure": P_S,
+                "valve_rated_flow": Q_O, "valve_time_constant": TAU, "kappa": math.exp(rng.uniform(-2, 4)),
+                "I": math.exp(rng.uniform(-4, 2))} for _ in range(6)]
+    monkeypatch.setattr(ind, "_CYCLES", {})
+    kept = [[ind.duty_metrics(*c, d) for d in designs] for c in cycles + cycles[:1]]
+    assert len(ind._CYCLES) == 3
+
+    def nothing_kept(c, d):
+        ind._CYCLES.clear()
+        return ind.duty_metrics(*c, d)
+
+    alone = [[nothing_kept(c, d) for d in designs] for c in cycles + cycles[:1]]
+    assert kept == alone
+
+
 # -- the task file and bad cycle files ----------------------------------------------------
 
 
