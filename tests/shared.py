@@ -10,7 +10,7 @@ reading the shared solve sees what its own solve would have given; none of them 
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import pytest
 
@@ -19,7 +19,7 @@ __all__ = ["HOP", "on_hop", "solved"]
 HOP = "problems/hopping_leg.yaml"
 
 
-@lru_cache(maxsize=None)
+@cache
 def solved(path: str):
     """``codesign.solve`` of the task file at ``path`` (relative to the repository, as the tests run)."""
     from codesign import load_problem, solve
