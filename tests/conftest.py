@@ -16,6 +16,8 @@ having run.
 
 import os
 
+import pytest
+
 __all__: list[str] = []
 
 # Each xdist worker is one process per core: a BLAS that also starts a thread per core in
@@ -45,5 +47,32 @@ def _rank(item) -> tuple[int, int, int]:
     return 1, 0, 0
 
 
+def _group_name(item) -> str | None:
+    """A test's xdist group as pytest-xdist names it: its ``xdist_group`` marks' names, joined."""
+    names = {str(m.args[0] if m.args else m.kwargs.get("name", "default")) for m in item.iter_markers("xdist_group")}
+    return "_".join(sorted(names)) if names else None
+
+
+def _group_on_worker(config, items) -> None:
+    """Give each grouped test the ``@group`` suffix of its node id, which ``--dist loadgroup`` groups by.
+
+    pytest-xdist (3.8) writes the suffix into ``item._nodeid``, which pytest 9.2 no longer reads (a node's
+    id is ``item._id``): every group was then split over the workers, and each worker recomputed what the
+    group's tests share (pytest-dev/pytest-xdist#1386, its fix #1388 not released).  Done here as xdist
+    means it, on a worker of a loadgroup run only, and never twice (an xdist that sets it itself).
+    """
+    if getattr(config, "workerinput", None) is None or not getattr(config.option, "loadgroup", False):
+        return
+    from _pytest.nodeid import NodeId
+
+    for item in items:
+        name = _group_name(item)
+        if name is None or item.nodeid.endswith(f"@{name}"):
+            continue
+        item._id = NodeId.parse(f"{item.nodeid}@{name}")
+
+
+@pytest.hookimpl(trylast=True)  # after pytest-xdist's own renaming, which may one day work
 def pytest_collection_modifyitems(config, items):
     items.sort(key=_rank)  # stable: each file keeps its order
+    _group_on_worker(config, items)
