@@ -8,11 +8,15 @@ rest go out in collection order, changed here only by file: the files whose test
 long (sweeps on dask, catalog searches, whole solve-report-simulate runs in a subprocess)
 first, the files of many short tests (the 200 random tasks and the scans, the model and
 task-file checks) last, so both workers finish together instead of one running a
-minute-long test alone at the end.  Within a file the order is the file's own, and no
-test depends on another's having run.
+minute-long test alone at the end.  Within a file the order is the file's own, but for the
+random catalog searches (several seconds each), which go before the random tasks of their
+file rather than after its scans, the last tests handed out; no test depends on another's
+having run.
 """
 
 import os
+
+import pytest
 
 __all__: list[str] = []
 
@@ -30,14 +34,45 @@ _FIRST = ("test_sweep.py", "test_catalog.py", "test_springs.py", "test_folder_sa
 _LAST = ("test_hostile.py", "test_spec.py", "test_model.py", "test_random_tasks.py")
 
 
-def _rank(item) -> tuple[int, int]:
+# Long tests of a _LAST file, moved to its front (the file's short tests then fill the tail).
+_LONG_IN_LAST = ("test_random_catalog_tasks",)
+
+
+def _rank(item) -> tuple[int, int, int]:
     name = item.path.name
     if name in _FIRST:
-        return 0, _FIRST.index(name)
+        return 0, _FIRST.index(name), 0
     if name in _LAST:
-        return 2, _LAST.index(name)
-    return 1, 0
+        return 2, _LAST.index(name), int(item.originalname not in _LONG_IN_LAST)
+    return 1, 0, 0
 
 
+def _group_name(item) -> str | None:
+    """A test's xdist group as pytest-xdist names it: its ``xdist_group`` marks' names, joined."""
+    names = {str(m.args[0] if m.args else m.kwargs.get("name", "default")) for m in item.iter_markers("xdist_group")}
+    return "_".join(sorted(names)) if names else None
+
+
+def _group_on_worker(config, items) -> None:
+    """Give each grouped test the ``@group`` suffix of its node id, which ``--dist loadgroup`` groups by.
+
+    pytest-xdist (3.8) writes the suffix into ``item._nodeid``, which pytest 9.2 no longer reads (a node's
+    id is ``item._id``): every group was then split over the workers, and each worker recomputed what the
+    group's tests share (pytest-dev/pytest-xdist#1386, its fix #1388 not released).  Done here as xdist
+    means it, on a worker of a loadgroup run only, and never twice (an xdist that sets it itself).
+    """
+    if getattr(config, "workerinput", None) is None or not getattr(config.option, "loadgroup", False):
+        return
+    from _pytest.nodeid import NodeId
+
+    for item in items:
+        name = _group_name(item)
+        if name is None or item.nodeid.endswith(f"@{name}"):
+            continue
+        item._id = NodeId.parse(f"{item.nodeid}@{name}")
+
+
+@pytest.hookimpl(trylast=True)  # after pytest-xdist's own renaming, which may one day work
 def pytest_collection_modifyitems(config, items):
     items.sort(key=_rank)  # stable: each file keeps its order
+    _group_on_worker(config, items)

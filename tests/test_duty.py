@@ -16,6 +16,7 @@ from pathlib import Path
 import casadi as ca
 import independent as ind
 import numpy as np
+import shared
 import pytest
 import yaml
 
@@ -291,6 +292,29 @@ def test_analyze_matches_an_independent_computation(tmp_path):
     assert math.isclose(m["duty_spring_travel"], np.max(np.abs(FF)) / k_s, rel_tol=1e-6)
 
 
+
+def test_the_independent_duty_oracle_keeps_nothing_that_changes_a_design_s_metrics(monkeypatch):
+    """tests/independent.py keeps each cycle's DFT matrix and the derivatives of its force and position
+    between designs (an SLSQP over it asks for thousands): every design's metrics, asked in turn on three
+    cycles (the first read again after the others), equal the metrics with nothing kept, to the bit."""
+    cycles = [tuple(a[:-1] for a in c) for c in (_wavy(n=150, seed=3), _wavy(n=151, seed=4), _hop_file())]
+    rng = np.random.default_rng(17)
+    designs = [{"spring_rate": math.exp(rng.uniform(math.log(5e3), math.log(2e6))),
+                "piston_area": math.exp(rng.uniform(math.log(0.5e-4), math.log(5e-4))), "supply_pressure": P_S,
+                "valve_rated_flow": Q_O, "valve_time_constant": TAU, "kappa": math.exp(rng.uniform(-2, 4)),
+                "I": math.exp(rng.uniform(-4, 2))} for _ in range(6)]
+    monkeypatch.setattr(ind, "_CYCLES", {})
+    kept = [[ind.duty_metrics(*c, d) for d in designs] for c in cycles + cycles[:1]]
+    assert len(ind._CYCLES) == 3
+
+    def nothing_kept(c, d):
+        ind._CYCLES.clear()
+        return ind.duty_metrics(*c, d)
+
+    alone = [[nothing_kept(c, d) for d in designs] for c in cycles + cycles[:1]]
+    assert kept == alone
+
+
 # -- the task file and bad cycle files ----------------------------------------------------
 
 
@@ -376,11 +400,12 @@ def test_analyze_json_has_the_duty_metrics():
 
 @pytest.fixture(scope="module")
 def hop_solution():
-    from codesign.optimize import solve
+    """The hopping leg's solve, shared with tests/test_solve.py and tests/test_report.py (tests/shared.py);
+    every test reading it is in that solve's xdist group."""
+    return shared.solved(HOP)
 
-    return solve(load_problem(HOP))
 
-
+@shared.on_hop()
 def test_solve_hopping_leg_meets_the_cycle(hop_solution):
     problem, sol = hop_solution.problem, hop_solution
     assert sol.status == "optimal"
@@ -499,6 +524,7 @@ def _energy_by_differences(k_s, A, P_s=P_S):
     return P_s * A * np.sum(np.abs(v)) * h
 
 
+@shared.on_hop()
 def test_report_sentence_recomputed_from_analyses(hop_report):
     import html
 
@@ -523,6 +549,7 @@ def test_report_sentence_recomputed_from_analyses(hop_report):
             assert math.isclose(got, want, rel_tol=5e-3), (got, want)
 
 
+@shared.on_hop()
 def test_report_duty_figures_data_and_files(hop_report):
     from codesign.report.files import read_manifest
 
@@ -575,6 +602,7 @@ def test_a_requirement_written_in_percent_is_shown_in_percent():
     assert required_text(req) == f"≤ {float(written):g} %"
 
 
+@shared.on_hop()
 def test_duty_figures_saved_whole(hop_report):
     """Each duty figure's SVG and PNG hold every text it was given, inside their area (tests/test_figure_files.py)."""
     from test_figure_files import assert_saved_whole
