@@ -540,11 +540,28 @@ def _solver_failure(exc: BaseException) -> bool:
     return False
 
 
+def _environment_error() -> str | None:
+    """The one line refusing a bad CODESIGN_FORK or CODESIGN_THREADS, or None."""
+    from .pareto_ends import fork_setting
+    from .parallel import threads_setting
+
+    for read in (fork_setting, threads_setting):
+        try:
+            read()
+        except ValueError as exc:
+            return str(exc)
+    return None
+
+
 def _main(argv):
     from . import interrupt
     from .spec import SpecError
 
     args = _build_parser().parse_args(argv)
+    bad = _environment_error()
+    if bad:
+        _err(f"codesign: {bad}")
+        return EXIT_BAD_INPUT
     handler = {"validate": _cmd_validate, "analyze": _cmd_analyze, "solve": _cmd_solve,
                "pareto": _cmd_pareto, "simulate": _cmd_simulate, "sweep": _cmd_sweep,
                "schema": _cmd_schema}[args.command]

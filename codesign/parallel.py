@@ -33,7 +33,7 @@ import signal
 import sys
 import threading
 
-__all__ = ["ENV", "MAX_THREADS", "checkout", "exclusive", "pool_size", "run_all"]
+__all__ = ["ENV", "MAX_THREADS", "checkout", "exclusive", "pool_size", "run_all", "threads_setting"]
 
 #: The environment variable that sets how many workers share a multi-start out ("1": in turn).
 ENV = "CODESIGN_THREADS"
@@ -53,12 +53,25 @@ def pool_size() -> int:
     :data:`MAX_THREADS`), else the cores this process may run on, at most :data:`MAX_THREADS`."""
     env = os.environ.get(ENV, "").strip()
     if env:
-        try:
-            return max(1, min(MAX_THREADS, int(env)))
-        except ValueError:
-            pass  # not a number: as if unset
+        return min(MAX_THREADS, threads_setting())
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return max(1, min(MAX_THREADS, cores))
+
+
+def threads_setting() -> int | None:
+    """``CODESIGN_THREADS`` read: a whole number of workers (0 or 1: in turn), or None when unset.  Any
+    other value is refused in one line (:class:`ValueError`)."""
+    env = os.environ.get(ENV, "").strip()
+    if not env:
+        return None
+    try:
+        n = int(env)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise ValueError(f"{ENV}={env!r}: expected a whole number of workers (0 or 1: in turn), "
+                         "or leave it unset")
+    return max(1, n)
 
 
 @contextlib.contextmanager

@@ -49,13 +49,14 @@ def run_forked(nlp, calls, workers: int) -> list[tuple] | None:
     os.write(claims_w, b"".join(i.to_bytes(2, "little") for i in range(len(calls))))
     os.close(claims_w)  # the pipe ends once every number is read
     children: dict[int, int] = {}  # pid -> the read end of its answers
+    parent = os.getpid()
     try:
         for _ in range(workers - 1):
             answers_r, answers_w = os.pipe()
             pid = os.fork()
             if pid == 0:  # the child: never returns
                 os.close(answers_r)
-                _child(nlp, calls, claims_r, answers_w)
+                _child(nlp, calls, claims_r, answers_w, parent)
             os.close(answers_w)
             children[pid] = answers_r
         got = {i: item for i, *item in _claim(nlp, calls, claims_r)}
@@ -105,11 +106,14 @@ def _claim(nlp, calls, claims_r):
         out.append((i, run, nlp.last_lam_x, solves, None))
 
 
-def _child(nlp, calls, claims_r, answers_w) -> None:
+def _child(nlp, calls, claims_r, answers_w, parent) -> None:
     """A forked child's whole life: SIGINT ends it, its runs go back pickled, then ``os._exit``
     (no exit handlers, no flushing of the parent's buffers)."""
     code = 1
     try:
+        from .pareto_ends import die_with_parent
+
+        die_with_parent(parent)
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         done = _claim(nlp, calls, claims_r)
         try:

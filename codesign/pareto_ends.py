@@ -27,7 +27,7 @@ import traceback
 
 import numpy as np
 
-__all__ = ["ENV", "LaterEnds", "forkable", "worth_forking"]
+__all__ = ["ENV", "LaterEnds", "die_with_parent", "fork_setting", "forkable", "worth_forking"]
 
 
 #: "0": the command forks no child (the front's figure drawn and every end solved in its own process:
@@ -36,10 +36,42 @@ __all__ = ["ENV", "LaterEnds", "forkable", "worth_forking"]
 ENV = "CODESIGN_FORK"
 
 
+_OFF, _ON = ("0", "false", "no", "off"), ("1", "true", "yes", "on")
+
+
+def fork_setting() -> str | None:
+    """``CODESIGN_FORK`` read: ``"0"`` (never fork), ``"1"`` (fork whatever the load) or None (unset:
+    fork where a core is free).  Any other value is refused in one line (:class:`ValueError`)."""
+    raw = os.environ.get(ENV)
+    if raw is None or not raw.strip():
+        return None
+    word = raw.strip().lower()
+    if word in _OFF:
+        return "0"
+    if word in _ON:
+        return "1"
+    raise ValueError(f"{ENV}={raw!r}: expected 0 (one process) or 1 (fork the children whatever the load), "
+                     "or leave it unset")
+
+
 def forkable() -> bool:
     """Whether a child may be forked here: Linux (``fork`` is the platform's own start method),
     unless ``CODESIGN_FORK=0``."""
-    return sys.platform.startswith("linux") and os.environ.get(ENV, "1") != "0"
+    return sys.platform.startswith("linux") and fork_setting() != "0"
+
+
+def die_with_parent(parent: int) -> None:
+    """In a forked child: be killed when the parent dies (Linux's ``PR_SET_PDEATHSIG``), so that a
+    command ended by SIGKILL, SIGTERM or a closed terminal leaves no child waiting on its pipe; a
+    parent already gone before the call ends the child at once."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # no prctl: the pipes' ends still end the child in time
+        pass
+    if os.getppid() != parent:
+        os._exit(1)
 
 
 def worth_forking() -> bool:
@@ -51,7 +83,7 @@ def worth_forking() -> bool:
     """
     if not forkable():
         return False
-    if os.environ.get(ENV) == "1":
+    if fork_setting() == "1":
         return True
     try:
         load = os.getloadavg()[0]
@@ -66,7 +98,8 @@ def _state(fs):
             "lam_x": getattr(nlp, "last_lam_x", None), "solves": nlp.solves}
 
 
-def _work(conn, fs, n, solve_end):
+def _work(conn, fs, n, solve_end, parent):
+    die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends this process
     gc.freeze()  # the objects it inherits are never scanned here: their pages stay shared with the parent's
     try:
@@ -110,7 +143,7 @@ class LaterEnds:
                 stream.flush()
             except (OSError, ValueError, AttributeError):
                 pass
-        self._proc = ctx.Process(target=_work, args=(theirs, fs, n, solve_end), name="codesign-ends", daemon=True)
+        self._proc = ctx.Process(target=_work, args=(theirs, fs, n, solve_end, os.getpid()), name="codesign-ends", daemon=True)
         self._proc.start()
         theirs.close()
         self._start, self._n = time.perf_counter(), n

@@ -3,8 +3,9 @@
 * the child's PNG is byte for byte the one drawn in this process by the old route,
   ``render(front_figure(...))``, with and without the recommendation, baseline and context marks;
 * the figure's data are the front's numbers (each drawn line against the values it plots);
-* a child that raises, or dies without a word, fails ``write_pareto`` and the command cleanly:
-  an error naming it, nothing written, no child left behind;
+* a child that raises fails ``write_pareto`` and the command cleanly (an error naming it, nothing
+  written, no child left behind); one that dies without a word leaves the figure to the parent,
+  the same bytes; a killed parent leaves no child;
 * a painter closed unused ends its child.
 """
 
@@ -83,22 +84,70 @@ def _raise(plot, axes=None):
     raise ValueError("drawing went wrong on purpose")
 
 
-def _die(plot, axes=None):
-    os._exit(3)
-
-
-@pytest.mark.parametrize("failure, words", [(_raise, "drawing went wrong on purpose"),
-                                            (_die, "ended without the figure")], ids=["raises", "dies"])
-def test_a_failed_child_writes_nothing(problem, front, tmp_path, monkeypatch, failure, words):
+def test_a_child_that_raises_writes_nothing(problem, front, tmp_path, monkeypatch):
     from codesign.report import figures
 
-    monkeypatch.setattr(figures, "draw_front", failure)  # the forked child inherits the patch
+    monkeypatch.setattr(figures, "draw_front", _raise)  # the forked child inherits the patch
     child = ChildPainter()
     out = tmp_path / "out"
-    with pytest.raises(FigureProcessError, match=words):
+    with pytest.raises(FigureProcessError, match="drawing went wrong on purpose"):
         write_pareto(front, problem, out, baseline=None, painter=child)
     assert child._proc is None  # reaped, not left behind
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_child_that_dies_leaves_the_figure_to_this_process(problem, front, tmp_path, monkeypatch):
+    """Killed without a word (kill -9, out of memory): the figure is drawn here, the old route's bytes."""
+    from codesign.report import figures
+
+    here, draw = os.getpid(), figures.draw_front
+
+    def die_in_the_child(plot, axes=None):
+        if os.getpid() != here:
+            os._exit(3)
+        return draw(plot, axes)
+
+    monkeypatch.setattr(figures, "draw_front", die_in_the_child)
+    child = ChildPainter()
+    proc = child._proc
+    out = write_pareto(front, problem, tmp_path / "out", baseline=None, painter=child)
+    assert proc.exitcode == 3 and child._proc is None
+    assert (out / "pareto.png").read_bytes() == _old_route(front, problem)
+
+
+def test_a_killed_command_leaves_no_child(tmp_path):
+    """SIGKILL of the parent while its figure's child waits for the numbers: the child ends too."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = ("import os, sys, time\n"
+              "from codesign.report.painter import ChildPainter\n"
+              "p = ChildPainter()\n"
+              "print(p._proc.pid, flush=True)\n"
+              "time.sleep(60)\n")
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    pid = int(proc.stdout.readline())
+    time.sleep(1.0)  # the child is past its start and waits on its pipe (a parent gone sooner ends it at once)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(10)
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        # Re-parented to init (or a subreaper that reaps it): a zombie counts as gone.
+        try:
+            if Path(f"/proc/{pid}/stat").read_text().split(") ")[1].startswith("Z"):
+                break
+        except (FileNotFoundError, IndexError):
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(pid, signal.SIGKILL)
+        pytest.fail("the figure's child outlived its killed parent")
 
 
 def test_command_fails_cleanly_when_the_child_fails(tmp_path, monkeypatch, capsys):

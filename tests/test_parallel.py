@@ -6,6 +6,7 @@ instance on one thread, and Ctrl-C."""
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -48,6 +49,10 @@ def _forks(monkeypatch):
         return pid
 
     monkeypatch.setattr(os, "fork", spy)
+    # An earlier test in this worker may have left an idle thread behind (dask's offload executor,
+    # after an in-process LocalCluster), which sends a multi-start in turn: the route is chosen here
+    # as in a command's own single-threaded process.
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
     return pids
 
 
@@ -227,3 +232,22 @@ def test_an_infeasible_task_shared_out_is_the_sequential_one_to_the_bit(monkeypa
     shared = _solve_with(monkeypatch, 3, problem)
     assert sequential.status == "infeasible" and sequential.infeasibility.level < 0.0
     assert _answer(shared) == _answer(sequential)
+
+
+@pytest.mark.parametrize("name, value", [("CODESIGN_FORK", "maybe"), ("CODESIGN_THREADS", "two"),
+                                         ("CODESIGN_THREADS", "-1")])
+def test_a_bad_setting_of_the_cores_is_one_line_and_exit_2(name, value):
+    env = {**os.environ, name: value}
+    proc = subprocess.run([sys.executable, "-m", "codesign", "validate", PROTOTYPE], capture_output=True,
+                          text=True, env=env)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and name in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_the_fork_setting_reads_the_usual_words(monkeypatch):
+    from codesign import pareto_ends
+
+    for words, meaning in ((("0", "off", "No", "false"), "0"), (("1", "on", "YES", "true"), "1"), (("", " "), None)):
+        for word in words:
+            monkeypatch.setenv(pareto_ends.ENV, word)
+            assert pareto_ends.fork_setting() == meaning, word

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import signal
 import sys
 import traceback
@@ -118,8 +119,11 @@ class InProcessPainter:
         """Nothing to end."""
 
 
-def _child(conn) -> None:
+def _child(conn, parent) -> None:
     """The child's work: import the figure modules, then draw the one plot it is sent."""
+    from ..pareto_ends import die_with_parent
+
+    die_with_parent(parent)  # it waits on a pipe whose other end it inherited too: a killed parent must end it
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C, and closes the pipe
     gc.freeze()  # the objects it inherits are never scanned here: their pages stay shared with the parent's
     try:
@@ -154,7 +158,7 @@ class ChildPainter:
                 stream.flush()
             except (OSError, ValueError, AttributeError):
                 pass
-        self._proc = ctx.Process(target=_child, args=(theirs,), name="codesign-figure", daemon=True)
+        self._proc = ctx.Process(target=_child, args=(theirs, os.getpid()), name="codesign-figure", daemon=True)
         self._proc.start()
         theirs.close()
 
@@ -165,10 +169,11 @@ class ChildPainter:
             if not self._conn.poll(WAIT):  # a child that hangs (never seen) must not hang the command
                 raise FigureProcessError(f"the figure's process gave no figure within {WAIT:.0f} s")
             kind, payload = self._conn.recv()
-        except (EOFError, OSError) as exc:
-            self._proc.join(5.0)
-            raise FigureProcessError(f"the figure's process ended without the figure (exit code "
-                                     f"{self._proc.exitcode})") from exc
+        except (EOFError, OSError):
+            # The child died without a word (killed, out of memory): the figure is drawn here
+            # instead, the same bytes (tests/test_painter.py); a drawing that raised is not retried.
+            self.close()
+            return InProcessPainter().png(plot)
         finally:
             self.close()
         if kind != "png":  # the child's traceback: its last line says what failed, the whole rides along
