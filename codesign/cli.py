@@ -542,8 +542,8 @@ def _solver_failure(exc: BaseException) -> bool:
 
 def _environment_error() -> str | None:
     """The one line refusing a bad CODESIGN_FORK or CODESIGN_THREADS, or None."""
-    from .pareto_ends import fork_setting
     from .parallel import threads_setting
+    from .pareto_ends import fork_setting
 
     for read in (fork_setting, threads_setting):
         try:
