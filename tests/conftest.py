@@ -28,6 +28,11 @@ __all__: list[str] = []
 # the CLI subprocesses the tests start inherit it.  A value the user set wins.
 for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
+# For the same reason a multi-start's runs are solved in turn here, not shared with forked children
+# (codesign.parallel): the workers already hold every core, and a load average that lags lets
+# the first minute's solves fork on top of them.  tests/test_parallel.py asks for the forked
+# route itself and checks it against this one, to the bit.  A value the user set wins.
+os.environ.setdefault("CODESIGN_THREADS", "1")
 
 _FIRST = ("test_sweep.py", "test_catalog.py", "test_springs.py", "test_folder_safety.py", "test_simulate.py",
           "test_full_plant.py", "test_duty.py", "test_robust.py")
