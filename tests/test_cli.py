@@ -70,6 +70,7 @@ def test_readme_commands_and_ci_agree():
 # -- signals, pipes, echoed input (issue 11) -----------------------------------------------
 import hashlib  # noqa: E402
 import os  # noqa: E402
+import shutil  # noqa: E402
 import signal  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
@@ -102,13 +103,20 @@ def whole_solve_cpu(tmp_path_factory):
 @pytest.mark.parametrize("share", [0.45, 0.6, 0.75])
 def test_ctrl_c_during_the_solve_is_exit_130_at_once_and_writes_nothing(tmp_path, share, whole_solve_cpu):
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "codesign", "solve", PROTOTYPE, "-o", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     # Wait by the run's own CPU time, not the clock (the machine may be busy): past the imports
-    # and the GP, in the solve, the fronts and the report.
-    while proc.poll() is None and _cpu_seconds(proc.pid) < share * whole_solve_cpu:
-        time.sleep(0.02)
-    assert proc.poll() is None, "the run ended before the interrupt"
+    # and the GP, in the solve, the fronts and the report.  The same run's CPU varies by a tenth or
+    # more with what else the cores do: a run that finished before its share is run again with a
+    # smaller one (at most twice), so the interrupt still lands in a solve that is running.
+    for attempt in range(3):
+        proc = subprocess.Popen([sys.executable, "-m", "codesign", "solve", PROTOTYPE, "-o", str(out)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+        while proc.poll() is None and _cpu_seconds(proc.pid) < share * 0.85 ** attempt * whole_solve_cpu:
+            time.sleep(0.02)
+        if proc.poll() is None:
+            break
+        proc.communicate()
+        shutil.rmtree(out, ignore_errors=True)  # our own run's folder, in pytest's tmp_path
+    assert proc.poll() is None, "the run ended before the interrupt, three times"
     sent, cpu_at_signal = time.monotonic(), _cpu_seconds(proc.pid)
     proc.send_signal(signal.SIGINT)
     guard = threading.Timer(30.0, proc.kill)  # a run that ignores the interrupt is killed, and fails
