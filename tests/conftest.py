@@ -34,6 +34,23 @@ for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 # route itself and checks it against this one, to the bit.  A value the user set wins.
 os.environ.setdefault("CODESIGN_THREADS", "1")
 
+# The package's modules compiled once, as ``pip install`` does for an installed package: where
+# PYTHONDONTWRITEBYTECODE is set (this machine's shell sets it) and the checkout is
+# editable, every command a test starts in a subprocess would otherwise compile them again
+# (about 0.3 s of CPU each time, a hundred times).  ``compileall`` writes only what is stale,
+# atomically, into the package's own ``__pycache__`` folders; it never fails a run.
+def _compile_package() -> None:
+    import compileall
+    from pathlib import Path
+
+    try:
+        compileall.compile_dir(str(Path(__file__).resolve().parents[1] / "codesign"), quiet=2)
+    except OSError:  # a read-only checkout: the commands compile as they go
+        pass
+
+
+_compile_package()
+
 _FIRST = ("test_sweep.py", "test_catalog.py", "test_springs.py", "test_folder_safety.py", "test_simulate.py",
           "test_full_plant.py", "test_duty.py", "test_robust.py")
 _LAST = ("test_hostile.py", "test_spec.py", "test_model.py", "test_random_tasks.py")

@@ -70,7 +70,6 @@ def test_readme_commands_and_ci_agree():
 # -- signals, pipes, echoed input (issue 11) -----------------------------------------------
 import hashlib  # noqa: E402
 import os  # noqa: E402
-import shutil  # noqa: E402
 import signal  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
@@ -98,25 +97,16 @@ def whole_solve_cpu(tmp_path_factory):
     return usage.ru_utime + usage.ru_stime
 
 
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to see how far the run is")
-@pytest.mark.xdist_group("whole_solve_cpu")
-@pytest.mark.parametrize("share", [0.45, 0.6, 0.75])
-def test_ctrl_c_during_the_solve_is_exit_130_at_once_and_writes_nothing(tmp_path, share, whole_solve_cpu):
-    out = tmp_path / "out"
-    # Wait by the run's own CPU time, not the clock (the machine may be busy): past the imports
-    # and the GP, in the solve, the fronts and the report.  The same run's CPU varies by a tenth or
-    # more with what else the cores do: a run that finished before its share is run again with a
-    # smaller one (at most twice), so the interrupt still lands in a solve that is running.
-    for attempt in range(3):
-        proc = subprocess.Popen([sys.executable, "-m", "codesign", "solve", PROTOTYPE, "-o", str(out)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
-        while proc.poll() is None and _cpu_seconds(proc.pid) < share * 0.85 ** attempt * whole_solve_cpu:
-            time.sleep(0.02)
-        if proc.poll() is None:
-            break
+def _interrupted_solve(out, cpu_share: float):
+    """A ``solve`` sent SIGINT once it has spent ``cpu_share`` CPU seconds: ``(exit code, stderr,
+    seconds and own CPU seconds it took after the signal)``, or None when it ended before."""
+    proc = subprocess.Popen([sys.executable, "-m", "codesign", "solve", PROTOTYPE, "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    while proc.poll() is None and _cpu_seconds(proc.pid) < cpu_share:
+        time.sleep(0.02)
+    if proc.poll() is not None:
         proc.communicate()
-        shutil.rmtree(out, ignore_errors=True)  # our own run's folder, in pytest's tmp_path
-    assert proc.poll() is None, "the run ended before the interrupt, three times"
+        return None
     sent, cpu_at_signal = time.monotonic(), _cpu_seconds(proc.pid)
     proc.send_signal(signal.SIGINT)
     guard = threading.Timer(30.0, proc.kill)  # a run that ignores the interrupt is killed, and fails
@@ -126,12 +116,29 @@ def test_ctrl_c_during_the_solve_is_exit_130_at_once_and_writes_nothing(tmp_path
         err = proc.stderr.read()
         # reaped here, with its resource usage: the CPU it spent in all, so after the signal too
         _, status, usage = os.wait4(proc.pid, 0)
-        proc.returncode = os.waitstatus_to_exitcode(status)
     finally:
         guard.cancel()
-    took = time.monotonic() - sent
-    after = usage.ru_utime + usage.ru_stime - cpu_at_signal
-    assert proc.returncode == 130, err
+    return (os.waitstatus_to_exitcode(status), err, time.monotonic() - sent,
+            usage.ru_utime + usage.ru_stime - cpu_at_signal)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to see how far the run is")
+@pytest.mark.xdist_group("whole_solve_cpu")
+@pytest.mark.parametrize("share", [0.45, 0.6, 0.75])
+def test_ctrl_c_during_the_solve_is_exit_130_at_once_and_writes_nothing(tmp_path, share, whole_solve_cpu):
+    # Wait by the run's own CPU time, not the clock (the machine may be busy): past the imports
+    # and the GP, in the solve, the fronts and the report.  The same run's CPU varies by a tenth or
+    # more with what else the cores do: a run that finished before its share, or took the signal
+    # only after its results were whole (exit 0: nothing left to interrupt), is run again with a
+    # smaller share (at most twice), so that the interrupt lands in a solve that is running.
+    for attempt in range(3):
+        out = tmp_path / f"out{attempt}"
+        got = _interrupted_solve(out, share * 0.85 ** attempt * whole_solve_cpu)
+        if got is not None and got[0] != 0:
+            break
+    assert got is not None and got[0] != 0, "the interrupt came too late three times"
+    code, err, took, after = got
+    assert code == 130, err
     assert err == "codesign: interrupted\n"
     # "At once" by the run's own CPU time after the signal (letting the solve and the fronts run
     # on costs seconds of it), not by the clock alone: parallel tests share the cores.
