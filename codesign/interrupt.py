@@ -76,6 +76,12 @@ def watch():
     signal.signal(signal.SIGINT, _handler)
     try:
         yield
+    except KeyboardInterrupt:
+        # The handler's own raise surfaced in Python code inside the call (not through CasADi's
+        # return status): it is raised now, so the flag must not raise it once more at the next
+        # solver call of this process (a library user's next solve, a test's next step).
+        reset()
+        raise
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
 

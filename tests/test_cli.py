@@ -321,3 +321,23 @@ def test_the_command_under_cprofile_still_writes_its_profile(tmp_path):
     assert proc.returncode == 0, proc.stderr
     stats = pstats.Stats(str(prof))
     assert any(name == "_cmd_validate" for (_, _, name) in stats.stats), "the command's own function profiled"
+
+
+def test_an_interrupt_raised_inside_a_solver_call_is_not_raised_again_later():
+    """The SIGINT handler's own KeyboardInterrupt surfacing inside the watched call (in Python code
+    around CasADi's) is the interrupt: the next solver call must not raise it a second time
+    (a stale flag did, and once crashed an xdist worker after the test's own interrupt)."""
+    from codesign import interrupt
+
+    previous = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt), interrupt.watch():
+            os.kill(os.getpid(), signal.SIGINT)  # the handler runs here, in Python code of the call
+            time.sleep(1.0)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert not interrupt.requested()
+        interrupt.check()  # would raise KeyboardInterrupt with the flag left over
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        interrupt.reset()
