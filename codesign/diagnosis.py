@@ -425,7 +425,7 @@ def _dynamic(ctx: _Context, found):
     alone = []
     names = _binding(nlp, found) if found is not None else [r.name for j, r in enumerate(nlp.requirements)
                                                             if nlp.real(j)]
-    ends = distinct(ctx.points[:1] + list(found[5] if found is not None and len(found) > 5 else ctx.starts[:4]))
+    ends = distinct(ctx.points[:1] + list(found[5] if found is not None else ctx.starts[:4]))
     for name in names:
         if SCREEN_ALONE and ends:
             # Pushing ``name`` alone cannot help unless the other rows can all be met at once:
@@ -443,8 +443,7 @@ def _dynamic(ctx: _Context, found):
         if settled:
             alone += settled
     if found is not None:
-        x = found[1]
-        lam_x = found[4] if len(found) > 4 else ctx.feasibility({}, starts=[x])[4]
+        lam_x = found[4]
         scale = max(float(np.max(np.abs(lam_x[:nlp.n_free]))), 1e-300) if nlp.n_free else 1.0
         for i, p in enumerate(nlp.free):
             # only a bound the closest design presses on (a multiplier of note) can help alone

@@ -352,7 +352,7 @@ def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int, 
     started from a neighbouring solution).
 
     Returns ``("optimal", analysis, result, stage sensitivities)``,
-    ``("infeasible", (level, x, lam_g, params))`` or None when IPOPT gave no answer.
+    ``("infeasible", (level, x, lam_g, params, lam_x, ends))`` (:func:`_feasibility`'s) or None when IPOPT gave no answer.
     """
     stager = stager if stager is not None else _Stager(nlp, weights, starts)
     verified, restored = None, False

@@ -51,9 +51,9 @@ _BUSY: dict[int, int] = {}  # id of a solver being called -> the thread calling 
 def pool_size() -> int:
     """The workers a multi-start may use: ``CODESIGN_THREADS`` when set (at least 1, at most
     :data:`MAX_THREADS`), else the cores this process may run on, at most :data:`MAX_THREADS`."""
-    env = os.environ.get(ENV, "").strip()
-    if env:
-        return min(MAX_THREADS, threads_setting())
+    asked = threads_setting()
+    if asked is not None:
+        return min(MAX_THREADS, asked)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return max(1, min(MAX_THREADS, cores))
 
@@ -158,17 +158,11 @@ def _backend() -> str | None:
     thread, a core free by the 1-minute load average unless ``CODESIGN_THREADS`` asks for a
     number, and not ``CODESIGN_FORK=0``), ``"threads"`` where fork is not the platform's way but
     ``CODESIGN_THREADS`` asks for more than one, else None (in turn)."""
-    from .pareto_ends import forkable
+    from .pareto_ends import core_free, forkable
 
-    asked = bool(os.environ.get(ENV, "").strip())
+    asked = threads_setting() is not None
     if forkable() and threading.active_count() == 1:
-        if asked:
-            return "fork"
-        try:
-            load = os.getloadavg()[0]
-        except OSError:
-            return "fork"
-        return "fork" if load < pool_size() - 0.5 else None
+        return "fork" if asked or core_free(pool_size()) else None
     return "threads" if asked and not sys.platform.startswith("linux") else None
 
 

@@ -27,7 +27,7 @@ import traceback
 
 import numpy as np
 
-__all__ = ["ENV", "LaterEnds", "die_with_parent", "fork_setting", "forkable", "worth_forking"]
+__all__ = ["ENV", "LaterEnds", "core_free", "die_with_parent", "fork_setting", "forkable", "worth_forking"]
 
 
 #: "0": the command forks no child (the front's figure drawn and every end solved in its own process:
@@ -74,6 +74,15 @@ def die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
+def core_free(cores: int) -> bool:
+    """Whether a core is free for a child by the 1-minute load average: below ``cores`` less a half
+    (no load average to read: free)."""
+    try:
+        return os.getloadavg()[0] < cores - 0.5
+    except OSError:
+        return True
+
+
 def worth_forking() -> bool:
     """Whether the command's children may pay off: :func:`forkable`, and a core free by the 1-minute
     load average (below the core count less a half), unless ``CODESIGN_FORK=1`` asks for them anyway.
@@ -83,13 +92,7 @@ def worth_forking() -> bool:
     """
     if not forkable():
         return False
-    if fork_setting() == "1":
-        return True
-    try:
-        load = os.getloadavg()[0]
-    except OSError:
-        return True
-    return load < (os.cpu_count() or 1) - 0.5
+    return fork_setting() == "1" or core_free(os.cpu_count() or 1)
 
 
 def _state(fs):
