@@ -309,16 +309,17 @@ def _cmd_solve(args) -> int:
         written = [out / "design.json"]
     else:
         from .report import write_report
-        from .review import fronts, prepare
+        from .review_fork import review as report_review
 
-        # With catalogs the front is the continuous one, the parts' design marked on it.
-        front, context = fronts(continuous or solution, progress=_Progress("Pareto front"))
         simulation = None
         if args.simulate and solution.status == "optimal":
             from .simulate import simulate
 
-            simulation = simulate(solution.analysis.design, progress=_Progress("nonlinear check"))
-        review = prepare(solution, front, context, simulation)
+            def simulation():
+                return simulate(solution.analysis.design, progress=_Progress("nonlinear check"))
+        # With catalogs the front is the continuous one, the parts' design marked on it; the
+        # report's independent parts shared with a forked child where a core is free.
+        review = report_review(solution, continuous, progress=_Progress("Pareto front"), simulation=simulation)
         out = write_report(review, out)
         written = _report_written(out)
         warnings = [c.text for c in review.checks if not c.passed]

@@ -31,7 +31,7 @@ import numpy as np
 
 from .duty import analyze_cycle, direction_areas
 
-__all__ = ["DutyReview", "MIDDLE_WEIGHTS", "middle_problem", "duty_review", "energy_against_rate"]
+__all__ = ["DutyReview", "MIDDLE_WEIGHTS", "middle_found", "middle_problem", "duty_review", "energy_against_rate"]
 
 #: The weights of the bandwidth–impedance middle (the first wave's trade).
 MIDDLE_WEIGHTS = (("large_force_bandwidth", 1.0), ("impedance", 1.0))
@@ -142,7 +142,30 @@ def _closed(cycle, y):
     return np.append(y, y[0]) if cycle.periodic else np.asarray(y)
 
 
-def duty_review(solution, window=None, middle=None) -> DutyReview | None:
+def middle_found(solution, middle=None) -> tuple[dict | None, str]:
+    """The bandwidth–impedance middle's design (SI, a dict) of ``solution``'s task, or None and why.
+
+    The task's own recommendation where its trade is the paper's; else ``middle`` (a
+    :class:`codesign.optimize.Solution` of :func:`middle_problem`) or, by default, that solve
+    run here.  The one part of :func:`duty_review` that solves (so that it can run elsewhere:
+    :mod:`codesign.review_fork`).
+    """
+    problem = solution.problem
+    if dict(problem.weights) == dict(MIDDLE_WEIGHTS):
+        return dict(solution.analysis.design.to_dict()), ""  # the task's own trade is the paper's
+    reduced = middle_problem(problem)
+    if reduced is None:
+        return None, "the task bounds no large-force bandwidth or no impedance"
+    if middle is None:
+        from .optimize import solve
+
+        middle = solve(reduced, diagnose=False)
+    if middle.status != "optimal":
+        return None, "no design meets the task's requirements other than the duty cycle's"
+    return dict(middle.analysis.design.to_dict()), ""
+
+
+def duty_review(solution, window=None, middle=None, found=None) -> DutyReview | None:
     """The duty cycle's review of an optimal ``solution`` (None without a cycle or a design).
 
     Parameters
@@ -152,6 +175,8 @@ def duty_review(solution, window=None, middle=None) -> DutyReview | None:
     middle : codesign.optimize.Solution, optional
         The bandwidth–impedance middle, when the caller has solved it; by
         default solved here (one more solve of :func:`middle_problem`).
+    found : tuple, optional
+        :func:`middle_found` of ``solution``, when computed already (``middle`` is then not read).
     """
     from .metrics import analyze
 
@@ -171,23 +196,9 @@ def duty_review(solution, window=None, middle=None) -> DutyReview | None:
     rates = np.geomspace(lo, hi, _RATE_POINTS)
     recommended = {"spring_rate": values["spring_rate"], "energy": run.metrics["duty_energy_per_cycle"],
                    "impedance_margin": _impedance_margin(a)}
-    mid, note = None, ""
-    if dict(problem.weights) == dict(MIDDLE_WEIGHTS):
-        mid_solution = solution  # the task's own trade is the paper's: its recommendation is the middle
-    else:
-        reduced = middle_problem(problem)
-        if reduced is None:
-            mid_solution, note = None, "the task bounds no large-force bandwidth or no impedance"
-        else:
-            if middle is None:
-                from .optimize import solve
-
-                middle = solve(reduced, diagnose=False)
-            mid_solution = middle if middle.status == "optimal" else None
-            if mid_solution is None:
-                note = "no design meets the task's requirements other than the duty cycle's"
-    if mid_solution is not None:
-        d = mid_solution.analysis.design.to_dict()
+    d, note = found if found is not None else middle_found(solution, middle)
+    mid = None
+    if d is not None:
         again = analyze(problem, d)  # on the whole task: the cycle's energy, the same impedance
         mid = {"spring_rate": d["spring_rate"], "piston_area": d["piston_area"],
                "energy": again.metrics["duty_energy_per_cycle"], "impedance_margin": _impedance_margin(again),

@@ -21,7 +21,7 @@ import numpy as np
 from . import plant, scenarios
 from .spec import PLANT_KEYS, Problem
 
-__all__ = ["PlantReview", "ideal_problem", "open_loop", "prepare"]
+__all__ = ["PlantReview", "ideal_found", "ideal_problem", "open_loop", "prepare", "reviewed"]
 
 _EFFECT = {
     "rod_diameter": "single-rod cylinder: retracting on the annulus (less force, more speed, faster ω_o)",
@@ -124,7 +124,32 @@ def open_loop(values: Mapping[str, float], f_hz: np.ndarray | None = None):
     return out
 
 
-def prepare(solution, ideal_solution=None) -> PlantReview | None:
+def reviewed(solution) -> bool:
+    """Whether ``solution`` has a plant review: its design is in the completed plant's model."""
+    a = solution.analysis
+    return a is not None and scenarios.is_extended(solution.problem, a.design.to_dict())
+
+
+def ideal_found(solution, ideal_solution=None) -> tuple[dict | None, dict | None]:
+    """The ideal model's recommendation of ``solution``'s task: (design, metrics), SI dicts, or
+    ``(None, None)`` (no optimal solve, or ``solution`` not optimal).
+
+    ``ideal_solution``: the task solved in the ideal model, when the caller has it; by default
+    solved here.  The one part of :func:`prepare` that solves (so that it can run elsewhere:
+    :mod:`codesign.review_fork`).
+    """
+    if solution.status != "optimal":
+        return None, None
+    if ideal_solution is None:
+        from .optimize import solve
+
+        ideal_solution = solve(ideal_problem(solution.problem))
+    if ideal_solution.status != "optimal":
+        return None, None
+    return dict(ideal_solution.analysis.design.to_dict()), dict(ideal_solution.analysis.metrics)
+
+
+def prepare(solution, ideal_solution=None, ideal=None) -> PlantReview | None:
     """The plant review of a solve (None for a task in the paper's model).
 
     Parameters
@@ -132,21 +157,15 @@ def prepare(solution, ideal_solution=None) -> PlantReview | None:
     solution : codesign.optimize.Solution
     ideal_solution : Solution, optional
         The task solved in the ideal model; solved here when not given.
+    ideal : tuple, optional
+        :func:`ideal_found` of ``solution``, when computed already (``ideal_solution`` is then not read).
     """
-    problem, a = solution.problem, solution.analysis
-    if a is None or not scenarios.is_extended(problem, a.design.to_dict()):
+    if not reviewed(solution):
         return None
+    a = solution.analysis
     values = a.design.to_dict()
     terms = tuple((k, values[k], _EFFECT[k]) for k in PLANT_KEYS if k in values)
-    ideal_design = ideal_metrics = None
-    if solution.status == "optimal":
-        if ideal_solution is None:
-            from .optimize import solve
-
-            ideal_solution = solve(ideal_problem(problem))
-        if ideal_solution.status == "optimal":
-            ideal_design = dict(ideal_solution.analysis.design.to_dict())
-            ideal_metrics = dict(ideal_solution.analysis.metrics)
+    ideal_design, ideal_metrics = ideal if ideal is not None else ideal_found(solution, ideal_solution)
     k_h = a.metrics.get("hydraulic_stiffness")
     crossover, lags = _lags(values)
     return PlantReview(terms, k_h if k_h is not None and math.isfinite(k_h) else None, values["spring_rate"],

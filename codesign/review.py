@@ -15,13 +15,22 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Mapping
 
-from .metrics import Analysis, ForceSpeedCurve, FrequencyResponse, analyze, force_speed_curve, frequency_response
+import numpy as np
+
+from .metrics import (
+    Analysis,
+    ForceSpeedCurve,
+    FrequencyResponse,
+    analyze,
+    force_speed_curve,
+    frequency_response,
+)
 from .nlp_structure import shared_front_extra
 from .optimize import Solution, SpringWindow, spring_window
 from .pareto import ParetoFront
 from .spec import SpecError
 
-__all__ = ["Check", "Review", "prepare", "fronts", "provenance", "BINDING_MARGIN"]
+__all__ = ["Check", "Review", "prepare", "prepare_parts", "fronts", "front_parts", "provenance", "BINDING_MARGIN"]
 
 #: A requirement with a margin below this binds the design.
 BINDING_MARGIN = 1.0 + 1e-4
@@ -169,14 +178,30 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
     point, say) are held at the recommendation's margins, so the recommended
     design lies on the first front; the second has every requirement merely met.
     """
+    main, beside = front_parts(solution, progress)
+    through, plain = main()
+    for part in beside:  # the plain front, after the one through the recommendation
+        plain = part[1]()
+    return through, plain
+
+
+def front_parts(solution: Solution, progress=None):
+    """:func:`fronts` as ``(main, beside)``: ``main()`` gives ``(through, None)``; ``beside`` is
+    ``[("context_front", compute, valid)]`` where there is a plain front, else empty: ``compute()``
+    after ``main()`` is the one-process route; computed before it (a forked child's copy), its value
+    is that route's where ``valid()`` says so after ``main()`` (see :class:`codesign.review_fork.Beside`).
+
+    The front solver is built here, before either is called, so that a child forked after this
+    call inherits the build (:mod:`codesign.review_fork`).
+    """
     from .pareto import OBJECTIVES, front_solver, pareto_front
 
     if solution.status != "optimal":
-        return None, None
+        return (lambda: (None, None)), []
     if getattr(solution, "robust", None) is not None:  # issue 14: fronts of worst-case metrics
-        from .robust_front import solution_fronts
+        from .robust_front import solution_front_parts
 
-        return solution_fronts(solution, progress)
+        return solution_front_parts(solution, progress)
     problem = solution.problem
     # An objective's requirement may be named apart from it (duty_mean_power bounds duty_power): not held.
     metrics = {OBJECTIVES[o][0] for o in problem.pareto_objectives}
@@ -188,21 +213,63 @@ def fronts(solution: Solution, progress=None) -> tuple[ParetoFront | None, Paret
     solver = front_solver(problem, problem.pareto_objectives, sizing=solution.sizing,
                           extra=shared_front_extra(problem, problem.pareto_objectives, solution.sizing))
     if solver is None:
-        return None, None
+        return (lambda: (None, None)), []
     start = solution.analysis.design.to_dict()
-    through = pareto_front(problem, progress=progress, hold=hold, start=start, solver=solver,
-                           include=solution.analysis)
-    # The plain front is context, drawn as a line: fewer points do.  Its ends start from the
-    # recommendation too (it meets every requirement and more: the plain front drops the holds),
-    # the multi-start only should that fail, as for the front through it: 4 cold solves instead of 20.
-    plain = pareto_front(problem, points=12, solver=solver, start=start) if hold else None
-    return through, plain
+
+    def main():
+        return pareto_front(problem, progress=progress, hold=hold, start=start, solver=solver,
+                            include=solution.analysis), None
+
+    def plain():
+        # The plain front is context, drawn as a line: fewer points do.  Its ends start from the
+        # recommendation too (it meets every requirement and more: the plain front drops the holds),
+        # the multi-start only should that fail, as for the front through it: 4 cold solves instead of 20.
+        return pareto_front(problem, points=12, solver=solver, start=start)
+
+    # On the same solver after the front through the recommendation, the plain front reads only the
+    # refinement slots it leaves (the rest of the solver's state each front sets before reading it):
+    # computed beside it from the slots before it, it is the same front wherever those did not change.
+    before = {k: v.copy() for k, v in solver.nlp.extra.items()}
+
+    def unrefined():
+        return all(np.array_equal(solver.nlp.extra[k], v) for k, v in before.items())
+
+    return main, ([("context_front", plain, unrefined)] if hold else [])
+
+
+def prepare_parts(solution: Solution) -> list:
+    """The parts of :func:`prepare` that solve NLPs, as ``[(name, compute), ...]`` in the order
+    :func:`prepare` computes them; their values passed back as ``prepare(..., computed=...)``.
+
+    ``"window"`` the spring window; ``"duty_middle"`` the duty review's bandwidth–impedance
+    middle (:func:`codesign.duty_review.middle_found`); ``"plant_ideal"`` the plant review's
+    ideal-model solve (:func:`codesign.plant_review.ideal_found`).  Each reads only
+    ``solution`` (see :mod:`codesign.review_fork`).
+    """
+    if solution.status != "optimal":
+        return []
+    problem, a = solution.problem, solution.analysis
+    parts = [("window", lambda: spring_window(problem, a, solution.sizing))]
+    if problem.duty_cycle is not None:
+        from .duty_review import middle_found
+
+        parts.append(("duty_middle", lambda: middle_found(solution)))
+    from .plant_review import ideal_found, reviewed
+
+    if reviewed(solution):
+        parts.append(("plant_ideal", lambda: ideal_found(solution)))
+    return parts
 
 
 def prepare(solution: Solution, front: ParetoFront | None = None,
-            context_front: ParetoFront | None = None, simulation=None) -> Review:
-    """Gather what the report shows for ``solution`` (and its fronts, see :func:`fronts`)."""
+            context_front: ParetoFront | None = None, simulation=None, computed: Mapping | None = None) -> Review:
+    """Gather what the report shows for ``solution`` (and its fronts, see :func:`fronts`).
+
+    ``computed``: values of :func:`prepare_parts` already computed (elsewhere: a forked child's),
+    by name; the others are computed here.
+    """
     problem = solution.problem
+    computed = dict(computed or {})
     try:
         baseline = analyze(problem) if problem.baseline is not None or not problem.free else None
     except SpecError:
@@ -223,12 +290,20 @@ def prepare(solution: Solution, front: ParetoFront | None = None,
         travel = a.metrics["spring_travel"]
         spring = {"rate": d.spring_rate, "travel_at_stall": travel, "force_at_travel": d.spring_rate * travel}
         bore = 2.0 * math.sqrt(d.piston_area / math.pi)
-    window = spring_window(problem, a, solution.sizing) if optimal else None
+    window = None
+    if optimal:
+        if "window" in computed:
+            from .window import remember
+
+            window = computed["window"]
+            remember(problem, a, solution.sizing, window)  # what design.json and the report's text read
+        else:
+            window = spring_window(problem, a, solution.sizing)
     duty = None
     if optimal and problem.duty_cycle is not None:  # issue 15
         from .duty_review import duty_review
 
-        duty = duty_review(solution, window)
+        duty = duty_review(solution, window, found=computed.get("duty_middle"))
     return Review(
         solution=solution,
         front=front,
@@ -247,7 +322,7 @@ def prepare(solution: Solution, front: ParetoFront | None = None,
         simulation_summary=_simulation_summary(simulation),
         provenance=provenance(problem),
         front_ends=front_ends(problem, front) if front is not None else (),
-        plant=_plant_review(solution),
+        plant=_plant_review(solution, computed.get("plant_ideal")),
         duty=duty,
     )
 
@@ -298,10 +373,12 @@ def front_ends(problem, front) -> tuple[FrontEnd, ...]:
     return tuple(out)
 
 
-def _plant_review(solution):
-    from .plant_review import prepare as plant_prepare  # issue 13: the completed plant's section
+def _plant_review(solution, ideal=None):
+    from .plant_review import (
+        prepare as plant_prepare,  # issue 13: the completed plant's section
+    )
 
-    return plant_prepare(solution)
+    return plant_prepare(solution, ideal=ideal)
 
 
 def _simulation_summary(simulation):

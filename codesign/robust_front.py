@@ -43,7 +43,7 @@ from .pareto import (
 )
 from .spec import Problem, Requirement
 
-__all__ = ["FRONT_SAMPLES", "ROUNDS", "choose_parts_robust", "robust_front", "solution_fronts", "worst_objectives",
+__all__ = ["FRONT_SAMPLES", "ROUNDS", "choose_parts_robust", "robust_front", "solution_front_parts", "solution_fronts", "worst_objectives",
            "worst_objectives_many"]
 
 #: Interior samples of each front point's check (besides every vertex).
@@ -242,8 +242,21 @@ def solution_fronts(solution, progress=None):
     margins so that the recommendation lies on the first front; both start from its scenarios, their ends
     from its design (the multi-start only should that fail).
     """
+    main, beside = solution_front_parts(solution, progress)
+    through, plain = main()
+    for part in beside:
+        plain = part[1]()
+    return through, plain
+
+
+def solution_front_parts(solution, progress=None):
+    """:func:`solution_fronts` as :func:`codesign.review.front_parts` gives it: ``(main, beside)``,
+    ``main()`` the front through the solution (and None), ``beside`` ``[("context_front", compute)]``
+    the plain front where there is one.  Each robust front solves on front solvers of its own, built
+    from the task alone (:func:`robust_front`), so neither reads what the other leaves behind.
+    """
     if solution.status != "optimal":
-        return None, None
+        return (lambda: (None, None)), []
     problem = solution.problem
     objectives = set(problem.pareto_objectives)
     weights = dict(problem.weights)
@@ -251,9 +264,12 @@ def solution_fronts(solution, progress=None):
             for w in [weights[n]] if w * lvl > 1e-6}
     scen = solution.robust.coords
     start = solution.analysis.design.to_dict()
-    through = robust_front(problem, progress=progress, hold=hold, start=start, include=solution.analysis,
-                           scenarios=scen)
+
+    def main():
+        return robust_front(problem, progress=progress, hold=hold, start=start, include=solution.analysis,
+                            scenarios=scen), None
+
     # The plain front's ends start from the recommendation too (it meets every requirement on the
     # scenarios, and more: the plain front drops the holds), the multi-start only should that fail.
-    plain = robust_front(problem, points=12, scenarios=scen, start=start) if hold else None
-    return through, plain
+    beside = [("context_front", lambda: robust_front(problem, points=12, scenarios=scen, start=start))] if hold else []
+    return main, beside

@@ -18,7 +18,7 @@ from .nlp_structure import shared_window_rows, window_rows
 from .sizing import Sizing
 from .spec import Problem
 
-__all__ = ["SpringWindow", "spring_window"]
+__all__ = ["SpringWindow", "remember", "spring_window"]
 
 
 #: A requirement whose margin is below this at a window's end binds that end.
@@ -147,7 +147,15 @@ def spring_window(problem: Problem, analysis: Analysis, sizing: Sizing | None = 
                                       if m.margin is not None and m.margin < _WINDOW_BINDING)
         window = SpringWindow(values["lower"], values["upper"], MappingProxyType(binding), MappingProxyType(ends),
                               static, analysis.design.spring_rate, (p.lower, p.upper))
+    remember(problem, analysis, sizing, window)
+    return window
+
+
+def remember(problem: Problem, analysis: Analysis, sizing: Sizing | None, window: SpringWindow) -> None:
+    """Keep ``window`` as :func:`spring_window`'s answer for these arguments: one computed
+    elsewhere (the report's forked child, :mod:`codesign.review_fork`) is then the one that
+    ``design.json`` and the report's text read, not computed a second time."""
+    key = (id(problem), tuple(sorted(analysis.design.to_dict().items())), id(sizing))
     if len(_WINDOW_CACHE) > 32:
         _WINDOW_CACHE.clear()
     _WINDOW_CACHE[key] = (problem, sizing, window)
-    return window

@@ -1,0 +1,247 @@
+"""The solve's report computed on both cores: its independent parts shared with a forked child (issue 17).
+
+After a solve, :func:`codesign.review.fronts` and :func:`codesign.review.prepare` compute, one
+after another, parts that do not depend on each other: the fronts (the one through the
+recommendation, then the plain one on the same front solver), the spring window (its own NLP),
+the completed plant's re-solve on the paper's model (:mod:`codesign.plant_review`) and the duty
+cycle's bandwidth–impedance middle (:mod:`codesign.duty_review`); with tolerances the two robust
+fronts are independent too (each on its own front solver).  None of them reads what another
+leaves behind: each builds (or takes from :data:`codesign.nlp_structure.BUILT`, as built) its own
+NLP with the initial refinement slots, and IPOPT iterates the same on a copied built solver, so
+each part's numbers are the same to the bit wherever it is computed.
+
+:func:`review` forks one child once the front solver is built (so that the child inherits the
+build, which the window shares on the paper's model).  The parent computes the fronts (their
+progress bar stays on its terminal), then the nonlinear check when asked; the other parts are
+handed out one at a time through a pipe of part numbers to whichever process is free, as
+:mod:`codesign.parallel_fork` hands out a multi-start's runs.  The child sends its parts back
+pickled.  A part the child did not return — it raised, died, hung, or its answer does not
+pickle — is computed in the parent instead (and raises there what it raises); Ctrl-C in the
+parent ends the child (it ignores SIGINT itself and dies with the parent, as round 6's children
+do).  Nothing is written until every part is in hand (:func:`codesign.report.write_report`
+comes after), so a failure writes nothing.
+
+The child is forked under round 6's rules (:func:`codesign.pareto_ends.worth_forking`: Linux,
+a core free by the 1-minute load average unless ``CODESIGN_FORK=1``; never with
+``CODESIGN_FORK=0``), and only from a process running one thread.  Inside the child
+``CODESIGN_FORK=0``: its own solves do not fork again (it is the second core).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copyreg
+import gc
+import io
+import os
+import pickle
+import select
+import signal
+import sys
+import threading
+import traceback
+from collections.abc import Callable, Sequence
+from types import MappingProxyType
+from typing import ClassVar
+
+__all__ = ["PATIENCE", "Beside", "review", "worth_forking"]
+
+#: Seconds the parent waits for the child's parts after its own work before it computes the
+#: missing ones itself (a child that hangs, never seen, must not hang the command).
+PATIENCE = 300.0
+
+#: Part numbers go through the pipe as one byte each.
+_MAX_PARTS = 255
+
+
+def worth_forking() -> bool:
+    """Whether the report's child may pay off: :func:`codesign.pareto_ends.worth_forking` and this
+    process on one thread (a lock another thread held at the fork would stay held in the child)."""
+    from .pareto_ends import worth_forking as rule
+
+    return threading.active_count() == 1 and rule()
+
+
+def _proxy(items: dict) -> MappingProxyType:
+    return MappingProxyType(items)
+
+
+class _Pickler(pickle.Pickler):
+    """Pickles the read-only mappings (``MappingProxyType``) the results carry, as their contents."""
+
+    dispatch_table: ClassVar[dict] = {**copyreg.dispatch_table, MappingProxyType: lambda m: (_proxy, (dict(m),))}
+
+
+def _dumps(obj) -> bytes:
+    buf = io.BytesIO()
+    _Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL).dump(obj)
+    return buf.getvalue()
+
+
+class Beside:
+    """Named parts computed by this process and one forked child, each by whichever is free.
+
+    Parameters
+    ----------
+    parts : sequence of (str, callable) or (str, callable, callable)
+        ``(name, compute)``: independent computations (none reads what another leaves behind),
+        in the order the one-process route computes them.  The child starts on the first at
+        once; the parent takes the next free one when it calls :meth:`results`.  A third
+        element ``valid()``, asked in the parent when :meth:`results` takes the child's value,
+        says whether that value is still the one-process route's (else it is computed here).
+
+    Use as a context manager, or call :meth:`cancel` on every way out.
+    """
+
+    def __init__(self, parts: Sequence[tuple[str, Callable[[], object]]]):
+        if len(parts) > _MAX_PARTS:
+            raise ValueError(f"at most {_MAX_PARTS} parts")
+        self.parts = list(parts)
+        claims_r, claims_w = os.pipe()
+        os.write(claims_w, bytes(range(len(self.parts))))
+        os.close(claims_w)  # the pipe ends once every number is read
+        self._claims = claims_r
+        answers_r, answers_w = os.pipe()
+        for stream in (sys.stdout, sys.stderr):  # the child inherits their buffers: empty them first
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                stream.flush()
+        parent = os.getpid()
+        pid = os.fork()
+        if pid == 0:  # the child: never returns
+            os.close(answers_r)
+            _child(self.parts, claims_r, answers_w, parent)
+        os.close(answers_w)
+        self._pid, self._answers = pid, answers_r
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.cancel()
+
+    def results(self) -> dict[str, object]:
+        """Every part's value by name: the parent computes the parts still unclaimed, then takes
+        the child's; a part the child did not return is computed here, in the parts' order (an
+        exception it raises here is raised)."""
+        got: dict[int, object] = {}
+        while True:
+            raw = os.read(self._claims, 1)
+            if not raw:
+                break
+            i = raw[0]
+            got[i] = self.parts[i][1]()  # here: after this process's own work, as in turn
+        answers = _read_answers(self._answers)
+        self.cancel()
+        for i, kind, value in answers:
+            valid = self.parts[i][2] if len(self.parts[i]) > 2 else None
+            if kind == "ok" and (valid is None or valid()):
+                got.setdefault(i, value)
+        return {part[0]: got[i] if i in got else part[1]() for i, part in enumerate(self.parts)}
+
+    def cancel(self) -> None:
+        """End the child (it has answered, or it will not) and reap it; close the pipes."""
+        pid, self._pid = self._pid, None
+        if pid is None:
+            return
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(pid, 0)
+        for fd in (self._claims, self._answers):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+
+def _child(parts, claims_r, answers_w, parent) -> None:
+    """A forked child's whole life: claim parts until the pipe is empty (or one raised), send them
+    back pickled, ``os._exit`` (no exit handlers, no flushing of the parent's buffers)."""
+    code = 1
+    try:
+        from .pareto_ends import ENV, die_with_parent
+
+        die_with_parent(parent)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends this process
+        os.environ[ENV] = "0"  # this process is the second core: its own solves fork no further
+        gc.freeze()  # the objects it inherits are never scanned here: their pages stay shared with the parent's
+        done = []
+        while True:
+            raw = os.read(claims_r, 1)
+            if not raw:
+                break
+            i = raw[0]
+            try:
+                done.append((i, "ok", parts[i][1]()))
+            except BaseException:  # noqa: BLE001 - the parent computes it again, and raises what it raises
+                done.append((i, "error", traceback.format_exc()))
+                break  # as in turn: nothing after a part that raised (the parent takes the rest)
+        try:
+            data = _dumps(done)
+        except Exception:  # noqa: BLE001 - a value that does not pickle: that part is left to the parent
+            kept = []
+            for item in done:
+                try:
+                    _dumps(item)
+                    kept.append(item)
+                except Exception:  # noqa: BLE001
+                    kept.append((item[0], "error", "its value does not pickle"))
+            data = _dumps(kept)
+        with os.fdopen(answers_w, "wb") as stream:
+            stream.write(data)
+        code = 0
+    finally:
+        os._exit(code)
+
+
+def _read_answers(fd) -> list:
+    """The child's pickled parts, or none when it died, sent half, or did not answer in time."""
+    chunks, waited = [], 0.0
+    while True:
+        ready, _, _ = select.select([fd], [], [], 1.0)
+        if not ready:
+            waited += 1.0
+            if waited >= PATIENCE:
+                return []
+            continue
+        chunk = os.read(fd, 1 << 16)
+        if not chunk:
+            break
+        chunks.append(chunk)
+    try:
+        return pickle.loads(b"".join(chunks))
+    except Exception:  # noqa: BLE001 - a child killed half-way: its parts are computed here
+        return []
+
+
+def review(solution, front_of=None, progress=None, simulation: Callable[[], object] | None = None,
+           fork: bool | None = None):
+    """:func:`codesign.review.fronts` then :func:`codesign.review.prepare` of ``solution``, their
+    independent parts shared with a forked child (see the module docstring): the same Review.
+
+    Parameters
+    ----------
+    solution : codesign.optimize.Solution
+    front_of : Solution, optional
+        The solution whose fronts are drawn (a catalog task's continuous one); ``solution`` by default.
+    progress : callable, optional
+        The fronts' progress (``progress(done, total)``), called in this process only.
+    simulation : callable, optional
+        Computes the nonlinear check (in this process, after the fronts), or None.
+    fork : bool, optional
+        Fork the child (by default :func:`worth_forking`); False: everything in this process.
+    """
+    from .review import front_parts, prepare, prepare_parts
+
+    main, beside = front_parts(front_of if front_of is not None else solution, progress)
+    parts = list(beside) + list(prepare_parts(solution))
+    if parts and (worth_forking() if fork is None else fork and threading.active_count() == 1):
+        with Beside(parts) as pool:
+            front, context = main()
+            checked = simulation() if simulation is not None else None
+            computed = pool.results()
+    else:
+        front, context = main()
+        checked = simulation() if simulation is not None else None
+        computed = {part[0]: part[1]() for part in parts}
+    if "context_front" in computed:
+        context = computed.pop("context_front")
+    return prepare(solution, front, context, checked, computed=computed)
