@@ -264,6 +264,7 @@ def solution_front_parts(solution, progress=None):
             for w in [weights[n]] if w * lvl > 1e-6}
     scen = solution.robust.coords
     start = solution.analysis.design.to_dict()
+    _prebuild(problem, scen)
 
     def main():
         return robust_front(problem, progress=progress, hold=hold, start=start, include=solution.analysis,
@@ -273,3 +274,19 @@ def solution_front_parts(solution, progress=None):
     # scenarios, and more: the plain front drops the holds), the multi-start only should that fail.
     beside = [("context_front", lambda: robust_front(problem, points=12, scenarios=scen, start=start))] if hold else []
     return main, beside
+
+
+def _prebuild(problem: Problem, scen) -> None:
+    """Build (or find built) the NLP both fronts of :func:`solution_front_parts` solve their first
+    round on: the task on its robust solve's scenarios with the fronts' objective rows (their
+    reference values are parameters or, in the completed plant's key, only their sign).  Built
+    here, before a child is forked beside the first front, the child inherits the build instead
+    of building it again; either front then takes it from the cache as built
+    (:data:`codesign.nlp_structure.BUILT`), so nothing it computes changes.
+    """
+    from .nlp import CoDesignNLP
+    from .nlp_structure import front_rows
+
+    base = replace(problem, scenarios=())
+    on = replace(base, scenarios=tuple(dict(c) for c in scen))  # as robust_front's first round has it
+    CoDesignNLP(on, front_rows(on, tuple(problem.pareto_objectives)))
