@@ -286,6 +286,10 @@ def _cmd_solve(args) -> int:
 
         return cli_solve(args, problem, _checked_output(args, report_files()))
     out = _checked_output(args, ["design.json"] if args.no_report else _report_files())
+    from .review_fork import early, review as report_review
+
+    # The report's solves that read the task alone, beside the solve (a forked child where a core is free).
+    ahead = None if args.no_report else early(problem)
     continuous = choice = None
     if problem.catalog and problem.tolerances:  # issue 14: parts ranked on the robust design's scenarios
         from .robust_front import choose_parts_robust
@@ -309,7 +313,6 @@ def _cmd_solve(args) -> int:
         written = [out / "design.json"]
     else:
         from .report import write_report
-        from .review_fork import review as report_review
 
         simulation = None
         if args.simulate and solution.status == "optimal":
@@ -319,7 +322,8 @@ def _cmd_solve(args) -> int:
                 return simulate(solution.analysis.design, progress=_Progress("nonlinear check"))
         # With catalogs the front is the continuous one, the parts' design marked on it; the
         # report's independent parts shared with a forked child where a core is free.
-        review = report_review(solution, continuous, progress=_Progress("Pareto front"), simulation=simulation)
+        review = report_review(solution, continuous, progress=_Progress("Pareto front"), simulation=simulation,
+                               early=ahead)
         out = write_report(review, out)
         written = _report_written(out)
         warnings = [c.text for c in review.checks if not c.passed]

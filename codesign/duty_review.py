@@ -31,7 +31,7 @@ import numpy as np
 
 from .duty import analyze_cycle, direction_areas
 
-__all__ = ["DutyReview", "MIDDLE_WEIGHTS", "middle_found", "middle_problem", "duty_review", "energy_against_rate"]
+__all__ = ["DutyReview", "MIDDLE_WEIGHTS", "middle_found", "middle_of", "middle_problem", "duty_review", "energy_against_rate"]
 
 #: The weights of the bandwidth–impedance middle (the first wave's trade).
 MIDDLE_WEIGHTS = (("large_force_bandwidth", 1.0), ("impedance", 1.0))
@@ -145,14 +145,20 @@ def _closed(cycle, y):
 def middle_found(solution, middle=None) -> tuple[dict | None, str]:
     """The bandwidth–impedance middle's design (SI, a dict) of ``solution``'s task, or None and why.
 
-    The task's own recommendation where its trade is the paper's; else ``middle`` (a
-    :class:`codesign.optimize.Solution` of :func:`middle_problem`) or, by default, that solve
-    run here.  The one part of :func:`duty_review` that solves (so that it can run elsewhere:
+    The task's own recommendation where its trade is the paper's; else :func:`middle_of` the
+    task.  The one part of :func:`duty_review` that solves (so that it can run elsewhere:
     :mod:`codesign.review_fork`).
     """
     problem = solution.problem
     if dict(problem.weights) == dict(MIDDLE_WEIGHTS):
         return dict(solution.analysis.design.to_dict()), ""  # the task's own trade is the paper's
+    return middle_of(problem, middle)
+
+
+def middle_of(problem, middle=None) -> tuple[dict | None, str]:
+    """The bandwidth–impedance middle's design of ``problem`` by its own solve (SI, a dict), or None
+    and why: ``middle`` (a :class:`codesign.optimize.Solution` of :func:`middle_problem`) or, by
+    default, that solve run here.  Reads the task alone."""
     reduced = middle_problem(problem)
     if reduced is None:
         return None, "the task bounds no large-force bandwidth or no impedance"

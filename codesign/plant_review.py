@@ -21,7 +21,7 @@ import numpy as np
 from . import plant, scenarios
 from .spec import PLANT_KEYS, Problem
 
-__all__ = ["PlantReview", "ideal_found", "ideal_problem", "open_loop", "prepare", "reviewed"]
+__all__ = ["PlantReview", "ideal_found", "ideal_of", "ideal_problem", "open_loop", "prepare", "reviewed"]
 
 _EFFECT = {
     "rod_diameter": "single-rod cylinder: retracting on the annulus (less force, more speed, faster ω_o)",
@@ -140,10 +140,15 @@ def ideal_found(solution, ideal_solution=None) -> tuple[dict | None, dict | None
     """
     if solution.status != "optimal":
         return None, None
+    return ideal_of(solution.problem, ideal_solution)
+
+
+def ideal_of(problem: Problem, ideal_solution=None) -> tuple[dict | None, dict | None]:
+    """:func:`ideal_found` of an optimal solution of ``problem``: it reads the task alone."""
     if ideal_solution is None:
         from .optimize import solve
 
-        ideal_solution = solve(ideal_problem(solution.problem))
+        ideal_solution = solve(ideal_problem(problem))
     if ideal_solution.status != "optimal":
         return None, None
     return dict(ideal_solution.analysis.design.to_dict()), dict(ideal_solution.analysis.metrics)

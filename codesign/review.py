@@ -30,7 +30,8 @@ from .optimize import Solution, SpringWindow, spring_window
 from .pareto import ParetoFront
 from .spec import SpecError
 
-__all__ = ["Check", "Review", "prepare", "prepare_parts", "fronts", "front_parts", "provenance", "BINDING_MARGIN"]
+__all__ = ["Check", "Review", "prepare", "prepare_parts", "task_parts", "fronts", "front_parts", "provenance",
+           "BINDING_MARGIN"]
 
 #: A requirement with a margin below this binds the design.
 BINDING_MARGIN = 1.0 + 1e-4
@@ -237,19 +238,25 @@ def front_parts(solution: Solution, progress=None):
     return main, ([("context_front", plain, unrefined)] if hold else [])
 
 
-def prepare_parts(solution: Solution) -> list:
+def prepare_parts(solution: Solution, skip=()) -> list:
     """The parts of :func:`prepare` that solve NLPs, as ``[(name, compute), ...]`` in the order
     :func:`prepare` computes them; their values passed back as ``prepare(..., computed=...)``.
 
-    ``"window"`` the spring window; ``"duty_middle"`` the duty review's bandwidth–impedance
-    middle (:func:`codesign.duty_review.middle_found`); ``"plant_ideal"`` the plant review's
-    ideal-model solve (:func:`codesign.plant_review.ideal_found`).  Each reads only
-    ``solution`` (see :mod:`codesign.review_fork`).
+    ``"window.lower"``, ``"window.upper"`` the spring window's ends
+    (:func:`codesign.window.window_end`, where the spring rate is free and the window not
+    computed yet); ``"duty_middle"`` the duty review's bandwidth–impedance middle
+    (:func:`codesign.duty_review.middle_found`); ``"plant_ideal"`` the plant review's
+    ideal-model solve (:func:`codesign.plant_review.ideal_found`).  Each reads only ``solution``
+    (see :mod:`codesign.review_fork`).  ``skip``: names computed elsewhere (:func:`task_parts`).
     """
     if solution.status != "optimal":
         return []
-    problem, a = solution.problem, solution.analysis
-    parts = [("window", lambda: spring_window(problem, a, solution.sizing))]
+    from .window import cached, window_end
+
+    problem, a, sizing = solution.problem, solution.analysis, solution.sizing
+    parts = []
+    if not problem.parameter("spring_rate").fixed and cached(problem, a, sizing) is None:
+        parts += [(f"window.{kind}", lambda kind=kind: window_end(problem, a, sizing, kind)) for kind in ("lower", "upper")]
     if problem.duty_cycle is not None:
         from .duty_review import middle_found
 
@@ -258,6 +265,26 @@ def prepare_parts(solution: Solution) -> list:
 
     if reviewed(solution):
         parts.append(("plant_ideal", lambda: ideal_found(solution)))
+    return [part for part in parts if part[0] not in skip]
+
+
+def task_parts(problem) -> list:
+    """The parts of :func:`prepare_parts` that read the task alone, not its solution, as
+    ``[(name, compute), ...]``: each value that of the part of the same name for an optimal
+    solution of ``problem`` itself (so they may be computed beside the solve,
+    :func:`codesign.review_fork.early`).  The duty review's middle where the task's trade is
+    not the middle's own; the plant review's ideal-model solve of a completed-plant task.
+    """
+    from . import scenarios
+    from .duty_review import MIDDLE_WEIGHTS, middle_of, middle_problem
+    from .plant_review import ideal_of
+
+    parts = []
+    if (problem.duty_cycle is not None and dict(problem.weights) != dict(MIDDLE_WEIGHTS)
+            and middle_problem(problem) is not None):
+        parts.append(("duty_middle", lambda: middle_of(problem)))
+    if scenarios.is_extended(problem, {p.name: 1.0 for p in problem.parameters}):
+        parts.append(("plant_ideal", lambda: ideal_of(problem)))
     return parts
 
 
@@ -292,10 +319,10 @@ def prepare(solution: Solution, front: ParetoFront | None = None,
         bore = 2.0 * math.sqrt(d.piston_area / math.pi)
     window = None
     if optimal:
-        if "window" in computed:
-            from .window import remember
+        if "window.lower" in computed and "window.upper" in computed:
+            from .window import assemble, remember
 
-            window = computed["window"]
+            window = assemble(problem, a, solution.sizing, {k: computed[f"window.{k}"] for k in ("lower", "upper")})
             remember(problem, a, solution.sizing, window)  # what design.json and the report's text read
         else:
             window = spring_window(problem, a, solution.sizing)

@@ -40,11 +40,12 @@ import signal
 import sys
 import threading
 import traceback
+import weakref
 from collections.abc import Callable, Sequence
 from types import MappingProxyType
 from typing import ClassVar
 
-__all__ = ["PATIENCE", "Beside", "review", "worth_forking"]
+__all__ = ["PATIENCE", "Beside", "early", "review", "worth_forking"]
 
 #: Seconds the parent waits for the child's parts after its own work before it computes the
 #: missing ones itself (a child that hangs, never seen, must not hang the command).
@@ -112,6 +113,9 @@ class Beside:
             _child(self.parts, claims_r, answers_w, parent)
         os.close(answers_w)
         self._pid, self._answers = pid, answers_r
+        # Dropped on a way out that never asked for the results (an exception or Ctrl-C in the
+        # solve before the report): the child is ended and reaped then, not left to run on.
+        self._end = weakref.finalize(self, _end_child, pid, (claims_r, answers_r))
 
     def __enter__(self):
         return self
@@ -140,16 +144,18 @@ class Beside:
 
     def cancel(self) -> None:
         """End the child (it has answered, or it will not) and reap it; close the pipes."""
-        pid, self._pid = self._pid, None
-        if pid is None:
-            return
+        self._pid = None
+        self._end()
+
+
+def _end_child(pid: int, fds) -> None:
+    with contextlib.suppress(OSError):
+        os.kill(pid, signal.SIGKILL)
+    with contextlib.suppress(ChildProcessError):
+        os.waitpid(pid, 0)
+    for fd in fds:
         with contextlib.suppress(OSError):
-            os.kill(pid, signal.SIGKILL)
-        with contextlib.suppress(ChildProcessError):
-            os.waitpid(pid, 0)
-        for fd in (self._claims, self._answers):
-            with contextlib.suppress(OSError):
-                os.close(fd)
+            os.close(fd)
 
 
 def _child(parts, claims_r, answers_w, parent) -> None:
@@ -212,8 +218,27 @@ def _read_answers(fd) -> list:
         return []
 
 
+def early(problem) -> Beside | None:
+    """The report's parts that read the task alone (:func:`codesign.review.task_parts`: the duty
+    review's middle, the plant review's ideal-model solve) started now in a forked child, beside
+    the solve, where :func:`worth_forking`; else None (they are computed after the solve).
+
+    Hand the result to :func:`review` (``early=``); dropped unread, its child is ended.
+    """
+    from .review import task_parts
+
+    if problem.catalog:  # the recommendation solves another task (the chosen parts'): nothing to start ahead
+        return None
+    parts = task_parts(problem)
+    if not parts or not worth_forking():
+        return None
+    pool = Beside(parts)
+    pool.problem = problem
+    return pool
+
+
 def review(solution, front_of=None, progress=None, simulation: Callable[[], object] | None = None,
-           fork: bool | None = None):
+           fork: bool | None = None, early: Beside | None = None):
     """:func:`codesign.review.fronts` then :func:`codesign.review.prepare` of ``solution``, their
     independent parts shared with a forked child (see the module docstring): the same Review.
 
@@ -228,20 +253,34 @@ def review(solution, front_of=None, progress=None, simulation: Callable[[], obje
         Computes the nonlinear check (in this process, after the fronts), or None.
     fork : bool, optional
         Fork the child (by default :func:`worth_forking`); False: everything in this process.
+    early : Beside, optional
+        :func:`early` of the task, started before the solve: its parts are taken from it where
+        ``solution`` solves that very task (a catalog's chosen parts are another: then they are
+        computed here as the others), and it is ended in any case.
     """
     from .review import front_parts, prepare, prepare_parts
 
-    main, beside = front_parts(front_of if front_of is not None else solution, progress)
-    parts = list(beside) + list(prepare_parts(solution))
-    if parts and (worth_forking() if fork is None else fork and threading.active_count() == 1):
-        with Beside(parts) as pool:
+    try:
+        ahead = early is not None and early.problem is solution.problem and solution.status == "optimal"
+        skip = {name for name, *_ in early.parts} if ahead else set()
+        if early is not None and not ahead:
+            early.cancel()
+        main, beside = front_parts(front_of if front_of is not None else solution, progress)
+        parts = list(beside) + prepare_parts(solution, skip=skip)
+        if parts and (worth_forking() if fork is None else fork and threading.active_count() == 1):
+            with Beside(parts) as pool:
+                front, context = main()
+                checked = simulation() if simulation is not None else None
+                computed = pool.results()
+        else:
             front, context = main()
             checked = simulation() if simulation is not None else None
-            computed = pool.results()
-    else:
-        front, context = main()
-        checked = simulation() if simulation is not None else None
-        computed = {part[0]: part[1]() for part in parts}
+            computed = {part[0]: part[1]() for part in parts}
+        if ahead:
+            computed.update(early.results())
+    finally:
+        if early is not None:
+            early.cancel()
     if "context_front" in computed:
         context = computed.pop("context_front")
     return prepare(solution, front, context, checked, computed=computed)

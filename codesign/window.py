@@ -18,7 +18,7 @@ from .nlp_structure import shared_window_rows, window_rows
 from .sizing import Sizing
 from .spec import Problem
 
-__all__ = ["SpringWindow", "remember", "spring_window"]
+__all__ = ["SpringWindow", "assemble", "cached", "remember", "spring_window", "window_end"]
 
 
 #: A requirement whose margin is below this at a window's end binds that end.
@@ -97,65 +97,95 @@ def spring_window(problem: Problem, analysis: Analysis, sizing: Sizing | None = 
     design gives the end.  Cached per (problem, recommendation), so the CLI,
     ``design.json`` and the report compute it once and show the same one.
     """
-    design = analysis.design.to_dict()
-    key = (id(problem), tuple(sorted(design.items())), id(sizing))
-    hit = _WINDOW_CACHE.get(key)
+    hit = cached(problem, analysis, sizing)
+    if hit is not None:
+        return hit
+    p = problem.parameter("spring_rate")
+    if p.fixed:
+        window = assemble(problem, analysis, sizing, {})
+    else:
+        window = assemble(problem, analysis, sizing, {kind: window_end(problem, analysis, sizing, kind)
+                                                      for kind in ("lower", "upper")})
+    remember(problem, analysis, sizing, window)
+    return window
+
+
+def cached(problem: Problem, analysis: Analysis, sizing: Sizing | None) -> SpringWindow | None:
+    """:func:`spring_window`'s answer for these arguments when it is kept, else None."""
+    hit = _WINDOW_CACHE.get(_key(problem, analysis, sizing))
     if hit is not None and hit[0] is problem and hit[1] is sizing:
         return hit[2]
+    return None
+
+
+def _key(problem, analysis, sizing) -> tuple:
+    return (id(problem), tuple(sorted(analysis.design.to_dict().items())), id(sizing))
+
+
+def window_end(problem: Problem, analysis: Analysis, sizing: Sizing | None, kind: str) -> tuple:
+    """One end of the window of a free spring rate (``kind`` ``"lower"`` or ``"upper"``):
+    ``(spring rate, the design there, what binds it)``.  The two ends share nothing but the built
+    NLP (neither refines a grid), so each may be solved apart (:mod:`codesign.review_fork`)."""
+    design = analysis.design.to_dict()
+    p = problem.parameter("spring_rate")
+    static = tuple(sizing.windows["spring_rate"]) if sizing is not None else None
+    starts = [design] + ([dict(sizing.start)] if sizing is not None and sizing.feasible else [])
+    refs = static if static else (design["spring_rate"], design["spring_rate"])
+    # One NLP, two virtual rows (push the spring down / up); the unused one stays inactive.
+    targets = window_rows(problem, refs)
+    # Behind the report front's rows (inactive), so that it is the front's built solver (one build for the two).
+    nlp = CoDesignNLP(problem, shared_window_rows(problem, sizing, targets))
+    target, better = (targets[0], min) if kind == "lower" else (targets[1], max)
+    a, b = nlp.base_ab()
+    j = nlp.index(target.name)
+    a[j], b[j] = 1.0, 0.0
+    found = [design]  # the recommendation meets every requirement: the window reaches it
+    # and, should neither start converge, the recommendation moved to the GP's end of the window
+    extra = [dict(design, spring_rate=target.required)] if static else []
+    converged = False
+    for group in (starts, extra):
+        for start in group:
+            ok, _, x, *_ = nlp.run(nlp.x0(start), a, b, t_bounds=(INACTIVE, 40.0))
+            if ok:
+                cand = nlp.design(x)
+                if evaluate(problem, Design.from_mapping(cand)).feasible:
+                    found.append(cand)
+                    converged = True
+        if converged:
+            break
+    end = better(found, key=lambda d: d["spring_rate"])
+    limit = p.lower if kind == "lower" else p.upper
+    if not converged:
+        binding = ("unknown: the optimizer found no design beyond the recommendation",)
+    elif math.isclose(end["spring_rate"], limit, rel_tol=1e-5):
+        binding = ("spring_rate bound",)
+    else:
+        an = evaluate(problem, Design.from_mapping(end))
+        binding = tuple(n for n, m in an.requirements.items()
+                        if m.margin is not None and m.margin < _WINDOW_BINDING)
+    return end["spring_rate"], dict(end), binding
+
+
+def assemble(problem: Problem, analysis: Analysis, sizing: Sizing | None, ends: Mapping[str, tuple]) -> SpringWindow:
+    """The window from its two :func:`window_end` answers by kind (none needed for a fixed spring rate)."""
+    design = analysis.design.to_dict()
     p = problem.parameter("spring_rate")
     static = tuple(sizing.windows["spring_rate"]) if sizing is not None else None
     if p.fixed:
         k = p.value
-        window = SpringWindow(k, k, MappingProxyType({"lower": ("spring_rate bound",), "upper": ("spring_rate bound",)}),
-                              MappingProxyType({"lower": design, "upper": design}), static, k, (k, k))
-    else:
-        starts = [design] + ([dict(sizing.start)] if sizing is not None and sizing.feasible else [])
-        ends, binding, values = {}, {}, {}
-        refs = static if static else (design["spring_rate"], design["spring_rate"])
-        # One NLP, two virtual rows (push the spring down / up); the unused one stays inactive.
-        targets = window_rows(problem, refs)
-        # Behind the report front's rows (inactive), so that it is the front's built solver (one build for the two).
-        nlp = CoDesignNLP(problem, shared_window_rows(problem, sizing, targets))
-        for kind, target, better in (("lower", targets[0], min), ("upper", targets[1], max)):
-            a, b = nlp.base_ab()
-            j = nlp.index(target.name)
-            a[j], b[j] = 1.0, 0.0
-            found = [design]  # the recommendation meets every requirement: the window reaches it
-            # and, should neither start converge, the recommendation moved to the GP's end of the window
-            extra = [dict(design, spring_rate=target.required)] if static else []
-            converged = False
-            for group in (starts, extra):
-                for start in group:
-                    ok, _, x, *_ = nlp.run(nlp.x0(start), a, b, t_bounds=(INACTIVE, 40.0))
-                    if ok:
-                        cand = nlp.design(x)
-                        if evaluate(problem, Design.from_mapping(cand)).feasible:
-                            found.append(cand)
-                            converged = True
-                if converged:
-                    break
-            end = better(found, key=lambda d: d["spring_rate"])
-            values[kind], ends[kind] = end["spring_rate"], MappingProxyType(dict(end))
-            limit = p.lower if kind == "lower" else p.upper
-            if not converged:
-                binding[kind] = ("unknown: the optimizer found no design beyond the recommendation",)
-            elif math.isclose(end["spring_rate"], limit, rel_tol=1e-5):
-                binding[kind] = ("spring_rate bound",)
-            else:
-                an = evaluate(problem, Design.from_mapping(end))
-                binding[kind] = tuple(n for n, m in an.requirements.items()
-                                      if m.margin is not None and m.margin < _WINDOW_BINDING)
-        window = SpringWindow(values["lower"], values["upper"], MappingProxyType(binding), MappingProxyType(ends),
-                              static, analysis.design.spring_rate, (p.lower, p.upper))
-    remember(problem, analysis, sizing, window)
-    return window
+        return SpringWindow(k, k, MappingProxyType({"lower": ("spring_rate bound",), "upper": ("spring_rate bound",)}),
+                            MappingProxyType({"lower": design, "upper": design}), static, k, (k, k))
+    values = {kind: ends[kind][0] for kind in ("lower", "upper")}
+    designs = {kind: MappingProxyType(dict(ends[kind][1])) for kind in ("lower", "upper")}
+    binding = {kind: tuple(ends[kind][2]) for kind in ("lower", "upper")}
+    return SpringWindow(values["lower"], values["upper"], MappingProxyType(binding), MappingProxyType(designs),
+                        static, analysis.design.spring_rate, (p.lower, p.upper))
 
 
 def remember(problem: Problem, analysis: Analysis, sizing: Sizing | None, window: SpringWindow) -> None:
     """Keep ``window`` as :func:`spring_window`'s answer for these arguments: one computed
     elsewhere (the report's forked child, :mod:`codesign.review_fork`) is then the one that
     ``design.json`` and the report's text read, not computed a second time."""
-    key = (id(problem), tuple(sorted(analysis.design.to_dict().items())), id(sizing))
     if len(_WINDOW_CACHE) > 32:
         _WINDOW_CACHE.clear()
-    _WINDOW_CACHE[key] = (problem, sizing, window)
+    _WINDOW_CACHE[_key(problem, analysis, sizing)] = (problem, sizing, window)

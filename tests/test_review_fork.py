@@ -143,22 +143,22 @@ def test_the_command_whose_child_fails_writes_whole_results_or_none(forks, monke
     """With the solve's window failing in the child only, every file is written, design.json with the
     one-process window; failing everywhere, the command fails in one line and writes nothing."""
     import codesign
-    from codesign import review, window
+    from codesign import window
     from codesign.cli import main
 
     solution = shared.solved(PROTOTYPE)
     monkeypatch.setattr(codesign, "solve", lambda problem: solution)
     monkeypatch.setenv("CODESIGN_FORK", "1")
     expected = window.spring_window(solution.problem, solution.analysis, solution.sizing).to_json()
-    window._WINDOW_CACHE.clear()  # computed again, by the parent, after the child dies
-    parent, real = os.getpid(), window.spring_window
+    window._WINDOW_CACHE.clear()  # computed again, its ends by the parent after the child dies
+    parent, real = os.getpid(), window.window_end
 
     def dying(*args):
         if os.getpid() != parent:
             os._exit(3)
         return real(*args)
 
-    monkeypatch.setattr(review, "spring_window", dying)
+    monkeypatch.setattr(window, "window_end", dying)
     out = tmp_path / "out"
     assert main(["solve", PROTOTYPE, "-o", str(out)]) == 0
     assert len(forks) == 1
@@ -168,7 +168,8 @@ def test_the_command_whose_child_fails_writes_whole_results_or_none(forks, monke
     def broken(*args):
         raise RuntimeError("the window broke")
 
-    monkeypatch.setattr(review, "spring_window", broken)
+    monkeypatch.setattr(window, "window_end", broken)
+    window._WINDOW_CACHE.clear()
     again = tmp_path / "again"
     capsys.readouterr()
     assert main(["solve", PROTOTYPE, "-o", str(again)]) != 0
