@@ -286,7 +286,8 @@ def _cmd_solve(args) -> int:
 
         return cli_solve(args, problem, _checked_output(args, report_files()))
     out = _checked_output(args, ["design.json"] if args.no_report else _report_files())
-    from .review_fork import early, review as report_review
+    from .review_fork import early
+    from .review_fork import review as report_review
 
     # The report's solves that read the task alone, beside the solve (a forked child where a core is free).
     ahead = None if args.no_report else early(problem)

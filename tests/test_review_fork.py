@@ -176,3 +176,30 @@ def test_the_command_whose_child_fails_writes_whole_results_or_none(forks, monke
     assert "RuntimeError: the window broke" in capsys.readouterr().err
     assert len(forks) == 2
     assert not again.exists() or not any(again.iterdir())
+
+
+def test_the_task_parts_started_ahead_are_those_computed_here(forks, monkeypatch):
+    """The completed plant's ideal-model solve, started beside the solve in a child, against the
+    same part computed in this process."""
+    from codesign import load_problem
+    from codesign.review import task_parts
+
+    monkeypatch.setenv("CODESIGN_FORK", "1")
+    problem = load_problem("problems/mit_leglab_full.yaml")
+    pool = review_fork.early(problem)
+    assert pool is not None and len(forks) == 1
+    assert [name for name, _ in pool.parts] == ["plant_ideal"]
+    got = pool.results()
+    here = {name: compute() for name, compute in task_parts(problem)}
+    assert got == here and got["plant_ideal"][0] is not None
+
+
+def test_a_pool_dropped_unread_ends_its_child(forks):
+    import gc
+    import time
+
+    pool = review_fork.Beside([("slow", lambda: time.sleep(60))])
+    del pool
+    gc.collect()
+    with pytest.raises(ChildProcessError):
+        os.waitpid(forks[0], os.WNOHANG)  # killed and reaped, not left to run on
