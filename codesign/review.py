@@ -215,6 +215,9 @@ def front_parts(solution: Solution, progress=None):
                           extra=shared_front_extra(problem, problem.pareto_objectives, solution.sizing))
     if solver is None:
         return (lambda: (None, None)), []
+    # The warm-start variant every front's points solve on (built once per structure): built now, a
+    # child forked next inherits it rather than building it again; the front here would build it anyway.
+    solver.nlp.warm_solver()
     start = solution.analysis.design.to_dict()
 
     def main():

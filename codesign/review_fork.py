@@ -2,26 +2,37 @@
 
 After a solve, :func:`codesign.review.fronts` and :func:`codesign.review.prepare` compute, one
 after another, parts that do not depend on each other: the fronts (the one through the
-recommendation, then the plain one on the same front solver), the spring window (its own NLP),
-the completed plant's re-solve on the paper's model (:mod:`codesign.plant_review`) and the duty
-cycle's bandwidth–impedance middle (:mod:`codesign.duty_review`); with tolerances the two robust
-fronts are independent too (each on its own front solver).  None of them reads what another
-leaves behind: each builds (or takes from :data:`codesign.nlp_structure.BUILT`, as built) its own
-NLP with the initial refinement slots, and IPOPT iterates the same on a copied built solver, so
-each part's numbers are the same to the bit wherever it is computed.
+recommendation, then the plain one on the same front solver), the spring window's two ends
+(:func:`codesign.window.window_end`, each on its own NLP instance), the completed plant's
+re-solve on the paper's model (:mod:`codesign.plant_review`) and the duty cycle's
+bandwidth–impedance middle (:mod:`codesign.duty_review`); with tolerances the two robust fronts
+are independent too (each on its own front solvers).  None of them reads what another leaves
+behind: each makes its own NLP instance (built, or taken from
+:data:`codesign.nlp_structure.BUILT` as built, with the initial refinement slots), and IPOPT
+iterates the same on a copied built solver, so each part's numbers are the same to the bit
+wherever it is computed.  The one exception is checked: the plain front on the paper's model
+solves on the same front solver after the front through the recommendation and reads the
+refinement slots that front leaves; computed beside it from the slots before it, the child's
+plain front is taken only where the parent's front refined none (as
+:mod:`codesign.pareto_ends` does for a front's later ends), else computed again in the parent.
 
 :func:`review` forks one child once the front solver is built (so that the child inherits the
-build, which the window shares on the paper's model).  The parent computes the fronts (their
-progress bar stays on its terminal), then the nonlinear check when asked; the other parts are
-handed out one at a time through a pipe of part numbers to whichever process is free, as
-:mod:`codesign.parallel_fork` hands out a multi-start's runs.  The child sends its parts back
-pickled.  A part the child did not return — it raised, died, hung, or its answer does not
-pickle — is computed in the parent instead (and raises there what it raises); Ctrl-C in the
-parent ends the child (it ignores SIGINT itself and dies with the parent, as round 6's children
-do).  Nothing is written until every part is in hand (:func:`codesign.report.write_report`
-comes after), so a failure writes nothing.
+build, which the window shares on the paper's model).  The parent computes the front through
+the recommendation (its progress bar stays on its terminal), then the nonlinear check when
+asked; the other parts are handed out one at a time through a pipe of part numbers to whichever
+process is free, as :mod:`codesign.parallel_fork` hands out a multi-start's runs.  The child
+sends its parts back pickled.  A part the child did not return — it raised, died, hung, or its
+answer does not pickle — is computed in the parent instead (and raises there what it raises);
+Ctrl-C in the parent ends the child (it ignores SIGINT itself and dies with the parent, as round
+6's children do), and so does dropping the :class:`Beside` unread.  Nothing is written until
+every part is in hand (:func:`codesign.report.write_report` comes after), so a failure writes
+nothing.
 
-The child is forked under round 6's rules (:func:`codesign.pareto_ends.worth_forking`: Linux,
+The parts that read the task alone — the middle's and the ideal model's solves — need not wait
+for the solve: :func:`early` starts them in a child of their own before it, and :func:`review`
+takes them from there when the solution solves that very task.
+
+Each child is forked under round 6's rules (:func:`codesign.pareto_ends.worth_forking`: Linux,
 a core free by the 1-minute load average unless ``CODESIGN_FORK=1``; never with
 ``CODESIGN_FORK=0``), and only from a process running one thread.  Inside the child
 ``CODESIGN_FORK=0``: its own solves do not fork again (it is the second core).
