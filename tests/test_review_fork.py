@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import threading
+import time
 from types import MappingProxyType
 
 import pytest
@@ -105,25 +106,29 @@ def test_a_part_the_child_fails_is_computed_in_the_parent(forks, in_child):
     parts = [(f"p{k}", _pid_part({"k": k, "view": MappingProxyType({"a": float(k)})}, parent, in_child))
              for k in range(4)]
     with review_fork.Beside(parts) as pool:
+        time.sleep(0.3)  # the child takes the first part (and fails in it) before the parent asks
         got = pool.results()
     assert len(forks) == 1
     assert got == {name: compute() for name, compute in parts}  # the values in turn
 
 
-def test_values_come_back_whole_or_are_computed_here(forks):
+def test_values_come_back_whole_or_are_computed_here(forks, monkeypatch):
     parent = os.getpid()
     seen = []
     parts = [("proxy", _pid_part(MappingProxyType({"x": 0.1 + 0.2}), parent, _pass)),
              ("unpicklable", _pid_part(lambda: 1, parent, _pass)),
              ("stale", _pid_part(7, parent, _pass), lambda: seen.append("asked") or False)]
+    answered = []
+    real = review_fork._read_answers
+    monkeypatch.setattr(review_fork, "_read_answers", lambda fd: answered.extend(real(fd)) or list(answered))
     with review_fork.Beside(parts) as pool:
+        time.sleep(0.5)  # the child takes every part before the parent asks
         got = pool.results()
     assert len(forks) == 1
-    assert got["proxy"] == MappingProxyType({"x": 0.1 + 0.2}) and got["stale"] == 7
-    assert callable(got["unpicklable"]) and got["unpicklable"]() == 1
-    # the child took the first part at once, the parent none before results(): "stale" was the child's
-    # (then refused) or the parent's own (never asked)
-    assert seen in ([], ["asked"])
+    assert [(i, kind) for i, kind, _ in answered] == [(0, "ok"), (1, "error"), (2, "ok")]
+    assert got["proxy"] == MappingProxyType({"x": 0.1 + 0.2}) and type(got["proxy"]) is MappingProxyType
+    assert callable(got["unpicklable"]) and got["unpicklable"]() == 1  # computed here
+    assert got["stale"] == 7 and seen == ["asked"]  # the child's refused, computed here
 
 
 def test_a_part_raising_in_the_parent_too_raises_and_leaves_no_child(forks):
@@ -196,7 +201,6 @@ def test_the_task_parts_started_ahead_are_those_computed_here(forks, monkeypatch
 
 def test_a_pool_dropped_unread_ends_its_child(forks):
     import gc
-    import time
 
     pool = review_fork.Beside([("slow", lambda: time.sleep(60))])
     del pool
