@@ -74,6 +74,12 @@ def worth_forking() -> bool:
     return threading.active_count() == 1 and rule()
 
 
+def _forkable() -> bool:
+    from .pareto_ends import forkable
+
+    return threading.active_count() == 1 and forkable()
+
+
 def _proxy(items: dict) -> MappingProxyType:
     return MappingProxyType(items)
 
@@ -263,7 +269,8 @@ def review(solution, front_of=None, progress=None, simulation: Callable[[], obje
     simulation : callable, optional
         Computes the nonlinear check (in this process, after the fronts), or None.
     fork : bool, optional
-        Fork the child (by default :func:`worth_forking`); False: everything in this process.
+        Fork the child (by default :func:`worth_forking`; True: where it may be forked at all,
+        whatever the load); False: everything in this process.
     early : Beside, optional
         :func:`early` of the task, started before the solve: its parts are taken from it where
         ``solution`` solves that very task (a catalog's chosen parts are another: then they are
@@ -278,7 +285,7 @@ def review(solution, front_of=None, progress=None, simulation: Callable[[], obje
             early.cancel()
         main, beside = front_parts(front_of if front_of is not None else solution, progress)
         parts = list(beside) + prepare_parts(solution, skip=skip)
-        if parts and (worth_forking() if fork is None else fork and threading.active_count() == 1):
+        if parts and (worth_forking() if fork is None else fork and _forkable()):
             with Beside(parts) as pool:
                 front, context = main()
                 checked = simulation() if simulation is not None else None
