@@ -193,7 +193,8 @@ def front_parts(solution: Solution, progress=None):
     is that route's where ``valid()`` says so after ``main()`` (see :class:`codesign.review_fork.Beside`).
 
     The front solver is built here, before either is called, so that a child forked after this
-    call inherits the build (:mod:`codesign.review_fork`).
+    call inherits the build (:mod:`codesign.review_fork`) — unless nothing but ``main`` reads it
+    (no plain front, and the window not on its structure): then ``main`` builds it.
     """
     from .pareto import OBJECTIVES, front_solver, pareto_front
 
@@ -211,14 +212,25 @@ def front_parts(solution: Solution, progress=None):
     hold = {n: w * lvl - 1e-7 for n, lvl in solution.levels.items() if n not in objectives
             for w in [weights[n]] if w * lvl > 1e-6}
     # With the window's rows after the objectives' (inactive): the solve's built solver, not a second one.
-    solver = front_solver(problem, problem.pareto_objectives, sizing=solution.sizing,
-                          extra=shared_front_extra(problem, problem.pareto_objectives, solution.sizing))
+    extra = shared_front_extra(problem, problem.pareto_objectives, solution.sizing)
+    start = solution.analysis.design.to_dict()
+    if not hold and not extra:
+        # Nothing else reads this front's solver (no plain front; the window on an NLP of its own):
+        # built in main(), after a child is forked, which starts on the other parts meanwhile.
+        def alone():
+            solver = front_solver(problem, problem.pareto_objectives, sizing=solution.sizing)
+            if solver is None:
+                return None, None
+            return pareto_front(problem, progress=progress, hold=hold, start=start, solver=solver,
+                                include=solution.analysis), None
+
+        return alone, []
+    solver = front_solver(problem, problem.pareto_objectives, sizing=solution.sizing, extra=extra)
     if solver is None:
         return (lambda: (None, None)), []
     # The warm-start variant every front's points solve on (built once per structure): built now, a
     # child forked next inherits it rather than building it again; the front here would build it anyway.
     solver.nlp.warm_solver()
-    start = solution.analysis.design.to_dict()
 
     def main():
         return pareto_front(problem, progress=progress, hold=hold, start=start, solver=solver,
