@@ -243,11 +243,10 @@ def _checked_output(args, names) -> Path:
 
 
 def _report_files() -> list[str]:
-    from .report.duty_section import FIGURES as DUTY_FIGURES
-    from .report.figures import FIGURES
+    from .report.captions import report_figure_names  # the names alone: no matplotlib in this process
 
     return (["design.json", *_FRONT_FILES, "report.md", "report.html", "simulation.json"]
-            + [f"figures/{name}.svg" for name in [*FIGURES, "simulation", *DUTY_FIGURES]])
+            + [f"figures/{name}.svg" for name in report_figure_names()])
 
 
 def _parts_lines(choice) -> list[str]:
@@ -276,8 +275,7 @@ def _parts_lines(choice) -> list[str]:
 
 
 def _cmd_solve(args) -> int:
-    from . import load_problem, solve
-    from .report import solution_summary, write_solution
+    from . import load_problem
 
     problem = load_problem(args.problem)
     if problem.spring is not None:  # a nonlinear spring: its operating forces (issue 16)
@@ -286,6 +284,24 @@ def _cmd_solve(args) -> int:
 
         return cli_solve(args, problem, _checked_output(args, report_files()))
     out = _checked_output(args, ["design.json"] if args.no_report else _report_files())
+    painter = _report_painter(args, problem)  # the figures' child: matplotlib imported there while we solve
+    try:
+        return _solve_and_write(args, problem, out, painter)
+    finally:
+        painter.close()
+
+
+def _report_painter(args, problem):
+    """Where the report's figures are drawn (:func:`codesign.report.report_painter.report_painter`)."""
+    from .report.report_painter import InProcessReportPainter, report_painter
+
+    return InProcessReportPainter() if args.no_report else report_painter(problem, simulate=args.simulate)
+
+
+def _solve_and_write(args, problem, out, painter) -> int:
+    from . import solve
+    from .report import solution_summary, write_solution
+
     continuous = choice = None
     if problem.catalog and problem.tolerances:  # issue 14: parts ranked on the robust design's scenarios
         from .robust_front import choose_parts_robust
@@ -319,7 +335,7 @@ def _cmd_solve(args) -> int:
 
             simulation = simulate(solution.analysis.design, progress=_Progress("nonlinear check"))
         review = prepare(solution, front, context, simulation)
-        out = write_report(review, out)
+        out = write_report(review, out, painter=painter)
         written = _report_written(out)
         warnings = [c.text for c in review.checks if not c.passed]
     if args.json:

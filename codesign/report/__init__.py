@@ -89,66 +89,52 @@ def write_pareto(front, problem, out_dir, baseline=None, painter=None):
             painter.close()
 
 
-def write_report(review, out_dir):
+def write_report(review, out_dir, painter=None):
     """Write a solve's results and its design-review report into ``out_dir``, whole or not at all.
 
     Files: ``design.json``; ``pareto.csv``, ``pareto.json``, ``pareto.png`` (when
-    a front was computed); ``report.md`` with ``figures/*.png``; ``report.html``,
-    self-contained (figures inline as SVG).
+    a front was computed); ``report.md`` with ``figures/*.svg``; ``report.html``,
+    self-contained (figures inline as SVG).  ``painter``: where the figures are drawn
+    (:func:`codesign.report.report_painter.report_painter`, a child process started before the
+    solve; by default this process), closed here; its failure raises and nothing is written.
     """
+    from .captions import report_figures
     from .document import build, to_html, to_markdown
-    from .figures import FIGURES, render
+
+    if painter is None:
+        from .report_painter import InProcessReportPainter
+
+        painter = InProcessReportPainter()
+    names = report_figures(review)
+    paths = {name: f"figures/{name}.svg" for name in names}
 
     def fill(tmp: Path) -> None:
         s = review.solution
+        painter.start(review, names)  # drawn there while the files that need no figure are written here
         write_json(tmp / "design.json", s.to_json())
-        svgs, paths, front_png = {}, {}, None
-
-        def add(name, figure, png=False):
-            # Each figure drawn once. One SVG serves both documents (inline in the HTML, a file
-            # for the Markdown); the front's PNG comes from the same drawing.
-            svg, image = render(figure, png=png)
-            (tmp / "figures" / f"{name}.svg").write_text(svg, encoding="utf-8")
-            svgs[name], paths[name] = svg, f"figures/{name}.svg"
-            return image
-
-        if s.status == "optimal":
-            (tmp / "figures").mkdir()
-            for name, (draw, _) in FIGURES.items():
-                if name == "pareto" and (review.front is None or not review.front.points):
-                    continue
-                if name == "spring_window" and review.window is None:
-                    continue
-                png = add(name, draw(review), png=name == "pareto")
-                if name == "pareto":
-                    front_png = png
-            if getattr(review, "plant", None) is not None:  # issue 13: the completed plant's open loop
-                from .plant_section import FIGURE, open_loop_figure
-
-                add(FIGURE, open_loop_figure(review))
-            if getattr(s, "robust", None) is not None:  # issue 14: the margins' spread over the box
-                from .tolerance_section import FIGURE as TOL_FIGURE, spread_figure
-
-                add(TOL_FIGURE, spread_figure(s.robust))
-            if getattr(review, "duty", None) is not None:  # issue 15: the cycle, the envelope, energy vs spring
-                from .duty_section import figures as duty_figures
-
-                for name, figure in duty_figures(review.duty).items():
-                    add(name, figure)
-            if review.simulation is not None:
-                from .figures import simulation_figure
-
-                add("simulation", simulation_figure(review.simulation))
-                write_json(tmp / "simulation.json", review.simulation.to_json())
-        if review.front is not None:
-            _write_front(tmp, review.front, s.problem, s.analysis, review.baseline, review.context_front, front_png)
-        doc = build(review, set(svgs))
+        if s.status == "optimal" and review.simulation is not None:
+            write_json(tmp / "simulation.json", review.simulation.to_json())
+        doc = build(review, set(names))
         (tmp / "report.md").write_text(to_markdown(doc, paths) + "\n", encoding="utf-8")
+        # Each figure drawn once: one SVG serves both documents (inline in the HTML, a file for the
+        # Markdown); the front's PNG comes from the same drawing.
+        drawn = painter.figures()
+        if names:
+            (tmp / "figures").mkdir()
+        for name in names:
+            (tmp / "figures" / f"{name}.svg").write_text(drawn[name][0], encoding="utf-8")
+        if review.front is not None:
+            front_png = drawn["pareto"][1] if "pareto" in drawn else None
+            _write_front(tmp, review.front, s.problem, s.analysis, review.baseline, review.context_front, front_png)
         pv = review.provenance
         footer = f"codesign {pv.get('codesign', '')} · {s.problem.name}" if pv else s.problem.name
+        svgs = {name: drawn[name][0] for name in names}
         (tmp / "report.html").write_text(to_html(doc, svgs, footer) + "\n", encoding="utf-8")
 
-    return write_atomically(out_dir, fill)
+    try:
+        return write_atomically(out_dir, fill)
+    finally:
+        painter.close()
 
 
 def write_simulation(simulation, out_dir):

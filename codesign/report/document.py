@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from ..spec import DESIGN_KEYS as _DIMS
 from ..units import format_quantity
 from . import duty_section, plant_section, tolerance_section
-from .figures import FIGURES
+from .captions import CAPTIONS, SIMULATION
 from .text import achieved_cells, required_text
 
 __all__ = ["Document", "build", "to_markdown", "to_html"]
@@ -191,7 +191,7 @@ def _margins(review):
 
 def _figures(doc, review, available):
     blocks = doc.section("3. Figures")
-    for name, (_, caption) in FIGURES.items():
+    for name, caption in CAPTIONS.items():
         if name in available:
             blocks.append(_figure(name, caption))
 
@@ -295,7 +295,7 @@ def _nonlinear(doc, review, number):
         items.append(f"Step to {100 * st['level']:.0f} % of stall: rise {1e3 * st['rise_time']:.3g} ms, overshoot "
                      f"{100 * st['overshoot']:.1f} %, settled (2 %) in {1e3 * st['settling_time']:.3g} ms.")
     blocks.append(_list(items))
-    blocks.append(_figure("simulation", "Nonlinear check: small signal against eq 5, the largest force tracked "
+    blocks.append(_figure(SIMULATION, "Nonlinear check: small signal against eq 5, the largest force tracked "
                                         "against eq 10 and the slew limit, force steps, backdriving against eq 6."))
 
 
@@ -346,7 +346,7 @@ def build(review, available_figures) -> Document:
         number = plant_section.add_section(doc, review, available_figures, number)  # issue 13
         number = tolerance_section.add_section(doc, review, available_figures, number)  # issue 14
         number = duty_section.add_section(doc, review, available_figures, number)  # issue 15
-        if review.simulation is not None and "simulation" in available_figures:
+        if review.simulation is not None and SIMULATION in available_figures:
             _nonlinear(doc, review, number)
             number += 1
         _checks(doc, review, number)

@@ -15,11 +15,6 @@ import io
 from pathlib import Path
 
 from ..units import format_quantity
-from .figures import (
-    _plain_ticks,
-    plt,  # the report's matplotlib set-up (backend, fonts, reproducible SVG)
-    render,
-)
 from .files import write_atomically, write_json
 
 __all__ = ["CAPTIONS", "FIGURES", "CYCLE_FILES", "add_section", "figures", "saving_sentence", "cycle_figure",
@@ -57,6 +52,8 @@ def _kn(k):
 
 def cycle_figure(d):
     """Force, and load and piston positions, against time."""
+    from .figures import plt  # the report's matplotlib set-up: imported where a figure is drawn
+
     fig, (f_ax, x_ax) = plt.subplots(2, 1, figsize=(6.4, 4.4), sharex=True)
     t = 1e3 * d.time
     f_ax.plot(t, d.force, color="tab:blue")
@@ -74,6 +71,8 @@ def cycle_figure(d):
 
 def envelope_figure(d):
     """The four-quadrant envelope and the cycle's path in it."""
+    from .figures import plt  # the report's matplotlib set-up: imported where a figure is drawn
+
     fig, ax = plt.subplots(figsize=(6.0, 4.4))
     P, lpm = d.envelope_pressure / 1e6, 6e4
     ax.plot(P, lpm * d.envelope_extend, color="0.3", label="valve envelope (Q_o at the drop left)")
@@ -96,6 +95,8 @@ def envelope_figure(d):
 
 def energy_figure(d):
     """Energy per cycle against spring rate; the window, the recommendation and the middle."""
+    from .figures import _plain_ticks, plt  # the report's matplotlib set-up: imported where a figure is drawn
+
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     ax.loglog(d.spring_rates / 1e3, d.energies, color="tab:blue", label="other parameters at the recommendation")
     if d.window is not None:
@@ -184,6 +185,8 @@ def add_section(doc, review, available, number: int) -> int:
 
 def run_figure(run):
     """The nonlinear run through the cycle: force commanded and achieved, flow, load and piston positions."""
+    from .figures import plt  # the report's matplotlib set-up: imported where a figure is drawn
+
     fig, (f_ax, q_ax, x_ax) = plt.subplots(3, 1, figsize=(6.4, 6.4), sharex=True)
     t = 1e3 * run.time
     f_ax.plot(t, run.force_command, color="0.3", label="commanded (the cycle's force)")
@@ -209,6 +212,8 @@ def write_cycle_run(run, problem_name: str, out_dir) -> Path:
     ``duty_cycle.json``: the nonlinear figures and the linear prediction;
     ``duty_cycle.csv``: the time series (SI); ``duty_cycle.png``: :func:`run_figure`.
     """
+    from .figures import render
+
     png = render(run_figure(run), svg=False)[1]
 
     def fill(tmp: Path) -> None:

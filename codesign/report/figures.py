@@ -19,6 +19,7 @@ import numpy as np  # noqa: E402
 
 # objective -> (axis label, SI -> display factor, matching requirement): in the matplotlib-free module that
 # takes the front figure's numbers (the figure's child process is sent those alone).
+from .captions import CAPTIONS as _CAPTIONS  # noqa: E402
 from .painter import AXES as _AXES  # noqa: E402
 
 
@@ -448,19 +449,12 @@ def sweep_figure(rows, axes):
     return fig
 
 
-#: name -> (function, caption), in report order
+#: name -> (function, caption), in report order (the captions: :data:`codesign.report.captions.CAPTIONS`)
 FIGURES = {
     "pareto": (lambda r: front_figure(r.front, r.solution.problem, r.solution.analysis, r.baseline,
-                                      r.context_front),
-               "The Pareto front; the recommended design and the baseline; "
-                             "requirement floors and ceilings shaded as forbidden."),
-    "spring_window": (window_figure, "The spring window: the spring rates for which some design (every other "
-                                     "free parameter within its bounds, the PI gains re-tuned) meets every "
-                                     "requirement; each shaded side names the requirements that end it."),
-    "bode_force": (lambda r: bode_figure(r, "T"), "Fixed-load force response (the paper's Fig 4) in Hz; the "
-                                                  "force-bandwidth and large-force-bandwidth frequencies marked, "
-                                                  "the regions the requirements forbid shaded."),
-    "bode_impedance": (lambda r: bode_figure(r, "Z"), "Free-load impedance (the paper's Fig 5 times the spring "
-                                                      "rate) in Hz; the impedance band and ceiling marked."),
-    "force_speed": (force_speed_figure, "The valve's force–speed curve with the power point."),
+                                      r.context_front), _CAPTIONS["pareto"]),
+    "spring_window": (window_figure, _CAPTIONS["spring_window"]),
+    "bode_force": (lambda r: bode_figure(r, "T"), _CAPTIONS["bode_force"]),
+    "bode_impedance": (lambda r: bode_figure(r, "Z"), _CAPTIONS["bode_impedance"]),
+    "force_speed": (force_speed_figure, _CAPTIONS["force_speed"]),
 }

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["AXES", "METRIC", "Bound", "ChildPainter", "FigureProcessError", "FrontPlot", "InProcessPainter",
-           "front_painter", "front_plot"]
+__all__ = ["AXES", "METRIC", "Bound", "ChildPainter", "FigureChild", "FigureProcessError", "FrontPlot",
+           "InProcessPainter", "front_painter", "front_plot"]
 
 #: objective -> (axis label, SI -> display factor, matching requirement)
 AXES = {
@@ -119,35 +119,22 @@ class InProcessPainter:
         """Nothing to end."""
 
 
-def _child(conn, parent) -> None:
-    """The child's work: import the figure modules, then draw the one plot it is sent."""
-    from ..pareto_ends import die_with_parent
+class FigureChild:
+    """A forked child that imports the figure modules at once, then answers one request (see the module
+    docstring): the machinery the front's figure and the solve's report (:mod:`.report_painter`) share.
 
-    die_with_parent(parent)  # it waits on a pipe whose other end it inherited too: a killed parent must end it
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C, and closes the pipe
-    gc.freeze()  # the objects it inherits are never scanned here: their pages stay shared with the parent's
-    try:
-        from .figures import draw_front, front_axes, render
+    Parameters
+    ----------
+    ready : callable
+        Run in the child as it starts, while the parent computes: the imports (and anything made ahead
+        of the numbers); its return value is handed to ``answer``.
+    answer : callable
+        ``answer(state, request)`` in the child: what goes back to the parent.
+    name : str
+        The child's process name.
+    """
 
-        axes = front_axes()  # made while the parent still solves: they do not depend on the numbers
-        plot = conn.recv()
-        if plot is None:  # the command had no figure to draw
-            return
-        reply = ("png", render(draw_front(plot, axes), svg=False)[1])
-    except EOFError:  # the parent went away: nothing to draw for
-        return
-    except BaseException:  # noqa: BLE001 - every failure goes back to the parent, which raises it
-        reply = ("error", traceback.format_exc())
-    try:
-        conn.send(reply)
-    except OSError:  # the parent went away meanwhile
-        pass
-
-
-class ChildPainter:
-    """The figure drawn in a forked child (see the module docstring); :meth:`png` once, then done."""
-
-    def __init__(self):
+    def __init__(self, ready, answer, name: str = "codesign-figure"):
         import multiprocessing
 
         ctx = multiprocessing.get_context("fork")
@@ -158,48 +145,125 @@ class ChildPainter:
                 stream.flush()
             except (OSError, ValueError, AttributeError):
                 pass
-        self._proc = ctx.Process(target=_child, args=(theirs, os.getpid()), name="codesign-figure", daemon=True)
+        self._proc = ctx.Process(target=_serve, args=(theirs, os.getpid(), ready, answer), name=name, daemon=True)
         self._proc.start()
         theirs.close()
+        self._sent = self._replied = False
 
-    def png(self, plot: FrontPlot) -> bytes:
-        """The PNG bytes of ``plot``, drawn in the child; raises :class:`FigureProcessError` should it fail."""
+    def send(self, request) -> bool:
+        """Hand ``request`` to the child (it starts on it at once); False when the child is gone already."""
         try:
-            self._conn.send(plot)
+            self._conn.send(request)
+        except OSError:
+            self.close()
+            return False
+        self._sent = True
+        return True
+
+    def reply(self, what: str, fallback):
+        """The child's answer to the request :meth:`send` gave it, then the child is reaped.
+
+        A child that died without a word (killed, out of memory) leaves the work to ``fallback()``
+        here, the same code on the same data; one that raised raises :class:`FigureProcessError`
+        (``what`` failed in its process: the child's last line, its whole traceback attached).
+        """
+        try:
+            if not self._sent:
+                return fallback()
             if not self._conn.poll(WAIT):  # a child that hangs (never seen) must not hang the command
                 raise FigureProcessError(f"the figure's process gave no figure within {WAIT:.0f} s")
             kind, payload = self._conn.recv()
+            self._replied = True
         except (EOFError, OSError):
-            # The child died without a word (killed, out of memory): the figure is drawn here
-            # instead, the same bytes (tests/test_painter.py); a drawing that raised is not retried.
             self.close()
-            return InProcessPainter().png(plot)
+            return fallback()
         finally:
             self.close()
-        if kind != "png":  # the child's traceback: its last line says what failed, the whole rides along
-            err = FigureProcessError(f"drawing the front's figure failed in its process: "
-                                     f"{payload.strip().splitlines()[-1]}")
+        if kind != "ok":  # the child's traceback: its last line says what failed, the whole rides along
+            err = FigureProcessError(f"{what} failed in its process: {payload.strip().splitlines()[-1]}")
             err.child_traceback = payload
             raise err
         return payload
 
     def close(self) -> None:
-        """End the child (if it still waits) and reap it."""
+        """End the child and reap it: one still waiting is told to go, one still drawing for a run that
+        ended otherwise (an error, Ctrl-C) is stopped, one that answered leaves on its own."""
         if self._proc is None:
             return
         proc, self._proc = self._proc, None
         try:
-            if proc.is_alive():
+            if proc.is_alive() and not self._sent:
                 try:
                     self._conn.send(None)
                 except OSError:
                     pass
+            elif self._sent and not self._replied:
+                proc.terminate()
             proc.join(5.0)
             if proc.is_alive():  # pragma: no cover - a child stuck in its import
                 proc.terminate()
                 proc.join(5.0)
         finally:
             self._conn.close()
+
+
+def _serve(conn, parent, ready, answer) -> None:
+    """The child's life: the imports (``ready``), then one request answered; nothing when it is None."""
+    from ..pareto_ends import die_with_parent
+
+    die_with_parent(parent)  # it waits on a pipe whose other end it inherited too: a killed parent must end it
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C, and closes the pipe
+    gc.freeze()  # the objects it inherits are never scanned here: their pages stay shared with the parent's
+    try:
+        state = ready()
+        request = conn.recv()
+        if request is None:  # the command had nothing to draw
+            return
+        reply = ("ok", answer(state, request))
+    except EOFError:  # the parent went away: nothing to draw for
+        return
+    except BaseException:  # noqa: BLE001 - every failure goes back to the parent, which raises it
+        reply = ("error", traceback.format_exc())
+    try:
+        conn.send(reply)
+    except OSError:  # the parent went away meanwhile
+        pass
+
+
+def _front_ready():
+    from .figures import front_axes
+
+    return front_axes()  # made while the parent still solves: they do not depend on the numbers
+
+
+def _front_answer(axes, plot: FrontPlot) -> bytes:
+    from .figures import draw_front, render
+
+    return render(draw_front(plot, axes), svg=False)[1]
+
+
+class ChildPainter:
+    """The front's figure drawn in a forked child (see the module docstring); :meth:`png` once, then done."""
+
+    def __init__(self):
+        self._child = FigureChild(_front_ready, _front_answer)
+
+    @property
+    def _proc(self):
+        return self._child._proc
+
+    def png(self, plot: FrontPlot) -> bytes:
+        """The PNG bytes of ``plot``, drawn in the child; raises :class:`FigureProcessError` should it fail.
+
+        A child that died without a word leaves the figure to this process: the same bytes
+        (tests/test_painter.py); a drawing that raised is not retried.
+        """
+        self._child.send(plot)
+        return self._child.reply("drawing the front's figure", lambda: InProcessPainter().png(plot))
+
+    def close(self) -> None:
+        """End the child (if it still waits) and reap it."""
+        self._child.close()
 
 
 def front_painter(fork: bool | None = None):

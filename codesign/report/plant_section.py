@@ -13,9 +13,6 @@ import math
 
 from ..spec import PLANT_KEYS
 from ..units import format_quantity
-from .figures import (
-    plt,  # the report's matplotlib set-up (backend, fonts, reproducible SVG)
-)
 
 __all__ = ["CAPTION", "FIGURE", "add_section", "open_loop_figure"]
 
@@ -27,6 +24,8 @@ CAPTION = ("Open loop of servo valve, piston, spring and sensor (current to spri
 
 def open_loop_figure(review):
     """Magnitude and phase of the plant (no controller) per direction."""
+    from .figures import plt  # the report's matplotlib set-up (backend, fonts, reproducible SVG): here only
+
     fig, (mag, ph) = plt.subplots(2, 1, figsize=(6.2, 4.6), sharex=True)
     for name, (f, db, deg) in review.plant.open_loop.items():
         mag.semilogx(f, db, label=name)

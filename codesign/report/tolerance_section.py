@@ -14,9 +14,6 @@ import math
 
 import numpy as np
 
-from .figures import (
-    plt,  # the report's matplotlib set-up (backend, fonts, reproducible SVG)
-)
 
 __all__ = ["CAPTION", "FIGURE", "FRONT_WORDS", "add_section", "spread_figure"]
 
@@ -34,6 +31,8 @@ FRONT_WORDS = ("With tolerances this is a front of worst-case metrics: each poin
 
 def spread_figure(robust):
     """Horizontal box plots of each requirement's margin (log scale) over the sampled box."""
+    from .figures import plt  # the report's matplotlib set-up (backend, fonts, reproducible SVG): here only
+
     names = list(robust.design.worst)
     fig, ax = plt.subplots(figsize=(6.4, 0.45 * len(names) + 1.4))
     y = np.arange(len(names))
