@@ -421,19 +421,25 @@ def cli_solve(args, problem: Problem, out) -> int:
     figures unless ``--no-report`` (:func:`codesign.report.spring_section.write_spring_report`); exit 0 or 3."""
     import json
 
+    from .report.report_painter import InProcessReportPainter, report_painter
     from .report.spring_section import eased_by, write_spring_report
 
-    stack_lines = []
-    if (problem.catalog or {}).get("springs"):  # the two stages from catalog parts
-        sol, stack_lines = _catalog_solve(problem)
-    else:
-        sol = solve_profile(problem)
-    simulation = None
-    if getattr(args, "simulate", False) and not args.no_report and sol.status == "optimal":
-        from .springs_sim import report_parts, simulate_profile
+    # The figures' child: matplotlib imported there while the profile is solved (issue 17).
+    painter = InProcessReportPainter() if args.no_report else report_painter(problem)
+    try:
+        stack_lines = []
+        if (problem.catalog or {}).get("springs"):  # the two stages from catalog parts
+            sol, stack_lines = _catalog_solve(problem)
+        else:
+            sol = solve_profile(problem)
+        simulation = None
+        if getattr(args, "simulate", False) and not args.no_report and sol.status == "optimal":
+            from .springs_sim import report_parts, simulate_profile
 
-        simulation = report_parts(simulate_profile(problem, sol.analysis.values))
-    out = write_spring_report(sol, out, args.no_report, simulation)
+            simulation = report_parts(simulate_profile(problem, sol.analysis.values))
+        out = write_spring_report(sol, out, args.no_report, simulation, painter=painter)
+    finally:
+        painter.close()
     if args.json:
         print(json.dumps(sol.to_json(), indent=2, allow_nan=False))
     else:

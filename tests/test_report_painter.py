@@ -148,3 +148,18 @@ def test_solve_draws_its_figures_without_matplotlib_in_its_process(tmp_path):
     got = json.loads(proc.stdout.strip().splitlines()[-1])
     assert got == {"code": 0, "mpl": []}
     assert (out / "report.html").is_file() and (out / "figures" / "bode_force.svg").is_file()
+
+
+def test_a_spring_reports_figures_from_the_child_are_the_in_process_ones(tmp_path):
+    """The nonlinear spring's report (issue 16): its two figures from the child, the same files."""
+    from codesign.report.spring_section import write_spring_report
+    from codesign.springs_solve import solve_profile
+
+    sol = solve_profile(load_problem(ROOT / "problems" / "springs" / "dual_rate_spring.yaml"), starts=1, rounds=0,
+                        compare=False)  # a cheap solve: only its figures are compared
+    here = write_spring_report(sol, tmp_path / "here")
+    child = ReportPainter()
+    there = write_spring_report(sol, tmp_path / "there", painter=child)
+    assert child._proc is None
+    assert _files(there) == _files(here)
+    assert sorted(p.name for p in (here / "figures").iterdir()) == ["spring_margins.svg", "spring_profile.svg"]

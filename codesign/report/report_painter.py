@@ -40,10 +40,15 @@ _COST = {"pareto": 2.5, "force_speed": 1.5, "simulation": 3.0, "bode_force": 1.5
 
 
 def draw_figure(name: str, review):
-    """The matplotlib figure ``name`` of the report of ``review`` (a name of
-    :func:`codesign.report.captions.report_figures`)."""
-    from . import duty_section, figures, plant_section, tolerance_section
+    """The matplotlib figure ``name`` of the report of ``review``: a name of
+    :func:`codesign.report.captions.report_figures` of a :class:`codesign.review.Review`, or of
+    :data:`codesign.report.spring_section.FIGURES` of a nonlinear spring's
+    :class:`codesign.springs_solve.ProfileSolution`."""
+    from . import duty_section, figures, plant_section, spring_section, tolerance_section
 
+    if name in spring_section.FIGURES:  # issue 16: the profile, and the margins against operating force
+        return {"spring_profile": spring_section.profile_figure,
+                "spring_margins": spring_section.margins_figure}[name](review)
     if name in figures.FIGURES:
         return figures.FIGURES[name][0](review)
     if name == plant_section.FIGURE:  # issue 13: the completed plant's open loop
@@ -123,7 +128,7 @@ class InProcessReportPainter:
 def _ready(preload):
     """In the child, while the parent solves: the figure modules, and the modules the review's classes
     live in that the parent had not imported when it forked (unpickling would import them later)."""
-    from . import canvas, duty_section, figures, plant_section, tolerance_section  # noqa: F401
+    from . import canvas, duty_section, figures, plant_section, spring_section, tolerance_section  # noqa: F401
 
     for module in preload:
         importlib.import_module(module)
@@ -254,5 +259,7 @@ def report_painter(problem, simulate: bool = False, fork: bool | None = None):
 
     if not (worth_forking() if fork is None else fork and forkable()):
         return InProcessReportPainter()
+    if problem.spring is not None:  # a nonlinear spring's report: its solution's modules are imported already
+        return ReportPainter()
     importlib.import_module("codesign.review")
     return ReportPainter([m for m in _preload(problem, simulate) if m != "codesign.review"])

@@ -16,10 +16,6 @@ import math
 import numpy as np
 
 from ..units import format_quantity
-from .figures import (  # the report's matplotlib set-up (backend, reproducible SVG)
-    plt,
-    render,
-)
 
 __all__ = [
     "FIGURES",
@@ -257,6 +253,8 @@ def spring_document(sol, available, provenance=None, simulation_section=None):
 
 def profile_figure(sol):
     """Force–deflection curve and the local stiffness k(F), up to the stall force."""
+    from .figures import plt  # the report's matplotlib set-up (backend, reproducible SVG): where a figure is drawn
+
     a, prof = sol.analysis, sol.analysis.profile
     F_max = a.values["supply_pressure"] * a.values["piston_area"]
     F = np.linspace(0.0, F_max, 600)
@@ -273,6 +271,8 @@ def profile_figure(sol):
 
 def margins_figure(sol):
     """Each requirement's margin against operating force (log axis, 1 = just met)."""
+    from .figures import plt  # the report's matplotlib set-up (backend, reproducible SVG): where a figure is drawn
+
     a, prof = sol.analysis, sol.analysis.profile
     fig, ax = plt.subplots(figsize=(7, 3.8))
     for n, pairs in a.per_force.items():
@@ -291,16 +291,22 @@ def margins_figure(sol):
     return fig
 
 
-def write_spring_report(sol, out_dir, no_report=False, simulation=None):
+def write_spring_report(sol, out_dir, no_report=False, simulation=None, painter=None):
     """design.json, and unless ``no_report`` report.md, report.html and the figures, whole or not at all.
 
     ``simulation``: ``(json, figure, section)`` of ``--simulate`` — its data, a matplotlib figure and a
-    callable adding its section — or None.
+    callable adding its section — or None.  ``painter``: where the profile's two figures are drawn
+    (:func:`codesign.report.report_painter.report_painter`, a child started before the solve; by default
+    this process), closed here; its failure raises and nothing is written.
     """
     from ..review import provenance as _provenance
     from .document import to_html, to_markdown
     from .files import write_atomically, write_json
 
+    if painter is None:
+        from .report_painter import InProcessReportPainter
+
+        painter = InProcessReportPainter()
     pv = _provenance(sol.problem)
     data = sol.to_json() | {"provenance": pv}  # simulate --design checks the task's SHA-256 against it
 
@@ -308,14 +314,17 @@ def write_spring_report(sol, out_dir, no_report=False, simulation=None):
         write_json(tmp / "design.json", data)
         if no_report:
             return
+        painter.start(sol, list(FIGURES))  # drawn there while this process writes the rest
         (tmp / "figures").mkdir()
         svgs, paths = {}, {}
-        figures = [("spring_profile", profile_figure(sol)), ("spring_margins", margins_figure(sol))]
         if simulation is not None:
             write_json(tmp / "simulation.json", simulation[0])
-            figures.append(("simulation", simulation[1]))
-        for name, fig in figures:
-            svg, _ = render(fig, png=False)
+        drawn = {name: svg for name, (svg, _) in painter.figures().items()}
+        if simulation is not None:  # drawn by the simulation's own module, in this process
+            from .figures import render
+
+            drawn["simulation"] = render(simulation[1], png=False)[0]
+        for name, svg in drawn.items():
             (tmp / "figures" / f"{name}.svg").write_text(svg, encoding="utf-8")
             svgs[name], paths[name] = svg, f"figures/{name}.svg"
         doc = spring_document(sol, set(svgs), pv, simulation[2] if simulation is not None else None)
@@ -323,4 +332,7 @@ def write_spring_report(sol, out_dir, no_report=False, simulation=None):
         footer = f"codesign {pv.get('codesign', '')} · {sol.problem.name}"
         (tmp / "report.html").write_text(to_html(doc, svgs, footer) + "\n", encoding="utf-8")
 
-    return write_atomically(out_dir, fill)
+    try:
+        return write_atomically(out_dir, fill)
+    finally:
+        painter.close()
