@@ -12,10 +12,14 @@ child's is the command's, as ``wait4`` counts it).
 Failures fail the run cleanly: an exception in the child comes back as its traceback and is
 raised in the parent as :class:`FigureProcessError` inside the results writer, which then
 commits nothing (:func:`codesign.report.files.write_atomically`); a child that died without a
-word is the same error.  The child ignores Ctrl-C (the parent handles it) and ends when its
-pipe closes, so it never outlives the command.  Where ``fork`` is not the platform's own
-(anything but Linux), with ``CODESIGN_FORK=0``, or with no core free (the load average; see
+word (killed, out of memory) leaves the figure to the parent, which draws the same bytes.  The
+child ignores Ctrl-C (the parent handles it), dies with its parent and ends when its pipe
+closes, so it never outlives the command.  Where ``fork`` is not the platform's own (anything
+but Linux), with ``CODESIGN_FORK=0``, or with no core free (the load average; see
 :func:`codesign.pareto_ends.worth_forking`), the figure is drawn in the parent, as before.
+
+:class:`FigureChild` is that machinery on its own (a child that imports, then answers one
+request), which the solve's report figures use too (:mod:`codesign.report.report_painter`).
 """
 
 from __future__ import annotations
