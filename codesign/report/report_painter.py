@@ -33,10 +33,12 @@ from types import MappingProxyType
 __all__ = ["InProcessReportPainter", "ReportPainter", "draw_figure", "draw_figures", "report_painter",
            "review_bytes", "shares"]
 
-#: Rough CPU cost of each figure's drawing, relative (the hopping leg's and the completed plant's, measured):
-#: only to share the figures evenly between the child and its grandchild.
-_COST = {"pareto": 2.5, "force_speed": 1.5, "simulation": 3.0, "bode_force": 1.5, "bode_impedance": 1.5,
-         "open_loop": 1.5, "tolerance_spread": 1.5}
+#: Each figure's drawing time relative to the spring window's (CPU, drawn warm, measured on the paper task, the
+#: completed plant, the toleranced knee and the hopping leg): only to share the figures evenly between the child
+#: and its grandchild.
+_COST = {"pareto": 3.0, "spring_window": 1.0, "bode_force": 1.7, "bode_impedance": 1.8, "force_speed": 1.1,
+         "open_loop": 1.4, "tolerance_spread": 2.5, "duty_cycle": 1.3, "duty_envelope": 1.2, "duty_energy": 1.1,
+         "simulation": 6.5}
 
 
 def draw_figure(name: str, review):
