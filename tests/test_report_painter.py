@@ -1,10 +1,12 @@
 """The solve report's figures drawn in a forked child (codesign.report.report_painter, issue 17).
 
-Against the one-process route of the same review (the hopping leg's: eight figures, the duty cycle's three
-among them, so that the child shares them with a grandchild):
+Against the one-process route of the same review (the paper task's, five figures, which the child shares with
+a grandchild; every kind of figure is drawn by the same route in one process by tests/test_report.py,
+test_full_plant.py, test_robust.py and test_duty.py):
 
 * every figure the child (and its grandchild) draws is, byte for byte, the SVG text (and the front's PNG)
-  drawn in this process, and every file ``write_report`` writes with the child is the file it writes without;
+  drawn in this process, and every file ``write_report`` writes with the child is the file it writes without
+  (a nonlinear spring's report too);
 * a drawing that raises, in the child's share or in the grandchild's, fails ``write_report`` with an error
   naming it and nothing written, no child left behind;
 * a child (or grandchild) killed without a word leaves its figures to the parent (the child): the same bytes;
@@ -33,15 +35,15 @@ from codesign.report.report_painter import (
     shares,
 )
 
-pytestmark = shared.on_hop()  # the hopping leg's shared solve, made once in this worker
+TASK = "problems/mit_leglab_prototype.yaml"
+pytestmark = pytest.mark.xdist_group(f"report:{TASK}")  # with tests/test_report.py's: the task solved once
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @cache
 def review():
-    solution = shared.solved(shared.HOP)
-    return prepare(solution, pareto_front(load_problem(shared.HOP), points=8))
+    return prepare(shared.solved(TASK), pareto_front(load_problem(TASK), points=8))
 
 
 @cache
@@ -54,13 +56,13 @@ def _files(folder: Path) -> dict[str, bytes]:
     return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-@pytest.mark.parametrize("split", [False, True], ids=["child", "child-and-grandchild"])
-def test_the_childs_figures_are_the_in_process_figures(split):
+def test_the_childs_figures_are_the_in_process_figures():
+    """The child alone (with its grandchild: the next test)."""
     r = review()
     names = report_figures(r)
-    assert len(names) == 8 and all(shares(names))  # both processes draw some
+    assert len(names) == 5 and all(shares(names))  # both processes would draw some
     painter = ReportPainter()
-    painter._child.send((review_bytes(r), tuple(names), split))
+    painter._child.send((review_bytes(r), tuple(names), False))
     painter._fallback = None  # an answer from the child, not a figure drawn here
     got = painter.figures()
     assert painter._proc is None  # reaped
@@ -78,7 +80,7 @@ def test_write_report_with_the_child_writes_the_same_files(tmp_path, monkeypatch
     there = write_report(review(), tmp_path / "there", painter=child)
     assert child._proc is None
     assert _files(there) == _files(here)
-    assert (here / "figures" / "duty_energy.svg").is_file() and (here / "pareto.png").is_file()
+    assert (here / "figures" / "bode_force.svg").is_file() and (here / "pareto.png").is_file()
 
 
 def _raise(*args, **kwargs):
@@ -87,15 +89,11 @@ def _raise(*args, **kwargs):
 
 @pytest.mark.parametrize("share", [0, 1], ids=["childs-share", "grandchilds-share"])
 def test_a_drawing_that_raises_writes_nothing(tmp_path, monkeypatch, share):
-    from codesign.report import duty_section, figures
+    from codesign.report import figures
 
     monkeypatch.setenv("CODESIGN_FORK", "1")
     name = shares(report_figures(review()))[share][-1]
-    if name in figures.FIGURES:
-        monkeypatch.setitem(figures.FIGURES, name, (_raise, ""))  # the forked children inherit the patch
-    else:
-        monkeypatch.setattr(duty_section, {"duty_cycle": "cycle_figure", "duty_envelope": "envelope_figure",
-                                           "duty_energy": "energy_figure"}[name], _raise)
+    monkeypatch.setitem(figures.FIGURES, name, (_raise, ""))  # the forked children inherit the patch
     child = ReportPainter()
     out = tmp_path / "out"
     with pytest.raises(FigureProcessError, match="drawing went wrong on purpose"):
