@@ -81,8 +81,25 @@ ENV = dict(os.environ, PYTHONPATH=str(ROOT))
 
 
 def _cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    """The CPU seconds of the run so far: its process's and its children's (the figures' child, the starts'
+    children and theirs; the run's share of the work they do grew), the live ones read from /proc, those
+    already reaped through their parents' cutime and cstime, as ``wait4`` counts them at the end."""
+    tree: dict[int, list[int]] = {}
+    own = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):  # ended meanwhile
+            continue
+        child = int(stat.parent.name)
+        tree.setdefault(int(fields[1]), []).append(child)
+        own[child] = sum(int(f) for f in fields[11:15])  # utime, stime, cutime, cstime
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        total += own.get(p, 0)
+        todo += tree.get(p, [])
+    return total / os.sysconf("SC_CLK_TCK")
 
 
 @pytest.fixture(scope="module")
