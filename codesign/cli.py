@@ -243,7 +243,8 @@ def _checked_output(args, names) -> Path:
 
 
 def _report_files() -> list[str]:
-    from .report.captions import report_figure_names  # the names alone: no matplotlib in this process
+    # the names alone: no matplotlib in this process
+    from .report.captions import report_figure_names
 
     return (["design.json", *_FRONT_FILES, "report.md", "report.html", "simulation.json"]
             + [f"figures/{name}.svg" for name in report_figure_names()])

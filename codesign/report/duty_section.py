@@ -52,7 +52,8 @@ def _kn(k):
 
 def cycle_figure(d):
     """Force, and load and piston positions, against time."""
-    from .figures import plt  # the report's matplotlib set-up: imported where a figure is drawn
+    # the report's matplotlib set-up: imported where a figure is drawn
+    from .figures import plt
 
     fig, (f_ax, x_ax) = plt.subplots(2, 1, figsize=(6.4, 4.4), sharex=True)
     t = 1e3 * d.time
@@ -71,7 +72,8 @@ def cycle_figure(d):
 
 def envelope_figure(d):
     """The four-quadrant envelope and the cycle's path in it."""
-    from .figures import plt  # the report's matplotlib set-up: imported where a figure is drawn
+    # the report's matplotlib set-up: imported where a figure is drawn
+    from .figures import plt
 
     fig, ax = plt.subplots(figsize=(6.0, 4.4))
     P, lpm = d.envelope_pressure / 1e6, 6e4
@@ -95,7 +97,8 @@ def envelope_figure(d):
 
 def energy_figure(d):
     """Energy per cycle against spring rate; the window, the recommendation and the middle."""
-    from .figures import _plain_ticks, plt  # the report's matplotlib set-up: imported where a figure is drawn
+    # the report's matplotlib set-up: imported where a figure is drawn
+    from .figures import _plain_ticks, plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     ax.loglog(d.spring_rates / 1e3, d.energies, color="tab:blue", label="other parameters at the recommendation")
@@ -185,7 +188,8 @@ def add_section(doc, review, available, number: int) -> int:
 
 def run_figure(run):
     """The nonlinear run through the cycle: force commanded and achieved, flow, load and piston positions."""
-    from .figures import plt  # the report's matplotlib set-up: imported where a figure is drawn
+    # the report's matplotlib set-up: imported where a figure is drawn
+    from .figures import plt
 
     fig, (f_ax, q_ax, x_ax) = plt.subplots(3, 1, figsize=(6.4, 6.4), sharex=True)
     t = 1e3 * run.time

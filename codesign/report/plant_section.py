@@ -24,7 +24,8 @@ CAPTION = ("Open loop of servo valve, piston, spring and sensor (current to spri
 
 def open_loop_figure(review):
     """Magnitude and phase of the plant (no controller) per direction."""
-    from .figures import plt  # the report's matplotlib set-up (backend, fonts, reproducible SVG): here only
+    # the report's matplotlib set-up (backend, fonts, reproducible SVG): here only
+    from .figures import plt
 
     fig, (mag, ph) = plt.subplots(2, 1, figsize=(6.2, 4.6), sharex=True)
     for name, (f, db, deg) in review.plant.open_loop.items():

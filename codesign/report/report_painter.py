@@ -46,7 +46,13 @@ def draw_figure(name: str, review):
     :func:`codesign.report.captions.report_figures` of a :class:`codesign.review.Review`, or of
     :data:`codesign.report.spring_section.FIGURES` of a nonlinear spring's
     :class:`codesign.springs_solve.ProfileSolution`."""
-    from . import duty_section, figures, plant_section, spring_section, tolerance_section
+    from . import (
+        duty_section,
+        figures,
+        plant_section,
+        spring_section,
+        tolerance_section,
+    )
 
     if name in spring_section.FIGURES:  # issue 16: the profile, and the margins against operating force
         return {"spring_profile": spring_section.profile_figure,
@@ -130,7 +136,14 @@ class InProcessReportPainter:
 def _ready(preload):
     """In the child, while the parent solves: the figure modules, and the modules the review's classes
     live in that the parent had not imported when it forked (unpickling would import them later)."""
-    from . import canvas, duty_section, figures, plant_section, spring_section, tolerance_section  # noqa: F401
+    from . import (  # noqa: F401
+        canvas,
+        duty_section,
+        figures,
+        plant_section,
+        spring_section,
+        tolerance_section,
+    )
 
     for module in preload:
         importlib.import_module(module)

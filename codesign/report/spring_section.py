@@ -253,7 +253,8 @@ def spring_document(sol, available, provenance=None, simulation_section=None):
 
 def profile_figure(sol):
     """Force–deflection curve and the local stiffness k(F), up to the stall force."""
-    from .figures import plt  # the report's matplotlib set-up (backend, reproducible SVG): where a figure is drawn
+    # the report's matplotlib set-up (backend, reproducible SVG): where a figure is drawn
+    from .figures import plt
 
     a, prof = sol.analysis, sol.analysis.profile
     F_max = a.values["supply_pressure"] * a.values["piston_area"]
@@ -271,7 +272,8 @@ def profile_figure(sol):
 
 def margins_figure(sol):
     """Each requirement's margin against operating force (log axis, 1 = just met)."""
-    from .figures import plt  # the report's matplotlib set-up (backend, reproducible SVG): where a figure is drawn
+    # the report's matplotlib set-up (backend, reproducible SVG): where a figure is drawn
+    from .figures import plt
 
     a, prof = sol.analysis, sol.analysis.profile
     fig, ax = plt.subplots(figsize=(7, 3.8))

@@ -14,7 +14,6 @@ import math
 
 import numpy as np
 
-
 __all__ = ["CAPTION", "FIGURE", "FRONT_WORDS", "add_section", "spread_figure"]
 
 FIGURE = "tolerance_spread"
@@ -31,7 +30,8 @@ FRONT_WORDS = ("With tolerances this is a front of worst-case metrics: each poin
 
 def spread_figure(robust):
     """Horizontal box plots of each requirement's margin (log scale) over the sampled box."""
-    from .figures import plt  # the report's matplotlib set-up (backend, fonts, reproducible SVG): here only
+    # the report's matplotlib set-up (backend, fonts, reproducible SVG): here only
+    from .figures import plt
 
     names = list(robust.design.worst)
     fig, ax = plt.subplots(figsize=(6.4, 0.45 * len(names) + 1.4))
