@@ -19,6 +19,8 @@ import unicodedata
 from pathlib import Path
 from typing import ClassVar
 
+from . import sizing_child
+
 __all__ = ["main"]
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_INFEASIBLE = 0, 1, 2, 3
@@ -280,6 +282,7 @@ def _cmd_solve(args) -> int:
     from .report import solution_summary, write_solution
 
     problem = load_problem(args.problem)
+    sizing_child.start()  # the GPs' cvxpy in a child beside this process, where a core is free (issue 17)
     if problem.spring is not None:  # a nonlinear spring: its operating forces (issue 16)
         from .report.spring_section import report_files
         from .springs_solve import cli_solve
@@ -423,6 +426,8 @@ def _cmd_sweep(args) -> int:
         return EXIT_BAD_INPUT
     out = Path(args.output) if args.output else Path("results") / Path(args.problem).stem / "sweep"
     check_output_dir(out, [*SWEEP_FILES, "points/x"])
+    if args.workers == 1 and not args.scheduler:  # in this process: its cold solves' GPs in a child (issue 17)
+        sizing_child.start()
     if problem.spring is not None:  # issue 16: each point over the profile's parameters
         from .springs_front import cli_sweep
 
@@ -587,6 +592,8 @@ def _main(argv):
             raise
         _err(f"codesign: internal error: {exc.__class__.__name__}: {exc} (set CODESIGN_DEBUG=1 for the traceback)")
         return EXIT_INTERNAL
+    finally:
+        sizing_child.stop()  # the command's sizing child, if it forked one, ends with it
 
 
 #: The cyclic collector's thresholds for a command's process: a full collection after 100 collections of

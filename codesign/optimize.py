@@ -431,14 +431,23 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
     """
     from .diagnosis import diagnose as _diagnose
 
-    sizing = sizing if sizing is not None else size(problem)
-    if first is not None and sizing.feasible:
-        from .optimize_warm import solve_seeded
+    if sizing is None and first is None:
+        # The GP asked first and read after the NLP's build, which does not depend on it: with the
+        # command's sizing child (codesign.sizing_child) the two run side by side, else in turn here.
+        from .sizing_child import later
 
-        seeded = solve_seeded(problem, sizing, first, seed=seed, refine_rounds=refine_rounds)
-        if seeded is not None:
-            return seeded
-    nlp = CoDesignNLP(problem)
+        read_sizing = later(problem)
+        nlp = CoDesignNLP(problem)
+        sizing = read_sizing()
+    else:
+        sizing = sizing if sizing is not None else size(problem)
+        if first is not None and sizing.feasible:
+            from .optimize_warm import solve_seeded
+
+            seeded = solve_seeded(problem, sizing, first, seed=seed, refine_rounds=refine_rounds)
+            if seeded is not None:
+                return seeded
+        nlp = CoDesignNLP(problem)
     starts = _starts(nlp, sizing, seed)
     weights = dict(problem.weights)
 

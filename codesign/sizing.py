@@ -42,6 +42,12 @@ MONOMIAL_REQUIREMENTS = ("force", "speed", "power", "large_force_bandwidth", "fo
 
 _HOLD_TOL = 1e-8
 
+#: Where :func:`size` and :func:`relax_static` are answered instead, when set (the command's sizing
+#: child, :mod:`codesign.sizing_child`): ``_REMOTE(name, args, kwargs)`` gives the answer, or
+#: :data:`LOCAL` to have it computed here (no child, or it failed).  The same code runs either way.
+_REMOTE = None
+LOCAL = object()
+
 #: Clarabel's tolerances, tighter than its defaults (1e-8): a later leximin stage holds the
 #: earlier levels just below their optimum (``_HOLD_TOL``), where the defaults left its
 #: level uncertain by ~1e-5 and the answer depending on the GP's form (parametric or not)
@@ -348,6 +354,8 @@ def size(problem: Problem, windows: bool = True, start: bool = True) -> Sizing:
     SizingError
         The solver failed without an answer.
     """
+    if _REMOTE is not None and (got := _REMOTE("size", (problem,), {"windows": windows, "start": start})) is not LOCAL:
+        return got
     cp = _cvxpy()
     st = _Static(problem)
     free = st.free
@@ -467,6 +475,8 @@ def relax_static(problem: Problem, items: tuple[str, ...]) -> tuple[dict[str, fl
         free static parameters), or None when no relaxation of these items
         makes the static requirements feasible.
     """
+    if _REMOTE is not None and (got := _REMOTE("relax_static", (problem, items), {})) is not LOCAL:
+        return got
     cp = _cvxpy()
 
     present = [n for n in MONOMIAL_REQUIREMENTS if problem.requirement(n) is not None]
