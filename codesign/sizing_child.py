@@ -23,6 +23,7 @@ Ctrl-C (the parent takes it and ends the child on its way out, :func:`stop`), di
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import os
 import signal
@@ -36,7 +37,7 @@ __all__ = ["WAIT", "SizingServer", "active", "later", "start", "stop"]
 #: comes after its import of cvxpy) before it ends the child and computes here.
 WAIT = 120.0
 
-_SERVER: "SizingServer | None" = None
+_SERVER: SizingServer | None = None
 _FAILED = object()  # the child gave no answer: compute here
 _HERE = threading.local()  # .on: this thread is computing a fallback here (the hook steps aside)
 
@@ -55,10 +56,10 @@ def _serve(conn, theirs, parent: int) -> None:
     from . import sizing
 
     sizing._REMOTE = None  # the child computes: the inherited hook would send its calls to itself
-    try:
-        sizing._cvxpy()  # the import, while the parent builds (and the first request is on its way)
-    except BaseException:  # noqa: BLE001 - no cvxpy here: every request answers as an error, computed there
-        pass
+    # The import, while the parent builds (and the first request is on its way); without cvxpy
+    # every request answers with its ImportError, and the parent computes (and raises) it itself.
+    with contextlib.suppress(Exception):
+        sizing._cvxpy()
     while True:
         try:
             n, name, args, kwargs = conn.recv()
@@ -135,16 +136,16 @@ class SizingServer:
         return payload if kind == "ok" else _FAILED
 
     def close(self) -> None:
-        """End the child (it waits on its pipe: closing it ends it) and reap it."""
+        """End the child at once and reap it: it holds nothing to finish (no file, no answer owed
+        that this process would not compute itself), and after Ctrl-C it may be inside a GP."""
         proc, self._proc = self._proc, None
         if proc is None:
             return
         try:
             self._conn.close()
-            proc.join(2.0)
             if proc.is_alive():
                 proc.terminate()
-                proc.join(5.0)
+            proc.join(5.0)
         except (OSError, ValueError, AssertionError):  # pragma: no cover - already reaped
             pass
 
