@@ -97,6 +97,24 @@ def whole_solve_cpu(tmp_path_factory):
     return usage.ru_utime + usage.ru_stime
 
 
+def _tree_cpu_seconds(pid: int) -> float:
+    """The CPU seconds of ``pid``, of the children it reaped and of its live descendants: what
+    ``wait4`` will count of the run up to now (a forked child's CPU before the signal, the sizing
+    child's import of cvxpy say, is not spent after it)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    total = sum(int(f) for f in fields[11:15]) / os.sysconf("SC_CLK_TCK")  # utime, stime, cutime, cstime
+    try:
+        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        kids = []
+    for kid in kids:
+        try:
+            total += _tree_cpu_seconds(int(kid))
+        except OSError:  # ended meanwhile: its CPU, once reaped, counts as after the signal (the stricter side)
+            pass
+    return total
+
+
 def _interrupted_solve(out, cpu_share: float):
     """A ``solve`` sent SIGINT once it has spent ``cpu_share`` CPU seconds: ``(exit code, stderr,
     seconds and own CPU seconds it took after the signal)``, or None when it ended before."""
@@ -107,7 +125,7 @@ def _interrupted_solve(out, cpu_share: float):
     if proc.poll() is not None:
         proc.communicate()
         return None
-    sent, cpu_at_signal = time.monotonic(), _cpu_seconds(proc.pid)
+    sent, cpu_at_signal = time.monotonic(), _tree_cpu_seconds(proc.pid)
     proc.send_signal(signal.SIGINT)
     guard = threading.Timer(30.0, proc.kill)  # a run that ignores the interrupt is killed, and fails
     guard.start()
