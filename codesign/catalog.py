@@ -33,6 +33,7 @@ from .catalog_screen import SCREEN_MARGIN, first_stage, screen_level
 from .errors import printable
 from .optimize import Solution, SolveError, solve
 from .sizing import SizingError, size
+from .sizing_child import in_order
 from .spec import Parameter, Problem, Requirement, SpecError, read_yaml
 from .units import QuantityError, format_quantity, parse_in_span
 
@@ -386,15 +387,17 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
     area_min = sizing.windows["piston_area"][0]
     supply_lo = problem.parameter("supply_pressure").lower
     outcomes, to_solve = [], []
-    by_valve: dict = {}  # one GP per valve, not per combination with it
+    # One GP per valve, not per combination with it: the window depends on the valve's flow, the GP
+    # of this valve's variant decides.  Asked together (the sizing child solves them back to back),
+    # in the order of the valves' first combinations, as they were asked one at a time.
+    valves_met = list(dict.fromkeys(c.valve for c in candidates if c.valve is not None))
+    by_valve = dict(zip(valves_met, in_order([_variant(problem, Candidate(None, 1, v)) for v in valves_met],
+                                             start=False)))
     for c in candidates:
         reason = None
         if c.valve is None:
             reason = _skip_reason(problem, c, sizing.windows["spring_rate"], area_min, supply_lo)
         else:
-            # the window depends on the valve's flow: the GP of this valve's variant decides
-            if c.valve not in by_valve:
-                by_valve[c.valve] = size(_variant(problem, Candidate(None, 1, c.valve)), start=False)
             vs = by_valve[c.valve]
             if not vs.feasible:
                 reason = "with this valve the static requirements cannot be met at any spring rate"
@@ -420,8 +423,8 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
     # Branch and bound: a combination's first leximin level is at most the GP's max–min
     # of its static weighted margins (fewer constraints and objectives can only raise it).
     bounded = []
-    for c in keep.values():
-        vs = size(_variant(problem, c), windows=False)
+    kept = list(keep.values())  # their GPs asked together, in this order (codesign.sizing_child.in_order)
+    for c, vs in zip(kept, in_order([_variant(problem, c) for c in kept], windows=False)):
         if not vs.feasible:
             outcomes.append(Outcome(c, None, "the static requirements cannot be met with this combination "
                                              "(the part's travel at the stall force)"))

@@ -31,11 +31,14 @@ import sys
 import threading
 import traceback
 
-__all__ = ["WAIT", "SizingServer", "active", "later", "start", "stop"]
+__all__ = ["AHEAD", "WAIT", "SizingServer", "active", "in_order", "later", "start", "stop"]
 
 #: Seconds the command waits for one answer (a GP takes milliseconds; the child's first answer
 #: comes after its import of cvxpy) before it ends the child and computes here.
 WAIT = 120.0
+
+#: The most requests :func:`in_order` keeps out at once.
+AHEAD = 8
 
 _SERVER: SizingServer | None = None
 _FAILED = object()  # the child gave no answer: compute here
@@ -197,6 +200,26 @@ def later(problem, **kwargs):
         return _here("size", (problem,), kwargs) if got is _FAILED else got
 
     return read
+
+
+def in_order(problems, **kwargs):
+    """``size(p, **kwargs)`` for each of ``problems``, in their order (an iterator).
+
+    With a child, up to :data:`AHEAD` requests are out at once, so that it solves them back to back
+    instead of waiting a round trip for each; it answers them in the order asked, the order in which
+    this process would have computed them (without a child it does, one at a time as they are read).
+    A bounded number in flight: a few kilobytes each way, well within a pipe's buffer, so that
+    neither process can block the other on a full pipe.
+    """
+    from collections import deque
+
+    pending: deque = deque()
+    for problem in problems:
+        pending.append(later(problem, **kwargs))
+        if len(pending) >= AHEAD:
+            yield pending.popleft()()
+    while pending:
+        yield pending.popleft()()
 
 
 def start(fork: bool | None = None) -> bool:

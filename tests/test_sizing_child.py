@@ -3,7 +3,8 @@
 * the child's :class:`~codesign.sizing.Sizing` is the one computed in this process, field by field
   and to the bit (both computed here, from the same compiled GPs' history: the child is forked
   before this process computes its own), with and without windows and start, and so is its
-  static relaxation;
+  static relaxation; :func:`~codesign.sizing_child.in_order`'s answers, asked ahead, are the
+  catalog variants' sizings computed one at a time here;
 * a child that raises, dies or hangs leaves the answer to this process: the same answer, and the
   command goes on (after a death or a hang without the child);
 * a forked ``solve`` never imports cvxpy in the command's process and writes the design.json of
@@ -88,6 +89,30 @@ def test_the_hook_and_later_read_the_childs_answer(problem, serving, monkeypatch
     _same(sizing.size(problem, windows=False), _here("size", problem, windows=False))
     assert calls == ["size", "size"]
     assert sizing_child.active()
+
+
+def test_in_order_asks_ahead_and_answers_each_as_this_process_would(monkeypatch):
+    from codesign.catalog import Candidate, _variant, load_catalogs
+
+    problem = load_problem(ROOT / "problems" / "mit_leglab_parts.yaml")  # the catalog's variants, as it asks
+    springs, valves = load_catalogs(problem)
+    variants = [_variant(problem, Candidate(s, n, v)) for s in springs[:4] for n in (1, 2) for v in valves[:2]]
+    assert len(variants) > sizing_child.AHEAD
+    assert sizing_child.start(fork=True)  # forked before the reference below is computed here
+    try:
+        sent = []
+        real = sizing_child._SERVER.send
+        monkeypatch.setattr(sizing_child._SERVER, "send", lambda *a: sent.append(a[0]) or real(*a))
+        answers = sizing_child.in_order(variants, windows=False)
+        first = next(answers)
+        assert len(sent) == sizing_child.AHEAD  # asked ahead, at most that many out
+        got = [first, *answers]
+        assert len(sent) == len(variants)
+    finally:
+        sizing_child.stop()
+    assert len(got) == len(variants)
+    for g, v in zip(got, variants):
+        _same(g, sizing.size(v, windows=False))
 
 
 def _fail_in_child(monkeypatch, how):
