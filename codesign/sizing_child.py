@@ -9,7 +9,9 @@ pickled over a pipe, with the very code the parent would run, so the answers are
 bit (the child asked in the same order as the parent would have computed them, its compiled GPs of
 :mod:`codesign.gp_cache` see the same history).  The solve sends its request before it builds
 its NLP and reads the answer after (:func:`later`), so the import and the GP run beside the build;
-the command's process never imports cvxpy.
+a catalog asks its variants' GPs ahead (:func:`in_order`), so the child solves them back to back;
+the command's process never imports cvxpy.  (The command's own CPU is 0.4–1.4 s less; the child's,
+0.5–0.9 s, runs on the other core; a solve then waits 0–0.6 s for its first answer.)
 
 Where nothing is forked, it is all computed here, as before: off Linux, with ``CODESIGN_FORK=0``,
 with no core free by the load average (:func:`codesign.pareto_ends.worth_forking`, the rule of
