@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import threading
 import time
 from types import MappingProxyType
@@ -30,14 +31,16 @@ on_prototype = pytest.mark.xdist_group(f"solved:{PROTOTYPE}")  # tests/test_solv
 
 @pytest.fixture
 def forks(monkeypatch):
-    """The children forked (the route was the forked one), from this process as from a command's
-    own single-threaded one (an xdist worker runs threads of its own)."""
+    """The report's children forked (the route was the forked one), from this process as from a
+    command's own single-threaded one (an xdist worker runs threads of its own).  Only the forks of
+    :mod:`codesign.review_fork` count: a command also forks its sizing child and its figures' child."""
     pids = []
     real = os.fork
 
     def spy():
+        caller = sys._getframe(1).f_globals.get("__name__")
         pid = real()
-        if pid:
+        if pid and caller == "codesign.review_fork":
             pids.append(pid)
         return pid
 
