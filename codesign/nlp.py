@@ -26,7 +26,7 @@ from typing import Mapping
 import casadi as ca
 import numpy as np
 
-from . import plant, scenarios
+from . import plant, plant_polar, scenarios
 from .leximin import LEVEL_CAP
 from .nlp_dense import dense_worst_ideal
 from .nlp_structure import BUILT as _BUILT
@@ -227,11 +227,10 @@ class CoDesignNLP:
         omega_o, V = static["omega_o"], static["V"]
         W_c = ca.exp(w_c)
 
-        def mag2(W, which):
-            # Only the response the row needs (plant.response_part, response_expressions' own arithmetic):
-            # the other two were built in SX and thrown away, two thirds of the rows' construction.
-            re, im = plant.response_part(kappa, I, V, W, which)
-            return re**2 + im**2
+        def ln_mag2(W, which):
+            # ln|T|², ln|Z/k_s|² or ln|L|² as sums of logs (plant_polar.ideal_log_mag2): the value of
+            # ln(re² + im²) through the complex division, to rounding, at 40 % of the Hessian's nodes.
+            return plant_polar.ideal_log_mag2(kappa, I, V, W, which)
 
         rows, g, lbg, ubg = [], [], [], []
         self._grids: dict[str, str] = {}  # requirement -> its grid's refinement slots
@@ -272,17 +271,17 @@ class CoDesignNLP:
             elif metric == "resonance_peak_db":
                 ratios = ca.vertcat(ca.DM(_PEAK_GRID), extra["peak"])
                 ceiling = required * (math.log(10.0) / 10.0)
-                add(name, [ceiling - 2.0 * lvl - ca.log(mag2(W_c * ratios[k], "T")) for k in range(ratios.numel())])
+                add(name, [ceiling - 2.0 * lvl - ln_mag2(W_c * ratios[k], "T") for k in range(ratios.numel())])
                 self._grids[name] = "peak"
             elif metric == "closed_loop_bandwidth":
                 target = required * ca.exp(lvl) / omega_o
                 ratios = ca.vertcat(ca.DM(_BW_GRID), extra["bw"])
-                add(name, [ca.log(2.0 * mag2(target * ratios[k], "T")) for k in range(ratios.numel())])
+                add(name, [math.log(2.0) + ln_mag2(target * ratios[k], "T") for k in range(ratios.numel())])
                 self._grids[name] = "bw"
             elif metric == "impedance_peak":
                 band = (aux / omega_o) if req.band is not None else 1.0  # default band: up to ω_o
                 ratios = ca.vertcat(ca.DM(_IMP_GRID), extra["imp"])
-                add(name, [ln_req - ca.log(k_s) - 0.5 * ca.log(mag2(band * ratios[k], "Z")) - lvl
+                add(name, [ln_req - ca.log(k_s) - 0.5 * ln_mag2(band * ratios[k], "Z") - lvl
                            for k in range(ratios.numel())])
                 self._grids[name] = "imp"
             elif metric.startswith("duty_"):  # issue 15: the cycle's rows (codesign.duty)
@@ -295,7 +294,7 @@ class CoDesignNLP:
                 raise SolveError(f"no NLP form for the metric '{metric}'")
         # The unit-gain crossover: ln|L(jΩ_c)|² = 0 (unique, |L| falls monotonically).
         crossover_row = len(g)
-        g.append(ca.log(mag2(W_c, "L")))
+        g.append(ln_mag2(W_c, "L"))
         lbg.append(0.0)
         ubg.append(0.0)
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from .plant import _is_symbolic, loop_phase
 
-__all__ = ["loop_gain_log2", "loop_polar", "polar_response"]
+__all__ = ["ideal_log_mag2", "loop_gain_log2", "loop_polar", "polar_response"]
 
 
 def loop_gain_log2(kappa, I, V, groups: dict, W, hold: bool = True):
@@ -41,6 +41,27 @@ def loop_gain_log2(kappa, I, V, groups: dict, W, hold: bool = True):
         half = 0.5 * W * groups["th"]
         out = out + log(sin(half) ** 2) - 2.0 * log(half)
     return out
+
+
+def ideal_log_mag2(kappa, I, V, W, which: str):
+    """``ln|T|²``, ``ln|Z/k_s|²`` or ``ln|L|²`` (``which``: ``"T"``, ``"Z"``, ``"L"``) of the paper's loop.
+
+    The log of :func:`codesign.plant.response_part`'s ``re² + im²`` written as
+    ``ln|numerator|² − ln|denominator|²`` of eqs 13–14, each a sum of logs of
+    real polynomials in ``W``: the same numbers up to rounding, without the
+    complex division, so the paper's NLP rows (:meth:`codesign.nlp.CoDesignNLP._build_ideal`)
+    cost IPOPT's exact Hessian 40 % of the nodes (issue 17).  Works on
+    CasADi expressions and numpy arrays.
+    """
+    log = ca.log if _is_symbolic(W, kappa, I, V) else np.log
+    W2 = W * W
+    if which == "L":  # κV(I + jW) / ((jW)²(jW + V))
+        return 2.0 * log(kappa * V) + log(I * I + W2) - 2.0 * log(W2) - log(V * V + W2)
+    # the characteristic polynomial κV(I + jW) − W²(jW + V) = (κIV − VW²) + jW(κV − W²)
+    ln_den = log((kappa * I * V - V * W2) ** 2 + W2 * (kappa * V - W2) ** 2)
+    if which == "T":  # κV(I + jW) / den
+        return 2.0 * log(kappa * V) + log(I * I + W2) - ln_den
+    return 2.0 * log(W2) + log(V * V + W2) - ln_den  # Z/k_s = (jW)²(jW + V) / den
 
 
 def loop_polar(kappa, I, V, groups: dict, W):
