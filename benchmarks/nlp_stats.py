@@ -5,10 +5,11 @@ leg).  For each task it builds the solve's NLP (:class:`codesign.nlp.CoDesignNLP
 (variables, rows per requirement, SX nodes and nonzeros of ``g``, its Jacobian and the Lagrangian's
 Hessian, and each one's evaluation time), then runs the first leximin stage from every start of the
 multi-start (:func:`codesign.optimize._starts`, as :class:`codesign.optimize._Stager` does) and prints,
-per start: IPOPT's status, iterations (of the last run: an iteration limit is continued once), the
-level, CPU seconds, and the CPU of the last run's function evaluations (``t_proc_nlp_*``).  IPOPT's
-own linear algebra and bookkeeping are the rest.  Asserts nothing; CPU seconds (``process_time``),
-since the machine is shared.
+per start: IPOPT's status, its runs (an iteration limit is continued once) and their iterations, the
+level, CPU seconds, the CPU of the runs' function evaluations (``t_proc_nlp_*``, every run's) and of
+the Hessian's among them, and IPOPT's own CPU per iteration: the rest, its linear algebra (MUMPS's
+factorisation and back-solves of the KKT system, a fixed cost per call at this size) and bookkeeping.
+Asserts nothing; CPU seconds (``process_time``), since the machine is shared.
 """
 
 from __future__ import annotations
@@ -47,6 +48,24 @@ def _function_table(nlp) -> None:
         print(f"  {name:<11} {fn.n_nodes():>8} SX nodes  {nnz:>6} nonzeros  {ms:.3f} ms per evaluation")
 
 
+class _Counting:
+    """The solver, summing every run's iterations and evaluation times (``stats()`` is the last run's)."""
+
+    def __init__(self, solver):
+        self.solver, self.iters, self.evals, self.hess = solver, 0, 0.0, 0.0
+
+    def __call__(self, **kwargs):
+        out = self.solver(**kwargs)
+        stats = self.solver.stats()
+        self.iters += stats["iter_count"]
+        self.evals += sum(v for key, v in stats.items() if key.startswith("t_proc_nlp"))
+        self.hess += stats["t_proc_nlp_hess_l"]
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self.solver, name)
+
+
 def report(path: str) -> None:
     problem = load_problem(ROOT / path)
     sizing = size(problem)
@@ -58,21 +77,24 @@ def report(path: str) -> None:
     starts = optimize._starts(nlp, sizing)
     stager = optimize._Stager(nlp, dict(problem.weights), starts)
     a, b = stager.ab({}, tuple(dict(problem.weights)))
-    total, iters = 0.0, 0
-    print("  start  status                           runs  iter   level      CPU s  evals (last run) s")
-    for k, x0 in enumerate(starts):
-        runs = nlp.solves
-        t0 = time.process_time()
-        ok, status, x, *_ = nlp.run(x0, a, b)
-        cpu = time.process_time() - t0
-        stats = nlp.solver.stats()
-        evals = sum(v for key, v in stats.items() if key.startswith("t_proc_nlp"))
-        total += cpu
-        iters += stats["iter_count"]
-        level = f"{x[nlp.n_free]:.6f}" if ok else "-"
-        print(f"  {k:>5}  {status:<32} {nlp.solves - runs:>4} {stats['iter_count']:>5}  {level:>9}  "
-              f"{cpu:6.3f}  {evals:6.3f}")
-    print(f"  first stage: {total:.2f} s CPU over {len(starts)} starts")
+    total, iters, own = 0.0, 0, 0.0
+    print("  start  status                           runs  iter   level      CPU s  evals s  (hess s)  own ms/iter")
+    cold = nlp.solver
+    try:
+        for k, x0 in enumerate(starts):
+            runs, nlp.solver = nlp.solves, _Counting(cold)
+            t0 = time.process_time()
+            ok, status, x, *_ = nlp.run(x0, a, b)
+            cpu = time.process_time() - t0
+            count = nlp.solver
+            total, iters, own = total + cpu, iters + count.iters, own + cpu - count.evals
+            level = f"{x[nlp.n_free]:.6f}" if ok else "-"
+            print(f"  {k:>5}  {status:<32} {nlp.solves - runs:>4} {count.iters:>5}  {level:>9}  {cpu:6.3f}  "
+                  f"{count.evals:6.3f}  ({count.hess:5.3f})  {1e3 * (cpu - count.evals) / max(count.iters, 1):6.2f}")
+    finally:
+        nlp.solver = cold
+    print(f"  first stage: {total:.2f} s CPU over {len(starts)} starts, {iters} iterations, "
+          f"{1e3 * total / max(iters, 1):.2f} ms each, of which IPOPT's own {1e3 * own / max(iters, 1):.2f} ms")
 
 
 def main(argv=None) -> int:
