@@ -1,8 +1,9 @@
 """The NLP rows of the completed plant, on every plant instance of the design.
 
 :class:`codesign.nlp.CoDesignNLP` builds the paper's model with
-:meth:`~codesign.nlp.CoDesignNLP._build_ideal` (the first wave's NLP, unchanged)
-and a task that uses the completed plant here.  The variables are those of
+:meth:`~codesign.nlp.CoDesignNLP._build_ideal` (the first wave's NLP, its
+log-magnitudes as sums of logs since issue 17) and a task that uses the
+completed plant here.  The variables are those of
 the ideal NLP, ``[u, t, ln W_c, s]``, followed by the crossover of every
 further instance and, with a gain-margin requirement, each instance's phase
 crossover ``ln W_180`` (``∠L = −180°``).  The problem's numbers (fixed values,

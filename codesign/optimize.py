@@ -246,18 +246,29 @@ class _Stager:
         best, _ = self._best([(start, None)], a, b)
         return best
 
-    def _best(self, candidates, a, b):
+    def _best(self, candidates, a, b, incumbent=None):
         """The best run over ``candidates`` (the first best kept) and every run's status.
 
+        ``incumbent``: an earlier run's ``(best, status)``, the one to beat.  A run beats another when
+        its level, less its rows' excess violation (:func:`_excess_violation`: 0 unless it is only
+        ``Solved_To_Acceptable_Level``), is higher by more than 1e-9.
         The runs are independent: they are shared out (:func:`codesign.parallel.run_all`, forked
         children), which returns them in the candidates' order, so the choice is the sequential one.
         """
-        best, statuses = None, []
+        n = self.nlp.n_free
+        best, held, statuses = None, -math.inf, []
         runs = run_all(self.nlp, [((x0, a, b), {"lam": lam}) for x0, lam in candidates])
         for ok, status, x, lam_g, fval, params in runs:
             statuses.append(status)
-            if ok and (best is None or x[self.nlp.n_free] > best[0][self.nlp.n_free] + 1e-9):
-                best = (x, lam_g, params)
+            if not ok:
+                continue
+            level = x[n] - _excess_violation(self.nlp, status, x, params)
+            if best is None or level > held + 1e-9:
+                best, held = (x, lam_g, params), level
+        if incumbent is not None:  # kept unless the candidates' best beats it
+            (x, _, params), status = incumbent
+            if best is None or held <= x[n] - _excess_violation(self.nlp, status, x, params) + 1e-9:
+                best = incumbent[0]
         return best, statuses
 
     def __call__(self, fixed, active, warm):
@@ -268,10 +279,8 @@ class _Stager:
             # (infeasible, or a point to restart from) before the other starts are spent.
             best, statuses = self._best([(self.starts[0], None)], a, b)
             if best is not None:
-                rest, more = self._best([(x0, None) for x0 in self.starts[1:]], a, b)
+                best, more = self._best([(x0, None) for x0 in self.starts[1:]], a, b, incumbent=(best, statuses[0]))
                 statuses += more
-                if rest is not None and rest[0][nlp.n_free] > best[0][nlp.n_free] + 1e-9:
-                    best = rest
             if best is None:
                 raise _StageFailed(", ".join(sorted(set(statuses))))
             if best[0][nlp.n_free] < 0.0:
@@ -294,6 +303,23 @@ class _Stager:
         share, sens = nlp.requirement_multipliers(x, lam_g, params)
         self.stage_sensitivities.append(sens)
         return Stage(float(x[nlp.n_free]), {r: share[r] for r in active}, (x, lam_g, params))
+
+
+def _excess_violation(nlp: CoDesignNLP, status: str, x, params) -> float:
+    """How far a run's rows miss their bounds beyond IPOPT's constraint tolerance.
+
+    0 for a ``Solve_Succeeded`` point (IPOPT met ``constr_viol_tol``).  A point only
+    ``Solved_To_Acceptable_Level`` may violate its rows by more, and its level be higher by as
+    much without being better: a multi-start must not prefer it for a gain within that excess,
+    else the next stage holds a level no design reaches (its holds infeasible, a looser retry).
+    """
+    if status != "Solved_To_Acceptable_Level":
+        return 0.0
+    from .nlp import _IPOPT
+
+    g = np.array(nlp.solver.get_function("nlp_g")(x, params)).ravel()
+    worst = max(float(np.max(nlp.lbg - g)), float(np.max(g - nlp.ubg)), 0.0)
+    return max(worst - _IPOPT["ipopt.constr_viol_tol"], 0.0)
 
 
 def _feasibility(nlp: CoDesignNLP, starts):
