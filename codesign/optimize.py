@@ -306,7 +306,8 @@ class _Stager:
 
 
 def _excess_violation(nlp: CoDesignNLP, status: str, x, params) -> float:
-    """How far a run's rows miss their bounds beyond IPOPT's constraint tolerance.
+    """The level a run's rows do not support: their violation beyond IPOPT's constraint tolerance,
+    in level units (each violated row's excess over its ``|∂g/∂t|``; infinite for a row without ``t``).
 
     0 for a ``Solve_Succeeded`` point (IPOPT met ``constr_viol_tol``).  A point only
     ``Solved_To_Acceptable_Level`` may violate its rows by more, and its level be higher by as
@@ -318,8 +319,12 @@ def _excess_violation(nlp: CoDesignNLP, status: str, x, params) -> float:
     from .nlp import _IPOPT
 
     g = np.array(nlp.solver.get_function("nlp_g")(x, params)).ravel()
-    worst = max(float(np.max(nlp.lbg - g)), float(np.max(g - nlp.ubg)), 0.0)
-    return max(worst - _IPOPT["ipopt.constr_viol_tol"], 0.0)
+    over = np.maximum(nlp.lbg - g, g - nlp.ubg) - _IPOPT["ipopt.constr_viol_tol"]
+    rows = over > 0.0
+    if not np.any(rows):
+        return 0.0
+    slope = np.abs(np.array(nlp._dg_dt(x, params)).ravel()[rows])
+    return float(np.max(over[rows] / slope)) if np.all(slope > 0.0) else math.inf
 
 
 def _feasibility(nlp: CoDesignNLP, starts):
