@@ -25,7 +25,7 @@ def solved():
     starts = optimize._starts(nlp, size(problem))
     stager = optimize._Stager(nlp, dict(problem.weights), starts)
     a, b = stager.ab({}, tuple(stager.weights))
-    ok, status, x, lam_g, f, params = nlp.run(starts[0], a, b)
+    ok, status, x, lam_g, _, params = nlp.run(starts[0], a, b)
     assert ok, status
     return nlp, stager, a, b, (x, lam_g, params)
 
@@ -59,7 +59,7 @@ def test_an_acceptable_point_above_the_optimum_by_its_own_violation_does_not_win
 
 def test_succeeded_runs_are_chosen_as_before(solved, monkeypatch):
     nlp, stager, a, b, point = solved
-    x, lam_g, params = point
+    params = point[2]
     levels = [0.0, 0.6e-9, 1.5e-9, 2.7e-9, 2.0e-9]
     pts = [_pushed(point, nlp, d) for d in levels]
     runs = [(True, "Solve_Succeeded", p[0], p[1], 0.0, params) for p in pts]

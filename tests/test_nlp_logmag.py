@@ -15,7 +15,6 @@ import pytest
 
 from codesign import nlp as nlp_module
 from codesign import plant, plant_polar
-from codesign.nlp_structure import BUILT
 from codesign.spec import load_problem
 
 TASKS = ["problems/mit_leglab_prototype.yaml", "problems/hopping_leg.yaml", "problems/rehab_exoskeleton.yaml"]
@@ -44,19 +43,19 @@ def test_log_magnitude_its_gradient_and_hessian_match_the_complex_division(which
     np.testing.assert_allclose(plant_polar.ideal_log_mag2(*vals, which), _old_log_mag2(*vals, which), rtol=1e-12)
 
 
-def _built(problem):
-    BUILT.clear()  # a build of its own, not the cached structure
+def _built(problem, monkeypatch):
+    # A build of its own, not the cached structure (the suite's cache is left as it was).
+    monkeypatch.setattr(nlp_module, "_BUILT", {})
     return nlp_module.CoDesignNLP(problem)
 
 
 @pytest.mark.parametrize("path", TASKS)
 def test_nlp_functions_match_the_old_rows_at_random_points(path, monkeypatch):
     problem = load_problem(path)
-    new = _built(problem)
+    new = _built(problem, monkeypatch)
     with monkeypatch.context() as m:
         m.setattr(plant_polar, "ideal_log_mag2", _old_log_mag2)
-        old = _built(problem)
-    BUILT.clear()
+        old = _built(problem, m)
     assert old.lbg.tolist() == new.lbg.tolist() and old.nx == new.nx
     rng = np.random.default_rng(0)
     a, b = new.base_ab()
