@@ -34,6 +34,7 @@ from .metrics import Analysis, Design, evaluate
 from .multistart import best_start
 from .nlp import INACTIVE, CoDesignNLP, SolveError
 from .nlp_structure import front_rows
+from .pareto_chain import walk_halves
 from .pareto_ends import LaterEnds, forkable
 from .optimize import _starts
 from .sizing import size
@@ -412,12 +413,15 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
         end = _end(fs, k, others, first) if first else None
         return end if end is not None else _end(fs, k, others, fs.starts)
 
-    later = LaterEnds(fs, n, solve_end) if parallel_ends and not first and n > 1 and forkable() else None
+    later = (LaterEnds(fs, n, solve_end, chain=True)
+             if parallel_ends and not first and n > 1 and forkable() else None)
+    walker = None  # the child that solved end 1, waiting to walk the chain's upper half
     try:
         for k in range(n):
             if k == 1 and later is not None:
-                xs, later = later.result(fs), None
+                xs, child, later = later.result(fs), later, None
                 if xs is not None:  # the sequential answers (codesign.pareto_ends), solved beside end 0
+                    walker = child
                     for j, x in enumerate(xs, start=1):
                         if x is None:
                             raise SolveError(f"the front's end for '{objectives[j]}' did not converge from any start")
@@ -429,33 +433,18 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
                     return ParetoFront(problem.name, objectives, senses, (), (), 0.0, fs.nlp.solves - solves_before)
                 raise SolveError(f"the front's end for '{objectives[k]}' did not converge from any start")
             ends.append(end)
+        found: list[Analysis] = [a for _, a in ends]
+        margins = np.array([[fs.margin(j, a) for j in range(n)] for a in found])
+        if n == 2:
+            lo, hi = margins[0, 1], margins[1, 1]
+            grid = np.linspace(lo, hi, points)[1:-1] if hi > lo + 1e-9 else np.array([])
+            # From both ends toward the middle, the upper half in the ends' child where it waits.
+            found += walk_halves(fs, grid, ends, walker, progress)
     finally:
-        if later is not None:
-            later.cancel()
-    found: list[Analysis] = [a for _, a in ends]
-    margins = np.array([[fs.margin(j, a) for j in range(n)] for a in found])
-    if n == 2:
-        lo, hi = margins[0, 1], margins[1, 1]
-        grid = np.linspace(lo, hi, points)[1:-1] if hi > lo + 1e-9 else np.array([])
-        x = ends[0][0]
-        # The last two points in a row, (x, dual) each: the next one's warm start is their secant
-        # (the grid is uniform), which IPOPT finishes in one iteration where the last point took two.
-        history: list = []
-        for i, eps in enumerate(grid):
-            guess = None
-            if len(history) == 2:
-                (x1, d1), (x2, d2) = history
-                guess = (2.0 * x2 - x1, tuple(2.0 * p - q for p, q in zip(d2, d1)))
-            got = fs.maximise(0, {1: eps}, [x], warm=True, guess=guess) or fs.maximise(0, {1: eps}, fs.starts)
-            if got is not None:
-                x, analysis = got
-                found.append(analysis)
-                history = [*history, (x, fs._dual)][-2:]
-            else:
-                history = []
-            if progress:
-                progress(i + 1, len(grid))
-    else:
+        for child in (later, walker):
+            if child is not None:
+                child.cancel()
+    if n == 3:
         lo, hi = margins[:, 1:].min(axis=0), margins[:, 1:].max(axis=0)
         side = max(2, int(round(math.sqrt(points))))
         g1, g2 = np.linspace(lo[0], hi[0], side), np.linspace(lo[1], hi[1], side)

@@ -14,6 +14,11 @@ last solve left (the slots, the duals that warm-start the front's first point, t
 multipliers and the solve count), which the parent takes over.  A child that fails or dies is
 the same as a dropped answer: the parent solves the later ends itself (and raises what they
 raise).  The child ignores Ctrl-C; the parent ends it (:meth:`LaterEnds.cancel`) on any way out.
+
+On a two-objective front the child then walks the upper half of the ε-chain down from its end
+while the parent walks the lower half up from end 0 (:mod:`codesign.pareto_chain`: each half from
+the state both ends leave, so the halves are the ones solved in turn, to the bit).  It hands back
+the points' analyses; a child that fails, dies or hangs there is again the same as no child.
 """
 
 from __future__ import annotations
@@ -101,7 +106,7 @@ def _state(fs):
             "lam_x": getattr(nlp, "last_lam_x", None), "solves": nlp.solves}
 
 
-def _work(conn, fs, n, solve_end, parent):
+def _work(conn, fs, n, solve_end, parent, chain):
     die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends this process
     gc.freeze()  # the objects it inherits are never scanned here: their pages stay shared with the parent's
@@ -118,6 +123,30 @@ def _work(conn, fs, n, solve_end, parent):
     try:
         conn.send(reply)
     except OSError:  # the parent went away
+        return
+    if chain and reply[0] == "ok" and len(xs) == 1 and xs[0] is not None:
+        _walk_upper(conn, fs, xs[0])
+
+
+def _walk_upper(conn, fs, x):
+    """The child's second task: the upper half of the front's ε-chain, walked down from its end
+    (:mod:`codesign.pareto_chain`), once the parent sends that half's grid (None: nothing to walk)."""
+    from .pareto_chain import pack, walk
+
+    try:
+        grid = conn.recv()
+    except (EOFError, OSError):  # the parent went away, or walks every point itself
+        return
+    if grid is None:
+        return
+    try:
+        before = fs.nlp.solves
+        reply = ("walked", [pack(a) for a in walk(fs, grid, x)], fs.nlp.solves - before)
+    except BaseException:  # noqa: BLE001 - any failure: the parent walks the half itself
+        reply = ("error", traceback.format_exc(), None)
+    try:
+        conn.send(reply)
+    except OSError:
         pass
 
 
@@ -132,13 +161,18 @@ class LaterEnds:
         The number of objectives (ends).
     solve_end : callable
         ``solve_end(k)``: end k as the sequential code solves it, ``(x, analysis)`` or None.
+    chain : bool, optional
+        Two objectives: the child then waits to walk the upper half of the ε-chain from its end
+        (:meth:`walk`, :meth:`walked`; :mod:`codesign.pareto_chain`).
     """
 
-    def __init__(self, fs, n: int, solve_end):
+    def __init__(self, fs, n: int, solve_end, chain: bool = False):
         import multiprocessing
 
         ctx = multiprocessing.get_context("fork")
-        self._conn, theirs = ctx.Pipe(duplex=False)
+        self._chain = bool(chain) and n == 2
+        ours, theirs = ctx.Pipe(duplex=self._chain)
+        self._conn = ours
         self._before = {k: v.copy() for k, v in fs.nlp.extra.items()}
         self._solves = fs.nlp.solves
         for stream in (sys.stdout, sys.stderr):  # the child inherits their buffers: empty them first
@@ -146,21 +180,26 @@ class LaterEnds:
                 stream.flush()
             except (OSError, ValueError, AttributeError):
                 pass
-        self._proc = ctx.Process(target=_work, args=(theirs, fs, n, solve_end, os.getpid()), name="codesign-ends", daemon=True)
+        self._proc = ctx.Process(target=_work, args=(theirs, fs, n, solve_end, os.getpid(), self._chain),
+                                 name="codesign-ends", daemon=True)
         self._proc.start()
         theirs.close()
         self._start, self._n = time.perf_counter(), n
+        self._waited = 0.0
 
     def result(self, fs):
         """The child's design vectors of ends 1…n−1 (None entries: no start solved), its state taken
         over by ``fs``; or None where they are not the sequential answers (end 0 refined a grid) or
-        the child failed or is far slower than end 0 was here: then solve them here."""
+        the child failed or is far slower than end 0 was here: then solve them here.  With
+        ``chain``, a child that answered waits for :meth:`walk` (or :meth:`cancel`)."""
+        keep = False
         try:
             same = all(np.array_equal(fs.nlp.extra[k], v) for k, v in self._before.items())
             if not same:
                 return None
             # A child that hangs (never seen; a fork of a threaded process could) must not hang the command.
-            if not self._conn.poll(max(30.0, 20.0 * (time.perf_counter() - self._start) * (self._n - 1))):
+            self._waited = time.perf_counter() - self._start
+            if not self._conn.poll(max(30.0, 20.0 * self._waited * (self._n - 1))):
                 return None
             try:
                 kind, xs, state = self._conn.recv()
@@ -174,8 +213,47 @@ class LaterEnds:
             if state["lam_x"] is not None:
                 nlp.last_lam_x = state["lam_x"]
             nlp.solves += state["solves"] - self._solves
-            self.cancel(wait=True)  # it has answered: let it leave on its own
+            keep = self._chain and len(xs) == 1 and xs[0] is not None
+            if not keep:
+                self.cancel(wait=True)  # it has answered: let it leave on its own
             return xs
+        finally:
+            if not keep:
+                self.cancel()
+
+    def walk(self, grid) -> bool:
+        """Send the child the upper half of the ε-chain to walk from its end; False where it cannot
+        be sent (no child waits: then walk it here)."""
+        if self._proc is None or not self._chain:
+            return False
+        try:
+            self._conn.send(np.asarray(grid, dtype=float))
+        except (OSError, ValueError):
+            self.cancel()
+            return False
+        self._sent = time.perf_counter()
+        return True
+
+    def walked(self, fs):
+        """The analyses of the half sent to :meth:`walk`, in the child's walking order, its solves
+        counted on ``fs``; or None where the child failed, died or hangs: then walk it here."""
+        from .pareto_chain import unpack
+
+        try:
+            if self._proc is None:
+                return None
+            # The half takes about as long as the parent's half: far longer is a hang.
+            if not self._conn.poll(max(30.0, 20.0 * (time.perf_counter() - self._sent))):
+                return None
+            try:
+                kind, found, solves = self._conn.recv()
+            except (EOFError, OSError):
+                return None
+            if kind != "walked":
+                return None
+            fs.nlp.solves += solves
+            self.cancel(wait=True)
+            return [unpack(parts) for parts in found]
         finally:
             self.cancel()
 

@@ -56,8 +56,8 @@ def test_child_answers_are_the_sequential_ones(problem, sequential, monkeypatch)
 def test_dropped_when_end_zero_refined(problem, sequential, monkeypatch):
     real = pareto_ends.LaterEnds.__init__
 
-    def init(self, fs, n, solve_end):
-        real(self, fs, n, solve_end)
+    def init(self, fs, n, solve_end, **kwargs):
+        real(self, fs, n, solve_end, **kwargs)
         key = next(iter(self._before))
         self._before[key] = self._before[key] * 1.5  # as if end 0 had moved that grid's slots
 
@@ -98,3 +98,70 @@ def test_command_files_equal_the_one_process_route(tmp_path):
         assert proc.returncode == 0, proc.stderr
         got[fork] = {name: (out / name).read_bytes() for name in ("pareto.csv", "pareto.json", "pareto.png")}
     assert got["1"] == got["0"]
+
+
+# -- the ε-chain's upper half walked in the same child (codesign.pareto_chain) -----------------
+
+def _watch_walked(monkeypatch):
+    """Record whether the child's half was used (True) or walked here instead (False)."""
+    used = []
+    real = pareto_ends.LaterEnds.walked
+
+    def walked(self, fs):
+        got = real(self, fs)
+        used.append(got is not None)
+        return got
+
+    monkeypatch.setattr(pareto_ends.LaterEnds, "walked", walked)
+    return used
+
+
+def test_child_walks_the_upper_half_to_the_bit(problem, sequential, monkeypatch):
+    used = _watch_walked(monkeypatch)
+    assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
+    assert used == [True]
+
+
+def test_halves_are_the_one_chain_front_to_solver_tolerance(problem, sequential, monkeypatch):
+    """Walked from both ends, the front is the one a single chain from end 0 finds (the route before
+    the split), point by point within IPOPT's tolerance, with the same number of solves."""
+    from codesign import pareto_chain
+
+    monkeypatch.setattr(pareto_chain, "halves", lambda grid: (grid, grid[:0]))
+    one = pareto_front(problem, points=25)
+    values, _, solves, hv = sequential
+    assert len(one.points) == len(values) and one.solves == solves
+    for p, v in zip(one.points, values):
+        assert p.values == pytest.approx(v, rel=1e-8)
+    assert one.hypervolume == pytest.approx(hv, rel=1e-8)
+
+
+def test_a_child_dead_in_its_half_falls_back(problem, sequential, monkeypatch):
+    used = _watch_walked(monkeypatch)
+    monkeypatch.setattr(pareto_ends, "_walk_upper", lambda *args: os._exit(3))
+    assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
+    assert used == [False]
+
+
+def test_a_child_failing_in_its_half_falls_back(problem, sequential, monkeypatch):
+    from codesign import pareto_chain
+
+    used = _watch_walked(monkeypatch)
+
+    def pack(analysis):  # only the child packs: its half fails after every solve
+        raise RuntimeError("cannot pack")
+
+    monkeypatch.setattr(pareto_chain, "pack", pack)
+    assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
+    assert used == [False]
+
+
+def test_packed_analysis_is_the_same(problem):
+    import pickle
+
+    from codesign import analyze
+    from codesign.pareto_chain import pack, unpack
+
+    a = analyze(problem)
+    b = unpack(pickle.loads(pickle.dumps(pack(a))))
+    assert b == a and dict(b.metrics) == dict(a.metrics) and type(b.metrics) is type(a.metrics)

@@ -1,0 +1,121 @@
+"""A two-objective front's ε-chain walked from both ends toward the middle (issue 17).
+
+Between the front's two ends (:func:`codesign.pareto._end`) ε runs on a uniform grid of the second
+objective's log-margin, each point warm-started from its neighbour (from the secant of the last
+two, once there are two).  The grid is cut in two halves: the lower half is walked up from end 0,
+the upper half down from end 1, each from the same state of the NLP, the one both ends leave
+(:func:`state`: the grids' refinement slots and the duals the first warm start reads).  A half
+never reads what the other did, so the two can be solved in turn (:func:`walk_halves` without a
+child) or at once, the upper half in the forked child that solved end 1
+(:class:`codesign.pareto_ends.LaterEnds`), with the same numbers to the bit either way: the
+parent keeps the lower half's state at the end, as in turn; a child that fails or dies is the
+same as no child (the parent walks the upper half itself, from the saved state).
+
+Walking down from end 1 starts from a design and duals of the same scalarised problem (end 1's
+last stage maximises objective 0 with objective 1 held, as every chain point does), so its
+first point takes as few IPOPT iterations as the lower half's.
+"""
+
+from __future__ import annotations
+
+from types import MappingProxyType
+
+import numpy as np
+
+__all__ = ["halves", "pack", "restore", "state", "unpack", "walk", "walk_halves"]
+
+
+def halves(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The lower half of ``grid`` (walked up from end 0, the larger when odd) and the upper half,
+    reversed (walked down from end 1)."""
+    h = (len(grid) + 1) // 2
+    return grid[:h], grid[h:][::-1]
+
+
+def state(fs) -> tuple:
+    """What a half's solves read of the front solver beyond their arguments: the refinement slots
+    and the last solve's duals (a warm start's)."""
+    return ({k: v.copy() for k, v in fs.nlp.extra.items()}, getattr(fs, "_dual", None))
+
+
+def restore(fs, saved: tuple) -> None:
+    """Put :func:`state`'s ``saved`` back on ``fs`` (copies: ``saved`` may be restored again)."""
+    extra, dual = saved
+    fs.nlp.extra = {k: v.copy() for k, v in extra.items()}
+    fs._dual = dual
+
+
+def walk(fs, grid, x, progress=None) -> list:
+    """The chain's points over ``grid`` from the design vector ``x`` (a neighbour of the first),
+    each warm-started from the last; a point whose warm solve fails is multi-started from the
+    front's starts.  Returns the analyses found (a point with no solution is left out).
+    ``progress``: called once per ε, solved or not."""
+    found = []
+    # The last two points in a row, (x, dual) each: the next one's warm start is their secant
+    # (the grid is uniform), which IPOPT finishes in one iteration where the last point took two.
+    history: list = []
+    for eps in grid:
+        guess = None
+        if len(history) == 2:
+            (x1, d1), (x2, d2) = history
+            guess = (2.0 * x2 - x1, tuple(2.0 * p - q for p, q in zip(d2, d1)))
+        got = fs.maximise(0, {1: eps}, [x], warm=True, guess=guess) or fs.maximise(0, {1: eps}, fs.starts)
+        if got is not None:
+            x, analysis = got
+            found.append(analysis)
+            history = [*history, (x, fs._dual)][-2:]
+        else:
+            history = []
+        if progress:
+            progress()
+    return found
+
+
+def walk_halves(fs, grid, ends, child=None, progress=None) -> list:
+    """Every point of the chain over ``grid`` between ``ends`` ((x, analysis) of end 0 and end 1):
+    the lower half's analyses, then the upper half's (in its walking order, from end 1).
+
+    ``child``: a :class:`codesign.pareto_ends.LaterEnds` whose child solved end 1 and waits to
+    walk the upper half; it is sent that half at once and its answer taken after the lower
+    half is walked here; None (or a child that fails): the upper half is walked here too.
+    ``progress(done, total)``: after each ε (the child's half at once, when it answers).
+    """
+    lower, upper = halves(np.asarray(grid))
+    total, done = len(grid), [0]
+
+    def tick():
+        done[0] += 1
+        if progress:
+            progress(done[0], total)
+
+    both = state(fs)  # the state the ends leave: each half starts from it
+    if child is not None and len(upper) and not child.walk(upper):
+        child = None
+    found = walk(fs, lower, ends[0][0], tick)
+    theirs = child.walked(fs) if child is not None and len(upper) else None
+    if theirs is not None:
+        done[0] += len(upper)
+        if progress and len(upper):
+            progress(done[0], total)
+        return found + theirs
+    kept = state(fs)  # the lower half's: the state the front leaves, as with the child
+    restore(fs, both)
+    found += walk(fs, upper, ends[1][0], tick)
+    restore(fs, kept)
+    return found
+
+
+def pack(analysis) -> tuple:
+    """An :class:`codesign.metrics.Analysis` as plain picklable parts (its mappings are read-only
+    proxies, which pickle refuses)."""
+    return (analysis.problem, analysis.design, dict(analysis.metrics), dict(analysis.requirements),
+            dict(analysis.directions))
+
+
+def unpack(parts: tuple):
+    """The :class:`codesign.metrics.Analysis` of :func:`pack`'s ``parts``, equal field for field."""
+    from .metrics import Analysis
+
+    name, design, metrics, requirements, directions = parts
+    return Analysis(name, design, MappingProxyType(metrics), MappingProxyType(requirements),
+                    MappingProxyType(directions))
