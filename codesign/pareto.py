@@ -5,13 +5,15 @@ Each objective is a *virtual* row of :class:`codesign.optimize.CoDesignNLP`
 requirement of the task stays a hard constraint and one solver serves every
 point.  Two objectives: the two ends are found first, each lexicographically
 (the best of one objective, then the best of the other at that value), and ε
-runs on a log grid between them, each point warm-started from its neighbour
-(from the secant of the last two, once there are two).  An end's multi-start
+runs on a log grid between them, from both ends toward the middle, each point
+warm-started from its neighbour (from the secant of the last two, once there are
+two; :mod:`codesign.pareto_chain`).  An end's multi-start
 solves its first start in full and screens the others (a dozen iterations):
 only a start whose screen may beat the best is solved in full, from the same
 point (``_FrontSolver._best_start``; the screen is local, see :mod:`codesign.multistart`).
 The command's own front (``parallel_ends``) solves the ends after the first in a forked child
-beside it, taking its answers only where they are the sequential ones (:mod:`codesign.pareto_ends`).
+beside it, taking its answers only where they are the sequential ones (:mod:`codesign.pareto_ends`);
+that child then walks the grid's upper half while this process walks the lower half.
 Three objectives: a grid of ε pairs between the extremes of the payoff table.
 Every point is a KKT point of the NLP, checked on a dense frequency grid (and
 re-solved after refinement) and re-analysed by :mod:`codesign.metrics`; then a
@@ -373,9 +375,11 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
         to the front as a point; it is kept if nothing found dominates it, and
         :attr:`ParetoFront.recommended` then gives its index.
     parallel_ends : bool, optional
-        Solve the ends after the first in a forked child beside it (Linux; the
-        same numbers, see :mod:`codesign.pareto_ends`): for a command's own
-        process, not for a library caller's (a sweep's worker, a thread).
+        Solve the ends after the first in a forked child beside it, and (two
+        objectives) the upper half of the ε grid there too (Linux; the same
+        numbers, see :mod:`codesign.pareto_ends` and :mod:`codesign.pareto_chain`):
+        for a command's own process, not for a library caller's (a sweep's
+        worker, a thread).
 
     Returns
     -------
