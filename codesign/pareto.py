@@ -417,8 +417,12 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
         end = _end(fs, k, others, first) if first else None
         return end if end is not None else _end(fs, k, others, fs.starts)
 
-    later = (LaterEnds(fs, n, solve_end, chain=True)
-             if parallel_ends and not first and n > 1 and forkable() else None)
+    later = None
+    if parallel_ends and not first and n > 1 and forkable():
+        # The screening and warm-start variants (used here too) built before the fork, not again in
+        # the child: its core also imports the figure's matplotlib, this one waits for its end.
+        fs.nlp.screen_solver(), fs.nlp.warm_solver()
+        later = LaterEnds(fs, n, solve_end, chain=True)
     walker = None  # the child that solved end 1, waiting to walk the chain's upper half
     try:
         for k in range(n):
