@@ -185,7 +185,6 @@ class LaterEnds:
         self._proc.start()
         theirs.close()
         self._start, self._n = time.perf_counter(), n
-        self._waited = 0.0
 
     def result(self, fs):
         """The child's design vectors of ends 1…n−1 (None entries: no start solved), its state taken
@@ -198,8 +197,7 @@ class LaterEnds:
             if not same:
                 return None
             # A child that hangs (never seen; a fork of a threaded process could) must not hang the command.
-            self._waited = time.perf_counter() - self._start
-            if not self._conn.poll(max(30.0, 20.0 * self._waited * (self._n - 1))):
+            if not self._conn.poll(max(30.0, 20.0 * (time.perf_counter() - self._start) * (self._n - 1))):
                 return None
             try:
                 kind, xs, state = self._conn.recv()
