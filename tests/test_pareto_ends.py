@@ -140,7 +140,8 @@ def test_a_child_dead_in_its_half_falls_back(problem, sequential, monkeypatch):
     used = _watch_walked(monkeypatch)
     monkeypatch.setattr(pareto_ends, "_walk_upper", lambda *args: os._exit(3))
     assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
-    assert used == [False]
+    # Dead before the half was sent (the send fails: walked here at once) or after (no answer).
+    assert used in ([], [False])
 
 
 def test_a_child_failing_in_its_half_falls_back(problem, sequential, monkeypatch):
