@@ -9,7 +9,11 @@ never reads what the other did, so the two can be solved in turn (:func:`walk_ha
 child) or at once, the upper half in the forked child that solved end 1
 (:class:`codesign.pareto_ends.LaterEnds`), with the same numbers to the bit either way: the
 parent keeps the lower half's state at the end, as in turn; a child that fails or dies is the
-same as no child (the parent walks the upper half itself, from the saved state).
+same as no child (the parent walks the upper half itself, from the saved state).  A child still
+walking when the parent's half is done (its core busy with other work) is overtaken: the parent
+walks the upper half too, from the same state, and takes whichever answer is complete first
+(the same points either way), so the command's wall time is never much above the one-process
+route's.
 
 Walking down from end 1 starts from a design and duals of the same scalarised problem (end 1's
 last stage maximises objective 0 with objective 1 held, as every chain point does), so its
@@ -45,16 +49,19 @@ def restore(fs, saved: tuple) -> None:
     fs._dual = dual
 
 
-def walk(fs, grid, x, progress=None) -> list:
+def walk(fs, grid, x, progress=None, stop=None) -> list | None:
     """The chain's points over ``grid`` from the design vector ``x`` (a neighbour of the first),
     each warm-started from the last; a point whose warm solve fails is multi-started from the
     front's starts.  Returns the analyses found (a point with no solution is left out).
-    ``progress``: called once per ε, solved or not."""
+    ``progress``: called once per ε, solved or not; ``stop``: asked before each point, True
+    ends the walk (then None is returned)."""
     found = []
     # The last two points in a row, (x, dual) each: the next one's warm start is their secant
     # (the grid is uniform), which IPOPT finishes in one iteration where the last point took two.
     history: list = []
     for eps in grid:
+        if stop is not None and stop():
+            return None
         guess = None
         if len(history) == 2:
             (x1, d1), (x2, d2) = history
@@ -77,7 +84,9 @@ def walk_halves(fs, grid, ends, child=None, progress=None) -> list:
 
     ``child``: a :class:`codesign.pareto_ends.LaterEnds` whose child solved end 1 and waits to
     walk the upper half; it is sent that half at once and its answer taken after the lower
-    half is walked here; None (or a child that fails): the upper half is walked here too.
+    half is walked here, or, while it is not there yet, the half is walked here too until it
+    comes (the first complete answer is taken); None (or a child that fails): the upper half
+    is walked here.
     ``progress(done, total)``: after each ε (the child's half at once, when it answers).
     """
     lower, upper = halves(np.asarray(grid))
@@ -92,17 +101,35 @@ def walk_halves(fs, grid, ends, child=None, progress=None) -> list:
     if child is not None and len(upper) and not child.walk(upper):
         child = None
     found = walk(fs, lower, ends[0][0], tick)
-    theirs = child.walked(fs) if child is not None and len(upper) else None
-    if theirs is not None:
-        done[0] += len(upper)
-        if progress and len(upper):
-            progress(done[0], total)
-        return found + theirs
-    kept = state(fs)  # the lower half's: the state the front leaves, as with the child
+    kept = state(fs)  # the lower half's: the state the front leaves, with the child or without
+    if child is not None and len(upper):
+        if not child.ready():
+            # The child is behind (its core is busy): walk its half here too, the same points
+            # from the same state, until its answer comes; whichever is first is the answer.
+            restore(fs, both)
+            solves = fs.nlp.solves
+            ours = walk(fs, upper, ends[1][0], stop=child.ready)
+            if ours is not None:
+                child.cancel()
+                restore(fs, kept)
+                return found + _ticked(ours, upper, done, total, progress)
+            fs.nlp.solves = solves  # the child's solves are counted instead of these
+        theirs = child.walked(fs)
+        if theirs is not None:
+            restore(fs, kept)
+            return found + _ticked(theirs, upper, done, total, progress)
     restore(fs, both)
     found += walk(fs, upper, ends[1][0], tick)
     restore(fs, kept)
     return found
+
+
+def _ticked(half, upper, done, total, progress):
+    """``half`` (the upper half's analyses, walked elsewhere or unseen), its ε counted as done."""
+    done[0] += len(upper)
+    if progress:
+        progress(done[0], total)
+    return half
 
 
 def pack(analysis) -> tuple:

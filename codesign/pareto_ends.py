@@ -232,6 +232,15 @@ class LaterEnds:
         self._sent = time.perf_counter()
         return True
 
+    def ready(self) -> bool:
+        """Whether the child's answer to :meth:`walk` is there to read (or the child has gone)."""
+        if self._proc is None:
+            return True
+        try:
+            return self._conn.poll(0)
+        except (OSError, ValueError):
+            return True
+
     def walked(self, fs):
         """The analyses of the half sent to :meth:`walk`, in the child's walking order, its solves
         counted on ``fs``; or None where the child failed, died or hangs: then walk it here."""

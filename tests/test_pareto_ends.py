@@ -118,8 +118,42 @@ def _watch_walked(monkeypatch):
 
 def test_child_walks_the_upper_half_to_the_bit(problem, sequential, monkeypatch):
     used = _watch_walked(monkeypatch)
+    monkeypatch.setattr(pareto_ends.LaterEnds, "ready", lambda self: True)  # wait for the child's half
     assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
     assert used == [True]
+
+
+def test_a_child_behind_is_overtaken_here(problem, sequential, monkeypatch):
+    """A child slow in its half (a busy core): this process walks that half too and, done first,
+    answers with its own points, the same to the bit; the child is ended."""
+    import time
+
+    used = _watch_walked(monkeypatch)
+    real = pareto_ends._walk_upper
+
+    def slow(*args):
+        time.sleep(60.0)
+        real(*args)
+
+    monkeypatch.setattr(pareto_ends, "_walk_upper", slow)
+    start = time.perf_counter()
+    assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
+    assert used == [] and time.perf_counter() - start < 30.0
+
+
+def test_a_child_answering_midway_is_taken(problem, sequential, monkeypatch):
+    """The child's answer coming while this process walks its half too: this process stops
+    and takes the child's points, with the sequential solve count."""
+    used = _watch_walked(monkeypatch)
+    calls = []
+
+    def ready(self):  # behind at first, then (three points walked here) its answer is awaited
+        calls.append(1)
+        return len(calls) > 4
+
+    monkeypatch.setattr(pareto_ends.LaterEnds, "ready", ready)
+    assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
+    assert used == [True] and len(calls) == 5
 
 
 def test_halves_are_the_one_chain_front_to_solver_tolerance(problem, sequential, monkeypatch):
@@ -153,6 +187,7 @@ def test_a_child_failing_in_its_half_falls_back(problem, sequential, monkeypatch
         raise RuntimeError("cannot pack")
 
     monkeypatch.setattr(pareto_chain, "pack", pack)
+    monkeypatch.setattr(pareto_ends.LaterEnds, "ready", lambda self: True)  # its failure is awaited
     assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
     assert used == [False]
 
