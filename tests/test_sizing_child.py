@@ -33,6 +33,15 @@ ASKED = ({}, {"windows": False}, {"start": False})
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the child is forked (Linux)")
 
 
+@pytest.fixture(autouse=True)
+def one_thread(monkeypatch):
+    """Fork as from a command's own single-threaded process: an xdist worker runs threads of its own
+    (and :func:`codesign.sizing_child.start` forks nothing beside other threads)."""
+    import threading
+
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
+
+
 @pytest.fixture(scope="module")
 def problem():
     return load_problem(TASK)
