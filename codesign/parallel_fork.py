@@ -23,7 +23,7 @@ import pickle
 import select
 import signal
 
-__all__ = ["run_forked"]
+__all__ = ["read_pickled", "run_forked"]
 
 #: Seconds the parent waits for a child's answers after its own runs before solving the
 #: missing runs itself (a child that hangs must not hang the command).
@@ -130,12 +130,19 @@ def _child(nlp, calls, claims_r, answers_w, parent) -> None:
 
 def _answers(fd) -> list:
     """A child's pickled runs, or none when it died or did not answer in time."""
+    return read_pickled(fd, _PATIENCE)
+
+
+def read_pickled(fd, patience: float) -> list:
+    """What a forked child wrote to ``fd`` before closing it, unpickled; an empty list when it died,
+    sent half (killed part-way) or stayed silent for ``patience`` seconds.  The callers then do its
+    share themselves."""
     chunks, waited = [], 0.0
     while True:
         ready, _, _ = select.select([fd], [], [], 1.0)
         if not ready:
             waited += 1.0
-            if waited >= _PATIENCE:
+            if waited >= patience:
                 return []
             continue
         chunk = os.read(fd, 1 << 16)
@@ -144,7 +151,7 @@ def _answers(fd) -> list:
         chunks.append(chunk)
     try:
         return pickle.loads(b"".join(chunks))
-    except Exception:  # noqa: BLE001 - a child killed half-way: its runs are solved here
+    except Exception:  # noqa: BLE001 - a child killed half-way: its share is done by the caller
         return []
 
 

@@ -46,7 +46,6 @@ import gc
 import io
 import os
 import pickle
-import select
 import signal
 import sys
 import threading
@@ -217,22 +216,9 @@ def _child(parts, claims_r, answers_w, parent) -> None:
 
 def _read_answers(fd) -> list:
     """The child's pickled parts, or none when it died, sent half, or did not answer in time."""
-    chunks, waited = [], 0.0
-    while True:
-        ready, _, _ = select.select([fd], [], [], 1.0)
-        if not ready:
-            waited += 1.0
-            if waited >= PATIENCE:
-                return []
-            continue
-        chunk = os.read(fd, 1 << 16)
-        if not chunk:
-            break
-        chunks.append(chunk)
-    try:
-        return pickle.loads(b"".join(chunks))
-    except Exception:  # noqa: BLE001 - a child killed half-way: its parts are computed here
-        return []
+    from .parallel_fork import read_pickled
+
+    return read_pickled(fd, PATIENCE)
 
 
 def early(problem) -> Beside | None:
