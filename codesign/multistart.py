@@ -19,11 +19,12 @@ starts at different designs, and which one it reports is the multi-start's answe
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
-__all__ = ["SCREEN_MARGIN", "best_start", "may_beat"]
+__all__ = ["SCREEN_MARGIN", "best_start", "excess_violation", "may_beat"]
 
 #: How far above the best level a screened start must be to be solved in full: above the
 #: screen's own accuracy (its tolerance 1e-5), so that a start tying the best is not solved again.
@@ -67,3 +68,25 @@ def best_start(x0s: Sequence[np.ndarray], full: Callable, screen: Callable, leve
         if got is not None and (best is None or level(got) > level(best)):
             best = got
     return best
+
+
+def excess_violation(nlp, status: str, x, params) -> float:
+    """The level a run's rows do not support: their violation beyond IPOPT's constraint tolerance,
+    in level units (each violated row's excess over its ``|∂g/∂t|``; infinite for a row without ``t``).
+
+    0 for a ``Solve_Succeeded`` point (IPOPT met ``constr_viol_tol``).  A point only
+    ``Solved_To_Acceptable_Level`` may violate its rows by more, and its level be higher by as
+    much without being better: a multi-start must not prefer it for a gain within that excess,
+    else the next stage holds a level no design reaches (its holds infeasible, a looser retry).
+    """
+    if status != "Solved_To_Acceptable_Level":
+        return 0.0
+    from .nlp import _IPOPT
+
+    g = np.array(nlp.solver.get_function("nlp_g")(x, params)).ravel()
+    over = np.maximum(nlp.lbg - g, g - nlp.ubg) - _IPOPT["ipopt.constr_viol_tol"]
+    rows = over > 0.0
+    if not np.any(rows):
+        return 0.0
+    slope = np.abs(np.array(nlp._dg_dt(x, params)).ravel()[rows])
+    return float(np.max(over[rows] / slope)) if np.all(slope > 0.0) else math.inf

@@ -20,6 +20,7 @@ import numpy as np
 from . import plant
 from .leximin import LEVEL_CAP, Stage, leximin
 from .metrics import Analysis, Design, evaluate
+from .multistart import excess_violation
 from .diagnosis import Infeasibility, Relaxation, relaxed_bound
 from .nlp import BACKOFF, INACTIVE, CoDesignNLP, SolveError
 from .parallel import run_all
@@ -250,8 +251,8 @@ class _Stager:
         """The best run over ``candidates`` (the first best kept) and every run's status.
 
         ``incumbent``: an earlier run's ``(best, status)``, the one to beat.  A run beats another when
-        its level, less its rows' excess violation (:func:`_excess_violation`: 0 unless it is only
-        ``Solved_To_Acceptable_Level``), is higher by more than 1e-9.
+        its level, less its rows' excess violation (:func:`codesign.multistart.excess_violation`: 0
+        unless it is only ``Solved_To_Acceptable_Level``), is higher by more than 1e-9.
         The runs are independent: they are shared out (:func:`codesign.parallel.run_all`, forked
         children), which returns them in the candidates' order, so the choice is the sequential one.
         """
@@ -262,12 +263,12 @@ class _Stager:
             statuses.append(status)
             if not ok:
                 continue
-            level = x[n] - _excess_violation(self.nlp, status, x, params)
+            level = x[n] - excess_violation(self.nlp, status, x, params)
             if best is None or level > held + 1e-9:
                 best, held = (x, lam_g, params), level
         if incumbent is not None:  # kept unless the candidates' best beats it
             (x, _, params), status = incumbent
-            if best is None or held <= x[n] - _excess_violation(self.nlp, status, x, params) + 1e-9:
+            if best is None or held <= x[n] - excess_violation(self.nlp, status, x, params) + 1e-9:
                 best = incumbent[0]
         return best, statuses
 
@@ -303,28 +304,6 @@ class _Stager:
         share, sens = nlp.requirement_multipliers(x, lam_g, params)
         self.stage_sensitivities.append(sens)
         return Stage(float(x[nlp.n_free]), {r: share[r] for r in active}, (x, lam_g, params))
-
-
-def _excess_violation(nlp: CoDesignNLP, status: str, x, params) -> float:
-    """The level a run's rows do not support: their violation beyond IPOPT's constraint tolerance,
-    in level units (each violated row's excess over its ``|∂g/∂t|``; infinite for a row without ``t``).
-
-    0 for a ``Solve_Succeeded`` point (IPOPT met ``constr_viol_tol``).  A point only
-    ``Solved_To_Acceptable_Level`` may violate its rows by more, and its level be higher by as
-    much without being better: a multi-start must not prefer it for a gain within that excess,
-    else the next stage holds a level no design reaches (its holds infeasible, a looser retry).
-    """
-    if status != "Solved_To_Acceptable_Level":
-        return 0.0
-    from .nlp import _IPOPT
-
-    g = np.array(nlp.solver.get_function("nlp_g")(x, params)).ravel()
-    over = np.maximum(nlp.lbg - g, g - nlp.ubg) - _IPOPT["ipopt.constr_viol_tol"]
-    rows = over > 0.0
-    if not np.any(rows):
-        return 0.0
-    slope = np.abs(np.array(nlp._dg_dt(x, params)).ravel()[rows])
-    return float(np.max(over[rows] / slope)) if np.all(slope > 0.0) else math.inf
 
 
 def _feasibility(nlp: CoDesignNLP, starts):
