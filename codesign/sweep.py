@@ -327,16 +327,34 @@ def _write_point(points_dir: Path, key: str, row: dict) -> None:
         raise
 
 
-def read_points(out_dir: Path, keys: Sequence[str]) -> list[dict | None]:
-    """The rows already computed, in grid order (None where missing or unreadable)."""
+def read_points(out_dir: Path, keys: Sequence[str], paths: Sequence[str] = ()) -> list[dict | None]:
+    """The rows already computed, in grid order (None where missing, unreadable or not a whole row
+    of ours: such a point is solved again).  ``paths``: the varied paths each row must hold."""
     rows = []
     for key in keys:
         f = Path(out_dir) / "points" / f"{key}.json"
         try:
-            rows.append(json.loads(f.read_text(encoding="utf-8")))
+            row = json.loads(f.read_text(encoding="utf-8"))
         except (OSError, ValueError):
-            rows.append(None)
+            row = None
+        rows.append(row if _whole_row(row, paths) else None)
     return rows
+
+
+def _whole_row(row, paths: Sequence[str]) -> bool:
+    """Whether a point file holds a row as :func:`solve_point` writes it (an edited or truncated one
+    would make the table, the figure or a neighbour's start fail)."""
+    number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
+    if not isinstance(row, dict) or row.get("status") not in ("optimal", "infeasible"):
+        return False
+    if not (isinstance(row.get("leximin"), list) and isinstance(row.get("levels"), dict)
+            and isinstance(row.get("diagnosis"), str) and all(number(row.get(p)) for p in paths)):
+        return False
+    if row["status"] != "optimal":
+        return True
+    from .metrics import METRIC_KEYS
+
+    return all(number(row.get(k)) for k in DESIGN_KEYS) and all(k in row for k in METRIC_KEYS)
 
 
 def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, workers: int | None = None,
@@ -400,7 +418,7 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     out = check_output_dir(out_dir, SWEEP_FILES + ("points/x",), keep=True)  # exit 2 before any work
     points_dir = out / "points"
     points_dir.mkdir(exist_ok=True)
-    rows = read_points(out, keys)
+    rows = read_points(out, keys, [a.path for a in axes])
     todo = [k for k, r in enumerate(rows) if r is None]
     total, finished = len(points), len(points) - len(todo)
     if progress:

@@ -132,6 +132,29 @@ def test_interrupted_sweep_resumes_without_loss_or_repeat(tmp_path):
     assert len(values) == 12 == len(set(values))
 
 
+def test_a_point_file_that_is_not_a_whole_row_is_solved_again(tmp_path, capsys):
+    """Point files edited into well-formed JSON that is not a row of ours (an empty design, an
+    infeasible row without its diagnosis): the resumed sweep solves those points again and writes the
+    table of an untouched run, instead of failing on the missing fields."""
+    from codesign.cli import main
+
+    out = tmp_path / "res"
+    vary = ["--vary", "requirements.impedance.max=8 kN/m:16 kN/m:2"]
+    assert main(["sweep", str(PROTOTYPE), *vary, "--workers", "1", "-o", str(out)]) == 0, capsys.readouterr().err
+    expected = _rows(out / "sweep.csv")
+    files = sorted((out / "points").glob("*.json"))
+    assert len(files) == 2
+    files[0].write_text(json.dumps({"status": "optimal", "design": {}}))
+    files[1].write_text(json.dumps({"status": "infeasible"}))
+    assert main(["sweep", str(PROTOTYPE), *vary, "--workers", "1", "-o", str(out)]) == 0, capsys.readouterr().err
+    rows = _rows(out / "sweep.csv")
+    assert [r["status"] for r in rows] == [r["status"] for r in expected] == ["optimal", "optimal"]
+    for got, want in zip(rows, expected, strict=True):
+        for key in ("spring_rate", "piston_area", "kappa", "I", "omega_o", "impedance_peak"):
+            assert math.isclose(float(got[key]), float(want[key]), rel_tol=1e-6), key
+    assert all(json.loads(f.read_text())["status"] == "optimal" for f in files)  # rewritten whole
+
+
 def test_bad_vary_is_refused_in_one_line():
     proc = subprocess.run([sys.executable, "-m", "codesign", "sweep", str(PROTOTYPE), "--vary",
                            "requirements.impedance.max=5 MPa:20 kN/m:4"], capture_output=True, text=True)
