@@ -237,6 +237,50 @@ def test_a_failure_between_renames_leaves_the_old_complete_set(tmp_path, monkeyp
         assert not [p for p in root.iterdir() if p.name.startswith(".codesign-staging")]
 
 
+def test_a_full_disk_is_one_line_naming_the_folder_and_leaves_the_old_set(tmp_path, monkeypatch, capsys):
+    """ENOSPC while the files are written or at any rename of the commit: an OutputError naming the
+    folder (the command's exit 2, one line), the earlier complete set and the user's files as they were."""
+    import errno
+
+    from codesign.report.files import OutputError
+
+    user = {"notes.md": "mine\n"}
+    full = OSError(errno.ENOSPC, "No space left on device")
+
+    def filling(tmp):
+        _fill("new")(tmp)
+        raise full
+
+    for k in range(-1, 6):  # -1: while the files are written; k >= 0: at the commit's k-th rename
+        root = tmp_path / f"run{k + 1}"
+        root.mkdir()
+        (root / "notes.md").write_text(user["notes.md"])
+        write_atomically(root, _fill("old"))
+        calls = {"n": 0}
+        real_replace, real_rename = os.replace, os.rename
+
+        def failing(real):
+            def op(src, dst, *a, **kw):
+                calls["n"] += 1
+                if calls["n"] == k + 1:
+                    raise full
+                return real(src, dst, *a, **kw)
+            return op
+
+        if k >= 0:
+            monkeypatch.setattr(os, "replace", failing(real_replace))
+            monkeypatch.setattr(os, "rename", failing(real_rename))
+        try:
+            with pytest.raises(OutputError) as got:
+                write_atomically(root, filling if k < 0 else _fill("new"))
+        finally:
+            monkeypatch.setattr(os, "replace", real_replace)
+            monkeypatch.setattr(os, "rename", real_rename)
+        assert "No space left on device" in str(got.value) and str(root) in str(got.value)
+        assert _state(root) == {**user, **OLD}, k
+        assert not [p for p in root.iterdir() if p.name.startswith(".codesign-staging")]
+
+
 KILLER = textwrap.dedent("""
     import os, signal, sys
     from pathlib import Path

@@ -32,6 +32,7 @@ the old complete set or the new complete set, never a mix that lasts.
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import os
@@ -392,12 +393,20 @@ def write_atomically(out_dir: str | os.PathLike, fill: Callable[[Path], None], m
             _recover(out)
             _commit(out, staging, files, merge, keep)
         committed = True
+    except OSError as exc:
+        if exc.errno in _FULL:  # the folder's disk, not our code: one line naming it (exit 2), as for a read-only one
+            raise OutputError(out, f"cannot write the results ({exc.strerror})") from None
+        raise
     finally:
         if not keep:
             shutil.rmtree(staging, ignore_errors=True)
         if not committed and not keep:
             _remove_empty(created)  # a folder this run made for results it never wrote
     return out
+
+
+#: The errors of a results folder whose disk is full or over its quota.
+_FULL = {errno.ENOSPC, errno.EDQUOT}
 
 
 def _commit(out: Path, staging: Path, files: dict, merge: bool, keep: list) -> None:
