@@ -97,7 +97,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("problem", help="task file (YAML)")
     p.add_argument("--points", type=_points, metavar="N", help="points on the front (default: the task file's)")
     p.add_argument("--objectives", type=_objectives, metavar="a,b[,c]",
-                   help="two or three of: large_force_bandwidth, impedance, hydraulic_power, force_bandwidth")
+                   help="two or three of: large_force_bandwidth, impedance, hydraulic_power, force_bandwidth, "
+                        "duty_mean_power (a task with a duty cycle)")
     p.add_argument("-o", "--output", metavar="DIR", help="results folder (default: results/<task file stem>/)")
 
     sub.add_parser("schema", help="print the JSON Schema of task files (for editors)")

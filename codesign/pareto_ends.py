@@ -55,8 +55,8 @@ def fork_setting() -> str | None:
         return "0"
     if word in _ON:
         return "1"
-    raise ValueError(f"{ENV}={raw!r}: expected 0 (one process) or 1 (fork the children whatever the load), "
-                     "or leave it unset")
+    raise ValueError(f"{ENV}={raw!r}: expected 0 (one process; also off, no, false) or 1 (fork the children "
+                     "whatever the load; also on, yes, true), or leave it unset")
 
 
 def forkable() -> bool:
