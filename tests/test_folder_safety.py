@@ -198,6 +198,22 @@ OLD = {"a.json": "a old\n", "b.csv": "b old\n", "figures/c.svg": "c old\n", "onl
 NEW = {"a.json": "a new\n", "b.csv": "b new\n", "figures/c.svg": "c new\n"}
 
 
+def _fail_at_rename(monkeypatch, n: int, error: OSError) -> None:
+    """Make the ``n``-th ``os.replace``/``os.rename`` from now on (counted together) raise ``error``."""
+    calls = {"n": 0}
+
+    def failing(real):
+        def op(src, dst, *a, **kw):
+            calls["n"] += 1
+            if calls["n"] == n:
+                raise error
+            return real(src, dst, *a, **kw)
+        return op
+
+    monkeypatch.setattr(os, "replace", failing(os.replace))
+    monkeypatch.setattr(os, "rename", failing(os.rename))
+
+
 def test_a_failure_between_renames_leaves_the_old_complete_set(tmp_path, monkeypatch):
     user = {"notes.md": "mine\n", "figures/sketch.svg": "mine too\n"}
     for k in range(12):  # every rename of the commit in turn
@@ -207,19 +223,8 @@ def test_a_failure_between_renames_leaves_the_old_complete_set(tmp_path, monkeyp
             (root / rel).parent.mkdir(exist_ok=True)
             (root / rel).write_text(text)
         write_atomically(root, _fill("old"))
-        calls = {"n": 0}
         real_replace, real_rename = os.replace, os.rename
-
-        def failing(real):
-            def op(src, dst, *a, **kw):
-                calls["n"] += 1
-                if calls["n"] == k + 1:
-                    raise OSError("injected failure")
-                return real(src, dst, *a, **kw)
-            return op
-
-        monkeypatch.setattr(os, "replace", failing(real_replace))
-        monkeypatch.setattr(os, "rename", failing(real_rename))
+        _fail_at_rename(monkeypatch, k + 1, OSError("injected failure"))
         try:
             write_atomically(root, _fill("new"))
             failed = False
@@ -256,20 +261,9 @@ def test_a_full_disk_is_one_line_naming_the_folder_and_leaves_the_old_set(tmp_pa
         root.mkdir()
         (root / "notes.md").write_text(user["notes.md"])
         write_atomically(root, _fill("old"))
-        calls = {"n": 0}
         real_replace, real_rename = os.replace, os.rename
-
-        def failing(real):
-            def op(src, dst, *a, **kw):
-                calls["n"] += 1
-                if calls["n"] == k + 1:
-                    raise full
-                return real(src, dst, *a, **kw)
-            return op
-
         if k >= 0:
-            monkeypatch.setattr(os, "replace", failing(real_replace))
-            monkeypatch.setattr(os, "rename", failing(real_rename))
+            _fail_at_rename(monkeypatch, k + 1, full)
         try:
             with pytest.raises(OutputError) as got:
                 write_atomically(root, filling if k < 0 else _fill("new"))
