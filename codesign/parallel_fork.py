@@ -18,12 +18,15 @@ before it raises.
 from __future__ import annotations
 
 import contextlib
+import copyreg
+import io
 import os
 import pickle
 import select
 import signal
+from types import MappingProxyType
 
-__all__ = ["read_pickled", "run_forked"]
+__all__ = ["dumps", "end_child", "read_pickled", "run_forked"]
 
 #: Seconds the parent waits for a child's answers after its own runs before solving the
 #: missing runs itself (a child that hangs must not hang the command).
@@ -65,12 +68,12 @@ def run_forked(nlp, calls, workers: int) -> list[tuple] | None:
                 got[i] = item
             os.close(fd)
             del children[pid]
-            _end(pid)
+            end_child(pid)
     finally:
         os.close(claims_r)
         for pid, fd in children.items():  # interrupted, or an error: the children end now
             os.close(fd)
-            _end(pid)
+            end_child(pid)
     done = []
     for i, (args, kwargs) in enumerate(calls):
         if i not in got:  # its child died: solved here
@@ -155,9 +158,27 @@ def read_pickled(fd, patience: float) -> list:
         return []
 
 
-def _end(pid: int) -> None:
+def end_child(pid: int) -> None:
     """Kill a child (it has answered, or it will not: no waiting for a hung one) and reap it."""
     with contextlib.suppress(OSError):
         os.kill(pid, signal.SIGKILL)
     with contextlib.suppress(ChildProcessError):
         os.waitpid(pid, 0)
+
+
+def _proxy(items: dict) -> MappingProxyType:
+    return MappingProxyType(items)
+
+
+class _Pickler(pickle.Pickler):
+    """The standard pickler, which also takes the read-only mappings (``MappingProxyType``) codesign's
+    results hold: as their contents, made read-only again on loading (plain :func:`pickle.loads`)."""
+
+    dispatch_table = {**copyreg.dispatch_table, MappingProxyType: lambda m: (_proxy, (dict(m),))}
+
+
+def dumps(obj) -> bytes:
+    """``obj`` pickled for a forked child's pipe, read-only mappings included (see :class:`_Pickler`)."""
+    buf = io.BytesIO()
+    _Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL).dump(obj)
+    return buf.getvalue()

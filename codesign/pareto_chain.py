@@ -22,11 +22,9 @@ first point takes as few IPOPT iterations as the lower half's.
 
 from __future__ import annotations
 
-from types import MappingProxyType
-
 import numpy as np
 
-__all__ = ["halves", "pack", "restore", "state", "unpack", "walk", "walk_halves"]
+__all__ = ["halves", "restore", "state", "walk", "walk_halves"]
 
 
 def halves(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -130,19 +128,3 @@ def _ticked(half, upper, done, total, progress):
     if progress:
         progress(done[0], total)
     return half
-
-
-def pack(analysis) -> tuple:
-    """An :class:`codesign.metrics.Analysis` as plain picklable parts (its mappings are read-only
-    proxies, which pickle refuses)."""
-    return (analysis.problem, analysis.design, dict(analysis.metrics), dict(analysis.requirements),
-            dict(analysis.directions))
-
-
-def unpack(parts: tuple):
-    """The :class:`codesign.metrics.Analysis` of :func:`pack`'s ``parts``, equal field for field."""
-    from .metrics import Analysis
-
-    name, design, metrics, requirements, directions = parts
-    return Analysis(name, design, MappingProxyType(metrics), MappingProxyType(requirements),
-                    MappingProxyType(directions))

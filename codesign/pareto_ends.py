@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import gc
 import os
+import pickle
 import signal
 import sys
 import time
@@ -131,7 +132,8 @@ def _work(conn, fs, n, solve_end, parent, chain):
 def _walk_upper(conn, fs, x):
     """The child's second task: the upper half of the front's ε-chain, walked down from its end
     (:mod:`codesign.pareto_chain`), once the parent sends that half's grid (None: nothing to walk)."""
-    from .pareto_chain import pack, walk
+    from .parallel_fork import dumps
+    from .pareto_chain import walk
 
     try:
         grid = conn.recv()
@@ -141,11 +143,11 @@ def _walk_upper(conn, fs, x):
         return
     try:
         before = fs.nlp.solves
-        reply = ("walked", [pack(a) for a in walk(fs, grid, x)], fs.nlp.solves - before)
+        data = dumps(("walked", walk(fs, grid, x), fs.nlp.solves - before))  # analyses' read-only mappings too
     except BaseException:  # noqa: BLE001 - any failure: the parent walks the half itself
-        reply = ("error", traceback.format_exc(), None)
+        data = pickle.dumps(("error", traceback.format_exc(), None))
     try:
-        conn.send(reply)
+        conn.send_bytes(data)
     except OSError:
         pass
 
@@ -244,8 +246,6 @@ class LaterEnds:
     def walked(self, fs):
         """The analyses of the half sent to :meth:`walk`, in the child's walking order, its solves
         counted on ``fs``; or None where the child failed, died or hangs: then walk it here."""
-        from .pareto_chain import unpack
-
         try:
             if self._proc is None:
                 return None
@@ -253,14 +253,14 @@ class LaterEnds:
             if not self._conn.poll(max(30.0, 20.0 * (time.perf_counter() - self._sent))):
                 return None
             try:
-                kind, found, solves = self._conn.recv()
-            except (EOFError, OSError):
+                kind, found, solves = pickle.loads(self._conn.recv_bytes())
+            except (EOFError, OSError, pickle.UnpicklingError):
                 return None
             if kind != "walked":
                 return None
             fs.nlp.solves += solves
             self.cancel(wait=True)
-            return [unpack(parts) for parts in found]
+            return found
         finally:
             self.cancel()
 

@@ -41,19 +41,16 @@ a core free by the 1-minute load average unless ``CODESIGN_FORK=1``; never with
 from __future__ import annotations
 
 import contextlib
-import copyreg
 import gc
-import io
 import os
-import pickle
 import signal
 import sys
 import threading
 import traceback
 import weakref
 from collections.abc import Callable, Sequence
-from types import MappingProxyType
-from typing import ClassVar
+
+from .parallel_fork import dumps, end_child, read_pickled
 
 __all__ = ["PATIENCE", "Beside", "early", "review", "worth_forking"]
 
@@ -77,22 +74,6 @@ def _forkable() -> bool:
     from .pareto_ends import forkable
 
     return threading.active_count() == 1 and forkable()
-
-
-def _proxy(items: dict) -> MappingProxyType:
-    return MappingProxyType(items)
-
-
-class _Pickler(pickle.Pickler):
-    """Pickles the read-only mappings (``MappingProxyType``) the results carry, as their contents."""
-
-    dispatch_table: ClassVar[dict] = {**copyreg.dispatch_table, MappingProxyType: lambda m: (_proxy, (dict(m),))}
-
-
-def _dumps(obj) -> bytes:
-    buf = io.BytesIO()
-    _Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL).dump(obj)
-    return buf.getvalue()
 
 
 class Beside:
@@ -165,10 +146,7 @@ class Beside:
 
 
 def _end_child(pid: int, fds) -> None:
-    with contextlib.suppress(OSError):
-        os.kill(pid, signal.SIGKILL)
-    with contextlib.suppress(ChildProcessError):
-        os.waitpid(pid, 0)
+    end_child(pid)
     for fd in fds:
         with contextlib.suppress(OSError):
             os.close(fd)
@@ -197,16 +175,16 @@ def _child(parts, claims_r, answers_w, parent) -> None:
                 done.append((i, "error", traceback.format_exc()))
                 break  # as in turn: nothing after a part that raised (the parent takes the rest)
         try:
-            data = _dumps(done)
+            data = dumps(done)
         except Exception:  # noqa: BLE001 - a value that does not pickle: that part is left to the parent
             kept = []
             for item in done:
                 try:
-                    _dumps(item)
+                    dumps(item)
                     kept.append(item)
                 except Exception:  # noqa: BLE001
                     kept.append((item[0], "error", "its value does not pickle"))
-            data = _dumps(kept)
+            data = dumps(kept)
         with os.fdopen(answers_w, "wb") as stream:
             stream.write(data)
         code = 0
@@ -216,8 +194,6 @@ def _child(parts, claims_r, answers_w, parent) -> None:
 
 def _read_answers(fd) -> list:
     """The child's pickled parts, or none when it died, sent half, or did not answer in time."""
-    from .parallel_fork import read_pickled
-
     return read_pickled(fd, PATIENCE)
 
 

@@ -179,14 +179,14 @@ def test_a_child_dead_in_its_half_falls_back(problem, sequential, monkeypatch):
 
 
 def test_a_child_failing_in_its_half_falls_back(problem, sequential, monkeypatch):
-    from codesign import pareto_chain
+    from codesign import parallel_fork
 
     used = _watch_walked(monkeypatch)
 
-    def pack(analysis):  # only the child packs: its half fails after every solve
-        raise RuntimeError("cannot pack")
+    def dumps(obj):  # only the child pickles its half this way: it fails after every solve
+        raise RuntimeError("cannot pickle")
 
-    monkeypatch.setattr(pareto_chain, "pack", pack)
+    monkeypatch.setattr(parallel_fork, "dumps", dumps)
     monkeypatch.setattr(pareto_ends.LaterEnds, "ready", lambda self: True)  # its failure is awaited
     assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
     assert used == [False]
@@ -196,8 +196,8 @@ def test_packed_analysis_is_the_same(problem):
     import pickle
 
     from codesign import analyze
-    from codesign.pareto_chain import pack, unpack
+    from codesign.parallel_fork import dumps
 
     a = analyze(problem)
-    b = unpack(pickle.loads(pickle.dumps(pack(a))))
+    b = pickle.loads(dumps(a))
     assert b == a and dict(b.metrics) == dict(a.metrics) and type(b.metrics) is type(a.metrics)

@@ -22,13 +22,10 @@ review; a grandchild's to the child); the children ignore Ctrl-C, die with their
 
 from __future__ import annotations
 
-import copyreg
 import importlib
-import io
 import os
 import pickle
 import traceback
-from types import MappingProxyType
 
 __all__ = ["InProcessReportPainter", "ReportPainter", "draw_figure", "draw_figures", "report_painter",
            "review_bytes", "shares"]
@@ -79,27 +76,12 @@ def draw_figures(review, names) -> dict[str, tuple[str, bytes | None]]:
     return {name: render(draw_figure(name, review), png=name == "pareto") for name in names}
 
 
-def _proxy(items: dict):
-    return MappingProxyType(items)
-
-
-def _reduce_proxy(proxy):
-    return _proxy, (dict(proxy),)
-
-
-class _Pickler(pickle.Pickler):
-    """The standard pickler, which also takes the read-only mappings (``MappingProxyType``) codesign's
-    results hold (as dicts, made read-only again on loading)."""
-
-    dispatch_table = copyreg.dispatch_table.copy()
-    dispatch_table[MappingProxyType] = _reduce_proxy
-
-
 def review_bytes(review) -> bytes:
-    """``review`` pickled for the figures' child (:func:`pickle.loads` reads it back)."""
-    buf = io.BytesIO()
-    _Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL).dump(review)
-    return buf.getvalue()
+    """``review`` pickled for the figures' child (:func:`pickle.loads` reads it back; its read-only
+    mappings as :func:`codesign.parallel_fork.dumps` sends them)."""
+    from ..parallel_fork import dumps
+
+    return dumps(review)
 
 
 def shares(names) -> tuple[list[str], list[str]]:
@@ -163,7 +145,7 @@ def _drawn_on_two(review, names):
     one that raised: raised here (the parent fails the run)."""
     from ..parallel_fork import (  # the multi-start children's pipe reading and ending
         _answers,
-        _end,
+        end_child,
     )
     from ..pareto_ends import die_with_parent
 
@@ -191,7 +173,7 @@ def _drawn_on_two(review, names):
         got = _answers(read)
     finally:
         os.close(read)
-        _end(pid)
+        end_child(pid)
     if got and got[0] == "error":
         raise RuntimeError(f"a figure failed in the second drawing process: {got[1].strip().splitlines()[-1]}")
     drawn.update(got[1] if got else draw_figures(review, theirs))
