@@ -476,6 +476,25 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_pareto(args) -> int:
+    from .pareto_ends import worth_forking
+    from .report.painter import front_painter
+
+    fork = worth_forking()  # children only with a core free (issue 17; the same files either way)
+    # The figure's child first, as soon as this process holds what it inherits (numpy and the report's
+    # modules): it imports matplotlib while this one imports the solver, reads the task and builds the NLP,
+    # so that less of that import falls on the two cores the front's ends are then solved on.  A run that
+    # draws no front (a bad task or folder, a spring's front, an error) ends it at once.
+    painter = front_painter(fork)
+    try:
+        return _pareto(args, fork, painter)
+    except BaseException:
+        painter.discard()
+        raise
+    finally:
+        painter.close()
+
+
+def _pareto(args, fork: bool, painter) -> int:
     from . import load_problem, pareto_front
     from .report import front_summary, write_pareto
     from .spec import SpecError
@@ -484,30 +503,23 @@ def _cmd_pareto(args) -> int:
     if problem.spring is not None:  # issue 16: a front over the profile's parameters
         from .springs_front import cli_pareto
 
+        painter.discard()  # that front draws its own figure
         return cli_pareto(args, problem, _checked_output(args, _FRONT_FILES))
     out = _checked_output(args, _FRONT_FILES)
-    from .pareto_ends import worth_forking
-    from .report.painter import front_painter
-
-    fork = worth_forking()  # children only with a core free (issue 17; the same files either way)
     forked = {"parallel_ends": fork}  # the ends after the first in a forked child (codesign.pareto_ends)
     if problem.tolerances:  # issue 14: a front of worst-case metrics
         from .robust_front import robust_front as pareto_front
 
         forked = {}
-    painter = front_painter(fork)  # matplotlib's import in a child while the front is solved
+    front = pareto_front(problem, objectives=args.objectives, points=args.points,
+                         progress=_Progress("Pareto front"), **forked)
     try:
-        front = pareto_front(problem, objectives=args.objectives, points=args.points,
-                             progress=_Progress("Pareto front"), **forked)
-        try:
-            from . import analyze
+        from . import analyze
 
-            baseline = analyze(problem)
-        except SpecError:
-            baseline = None
-        out = write_pareto(front, problem, out, baseline=baseline, painter=painter)
-    finally:
-        painter.close()
+        baseline = analyze(problem)
+    except SpecError:
+        baseline = None
+    out = write_pareto(front, problem, out, baseline=baseline, painter=painter)
     print(front_summary(front))
     print(f"\nwritten: {out / 'pareto.csv'}, {out / 'pareto.json'}, {out / 'pareto.png'}")
     return EXIT_OK if front.points else EXIT_INFEASIBLE

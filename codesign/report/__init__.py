@@ -43,6 +43,17 @@ def pareto_rows(front, problem=None) -> tuple[list[str], list[list]]:
 
 def _write_front(tmp: Path, front, problem, recommended=None, baseline=None, context=None, png=None) -> None:
     """``pareto.csv``, ``pareto.json`` and ``pareto.png`` (``png``: its bytes when already rendered)."""
+    _write_tables(tmp, front, problem)
+    if front.points:
+        if png is None:
+            from .figures import front_figure, render
+
+            _, png = render(front_figure(front, problem, recommended, baseline, context), svg=False)
+        (tmp / "pareto.png").write_bytes(png)
+
+
+def _write_tables(tmp: Path, front, problem) -> None:
+    """``pareto.csv`` and ``pareto.json``."""
     header, rows = pareto_rows(front, problem)
     with open(tmp / "pareto.csv", "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh)
@@ -54,12 +65,6 @@ def _write_front(tmp: Path, front, problem, recommended=None, baseline=None, con
         "space": "y = +ln(metric) for objectives maximised, -ln(metric) for objectives minimised, SI units",
         "slope": front.slope(), "solves": front.solves,
     })
-    if front.points:
-        if png is None:
-            from .figures import front_figure, render
-
-            _, png = render(front_figure(front, problem, recommended, baseline, context), svg=False)
-        (tmp / "pareto.png").write_bytes(png)
 
 
 def write_solution(solution, out_dir):
@@ -75,12 +80,15 @@ def write_pareto(front, problem, out_dir, baseline=None, painter=None):
     before the front was computed), closed here; its failure raises and nothing is written.
     """
     def fill(tmp: Path) -> None:
-        png = None
-        if painter is not None and front.points:
-            from .painter import front_plot
+        if painter is None or not front.points:
+            _write_front(tmp, front, problem, baseline=baseline)
+            return
+        from .painter import front_plot
 
-            png = painter.png(front_plot(front, problem, None, baseline, None))
-        _write_front(tmp, front, problem, baseline=baseline, png=png)
+        # The figure drawn (in the painter's child) while the tables are written here.
+        painter.start(front_plot(front, problem, None, baseline, None))
+        _write_tables(tmp, front, problem)
+        (tmp / "pareto.png").write_bytes(painter.finish())
 
     try:
         return write_atomically(out_dir, fill, merge=True)

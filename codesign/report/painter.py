@@ -119,8 +119,18 @@ class InProcessPainter:
 
         return render(draw_front(plot), svg=False)[1]
 
+    def start(self, plot: FrontPlot) -> None:
+        """Keep ``plot`` for :meth:`finish` (drawn there: nothing runs beside this process)."""
+        self._plot = plot
+
+    def finish(self) -> bytes:
+        """The PNG bytes of the plot given to :meth:`start`."""
+        return self.png(self._plot)
+
     def close(self) -> None:
         """Nothing to end."""
+
+    discard = close
 
 
 class FigureChild:
@@ -210,6 +220,19 @@ class FigureChild:
         finally:
             self._conn.close()
 
+    def discard(self) -> None:
+        """End the child at once, whatever it is doing (still importing, or waiting for a request that
+        will not come: a run that ended otherwise), and reap it."""
+        if self._proc is None:
+            return
+        proc, self._proc = self._proc, None
+        try:
+            if proc.is_alive():
+                proc.terminate()
+            proc.join(5.0)
+        finally:
+            self._conn.close()
+
 
 def _serve(conn, parent, ready, answer) -> None:
     """The child's life: the imports (``ready``), then one request answered; nothing when it is None."""
@@ -262,12 +285,26 @@ class ChildPainter:
         A child that died without a word leaves the figure to this process: the same bytes
         (tests/test_painter.py); a drawing that raised is not retried.
         """
+        self.start(plot)
+        return self.finish()
+
+    def start(self, plot: FrontPlot) -> None:
+        """Hand ``plot`` to the child, which draws it at once (beside this process's own work)."""
+        self._plot = plot
         self._child.send(plot)
+
+    def finish(self) -> bytes:
+        """The PNG bytes of the plot given to :meth:`start` (see :meth:`png`)."""
+        plot = self._plot
         return self._child.reply("drawing the front's figure", lambda: InProcessPainter().png(plot))
 
     def close(self) -> None:
         """End the child (if it still waits) and reap it."""
         self._child.close()
+
+    def discard(self) -> None:
+        """End the child at once, whatever it is doing (a run that draws no front), and reap it."""
+        self._child.discard()
 
 
 def front_painter(fork: bool | None = None):
