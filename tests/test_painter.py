@@ -169,3 +169,54 @@ def test_unused_painter_ends_its_child():
     child.close()
     assert not proc.is_alive() and proc.exitcode == 0
     child.close()  # twice: nothing more
+
+
+def _watch_children(monkeypatch):
+    """The figure children the command starts (their Process objects), recorded as they are forked."""
+    started = []
+    real = ChildPainter.__init__
+
+    def init(self):
+        real(self)
+        started.append(self._proc)
+
+    monkeypatch.setattr(ChildPainter, "__init__", init)
+    return started
+
+
+@pytest.mark.parametrize("task", ["missing", "spring"])
+def test_a_command_that_draws_no_front_ends_its_figure_child_at_once(tmp_path, monkeypatch, task):
+    """The figure's child is forked before the task is read: a task that cannot be read (exit 2), or a
+    spring's front (which draws its own figure), ends it at once (terminated, not left to finish its
+    imports), and nothing is left behind."""
+    from codesign.cli import main
+
+    monkeypatch.setenv(pareto_ends.ENV, "1")
+    started = _watch_children(monkeypatch)
+    path = tmp_path / "missing.yaml" if task == "missing" else ROOT / "problems" / "springs" / "dual_rate_spring.yaml"
+    out = tmp_path / "out"
+    code = main(["pareto", str(path), "--points", "3", "-o", str(out)])
+    assert code == (2 if task == "missing" else 0)
+    assert len(started) == 1
+    proc = started[0]
+    assert not proc.is_alive() and proc.exitcode == -15  # SIGTERM: discarded, and reaped
+    if task == "spring":
+        assert (out / "pareto.png").is_file()  # drawn by the spring front's own route
+
+
+def test_tables_are_written_while_the_child_draws(problem, front, tmp_path):
+    """``write_pareto`` hands the numbers to the child first and writes the tables meanwhile: the files
+    are the ones written in this process without a child (byte for byte)."""
+    seen = []
+
+    class Watching(ChildPainter):
+        def finish(self):
+            seen.append(sorted(p.name for p in tmp_path.rglob("*") if p.name.startswith("pareto")))
+            return super().finish()
+
+    there = write_pareto(front, problem, tmp_path / "there", painter=Watching())
+    here = write_pareto(front, problem, tmp_path / "here", painter=InProcessPainter())
+    assert seen == [["pareto.csv", "pareto.json"]]  # the tables already staged when the figure was asked for
+    for name in ("pareto.csv", "pareto.json", "pareto.png"):
+        assert (there / name).read_bytes() == (here / name).read_bytes()
+    assert (there / "pareto.png").read_bytes() == _old_route(front, problem)
