@@ -504,6 +504,7 @@ def _pareto(args, fork: bool, painter) -> int:
         from .springs_front import cli_pareto
 
         painter.discard()  # that front draws its own figure
+        _started()
         return cli_pareto(args, problem, _checked_output(args, _FRONT_FILES))
     out = _checked_output(args, _FRONT_FILES)
     forked = {"parallel_ends": fork}  # the ends after the first in a forked child (codesign.pareto_ends)
@@ -511,6 +512,7 @@ def _pareto(args, fork: bool, painter) -> int:
         from .robust_front import robust_front as pareto_front
 
         forked = {}
+    _started()  # the modules and the task are in: the collector resumes for the front's own garbage
     front = pareto_front(problem, objectives=args.objectives, points=args.points,
                          progress=_Progress("Pareto front"), **forked)
     try:
@@ -605,6 +607,8 @@ def _main(argv):
     handler = {"validate": _cmd_validate, "analyze": _cmd_analyze, "solve": _cmd_solve,
                "pareto": _cmd_pareto, "simulate": _cmd_simulate, "sweep": _cmd_sweep,
                "schema": _cmd_schema}[args.command]
+    if args.command != "pareto":  # it ends the pause itself, once its task is read (_pareto)
+        _started()
     try:
         code = handler(args)
         sys.stdout.flush()  # a closed pipe shows here, not at exit
@@ -638,6 +642,28 @@ def _main(argv):
 #: (the peak memory of a solve, a front and a sweep was unchanged).
 GC_THRESHOLDS = (700, 10, 100)
 
+#: Whether the command's own process has its cyclic collector paused for its start (:func:`_entry`).
+_START = {"paused": False}
+
+
+def _started() -> None:
+    """The command's imports (and, for ``pareto``, its task) are in: end the collector's start-up pause.
+
+    While a command imports its modules (numpy, pydantic's models, CasADi, the report's modules) nearly
+    every object it makes lives until the exit, and the collector's young generations, run every 700
+    allocations, found nothing to free: 200 of them and 20 of the middle generation, 0.05–0.1 s of CPU
+    before ``codesign pareto`` computed anything.  So :func:`_entry` pauses the collector, and here what
+    the start made is frozen (:func:`gc.freeze`: never scanned again; 500 unreachable objects, tens of
+    kB, stay with it) and the collector resumes for the run's own garbage, as before.  A no-op where
+    nothing was paused (``main()`` called in-process, or a second call).
+    """
+    import gc
+
+    if _START["paused"]:
+        _START["paused"] = False
+        gc.freeze()
+        gc.enable()
+
 
 def _entry() -> None:
     import atexit
@@ -645,6 +671,9 @@ def _entry() -> None:
     import signal
 
     gc.set_threshold(*GC_THRESHOLDS)  # the process is the command's own (main() called in-process is not)
+    if gc.isenabled():  # paused until the command's imports are in (_started)
+        gc.disable()
+        _START["paused"] = True
     try:
         code = main()
         # The run is over: a late Ctrl-C, or the KeyboardInterrupt CasADi left pending and
