@@ -14,8 +14,11 @@ raised in the parent as :class:`FigureProcessError` inside the results writer, w
 commits nothing (:func:`codesign.report.files.write_atomically`); a child that died without a
 word (killed, out of memory) leaves the figure to the parent, which draws the same bytes.  The
 child ignores Ctrl-C (the parent handles it), dies with its parent and ends when its pipe
-closes, so it never outlives the command.  Where ``fork`` is not the platform's own (anything
-but Linux), with ``CODESIGN_FORK=0``, or with no core free (the load average; see
+closes, so it never outlives the command.  ``codesign pareto`` forks it first, before it reads its
+task, with its cyclic collector still paused for the start (:func:`codesign.cli._started`): the
+child's imports and its one figure then run without it, as a short-lived process may; a run that
+draws no front ends it at once (:meth:`ChildPainter.discard`).  Where ``fork`` is not the platform's
+own (anything but Linux), with ``CODESIGN_FORK=0``, or with no core free (the load average; see
 :func:`codesign.pareto_ends.worth_forking`), the figure is drawn in the parent, as before.
 
 :class:`FigureChild` is that machinery on its own (a child that imports, then answers one
