@@ -653,10 +653,9 @@ def _started() -> None:
     every object it makes lives until the exit, and the collector's young generations, run every 700
     allocations, found nothing to free: in ``codesign pareto`` about 100 of them and 9 of the middle
     generation before the front, 0.03–0.05 s of CPU (on a busy machine).  So :func:`_entry` pauses the
-    collector, and here what
-    the start made is frozen (:func:`gc.freeze`: never scanned again; 500 unreachable objects, tens of
-    kB, stay with it) and the collector resumes for the run's own garbage, as before.  A no-op where
-    nothing was paused (``main()`` called in-process, or a second call).
+    collector, and here what the start made is frozen (:func:`gc.freeze`: never scanned again; 500
+    unreachable objects, tens of kB, stay with it) and the collector resumes for the run's own garbage,
+    as before.  A no-op where nothing was paused (``main()`` called in-process, or a second call).
     """
     import gc
 
