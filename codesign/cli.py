@@ -494,7 +494,9 @@ def _cmd_pareto(args) -> int:
     if problem.tolerances:  # issue 14: a front of worst-case metrics
         from .robust_front import robust_front as pareto_front
 
-        forked = {}
+        # Its scenarios come from the task's robust solve, whose GPs go to a sizing child as in
+        # ``solve`` (a plain front needs no GP); each round's later ends and upper half still fork.
+        sizing_child.start(fork)
     painter = front_painter(fork)  # matplotlib's import in a child while the front is solved
     try:
         front = pareto_front(problem, objectives=args.objectives, points=args.points,

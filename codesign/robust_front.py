@@ -101,7 +101,7 @@ def _to_y(values, senses) -> np.ndarray:
 def robust_front(problem: Problem, objectives: Sequence[str] | None = None, points: int | None = None,
                  progress=None, hold: Mapping[str, float] | None = None, start: Mapping[str, float] | None = None,
                  include=None, scenarios: Sequence[Mapping[str, float]] | None = None,
-                 samples: int = FRONT_SAMPLES, seed: int = 0) -> ParetoFront:
+                 samples: int = FRONT_SAMPLES, seed: int = 0, parallel_ends: bool = False) -> ParetoFront:
     """The front of worst-case metrics of a task with tolerances (module docstring).
 
     Parameters
@@ -116,6 +116,10 @@ def robust_front(problem: Problem, objectives: Sequence[str] | None = None, poin
         Box coordinates to start from; by default those of :func:`codesign.robust.solve` of the task.
     samples : int
         Interior samples of each point's check.
+    parallel_ends : bool
+        Each round's front with its later ends and the upper half of its ε-chain in a forked child
+        (:func:`codesign.pareto.pareto_front`'s ``parallel_ends``: the same numbers to the bit), for a
+        command's own process (``codesign pareto``); a front with ``start`` is solved in one process.
 
     Returns
     -------
@@ -134,7 +138,8 @@ def robust_front(problem: Problem, objectives: Sequence[str] | None = None, poin
     box = robust.box_points(base, samples, seed)
     solves = 0
     for k in range(ROUNDS):
-        front = pareto_front(replace(base, scenarios=tuple(scen)), objectives, points, progress, hold, start)
+        front = pareto_front(replace(base, scenarios=tuple(scen)), objectives, points, progress, hold, start,
+                             parallel_ends=parallel_ends)
         solves += front.solves
         checked, added = [], False
         # Every point on the box and on the scenarios, in one batch (each point's figures its own).
