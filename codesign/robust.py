@@ -326,10 +326,23 @@ def _nominal_coord(t) -> float:
     return min(max((1.0 - t.lower) / (t.upper - t.lower), 0.0), 1.0)
 
 
+def _preload() -> None:
+    """Import what the box checks import on first use, before the nominal solve (issue 17).
+
+    :func:`clopper_pearson` imports :mod:`scipy.special` (0.2–0.25 s of CPU).  Where cvxpy is imported
+    here it came with cvxpy; with the GPs in a sizing child (:mod:`codesign.sizing_child`) the first
+    check after the solve imported it, on the command's critical path.  Imported now, it runs while the
+    nominal solve would wait for the child's first GP (its import of cvxpy); it is imported either way.
+    """
+    import scipy.special  # noqa: F401
+
+
 def _worst_case(problem: Problem, solve_fn, seed: int, nominal=None, start=None):
     """The cutting-plane loop of ``worst_case`` (module docstring), from ``start`` scenarios if given.
 
     Returns (solution, nominal solution, scenarios, converged)."""
+    if nominal is None:
+        _preload()
     nominal = nominal if nominal is not None else solve_fn(replace(problem, scenarios=()))
     if nominal.status != "optimal":
         return nominal, nominal, (), True
