@@ -138,8 +138,14 @@ def robust_front(problem: Problem, objectives: Sequence[str] | None = None, poin
     box = robust.box_points(base, samples, seed)
     solves = 0
     for k in range(ROUNDS):
-        front = pareto_front(replace(base, scenarios=tuple(scen)), objectives, points, progress, hold, start,
-                             parallel_ends=parallel_ends)
+        on = replace(base, scenarios=tuple(scen))
+        # From a known design the multi-start's starts are seldom read: found only if they are.
+        solver = _deferred_solver(on, objectives) if start is not None else None
+        try:
+            front = pareto_front(on, objectives, points, progress, hold, start, solver=solver,
+                                 parallel_ends=parallel_ends)
+        except _NoStarts:  # the one-process route's front solver would have been None: its answer
+            front = pareto_front(on, objectives, points, progress, hold, start, parallel_ends=parallel_ends)
         solves += front.solves
         checked, added = [], False
         # Every point on the box and on the scenarios, in one batch (each point's figures its own).
@@ -180,6 +186,90 @@ def robust_front(problem: Problem, objectives: Sequence[str] | None = None, poin
     recommended = order.index(offered) if offered is not None and offered in order else None
     return ParetoFront(problem.name, objectives, senses, pts, reference, hypervolume(yk, reference), solves,
                        tuple(hold or ()), recommended)
+
+
+#: Whether a front with a ``start`` defers its solver's multi-start starts until they are read
+#: (:func:`_deferred_solver`).  False only to check against the solver built as
+#: :func:`codesign.pareto.pareto_front` builds it (``tests/test_robust_front_fork.py``): the same fronts to the bit.
+DEFER_STARTS = True
+
+
+class _NoStarts(Exception):
+    """The deferred starts found the task infeasible: :func:`codesign.pareto.front_solver` would have
+    returned None, and the front is the one :func:`codesign.pareto.pareto_front` gives then."""
+
+
+class _Centre:
+    """A sizing as :class:`codesign.pareto._FrontSolver` reads one: feasible, its start the GP-free centre."""
+
+    feasible = True
+
+    def __init__(self, start):
+        self.start = start
+
+
+class _DeferredStarts(Sequence):
+    """A front solver's multi-start starts, found when first read, as its constructor finds them without
+    a sizing: the centre replaced by the NLP's feasibility point (:func:`codesign.pareto._nlp_start`),
+    or the GP's hypercube should that fail.
+
+    They are found on the refinement slots the solver had when built (the constructor's), and what the
+    feasibility solves leave on the NLP (slots, solve count, bound multipliers) is put back, so every
+    later solve sees what it sees when the constructor found them: the front is the same to the bit.
+    A front from a known design (the report's, from the recommendation) never reads them unless a
+    solve from that design fails: the feasibility phase (0.1–0.2 s on the toleranced knee) is skipped.
+    """
+
+    def __init__(self, fs, problem: Problem, centre_starts):
+        self._fs, self._problem, self._centre = fs, problem, list(centre_starts)
+        self._slots = {k: v.copy() for k, v in fs.nlp.extra.items()}
+        self._found = None
+
+    def _starts(self) -> list:
+        if self._found is None:
+            from .optimize import _starts
+            from .pareto import _nlp_start
+            from .sizing import size
+
+            nlp = self._fs.nlp
+            kept = (nlp.extra, nlp.solves, getattr(nlp, "last_lam_x", None))
+            nlp.extra = {k: v.copy() for k, v in self._slots.items()}
+            try:
+                x = _nlp_start(self._problem, nlp, self._centre)
+                if x is not None:
+                    found = [x] + self._centre[1:]
+                else:
+                    sizing = size(self._problem)
+                    if not sizing.feasible:
+                        raise _NoStarts()
+                    found = _starts(nlp, sizing)
+            finally:
+                nlp.extra, nlp.solves = kept[0], kept[1]
+                if kept[2] is not None:
+                    nlp.last_lam_x = kept[2]
+            self._found = found
+        return self._found
+
+    def __len__(self) -> int:
+        return len(self._starts())
+
+    def __getitem__(self, i):
+        return self._starts()[i]
+
+
+def _deferred_solver(problem: Problem, objectives):
+    """:func:`codesign.pareto.front_solver` of ``problem`` as :func:`codesign.pareto.pareto_front` builds
+    it (no sizing: the centre's references), its starts deferred (:class:`_DeferredStarts`); None where
+    not :data:`DEFER_STARTS` or the centre gives no usable reference (then the constructor asks the GP)."""
+    from .pareto import _centre, front_solver
+
+    if not DEFER_STARTS:
+        return None
+    fs = front_solver(problem, objectives, sizing=_Centre(_centre(problem)))
+    if fs is None or not all(math.isfinite(v.required) and v.required > 0.0 for v in fs.virtual):
+        return None
+    fs.starts = _DeferredStarts(fs, problem, fs.starts)
+    return fs
 
 
 def _robust_scenarios(problem: Problem):
