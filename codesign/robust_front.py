@@ -18,6 +18,11 @@ and checks the result:
 * value each point by its objectives' worst over the checked points, then the
   non-dominated filter and the hypervolume on those values.
 
+Speed (issue 17), each route the same numbers to the bit: ``codesign pareto`` solves each round's
+front with its later ends and upper half in a forked child (``parallel_ends``); a front from a known
+design (the report's two) finds its solver's multi-start starts only if a solve from that design
+fails (:data:`DEFER_STARTS`), skipping the feasibility phase that finds them.
+
 Sweeps call :func:`codesign.robust.solve` per point (cutting planes per point);
 :func:`choose_parts_robust` ranks catalog parts on the scenarios of the
 continuous robust design and refines the chosen one's by cutting planes.
@@ -43,7 +48,7 @@ from .pareto import (
 )
 from .spec import Problem, Requirement
 
-__all__ = ["FRONT_SAMPLES", "ROUNDS", "choose_parts_robust", "robust_front", "solution_front_parts", "solution_fronts", "worst_objectives",
+__all__ = ["DEFER_STARTS", "FRONT_SAMPLES", "ROUNDS", "choose_parts_robust", "robust_front", "solution_front_parts", "solution_fronts", "worst_objectives",
            "worst_objectives_many"]
 
 #: Interior samples of each front point's check (besides every vertex).
