@@ -266,12 +266,18 @@ def _deferred_solver(problem: Problem, objectives):
     """:func:`codesign.pareto.front_solver` of ``problem`` as :func:`codesign.pareto.pareto_front` builds
     it (no sizing: the centre's references), its starts deferred (:class:`_DeferredStarts`); None where
     not :data:`DEFER_STARTS` or the centre gives no usable reference (then the constructor asks the GP)."""
+    from .metrics import Design, evaluate
     from .pareto import _centre, front_solver
 
     if not DEFER_STARTS:
         return None
-    fs = front_solver(problem, objectives, sizing=_Centre(_centre(problem)))
-    if fs is None or not all(math.isfinite(v.required) and v.required > 0.0 for v in fs.virtual):
+    centre = _centre(problem)
+    # The constructor's references, as it takes them: where one is unusable it asks the GP instead.
+    at = evaluate(problem, Design.from_mapping(centre))
+    if not all(math.isfinite(r) and r > 0.0 for r in (float(at.metrics[OBJECTIVES[o][0]]) for o in objectives)):
+        return None
+    fs = front_solver(problem, objectives, sizing=_Centre(centre))
+    if fs is None:
         return None
     fs.starts = _DeferredStarts(fs, problem, fs.starts)
     return fs
