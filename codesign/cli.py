@@ -511,7 +511,9 @@ def _pareto(args, fork: bool, painter) -> int:
     if problem.tolerances:  # issue 14: a front of worst-case metrics
         from .robust_front import robust_front as pareto_front
 
-        forked = {}
+        # Its scenarios come from the task's robust solve, whose GPs go to a sizing child as in
+        # ``solve`` (a plain front needs no GP); each round's later ends and upper half still fork.
+        sizing_child.start(fork)
     _started()  # the modules and the task are in: the collector resumes for the front's own garbage
     front = pareto_front(problem, objectives=args.objectives, points=args.points,
                          progress=_Progress("Pareto front"), **forked)
