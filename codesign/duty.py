@@ -69,6 +69,7 @@ __all__ = [
     "nlp_rows",
     "fft_pays",
     "synthesis_rows",
+    "error_harmonics",
     "SMOOTHING",
 ]
 
@@ -362,6 +363,48 @@ def _synthesis_function(H: int, n: int, m: int):
     return fn
 
 
+def error_harmonics(c, F, X, sym):
+    """``(1 − T(jc/ω_o))·(F + k_s X)`` in real and imaginary parts (CasADi vectors), one element per
+    harmonic: the tracking error's series (eq 13 on ``k_s x_p``'s series, see the module docstring).
+
+    Parameters
+    ----------
+    c : numpy.ndarray
+        The harmonics' angular frequencies (rad/s, ≥ 0).
+    F, X : numpy.ndarray
+        Complex series (constants) of the force and of the position, any common factor folded in.
+    sym : mapping
+        CasADi expressions ``k_s, kappa, I, V, omega_o``.
+
+    ``1 − T = −W²(V + jW)/((V + jW)(jW)² + κV jW + κIV)`` at ``W = c/ω_o`` is written with its numerator
+    and denominator times ``ω_o³``, so that each harmonic is a few operations on four scalars made
+    once, ``p = Vω_o``, ``q = κIVω_o³``, ``r = κVω_o²`` and ``κVω_o³(V − I)``:
+
+        ``1 − T = −c²(p + jc) / (q − c²p + jc(r − c²))``,  ``Im(1 − T) = c³κVω_o³(V − I)/|den|²``.
+
+    The same function as :func:`_sensitivity`'s ``1 − T`` (which goes through ``T``, losing the digits
+    of ``1 − T`` where the loop tracks well), at about half of its expression graph per harmonic, so
+    of the NLP's Jacobian and Hessian (issue 17).
+    """
+    import casadi as ca
+
+    k_s, kappa, I, V, omega = (sym[k] for k in ("k_s", "kappa", "I", "V", "omega_o"))
+    c = np.asarray(c, dtype=float)
+    C, C2 = ca.DM(c), ca.DM(c**2)
+    p = V * omega
+    r = kappa * V * omega**2
+    q = I * r * omega
+    m = r * omega * (V - I)
+    den_re = q - C2 * p
+    den_im = C * (r - C2)
+    mag2 = den_re**2 + den_im**2
+    num_re = -C2 * (p * den_re + C * den_im)  # Re(−c²(p + jc)·conj(den))
+    num_im = ca.DM(c**3) * m  # Im of the same: c³(pr − q), the c⁵p terms cancelled by hand
+    Yr = ca.DM(np.real(F)) + k_s * ca.DM(np.real(X))
+    Yi = ca.DM(np.imag(F)) + k_s * ca.DM(np.imag(X))
+    return (num_re * Yr - num_im * Yi) / mag2, (num_re * Yi + num_im * Yr) / mag2
+
+
 def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoothing: float = SMOOTHING):
     """Rows ``g ≥ 0`` of one duty requirement, each meaning ``ln margin ≥ level``.
 
@@ -412,20 +455,21 @@ def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoot
         # load resists.  Where v is that small so is Q²: the row then only asks
         # |F| < P_s A.
         eps = smoothing * float(np.max(np.abs(xdot))) + 1e-300
-        rows = []
         scale = (required * ca.exp(level)) ** 2
-        for xd, Fd, f in zip(xdot, Fdot, F):
-            v = xd + Fd / k_s  # the piston's speed, Q over the area of its direction
-            if smoothing > 0:
-                s = ca.tanh((v + 10.0 * eps * math.copysign(1.0, f)) / eps)
-                # A single rod's area steps at v = 0; 10 ε into the extending half, so that
-                # a slow piston counts the annulus's (higher) load pressure, as it errs above.
-                area = A_ret + (A - A_ret) * 0.5 * (1.0 + ca.tanh((v - 10.0 * eps) / eps)) if single else A
-            else:
-                s = ca.if_else(v * f < 0, ca.sign(v), 1.0)
-                area = ca.if_else(v >= 0, A, A_ret) if single else A
-            rows.append(1.0 - s * f / (P_s * area) - scale * (area * v) ** 2 / Q_o**2)
-        return rows
+        # Every sample at once, as vectors: the same operations on the same operands as one row at a
+        # time (so the same values to the bit), written by a few calls instead of some 2000 (issue 17).
+        f = ca.DM(F)
+        v = ca.DM(xdot) + ca.DM(Fdot) / k_s  # the piston's speed, Q over the area of its direction
+        if smoothing > 0:
+            s = ca.tanh((v + ca.DM(10.0 * eps * np.copysign(1.0, F))) / eps)
+            # A single rod's area steps at v = 0; 10 ε into the extending half, so that
+            # a slow piston counts the annulus's (higher) load pressure, as it errs above.
+            area = A_ret + (A - A_ret) * 0.5 * (1.0 + ca.tanh((v - 10.0 * eps) / eps)) if single else A
+        else:
+            s = ca.if_else(v * f < 0, ca.sign(v), 1.0)
+            area = ca.if_else(v >= 0, A, A_ret) if single else A
+        rows = 1.0 - s * f / (P_s * area) - scale * (area * v) ** 2 / Q_o**2
+        return [rows[k] for k in range(rows.numel())]
     if metric == "duty_mean_power":
         eps = smoothing * float(np.max(np.abs(xdot))) + 1e-300
         v = ca.DM(xdot) + ca.DM(Fdot) / k_s
@@ -436,21 +480,20 @@ def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoot
         return [ln_req - ca.log(power) - level]
     if metric == "duty_tracking_error":
         Fh, Xh, w, n, w1 = _harmonics(cycle)
-        Omega = ca.DM(w1 * np.arange(Fh.size)) / sym["omega_o"]
-        Sr, Si = _sensitivity(sym["kappa"], sym["I"], sym["V"], Omega)
-        Yr = ca.DM(Fh.real) + k_s * ca.DM(Xh.real)
-        Yi = ca.DM(Fh.imag) + k_s * ca.DM(Xh.imag)
-        re, im = Sr * Yr - Si * Yi, Sr * Yi + Si * Yr  # E = (1 − T)·Y, eq 13 on k_s x_p's series
-        if fft_pays(n):
+        fft = fft_pays(n)
+        # e_k/max|F|: the peak force, and the FFT's weights w_h/n (the matrices of _synthesis carry
+        # their own), folded into the series' constants rather than applied to the expressions.
+        weight = (w / n if fft else 1.0) / peak_force
+        re, im = error_harmonics(w1 * np.arange(Fh.size), weight * Fh, weight * Xh, sym)
+        if fft:
             # irfft's sum (the synthesis C, S of _synthesis) as a radix-2 FFT: a fraction of the
             # matrix products' expression graph, so of the NLP's Jacobian and Hessian (issue 17).
-            e = synthesis_rows((w / n) * re, (w / n) * im, n, cycle.time.size)
+            e = synthesis_rows(re, im, n, cycle.time.size)
         else:
             C, S = _synthesis(cycle)
             e = ca.mtimes(ca.DM(C), re) + ca.mtimes(ca.DM(S), im)
             e = [e[k] for k in range(e.numel())]
         # |e_k| ≤ bound e^(−level) as two rows, ± e_k: exact and smooth.
         bound = required * ca.exp(-level)
-        e = [v / peak_force for v in e]
         return [bound - v for v in e] + [bound + v for v in e]
     raise ValueError(f"no duty row for the metric '{metric}'")
