@@ -282,12 +282,12 @@ def _cmd_solve(args) -> int:
     from . import load_problem
 
     problem = load_problem(args.problem)
-    sizing_child.start()  # the GPs' cvxpy in a child beside this process, where a core is free (issue 17)
-    if problem.spring is not None:  # a nonlinear spring: its operating forces (issue 16)
+    if problem.spring is not None:  # a nonlinear spring: its operating forces (issue 16); its own children
         from .report.spring_section import report_files
         from .springs_solve import cli_solve
 
         return cli_solve(args, problem, _checked_output(args, report_files()))
+    sizing_child.start()  # the GPs' cvxpy in a child beside this process, where a core is free (issue 17)
     out = _checked_output(args, ["design.json"] if args.no_report else _report_files())
     painter = _report_painter(args, problem)  # the figures' child: matplotlib imported there while we solve
     try:

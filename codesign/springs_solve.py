@@ -42,6 +42,9 @@ from .springs_analysis import (
     analyze_profiles,
 )
 
+# The best linear spring of the same task lives in codesign.springs_linear; its names are this module's too.
+from .springs_linear import LinearAhead, linear_ahead, linear_comparison, linear_problem
+
 __all__ = [
     "DENSE_FORCES",
     "SPRING_FREE",
@@ -50,6 +53,7 @@ __all__ = [
     "analyze_profile",
     "analyze_profiles",
     "linear_comparison",
+    "linear_problem",
     "profile_parameters",
     "solve_profile",
     "summary_lines",
@@ -222,7 +226,7 @@ _HOLD = 1e-5  # ln margin an earlier stage's level may give back (SLSQP's own to
 
 
 def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: int = 1,
-                  compare: bool = True) -> ProfileSolution:
+                  compare: bool = True, ahead: LinearAhead | None = None) -> ProfileSolution:
     """The leximin of weighted log-margins over the profile and the design (module docstring).
 
     The first stage maximises the smallest weighted log-margin ``t`` (SLSQP from ``starts``
@@ -230,7 +234,8 @@ def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: i
     later stage holds the requirements whose rows carry SLSQP's multipliers at their level and
     maximises the next, as :func:`codesign.leximin.leximin` does for a linear spring.  A later
     stage is kept only when the exact dense check still meets every requirement and holds
-    every earlier level.
+    every earlier level.  ``compare``: add the best linear spring (:func:`linear_comparison`),
+    taken from ``ahead`` (:func:`codesign.springs_linear.linear_ahead`) when it was started there.
     """
     from .leximin import Stage, leximin
 
@@ -301,46 +306,10 @@ def solve_profile(problem: Problem, *, starts: int = 5, rounds: int = 3, seed: i
     forces = {r.name: tuple(springs.operating_forces(problem, a.values, a.profile, r, extra.get(r.name, ())))
               for r in problem.requirements}
     status = "optimal" if a.feasible else "infeasible"
-    linear = linear_comparison(problem) if compare else None
+    linear = (ahead.value(problem) if ahead is not None else linear_comparison(problem)) if compare else None
     solver = {"method": "SLSQP", "runs": record["runs"], "converged": record["converged"], "rounds": used,
               "stage_levels": stages_kept, "stages": stages}
     return ProfileSolution(problem, status, a, _levels(problem, a), forces, linear, solver)
-
-
-def linear_problem(problem: Problem) -> Problem:
-    """The same task with a linear spring anywhere in the profile's span of rates."""
-    spring = problem.spring
-    if spring["type"] == "dual_rate":
-        lo = springs.series_rate(spring["soft_rate"][0], spring["stiff_rate"][0])
-        hi = spring["stiff_rate"][1]
-    else:
-        prof = springs.Profile("table", forces=spring["forces"], deflections=spring["deflections"])
-        ks = [prof.stiffness(f) for f in np.linspace(0.0, prof.forces[-1], 200)]
-        lo, hi = min(ks), max(ks)
-    rate = Parameter("spring_rate", lo, hi, f"{lo:.4g} … {hi:.4g} N/m (the profile's span)")
-    params = tuple(rate if p.name == "spring_rate" else p for p in problem.parameters)
-    reqs = tuple(dataclasses.replace(r, forces=None) for r in problem.requirements)
-    return dataclasses.replace(problem, parameters=params, requirements=reqs, spring=None)
-
-
-def linear_comparison(problem: Problem) -> dict:
-    """The best linear spring's leximin on the same task, or ``"infeasible"``."""
-    from .optimize import solve
-
-    linear = linear_problem(problem)
-    # Only the verdict and the closest design are read here, not the relaxations (each re-solved, about
-    # half of this solve); where the closest design comes from a relaxation, they are computed after all.
-    sol = solve(linear, diagnose=False)
-    if sol.status != "optimal" and sol.analysis is None:
-        sol = solve(linear)
-    out = {"status": sol.status, "leximin": list(sol.leximin) if sol.status == "optimal" else "infeasible"}
-    if sol.analysis is not None:
-        out["spring_rate"] = sol.analysis.design.spring_rate
-        if sol.status != "optimal":
-            logs = [math.log(m.margin) if m.margin and m.margin > 0 else _FLOOR
-                    for m in sol.analysis.requirements.values()]
-            out["closest_smallest_log_margin"] = min(logs)
-    return out
 
 
 #: Requirements whose metric does not involve the spring (stall force P_s A, no-load speed, the power
@@ -391,9 +360,9 @@ def summary_lines(sol: ProfileSolution) -> list[str]:
     return lines
 
 
-def _catalog_solve(problem: Problem):
+def _catalog_solve(problem: Problem, ahead: LinearAhead | None = None):
     """The best stack of catalog parts (its solution and the terminal's lines), or the continuous profile's
-    solution marked infeasible when no stack serves."""
+    solution marked infeasible when no stack serves; the linear comparison from ``ahead`` when given."""
     from .springs_catalog import choose_stages
 
     best, outcomes = choose_stages(problem)
@@ -401,7 +370,7 @@ def _catalog_solve(problem: Problem):
     count = f"({len(outcomes)} combinations of a softer and a stiffer stage: {solved} solved, " \
             f"{len(outcomes) - solved} outside the task's ranges)"
     if best is None:
-        sol = solve_profile(problem)
+        sol = solve_profile(problem, ahead=ahead)
         parts = {"chosen": False, "continuous_status": sol.status,
                  "combinations": {"total": len(outcomes), "solved": solved}}
         return dataclasses.replace(sol, status="infeasible", parts=parts), [
@@ -411,7 +380,8 @@ def _catalog_solve(problem: Problem):
              for name, st in (("soft_stage", best.soft), ("stiff_stage", best.stiff))}
     parts["combinations"] = {"total": len(outcomes), "solved": solved}
     parts["chosen"] = True
-    sol = dataclasses.replace(best.solution, problem=problem, linear=linear_comparison(problem), parts=parts)
+    linear = ahead.value if ahead is not None else linear_comparison
+    sol = dataclasses.replace(best.solution, problem=problem, linear=linear(problem), parts=parts)
     return sol, [f"  parts: soft stage {best.soft.label()} (solid at {best.soft.solid_force:.4g} N), stiff stage "
                  f"{best.stiff.label()} " + count]
 
@@ -421,17 +391,23 @@ def cli_solve(args, problem: Problem, out) -> int:
     figures unless ``--no-report`` (:func:`codesign.report.spring_section.write_spring_report`); exit 0 or 3."""
     import json
 
+    from . import sizing_child
     from .report.report_painter import InProcessReportPainter, report_painter
     from .report.spring_section import eased_by, write_spring_report
 
+    # The best linear spring, the one solve here with a GP, in a child beside the profile's SLSQP; without
+    # that child, its GP in the command's sizing child (both where a core is free; issue 17).
+    ahead = linear_ahead(problem)
+    if ahead is None:
+        sizing_child.start()
     # The figures' child: matplotlib imported there while the profile is solved (issue 17).
     painter = InProcessReportPainter() if args.no_report else report_painter(problem)
     try:
         stack_lines = []
         if (problem.catalog or {}).get("springs"):  # the two stages from catalog parts
-            sol, stack_lines = _catalog_solve(problem)
+            sol, stack_lines = _catalog_solve(problem, ahead)
         else:
-            sol = solve_profile(problem)
+            sol = solve_profile(problem, ahead=ahead)
         simulation = None
         if getattr(args, "simulate", False) and not args.no_report and sol.status == "optimal":
             from .springs_sim import report_parts, simulate_profile
@@ -440,6 +416,8 @@ def cli_solve(args, problem: Problem, out) -> int:
         out = write_spring_report(sol, out, args.no_report, simulation, painter=painter)
     finally:
         painter.close()
+        if ahead is not None:
+            ahead.cancel()
     if args.json:
         print(json.dumps(sol.to_json(), indent=2, allow_nan=False))
     else:
