@@ -29,6 +29,15 @@ __all__ = [
     "write_spring_report",
 ]
 
+#: Each figure's subplot margins, as ``tight_layout`` finds them for problems/springs/dual_rate_spring.yaml's
+#: design: fixed, because that layout pass (a draw of every tick label) cost as much as drawing the figure
+#: (about 0.25 s of a report's 0.55 s of drawing, issue 17), as for the other report figures.  A wider label
+#: goes past the canvas edge and is kept: the saved figure is cropped to what is drawn (codesign.report.canvas).
+_MARGINS = {"spring_profile": {"left": 0.08278664465838946, "right": 0.985, "bottom": 0.15077974295910493,
+                               "top": 0.906523569023569, "wspace": 0.17897570395857518},
+            "spring_margins": {"left": 0.1214471867108586, "right": 0.9807142857142858,
+                               "bottom": 0.14284396701388888, "top": 0.9114433811802234}}
+
 #: Figure name → caption.
 FIGURES = {
     "spring_profile": "The spring: force against deflection, and the local stiffness k(F) = dF/dδ the force "
@@ -266,7 +275,7 @@ def profile_figure(sol):
     ax[0].set(xlabel="deflection (mm)", ylabel="force (N)", title="force–deflection")
     ax[1].plot(F, [prof.stiffness(f) / 1e3 for f in F], color="#2ca02c")
     ax[1].set(xlabel="force (N)", ylabel="k(F) (kN/m)", title="local stiffness", yscale="log")
-    fig.tight_layout()
+    fig.subplots_adjust(**_MARGINS["spring_profile"])
     return fig
 
 
@@ -289,7 +298,7 @@ def margins_figure(sol):
     ax.set(xlabel="operating force (N)", ylabel="margin (≥ 1: met)", title="margins against operating force",
            yscale="log")
     ax.legend(fontsize=7)
-    fig.tight_layout()
+    fig.subplots_adjust(**_MARGINS["spring_margins"])
     return fig
 
 
