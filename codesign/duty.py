@@ -38,10 +38,13 @@ flow-margin row at every sample.  This module is compute only.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
+
+# The tracking error's FFT lives in codesign.duty_fft; its names are this module's too.
+from .duty_fft import fft_pays, synthesis_rows
 
 # The cycle itself and its file live in codesign.duty_file; they are this module's public names too.
 from .duty_file import (
@@ -54,23 +57,23 @@ from .duty_file import (
 )
 
 __all__ = [
-    "CycleError",
-    "DutyCycle",
-    "DutyResult",
+    "CLOSURE_TOLERANCE",
     "DUTY_METRIC_KEYS",
     "DUTY_REQUIREMENTS",
     "MIN_SAMPLES",
-    "CLOSURE_TOLERANCE",
-    "read_cycle",
-    "make_cycle",
-    "direction_areas",
-    "analyze_cycle",
-    "duty_metrics",
-    "nlp_rows",
-    "fft_pays",
-    "synthesis_rows",
-    "error_harmonics",
     "SMOOTHING",
+    "CycleError",
+    "DutyCycle",
+    "DutyResult",
+    "analyze_cycle",
+    "direction_areas",
+    "duty_metrics",
+    "error_harmonics",
+    "fft_pays",
+    "make_cycle",
+    "nlp_rows",
+    "read_cycle",
+    "synthesis_rows",
 ]
 
 DUTY_METRIC_KEYS = (
@@ -254,113 +257,6 @@ def duty_metrics(cycle: DutyCycle, params: Mapping[str, float]) -> dict[str, flo
 # ---------------------------------------------------------------------------
 # The same, as smooth rows of the co-design NLP (CasADi).
 # ---------------------------------------------------------------------------
-
-
-def _cmul(a, b):
-    """``a·b`` of complex ``(re, im)`` pairs, ``None`` a structural zero (no expression made for it)."""
-    if a is None or b is None:
-        return None
-    return a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0]
-
-
-def _cadd(a, b, sign=1.0):
-    if b is None:
-        return a
-    if a is None:
-        return b if sign > 0 else (-b[0], -b[1])
-    return (a[0] + b[0], a[1] + b[1]) if sign > 0 else (a[0] - b[0], a[1] - b[1])
-
-
-def _twiddle(k: int, n: int):
-    """``e^{2πik/n}``, exact at the quarter turns (a constant 1 or 0 makes no expression)."""
-    q, r = divmod(4 * k, n)
-    if r == 0:
-        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[q % 4]
-    return math.cos(2.0 * math.pi * k / n), math.sin(2.0 * math.pi * k / n)
-
-
-def _times_constant(a, c):
-    """``a·c``, ``c`` a constant complex pair; the quarter turns without arithmetic."""
-    if a is None:
-        return None
-    if c == (1.0, 0.0):
-        return a
-    if c == (-1.0, 0.0):
-        return -a[0], -a[1]
-    if c == (0.0, 1.0):
-        return -a[1], a[0]
-    if c == (0.0, -1.0):
-        return a[1], -a[0]
-    return a[0] * c[0] - a[1] * c[1], a[0] * c[1] + a[1] * c[0]
-
-
-def _idft(y: list) -> list:
-    """``Y_k = Σ_j y_j e^{2πijk/N}`` of complex pairs (``None`` zero): radix 2 while ``N`` is even,
-    the plain sum at an odd length."""
-    N = len(y)
-    if N == 1:
-        return list(y)
-    if N % 2:
-        out = []
-        for k in range(N):
-            acc = None
-            for j, v in enumerate(y):
-                acc = _cadd(acc, _times_constant(v, _twiddle(j * k % N, N)))
-            out.append(acc)
-        return out
-    even, odd = _idft(y[0::2]), _idft(y[1::2])
-    out = [None] * N
-    for k in range(N // 2):
-        t = _times_constant(odd[k], _twiddle(k, N))
-        out[k], out[k + N // 2] = _cadd(even[k], t), _cadd(even[k], t, -1.0)
-    return out
-
-
-def fft_pays(n: int) -> bool:
-    """Whether :func:`synthesis_rows` beats the matrices for ``n`` points: its odd factor, summed
-    plainly at the FFT's base, is small (every power of two; 60 = 4·15 still pays, 2·149 does not)."""
-    odd = n
-    while odd % 2 == 0 and odd > 1:
-        odd //= 2
-    return n >= 4 and odd <= 16
-
-
-def synthesis_rows(re, im, n: int, m: int) -> list:
-    """``e_k = Re Σ_h (re_h + i im_h) e^{2πikh/n}`` for ``k < m``: the real inverse transform of
-    weighted rfft coefficients (:func:`_synthesis`'s ``C @ re + S @ im``) as a radix-2 FFT.
-
-    The same sum, grouped otherwise (rounding apart): ``n log n`` operations instead of the
-    matrices' ``m·n`` (the hopping leg's 128 samples: a fifth of the expression graph).
-    ``re, im``: CasADi column vectors or sequences, the ``n//2 + 1`` coefficients already
-    weighted (``w_h/n``).
-    """
-    import casadi as ca
-
-    re, im = ca.vertcat(*re) if isinstance(re, (list, tuple)) else re, ca.vertcat(*im) if isinstance(im, (list, tuple)) else im
-    e = _synthesis_function(int(re.numel()), n, m)(re, im)
-    return [e[k] for k in range(m)]
-
-
-#: (coefficients, n, m, thread) -> the FFT of :func:`synthesis_rows` as a CasADi Function, built once:
-#: writing it is Python's work (~0.07 s for 128 samples), calling it on a build's expressions is CasADi's
-#: (the same graph).  The thread is in the key, as in :func:`codesign.nlp_structure.structure_key`: a
-#: CasADi Function is not to be called from two threads at once.
-_SYNTHESIS: dict = {}
-
-
-def _synthesis_function(H: int, n: int, m: int):
-    import threading
-
-    key = (H, n, m, threading.get_ident())
-    fn = _SYNTHESIS.get(key)
-    if fn is None:
-        import casadi as ca
-
-        re, im = ca.SX.sym("re", H), ca.SX.sym("im", H)
-        out = _idft([(re[h], im[h]) for h in range(H)] + [None] * (n - H))[:m]
-        fn = _SYNTHESIS[key] = ca.Function("synthesis", [re, im], [ca.vertcat(*[v[0] if v is not None else 0.0
-                                                                               for v in out])])
-    return fn
 
 
 def error_harmonics(c, F, X, sym):

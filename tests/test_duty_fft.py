@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codesign import duty, nlp_structure
+from codesign import duty, duty_fft, nlp_structure
 from codesign.optimize import solve
 from codesign.spec import load_problem
 
@@ -101,3 +101,63 @@ def test_the_hopping_solve_with_the_fft_rows_is_the_matrix_rows_solve(monkeypatc
         assert math.isclose(with_fft.levels[name], level, rel_tol=1e-7, abs_tol=1e-9), name
     for key, value in with_matrices.analysis.design.to_dict().items():
         assert math.isclose(with_fft.analysis.design.to_dict()[key], value, rel_tol=1e-7), key
+
+
+# The FFT as round 6 wrote it, one element at a time (the recursion codesign.duty_fft unrolls stage by stage):
+# the reference for the graph the vectorised stages write.
+
+def _cadd(a, b, sign=1.0):
+    if b is None:
+        return a
+    if a is None:
+        return b if sign > 0 else (-b[0], -b[1])
+    return (a[0] + b[0], a[1] + b[1]) if sign > 0 else (a[0] - b[0], a[1] - b[1])
+
+
+def _times_constant(a, c):
+    if a is None:
+        return None
+    if c == (1.0, 0.0):
+        return a
+    if c == (-1.0, 0.0):
+        return -a[0], -a[1]
+    if c == (0.0, 1.0):
+        return -a[1], a[0]
+    if c == (0.0, -1.0):
+        return a[1], -a[0]
+    return a[0] * c[0] - a[1] * c[1], a[0] * c[1] + a[1] * c[0]
+
+
+def _idft(y: list) -> list:
+    N = len(y)
+    if N == 1:
+        return list(y)
+    if N % 2:
+        out = []
+        for k in range(N):
+            acc = None
+            for j, v in enumerate(y):
+                acc = _cadd(acc, _times_constant(v, duty_fft._twiddle(j * k % N, N)))
+            out.append(acc)
+        return out
+    even, odd = _idft(y[0::2]), _idft(y[1::2])
+    out = [None] * N
+    for k in range(N // 2):
+        t = _times_constant(odd[k], duty_fft._twiddle(k, N))
+        out[k], out[k + N // 2] = _cadd(even[k], t), _cadd(even[k], t, -1.0)
+    return out
+
+
+@pytest.mark.parametrize("n, m", [(128, 128), (60, 60), (64, 33), (120, 61), (14, 14), (16, 9), (4, 4)])
+def test_the_stages_on_vectors_write_the_recursion_s_graph(n, m):
+    """The FFT written a stage at a time on SX matrices is the element-at-a-time recursion's expression,
+    node for node (so the same values to the bit), periodic lengths with and without an odd base."""
+    H = n // 2 + 1
+    re, im = ca.SX.sym("re", H), ca.SX.sym("im", H)
+    out = _idft([(re[h], im[h]) for h in range(H)] + [None] * (n - H))[:m]
+    old = ca.Function("old", [re, im], [ca.vertcat(*[v[0] if v is not None else 0.0 for v in out])])
+    new = duty_fft._synthesis_function(H, n, m)
+    assert new.n_nodes() == old.n_nodes()
+    assert str(new(re, im)) == str(old(re, im))
+    c = np.random.default_rng(n).standard_normal((2, H))
+    np.testing.assert_array_equal(np.array(new(*c)), np.array(old(*c)))
