@@ -68,7 +68,6 @@ __all__ = [
     "analyze_cycle",
     "direction_areas",
     "duty_metrics",
-    "error_harmonics",
     "fft_pays",
     "make_cycle",
     "nlp_rows",
@@ -259,48 +258,6 @@ def duty_metrics(cycle: DutyCycle, params: Mapping[str, float]) -> dict[str, flo
 # ---------------------------------------------------------------------------
 
 
-def error_harmonics(c, F, X, sym):
-    """``(1 − T(jc/ω_o))·(F + k_s X)`` in real and imaginary parts (CasADi vectors), one element per
-    harmonic: the tracking error's series (eq 13 on ``k_s x_p``'s series, see the module docstring).
-
-    Parameters
-    ----------
-    c : numpy.ndarray
-        The harmonics' angular frequencies (rad/s, ≥ 0).
-    F, X : numpy.ndarray
-        Complex series (constants) of the force and of the position, any common factor folded in.
-    sym : mapping
-        CasADi expressions ``k_s, kappa, I, V, omega_o``.
-
-    ``1 − T = −W²(V + jW)/((V + jW)(jW)² + κV jW + κIV)`` at ``W = c/ω_o`` is written with its numerator
-    and denominator times ``ω_o³``, so that each harmonic is a few operations on four scalars made
-    once, ``p = Vω_o``, ``q = κIVω_o³``, ``r = κVω_o²`` and ``κVω_o³(V − I)``:
-
-        ``1 − T = −c²(p + jc) / (q − c²p + jc(r − c²))``,  ``Im(1 − T) = c³κVω_o³(V − I)/|den|²``.
-
-    The same function as :func:`_sensitivity`'s ``1 − T`` (which goes through ``T``, losing the digits
-    of ``1 − T`` where the loop tracks well), at about half of its expression graph per harmonic, so
-    of the NLP's Jacobian and Hessian (issue 17).
-    """
-    import casadi as ca
-
-    k_s, kappa, I, V, omega = (sym[k] for k in ("k_s", "kappa", "I", "V", "omega_o"))
-    c = np.asarray(c, dtype=float)
-    C, C2 = ca.DM(c), ca.DM(c**2)
-    p = V * omega
-    r = kappa * V * omega**2
-    q = I * r * omega
-    m = r * omega * (V - I)
-    den_re = q - C2 * p
-    den_im = C * (r - C2)
-    mag2 = den_re**2 + den_im**2
-    num_re = -C2 * (p * den_re + C * den_im)  # Re(−c²(p + jc)·conj(den))
-    num_im = ca.DM(c**3) * m  # Im of the same: c³(pr − q), the c⁵p terms cancelled by hand
-    Yr = ca.DM(np.real(F)) + k_s * ca.DM(np.real(X))
-    Yi = ca.DM(np.imag(F)) + k_s * ca.DM(np.imag(X))
-    return (num_re * Yr - num_im * Yi) / mag2, (num_re * Yi + num_im * Yr) / mag2
-
-
 def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoothing: float = SMOOTHING):
     """Rows ``g ≥ 0`` of one duty requirement, each meaning ``ln margin ≥ level``.
 
@@ -354,6 +311,11 @@ def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoot
         scale = (required * ca.exp(level)) ** 2
         # Every sample at once, as vectors: the same operations on the same operands as one row at a
         # time (so the same values to the bit), written by a few calls instead of some 2000 (issue 17).
+        # The scalars repeated, so that each row has its own P_s·A and Q_o² nodes, as one row at a time
+        # made them: the same graph, hence the same derivatives to the bit (IPOPT's paths on the hopping
+        # leg follow the rounding of the Hessian).
+        n = len(F)
+        P_s, Q_o, A, A_ret = (ca.repmat(x, n, 1) for x in (P_s, Q_o, A, A_ret))
         f = ca.DM(F)
         v = ca.DM(xdot) + ca.DM(Fdot) / k_s  # the piston's speed, Q over the area of its direction
         if smoothing > 0:
@@ -376,20 +338,24 @@ def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoot
         return [ln_req - ca.log(power) - level]
     if metric == "duty_tracking_error":
         Fh, Xh, w, n, w1 = _harmonics(cycle)
-        fft = fft_pays(n)
-        # e_k/max|F|: the peak force, and the FFT's weights w_h/n (the matrices of _synthesis carry
-        # their own), folded into the series' constants rather than applied to the expressions.
-        weight = (w / n if fft else 1.0) / peak_force
-        re, im = error_harmonics(w1 * np.arange(Fh.size), weight * Fh, weight * Xh, sym)
-        if fft:
+        Omega = ca.DM(w1 * np.arange(Fh.size)) / sym["omega_o"]
+        Sr, Si = _sensitivity(sym["kappa"], sym["I"], sym["V"], Omega)
+        Yr = ca.DM(Fh.real) + k_s * ca.DM(Xh.real)
+        Yi = ca.DM(Fh.imag) + k_s * ca.DM(Xh.imag)
+        re, im = Sr * Yr - Si * Yi, Sr * Yi + Si * Yr  # E = (1 − T)·Y, eq 13 on k_s x_p's series
+        # Kept as written, to the bit: the hopping leg's IPOPT paths are sensitive to the rows' rounding
+        # (1 − T written directly, with a quarter less Hessian, took 776 iterations in the first stage
+        # instead of 603).  The vectors below are the same operations as one sample at a time.
+        if fft_pays(n):
             # irfft's sum (the synthesis C, S of _synthesis) as a radix-2 FFT: a fraction of the
             # matrix products' expression graph, so of the NLP's Jacobian and Hessian (issue 17).
-            e = synthesis_rows(re, im, n, cycle.time.size)
+            e = ca.vertcat(*synthesis_rows((w / n) * re, (w / n) * im, n, cycle.time.size))
         else:
             C, S = _synthesis(cycle)
             e = ca.mtimes(ca.DM(C), re) + ca.mtimes(ca.DM(S), im)
-            e = [e[k] for k in range(e.numel())]
         # |e_k| ≤ bound e^(−level) as two rows, ± e_k: exact and smooth.
         bound = required * ca.exp(-level)
-        return [bound - v for v in e] + [bound + v for v in e]
+        e = e / peak_force
+        rows = ca.vertcat(bound - e, bound + e)
+        return [rows[k] for k in range(rows.numel())]
     raise ValueError(f"no duty row for the metric '{metric}'")
