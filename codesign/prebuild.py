@@ -7,9 +7,8 @@ process idles there.  A build the command will need later whatever the solve fin
 front's NLP on the hopping leg, whose duty-cycle objective gives it a structure of its own
 (:func:`codesign.duty_review.front_prebuild`), and its spring window's, which the report's child would
 build again — is registered with :func:`later` and made in that wait by :func:`run`
-(:func:`codesign.optimize.solve` calls it between its build and its read).  Each is made whether or not
-the answer is in by then: a build the report's child would make for itself is then made once, here,
-before it forks (and inherited), rather than in both processes should this one also take a part.  The
+(:func:`codesign.optimize.solve` calls it between its build and its read); a build after the first is
+made only while the answer is still out.  The
 build goes into :data:`codesign.nlp_structure.BUILT` like any other, so the NLP the report later
 asks for is the one built here, as built (its initial refinement slots kept): the same solver, the
 same numbers.  Without a sizing child there is no wait: :func:`run` then leaves them, and each is
@@ -55,8 +54,23 @@ def run(problem) -> int:
     if not active():
         return 0
     made = 0
-    for build in mine:
+    for k, build in enumerate(mine):
+        if k and _answered():  # the wait is over: the rest are built where needed, as without a wait
+            break
         with contextlib.suppress(Exception):  # built again where needed, and raises there
             build()
             made += 1
     return made
+
+
+def _answered() -> bool:
+    """Whether the sizing child's answer is in already (this process would not wait for it)."""
+    from . import sizing_child
+
+    server = sizing_child._usable()
+    if server is None:
+        return True
+    try:
+        return bool(getattr(server, "_answers", None)) or server._conn.poll(0)
+    except (AttributeError, OSError, EOFError, ValueError):
+        return True

@@ -27,6 +27,7 @@ HOP = ROOT / "problems" / "hopping_leg.yaml"
 def waiting(monkeypatch):
     """As in a command whose sizing child has not answered yet."""
     monkeypatch.setattr(sizing_child, "active", lambda: True)
+    monkeypatch.setattr(prebuild, "_answered", lambda: False)
     prebuild.clear()
     yield
     prebuild.clear()
@@ -66,12 +67,15 @@ def test_nothing_is_made_without_a_wait_nor_for_another_task(monkeypatch):
     assert prebuild.run(problem) == 0 and prebuild.pending() == 0 and made == []  # no sizing child: dropped
 
 
-def test_a_build_that_raises_is_dropped(waiting):
+def test_a_build_that_raises_is_dropped_and_the_wait_ends_the_rest(waiting, monkeypatch):
     problem = load_problem(HOP)
     made = []
     prebuild.later(problem, lambda: 1 / 0)
     prebuild.later(problem, lambda: made.append("second"))
-    assert prebuild.run(problem) == 1  # the first raised (dropped), the second made
+    prebuild.later(problem, lambda: made.append("third"))
+    answered = iter([False, True])
+    monkeypatch.setattr(prebuild, "_answered", lambda: next(answered))
+    assert prebuild.run(problem) == 1  # the first raised (dropped), the second made, then the answer came
     assert made == ["second"] and prebuild.pending() == 0
 
 
