@@ -38,10 +38,13 @@ flow-margin row at every sample.  This module is compute only.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
+
+# The tracking error's FFT lives in codesign.duty_fft; its names are this module's too.
+from .duty_fft import fft_pays, synthesis_rows
 
 # The cycle itself and its file live in codesign.duty_file; they are this module's public names too.
 from .duty_file import (
@@ -54,22 +57,22 @@ from .duty_file import (
 )
 
 __all__ = [
-    "CycleError",
-    "DutyCycle",
-    "DutyResult",
+    "CLOSURE_TOLERANCE",
     "DUTY_METRIC_KEYS",
     "DUTY_REQUIREMENTS",
     "MIN_SAMPLES",
-    "CLOSURE_TOLERANCE",
-    "read_cycle",
-    "make_cycle",
-    "direction_areas",
-    "analyze_cycle",
-    "duty_metrics",
-    "nlp_rows",
-    "fft_pays",
-    "synthesis_rows",
     "SMOOTHING",
+    "CycleError",
+    "DutyCycle",
+    "DutyResult",
+    "analyze_cycle",
+    "direction_areas",
+    "duty_metrics",
+    "fft_pays",
+    "make_cycle",
+    "nlp_rows",
+    "read_cycle",
+    "synthesis_rows",
 ]
 
 DUTY_METRIC_KEYS = (
@@ -255,113 +258,6 @@ def duty_metrics(cycle: DutyCycle, params: Mapping[str, float]) -> dict[str, flo
 # ---------------------------------------------------------------------------
 
 
-def _cmul(a, b):
-    """``a·b`` of complex ``(re, im)`` pairs, ``None`` a structural zero (no expression made for it)."""
-    if a is None or b is None:
-        return None
-    return a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0]
-
-
-def _cadd(a, b, sign=1.0):
-    if b is None:
-        return a
-    if a is None:
-        return b if sign > 0 else (-b[0], -b[1])
-    return (a[0] + b[0], a[1] + b[1]) if sign > 0 else (a[0] - b[0], a[1] - b[1])
-
-
-def _twiddle(k: int, n: int):
-    """``e^{2πik/n}``, exact at the quarter turns (a constant 1 or 0 makes no expression)."""
-    q, r = divmod(4 * k, n)
-    if r == 0:
-        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[q % 4]
-    return math.cos(2.0 * math.pi * k / n), math.sin(2.0 * math.pi * k / n)
-
-
-def _times_constant(a, c):
-    """``a·c``, ``c`` a constant complex pair; the quarter turns without arithmetic."""
-    if a is None:
-        return None
-    if c == (1.0, 0.0):
-        return a
-    if c == (-1.0, 0.0):
-        return -a[0], -a[1]
-    if c == (0.0, 1.0):
-        return -a[1], a[0]
-    if c == (0.0, -1.0):
-        return a[1], -a[0]
-    return a[0] * c[0] - a[1] * c[1], a[0] * c[1] + a[1] * c[0]
-
-
-def _idft(y: list) -> list:
-    """``Y_k = Σ_j y_j e^{2πijk/N}`` of complex pairs (``None`` zero): radix 2 while ``N`` is even,
-    the plain sum at an odd length."""
-    N = len(y)
-    if N == 1:
-        return list(y)
-    if N % 2:
-        out = []
-        for k in range(N):
-            acc = None
-            for j, v in enumerate(y):
-                acc = _cadd(acc, _times_constant(v, _twiddle(j * k % N, N)))
-            out.append(acc)
-        return out
-    even, odd = _idft(y[0::2]), _idft(y[1::2])
-    out = [None] * N
-    for k in range(N // 2):
-        t = _times_constant(odd[k], _twiddle(k, N))
-        out[k], out[k + N // 2] = _cadd(even[k], t), _cadd(even[k], t, -1.0)
-    return out
-
-
-def fft_pays(n: int) -> bool:
-    """Whether :func:`synthesis_rows` beats the matrices for ``n`` points: its odd factor, summed
-    plainly at the FFT's base, is small (every power of two; 60 = 4·15 still pays, 2·149 does not)."""
-    odd = n
-    while odd % 2 == 0 and odd > 1:
-        odd //= 2
-    return n >= 4 and odd <= 16
-
-
-def synthesis_rows(re, im, n: int, m: int) -> list:
-    """``e_k = Re Σ_h (re_h + i im_h) e^{2πikh/n}`` for ``k < m``: the real inverse transform of
-    weighted rfft coefficients (:func:`_synthesis`'s ``C @ re + S @ im``) as a radix-2 FFT.
-
-    The same sum, grouped otherwise (rounding apart): ``n log n`` operations instead of the
-    matrices' ``m·n`` (the hopping leg's 128 samples: a fifth of the expression graph).
-    ``re, im``: CasADi column vectors or sequences, the ``n//2 + 1`` coefficients already
-    weighted (``w_h/n``).
-    """
-    import casadi as ca
-
-    re, im = ca.vertcat(*re) if isinstance(re, (list, tuple)) else re, ca.vertcat(*im) if isinstance(im, (list, tuple)) else im
-    e = _synthesis_function(int(re.numel()), n, m)(re, im)
-    return [e[k] for k in range(m)]
-
-
-#: (coefficients, n, m, thread) -> the FFT of :func:`synthesis_rows` as a CasADi Function, built once:
-#: writing it is Python's work (~0.07 s for 128 samples), calling it on a build's expressions is CasADi's
-#: (the same graph).  The thread is in the key, as in :func:`codesign.nlp_structure.structure_key`: a
-#: CasADi Function is not to be called from two threads at once.
-_SYNTHESIS: dict = {}
-
-
-def _synthesis_function(H: int, n: int, m: int):
-    import threading
-
-    key = (H, n, m, threading.get_ident())
-    fn = _SYNTHESIS.get(key)
-    if fn is None:
-        import casadi as ca
-
-        re, im = ca.SX.sym("re", H), ca.SX.sym("im", H)
-        out = _idft([(re[h], im[h]) for h in range(H)] + [None] * (n - H))[:m]
-        fn = _SYNTHESIS[key] = ca.Function("synthesis", [re, im], [ca.vertcat(*[v[0] if v is not None else 0.0
-                                                                               for v in out])])
-    return fn
-
-
 def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoothing: float = SMOOTHING):
     """Rows ``g ≥ 0`` of one duty requirement, each meaning ``ln margin ≥ level``.
 
@@ -412,20 +308,26 @@ def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoot
         # load resists.  Where v is that small so is Q²: the row then only asks
         # |F| < P_s A.
         eps = smoothing * float(np.max(np.abs(xdot))) + 1e-300
-        rows = []
         scale = (required * ca.exp(level)) ** 2
-        for xd, Fd, f in zip(xdot, Fdot, F):
-            v = xd + Fd / k_s  # the piston's speed, Q over the area of its direction
-            if smoothing > 0:
-                s = ca.tanh((v + 10.0 * eps * math.copysign(1.0, f)) / eps)
-                # A single rod's area steps at v = 0; 10 ε into the extending half, so that
-                # a slow piston counts the annulus's (higher) load pressure, as it errs above.
-                area = A_ret + (A - A_ret) * 0.5 * (1.0 + ca.tanh((v - 10.0 * eps) / eps)) if single else A
-            else:
-                s = ca.if_else(v * f < 0, ca.sign(v), 1.0)
-                area = ca.if_else(v >= 0, A, A_ret) if single else A
-            rows.append(1.0 - s * f / (P_s * area) - scale * (area * v) ** 2 / Q_o**2)
-        return rows
+        # Every sample at once, as vectors: the same operations on the same operands as one row at a
+        # time (so the same values to the bit), written by a few calls instead of some 2000 (issue 17).
+        # The scalars repeated, so that each row has its own P_s·A and Q_o² nodes, as one row at a time
+        # made them: the same graph, hence the same derivatives to the bit (IPOPT's paths on the hopping
+        # leg follow the rounding of the Hessian).
+        n = len(F)
+        P_s, Q_o, A, A_ret = (ca.repmat(x, n, 1) for x in (P_s, Q_o, A, A_ret))
+        f = ca.DM(F)
+        v = ca.DM(xdot) + ca.DM(Fdot) / k_s  # the piston's speed, Q over the area of its direction
+        if smoothing > 0:
+            s = ca.tanh((v + ca.DM(10.0 * eps * np.copysign(1.0, F))) / eps)
+            # A single rod's area steps at v = 0; 10 ε into the extending half, so that
+            # a slow piston counts the annulus's (higher) load pressure, as it errs above.
+            area = A_ret + (A - A_ret) * 0.5 * (1.0 + ca.tanh((v - 10.0 * eps) / eps)) if single else A
+        else:
+            s = ca.if_else(v * f < 0, ca.sign(v), 1.0)
+            area = ca.if_else(v >= 0, A, A_ret) if single else A
+        rows = 1.0 - s * f / (P_s * area) - scale * (area * v) ** 2 / Q_o**2
+        return [rows[k] for k in range(rows.numel())]
     if metric == "duty_mean_power":
         eps = smoothing * float(np.max(np.abs(xdot))) + 1e-300
         v = ca.DM(xdot) + ca.DM(Fdot) / k_s
@@ -441,16 +343,19 @@ def nlp_rows(cycle: DutyCycle, metric: str, required, sym: Mapping, level, smoot
         Yr = ca.DM(Fh.real) + k_s * ca.DM(Xh.real)
         Yi = ca.DM(Fh.imag) + k_s * ca.DM(Xh.imag)
         re, im = Sr * Yr - Si * Yi, Sr * Yi + Si * Yr  # E = (1 − T)·Y, eq 13 on k_s x_p's series
+        # Kept as written, to the bit: the hopping leg's IPOPT paths are sensitive to the rows' rounding
+        # (1 − T written directly, with a quarter less Hessian, took 776 iterations in the first stage
+        # instead of 603).  The vectors below are the same operations as one sample at a time.
         if fft_pays(n):
             # irfft's sum (the synthesis C, S of _synthesis) as a radix-2 FFT: a fraction of the
             # matrix products' expression graph, so of the NLP's Jacobian and Hessian (issue 17).
-            e = synthesis_rows((w / n) * re, (w / n) * im, n, cycle.time.size)
+            e = ca.vertcat(*synthesis_rows((w / n) * re, (w / n) * im, n, cycle.time.size))
         else:
             C, S = _synthesis(cycle)
             e = ca.mtimes(ca.DM(C), re) + ca.mtimes(ca.DM(S), im)
-            e = [e[k] for k in range(e.numel())]
         # |e_k| ≤ bound e^(−level) as two rows, ± e_k: exact and smooth.
         bound = required * ca.exp(-level)
-        e = [v / peak_force for v in e]
-        return [bound - v for v in e] + [bound + v for v in e]
+        e = e / peak_force
+        rows = ca.vertcat(bound - e, bound + e)
+        return [rows[k] for k in range(rows.numel())]
     raise ValueError(f"no duty row for the metric '{metric}'")
