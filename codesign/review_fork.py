@@ -88,10 +88,14 @@ class Beside:
         element ``valid()``, asked in the parent when :meth:`results` takes the child's value,
         says whether that value is still the one-process route's (else it is computed here).
 
+    setup : callable, optional
+        Called first in the child (:func:`early`'s: its GPs asked through a connection of its own
+        to the command's sizing child, :func:`codesign.sizing_child.adopt`).
+
     Use as a context manager, or call :meth:`cancel` on every way out.
     """
 
-    def __init__(self, parts: Sequence[tuple[str, Callable[[], object]]]):
+    def __init__(self, parts: Sequence[tuple[str, Callable[[], object]]], setup: Callable[[], None] | None = None):
         if len(parts) > _MAX_PARTS:
             raise ValueError(f"at most {_MAX_PARTS} parts")
         self.parts = list(parts)
@@ -107,7 +111,7 @@ class Beside:
         pid = os.fork()
         if pid == 0:  # the child: never returns
             os.close(answers_r)
-            _child(self.parts, claims_r, answers_w, parent)
+            _child(self.parts, claims_r, answers_w, parent, setup)
         os.close(answers_w)
         self._pid, self._answers = pid, answers_r
         # Dropped on a way out that never asked for the results (an exception or Ctrl-C in the
@@ -152,7 +156,7 @@ def _end_child(pid: int, fds) -> None:
             os.close(fd)
 
 
-def _child(parts, claims_r, answers_w, parent) -> None:
+def _child(parts, claims_r, answers_w, parent, setup=None) -> None:
     """A forked child's whole life: claim parts until the pipe is empty (or one raised), send them
     back pickled, ``os._exit`` (no exit handlers, no flushing of the parent's buffers)."""
     code = 1
@@ -163,6 +167,8 @@ def _child(parts, claims_r, answers_w, parent) -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends this process
         os.environ[ENV] = "0"  # this process is the second core: its own solves fork no further
         gc.freeze()  # the objects it inherits are never scanned here: their pages stay shared with the parent's
+        if setup is not None:
+            setup()
         done = []
         while True:
             raw = os.read(claims_r, 1)
@@ -211,7 +217,16 @@ def early(problem) -> Beside | None:
     parts = task_parts(problem)
     if not parts or not worth_forking():
         return None
-    pool = Beside(parts)
+    from . import sizing_child
+
+    # The ideal-model solve's GP asked of the command's sizing child (cvxpy imported there already,
+    # 0.5-0.8 s of CPU less in this child), through a connection only that child holds.
+    conn = sizing_child.channel()
+    try:
+        pool = Beside(parts, setup=None if conn is None else (lambda: sizing_child.adopt(conn)))
+    finally:
+        if conn is not None:
+            conn.close()  # the child's copy stays open: it alone holds that end now
     pool.problem = problem
     return pool
 

@@ -33,7 +33,7 @@ import sys
 import threading
 import traceback
 
-__all__ = ["AHEAD", "WAIT", "SizingServer", "active", "in_order", "later", "start", "stop"]
+__all__ = ["AHEAD", "WAIT", "SizingServer", "active", "adopt", "channel", "in_order", "later", "start", "stop"]
 
 #: Seconds the command waits for one answer (a GP takes milliseconds; the child's first answer
 #: comes after its import of cvxpy) before it ends the child and computes here.
@@ -44,13 +44,21 @@ AHEAD = 8
 
 _SERVER: SizingServer | None = None
 _FAILED = object()  # the child gave no answer: compute here
+_CHANNEL = "__channel__"  # a request that hands the child a helper's connection (channel())
 _HERE = threading.local()  # .on: this thread is computing a fallback here (the hook steps aside)
 
 
 def _serve(conn, theirs, parent: int) -> None:
     """The child's whole life: import cvxpy, then answer ``(n, name, args, kwargs)`` requests in
-    order with ``(n, "ok", answer)`` or ``(n, "error", traceback)`` until the pipe closes."""
+    order with ``(n, "ok", answer)`` or ``(n, "error", traceback)`` until the command's pipe closes.
+
+    A request named :data:`_CHANNEL` hands over (by ``SCM_RIGHTS``, :func:`channel`) the end of a
+    further connection, a forked helper's: its requests are answered on it, the command's own first
+    when both wait.  A helper's connection that ends or breaks is dropped; the command's ends the child.
+    """
     global _SERVER
+    from multiprocessing.connection import wait
+
     from .pareto_ends import die_with_parent
 
     die_with_parent(parent)
@@ -65,21 +73,42 @@ def _serve(conn, theirs, parent: int) -> None:
     # every request answers with its ImportError, and the parent computes (and raises) it itself.
     with contextlib.suppress(Exception):
         sizing._cvxpy()
+    conns = [conn]  # the command's, then the helpers' (handed over by _CHANNEL requests)
     while True:
+        ready = wait(conns)
+        c = conn if conn in ready else ready[0]
         try:
-            n, name, args, kwargs = conn.recv()
-        except (EOFError, OSError):  # the command is over
-            return
+            n, name, args, kwargs = c.recv()
+            if name == _CHANNEL:
+                conns.append(_received(c))
+                continue
+        except (EOFError, OSError):  # the command is over, or a helper went away (or broke its channel)
+            if c is conn:
+                return
+            conns.remove(c)
+            c.close()
+            continue
         try:
             reply = (n, "ok", getattr(sizing, name)(*args, **kwargs))
         except BaseException:  # noqa: BLE001 - the parent computes this one itself (and raises what it raises)
             reply = (n, "error", traceback.format_exc())
         try:
-            conn.send(reply)
-        except OSError:  # the parent went away
-            return
+            c.send(reply)
+        except OSError:  # the asking process went away
+            if c is conn:
+                return
+            conns.remove(c)
+            c.close()
         except Exception:  # noqa: BLE001 - an answer that does not pickle: computed there
-            conn.send((n, "error", traceback.format_exc()))
+            c.send((n, "error", traceback.format_exc()))
+
+
+def _received(conn):
+    """The connection whose end follows on ``conn`` (``SCM_RIGHTS``, sent by :func:`channel`)."""
+    from multiprocessing.connection import Connection
+    from multiprocessing.reduction import recv_handle
+
+    return Connection(recv_handle(conn))
 
 
 class SizingServer:
@@ -153,6 +182,59 @@ class SizingServer:
             proc.join(5.0)
         except (OSError, ValueError, AssertionError):  # pragma: no cover - already reaped
             pass
+
+
+class _Channel(SizingServer):
+    """A forked helper's own connection to the command's sizing child (:func:`adopt`): requests
+    numbered and answered in order, as the command's; closing it ends nothing but the connection."""
+
+    def __init__(self, conn):
+        self._conn, self._proc = conn, "channel"  # not this process's child: never joined nor ended here
+        self._next, self.owner = 0, os.getpid()
+        self._answers = {}
+
+    def close(self) -> None:
+        if self._proc is not None:
+            self._proc = None
+            with contextlib.suppress(OSError):
+                self._conn.close()
+
+
+def channel():
+    """A connection of its own to the command's sizing child, for a process about to be forked
+    (:func:`codesign.review_fork.early`'s child, whose ideal-model solve asks a GP): the child then
+    adopts it (:func:`adopt`) and this process closes its copy right after the fork, so that only
+    the helper holds that end (should the helper be killed half-way through a request, the sizing
+    child sees the connection end and drops it; the command's own pipe is untouched).
+
+    None where no sizing child serves this process, or the hand-over fails (the helper then
+    computes its GPs itself, as before).  The GPs' answers do not depend on the order in which the
+    child is asked (:mod:`codesign.gp_cache`), so the helper's are those it would compute.
+    """
+    server = _usable()
+    if server is None or isinstance(server, _Channel):
+        return None
+    from multiprocessing import Pipe
+    from multiprocessing.reduction import send_handle
+
+    ours, theirs = Pipe()
+    try:
+        server._conn.send((None, _CHANNEL, (), {}))
+        send_handle(server._conn, theirs.fileno(), server._proc.pid)
+    except (OSError, EOFError):  # the child is gone
+        ours.close()
+        server.close()
+        return None
+    finally:
+        theirs.close()  # the sizing child has its own copy now
+    return ours
+
+
+def adopt(conn) -> None:
+    """In a process just forked from the command's: ask the GPs through ``conn`` (:func:`channel`),
+    not the command's pipe (which is the command's alone); None: compute them here."""
+    global _SERVER
+    _SERVER = _Channel(conn) if conn is not None else None
 
 
 def _usable() -> SizingServer | None:
