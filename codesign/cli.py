@@ -305,6 +305,8 @@ def _report_painter(args, problem):
 
 def _solve_and_write(args, problem, out, painter) -> int:
     from . import solve
+    from .nlp_structure import prebuild_report
+    from .parallel import meanwhile
     from .report import solution_summary, write_solution
     from .review_fork import early
     from .review_fork import review as report_review
@@ -327,9 +329,15 @@ def _solve_and_write(args, problem, out, painter) -> int:
 
         solution = solve_robust(problem)
     else:
-        solution = solve(problem)
+        # The report's front solver (without the report, the window's) built beside the first stage's runs.
+        with meanwhile(lambda: prebuild_report(problem, report=not args.no_report)):
+            solution = solve(problem)
     warnings = []
     if args.no_report:
+        if solution.status == "optimal":
+            from .review_fork import window
+
+            window(solution)  # design.json's spring window, its two ends on both cores
         out = write_solution(solution, out)
         written = [out / "design.json"]
     else:

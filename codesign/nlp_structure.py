@@ -14,8 +14,9 @@ import math
 
 import numpy as np
 
-__all__ = ["BUILT", "BUILT_MAX", "SHARED", "SHARE_ROWS", "cycle_fingerprint", "front_refs", "front_rows", "shared_front_extra",
-           "shared_window_rows", "structure_key", "structure_values", "window_refs", "window_rows"]
+__all__ = ["BUILT", "BUILT_MAX", "SHARED", "SHARE_ROWS", "cycle_fingerprint", "front_refs", "front_rows", "prebuild_report",
+           "report_rows", "shared_front_extra", "shared_window_rows", "structure_key", "structure_values", "window_refs",
+           "window_rows"]
 
 #: Built solvers by structure key: the shared attributes, the grids' initial refinement slots
 #: and the problem; the least recently used entry goes first beyond BUILT_MAX.
@@ -103,8 +104,8 @@ def shared_front_extra(problem, objectives, sizing) -> tuple:
     """The rows the report's front adds after its objectives' own: the spring window's, inactive, so
     that the window's NLP (:func:`shared_window_rows`) is the front's built solver.
 
-    Their values are those the window computes from ``sizing``: the paper's NLP takes them as
-    parameters, but the completed plant's keeps them as constants, in its structure key.
+    Their values are those the window computes from ``sizing``: both NLPs take them as parameters
+    (the completed plant's structure key holds only their sign, :func:`codesign.nlp_full.structure_key`).
     """
     if not SHARE_ROWS or tuple(objectives) != tuple(problem.pareto_objectives) or not _fronted(problem):
         return ()
@@ -117,6 +118,33 @@ def shared_window_rows(problem, sizing, targets) -> tuple:
     if not SHARE_ROWS or not _fronted(problem):
         return tuple(targets)
     return front_rows(problem, tuple(problem.pareto_objectives), front_refs(problem, sizing)) + tuple(targets)
+
+
+def report_rows(problem, sizing=None) -> tuple:
+    """The virtual rows of the report front's NLP (:func:`codesign.review.front_parts`): its objectives'
+    then, where they share it, the spring window's (:func:`shared_front_extra`), valued from ``sizing``;
+    without one, at the placeholder 1.0, which gives the same structure wherever the values from the
+    sizing are positive (the values are the NLP's parameters, :func:`structure_key`)."""
+    objectives = tuple(problem.pareto_objectives)
+    refs = front_refs(problem, sizing) if sizing is not None else None
+    return front_rows(problem, objectives, refs) + shared_front_extra(problem, objectives, sizing)
+
+
+def prebuild_report(problem, report: bool = True) -> None:
+    """Build (into :data:`BUILT`) the solver the report's front and spring window will take for
+    ``problem`` with its warm-start variant, or without ``report`` the one ``design.json``'s window
+    takes, where that is the front's (else nothing): work the command does after the solve, done
+    ahead (:func:`codesign.parallel.meanwhile`).  A build reads the structure alone, so where it is
+    made does not change a bit of it; a key the real values miss (a reference not positive) only
+    leaves the later build to be made then, as before.
+    """
+    from .nlp import CoDesignNLP
+
+    if not report and not shared_front_extra(problem, problem.pareto_objectives, None):
+        return  # the window has an NLP of its own (or there is none)
+    nlp = CoDesignNLP(problem, report_rows(problem))
+    if report:
+        nlp.warm_solver()
 
 
 def structure_key(nlp) -> tuple:

@@ -33,7 +33,8 @@ import signal
 import sys
 import threading
 
-__all__ = ["ENV", "MAX_THREADS", "checkout", "exclusive", "pool_size", "run_all", "threads_setting"]
+__all__ = ["ENV", "MAX_THREADS", "checkout", "exclusive", "meanwhile", "pool_size", "run_all", "take_meanwhile",
+           "threads_setting"]
 
 #: The environment variable that sets how many workers share a multi-start out ("1": in turn).
 ENV = "CODESIGN_THREADS"
@@ -46,6 +47,36 @@ _POLL = 0.1
 
 _LOCK = threading.Lock()
 _BUSY: dict[int, int] = {}  # id of a solver being called -> the thread calling it
+_MEANWHILE: list[tuple[int, object]] = []  # (pid of the process that asked, job): see meanwhile()
+
+
+@contextlib.contextmanager
+def meanwhile(job):
+    """Within the block, have this process run ``job()`` once, the first time it shares a
+    multi-start out with forked children (:func:`codesign.parallel_fork.run_forked`), before it
+    claims runs of its own: work the command needs later anyway (the report's front solver, built
+    while the child takes the first leximin stage's runs, not afterwards with the other core idle).
+
+    ``job`` must not touch what the runs read (it builds another NLP: the runs are those of turn).
+    Never run where nothing is forked (the command then does that work where it always did), nor
+    in a process forked from this one, nor after the block.  An exception in ``job`` is dropped:
+    the work is done again where it is needed, and raises there.
+    """
+    entry = (os.getpid(), job)
+    _MEANWHILE.append(entry)
+    try:
+        yield
+    finally:
+        with contextlib.suppress(ValueError):
+            _MEANWHILE.remove(entry)
+
+
+def take_meanwhile() -> list:
+    """The jobs :func:`meanwhile` left for this process, handed out once (and forgotten)."""
+    me = os.getpid()
+    mine = [job for pid, job in _MEANWHILE if pid == me]
+    _MEANWHILE[:] = [(pid, job) for pid, job in _MEANWHILE if pid != me]
+    return mine
 
 
 def pool_size() -> int:

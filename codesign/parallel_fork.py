@@ -62,6 +62,7 @@ def run_forked(nlp, calls, workers: int) -> list[tuple] | None:
                 _child(nlp, calls, claims_r, answers_w, parent)
             os.close(answers_w)
             children[pid] = answers_r
+        _meanwhile()
         got = {i: item for i, *item in _claim(nlp, calls, claims_r)}
         for pid, fd in list(children.items()):
             for i, *item in _answers(fd):
@@ -86,6 +87,16 @@ def run_forked(nlp, calls, workers: int) -> list[tuple] | None:
             raise exc
         done.append((out, lam_x, solves))
     return done
+
+
+def _meanwhile() -> None:
+    """The work this process was asked to do beside its first forked multi-start
+    (:func:`codesign.parallel.meanwhile`), while the children take the first runs."""
+    from .parallel import take_meanwhile
+
+    for job in take_meanwhile():
+        with contextlib.suppress(Exception):  # done again where it is needed, and raised there
+            job()
 
 
 def _claim(nlp, calls, claims_r):

@@ -52,7 +52,7 @@ from collections.abc import Callable, Sequence
 
 from .parallel_fork import dumps, end_child, read_pickled
 
-__all__ = ["PATIENCE", "Beside", "early", "review", "worth_forking"]
+__all__ = ["PATIENCE", "Beside", "early", "review", "window", "worth_forking"]
 
 #: Seconds the parent waits for the child's parts after its own work before it computes the
 #: missing ones itself (a child that hangs, never seen, must not hang the command).
@@ -279,3 +279,21 @@ def review(solution, front_of=None, progress=None, simulation: Callable[[], obje
     if "context_front" in computed:
         context = computed.pop("context_front")
     return prepare(solution, front, context, checked, computed=computed)
+
+
+def window(solution, fork: bool | None = None) -> None:
+    """The spring window of ``solution`` (what ``design.json`` reads, :func:`codesign.window.spring_window`)
+    with its two ends solved one here and one in a forked child where :func:`worth_forking` (``fork``
+    as for :func:`review`), and kept for ``design.json``; nothing to do where it is not computed or
+    kept already.  Each end is :func:`codesign.window.window_end` on its own NLP instance, the same
+    numbers wherever it is solved; an end the child does not return is solved here."""
+    from .review import prepare_parts
+    from .window import assemble, remember
+
+    parts = [part for part in prepare_parts(solution) if part[0].startswith("window.")]
+    if len(parts) != 2 or not (worth_forking() if fork is None else fork and _forkable()):
+        return  # computed where design.json asks for it, as before
+    with Beside(parts) as pool:
+        ends = pool.results()
+    problem, a, sizing = solution.problem, solution.analysis, solution.sizing
+    remember(problem, a, sizing, assemble(problem, a, sizing, {k: ends[f"window.{k}"] for k in ("lower", "upper")}))

@@ -1,0 +1,136 @@
+"""The report's front solver built beside the first leximin stage's runs (issue 17:
+codesign.parallel.meanwhile, codesign.nlp_structure.prebuild_report).
+
+Every check compares against the route without it:
+
+* a job given to :func:`codesign.parallel.meanwhile` runs once, in this process, while forked children
+  take the runs, which are the runs solved in turn, to the bit; not after its block, not without forks;
+* the solver built ahead is the one the report's front, its warm variant and the spring window take
+  (the same object: no second build), on the paper's model and on the completed plant (whose key holds
+  the references' sign), and the fronts solved on it are those solved on a solver built after the solve;
+* ``solve`` with its report (and without) writes the files of the one-process route.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codesign import load_problem, parallel, size, solve
+from codesign.nlp import CoDesignNLP
+from codesign.nlp_structure import BUILT, prebuild_report, report_rows, shared_window_rows, window_rows
+from codesign.optimize import _starts
+
+ROOT = Path(__file__).resolve().parents[1]
+PROTOTYPE = "problems/mit_leglab_prototype.yaml"
+FULL = "problems/mit_leglab_full.yaml"
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the children are forked (Linux)")
+
+
+@pytest.fixture
+def forking(monkeypatch):
+    """Runs shared out with forked children whatever the load, as from a command's single-threaded process."""
+    monkeypatch.setenv(parallel.ENV, "2")
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
+
+
+def _calls(problem):
+    nlp = CoDesignNLP(problem)
+    a, b = nlp.base_ab()
+    a[:] = [1.0 if nlp.real(j) else 0.0 for j in range(nlp.n_req)]
+    return nlp, [((x0, a, b), {}) for x0 in _starts(nlp, size(problem))]
+
+
+def _same_runs(got, want):
+    assert len(got) == len(want)
+    for g, w in zip(got, want):
+        assert g[:2] == w[:2]
+        for x, y in zip(g[2:], w[2:]):
+            assert np.array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_a_meanwhile_job_runs_once_here_beside_the_forked_runs_which_are_those_in_turn(forking):
+    problem = load_problem(PROTOTYPE)
+    nlp, calls = _calls(problem)
+    in_turn = [CoDesignNLP(problem).run(*args, **kw) for args, kw in calls]
+    ran = []
+    with parallel.meanwhile(lambda: ran.append(os.getpid()) or prebuild_report(problem)):
+        first = parallel.run_all(nlp, calls)
+        again = parallel.run_all(nlp, calls)
+    assert ran == [os.getpid()]  # once, in this process
+    _same_runs(first, in_turn)
+    _same_runs(again, in_turn)
+    with parallel.meanwhile(lambda: ran.append("late")):
+        pass
+    parallel.run_all(nlp, calls)
+    assert ran == [os.getpid()]  # nothing left behind by a block
+
+
+def test_no_job_runs_where_nothing_is_forked(monkeypatch):
+    monkeypatch.setenv(parallel.ENV, "1")
+    problem = load_problem(PROTOTYPE)
+    nlp, calls = _calls(problem)
+    ran = []
+    with parallel.meanwhile(lambda: ran.append(1)):
+        parallel.run_all(nlp, calls)
+    assert ran == []
+
+
+def _front(front):
+    return ([p.values for p in front.points], [tuple(p.analysis.metrics.items()) for p in front.points],
+            front.solves, front.hypervolume)
+
+
+def test_the_fronts_on_the_solver_built_ahead_are_those_on_one_built_after():
+    from codesign.review import fronts
+
+    problem = load_problem(PROTOTYPE)
+    solution = solve(problem)
+    BUILT.clear()
+    after = [_front(f) for f in fronts(solution) if f is not None]
+    BUILT.clear()
+    prebuild_report(problem)
+    ahead = BUILT[next(k for k in BUILT)][0]["solver"]
+    nlp = CoDesignNLP(problem, report_rows(problem, solution.sizing))  # the front's, valued from the sizing
+    assert nlp.solver is ahead and "warm" in nlp._warm_solver  # no second build of either
+    assert [_front(f) for f in fronts(solution) if f is not None] == after
+
+
+def test_the_completed_plants_front_and_window_take_the_solver_built_ahead():
+    problem = load_problem(FULL)
+    sizing = size(problem)
+    BUILT.clear()
+    prebuild_report(problem)
+    assert len(BUILT) == 1
+    ahead = next(iter(BUILT.values()))[0]["solver"]
+    front = CoDesignNLP(problem, report_rows(problem, sizing))
+    refs = tuple(sizing.windows["spring_rate"])
+    window = CoDesignNLP(problem, shared_window_rows(problem, sizing, window_rows(problem, refs)))
+    assert front.solver is ahead and window.solver is ahead and len(BUILT) == 1
+    assert not np.array_equal(front._q, CoDesignNLP(problem, report_rows(problem))._q)  # the values differ
+
+
+_TASK_CMD = [sys.executable, "-m", "codesign", "solve", PROTOTYPE]
+
+
+@pytest.mark.parametrize("extra", [[], ["--no-report"]])
+def test_solve_writes_the_files_of_the_one_process_route(tmp_path, extra):
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env.update(PYTHONPATH=str(ROOT), SOURCE_DATE_EPOCH="0")
+    outs = {}
+    for fork in ("0", "1"):
+        out = tmp_path / fork
+        proc = subprocess.run([*_TASK_CMD, *extra, "-o", str(out)], capture_output=True, text=True, cwd=ROOT,
+                              env={**env, "CODESIGN_FORK": fork, parallel.ENV: "1" if fork == "0" else "2"},
+                              timeout=300, check=False)
+        assert proc.returncode == 0, proc.stderr
+        outs[fork] = out
+    for name in ("design.json", "report.md") if not extra else ("design.json",):
+        assert (outs["1"] / name).read_bytes() == (outs["0"] / name).read_bytes(), name
