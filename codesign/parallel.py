@@ -33,7 +33,7 @@ import signal
 import sys
 import threading
 
-__all__ = ["ENV", "MAX_THREADS", "checkout", "exclusive", "meanwhile", "pool_size", "run_all", "take_meanwhile",
+__all__ = ["ENV", "MAX_THREADS", "checkout", "exclusive", "meanwhile", "pool_size", "run_all", "run_meanwhile",
            "threads_setting"]
 
 #: The environment variable that sets how many workers share a multi-start out ("1": in turn).
@@ -52,14 +52,15 @@ _MEANWHILE: list[tuple[int, object]] = []  # (pid of the process that asked, job
 
 @contextlib.contextmanager
 def meanwhile(job):
-    """Within the block, have this process run ``job()`` once, the first time it shares a
-    multi-start out with forked children (:func:`codesign.parallel_fork.run_forked`), before it
-    claims runs of its own: work the command needs later anyway (the report's front solver, built
-    while the child takes the first leximin stage's runs, not afterwards with the other core idle).
+    """Within the block, have this process run ``job()`` once, at the first moment it would otherwise
+    wait (:func:`run_meanwhile`): for the sizing child's first answer (:func:`codesign.sizing_child.later`),
+    or while the children of its first forked multi-start take the first runs
+    (:func:`codesign.parallel_fork.run_forked`).  For work the command needs later anyway (the
+    report's front solver, which it would otherwise build after the solve with the other core idle).
 
-    ``job`` must not touch what the runs read (it builds another NLP: the runs are those of turn).
-    Never run where nothing is forked (the command then does that work where it always did), nor
-    in a process forked from this one, nor after the block.  An exception in ``job`` is dropped:
+    ``job`` must not touch what the solve reads (it builds another NLP: every run is as in turn).
+    Never run where nothing waits or is forked (the command then does that work where it always did),
+    nor in a process forked from this one, nor after the block.  An exception in ``job`` is dropped:
     the work is done again where it is needed, and raises there.
     """
     entry = (os.getpid(), job)
@@ -71,12 +72,14 @@ def meanwhile(job):
             _MEANWHILE.remove(entry)
 
 
-def take_meanwhile() -> list:
-    """The jobs :func:`meanwhile` left for this process, handed out once (and forgotten)."""
+def run_meanwhile() -> None:
+    """Run (once, and forget) the jobs :func:`meanwhile` left for this process: it is about to wait."""
     me = os.getpid()
     mine = [job for pid, job in _MEANWHILE if pid == me]
     _MEANWHILE[:] = [(pid, job) for pid, job in _MEANWHILE if pid != me]
-    return mine
+    for job in mine:
+        with contextlib.suppress(Exception):  # done again where it is needed, and raised there
+            job()
 
 
 def pool_size() -> int:

@@ -26,6 +26,8 @@ import select
 import signal
 from types import MappingProxyType
 
+from .parallel import run_meanwhile
+
 __all__ = ["dumps", "end_child", "read_pickled", "run_forked"]
 
 #: Seconds the parent waits for a child's answers after its own runs before solving the
@@ -62,7 +64,7 @@ def run_forked(nlp, calls, workers: int) -> list[tuple] | None:
                 _child(nlp, calls, claims_r, answers_w, parent)
             os.close(answers_w)
             children[pid] = answers_r
-        _meanwhile()
+        run_meanwhile()  # the command's work it would do later anyway, while the children take the first runs
         got = {i: item for i, *item in _claim(nlp, calls, claims_r)}
         for pid, fd in list(children.items()):
             for i, *item in _answers(fd):
@@ -87,16 +89,6 @@ def run_forked(nlp, calls, workers: int) -> list[tuple] | None:
             raise exc
         done.append((out, lam_x, solves))
     return done
-
-
-def _meanwhile() -> None:
-    """The work this process was asked to do beside its first forked multi-start
-    (:func:`codesign.parallel.meanwhile`), while the children take the first runs."""
-    from .parallel import take_meanwhile
-
-    for job in take_meanwhile():
-        with contextlib.suppress(Exception):  # done again where it is needed, and raised there
-            job()
 
 
 def _claim(nlp, calls, claims_r):

@@ -149,6 +149,13 @@ class SizingServer:
             return None
         return n
 
+    def ready(self, n: int) -> bool:
+        """Whether the answer to request ``n`` (the oldest one out) is here, or on its way in the pipe."""
+        try:
+            return n in self._answers or not self.alive or self._conn.poll(0)
+        except (EOFError, OSError):
+            return True  # answer() finds out
+
     def answer(self, n: int | None):
         """The answer to request ``n``, or ``_FAILED`` (the child raised, died or hung)."""
         if n is None:
@@ -280,6 +287,10 @@ def later(problem, **kwargs):
     n = server.send("size", (problem,), kwargs) if server is not None else None
 
     def read():
+        if n is not None and not server.ready(n):
+            from .parallel import run_meanwhile
+
+            run_meanwhile()  # work the command does later anyway, while the child answers
         got = server.answer(n) if n is not None else _FAILED
         return _here("size", (problem,), kwargs) if got is _FAILED else got
 

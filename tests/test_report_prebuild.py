@@ -24,7 +24,13 @@ import pytest
 
 from codesign import load_problem, parallel, size, solve
 from codesign.nlp import CoDesignNLP
-from codesign.nlp_structure import BUILT, prebuild_report, report_rows, shared_window_rows, window_rows
+from codesign.nlp_structure import (
+    BUILT,
+    prebuild_report,
+    report_rows,
+    shared_window_rows,
+    window_rows,
+)
 from codesign.optimize import _starts
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -134,3 +140,23 @@ def test_solve_writes_the_files_of_the_one_process_route(tmp_path, extra):
         outs[fork] = out
     for name in ("design.json", "report.md") if not extra else ("design.json",):
         assert (outs["1"] / name).read_bytes() == (outs["0"] / name).read_bytes(), name
+
+
+@pytest.mark.parametrize("ready", [False, True])
+def test_a_job_runs_while_the_sizing_child_answers_not_once_it_has(monkeypatch, ready):
+    from codesign import sizing_child
+
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
+    problem = load_problem(PROTOTYPE)
+    want = sizing_child._here("size", (problem,), {})
+    assert sizing_child.start(fork=True)
+    try:
+        monkeypatch.setattr(sizing_child.SizingServer, "ready", lambda self, n: ready)
+        ran = []
+        with parallel.meanwhile(lambda: ran.append(os.getpid())):
+            got = sizing_child.later(problem)()
+            sizing_child.later(problem)()  # once only
+    finally:
+        sizing_child.stop()
+    assert ran == ([] if ready else [os.getpid()])
+    assert got == want
