@@ -256,9 +256,12 @@ class _Stager:
         The runs are independent: they are shared out (:func:`codesign.parallel.run_all`, forked
         children), which returns them in the candidates' order, so the choice is the sequential one.
         """
+        return self._choose(run_all(self.nlp, [((x0, a, b), {"lam": lam}) for x0, lam in candidates]), incumbent)
+
+    def _choose(self, runs, incumbent=None):
+        """:meth:`_best`'s choice among ``runs`` (the candidates' runs, in their order)."""
         n = self.nlp.n_free
         best, held, statuses = None, -math.inf, []
-        runs = run_all(self.nlp, [((x0, a, b), {"lam": lam}) for x0, lam in candidates])
         for ok, status, x, lam_g, fval, params in runs:
             statuses.append(status)
             if not ok:
@@ -276,11 +279,13 @@ class _Stager:
         nlp = self.nlp
         a, b = self.ab(fixed, active)
         if warm is None:
-            # The GP's start first: if even it fails, the feasibility phase decides
-            # (infeasible, or a point to restart from) before the other starts are spent.
-            best, statuses = self._best([(self.starts[0], None)], a, b)
+            # The GP's start first: if even it fails, the feasibility phase decides (infeasible, or a
+            # point to restart from) before the other starts are spent; shared out, they start beside it
+            # and are dropped unread should it fail (codesign.parallel.run_all's first_decides).
+            runs = run_all(nlp, [((x0, a, b), {"lam": None}) for x0 in self.starts], first_decides=lambda run: run[0])
+            best, statuses = self._choose(runs[:1])
             if best is not None:
-                best, more = self._best([(x0, None) for x0 in self.starts[1:]], a, b, incumbent=(best, statuses[0]))
+                best, more = self._choose(runs[1:], incumbent=(best, statuses[0]))
                 statuses += more
             if best is None:
                 raise _StageFailed(", ".join(sorted(set(statuses))))

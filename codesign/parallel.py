@@ -150,7 +150,7 @@ def _block_sigint() -> None:
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
 
 
-def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False) -> list[tuple]:
+def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False, first_decides=None) -> list[tuple]:
     """``[nlp.run(*args, **kwargs) for args, kwargs in calls]``, the runs shared out (see the module docstring).
 
     Parameters
@@ -161,6 +161,12 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False) -> list[t
         or a screen (the NLP's one shared variant of those options) go in turn.
     lam_x : bool
         Return each run's bound multipliers beside it (``last_lam_x`` after that run in turn).
+    first_decides : callable, optional
+        ``first_decides(run)`` of the first run: False when the others are not wanted (in turn they
+        would not be asked for: the first leximin stage's GP start failing sends the task to the
+        feasibility phase).  The first run is solved in this process, the others shared out beside it
+        where children are forked (and dropped unread, uncounted, where it says False), in turn after
+        it otherwise.  The returned list then holds the first run alone.
 
     Returns
     -------
@@ -172,11 +178,16 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False) -> list[t
     """
     n = min(pool_size(), len(calls))
     backend = _backend() if n > 1 else None
+    if first_decides is not None and backend != "fork":  # the first in turn, then the others if wanted
+        first = run_all(nlp, calls[:1], lam_x)
+        if len(calls) < 2 or not first_decides(first[0][0] if lam_x else first[0]):
+            return first
+        return first + run_all(nlp, calls[1:], lam_x)
     done = None
     if backend == "fork":
         from .parallel_fork import run_forked
 
-        done = run_forked(nlp, calls, n)
+        done = run_forked(nlp, calls, n, first_decides)
     elif backend == "threads" and not any(kw.get("warm") is not None or kw.get("screen") for _, kw in calls):
         done = _run_threaded(nlp, calls, n)
     if done is None:

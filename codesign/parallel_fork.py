@@ -38,9 +38,13 @@ _PATIENCE = 300.0
 _MAX_RUNS = 2048
 
 
-def run_forked(nlp, calls, workers: int) -> list[tuple] | None:
+def run_forked(nlp, calls, workers: int, first_decides=None) -> list[tuple] | None:
     """The runs ``calls`` (``(args, kwargs)`` of :meth:`codesign.nlp.CoDesignNLP.run`) shared by
     this process and ``workers − 1`` forked children.
+
+    ``first_decides`` (see :func:`codesign.parallel.run_all`): the first run is solved here while the
+    children take the others; where ``first_decides(run)`` is False (or it raised) the children are
+    ended unread and the first run alone is returned.
 
     Returns
     -------
@@ -50,11 +54,13 @@ def run_forked(nlp, calls, workers: int) -> list[tuple] | None:
     """
     if len(calls) > _MAX_RUNS:
         return None
+    first = 1 if first_decides is not None else 0  # run 0 is this process's own, outside the pipe
     claims_r, claims_w = os.pipe()
-    os.write(claims_w, b"".join(i.to_bytes(2, "little") for i in range(len(calls))))
+    os.write(claims_w, b"".join(i.to_bytes(2, "little") for i in range(first, len(calls))))
     os.close(claims_w)  # the pipe ends once every number is read
     children: dict[int, int] = {}  # pid -> the read end of its answers
     parent = os.getpid()
+    wanted = len(calls)
     try:
         for _ in range(workers - 1):
             answers_r, answers_w = os.pipe()
@@ -64,21 +70,28 @@ def run_forked(nlp, calls, workers: int) -> list[tuple] | None:
                 _child(nlp, calls, claims_r, answers_w, parent)
             os.close(answers_w)
             children[pid] = answers_r
-        run_meanwhile()  # the command's work it would do later anyway, while the children take the first runs
-        got = {i: item for i, *item in _claim(nlp, calls, claims_r)}
-        for pid, fd in list(children.items()):
-            for i, *item in _answers(fd):
-                got[i] = item
-            os.close(fd)
-            del children[pid]
-            end_child(pid)
+        got = {}
+        if first:
+            i, *item = _run(nlp, calls, 0)
+            got[0] = item
+            if item[3] is not None or not first_decides(item[0]):
+                wanted = 1  # the others are not asked for: the children are ended below, unread
+        if wanted > 1:
+            run_meanwhile()  # the command's work it would do later anyway, while the children take the first runs
+            got.update((i, item) for i, *item in _claim(nlp, calls, claims_r))
+            for pid, fd in list(children.items()):
+                for i, *item in _answers(fd):
+                    got[i] = item
+                os.close(fd)
+                del children[pid]
+                end_child(pid)
     finally:
         os.close(claims_r)
-        for pid, fd in children.items():  # interrupted, or an error: the children end now
+        for pid, fd in children.items():  # interrupted, or an error, or not wanted: the children end now
             os.close(fd)
             end_child(pid)
     done = []
-    for i, (args, kwargs) in enumerate(calls):
+    for i, (args, kwargs) in enumerate(calls[:wanted]):
         if i not in got:  # its child died: solved here
             before = nlp.solves
             out = nlp.run(*args, **kwargs)
@@ -91,6 +104,19 @@ def run_forked(nlp, calls, workers: int) -> list[tuple] | None:
     return done
 
 
+def _run(nlp, calls, i):
+    """Run ``i`` solved here: ``(i, run, lam_x, solves, exception)``, nothing recorded on ``nlp``."""
+    args, kwargs = calls[i]
+    before = nlp.solves
+    try:
+        run = nlp.run(*args, **kwargs)
+    except Exception as exc:  # noqa: BLE001 - raised by the parent, in the runs' order
+        return i, None, None, 0, exc
+    finally:
+        solves, nlp.solves = nlp.solves - before, before
+    return i, run, nlp.last_lam_x, solves, None
+
+
 def _claim(nlp, calls, claims_r):
     """Solve runs by the numbers read from the pipe until it is empty: ``(i, run, lam_x, solves,
     exception)`` each; after a run that raised, none more (as in turn)."""
@@ -99,17 +125,9 @@ def _claim(nlp, calls, claims_r):
         raw = os.read(claims_r, 2)
         if len(raw) < 2:
             return out
-        i = int.from_bytes(raw, "little")
-        args, kwargs = calls[i]
-        before = nlp.solves
-        try:
-            run = nlp.run(*args, **kwargs)
-        except Exception as exc:  # noqa: BLE001 - raised by the parent, in the runs' order
-            out.append((i, None, None, 0, exc))
+        out.append(_run(nlp, calls, int.from_bytes(raw, "little")))
+        if out[-1][4] is not None:
             return out
-        finally:
-            solves, nlp.solves = nlp.solves - before, before
-        out.append((i, run, nlp.last_lam_x, solves, None))
 
 
 def _child(nlp, calls, claims_r, answers_w, parent) -> None:
