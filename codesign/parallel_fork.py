@@ -10,7 +10,10 @@ The runs are handed out one at a time through a pipe of run numbers, so a slow s
 hold up the others: each process (the parent too, in its main thread, where Ctrl-C reaches IPOPT
 as before) reads the next number, solves that run on its copy of the NLP (the same built solver,
 copied by the fork, so the same iterates to the bit) and, when the pipe is empty, the children send
-their runs back.  A run a child did not return (it died) is solved again in the parent, in order.
+their runs back.  A run a child did not return (it died) is solved again in the parent, in order.  With
+``first_decides`` the parent solves the first run itself, beside the children's, and where that run
+says the others are not wanted (the first leximin stage's GP start failed) ends them unread.
+Before its first claim the parent does the work :func:`codesign.parallel.meanwhile` left for it.
 The children take SIGINT's default action (they end at once); the parent, interrupted, kills them
 before it raises.
 """

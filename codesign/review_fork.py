@@ -30,7 +30,10 @@ nothing.
 
 The parts that read the task alone — the middle's and the ideal model's solves — need not wait
 for the solve: :func:`early` starts them in a child of their own before it, and :func:`review`
-takes them from there when the solution solves that very task.
+takes them from there when the solution solves that very task.  That child asks its GPs of the
+command's sizing child through a connection of its own (:func:`codesign.sizing_child.channel`),
+so it neither imports cvxpy nor compiles a GP (0.5–0.8 s of CPU while both cores are busy).
+:func:`window` solves ``design.json``'s spring window's two ends likewise when there is no report.
 
 Each child is forked under round 6's rules (:func:`codesign.pareto_ends.worth_forking`: Linux,
 a core free by the 1-minute load average unless ``CODESIGN_FORK=1``; never with

@@ -13,6 +13,12 @@ a catalog asks its variants' GPs ahead (:func:`in_order`), so the child solves t
 the command's process never imports cvxpy.  (The command's own CPU is 0.4–1.4 s less; the child's,
 0.5–0.9 s, runs on the other core; a solve then waits 0–0.6 s for its first answer.)
 
+A process forked from the command's for its own share of the work (the report's early child,
+:func:`codesign.review_fork.early`) asks through a connection of its own, handed to the child
+(:func:`channel`) and adopted after the fork (:func:`adopt`): the command's pipe stays the command's.
+While the solve waits for its first answer, it does the work :func:`codesign.parallel.meanwhile`
+left for that moment (the report's front solver) rather than nothing.
+
 Where nothing is forked, it is all computed here, as before: off Linux, with ``CODESIGN_FORK=0``,
 with no core free by the load average (:func:`codesign.pareto_ends.worth_forking`, the rule of
 the command's other children), in a process already running threads, or from a thread other than
