@@ -131,20 +131,23 @@ def report_rows(problem, sizing=None) -> tuple:
 
 
 def prebuild_report(problem, report: bool = True) -> None:
-    """Build (into :data:`BUILT`) the solver the report's front and spring window will take for
-    ``problem`` with its warm-start variant, or without ``report`` the one ``design.json``'s window
-    takes, where that is the front's (else nothing): work the command does after the solve, done
-    ahead (:func:`codesign.parallel.meanwhile`).  A build reads the structure alone, so where it is
-    made does not change a bit of it; a key the real values miss (a reference not positive) only
-    leaves the later build to be made then, as before.
+    """Build (into :data:`BUILT`) the solvers the report's front (with its warm-start variant) and the
+    spring window will take for ``problem``, or without ``report`` the one ``design.json``'s window
+    takes: work the command does after the solve, done ahead (:func:`codesign.parallel.meanwhile`),
+    so that the report's child, forked later, inherits them too.  A build reads the structure alone, so
+    where it is made does not change a bit of it; a key the real values miss (a reference not
+    positive) only leaves the later build to be made then, as before.
     """
     from .nlp import CoDesignNLP
 
-    if not report and not shared_front_extra(problem, problem.pareto_objectives, None):
-        return  # the window has an NLP of its own (or there is none)
-    nlp = CoDesignNLP(problem, report_rows(problem))
-    if report:
-        nlp.warm_solver()
+    window = window_rows(problem)
+    shared = bool(shared_front_extra(problem, problem.pareto_objectives, None))  # the window on the front's NLP
+    if report or shared:
+        nlp = CoDesignNLP(problem, report_rows(problem))
+        if report:
+            nlp.warm_solver()
+    if window and not shared:  # the window's NLP of its own (codesign.window.window_end)
+        CoDesignNLP(problem, shared_window_rows(problem, None, window))
 
 
 def structure_key(nlp) -> tuple:

@@ -160,3 +160,21 @@ def test_a_job_runs_while_the_sizing_child_answers_not_once_it_has(monkeypatch, 
         sizing_child.stop()
     assert ran == ([] if ready else [os.getpid()])
     assert got == want
+
+
+def test_a_window_of_its_own_takes_the_solver_built_ahead_too():
+    """The hopping leg's window has an NLP of its own (a duty cycle's front does not carry its rows):
+    built ahead beside the front's, the one both window ends take."""
+    from codesign.nlp_structure import shared_front_extra
+
+    problem = load_problem("problems/hopping_leg.yaml")
+    assert not shared_front_extra(problem, problem.pareto_objectives, None)
+    sizing = size(problem)
+    BUILT.clear()
+    prebuild_report(problem)
+    assert len(BUILT) == 2
+    solvers = {id(entry[0]["solver"]) for entry in BUILT.values()}
+    refs = tuple(sizing.windows["spring_rate"])
+    window = CoDesignNLP(problem, shared_window_rows(problem, sizing, window_rows(problem, refs)))
+    front = CoDesignNLP(problem, report_rows(problem, sizing))
+    assert {id(window.solver), id(front.solver)} == solvers and len(BUILT) == 2
