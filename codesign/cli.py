@@ -305,7 +305,7 @@ def _report_painter(args, problem):
 
 def _solve_and_write(args, problem, out, painter) -> int:
     from . import solve
-    from .nlp_structure import prebuild_report
+    from .nlp_structure import report_builds
     from .parallel import meanwhile
     from .report import solution_summary, write_solution
     from .review_fork import early
@@ -330,7 +330,7 @@ def _solve_and_write(args, problem, out, painter) -> int:
         solution = solve_robust(problem)
     else:
         # The report's front solver (without the report, the window's) built beside the first stage's runs.
-        with meanwhile(lambda: prebuild_report(problem, report=not args.no_report)):
+        with meanwhile(*report_builds(problem, report=not args.no_report)):
             solution = solve(problem)
     warnings = []
     if args.no_report:

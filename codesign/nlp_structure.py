@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 __all__ = ["BUILT", "BUILT_MAX", "SHARED", "SHARE_ROWS", "cycle_fingerprint", "front_refs", "front_rows", "prebuild_report",
-           "report_rows", "shared_front_extra", "shared_window_rows", "structure_key", "structure_values", "window_refs",
+           "report_builds", "report_rows", "shared_front_extra", "shared_window_rows", "structure_key", "structure_values", "window_refs",
            "window_rows"]
 
 #: Built solvers by structure key: the shared attributes, the grids' initial refinement slots
@@ -130,24 +130,32 @@ def report_rows(problem, sizing=None) -> tuple:
     return front_rows(problem, objectives, refs) + shared_front_extra(problem, objectives, sizing)
 
 
-def prebuild_report(problem, report: bool = True) -> None:
-    """Build (into :data:`BUILT`) the solvers the report's front (with its warm-start variant) and the
-    spring window will take for ``problem``, or without ``report`` the one ``design.json``'s window
-    takes: work the command does after the solve, done ahead (:func:`codesign.parallel.meanwhile`),
-    so that the report's child, forked later, inherits them too.  A build reads the structure alone, so
-    where it is made does not change a bit of it; a key the real values miss (a reference not
-    positive) only leaves the later build to be made then, as before.
+def report_builds(problem, report: bool = True) -> list:
+    """The builds (callables, into :data:`BUILT`) of the solvers the report's front (with its
+    warm-start variant) and the spring window will take for ``problem``, or without ``report`` the one
+    ``design.json``'s window takes: work the command does after the solve, done ahead
+    (:func:`codesign.parallel.meanwhile`), so that the report's child, forked later, inherits them too.
+    A build reads the structure alone, so where it is made does not change a bit of it; a key the real
+    values miss (a reference not positive) only leaves the later build to be made then, as before.
     """
     from .nlp import CoDesignNLP
 
-    window = window_rows(problem)
-    shared = bool(shared_front_extra(problem, problem.pareto_objectives, None))  # the window on the front's NLP
-    if report or shared:
+    def front():
         nlp = CoDesignNLP(problem, report_rows(problem))
         if report:
             nlp.warm_solver()
-    if window and not shared:  # the window's NLP of its own (codesign.window.window_end)
-        CoDesignNLP(problem, shared_window_rows(problem, None, window))
+
+    def window():  # the window's NLP of its own (codesign.window.window_end)
+        CoDesignNLP(problem, shared_window_rows(problem, None, window_rows(problem)))
+
+    shared = bool(shared_front_extra(problem, problem.pareto_objectives, None))  # the window on the front's NLP
+    return ([front] if report or shared else []) + ([window] if window_rows(problem) and not shared else [])
+
+
+def prebuild_report(problem, report: bool = True) -> None:
+    """Every build of :func:`report_builds`, now."""
+    for build in report_builds(problem, report):
+        build()
 
 
 def structure_key(nlp) -> tuple:

@@ -51,35 +51,40 @@ _MEANWHILE: list[tuple[int, object]] = []  # (pid of the process that asked, job
 
 
 @contextlib.contextmanager
-def meanwhile(job):
-    """Within the block, have this process run ``job()`` once, at the first moment it would otherwise
-    wait (:func:`run_meanwhile`): for the sizing child's first answer (:func:`codesign.sizing_child.later`),
-    or while the children of its first forked multi-start take the first runs
-    (:func:`codesign.parallel_fork.run_forked`).  For work the command needs later anyway (the
-    report's front solver, which it would otherwise build after the solve with the other core idle).
+def meanwhile(*jobs):
+    """Within the block, have this process run each of ``jobs`` once, in order, at the first moments
+    it would otherwise wait (:func:`run_meanwhile`): for the sizing child's first answer
+    (:func:`codesign.sizing_child.later`: until it comes), then while the children of its first forked
+    multi-start take the first runs (:func:`codesign.parallel_fork.run_forked`: the rest).  For work
+    the command needs later anyway (the report's solvers, which it would otherwise build after the
+    solve with the other core idle).
 
-    ``job`` must not touch what the solve reads (it builds another NLP: every run is as in turn).
-    Never run where nothing waits or is forked (the command then does that work where it always did),
-    nor in a process forked from this one, nor after the block.  An exception in ``job`` is dropped:
+    A job must not touch what the solve reads (it builds another NLP: every run is as in turn).
+    None runs where nothing waits or is forked (the command then does that work where it always did),
+    nor in a process forked from this one, nor after the block.  An exception in a job is dropped:
     the work is done again where it is needed, and raises there.
     """
-    entry = (os.getpid(), job)
-    _MEANWHILE.append(entry)
+    entries = [(os.getpid(), job) for job in jobs]
+    _MEANWHILE.extend(entries)
     try:
         yield
     finally:
-        with contextlib.suppress(ValueError):
-            _MEANWHILE.remove(entry)
+        for entry in entries:
+            with contextlib.suppress(ValueError):
+                _MEANWHILE.remove(entry)
 
 
-def run_meanwhile() -> None:
-    """Run (once, and forget) the jobs :func:`meanwhile` left for this process: it is about to wait."""
+def run_meanwhile(until=None) -> None:
+    """Run (once each, in order, and forget) the jobs :func:`meanwhile` left for this process, which is
+    about to wait; with ``until``, only while ``until()`` is False (asked before each job)."""
     me = os.getpid()
-    mine = [job for pid, job in _MEANWHILE if pid == me]
-    _MEANWHILE[:] = [(pid, job) for pid, job in _MEANWHILE if pid != me]
-    for job in mine:
+    while until is None or not until():
+        job = next((entry for entry in _MEANWHILE if entry[0] == me), None)
+        if job is None:
+            return
+        _MEANWHILE.remove(job)
         with contextlib.suppress(Exception):  # done again where it is needed, and raised there
-            job()
+            job[1]()
 
 
 def pool_size() -> int:

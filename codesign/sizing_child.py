@@ -293,10 +293,10 @@ def later(problem, **kwargs):
     n = server.send("size", (problem,), kwargs) if server is not None else None
 
     def read():
-        if n is not None and not server.ready(n):
+        if n is not None:
             from .parallel import run_meanwhile
 
-            run_meanwhile()  # work the command does later anyway, while the child answers
+            run_meanwhile(until=lambda: server.ready(n))  # work the command does later anyway, while the child answers
         got = server.answer(n) if n is not None else _FAILED
         return _here("size", (problem,), kwargs) if got is _FAILED else got
 

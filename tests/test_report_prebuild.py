@@ -178,3 +178,24 @@ def test_a_window_of_its_own_takes_the_solver_built_ahead_too():
     window = CoDesignNLP(problem, shared_window_rows(problem, sizing, window_rows(problem, refs)))
     front = CoDesignNLP(problem, report_rows(problem, sizing))
     assert {id(window.solver), id(front.solver)} == solvers and len(BUILT) == 2
+
+
+def test_the_jobs_left_when_the_answer_comes_run_beside_the_first_forked_runs(monkeypatch, forking):
+    from codesign import sizing_child
+
+    problem = load_problem(PROTOTYPE)
+    nlp, calls = _calls(problem)
+    in_turn = [CoDesignNLP(problem).run(*args, **kw) for args, kw in calls]
+    assert sizing_child.start(fork=True)
+    try:
+        answers = iter([False, True])  # not there before the first job, there before the second
+        monkeypatch.setattr(sizing_child.SizingServer, "ready", lambda self, n: next(answers, True))
+        ran = []
+        with parallel.meanwhile(lambda: ran.append("first"), lambda: ran.append("second")):
+            sizing_child.later(problem)()
+            assert ran == ["first"]
+            got = parallel.run_all(nlp, calls)
+    finally:
+        sizing_child.stop()
+    assert ran == ["first", "second"]
+    _same_runs(got, in_turn)
