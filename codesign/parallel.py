@@ -183,16 +183,15 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False, first_dec
     """
     n = min(pool_size(), len(calls))
     backend = _backend() if n > 1 else None
-    if first_decides is not None and backend != "fork":  # the first in turn, then the others if wanted
-        first = run_all(nlp, calls[:1], lam_x)
-        if len(calls) < 2 or not first_decides(first[0][0] if lam_x else first[0]):
-            return first
-        return first + run_all(nlp, calls[1:], lam_x)
+    if first_decides is not None and backend != "fork":
+        return _first_then_rest(nlp, calls, lam_x, first_decides)
     done = None
     if backend == "fork":
         from .parallel_fork import run_forked
 
         done = run_forked(nlp, calls, n, first_decides)
+        if done is None and first_decides is not None:  # not forked after all (too many runs)
+            return _first_then_rest(nlp, calls, lam_x, first_decides)
     elif backend == "threads" and not any(kw.get("warm") is not None or kw.get("screen") for _, kw in calls):
         done = _run_threaded(nlp, calls, n)
     if done is None:
@@ -201,6 +200,15 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False, first_dec
         return [(nlp.run(*args, **kwargs), nlp.last_lam_x) for args, kwargs in calls]
     _fold(nlp, done)
     return [(out, multipliers) if lam_x else out for out, multipliers, _ in done]
+
+
+def _first_then_rest(nlp, calls, lam_x, first_decides) -> list[tuple]:
+    """:func:`run_all` with ``first_decides`` where nothing is forked: the first run in turn, then the
+    others (shared out as :func:`run_all` shares them) only where it says so."""
+    first = run_all(nlp, calls[:1], lam_x)
+    if len(calls) < 2 or not first_decides(first[0][0] if lam_x else first[0]):
+        return first
+    return first + run_all(nlp, calls[1:], lam_x)
 
 
 def _backend() -> str | None:

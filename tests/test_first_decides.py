@@ -113,3 +113,18 @@ def test_a_solve_whose_gp_start_fails_is_the_solve_in_turn(setup, monkeypatch):
     shared = solve(problem)
     assert failed  # it did fail, on this route too
     assert shared.to_json() == in_turn.to_json() and shared.solves == in_turn.solves
+
+
+@pytest.mark.parametrize("go_on", [True, False])
+def test_too_many_runs_to_fork_go_in_turn_as_the_first_decides(setup, forks, monkeypatch, go_on):
+    from codesign import parallel_fork
+
+    problem, calls = setup
+    monkeypatch.setattr(parallel_fork, "_MAX_RUNS", 2)
+    fresh = CoDesignNLP(problem)
+    in_turn = [fresh.run(*args, **kw) for args, kw in (calls if go_on else calls[:1])]
+    nlp = CoDesignNLP(problem)
+    got = parallel.run_all(nlp, calls, first_decides=lambda run: go_on)
+    assert not forks
+    _same(got, in_turn)
+    assert nlp.solves == fresh.solves
