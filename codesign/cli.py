@@ -329,7 +329,7 @@ def _solve_and_write(args, problem, out, painter) -> int:
 
         solution = solve_robust(problem)
     else:
-        # The report's front solver (without the report, the window's) built beside the first stage's runs.
+        # The report's solvers (without the report, the window's) built while the solve waits (parallel.meanwhile).
         with meanwhile(*report_builds(problem, report=not args.no_report)):
             solution = solve(problem)
     warnings = []
