@@ -33,7 +33,8 @@ import signal
 import sys
 import threading
 
-__all__ = ["ENV", "MAX_THREADS", "checkout", "exclusive", "pool_size", "run_all", "threads_setting"]
+__all__ = ["ENV", "MAX_THREADS", "checkout", "exclusive", "meanwhile", "pool_size", "run_all", "run_meanwhile",
+           "threads_setting"]
 
 #: The environment variable that sets how many workers share a multi-start out ("1": in turn).
 ENV = "CODESIGN_THREADS"
@@ -46,6 +47,44 @@ _POLL = 0.1
 
 _LOCK = threading.Lock()
 _BUSY: dict[int, int] = {}  # id of a solver being called -> the thread calling it
+_MEANWHILE: list[tuple[int, object]] = []  # (pid of the process that asked, job): see meanwhile()
+
+
+@contextlib.contextmanager
+def meanwhile(*jobs):
+    """Within the block, have this process run each of ``jobs`` once, in order, at the first moments
+    it would otherwise wait (:func:`run_meanwhile`): for the sizing child's first answer
+    (:func:`codesign.sizing_child.later`: until it comes), then while the children of its first forked
+    multi-start take the first runs (:func:`codesign.parallel_fork.run_forked`: the rest).  For work
+    the command needs later anyway (the report's solvers, which it would otherwise build after the
+    solve with the other core idle).
+
+    A job must not touch what the solve reads (it builds another NLP: every run is as in turn).
+    None runs where nothing waits or is forked (the command then does that work where it always did),
+    nor in a process forked from this one, nor after the block.  An exception in a job is dropped:
+    the work is done again where it is needed, and raises there.
+    """
+    entries = [(os.getpid(), job) for job in jobs]
+    _MEANWHILE.extend(entries)
+    try:
+        yield
+    finally:
+        for entry in entries:
+            with contextlib.suppress(ValueError):
+                _MEANWHILE.remove(entry)
+
+
+def run_meanwhile(until=None) -> None:
+    """Run (once each, in order, and forget) the jobs :func:`meanwhile` left for this process, which is
+    about to wait; with ``until``, only while ``until()`` is False (asked before each job)."""
+    me = os.getpid()
+    while until is None or not until():
+        job = next((entry for entry in _MEANWHILE if entry[0] == me), None)
+        if job is None:
+            return
+        _MEANWHILE.remove(job)
+        with contextlib.suppress(Exception):  # done again where it is needed, and raised there
+            job[1]()
 
 
 def pool_size() -> int:
@@ -116,7 +155,7 @@ def _block_sigint() -> None:
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
 
 
-def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False) -> list[tuple]:
+def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False, first_decides=None) -> list[tuple]:
     """``[nlp.run(*args, **kwargs) for args, kwargs in calls]``, the runs shared out (see the module docstring).
 
     Parameters
@@ -127,6 +166,12 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False) -> list[t
         or a screen (the NLP's one shared variant of those options) go in turn.
     lam_x : bool
         Return each run's bound multipliers beside it (``last_lam_x`` after that run in turn).
+    first_decides : callable, optional
+        ``first_decides(run)`` of the first run: False when the others are not wanted (in turn they
+        would not be asked for: the first leximin stage's GP start failing sends the task to the
+        feasibility phase).  The first run is solved in this process, the others shared out beside it
+        where children are forked (and dropped unread, uncounted, where it says False), in turn after
+        it otherwise.  The returned list then holds the first run alone.
 
     Returns
     -------
@@ -138,11 +183,15 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False) -> list[t
     """
     n = min(pool_size(), len(calls))
     backend = _backend() if n > 1 else None
+    if first_decides is not None and backend != "fork":
+        return _first_then_rest(nlp, calls, lam_x, first_decides)
     done = None
     if backend == "fork":
         from .parallel_fork import run_forked
 
-        done = run_forked(nlp, calls, n)
+        done = run_forked(nlp, calls, n, first_decides)
+        if done is None and first_decides is not None:  # not forked after all (too many runs)
+            return _first_then_rest(nlp, calls, lam_x, first_decides)
     elif backend == "threads" and not any(kw.get("warm") is not None or kw.get("screen") for _, kw in calls):
         done = _run_threaded(nlp, calls, n)
     if done is None:
@@ -151,6 +200,15 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False) -> list[t
         return [(nlp.run(*args, **kwargs), nlp.last_lam_x) for args, kwargs in calls]
     _fold(nlp, done)
     return [(out, multipliers) if lam_x else out for out, multipliers, _ in done]
+
+
+def _first_then_rest(nlp, calls, lam_x, first_decides) -> list[tuple]:
+    """:func:`run_all` with ``first_decides`` where nothing is forked: the first run in turn, then the
+    others (shared out as :func:`run_all` shares them) only where it says so."""
+    first = run_all(nlp, calls[:1], lam_x)
+    if len(calls) < 2 or not first_decides(first[0][0] if lam_x else first[0]):
+        return first
+    return first + run_all(nlp, calls[1:], lam_x)
 
 
 def _backend() -> str | None:

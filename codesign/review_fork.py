@@ -30,7 +30,10 @@ nothing.
 
 The parts that read the task alone — the middle's and the ideal model's solves — need not wait
 for the solve: :func:`early` starts them in a child of their own before it, and :func:`review`
-takes them from there when the solution solves that very task.
+takes them from there when the solution solves that very task.  That child asks its GPs of the
+command's sizing child through a connection of its own (:func:`codesign.sizing_child.channel`),
+so it neither imports cvxpy nor compiles a GP (0.5–0.8 s of CPU while both cores are busy).
+:func:`window` solves ``design.json``'s spring window's two ends likewise when there is no report.
 
 Each child is forked under round 6's rules (:func:`codesign.pareto_ends.worth_forking`: Linux,
 a core free by the 1-minute load average unless ``CODESIGN_FORK=1``; never with
@@ -52,7 +55,7 @@ from collections.abc import Callable, Sequence
 
 from .parallel_fork import dumps, end_child, read_pickled
 
-__all__ = ["PATIENCE", "Beside", "early", "review", "worth_forking"]
+__all__ = ["PATIENCE", "Beside", "early", "review", "window", "worth_forking"]
 
 #: Seconds the parent waits for the child's parts after its own work before it computes the
 #: missing ones itself (a child that hangs, never seen, must not hang the command).
@@ -88,10 +91,14 @@ class Beside:
         element ``valid()``, asked in the parent when :meth:`results` takes the child's value,
         says whether that value is still the one-process route's (else it is computed here).
 
+    setup : callable, optional
+        Called first in the child (:func:`early`'s: its GPs asked through a connection of its own
+        to the command's sizing child, :func:`codesign.sizing_child.adopt`).
+
     Use as a context manager, or call :meth:`cancel` on every way out.
     """
 
-    def __init__(self, parts: Sequence[tuple[str, Callable[[], object]]]):
+    def __init__(self, parts: Sequence[tuple[str, Callable[[], object]]], setup: Callable[[], None] | None = None):
         if len(parts) > _MAX_PARTS:
             raise ValueError(f"at most {_MAX_PARTS} parts")
         self.parts = list(parts)
@@ -107,7 +114,7 @@ class Beside:
         pid = os.fork()
         if pid == 0:  # the child: never returns
             os.close(answers_r)
-            _child(self.parts, claims_r, answers_w, parent)
+            _child(self.parts, claims_r, answers_w, parent, setup)
         os.close(answers_w)
         self._pid, self._answers = pid, answers_r
         # Dropped on a way out that never asked for the results (an exception or Ctrl-C in the
@@ -152,7 +159,7 @@ def _end_child(pid: int, fds) -> None:
             os.close(fd)
 
 
-def _child(parts, claims_r, answers_w, parent) -> None:
+def _child(parts, claims_r, answers_w, parent, setup=None) -> None:
     """A forked child's whole life: claim parts until the pipe is empty (or one raised), send them
     back pickled, ``os._exit`` (no exit handlers, no flushing of the parent's buffers)."""
     code = 1
@@ -163,6 +170,8 @@ def _child(parts, claims_r, answers_w, parent) -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends this process
         os.environ[ENV] = "0"  # this process is the second core: its own solves fork no further
         gc.freeze()  # the objects it inherits are never scanned here: their pages stay shared with the parent's
+        if setup is not None:
+            setup()
         done = []
         while True:
             raw = os.read(claims_r, 1)
@@ -214,7 +223,16 @@ def early(problem) -> Beside | None:
     parts = task_parts(problem)
     if not parts or not worth_forking():
         return None
-    pool = Beside(parts)
+    from . import sizing_child
+
+    # The ideal-model solve's GP asked of the command's sizing child (cvxpy imported there already,
+    # 0.5-0.8 s of CPU less in this child), through a connection only that child holds.
+    conn = sizing_child.channel()
+    try:
+        pool = Beside(parts, setup=None if conn is None else (lambda: sizing_child.adopt(conn)))
+    finally:
+        if conn is not None:
+            conn.close()  # the child's copy stays open: it alone holds that end now
     pool.problem = problem
     return pool
 
@@ -267,3 +285,21 @@ def review(solution, front_of=None, progress=None, simulation: Callable[[], obje
     if "context_front" in computed:
         context = computed.pop("context_front")
     return prepare(solution, front, context, checked, computed=computed)
+
+
+def window(solution, fork: bool | None = None) -> None:
+    """The spring window of ``solution`` (what ``design.json`` reads, :func:`codesign.window.spring_window`)
+    with its two ends solved one here and one in a forked child where :func:`worth_forking` (``fork``
+    as for :func:`review`), and kept for ``design.json``; nothing to do where it is not computed or
+    kept already.  Each end is :func:`codesign.window.window_end` on its own NLP instance, the same
+    numbers wherever it is solved; an end the child does not return is solved here."""
+    from .review import prepare_parts
+    from .window import assemble, remember
+
+    parts = [part for part in prepare_parts(solution) if part[0].startswith("window.")]
+    if len(parts) != 2 or not (worth_forking() if fork is None else fork and _forkable()):
+        return  # computed where design.json asks for it, as before
+    with Beside(parts) as pool:
+        ends = pool.results()
+    problem, a, sizing = solution.problem, solution.analysis, solution.sizing
+    remember(problem, a, sizing, assemble(problem, a, sizing, {k: ends[f"window.{k}"] for k in ("lower", "upper")}))
