@@ -31,7 +31,7 @@ import numpy as np
 
 from .duty import analyze_cycle, direction_areas
 
-__all__ = ["MIDDLE_WEIGHTS", "DutyReview", "duty_review", "energy_against_rate", "front_prebuild", "middle_found",
+__all__ = ["MIDDLE_WEIGHTS", "DutyReview", "duty_review", "energy_against_rate", "middle_found",
            "middle_of", "middle_problem"]
 
 #: The weights of the bandwidth–impedance middle (the first wave's trade).
@@ -137,46 +137,6 @@ def middle_problem(problem):
     return dataclasses.replace(
         problem, requirements=tuple(r for r in problem.requirements if not r.metric.startswith("duty_")),
         weights=MIDDLE_WEIGHTS, pareto_objectives=("large_force_bandwidth", "impedance"), duty_cycle=None)
-
-
-def front_prebuild(problem) -> bool:
-    """Register the builds of the report front's NLP of ``problem``, then of its spring window's, for the
-    command's wait for its sizing child (:mod:`codesign.prebuild`), where that front has a structure of its
-    own: a duty-cycle objective (:func:`codesign.nlp_structure._fronted`: the solve's built solver does not
-    serve it, nor does the front's the window); whether it did.
-
-    The NLPs are those :func:`codesign.review.front_parts` asks :func:`codesign.pareto.front_solver` for
-    (its objectives' rows, no window rows after them; with its warm-start variant) and
-    :func:`codesign.window.window_end` builds (the window's two rows): a build depends on the rows'
-    kinds, not their reference values, which are parameters.  The report's child, forked after them,
-    inherits both.
-    """
-    from .nlp_structure import _fronted, front_rows
-    from .pareto import OBJECTIVES
-
-    objectives = tuple(problem.pareto_objectives or ())
-    if (problem.duty_cycle is None or problem.catalog or problem.tolerances or len(objectives) < 2
-            or not all(o in OBJECTIVES for o in objectives) or _fronted(problem)
-            or not any(OBJECTIVES[o][0].startswith("duty_") for o in objectives)):
-        return False
-    from . import prebuild
-
-    def front():
-        from .nlp import CoDesignNLP
-
-        CoDesignNLP(problem, front_rows(problem, objectives)).warm_solver()
-
-    def window():  # codesign.window.window_end's NLP (its rows alone: this front's are not shared with it)
-        from .nlp import CoDesignNLP
-        from .nlp_structure import window_rows
-
-        CoDesignNLP(problem, window_rows(problem))
-
-    prebuild.later(problem, front)
-    spring = problem.parameter("spring_rate")
-    if spring is not None and not spring.fixed:
-        prebuild.later(problem, window)
-    return True
 
 
 def _closed(cycle, y):

@@ -453,9 +453,6 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
 
         read_sizing = later(problem)
         nlp = CoDesignNLP(problem)
-        from . import prebuild
-
-        prebuild.run(problem)  # the command's later builds while its sizing child answers (the report front's)
         sizing = read_sizing()
     else:
         sizing = sizing if sizing is not None else size(problem)

@@ -217,9 +217,6 @@ def early(problem) -> Beside | None:
 
     if problem.catalog:  # the recommendation solves another task (the chosen parts'): nothing to start ahead
         return None
-    from .duty_review import front_prebuild
-
-    front_prebuild(problem)  # a duty-cycle front's own NLP, built while the solve waits for its GP
     parts = task_parts(problem)
     if not parts or not worth_forking():
         return None
