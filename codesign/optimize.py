@@ -29,6 +29,7 @@ from .spec import Problem, Requirement
 from .window import SpringWindow, spring_window
 
 __all__ = [
+    "Deferred",
     "Relaxation",
     "Infeasibility",
     "Sensitivity",
@@ -397,8 +398,26 @@ def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int, 
     return ("optimal",) + verified if verified is not None else None
 
 
+@dataclass(frozen=True)
+class Deferred:
+    """An infeasible task's verdict, its diagnosis not yet computed (:func:`solve` with ``defer``).
+
+    Attributes
+    ----------
+    solution : Solution
+        ``status == "infeasible"``: the closest design's analysis and the certificate (the
+        feasibility phase's level and the binding requirements), no relaxations.
+    finish : callable
+        ``finish()`` computes the diagnosis and returns the Solution :func:`solve` returns
+        without ``defer``, to the bit: it runs on the NLP exactly as the solve left it.
+    """
+
+    solution: Solution
+    finish: object
+
+
 def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing: Sizing | None = None,
-          diagnose: bool = True, first=None) -> Solution:
+          diagnose: bool = True, first=None, defer: bool = False) -> Solution:
     """Recommend a design: the leximin of weighted log-margins with every requirement met.
 
     The answer is always optimal (the design passing the independent dense
@@ -426,6 +445,10 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
         :func:`codesign.catalog_screen.first_stage`): the multi-start is then
         guarded by its hypercube's first point instead of run from all eight
         (:func:`codesign.optimize_warm.solve_seeded`), cold should the guard refuse.
+    defer : bool
+        An infeasible verdict of the NLP (a dynamic conflict, ``diagnose`` on) is returned as a
+        :class:`Deferred` at once, its diagnosis left to ``finish()`` (a sweep computes it beside
+        its next points, :mod:`codesign.sweep_local`).
 
     Returns
     -------
@@ -461,8 +484,8 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
     starts = _starts(nlp, sizing, seed)
     weights = dict(problem.weights)
 
-    def infeasible(static, found=None):
-        diagnosis, closest = _diagnose(problem, nlp, starts, static=static, found=found, relax=diagnose)
+    def infeasible(static, found=None, relax=diagnose):
+        diagnosis, closest = _diagnose(problem, nlp, starts, static=static, found=found, relax=relax)
         analysis = evaluate(problem, Design.from_mapping(closest)) if closest is not None else None
         return Solution(problem, "infeasible", analysis, {}, {}, sizing, infeasibility=diagnosis,
                         solves=nlp.solves)
@@ -475,6 +498,11 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
     if out is None:
         raise SolveError("IPOPT gave no answer from any start, nor did the feasibility phase")
     if out[0] == "infeasible":
+        if defer and diagnose:
+            # The verdict without the relaxations touches nothing the diagnosis reads (the closest
+            # design and the binding rows are read off the feasibility phase's point, no NLP solved).
+            return Deferred(infeasible(static=False, found=out[1], relax=False),
+                            lambda: infeasible(static=False, found=out[1]))
         return infeasible(static=False, found=out[1])
     return _optimal(problem, nlp, weights, out, sizing)
 

@@ -42,7 +42,8 @@ from .spec import DESIGN_KEYS, REQUIREMENTS, SpecError, parse_problem, read_yaml
 from .units import DIMENSIONS, QuantityError, parse_quantity
 
 __all__ = ["Axis", "parse_vary", "grid", "point_key", "resolved_task", "solve_point", "run_sweep", "read_points",
-           "sweep_columns", "DaskMissing", "SchedulerError", "CONNECT_TIMEOUT", "SWEEP_FILES"]
+           "sweep_columns", "DaskMissing", "SchedulerError", "CONNECT_TIMEOUT", "SWEEP_FILES", "point_solution",
+           "point_row", "failed_solve"]
 
 #: The files a sweep writes beside ``points/``.
 SWEEP_FILES = ("sweep.csv", "sweep.png", "sweep.md")
@@ -247,28 +248,47 @@ def solve_point(task: dict, base_dir: str, source: str, point, *, start: dict | 
     problem : Problem, optional
         The point's task already parsed (the in-process sweep checked every point so).
     """
-    from . import optimize
-
     if problem is None:
         problem = parse_problem(resolved_task(task, point), source=source, base=Path(base_dir))
     try:
-        if problem.tolerances:  # issue 14: a robust solve per point (its own cutting planes)
-            from .robust import solve as solve_robust
-
-            sol = solve_robust(problem)
-        else:
-            sol = None
-            if start is not None:
-                from .optimize_warm import solve_from
-
-                try:
-                    sol = solve_from(problem, start)
-                except Exception:  # noqa: BLE001 - the warm start is an accelerator: the cold solve answers
-                    sol = None
-            if sol is None:
-                sol = optimize.solve(problem)
+        sol = point_solution(problem, start)
     except Exception as exc:  # noqa: BLE001 - any failure of one point is that point's row
-        return _failed_row(point, f"the solver failed: {exc.__class__.__name__}: {exc}")
+        return failed_solve(point, exc)
+    return point_row(point, sol)
+
+
+def point_solution(problem, start: dict | None = None, defer: bool = False):
+    """The Solution of one point (:func:`solve_point`'s, which see), raising what the solve raises.
+
+    ``defer``: an infeasible verdict of the cold solve comes back as a
+    :class:`codesign.optimize.Deferred`, its diagnosis not yet computed (:mod:`codesign.sweep_local`).
+    """
+    from . import optimize
+
+    if problem.tolerances:  # issue 14: a robust solve per point (its own cutting planes)
+        from .robust import solve as solve_robust
+
+        return solve_robust(problem)
+    sol = None
+    if start is not None:
+        from .optimize_warm import solve_from
+
+        try:
+            sol = solve_from(problem, start)
+        except Exception:  # noqa: BLE001 - the warm start is an accelerator: the cold solve answers
+            sol = None
+    if sol is None:
+        sol = optimize.solve(problem, defer=True) if defer else optimize.solve(problem)
+    return sol
+
+
+def failed_solve(point, exc: Exception) -> dict:
+    """The row of a point whose solve raised ``exc``."""
+    return _failed_row(point, f"the solver failed: {exc.__class__.__name__}: {exc}")
+
+
+def point_row(point, sol) -> dict:
+    """A point's row from its Solution: the varied values, status, design, metrics, levels, diagnosis."""
     row: dict[str, Any] = {path: value for path, value, _ in point}
     row["status"] = sol.status
     if sol.analysis is not None:
@@ -434,21 +454,9 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
             progress(finished, total)
 
     if todo and local:
-        index = list(itertools.product(*(range(len(a.values)) for a in axes)))  # grid() order
-        solved = {index[j]: j for j, r in enumerate(rows) if _start_of(r) is not None}
-        closest = {index[j]: j for j, r in enumerate(rows) if _closest_of(r) is not None}
-        for k in todo:
-            near = _nearest(solved, index[k])
-            start = _start_of(rows[near]) if near is not None else None
-            if start is None:  # no solved point yet: the nearest infeasible one's closest design
-                near = _nearest(closest, index[k])
-                start = _closest_of(rows[near]) if near is not None else None
-            record(k, solve_point(task, str(task_path.parent), str(task_path), points[k], problem=problems[k],
-                                  start=start))
-            if _start_of(rows[k]) is not None:
-                solved[index[k]] = k
-            elif _closest_of(rows[k]) is not None:
-                closest[index[k]] = k
+        from .sweep_local import run_local
+
+        run_local(axes, points, problems, rows, todo, record)
     elif todo:
         from .sweep_dask import run_on_dask
 
