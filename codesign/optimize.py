@@ -23,6 +23,7 @@ from .metrics import Analysis, Design, evaluate
 from .multistart import excess_violation
 from .diagnosis import Infeasibility, Relaxation, relaxed_bound
 from .nlp import BACKOFF, INACTIVE, CoDesignNLP, SolveError
+from . import speculate
 from .parallel import run_all
 from .sizing import Sizing, size
 from .spec import Problem, Requirement
@@ -248,7 +249,7 @@ class _Stager:
         best, _ = self._best([(start, None)], a, b)
         return best
 
-    def _best(self, candidates, a, b, incumbent=None):
+    def _best(self, candidates, a, b, incumbent=None, runs=None):
         """The best run over ``candidates`` (the first best kept) and every run's status.
 
         ``incumbent``: an earlier run's ``(best, status)``, the one to beat.  A run beats another when
@@ -256,10 +257,12 @@ class _Stager:
         unless it is only ``Solved_To_Acceptable_Level``), is higher by more than 1e-9.
         The runs are independent: they are shared out (:func:`codesign.parallel.run_all`, forked
         children), which returns them in the candidates' order, so the choice is the sequential one.
+        ``runs``: the candidates' runs, already done (:func:`codesign.speculate.take`'s).
         """
         n = self.nlp.n_free
         best, held, statuses = None, -math.inf, []
-        runs = run_all(self.nlp, [((x0, a, b), {"lam": lam}) for x0, lam in candidates])
+        if runs is None:
+            runs = run_all(self.nlp, [((x0, a, b), {"lam": lam}) for x0, lam in candidates])
         for ok, status, x, lam_g, fval, params in runs:
             statuses.append(status)
             if not ok:
@@ -279,9 +282,16 @@ class _Stager:
         if warm is None:
             # The GP's start first: if even it fails, the feasibility phase decides
             # (infeasible, or a point to restart from) before the other starts are spent.
-            best, statuses = self._best([(self.starts[0], None)], a, b)
+            # With a forked child the hypercube's starts run beside the GP's, and are taken only where
+            # it succeeded, as in turn (codesign.speculate).
+            done = speculate.runs(nlp, [((x0, a, b), {"lam": None}) for x0 in self.starts]) \
+                if len(self.starts) > 1 else None
+            first = speculate.take(nlp, done[:1]) if done is not None else None
+            best, statuses = self._best([(self.starts[0], None)], a, b, runs=first)
             if best is not None:
-                best, more = self._best([(x0, None) for x0 in self.starts[1:]], a, b, incumbent=(best, statuses[0]))
+                rest = speculate.take(nlp, done[1:]) if done is not None else None
+                best, more = self._best([(x0, None) for x0 in self.starts[1:]], a, b, incumbent=(best, statuses[0]),
+                                        runs=rest)
                 statuses += more
             if best is None:
                 raise _StageFailed(", ".join(sorted(set(statuses))))

@@ -23,6 +23,7 @@ import math
 from types import MappingProxyType
 from typing import Mapping
 
+from . import speculate
 from .leximin import Stage
 from .nlp import CoDesignNLP
 from .optimize import _N_STARTS, _SEED, Solution, _lhs, _optimal, _optimise, _Stager, _starts
@@ -56,16 +57,21 @@ class _GuardedStager(_Stager):
         self.guarded = True
         nlp = self.nlp
         a, b = self.ab(fixed, active)
+        done = None
         if self.first is not None:
             best, statuses = self.first, []
         else:
-            best, statuses = self._best([(self.starts[0], None)], a, b)
+            # With a forked child the probe runs beside the warm start, taken only where the one-process
+            # route runs it (codesign.speculate): the same answer, the probe's time off the path.
+            done = speculate.runs(nlp, [((x0, a, b), {"lam": None}) for x0 in (self.starts[0], self.probe)])
+            best, statuses = self._best([(self.starts[0], None)], a, b,
+                                        runs=speculate.take(nlp, done[:1]) if done is not None else None)
         if best is None:
             raise _Rejected(f"the warm first stage failed ({', '.join(statuses)})")
         level = float(best[0][nlp.n_free])
         if level < 0.0:
             raise _Rejected("the warm first stage meets no design: the cold solve decides (and diagnoses)")
-        probe, _ = self._best([(self.probe, None)], a, b)
+        probe, _ = self._best([(self.probe, None)], a, b, runs=speculate.take(nlp, done[1:]) if done is not None else None)
         if probe is not None and probe[0][nlp.n_free] > level + PROBE_TIE:
             raise _Rejected("the cold probe reached a higher first level than the warm start")
         x, lam_g, params = best
