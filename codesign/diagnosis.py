@@ -34,6 +34,7 @@ import numpy as np
 
 from .metrics import Design, evaluate
 from .diagnosis_screen import SCREEN_ALONE, SCREEN_LEVEL, distinct, level_without
+from .diagnosis_screen import shared_runs as _runs
 from .nlp import BACKOFF, CoDesignNLP
 from .relaxations import STATIC, apply_changes, log_move, moved, printed, relaxed_bound, task_items
 from .spec import Problem
@@ -170,12 +171,14 @@ class _Context:
         (``ends``: where each converged start ended, in start order)."""
         a, b, ub = self.rows(deltas, push)
         best, ends = None, []
-        for x0 in (starts if starts is not None else self.points[-1:] + self.starts[:2]):
-            ok, status, x, lam_g, fval, params = self.nlp.run(x0, a, b, u_bounds=ub)
+        starts = starts if starts is not None else self.points[-1:] + self.starts[:2]
+        # Independent runs, taken in start order: shared out over free cores (codesign.parallel).
+        for (ok, status, x, lam_g, fval, params), lam_x in _runs(self.nlp, [((x0, a, b), {"u_bounds": ub})
+                                                                             for x0 in starts]):
             if ok:
                 ends.append(x)
             if ok and (best is None or x[self.nlp.n_free] > best[0]):
-                best = (float(x[self.nlp.n_free]), x, lam_g, params, self.nlp.last_lam_x.copy())
+                best = (float(x[self.nlp.n_free]), x, lam_g, params, lam_x.copy())
         return None if best is None else best + (tuple(ends),)
 
     def without(self, name: str, points, enough: float = math.inf) -> float | None:
@@ -406,9 +409,9 @@ def _slacks(ctx: _Context, deltas: Mapping[str, float]) -> dict[str, float] | No
             b[j] += BACKOFF
     real = np.array([nlp.real(j) for j in range(nlp.n_req)], dtype=float)
     best = None
-    for x0 in ctx.points[:1] + ctx.starts[:2]:
-        ok, status, x, lam_g, fval, params = nlp.run(x0, a, b, rho=real, c_t=0.0, t_bounds=(0.0, 0.0),
-                                                     slack_ub=50.0 * real, u_bounds=ub)
+    options = {"rho": real, "c_t": 0.0, "t_bounds": (0.0, 0.0), "slack_ub": 50.0 * real, "u_bounds": ub}
+    for (ok, status, x, lam_g, fval, params), _ in _runs(nlp, [((x0, a, b), options)
+                                                              for x0 in ctx.points[:1] + ctx.starts[:2]]):
         if ok and (best is None or fval < best[1]):
             best = (x, fval)
     if best is None:

@@ -8,6 +8,9 @@ feasibility phase's own ends, where the pushed NLP, when infeasible, costs a res
 that fails from each start (on the completed plant 1–5 s a requirement).  Both are local answers
 to the same question; the screen only says where the pushed NLP is not worth running, and a move
 it lets through is still printed only once re-solved.
+
+The diagnosis's independent runs from several starts (the feasibility phase's, the joint slacks')
+are shared out over free cores by :func:`shared_runs`, taken in start order.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 
 from .nlp import INACTIVE, CoDesignNLP
 
-__all__ = ["SCREEN_ALONE", "SCREEN_LEVEL", "level_without", "distinct"]
+__all__ = ["SCREEN_ALONE", "SCREEN_LEVEL", "distinct", "level_without", "shared_runs"]
 
 #: Ask the feasibility NLP without a requirement's row before pushing that requirement alone;
 #: ``codesign.diagnosis.SCREEN_ALONE = False`` runs the pushed NLP from every start, as before
@@ -71,3 +74,19 @@ def distinct(points, tol: float = 1e-6) -> list[np.ndarray]:
         if not any(x.shape == y.shape and np.allclose(x, y, rtol=0.0, atol=tol) for y in out):
             out.append(x)
     return out
+
+
+#: The fewest independent runs worth sharing out over forked children: two short runs (the settle's
+#: re-solves take 10–50 ms each) gain less than the fork costs.
+_SHARE_FROM = 3
+
+
+def shared_runs(nlp: CoDesignNLP, calls) -> list:
+    """``[(nlp.run(*args, **kwargs), its last_lam_x) for args, kwargs in calls]``: from
+    :data:`_SHARE_FROM` runs on, shared out by :func:`codesign.parallel.run_all` (the same runs,
+    in order, the same counters), else in turn."""
+    if len(calls) >= _SHARE_FROM:
+        from .parallel import run_all
+
+        return run_all(nlp, calls, lam_x=True)
+    return [(nlp.run(*args, **kwargs), nlp.last_lam_x) for args, kwargs in calls]

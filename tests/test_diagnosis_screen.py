@@ -86,3 +86,45 @@ def test_the_screened_diagnosis_is_the_one_that_pushes_every_requirement(case, m
     if case.startswith("completed plant"):
         # the screen did skip something here: the reference pushed requirements the screened route did not
         assert screened_pushed < set(pushed)
+
+
+@pytest.mark.parametrize("case", ["completed plant, 5 kN/m, 80 Hz valve", "paper model, 200 N/m"])
+def test_the_diagnosis_on_shared_out_runs_is_the_one_in_turn(case, monkeypatch):
+    """The diagnosis's runs from three or more starts (the joint slacks', a feasibility phase's) shared
+    out over forked children (``CODESIGN_THREADS=3``, forking as from a command's single-threaded
+    process) against the same diagnosis in turn (``CODESIGN_THREADS=1``): the same Infeasibility,
+    closest design and solve count, to the bit."""
+    import os
+    import threading
+
+    from codesign import parallel
+
+    problem = _problem(*CASES[case])
+    nlp_structure.BUILT.clear()
+    nlp = CoDesignNLP(problem)
+    starts = _starts(nlp, size(problem))
+    found = _feasibility(nlp, starts)
+    extra = {k: v.copy() for k, v in nlp.extra.items()}
+    solves = nlp.solves
+
+    def diagnosed(threads):
+        monkeypatch.setenv(parallel.ENV, str(threads))
+        nlp.solves = solves
+        nlp.extra = {k: v.copy() for k, v in extra.items()}
+        inf, closest = diagnosis.diagnose(problem, nlp, starts, static=False, found=found)
+        return repr(inf.to_json()), closest, nlp.solves
+
+    in_turn = diagnosed(1)
+    forks = []
+    real = os.fork
+
+    def spy():
+        pid = real()
+        if pid:
+            forks.append(pid)
+        return pid
+
+    monkeypatch.setattr(os, "fork", spy)
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
+    assert diagnosed(3) == in_turn
+    assert forks  # the joint slacks' three runs at least went to a child
