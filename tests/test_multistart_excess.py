@@ -10,7 +10,7 @@ solved point with its level pushed up by 5e-9 violates the weighted rows by abou
 import numpy as np
 import pytest
 
-from codesign import optimize
+from codesign import optimize, stages
 from codesign.nlp import CoDesignNLP
 from codesign.sizing import size
 from codesign.spec import load_problem
@@ -31,7 +31,7 @@ def solved():
 
 
 def _fake_runs(monkeypatch, runs):
-    monkeypatch.setattr(optimize, "run_all", lambda nlp, calls, **kw: runs[:len(calls)])
+    monkeypatch.setattr(stages, "run_all", lambda nlp, calls, **kw: runs[:len(calls)])  # where _Stager._best runs them
 
 
 def _pushed(point, nlp, dt):
