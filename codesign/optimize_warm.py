@@ -63,7 +63,8 @@ class _GuardedStager(_Stager):
         else:
             # With a forked child the probe runs beside the warm start, taken only where the one-process
             # route runs it (codesign.speculate): the same answer, the probe's time off the path.
-            done = speculate.runs(nlp, [((x0, a, b), {"lam": None}) for x0 in (self.starts[0], self.probe)])
+            done = speculate.runs(nlp, [((x0, a, b), {"lam": None}) for x0 in (self.starts[0], self.probe)],
+                                  needed=lambda run: run[0] and run[2][nlp.n_free] >= 0.0)
             best, statuses = self._best([(self.starts[0], None)], a, b,
                                         runs=speculate.take(nlp, done[:1]) if done is not None else None)
         if best is None:

@@ -6,7 +6,8 @@ starts are spent), and a sweep point's warm first stage runs its neighbour's sta
 probe (if it fails or meets no design, the cold solve answers and the probe is not run).  With a
 forked child beside this process (:mod:`codesign.parallel`), the first run leaves the second core
 idle: :func:`runs` starts the later runs with it, and the caller takes the first run's answer and
-then, only where the one-process route would have run them, the later ones.  A run is the same on
+then, only where the one-process route would have run them, the later ones (else the children are
+ended as soon as the first run is in).  A run is the same on
 either core (the same built solver, copied by the fork), so every answer and choice is the one in
 turn, to the bit; what a run records on the NLP (``solves``, ``last_lam_x``) is folded in only for
 the runs taken (:func:`take`).  A run that was not needed costs the idle core its CPU, never the
@@ -19,29 +20,85 @@ turn for nothing, so :func:`runs` returns None and the caller goes the one-proce
 
 from __future__ import annotations
 
+import os
+
 __all__ = ["runs", "take"]
 
+#: Run numbers go through the pipe as two bytes (as in :mod:`codesign.parallel_fork`).
+_MAX_RUNS = 2048
 
-def runs(nlp, calls: list[tuple[tuple, dict]]) -> list[tuple] | None:
-    """The runs ``calls`` (``(args, kwargs)`` of :meth:`codesign.nlp.CoDesignNLP.run`) shared with
-    forked children, nothing recorded on ``nlp``; None where :func:`codesign.parallel.run_all` would
-    run them in turn (then the caller runs what it needs, as before).
+
+def runs(nlp, calls: list[tuple[tuple, dict]], needed) -> list[tuple] | None:
+    """The runs ``calls`` (``(args, kwargs)`` of :meth:`codesign.nlp.CoDesignNLP.run`), the later
+    ones started beside the first and kept only where ``needed(first)`` says the one-process route
+    runs them; nothing recorded on ``nlp``.  None where :func:`codesign.parallel.run_all` would run
+    them in turn (then the caller runs what it needs, as before).
+
+    This process solves the first run itself while forked children take the later ones from a pipe
+    of run numbers (:mod:`codesign.parallel_fork`'s children, the same code); where the first is
+    not ``needed``, the children are ended at once (their runs, never taken, cost the idle core
+    only what they ran meanwhile); else this process joins them on the later runs, and a run a
+    child did not return is solved here, in order.
 
     Returns
     -------
-    list of (run, lam_x, solves), in the order of ``calls``: hand those taken to :func:`take`.
+    list of (run, lam_x, solves), in the order of ``calls``, of the first run alone where the later
+    ones were not needed: hand those taken to :func:`take`.  A later run that raised raises here
+    (the first in order), as it does in turn.
     """
     from . import parallel
 
     n = min(parallel.pool_size(), len(calls))
-    if n < 2 or parallel._backend() != "fork":  # run_all's own choice of route
+    if n < 2 or parallel._backend() != "fork" or len(calls) > _MAX_RUNS:  # run_all's own choice of route
         return None
-    from .parallel_fork import run_forked
+    from .parallel_fork import _answers, _child, _claim, end_child
 
+    claims_r, claims_w = os.pipe()
+    os.write(claims_w, b"".join(i.to_bytes(2, "little") for i in range(1, len(calls))))  # not the first
+    os.close(claims_w)
+    children: dict[int, int] = {}  # pid -> the read end of its answers
+    parent = os.getpid()
     try:
-        return run_forked(nlp, calls, n)
-    except Exception:  # noqa: BLE001 - a run raised, maybe one the one-process route never runs: go that way
-        return None
+        for _ in range(n - 1):
+            answers_r, answers_w = os.pipe()
+            pid = os.fork()
+            if pid == 0:  # the child: never returns
+                os.close(answers_r)
+                _child(nlp, calls, claims_r, answers_w, parent)
+            os.close(answers_w)
+            children[pid] = answers_r
+        before = nlp.solves
+        try:
+            first = nlp.run(*calls[0][0], **calls[0][1])
+        finally:
+            solves, nlp.solves = nlp.solves - before, before
+        got = {0: (first, nlp.last_lam_x, solves, None)}
+        if not needed(first):
+            return [got[0][:3]]
+        got.update({i: item for i, *item in _claim(nlp, calls, claims_r)})
+        for pid, fd in list(children.items()):
+            for i, *item in _answers(fd):
+                got[i] = item
+            os.close(fd)
+            del children[pid]
+            end_child(pid)
+    finally:
+        os.close(claims_r)
+        for pid, fd in children.items():  # not needed, interrupted, or an error: the children end now
+            os.close(fd)
+            end_child(pid)
+    done = []
+    for i, (args, kwargs) in enumerate(calls):
+        if i not in got:  # its child died: solved here
+            before = nlp.solves
+            out = nlp.run(*args, **kwargs)
+            got[i] = (out, nlp.last_lam_x, nlp.solves - before, None)
+            nlp.solves = before
+        out, lam_x, solves, exc = got[i]
+        if exc is not None:
+            raise exc
+        done.append((out, lam_x, solves))
+    return done
 
 
 def take(nlp, done: list[tuple]) -> list[tuple]:

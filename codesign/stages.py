@@ -109,9 +109,9 @@ class _Stager:
             # The GP's start first: if even it fails, the feasibility phase decides
             # (infeasible, or a point to restart from) before the other starts are spent.
             # With a forked child the hypercube's starts run beside the GP's, and are taken only where
-            # it succeeded, as in turn (codesign.speculate).
-            done = speculate.runs(nlp, [((x0, a, b), {"lam": None}) for x0 in self.starts]) \
-                if len(self.starts) > 1 else None
+            # it succeeded (solved: IPOPT's status), as in turn (codesign.speculate).
+            done = speculate.runs(nlp, [((x0, a, b), {"lam": None}) for x0 in self.starts],
+                                  needed=lambda run: run[0]) if len(self.starts) > 1 else None
             first = speculate.take(nlp, done[:1]) if done is not None else None
             best, statuses = self._best([(self.starts[0], None)], a, b, runs=first)
             if best is not None:

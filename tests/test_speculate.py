@@ -33,14 +33,15 @@ def _answer(solution):
 
 @pytest.fixture
 def spied(monkeypatch):
-    """Speculative batches taken (their sizes), forking as from a command's single-threaded process."""
+    """Speculative batches run (how many runs were started, how many came back), forking as from a
+    command's single-threaded process."""
     sizes = []
     real = speculate.runs
 
-    def runs(nlp, calls):
-        done = real(nlp, calls)
+    def runs(nlp, calls, needed):
+        done = real(nlp, calls, needed)
         if done is not None:
-            sizes.append(len(done))
+            sizes.append((len(calls), len(done)))
         return done
 
     monkeypatch.setattr(speculate, "runs", runs)
@@ -77,7 +78,7 @@ def test_the_first_stage_beside_the_gp_start_is_the_one_in_turn(monkeypatch, spi
     in_turn = _with(monkeypatch, 1, lambda: solve(problem))
     assert not spied
     shared = _with(monkeypatch, 3, lambda: solve(problem))
-    assert spied and spied[0] == 9  # the GP's start and the hypercube's eight, at once
+    assert spied and spied[0] == (9, 9)  # the GP's start and the hypercube's eight, at once
     assert _answer(shared) == _answer(in_turn)
 
 
@@ -87,8 +88,8 @@ def test_where_the_gp_start_fails_the_runs_beside_it_are_not_taken(monkeypatch, 
     in_turn = _with(monkeypatch, 1, lambda: solve(problem))
     assert hit and in_turn.status == "optimal"  # restarted from the feasibility phase's point
     shared = _with(monkeypatch, 3, lambda: solve(problem))
-    assert spied
-    assert _answer(shared) == _answer(in_turn)  # the solve count too: the eight runs beside are not counted
+    assert spied[0] == (9, 1)  # the eight beside the failed GP start ended, never taken
+    assert _answer(shared) == _answer(in_turn)  # the solve count too
 
 
 @pytest.mark.parametrize("impedance", ["8 kN/m", "300 N/m"])
@@ -107,10 +108,11 @@ def test_the_probe_beside_the_warm_start_is_the_one_in_turn(monkeypatch, spied, 
     in_turn = _with(monkeypatch, 1, lambda: solve_from(problem, start))
     spied.clear()
     shared = _with(monkeypatch, 3, lambda: solve_from(problem, start))
-    assert spied and spied[0] == 2
     if impedance == "8 kN/m":
+        assert spied[0] == (2, 2)
         assert in_turn is not None and _answer(shared) == _answer(in_turn)
     else:
+        assert spied[0] == (2, 1)  # the probe beside it ended, never taken
         assert in_turn is None and shared is None
 
 
@@ -119,4 +121,4 @@ def test_on_one_core_nothing_is_run_ahead(monkeypatch):
     problem = load_problem(PROTOTYPE)
     nlp = CoDesignNLP(problem)
     a, b = nlp.base_ab()
-    assert speculate.runs(nlp, [((x0, a, b), {}) for x0 in _starts(nlp, size(problem))]) is None
+    assert speculate.runs(nlp, [((x0, a, b), {}) for x0 in _starts(nlp, size(problem))], needed=bool) is None
