@@ -11,7 +11,9 @@ instead, no cluster started, each from its nearest solved neighbour's design on
 the structure's one NLP (:mod:`codesign.optimize_warm`, guarded by a cold probe
 and falling back to the cold solve): a point then costs a fraction of a solve.
 Before any point is solved, the nearest infeasible point's closest design is
-the start, under the same guard.
+the start, under the same guard.  An infeasible point's diagnosis (its
+relaxations) is computed in a forked child while the next points are solved
+(:mod:`codesign.sweep_local`): the same rows.
 
 Each finished point is written at once to ``DIR/points/<key>.json`` (whole:
 fsynced, then renamed), so an interrupted sweep resumes where it stopped.  The
@@ -384,7 +386,8 @@ def run_sweep(task_path: str | Path, axes: Sequence[Axis], out_dir: str | Path, 
     With ``workers == 1`` and no ``scheduler`` the points are solved in this
     process, one after another, each started from its nearest solved neighbour
     (:func:`solve_point`'s ``start``; dask is not imported), or while none is solved,
-    from the nearest infeasible point's closest design; otherwise on
+    from the nearest infeasible point's closest design, an infeasible point's diagnosis
+    beside the next points (:func:`codesign.sweep_local.run_local`); otherwise on
     dask.distributed, each point a cold solve.
 
     Parameters
