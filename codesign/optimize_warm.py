@@ -25,6 +25,7 @@ from typing import Mapping
 
 from .leximin import Stage
 from .nlp import CoDesignNLP
+from .parallel import run_all
 from .optimize import _N_STARTS, _SEED, Solution, _lhs, _optimal, _optimise, _Stager, _starts
 from .sizing import Sizing
 from .spec import Problem
@@ -56,16 +57,21 @@ class _GuardedStager(_Stager):
         self.guarded = True
         nlp = self.nlp
         a, b = self.ab(fixed, active)
+        runs = None
         if self.first is not None:
             best, statuses = self.first, []
         else:
-            best, statuses = self._best([(self.starts[0], None)], a, b)
+            # The probe starts beside the warm start where a child is forked, and is dropped unread where
+            # the one-process route would not run it (codesign.parallel.run_all's first_decides).
+            runs = run_all(nlp, [((x0, a, b), {"lam": None}) for x0 in (self.starts[0], self.probe)],
+                           first_decides=lambda run: run[0] and run[2][nlp.n_free] >= 0.0)
+            best, statuses = self._best([(self.starts[0], None)], a, b, runs=runs[:1])
         if best is None:
             raise _Rejected(f"the warm first stage failed ({', '.join(statuses)})")
         level = float(best[0][nlp.n_free])
         if level < 0.0:
             raise _Rejected("the warm first stage meets no design: the cold solve decides (and diagnoses)")
-        probe, _ = self._best([(self.probe, None)], a, b)
+        probe, _ = self._best([(self.probe, None)], a, b, runs=runs[1:] if runs is not None else None)
         if probe is not None and probe[0][nlp.n_free] > level + PROBE_TIE:
             raise _Rejected("the cold probe reached a higher first level than the warm start")
         x, lam_g, params = best
