@@ -88,7 +88,8 @@ def test_the_screened_diagnosis_is_the_one_that_pushes_every_requirement(case, m
         assert screened_pushed < set(pushed)
 
 
-@pytest.mark.parametrize("case", ["completed plant, 5 kN/m, 80 Hz valve", "paper model, 200 N/m"])
+# The paper model alone: the completed plant's case (10 s) exercises the same routing (issue 17: suite time).
+@pytest.mark.parametrize("case", ["paper model, 200 N/m"])
 def test_the_diagnosis_on_shared_out_runs_is_the_one_in_turn(case, monkeypatch):
     """The diagnosis's runs from three or more starts (the joint slacks', a feasibility phase's) shared
     out over forked children (``CODESIGN_THREADS=3``, forking as from a command's single-threaded
