@@ -292,6 +292,9 @@ def _cmd_solve(args) -> int:
     painter = _report_painter(args, problem)  # the figures' child: matplotlib imported there while we solve
     try:
         return _solve_and_write(args, problem, out, painter)
+    except BaseException:  # an error or Ctrl-C: the child is ended at once, not waited for
+        painter.discard()
+        raise
     finally:
         painter.close()
 

@@ -199,7 +199,7 @@ def test_a_command_that_draws_no_front_ends_its_figure_child_at_once(tmp_path, m
     assert code == (2 if task == "missing" else 0)
     assert len(started) == 1
     proc = started[0]
-    assert not proc.is_alive() and proc.exitcode == -15  # SIGTERM: discarded, and reaped
+    assert not proc.is_alive() and proc.exitcode == -9  # SIGKILL: discarded at once, and reaped
     if task == "spring":
         assert (out / "pareto.png").is_file()  # drawn by the spring front's own route
 

@@ -161,3 +161,32 @@ def test_a_spring_reports_figures_from_the_child_are_the_in_process_ones(tmp_pat
     assert child._proc is None
     assert _files(there) == _files(here)
     assert sorted(p.name for p in (here / "figures").iterdir()) == ["spring_margins.svg", "spring_profile.svg"]
+
+
+def test_a_stopped_child_leaves_its_figures_to_the_parent(tmp_path, monkeypatch):
+    """A child that hangs (SIGSTOP: SIGTERM would wait for it to be continued) is killed once the parent has
+    waited ``WAIT`` for it, and the figures are drawn here: the files the one-process route writes."""
+    import signal
+
+    from codesign.report import painter as painter_mod
+
+    monkeypatch.setattr(painter_mod, "WAIT", 1.0)
+    here = write_report(review(), tmp_path / "here", painter=InProcessReportPainter())
+    child = ReportPainter()
+    proc = child._proc
+    os.kill(proc.pid, signal.SIGSTOP)
+    there = write_report(review(), tmp_path / "there", painter=child)
+    assert child._proc is None and not proc.is_alive()  # killed and reaped
+    assert _files(there) == _files(here)
+
+
+def test_a_discarded_stopped_child_is_killed_at_once():
+    import signal
+    import time
+
+    child = ReportPainter()
+    proc = child._proc
+    os.kill(proc.pid, signal.SIGSTOP)
+    t0 = time.monotonic()
+    child.discard()
+    assert not proc.is_alive() and time.monotonic() - t0 < 5.0  # not join(5) after a SIGTERM that waits

@@ -187,8 +187,9 @@ class FigureChild:
         try:
             if not self._sent:
                 return fallback()
-            if not self._conn.poll(WAIT):  # a child that hangs (never seen) must not hang the command
-                raise FigureProcessError(f"the figure's process gave no figure within {WAIT:.0f} s")
+            if not self._conn.poll(WAIT):  # a child that hangs (stopped, never seen otherwise): drawn here
+                self.discard()
+                return fallback()
             kind, payload = self._conn.recv()
             self._replied = True
         except (EOFError, OSError):
@@ -217,8 +218,8 @@ class FigureChild:
             elif self._sent and not self._replied:
                 proc.terminate()
             proc.join(5.0)
-            if proc.is_alive():  # pragma: no cover - a child stuck in its import
-                proc.terminate()
+            if proc.is_alive():  # a child stuck in its import, or stopped (SIGSTOP): SIGKILL ends either
+                proc.kill()
                 proc.join(5.0)
         finally:
             self._conn.close()
@@ -231,7 +232,7 @@ class FigureChild:
         proc, self._proc = self._proc, None
         try:
             if proc.is_alive():
-                proc.terminate()
+                proc.kill()  # at once, whatever it is doing (a stopped child too: SIGTERM would wait)
             proc.join(5.0)
         finally:
             self._conn.close()

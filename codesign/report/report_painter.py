@@ -114,6 +114,8 @@ class InProcessReportPainter:
     def close(self) -> None:
         """Nothing to end."""
 
+    discard = close
+
 
 def _ready(preload):
     """In the child, while the parent solves: the figure modules, and the modules the review's classes
@@ -228,6 +230,10 @@ class ReportPainter:
     def close(self) -> None:
         """End the child (and its grandchild: it dies with it) and reap it."""
         self._child.close()
+
+    def discard(self) -> None:
+        """End the child at once (a run that ended otherwise: an error, Ctrl-C), and reap it."""
+        self._child.discard()
 
 
 def _preload(problem, simulate: bool) -> list[str]:
