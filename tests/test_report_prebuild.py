@@ -126,7 +126,8 @@ def test_the_completed_plants_front_and_window_take_the_solver_built_ahead():
 _TASK_CMD = [sys.executable, "-m", "codesign", "solve", PROTOTYPE]
 
 
-@pytest.mark.parametrize("extra", [[], ["--no-report"]])
+# With the report only: design.json's window without it is tests/test_window_beside.py's (suite time).
+@pytest.mark.parametrize("extra", [[]])
 def test_solve_writes_the_files_of_the_one_process_route(tmp_path, extra):
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env.update(PYTHONPATH=str(ROOT), SOURCE_DATE_EPOCH="0")
