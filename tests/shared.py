@@ -14,7 +14,7 @@ from functools import cache
 
 import pytest
 
-__all__ = ["HOP", "on_hop", "solved"]
+__all__ = ["HOP", "fork_spy", "on_hop", "solved"]
 
 HOP = "problems/hopping_leg.yaml"
 
@@ -30,3 +30,27 @@ def solved(path: str):
 def on_hop():
     """The xdist group of every test that reads the hopping leg's shared solve."""
     return pytest.mark.xdist_group(f"solved:{HOP}")
+
+
+def fork_spy(monkeypatch, module: str | None = None) -> list[int]:
+    """The pids of the children forked from here on (only those forked by ``module``'s code, when
+    given), this process choosing its route as a command's own single-threaded one does (an xdist
+    worker runs threads of its own, and an earlier test may have left an idle one behind)."""
+    import os
+    import sys
+    import threading
+
+    pids: list[int] = []
+    real = os.fork
+
+    def spy():
+        caller = sys._getframe(1).f_globals.get("__name__")
+        pid = real()
+        if pid and (module is None or caller == module):
+            pids.append(pid)
+        return pid
+
+    monkeypatch.setattr(os, "fork", spy)
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
+    return pids
+

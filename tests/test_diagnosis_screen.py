@@ -12,6 +12,7 @@ import math
 from pathlib import Path
 
 import pytest
+import shared
 import yaml
 
 from codesign import diagnosis, nlp_structure, parse_problem
@@ -95,8 +96,6 @@ def test_the_diagnosis_on_shared_out_runs_is_the_one_in_turn(case, monkeypatch):
     out over forked children (``CODESIGN_THREADS=3``, forking as from a command's single-threaded
     process) against the same diagnosis in turn (``CODESIGN_THREADS=1``): the same Infeasibility,
     closest design and solve count, to the bit."""
-    import os
-    import threading
 
     from codesign import parallel
 
@@ -116,16 +115,6 @@ def test_the_diagnosis_on_shared_out_runs_is_the_one_in_turn(case, monkeypatch):
         return repr(inf.to_json()), closest, nlp.solves
 
     in_turn = diagnosed(1)
-    forks = []
-    real = os.fork
-
-    def spy():
-        pid = real()
-        if pid:
-            forks.append(pid)
-        return pid
-
-    monkeypatch.setattr(os, "fork", spy)
-    monkeypatch.setattr(threading, "active_count", lambda: 1)
+    forks = shared.fork_spy(monkeypatch)
     assert diagnosed(3) == in_turn
     assert forks  # the joint slacks' three runs at least went to a child

@@ -15,6 +15,7 @@ import threading
 
 import numpy as np
 import pytest
+import shared
 
 from codesign import load_problem, parallel, size, solve
 from codesign.nlp import CoDesignNLP
@@ -25,17 +26,7 @@ PROTOTYPE = "problems/mit_leglab_prototype.yaml"
 
 @pytest.fixture
 def forks(monkeypatch):
-    pids = []
-    real = os.fork
-
-    def spy():
-        pid = real()
-        if pid:
-            pids.append(pid)
-        return pid
-
-    monkeypatch.setattr(os, "fork", spy)
-    monkeypatch.setattr(threading, "active_count", lambda: 1)
+    pids = shared.fork_spy(monkeypatch)
     monkeypatch.setenv(parallel.ENV, "3")
     return pids
 

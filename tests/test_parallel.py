@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shared
 import yaml
 
 from codesign import load_problem, parallel, parse_problem, size, solve
@@ -39,21 +40,7 @@ def _solve_with(monkeypatch, threads, problem):
 
 def _forks(monkeypatch):
     """The children forked to share runs out (the route taken was not in turn)."""
-    pids = []
-    real = os.fork
-
-    def spy():
-        pid = real()
-        if pid:
-            pids.append(pid)
-        return pid
-
-    monkeypatch.setattr(os, "fork", spy)
-    # An earlier test in this worker may have left an idle thread behind (dask's offload executor,
-    # after an in-process LocalCluster), which sends a multi-start in turn: the route is chosen here
-    # as in a command's own single-threaded process.
-    monkeypatch.setattr(threading, "active_count", lambda: 1)
-    return pids
+    return shared.fork_spy(monkeypatch)
 
 
 @pytest.mark.parametrize("path", [PROTOTYPE, FULL, HOPPING])

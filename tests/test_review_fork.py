@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
-import threading
 import time
 from types import MappingProxyType
 
@@ -34,19 +32,7 @@ def forks(monkeypatch):
     """The report's children forked (the route was the forked one), from this process as from a
     command's own single-threaded one (an xdist worker runs threads of its own).  Only the forks of
     :mod:`codesign.review_fork` count: a command also forks its sizing child and its figures' child."""
-    pids = []
-    real = os.fork
-
-    def spy():
-        caller = sys._getframe(1).f_globals.get("__name__")
-        pid = real()
-        if pid and caller == "codesign.review_fork":
-            pids.append(pid)
-        return pid
-
-    monkeypatch.setattr(os, "fork", spy)
-    monkeypatch.setattr(threading, "active_count", lambda: 1)
-    return pids
+    return shared.fork_spy(monkeypatch, "codesign.review_fork")
 
 
 def _front(front):

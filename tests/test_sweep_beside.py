@@ -9,11 +9,10 @@ cold solve of the same task, each on a freshly built NLP.
 
 import json
 import os
-import sys
-import threading
 from pathlib import Path
 
 import pytest
+import shared
 import yaml
 
 from codesign import nlp_structure, optimize, parse_problem, review_fork, sweep_local
@@ -29,19 +28,7 @@ AXES = ("requirements.impedance.max=300 N/m:1 kN/m:2", "design.valve_bandwidth=8
 def forks(monkeypatch):
     """Children forked as from a command's own single-threaded process (an xdist worker runs threads
     of its own); the pids of the forks of :mod:`codesign.review_fork` (the diagnoses' children)."""
-    pids = []
-    real = os.fork
-
-    def spy():
-        caller = sys._getframe(1).f_globals.get("__name__")
-        pid = real()
-        if pid and caller == "codesign.review_fork":
-            pids.append(pid)
-        return pid
-
-    monkeypatch.setattr(os, "fork", spy)
-    monkeypatch.setattr(threading, "active_count", lambda: 1)
-    return pids
+    return shared.fork_spy(monkeypatch, "codesign.review_fork")
 
 
 def _sweep(folder, beside, monkeypatch):

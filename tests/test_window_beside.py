@@ -3,11 +3,10 @@ against the window computed in this process (codesign.window.spring_window, the 
 
 from __future__ import annotations
 
-import os
 import sys
-import threading
 
 import pytest
+import shared
 
 from codesign import load_problem, review_fork, solve, window
 
@@ -18,18 +17,7 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="th
 
 @pytest.fixture
 def forks(monkeypatch):
-    pids = []
-    real = os.fork
-
-    def spy():
-        pid = real()
-        if pid and sys._getframe(1).f_globals.get("__name__") == "codesign.review_fork":
-            pids.append(pid)
-        return pid
-
-    monkeypatch.setattr(os, "fork", spy)
-    monkeypatch.setattr(threading, "active_count", lambda: 1)
-    return pids
+    return shared.fork_spy(monkeypatch, "codesign.review_fork")
 
 
 @pytest.fixture(scope="module")
