@@ -10,11 +10,12 @@ reading the shared solve sees what its own solve would have given; none of them 
 
 from __future__ import annotations
 
+import contextlib
 from functools import cache
 
 import pytest
 
-__all__ = ["HOP", "fork_spy", "on_hop", "solved"]
+__all__ = ["HOP", "fork_spy", "on_hop", "sizing_served", "solved", "watch_walked"]
 
 HOP = "problems/hopping_leg.yaml"
 
@@ -53,4 +54,33 @@ def fork_spy(monkeypatch, module: str | None = None) -> list[int]:
     monkeypatch.setattr(os, "fork", spy)
     monkeypatch.setattr(threading, "active_count", lambda: 1)
     return pids
+
+
+@contextlib.contextmanager
+def sizing_served():
+    """A sizing child (:mod:`codesign.sizing_child`) whatever the load, its server yielded, ended after."""
+    from codesign import sizing, sizing_child
+
+    assert sizing_child.start(fork=True)
+    try:
+        yield sizing_child._SERVER
+    finally:
+        sizing_child.stop()
+    assert sizing._REMOTE is None
+
+
+def watch_walked(monkeypatch) -> list[bool]:
+    """Whether each front's later ends' child half was used (True) or walked here instead (False)."""
+    from codesign import pareto_ends
+
+    used: list[bool] = []
+    real = pareto_ends.LaterEnds.walked
+
+    def walked(self, fs):
+        got = real(self, fs)
+        used.append(got is not None)
+        return got
+
+    monkeypatch.setattr(pareto_ends.LaterEnds, "walked", walked)
+    return used
 

@@ -18,6 +18,7 @@ import os
 from pathlib import Path
 
 import pytest
+import shared
 
 from codesign import load_problem, pareto_ends, pareto_front
 
@@ -102,22 +103,8 @@ def test_command_files_equal_the_one_process_route(tmp_path):
 
 # -- the ε-chain's upper half walked in the same child (codesign.pareto_chain) -----------------
 
-def _watch_walked(monkeypatch):
-    """Record whether the child's half was used (True) or walked here instead (False)."""
-    used = []
-    real = pareto_ends.LaterEnds.walked
-
-    def walked(self, fs):
-        got = real(self, fs)
-        used.append(got is not None)
-        return got
-
-    monkeypatch.setattr(pareto_ends.LaterEnds, "walked", walked)
-    return used
-
-
 def test_child_walks_the_upper_half_to_the_bit(problem, sequential, monkeypatch):
-    used = _watch_walked(monkeypatch)
+    used = shared.watch_walked(monkeypatch)
     monkeypatch.setattr(pareto_ends.LaterEnds, "ready", lambda self: True)  # wait for the child's half
     assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
     assert used == [True]
@@ -128,7 +115,7 @@ def test_a_child_behind_is_overtaken_here(problem, sequential, monkeypatch):
     answers with its own points, the same to the bit; the child is ended."""
     import time
 
-    used = _watch_walked(monkeypatch)
+    used = shared.watch_walked(monkeypatch)
     real = pareto_ends._walk_upper
 
     def slow(*args):
@@ -144,7 +131,7 @@ def test_a_child_behind_is_overtaken_here(problem, sequential, monkeypatch):
 def test_a_child_answering_midway_is_taken(problem, sequential, monkeypatch):
     """The child's answer coming while this process walks its half too: this process stops
     and takes the child's points, with the sequential solve count."""
-    used = _watch_walked(monkeypatch)
+    used = shared.watch_walked(monkeypatch)
     calls = []
 
     def ready(self):  # behind at first, then (three points walked here) its answer is awaited
@@ -171,7 +158,7 @@ def test_halves_are_the_one_chain_front_to_solver_tolerance(problem, sequential,
 
 
 def test_a_child_dead_in_its_half_falls_back(problem, sequential, monkeypatch):
-    used = _watch_walked(monkeypatch)
+    used = shared.watch_walked(monkeypatch)
     monkeypatch.setattr(pareto_ends, "_walk_upper", lambda *args: os._exit(3))
     assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
     # Dead before the half was sent (the send fails: walked here at once) or after (no answer).
@@ -181,7 +168,7 @@ def test_a_child_dead_in_its_half_falls_back(problem, sequential, monkeypatch):
 def test_a_child_failing_in_its_half_falls_back(problem, sequential, monkeypatch):
     from codesign import parallel_fork
 
-    used = _watch_walked(monkeypatch)
+    used = shared.watch_walked(monkeypatch)
 
     def dumps(obj):  # only the child pickles its half this way: it fails after every solve
         raise RuntimeError("cannot pickle")

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import shared
+
 from codesign import load_problem, pareto, pareto_ends
 from codesign import robust_front as rf
 from codesign.robust_front import robust_front
@@ -51,15 +53,7 @@ def test_forked_worst_case_front_is_the_one_process_front_to_the_bit(monkeypatch
     problem = load_problem(ROOT / "problems" / "quadruped_knee_toleranced.yaml")
     alone = robust_front(problem, points=8, scenarios=SCENARIOS, samples=20)
     monkeypatch.setenv(pareto_ends.ENV, "1")  # fork whatever the load
-    walked = []
-    real = pareto_ends.LaterEnds.walked
-
-    def spy(self, fs):
-        got = real(self, fs)
-        walked.append(got is not None)
-        return got
-
-    monkeypatch.setattr(pareto_ends.LaterEnds, "walked", spy)
+    walked = shared.watch_walked(monkeypatch)
     forked = robust_front(problem, points=8, scenarios=SCENARIOS, samples=20, parallel_ends=True)
     assert len(alone.points) >= 3
     assert _numbers(forked) == _numbers(alone)

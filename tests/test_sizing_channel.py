@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
+import shared
 
 from codesign import load_problem, review_fork, sizing, sizing_child
 from codesign.sizing import Sizing
@@ -42,11 +43,8 @@ def one_thread(monkeypatch):
 @pytest.fixture
 def serving():
     """A sizing child for the test (whatever the load), ended after it."""
-    assert sizing_child.start(fork=True)
-    try:
-        yield sizing_child._SERVER
-    finally:
-        sizing_child.stop()
+    with shared.sizing_served() as server:
+        yield server
 
 
 @pytest.fixture

@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import pytest
+import shared
 
 from codesign import load_problem, sizing, sizing_child
 from codesign.sizing import Sizing
@@ -50,12 +51,8 @@ def problem():
 @pytest.fixture
 def serving():
     """A sizing child for the test (whatever the load), ended after it."""
-    assert sizing_child.start(fork=True)
-    try:
-        yield sizing_child._SERVER
-    finally:
-        sizing_child.stop()
-    assert sizing._REMOTE is None
+    with shared.sizing_served() as server:
+        yield server
 
 
 def _same(got, want):
