@@ -79,20 +79,22 @@ def report(path: str) -> None:
     a, b = stager.ab({}, tuple(dict(problem.weights)))
     total, iters, own = 0.0, 0, 0.0
     print("  start  status                           runs  iter   level      CPU s  evals s  (hess s)  own ms/iter")
-    cold = nlp.solver
+    cold, capped = nlp.solver, nlp.hypercube_solver()
     try:
         for k, x0 in enumerate(starts):
             runs, nlp.solver = nlp.solves, _Counting(cold)
+            nlp._warm_solver["hypercube"] = _Counting(capped)
             t0 = time.process_time()
-            ok, status, x, *_ = nlp.run(x0, a, b)
+            ok, status, x, *_ = nlp.run(x0, a, b, hypercube=k > 0)  # as the stager runs them
             cpu = time.process_time() - t0
-            count = nlp.solver
+            pair = (nlp.solver, nlp._warm_solver["hypercube"])  # a hypercube run continued goes cold
+            count = type("Both", (), {f: sum(getattr(c, f) for c in pair) for f in ("iters", "evals", "hess")})
             total, iters, own = total + cpu, iters + count.iters, own + cpu - count.evals
             level = f"{x[nlp.n_free]:.6f}" if ok else "-"
             print(f"  {k:>5}  {status:<32} {nlp.solves - runs:>4} {count.iters:>5}  {level:>9}  {cpu:6.3f}  "
                   f"{count.evals:6.3f}  ({count.hess:5.3f})  {1e3 * (cpu - count.evals) / max(count.iters, 1):6.2f}")
     finally:
-        nlp.solver = cold
+        nlp.solver, nlp._warm_solver["hypercube"] = cold, capped
     print(f"  first stage: {total:.2f} s CPU over {len(starts)} starts, {iters} iterations, "
           f"{1e3 * total / max(iters, 1):.2f} ms each, of which IPOPT's own {1e3 * own / max(iters, 1):.2f} ms")
 

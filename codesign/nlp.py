@@ -84,6 +84,16 @@ _IPOPT_SCREEN = {**_IPOPT, "ipopt.max_iter": 12, "ipopt.tol": 1e-5, "ipopt.const
                  "ipopt.acceptable_tol": 1e-4}
 
 
+#: IPOPT on one Latin hypercube start of the first leximin stage (:meth:`CoDesignNLP.run` with
+#: ``hypercube``): the cold solve, stopped once it has spent more than 60 successive iterations in
+#: its restoration phase.  Such a start is lost in a region where the rows cannot be met: on every
+#: shipped task, every run that reached a solution left restoration within 32 successive iterations,
+#: while the completed plant's lost starts stayed there for 200-243 iterations and then failed
+#: anyway (benchmarks/nlp_stats.py).  The stage's first start (the GP's) and every other solve keep
+#: IPOPT's default.
+_IPOPT_HYPERCUBE = {**_IPOPT, "ipopt.max_resto_iter": 60}
+
+
 class SolveError(RuntimeError):
     """The optimizer failed without an answer (not an infeasible task)."""
 
@@ -377,14 +387,24 @@ class CoDesignNLP:
             self._warm_solver["screen"] = self._variant("codesign_screen", _IPOPT_SCREEN)
         return self._warm_solver["screen"]
 
+    def hypercube_solver(self):
+        """The same NLP with a hypercube start's options (see :data:`_IPOPT_HYPERCUBE`), built once per structure."""
+        if "hypercube" not in self._warm_solver:
+            self._warm_solver["hypercube"] = self._variant("codesign_hypercube", _IPOPT_HYPERCUBE)
+        return self._warm_solver["hypercube"]
+
     def run(self, x0, a, b, *, rho=None, c_t=1.0, t_bounds=(-50.0, LEVEL_CAP), slack_ub=None, lam=None,
-            u_bounds=None, warm=None, warm_x=None, screen=False):
+            u_bounds=None, warm=None, warm_x=None, screen=False, hypercube=False):
         """One IPOPT solve.  Returns (ok, status, x, lam_g, objective, params).
 
         ``screen``: a few iterations only, on :meth:`screen_solver` (no warm
         start, no continuation): ``status`` is ``Maximum_Iterations_Exceeded``
         when the start is still on its way, and ``ok`` says the loose tolerance
         was met, not the solve's.
+
+        ``hypercube``: a Latin hypercube start of a multi-start, on :meth:`hypercube_solver`: a run
+        that IPOPT stopped in its restoration phase (``Maximum_Iterations_Exceeded`` before the
+        iteration limit) is not continued.
 
         ``warm`` (``lam_g``, ``lam_x`` of a neighbouring solve) starts IPOPT from
         that dual point too, on :meth:`warm_solver`, and from ``warm_x`` rather
@@ -413,7 +433,7 @@ class CoDesignNLP:
             args["lam_g0"] = lam
         from . import interrupt
 
-        plan = [(self.screen_solver() if screen else self.solver, args)]
+        plan = [(self.screen_solver() if screen else self.hypercube_solver() if hypercube else self.solver, args)]
         if screen:
             warm = None
         if warm is not None and np.all(np.isfinite(warm[0])) and np.all(np.isfinite(warm[1])):
@@ -446,6 +466,8 @@ class CoDesignNLP:
                 continue
             if status in SOLVED or status not in _CONTINUE or not finite or continued or screen:
                 break
+            if hypercube and solver.stats()["iter_count"] < _IPOPT_HYPERCUBE["ipopt.max_iter"]:
+                break  # stopped in restoration, not by the iteration limit: a lost start
             continued = True
             more = dict(kwargs, x0=np.clip(x, lbx, ubx))
             more.pop("lam_g0", None)

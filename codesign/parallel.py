@@ -163,7 +163,7 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False, first_dec
     nlp : codesign.nlp.CoDesignNLP
     calls : list of (args, kwargs)
         Independent runs (none depends on another's result).  On threads, runs with a warm start
-        or a screen (the NLP's one shared variant of those options) go in turn.
+        or a screen or a hypercube start (the NLP's one shared variant of those options) go in turn.
     lam_x : bool
         Return each run's bound multipliers beside it (``last_lam_x`` after that run in turn).
     first_decides : callable, optional
@@ -192,7 +192,8 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False, first_dec
         done = run_forked(nlp, calls, n, first_decides)
         if done is None and first_decides is not None:  # not forked after all (too many runs)
             return _first_then_rest(nlp, calls, lam_x, first_decides)
-    elif backend == "threads" and not any(kw.get("warm") is not None or kw.get("screen") for _, kw in calls):
+    elif backend == "threads" and not any(kw.get("warm") is not None or kw.get("screen") or kw.get("hypercube")
+                                            for _, kw in calls):
         done = _run_threaded(nlp, calls, n)
     if done is None:
         if not lam_x:

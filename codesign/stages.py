@@ -107,7 +107,11 @@ class _Stager:
             # The GP's start first: if even it fails, the feasibility phase decides (infeasible, or a
             # point to restart from) before the other starts are spent; shared out, they start beside it
             # and are dropped unread should it fail (codesign.parallel.run_all's first_decides).
-            runs = run_all(nlp, [((x0, a, b), {"lam": None}) for x0 in self.starts], first_decides=lambda run: run[0])
+            # The hypercube's starts stop when lost in restoration (codesign.nlp._IPOPT_HYPERCUBE); the
+            # variant is built here, before the runs are forked, so the children share it.
+            nlp.hypercube_solver()
+            runs = run_all(nlp, [((x0, a, b), {"lam": None, "hypercube": k > 0}) for k, x0 in enumerate(self.starts)],
+                           first_decides=lambda run: run[0])
             best, statuses = self._best([(self.starts[0], None)], a, b, runs=runs[:1])
             if best is not None:
                 best, more = self._best([(x0, None) for x0 in self.starts[1:]], a, b, incumbent=(best, statuses[0]),

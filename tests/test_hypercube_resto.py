@@ -1,0 +1,91 @@
+"""The first leximin stage's Latin hypercube starts stopped when lost in restoration
+(codesign.nlp._IPOPT_HYPERCUBE, issue 17), against the same starts under IPOPT's default options
+(the cold solver, every iteration limit continued once): on the completed plant, where two of the
+eight starts spent 200-243 successive iterations in restoration and then failed anyway,
+
+* every start that reaches a solution by default reaches it with the cap, at the same level
+  (the stage's best level is the default's to rounding) and the same design;
+* every start that fails by default fails with the cap, after fewer iterations, in one run
+  (a start stopped in restoration is not continued), and at least one of them is stopped so;
+* with the cap, IPOPT reports such a stop as ``Maximum_Iterations_Exceeded`` before its
+  iteration limit, which is what :meth:`codesign.nlp.CoDesignNLP.run` reads it by.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from codesign import load_problem, size
+from codesign.nlp import _IPOPT, CoDesignNLP
+from codesign.optimize import _starts
+from codesign.stages import _Stager
+
+FULL = "problems/mit_leglab_full.yaml"
+
+
+class _Iterations:
+    """A solver that sums its runs' IPOPT iterations (``stats()`` is the last run's)."""
+
+    def __init__(self, solver):
+        self.solver, self.iters = solver, 0
+
+    def __call__(self, **kwargs):
+        out = self.solver(**kwargs)
+        self.iters += self.solver.stats()["iter_count"]
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self.solver, name)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    problem = load_problem(FULL)
+    nlp = CoDesignNLP(problem)
+    starts = _starts(nlp, size(problem))
+    a, b = _Stager(nlp, dict(problem.weights), starts).ab({}, tuple(dict(problem.weights)))
+    cold, capped = nlp.solver, nlp.hypercube_solver()
+    out = {}
+    try:
+        for route in ("default", "capped"):
+            out[route] = []
+            for x0 in starts[1:]:
+                counters = (_Iterations(cold), _Iterations(capped))
+                nlp.solver, nlp._warm_solver["hypercube"] = counters
+                before = nlp.solves
+                ok, status, x, *_ = nlp.run(x0, a, b, hypercube=route == "capped")
+                out[route].append((ok, status, x, nlp.solves - before, sum(c.iters for c in counters)))
+    finally:
+        nlp.solver, nlp._warm_solver["hypercube"] = cold, capped
+    return nlp, out
+
+
+def test_a_start_solved_by_default_is_solved_with_the_cap_at_the_same_optimum(runs):
+    nlp, out = runs
+    n = nlp.n_free
+    solved = [(d, c) for d, c in zip(out["default"], out["capped"]) if d[0]]
+    assert len(solved) >= 4  # the comparison is about something
+    for d, c in solved:
+        assert c[0], c[1]
+        assert math.isclose(c[2][n], d[2][n], rel_tol=1e-9, abs_tol=1e-9)
+        assert np.allclose(c[2][:n], d[2][:n], rtol=1e-6, atol=1e-8)
+    best = max(d[2][n] for d, _ in solved)
+    assert math.isclose(max(c[2][n] for c in out["capped"] if c[0]), best, rel_tol=1e-9)
+
+
+def test_a_start_lost_in_restoration_stops_early_and_is_not_continued(runs):
+    _, out = runs
+    lost = [(d, c) for d, c in zip(out["default"], out["capped"]) if not d[0]]
+    assert lost  # the completed plant's hypercube has starts that fail by default
+    stopped = 0
+    for d, c in lost:
+        assert not c[0]
+        assert c[4] < d[4], (d[1], d[4], c[1], c[4])
+        if c[1] == "Maximum_Iterations_Exceeded":
+            assert c[3] == 1 and c[4] < _IPOPT["ipopt.max_iter"]
+            stopped += 1
+    assert stopped >= 1
+    assert sum(c[4] for _, c in lost) < 0.5 * sum(d[4] for d, _ in lost)
