@@ -23,6 +23,8 @@ Usage: ``python benchmarks/commands.py [--runs N] [--task FILE] [--catalog-task 
   the rival of the paper task, the nearest one there is); on the completed plant, a 16-point
   sweep / one ``solve --no-report``.
 * breakdown: the stages of ``solve`` with its report inside one process.
+
+codesign's commands run with ``CODESIGN_FORK=1`` unless the environment sets it (:data:`FORK`).
 """
 
 from __future__ import annotations
@@ -52,6 +54,14 @@ SECOND_WAVE = [("completed plant", "problems/mit_leglab_full.yaml"),
                ("nonlinear spring", "problems/springs/dual_rate_spring.yaml")]
 SWEEP = ["--vary", "requirements.impedance.max=5 kN/m:20 kN/m:4", "--vary", "design.valve_bandwidth=80 Hz:150 Hz:4"]
 
+#: codesign's commands are timed on the route an idle machine takes by default, children forked where
+#: a core is free (``codesign.pareto_ends.core_free``: the 1-minute load average below the cores less
+#: 0.5).  Run back to back, these measurements keep that average near 1.5 on two cores, where the rule
+#: would fork nothing and the figures would be those of a busy machine; ``CODESIGN_FORK=0`` in the
+#: environment measures the one-process route instead.
+FORK = os.environ.get("CODESIGN_FORK", "1")
+
+
 def _env():
     return {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
 
@@ -72,17 +82,20 @@ def measure(args, runs):
             writes = args[0] in ("solve", "pareto", "simulate")
             start = time.perf_counter()
             proc = subprocess.Popen([sys.executable, "-m", "codesign", *args, *(["-o", tmp] if writes else [])],
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT, env=_env())
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
+                                    env={**_env(), "CODESIGN_FORK": FORK})
             _, _, usage = os.wait4(proc.pid, 0)  # the child's own peak resident set (kB on Linux)
             times.append(time.perf_counter() - start)
             rss.append(usage.ru_maxrss / 1024)
     return statistics.median(times), max(times), max(rss)
 
 
-def timed(cmd, out_flag=True):
-    """(wall s, CPU s, load) of one whole process, ``-o`` a fresh folder when ``out_flag``."""
+def timed(cmd, out_flag=True, **env):
+    """(wall s, CPU s, load) of one whole process, ``-o`` a fresh folder when ``out_flag``; codesign's
+    commands with ``CODESIGN_FORK`` set to :data:`FORK`."""
+    env = {"CODESIGN_FORK": FORK, **env} if cmd[1:3] == ["-m", "codesign"] else env
     with tempfile.TemporaryDirectory() as tmp:
-        return _timed([*cmd, *(["-o", str(Path(tmp) / "out")] if out_flag else [])])
+        return _timed([*cmd, *(["-o", str(Path(tmp) / "out")] if out_flag else [])], **env)
 
 
 def pair(a, b, runs):
@@ -214,6 +227,8 @@ def main() -> None:
     if parts:
         print(f"{sys.platform}, Python {sys.version.split()[0]}, {os.cpu_count()} cores, "
               f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load at start {os.getloadavg()}")
+        print(f"codesign's commands run with CODESIGN_FORK={FORK} (1: children forked as on an idle machine, "
+              "whatever the load these runs make; 0: one process)")
     if "commands" in parts:
         print(f"\nwhole processes, median of {args.runs}")
         print(f"{'command':<60} {'median s':>8} {'worst s':>8} {'peak MB':>8} {'load':>5}")
