@@ -47,7 +47,10 @@ def printable(text: str) -> str:
 
 
 def shown(raw: object, limit: int = MAX_ECHO) -> str:
-    """How a value the user wrote is echoed in a message: as text, escaped, cut to ``limit``."""
+    """How a value the user wrote is echoed in a message: as text, escaped, cut to ``limit``;
+    a YAML boolean or null as the file spells it (``true``, ``false``, ``null``), not as Python does."""
+    if isinstance(raw, bool) or raw is None:
+        return {True: "true", False: "false", None: "null"}[raw]
     text = raw if isinstance(raw, str) else repr(raw)
     if len(text) > limit:
         text = text[: limit - 1] + "…"

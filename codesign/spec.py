@@ -426,9 +426,27 @@ _SECTIONS: dict[tuple[str, ...], type[BaseModel]] = {
 
 def task_file_schema() -> dict:
     """The JSON Schema of a task file, for editors that complete and check YAML."""
-    schema = _TaskFile.model_json_schema()
+    schema = _without_null(_TaskFile.model_json_schema())
     schema["title"] = "codesign task file"
     return schema
+
+
+def _without_null(node):
+    """``node`` with every ``null`` branch and ``null`` default taken out: the reader refuses a key
+    written without a value (:func:`parse_problem`), so an editor should not offer one."""
+    if isinstance(node, list):
+        return [_without_null(item) for item in node]
+    if not isinstance(node, dict):
+        return node
+    out = {k: _without_null(v) for k, v in node.items() if not (k == "default" and v is None)}
+    branches = [b for b in out.get("anyOf", ()) if b != {"type": "null"}]
+    if "anyOf" in out:
+        if len(branches) == 1:
+            del out["anyOf"]
+            out = {**branches[0], **out}
+        else:
+            out["anyOf"] = branches
+    return out
 
 
 # ---------------------------------------------------------------------------
@@ -1071,11 +1089,31 @@ def parse_problem(data: Any, source: str = "<string>", stem: str = "problem", ba
     if not isinstance(data, dict):
         kind = type(data).__name__
         raise SpecError(source, [("", f"expected a mapping at the top level, got a {kind}")])
+    empty = _empty_entries(data)
+    if empty:
+        # A key written with nothing after its colon would read as absent: a requirement or a
+        # design value the user meant to give dropped without a word.  Said instead, each one.
+        raise SpecError(source, [(where, "no value (empty, ~ or null): give one, or delete the line "
+                                         "to leave it out") for where in empty])
     try:
         task = _TaskFile.model_validate(data)
     except ValidationError as exc:
         raise SpecError(source, _pydantic_errors(exc)) from None
     return _build(task, source, stem, base)
+
+
+def _empty_entries(data, where: str = "") -> list[str]:
+    """The dotted paths of the mapping entries of ``data`` whose value is YAML null (``key:`` alone,
+    ``key: ~`` or ``key: null``), in file order; inside lists, by index."""
+    out: list[str] = []
+    items = data.items() if isinstance(data, dict) else enumerate(data) if isinstance(data, list) else ()
+    for key, value in items:
+        path = f"{where}[{key}]" if isinstance(data, list) else f"{where}.{key}" if where else str(key)
+        if value is None:
+            out.append(path)
+        else:
+            out.extend(_empty_entries(value, path))
+    return out
 
 
 def load_problem(path: str | Path) -> Problem:

@@ -154,6 +154,58 @@ def test_bad_task_files_are_refused_with_one_line(label, data, line):
     assert info.value.lines() == [line]
 
 
+def test_a_key_written_without_a_value_is_refused_not_dropped(tmp_path, monkeypatch, capsys):
+    """``force:`` alone, ``speed: ~`` and ``spring_rate: null`` read as YAML null: left to the schema's
+    optional fields they would read as absent (a requirement dropped without a word).  Each is named,
+    in file order, with exit 2 and nothing written; deleting the lines instead is accepted."""
+    from codesign.cli import main
+
+    text = ("requirements:\n  force:\n  speed: ~\n  impedance: {max: 30 kN/m, up_to: 3 Hz}\n"
+            "design:\n  supply_pressure: 20 MPa\n  valve_rated_flow: 9.7 L/min\n  valve_bandwidth: 107 Hz\n"
+            "  spring_rate: null\n  piston_area: {min: 0.5 cm^2, max: 5 cm^2}\n  kappa: {min: 0.1, max: 100}\n"
+            "  I: {min: 0.01, max: 10}\n  extra: [1, null]\n")
+    (tmp_path / "P.yaml").write_text(text)
+    monkeypatch.chdir(tmp_path)
+    code = main(["solve", "P.yaml", "-o", "out"])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == "" and not (tmp_path / "out").exists()
+    message = "no value (empty, ~ or null): give one, or delete the line to leave it out"
+    assert err.splitlines() == [f"P.yaml: {where}: {message}" for where in
+                                ("requirements.force", "requirements.speed", "design.spring_rate", "design.extra[1]")]
+    kept = "".join(line + "\n" for line in text.splitlines()
+                   if not line.startswith(("  force:", "  speed:", "  extra:")))
+    (tmp_path / "P.yaml").write_text(kept.replace("spring_rate: null", "spring_rate: {min: 20 kN/m, max: 2 MN/m}"))
+    assert main(["validate", "P.yaml"]) == 0
+    assert load_problem(tmp_path / "P.yaml").requirement("impedance") is not None
+    assert [r.name for r in load_problem(tmp_path / "P.yaml").requirements if r.name in ("force", "speed")] == []
+
+
+def test_a_yaml_boolean_is_echoed_as_written():
+    # YAML 1.2 reads `true` as a boolean; the message quotes the file's spelling, not Python's.
+    with pytest.raises(SpecError) as info:
+        parse_problem(_with("requirements.force", True), source="F")
+    assert info.value.lines() == ["F: requirements.force: expected a force (N), got 'true'"]
+
+
+def test_the_schema_offers_no_null_the_reader_refuses():
+    from codesign.spec import task_file_schema
+
+    def walk(node):
+        if isinstance(node, dict):
+            assert node.get("type") != "null" and not ("default" in node and node["default"] is None), node
+            for value in node.values():
+                walk(value)
+        elif isinstance(node, list):
+            for value in node:
+                walk(value)
+
+    schema = task_file_schema()
+    walk(schema)
+    # The optional fields keep the types they had beside null: a requirement is still a string or a mapping.
+    force = schema["$defs"][schema["properties"]["requirements"]["$ref"].split("/")[-1]]["properties"]["force"]
+    assert "string" in json.dumps(force)
+
+
 def test_every_error_of_a_file_is_reported():
     data = _with("requirements.force", "3 kg")
     data["design"]["spring_rate"] = "stiff"
