@@ -132,16 +132,18 @@ def exclusive(solver):
 
 
 @contextlib.contextmanager
-def checkout(nlp):
+def checkout(nlp, hypercube: bool = False):
     """A cold-option solver of ``nlp``'s structure that no other thread holds: the cold solver
-    when free, else a kept variant, else a new one (kept for the next multi-start)."""
+    when free, else a kept variant, else a new one (kept for the next multi-start); with
+    ``hypercube``, one with a hypercube start's options (:data:`codesign.nlp._IPOPT_HYPERCUBE`)."""
     with _LOCK:
-        free = nlp._warm_solver.setdefault("threads", [nlp.solver])
+        first = nlp.hypercube_solver() if hypercube else nlp.solver
+        free = nlp._warm_solver.setdefault("threads:hypercube" if hypercube else "threads", [first])
         solver = free.pop() if free else None
     if solver is None:
-        from .nlp import _IPOPT
+        from .nlp import _IPOPT, _IPOPT_HYPERCUBE
 
-        solver = nlp._variant("codesign_thread", _IPOPT)
+        solver = nlp._variant("codesign_thread", _IPOPT_HYPERCUBE if hypercube else _IPOPT)
     try:
         yield solver
     finally:
@@ -163,7 +165,7 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False, first_dec
     nlp : codesign.nlp.CoDesignNLP
     calls : list of (args, kwargs)
         Independent runs (none depends on another's result).  On threads, runs with a warm start
-        or a screen or a hypercube start (the NLP's one shared variant of those options) go in turn.
+        or a screen (the NLP's one shared variant of those options) go in turn.
     lam_x : bool
         Return each run's bound multipliers beside it (``last_lam_x`` after that run in turn).
     first_decides : callable, optional
@@ -192,8 +194,7 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False, first_dec
         done = run_forked(nlp, calls, n, first_decides)
         if done is None and first_decides is not None:  # not forked after all (too many runs)
             return _first_then_rest(nlp, calls, lam_x, first_decides)
-    elif backend == "threads" and not any(kw.get("warm") is not None or kw.get("screen") or kw.get("hypercube")
-                                            for _, kw in calls):
+    elif backend == "threads" and not any(kw.get("warm") is not None or kw.get("screen") for _, kw in calls):
         done = _run_threaded(nlp, calls, n)
     if done is None:
         if not lam_x:
@@ -236,8 +237,9 @@ def _run_threaded(nlp, calls, n):
     def task(args, kwargs):
         if stop.is_set():
             raise KeyboardInterrupt  # never seen by a caller: the main thread raised already
-        with checkout(nlp) as solver:
-            view = _view(nlp, solver)
+        with checkout(nlp) as solver, checkout(nlp, hypercube=True) if kwargs.get("hypercube") else \
+                contextlib.nullcontext() as capped:
+            view = _view(nlp, solver, capped)
             out = view.run(*args, **kwargs)
             return out, view.last_lam_x, view.solves
 
@@ -266,13 +268,15 @@ def _run_threaded(nlp, calls, n):
     return done
 
 
-def _view(nlp, solver):
+def _view(nlp, solver, capped=None):
     """``nlp`` as one thread sees it: the same NLP (a shallow copy: its grids, values and
-    derivative functions shared, read only by a run) on the thread's own solver, counting its
-    own solves; :meth:`codesign.nlp.CoDesignNLP.run` itself runs on it (also where a test
-    replaced it)."""
+    derivative functions shared, read only by a run) on the thread's own solver (and its own
+    hypercube start's solver ``capped``, when given), counting its own solves;
+    :meth:`codesign.nlp.CoDesignNLP.run` itself runs on it (also where a test replaced it)."""
     view = copy.copy(nlp)
     view.solver, view.solves = solver, 0
+    if capped is not None:
+        view._warm_solver = {**nlp._warm_solver, "hypercube": capped}
     return view
 
 

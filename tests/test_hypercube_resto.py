@@ -8,7 +8,9 @@ eight starts spent 200-243 successive iterations in restoration and then failed 
 * every start that fails by default fails with the cap, after fewer iterations, in one run
   (a start stopped in restoration is not continued), and at least one of them is stopped so;
 * with the cap, IPOPT reports such a stop as ``Maximum_Iterations_Exceeded`` before its
-  iteration limit, which is what :meth:`codesign.nlp.CoDesignNLP.run` reads it by.
+  iteration limit, which is what :meth:`codesign.nlp.CoDesignNLP.run` reads it by;
+* on threads (the route where fork is not the platform's), each thread runs such a start on a capped
+  solver of its own, to the same point as in turn.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import math
 import numpy as np
 import pytest
 
-from codesign import load_problem, size
+from codesign import load_problem, parallel, size
 from codesign.nlp import _IPOPT, CoDesignNLP
 from codesign.optimize import _starts
 from codesign.stages import _Stager
@@ -60,11 +62,11 @@ def runs():
                 out[route].append((ok, status, x, nlp.solves - before, sum(c.iters for c in counters)))
     finally:
         nlp.solver, nlp._warm_solver["hypercube"] = cold, capped
-    return nlp, out
+    return nlp, out, starts[1:], (a, b)
 
 
 def test_a_start_solved_by_default_is_solved_with_the_cap_at_the_same_optimum(runs):
-    nlp, out = runs
+    nlp, out, _, _ = runs
     n = nlp.n_free
     solved = [(d, c) for d, c in zip(out["default"], out["capped"]) if d[0]]
     assert len(solved) >= 4  # the comparison is about something
@@ -77,7 +79,7 @@ def test_a_start_solved_by_default_is_solved_with_the_cap_at_the_same_optimum(ru
 
 
 def test_a_start_lost_in_restoration_stops_early_and_is_not_continued(runs):
-    _, out = runs
+    _, out, _, _ = runs
     lost = [(d, c) for d, c in zip(out["default"], out["capped"]) if not d[0]]
     assert lost  # the completed plant's hypercube has starts that fail by default
     stopped = 0
@@ -89,3 +91,17 @@ def test_a_start_lost_in_restoration_stops_early_and_is_not_continued(runs):
             stopped += 1
     assert stopped >= 1
     assert sum(c[4] for _, c in lost) < 0.5 * sum(d[4] for d, _ in lost)
+
+
+def test_on_threads_each_lost_start_is_capped_on_a_solver_of_its_own(runs):
+    nlp, out, starts, (a, b) = runs
+    lost = [k for k, d in enumerate(out["default"]) if not d[0]]
+    calls = [((starts[k], a, b), {"hypercube": True}) for k in lost]
+    threaded = CoDesignNLP(nlp.problem)  # the same structure: the cached build, its own counters
+    done = parallel._run_threaded(threaded, calls, 2)
+    for (got, _, solves), k in zip(done, lost):
+        want = out["capped"][k]
+        assert got[1] == want[1] and np.array_equal(got[2], want[2]) and solves == want[3]
+    kept = threaded._warm_solver["threads:hypercube"]
+    assert threaded.hypercube_solver() in kept and len({id(s) for s in kept}) == len(kept) <= 2
+    assert not {id(s) for s in kept} & {id(s) for s in threaded._warm_solver.get("threads", [])}
