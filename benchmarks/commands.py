@@ -59,7 +59,7 @@ SWEEP = ["--vary", "requirements.impedance.max=5 kN/m:20 kN/m:4", "--vary", "des
 #: 0.5).  Run back to back, these measurements keep that average near 1.5 on two cores, where the rule
 #: would fork nothing and the figures would be those of a busy machine; ``CODESIGN_FORK=0`` in the
 #: environment measures the one-process route instead.
-FORK = os.environ.get("CODESIGN_FORK", "1")
+FORK = (os.environ.get("CODESIGN_FORK") or "").strip() or "1"
 
 
 def _env():
@@ -223,12 +223,18 @@ def main() -> None:
                         help="run only these parts (repeatable)")
     parser.add_argument("--breakdown-here", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    from codesign.pareto_ends import fork_setting
+
+    try:
+        fork_setting()  # the route asked for, checked before anything is timed
+    except ValueError as exc:
+        parser.exit(2, f"commands.py: {exc}\n")
     parts = [] if args.breakdown_here else args.only or ["commands", "ratios", "breakdown"]
     if parts:
         print(f"{sys.platform}, Python {sys.version.split()[0]}, {os.cpu_count()} cores, "
               f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load at start {os.getloadavg()}")
-        print(f"codesign's commands run with CODESIGN_FORK={FORK} (1: children forked as on an idle machine, "
-              "whatever the load these runs make; 0: one process)")
+        print(f"codesign's commands run with CODESIGN_FORK={FORK} (1 by default: children forked as on an idle "
+              "machine, whatever the load these runs make; 0: one process)")
     if "commands" in parts:
         print(f"\nwhole processes, median of {args.runs}")
         print(f"{'command':<60} {'median s':>8} {'worst s':>8} {'peak MB':>8} {'load':>5}")

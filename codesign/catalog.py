@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from .catalog_screen import SCREEN_MARGIN, first_stage, screen_level
-from .errors import printable
+from .errors import no_value, printable
 from .optimize import Solution, SolveError, solve
 from .sizing import SizingError, size
 from .sizing_child import in_order
@@ -223,8 +223,9 @@ def _read_list(path: Path, key: str) -> tuple[list, list[tuple[str, str]], str |
     data = read_yaml(path)
     if not isinstance(data, dict) or not isinstance(data.get(key), list) or not data[key]:
         raise SpecError(source, [(key, f"expected a non-empty list of parts under '{key}'")])
-    extra = sorted(set(data) - {key, "name", "note", "standard"})
+    extra = sorted(set(map(str, data)) - {key, "name", "note", "standard"})
     errors = [(k, f"unknown key (expected {key}, name, note, standard)") for k in extra]
+    errors += [(k, no_value(True)) for k in ("name", "note", "standard") if k in data and data[k] is None]
     standard = data.get("standard")
     return data[key], errors, (str(standard) if standard is not None else None)
 
@@ -242,6 +243,9 @@ def _parse_parts(path: Path, key: str, fields: dict, required: tuple, cls):
         values: dict[str, Any] = {}
         for name, dim in fields.items():
             raw = entry.get(name)
+            if raw is None and name in entry:  # written without a value: said, not read as absent
+                errors.append((f"{where}.{name}", no_value(name not in required)))
+                continue
             if raw is None:
                 if name in required:
                     errors.append((f"{where}.{name}", "missing (required)"))

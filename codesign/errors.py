@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import unicodedata
 
-__all__ = ["SpecError", "printable", "shown"]
+__all__ = ["SpecError", "no_value", "printable", "shown"]
 
 #: Longest error line printed, in characters (an echoed value is cut, not the file name).
 MAX_LINE = 400
@@ -55,6 +55,13 @@ def shown(raw: object, limit: int = MAX_ECHO) -> str:
     if len(text) > limit:
         text = text[: limit - 1] + "…"
     return printable(text)
+
+
+def no_value(optional: bool) -> str:
+    """The message for a key written without a value (``key:`` alone, ``~`` or ``null``), which YAML
+    reads as null: refused rather than read as absent; deleting the line is offered only where the
+    key may be left out."""
+    return "no value (empty, ~ or null): give one" + (", or delete the key to leave it out" if optional else "")
 
 
 class SpecError(ValueError):

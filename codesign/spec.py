@@ -14,6 +14,7 @@ each, through :class:`SpecError`; nothing is checked with ``assert``.
 from __future__ import annotations
 
 import math
+import re
 import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +23,7 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema
 from pydantic_core import PydanticCustomError
 
-from .errors import SpecError, shown
+from .errors import SpecError, no_value, shown
 from .units import DIMENSIONS, SPANS, QuantityError, Span, parse_in_span, unit_of
 from .yamlfile import read_yaml
 
@@ -351,9 +352,20 @@ class _Objective(_Strict):
     weights: dict[str, _quantity("dimensionless", span=WEIGHT_SPAN)]
 
 
+def _no_bool(what: str):
+    """A BeforeValidator refusing a YAML boolean where ``what`` is expected (the schema would read
+    ``true`` as 1 and ``false`` as 0)."""
+    def check(raw):
+        if isinstance(raw, bool):
+            raise _fail(f"expected {what}, got '{shown(raw)}'")
+        return raw
+
+    return BeforeValidator(check)
+
+
 class _Pareto(_Strict):
     objectives: list[str] = Field(default_factory=lambda: ["large_force_bandwidth", "impedance"])
-    points: Annotated[int, Field(ge=2, le=2000)] = 40
+    points: Annotated[int, _no_bool("a whole number"), Field(ge=2, le=2000)] = 40
 
 
 class _Baseline(_Strict):
@@ -382,15 +394,15 @@ class _Baseline(_Strict):
 
 class _Catalog(_Strict):
     springs: _text(4096) | None = None
-    max_in_parallel: Annotated[int, Field(ge=1, le=16)] = 1
+    max_in_parallel: Annotated[int, _no_bool("a whole number"), Field(ge=1, le=16)] = 1
     valves: _text(4096) | None = None
 
 
 class _Robust(_Strict):
     method: Literal["worst_case", "yield"] = "worst_case"
-    target: float | None = None
-    samples: Annotated[int, Field(ge=100, le=100000)] = 4000
-    seed: Annotated[int, Field(ge=0)] = 0
+    target: Annotated[float, _no_bool("a number")] | None = None
+    samples: Annotated[int, _no_bool("a whole number"), Field(ge=100, le=100000)] = 4000
+    seed: Annotated[int, _no_bool("a whole number"), Field(ge=0)] = 0
 
 
 class _TaskFile(_Strict):
@@ -670,6 +682,9 @@ def _pydantic_errors(exc: ValidationError) -> list[tuple[str, str]]:
             message = f"unknown key (expected one of: {keys})" if keys else "unknown key"
         elif kind == "missing":
             message = "missing (required)"
+        elif kind == "invalid_key":  # a key YAML read as null or a number: its parent named instead
+            loc = [str(part) for part in err["loc"][:-1] if not isinstance(part, int)]
+            message = f"a key written as '{shown(err['input'])}' (expected a name)"
         elif kind in ("model_type", "model_attributes_type", "dict_type"):
             message = f"expected a mapping, got '{shown(err['input'])}'"
         else:
@@ -1089,30 +1104,72 @@ def parse_problem(data: Any, source: str = "<string>", stem: str = "problem", ba
     if not isinstance(data, dict):
         kind = type(data).__name__
         raise SpecError(source, [("", f"expected a mapping at the top level, got a {kind}")])
-    empty = _empty_entries(data)
-    if empty:
-        # A key written with nothing after its colon would read as absent: a requirement or a
-        # design value the user meant to give dropped without a word.  Said instead, each one.
-        raise SpecError(source, [(where, "no value (empty, ~ or null): give one, or delete the line "
-                                         "to leave it out") for where in empty])
+    # A key written with nothing after its colon would read as absent: a requirement or a design
+    # value the user meant to give, dropped without a word.  Each one is said instead, beside every
+    # other error of the file (read as if those lines were not there).
+    empty, data = _without_empty(data)
     try:
-        task = _TaskFile.model_validate(data)
+        task, errors = _TaskFile.model_validate(data), []
     except ValidationError as exc:
-        raise SpecError(source, _pydantic_errors(exc)) from None
-    return _build(task, source, stem, base)
+        task, errors = None, _pydantic_errors(exc)
+    if not empty:
+        if errors:
+            raise SpecError(source, errors)
+        return _build(task, source, stem, base)
+    if task is not None:
+        try:
+            _build(task, source, stem, base)
+        except SpecError as exc:
+            errors = list(exc.errors)
+    said = [where for where, _ in empty]
+    errors = [(where, message) for where, message in errors
+              if not any(where == w or where.startswith(w + ".") for w in (_unindexed(w) for w in said))]
+    raise SpecError(source, [(where, no_value(optional)) for where, optional in empty] + errors)
 
 
-def _empty_entries(data, where: str = "") -> list[str]:
-    """The dotted paths of the mapping entries of ``data`` whose value is YAML null (``key:`` alone,
-    ``key: ~`` or ``key: null``), in file order; inside lists, by index."""
-    out: list[str] = []
-    items = data.items() if isinstance(data, dict) else enumerate(data) if isinstance(data, list) else ()
-    for key, value in items:
-        path = f"{where}[{key}]" if isinstance(data, list) else f"{where}.{key}" if where else str(key)
-        if value is None:
-            out.append(path)
-        else:
-            out.extend(_empty_entries(value, path))
+def _unindexed(path: str) -> str:
+    """A dotted path as the schema's errors name it: list indices left out."""
+    return re.sub(r"\[\d+\]", "", path)
+
+
+def _without_empty(data, where: tuple = ()):
+    """``(empty, reduced)``: the entries of ``data`` whose value is YAML null (``key:`` alone, ``~``,
+    ``null``) as ``(dotted path, optional)`` in file order, and ``data`` without them.
+
+    A key its section does not know is kept (the schema then names it an unknown key, what it is
+    first); an empty list item stays in place (its list's errors are the item's).  ``optional``:
+    the key may be left out (its section's field has a default).
+    """
+    empty: list[tuple[str, bool]] = []
+    if isinstance(data, list):
+        out = []
+        for i, value in enumerate(data):
+            if value is None:
+                empty.append((_dotted((*where, i)), False))
+            else:
+                more, value = _without_empty(value, (*where, i))
+                empty += more
+            out.append(value)
+        return empty, out
+    if not isinstance(data, dict):
+        return empty, data
+    section = _SECTIONS.get(where)
+    out = {}
+    for key, value in data.items():
+        if value is None and isinstance(key, str) and (section is None or key in section.model_fields):
+            empty.append((_dotted((*where, key)), section is None or not section.model_fields[key].is_required()))
+            continue
+        more, value = _without_empty(value, (*where, key))
+        empty += more
+        out[key] = value
+    return empty, out
+
+
+def _dotted(where: tuple) -> str:
+    """``("a", "b", 1, "c")`` as ``a.b[1].c``."""
+    out = ""
+    for part in where:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
     return out
 
 

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 import independent as ind
-from codesign import load_problem, solve
+from codesign import SpecError, load_problem, solve
 from codesign.catalog import Candidate, _variant, choose_parts, load_springs, load_valves
 
 TASK = yaml.safe_load(Path("problems/mit_leglab_parts.yaml").read_text())
@@ -74,6 +74,18 @@ def test_bad_catalog_files_are_refused(tmp_path):
     cat = tmp_path / "springs.yaml"
     assert proc.stderr.splitlines() == [f"{cat}: springs[0].rate: expected a stiffness (N/m), got '3 MPa'",
                                         f"{cat}: springs[1].max_travel: missing (required)"]
+
+
+def test_a_catalog_value_written_empty_is_refused_not_dropped(tmp_path):
+    # `mass: ~` on a part would read as a part without a mass (its moving mass dropped without a word).
+    path = tmp_path / "springs.yaml"
+    path.write_text("standard:\nsprings:\n  - {part: S, rate: 35 N/mm, max_travel: 19 mm, mass: ~}\n"
+                    "  - {part: T, rate: null, max_travel: 10 mm}\n")
+    with pytest.raises(SpecError) as info:
+        load_springs(path)
+    optional = "no value (empty, ~ or null): give one, or delete the key to leave it out"
+    assert info.value.lines() == [f"{path}: standard: {optional}", f"{path}: springs[0].mass: {optional}",
+                                  f"{path}: springs[1].rate: no value (empty, ~ or null): give one"]
 
 
 def test_missing_catalog_file_names_the_field(tmp_path):

@@ -155,29 +155,59 @@ def test_bad_task_files_are_refused_with_one_line(label, data, line):
 
 
 def test_a_key_written_without_a_value_is_refused_not_dropped(tmp_path, monkeypatch, capsys):
-    """``force:`` alone, ``speed: ~`` and ``spring_rate: null`` read as YAML null: left to the schema's
-    optional fields they would read as absent (a requirement dropped without a word).  Each is named,
-    in file order, with exit 2 and nothing written; deleting the lines instead is accepted."""
+    """``force:`` alone, ``speed: ~``, ``spring_rate: null`` and an empty list item read as YAML null:
+    left to the schema's optional fields they would read as absent (a requirement dropped without a
+    word).  Each is named in file order, deleting offered only where the key may be left out, beside
+    every other error of the file (an unknown key written empty is an unknown key); exit 2, nothing
+    written.  Deleting the optional ones and filling the others is accepted."""
     from codesign.cli import main
 
     text = ("requirements:\n  force:\n  speed: ~\n  impedance: {max: 30 kN/m, up_to: 3 Hz}\n"
-            "design:\n  supply_pressure: 20 MPa\n  valve_rated_flow: 9.7 L/min\n  valve_bandwidth: 107 Hz\n"
+            "  large_force_bandwidth: {min: 20 Hz, force_range: [0 N, ~]}\n  phase_margin: 45\n"
+            "design:\n  supply_pressure: null\n  valve_rated_flow: 9.7 L/min\n  valve_bandwidth: 107 Hz\n"
             "  spring_rate: null\n  piston_area: {min: 0.5 cm^2, max: 5 cm^2}\n  kappa: {min: 0.1, max: 100}\n"
-            "  I: {min: 0.01, max: 10}\n  extra: [1, null]\n")
+            "  I: {min: 0.01, max: 10}\n  extra:\n")
     (tmp_path / "P.yaml").write_text(text)
     monkeypatch.chdir(tmp_path)
     code = main(["solve", "P.yaml", "-o", "out"])
     out, err = capsys.readouterr()
     assert code == 2 and out == "" and not (tmp_path / "out").exists()
-    message = "no value (empty, ~ or null): give one, or delete the line to leave it out"
-    assert err.splitlines() == [f"P.yaml: {where}: {message}" for where in
-                                ("requirements.force", "requirements.speed", "design.spring_rate", "design.extra[1]")]
+    optional = "no value (empty, ~ or null): give one, or delete the key to leave it out"
+    required = "no value (empty, ~ or null): give one"
+    lines = err.splitlines()
+    assert lines[:5] == ["P.yaml: requirements.force: " + optional, "P.yaml: requirements.speed: " + optional,
+                         "P.yaml: requirements.large_force_bandwidth.force_range[1]: " + required,
+                         "P.yaml: design.supply_pressure: " + required, "P.yaml: design.spring_rate: " + optional]
+    assert lines[5] == "P.yaml: requirements.phase_margin: expected an angle with units, e.g. '45 deg', got '45'"
+    assert lines[6].startswith("P.yaml: design.extra: unknown key (expected one of: supply_pressure, ")
+    assert len(lines) == 7
     kept = "".join(line + "\n" for line in text.splitlines()
-                   if not line.startswith(("  force:", "  speed:", "  extra:")))
+                   if not line.startswith(("  force:", "  speed:", "  extra:", "  phase_margin:")))
+    kept = kept.replace("[0 N, ~]", "[0 N, 2000 N]").replace("supply_pressure: null", "supply_pressure: 20 MPa")
     (tmp_path / "P.yaml").write_text(kept.replace("spring_rate: null", "spring_rate: {min: 20 kN/m, max: 2 MN/m}"))
-    assert main(["validate", "P.yaml"]) == 0
-    assert load_problem(tmp_path / "P.yaml").requirement("impedance") is not None
+    assert main(["validate", "P.yaml"]) == 0, capsys.readouterr().err
     assert [r.name for r in load_problem(tmp_path / "P.yaml").requirements if r.name in ("force", "speed")] == []
+
+
+@pytest.mark.parametrize("section,key", [("pareto", "points"), ("robust", "samples"), ("robust", "seed"),
+                                         ("robust", "target"), ("catalog", "max_in_parallel")])
+def test_a_yaml_boolean_is_not_a_count(section, key):
+    # pydantic would read true as 1 and false as 0: `max_in_parallel: true` passed as one spring.
+    data = yaml.safe_load(yaml.safe_dump(GOOD))
+    data[section] = {key: False}
+    with pytest.raises(SpecError) as info:
+        parse_problem(data, source="F")
+    what = "a number" if key == "target" else "a whole number"
+    assert info.value.lines() == [f"F: {section}.{key}: expected {what}, got 'false'"]
+
+
+def test_a_key_yaml_reads_as_null_or_a_number_is_named_by_its_section(tmp_path):
+    path = tmp_path / "k.yaml"
+    path.write_text(yaml.safe_dump(GOOD).replace("requirements:\n", "requirements:\n  ~: 5\n  1: 2\n"))
+    with pytest.raises(SpecError) as info:
+        load_problem(path)
+    assert info.value.lines() == [f"{path}: requirements: a key written as 'null' (expected a name)",
+                                  f"{path}: requirements: a key written as '1' (expected a name)"]
 
 
 def test_a_yaml_boolean_is_echoed_as_written():
