@@ -31,9 +31,11 @@ from typing import Any
 
 from .catalog_screen import SCREEN_MARGIN, first_stage, screen_level
 from .errors import no_value, printable
+from .nlp import CoDesignNLP
 from .optimize import Solution, SolveError, solve
+from .parallel import meanwhile
 from .sizing import SizingError, size
-from .sizing_child import in_order
+from .sizing_child import later, later_each
 from .spec import Parameter, Problem, Requirement, SpecError, read_yaml
 from .units import QuantityError, format_quantity, parse_in_span
 
@@ -383,20 +385,24 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
     if valves and not problem.parameter("supply_pressure").fixed:
         raise SpecError(problem.source, [("catalog.valves", "needs a fixed design.supply_pressure "
                                                             "(a valve's no-load flow depends on it)")])
-    continuous = solve(problem)
-    sizing = continuous.sizing
     spring_options = [(s, n) for s in springs for n in range(1, n_max + 1)] if springs else [(None, 1)]
     valve_options = list(valves) if valves else [None]
     candidates = [Candidate(s, n, v) for s, n in spring_options for v in valve_options]
+    # The GPs first, the continuous solve after them: every GP below depends on the task and the
+    # catalogs alone (the skips on the continuous GP's windows, not on its NLP), so the sizing child
+    # solves them all while this process solves the continuous task's NLP, instead of this process
+    # waiting for them afterwards.  The continuous GP, then one GP per valve (not per combination
+    # with it: the window depends on the valve's flow), each in one request; the NLP is built while
+    # the child answers (codesign.parallel.meanwhile), as solve builds it beside its own GP.
+    read = later(problem)
+    valves_met = list(dict.fromkeys(c.valve for c in candidates if c.valve is not None))
+    read_valves = later_each([_variant(problem, Candidate(None, 1, v)) for v in valves_met], start=False)
+    with meanwhile(lambda: CoDesignNLP(problem)):
+        sizing = read()
+    by_valve = dict(zip(valves_met, read_valves()))
     area_min = sizing.windows["piston_area"][0]
     supply_lo = problem.parameter("supply_pressure").lower
     outcomes, to_solve = [], []
-    # One GP per valve, not per combination with it: the window depends on the valve's flow, the GP
-    # of this valve's variant decides.  Asked together (the sizing child solves them back to back),
-    # in the order of the valves' first combinations, as they were asked one at a time.
-    valves_met = list(dict.fromkeys(c.valve for c in candidates if c.valve is not None))
-    by_valve = dict(zip(valves_met, in_order([_variant(problem, Candidate(None, 1, v)) for v in valves_met],
-                                             start=False)))
     for c in candidates:
         reason = None
         if c.valve is None:
@@ -427,8 +433,13 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
     # Branch and bound: a combination's first leximin level is at most the GP's max–min
     # of its static weighted margins (fewer constraints and objectives can only raise it).
     bounded = []
-    kept = list(keep.values())  # their GPs asked together, in this order (codesign.sizing_child.in_order)
-    for c, vs in zip(kept, in_order([_variant(problem, c) for c in kept], windows=False)):
+    kept = list(keep.values())  # their GPs asked together, in this order, answered while the continuous task solves
+    read_kept = later_each([_variant(problem, c) for c in kept], windows=False)
+    continuous = solve(problem, sizing=sizing)
+    # The combinations' NLP (one structure for all of them), built while the child finishes their GPs.
+    with meanwhile(*([lambda: CoDesignNLP(_variant(problem, kept[0]))] if kept else [])):
+        kept_sizings = read_kept()
+    for c, vs in zip(kept, kept_sizings):
         if not vs.feasible:
             outcomes.append(Outcome(c, None, "the static requirements cannot be met with this combination "
                                              "(the part's travel at the stall force)"))
@@ -465,6 +476,10 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
         return (level is None, -(level if level is not None else bc[0]))
 
     bounded.sort(key=order)
+    # The likely winner's full GP (its windows, which design.json shows) asked now, beside the solves:
+    # read at the end should it be chosen, else left unread and the chosen one's asked then.
+    guess = bounded[0][1] if bounded else None
+    read_guess = later(_variant(problem, guess)) if guess is not None else None
     solved = []
     first_best, chosen = -math.inf, None
     for k, (bound, c, vs) in enumerate(bounded):
@@ -514,7 +529,7 @@ def choose_parts(problem: Problem, springs=None, valves=None, max_in_parallel: i
     outcomes = [o for o in outcomes if not o.failed]
     best = ranked[0] if ranked else None
     if best is not None:  # the windows of the chosen combination's GP, which its design.json shows
-        full = size(_variant(problem, best.candidate))
+        full = read_guess() if best.candidate is guess else size(_variant(problem, best.candidate))
         best = replace(best, solution=replace(best.solution, sizing=full))
         ranked[0] = best
     closest = None

@@ -27,7 +27,8 @@ from typing import Mapping
 from .leximin import LEVEL_CAP, Stage, leximin
 from .spec import Problem
 
-__all__ = ["GP_KEYS", "MONOMIAL_REQUIREMENTS", "Sizing", "SizingError", "size", "spring_bounds", "relax_static"]
+__all__ = ["GP_KEYS", "MONOMIAL_REQUIREMENTS", "Sizing", "SizingError", "size", "size_each", "spring_bounds",
+           "relax_static"]
 
 #: Design keys that appear in the static requirements, and their model symbols.
 GP_KEYS = {
@@ -423,6 +424,12 @@ def size(problem: Problem, windows: bool = True, start: bool = True) -> Sizing:
         if not p.fixed:
             start[name] = min(max(default, p.lower), p.upper)
     return Sizing(feasible, status, windows, start, levels)
+
+
+def size_each(problems, windows: bool = True, start: bool = True) -> list[Sizing]:
+    """:func:`size` of each of ``problems``, in their order: many GPs in one request to the command's
+    sizing child (:func:`codesign.sizing_child.later_each`)."""
+    return [size(p, windows=windows, start=start) for p in problems]
 
 
 def spring_bounds(problem: Problem, values: Mapping[str, float]) -> dict[str, tuple[str, float]]:

@@ -9,7 +9,8 @@ pickled over a pipe, with the very code the parent would run, so the answers are
 bit (the child asked in the same order as the parent would have computed them, its compiled GPs of
 :mod:`codesign.gp_cache` see the same history).  The solve sends its request before it builds
 its NLP and reads the answer after (:func:`later`), so the import and the GP run beside the build;
-a catalog asks its variants' GPs ahead (:func:`in_order`), so the child solves them back to back;
+a catalog asks its variants' GPs in one request each (:func:`later_each`), before the continuous
+task's NLP, so the child solves them back to back while the command solves;
 the command's process never imports cvxpy.  (The command's own CPU is 0.4–1.4 s less; the child's,
 0.5–0.9 s, runs on the other core; a solve then waits 0–0.6 s for its first answer.)
 
@@ -39,14 +40,12 @@ import sys
 import threading
 import traceback
 
-__all__ = ["AHEAD", "WAIT", "SizingServer", "active", "adopt", "channel", "in_order", "later", "start", "stop"]
+__all__ = ["WAIT", "SizingServer", "active", "adopt", "channel", "later", "later_each", "start", "stop"]
 
 #: Seconds the command waits for one answer (a GP takes milliseconds; the child's first answer
 #: comes after its import of cvxpy) before it ends the child and computes here.
 WAIT = 120.0
 
-#: The most requests :func:`in_order` keeps out at once.
-AHEAD = 8
 
 _SERVER: SizingServer | None = None
 _FAILED = object()  # the child gave no answer: compute here
@@ -289,8 +288,19 @@ def later(problem, **kwargs):
     With a child, the request goes out at once and the caller does other work (the NLP's build)
     while the child answers; without one, the call computes it here, then.
     """
+    return _ask("size", (problem,), kwargs)
+
+
+def later_each(problems, **kwargs):
+    """``[size(p, **kwargs) for p in problems]`` asked now as one request, read by calling what is
+    returned (as :func:`later`).  One message each way however many: the child answers them back to
+    back while this process works, and no pipe fills with requests the child has not read."""
+    return _ask("size_each", (tuple(problems),), kwargs)
+
+
+def _ask(name: str, args: tuple, kwargs: dict):
     server = _usable()
-    n = server.send("size", (problem,), kwargs) if server is not None else None
+    n = server.send(name, args, kwargs) if server is not None else None
 
     def read():
         if n is not None:
@@ -298,29 +308,9 @@ def later(problem, **kwargs):
 
             run_meanwhile(until=lambda: server.ready(n))  # work the command does later anyway, while the child answers
         got = server.answer(n) if n is not None else _FAILED
-        return _here("size", (problem,), kwargs) if got is _FAILED else got
+        return _here(name, args, kwargs) if got is _FAILED else got
 
     return read
-
-
-def in_order(problems, **kwargs):
-    """``size(p, **kwargs)`` for each of ``problems``, in their order (an iterator).
-
-    With a child, up to :data:`AHEAD` requests are out at once, so that it solves them back to back
-    instead of waiting a round trip for each; it answers them in the order asked, the order in which
-    this process would have computed them (without a child it does, one at a time as they are read).
-    A bounded number in flight: a few kilobytes each way, well within a pipe's buffer, so that
-    neither process can block the other on a full pipe.
-    """
-    from collections import deque
-
-    pending: deque = deque()
-    for problem in problems:
-        pending.append(later(problem, **kwargs))
-        if len(pending) >= AHEAD:
-            yield pending.popleft()()
-    while pending:
-        yield pending.popleft()()
 
 
 def start(fork: bool | None = None) -> bool:

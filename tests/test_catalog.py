@@ -185,3 +185,31 @@ def test_choice_equals_an_exhaustive_search_and_the_screen_is_the_first_level(tm
     assert best is not None and choice.best is not None
     assert not better(best[1], choice.best.solution) and not better(choice.best.solution, best[1])
     assert all(abs(x - y) < 1e-6 for x, y in zip(choice.best.solution.leximin, best[1].leximin))
+
+
+def test_the_gps_go_to_the_sizing_child_before_the_nlp_and_the_choice_is_the_one_process_one(monkeypatch):
+    """The catalog's GPs (the continuous task's, one per valve, every kept combination's) are all asked
+    of the sizing child before the continuous task's first IPOPT run, so they are solved beside it; the
+    choice, every combination's fate and the chosen design are those of the one-process route, to the bit."""
+    from codesign import sizing_child
+    from codesign.nlp import CoDesignNLP
+
+    problem = load_problem("problems/mit_leglab_parts.yaml")
+    here = choose_parts(problem)  # no child: every GP computed in this process, in turn
+    events = []
+    real_run = CoDesignNLP.run
+    monkeypatch.setattr(CoDesignNLP, "run", lambda self, *a, **k: events.append("run") or real_run(self, *a, **k))
+    monkeypatch.setenv("CODESIGN_FORK", "0")  # the multi-starts in turn: only the GPs leave this process
+    assert sizing_child.start(fork=True)
+    try:
+        real_send = sizing_child._SERVER.send
+        monkeypatch.setattr(sizing_child._SERVER, "send", lambda *a: events.append(a[0]) or real_send(*a))
+        there = choose_parts(problem)
+    finally:
+        sizing_child.stop()
+    first_run = events.index("run")
+    assert events[:first_run] == ["size", "size_each", "size_each"], events[:first_run + 1]
+    assert there.catalog_json() == here.catalog_json()
+    assert there.best.candidate.label() == here.best.candidate.label()
+    assert there.best.solution.analysis.design.to_dict() == here.best.solution.analysis.design.to_dict()
+    assert there.best.solution.sizing == here.best.solution.sizing

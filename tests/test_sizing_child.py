@@ -3,8 +3,8 @@
 * the child's :class:`~codesign.sizing.Sizing` is the one computed in this process, field by field
   and to the bit (both computed here, from the same compiled GPs' history: the child is forked
   before this process computes its own), with and without windows and start, and so is its
-  static relaxation; :func:`~codesign.sizing_child.in_order`'s answers, asked ahead, are the
-  catalog variants' sizings computed one at a time here;
+  static relaxation; :func:`~codesign.sizing_child.later_each`'s answers, asked in one request, are
+  the catalog variants' sizings computed one at a time here;
 * a child that raises, dies or hangs leaves the answer to this process: the same answer, and the
   command goes on (after a death or a hang without the child);
 * a forked ``solve`` never imports cvxpy in the command's process and writes the design.json of
@@ -97,23 +97,21 @@ def test_the_hook_and_later_read_the_childs_answer(problem, serving, monkeypatch
     assert sizing_child.active()
 
 
-def test_in_order_asks_ahead_and_answers_each_as_this_process_would(monkeypatch):
+def test_later_each_asks_once_and_answers_each_as_this_process_would(monkeypatch):
     from codesign.catalog import Candidate, _variant, load_catalogs
 
     problem = load_problem(ROOT / "problems" / "mit_leglab_parts.yaml")  # the catalog's variants, as it asks
     springs, valves = load_catalogs(problem)
     variants = [_variant(problem, Candidate(s, n, v)) for s in springs[:4] for n in (1, 2) for v in valves[:2]]
-    assert len(variants) > sizing_child.AHEAD
     assert sizing_child.start(fork=True)  # forked before the reference below is computed here
     try:
         sent = []
         real = sizing_child._SERVER.send
         monkeypatch.setattr(sizing_child._SERVER, "send", lambda *a: sent.append(a[0]) or real(*a))
-        answers = sizing_child.in_order(variants, windows=False)
-        first = next(answers)
-        assert len(sent) == sizing_child.AHEAD  # asked ahead, at most that many out
-        got = [first, *answers]
-        assert len(sent) == len(variants)
+        read = sizing_child.later_each(variants, windows=False)
+        assert sent == ["size_each"]  # one request for them all, out before anything is read
+        got = read()
+        assert sent == ["size_each"]
     finally:
         sizing_child.stop()
     assert len(got) == len(variants)
