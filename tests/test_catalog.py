@@ -4,12 +4,14 @@ import json
 import math
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
 import yaml
 
 import independent as ind
+import shared
 from codesign import SpecError, load_problem, solve
 from codesign.catalog import Candidate, _variant, choose_parts, load_springs, load_valves
 
@@ -187,11 +189,11 @@ def test_choice_equals_an_exhaustive_search_and_the_screen_is_the_first_level(tm
     assert all(abs(x - y) < 1e-6 for x, y in zip(choice.best.solution.leximin, best[1].leximin))
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the sizing child is forked (Linux)")
 def test_the_gps_go_to_the_sizing_child_before_the_nlp_and_the_choice_is_the_one_process_one(monkeypatch):
     """The catalog's GPs (the continuous task's, one per valve, every kept combination's) are all asked
     of the sizing child before the continuous task's first IPOPT run, so they are solved beside it; the
     choice, every combination's fate and the chosen design are those of the one-process route, to the bit."""
-    from codesign import sizing_child
     from codesign.nlp import CoDesignNLP
 
     problem = load_problem("problems/mit_leglab_parts.yaml")
@@ -200,13 +202,12 @@ def test_the_gps_go_to_the_sizing_child_before_the_nlp_and_the_choice_is_the_one
     real_run = CoDesignNLP.run
     monkeypatch.setattr(CoDesignNLP, "run", lambda self, *a, **k: events.append("run") or real_run(self, *a, **k))
     monkeypatch.setenv("CODESIGN_FORK", "0")  # the multi-starts in turn: only the GPs leave this process
-    assert sizing_child.start(fork=True)
-    try:
-        real_send = sizing_child._SERVER.send
-        monkeypatch.setattr(sizing_child._SERVER, "send", lambda *a: events.append(a[0]) or real_send(*a))
+    # forked as from a command's own single-threaded process (an xdist worker runs threads of its own)
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
+    with shared.sizing_served() as server:
+        real_send = server.send
+        monkeypatch.setattr(server, "send", lambda *a: events.append(a[0]) or real_send(*a))
         there = choose_parts(problem)
-    finally:
-        sizing_child.stop()
     first_run = events.index("run")
     assert events[:first_run] == ["size", "size_each", "size_each"], events[:first_run + 1]
     assert there.catalog_json() == here.catalog_json()
