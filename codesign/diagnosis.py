@@ -111,6 +111,20 @@ class Infeasibility:
             out.append("the smallest joint change: " + "; ".join(r.sentence for r in self.joint))
         return out
 
+    def also_short(self, analysis) -> str | None:
+        """A line for the requirements the closest design (``analysis``) misses without being in
+        conflict, or None: that design shares the shortfall out over every requirement (the largest
+        smallest margin), so one outside the conflict can be short there too, and any one relaxation
+        of :attr:`alone` (each re-solved feasible) meets it."""
+        if analysis is None or not self.alone:
+            return None
+        short = [name for name, m in analysis.requirements.items() if not m.met and name not in self.conflicting]
+        if not short:
+            return None
+        them = "it" if len(short) == 1 else "them"
+        return (f"short at the closest design but not in conflict: {', '.join(short)} (that design shares the "
+                f"shortfall out over every requirement; any one change above meets {them} too)")
+
     def to_json(self) -> dict:
         """DESIGN.md's infeasible object, with the certificate and the sentences."""
         row = lambda r: {"requirement": r.requirement, "field": r.field, "required": r.required,

@@ -16,6 +16,7 @@ import yaml
 import independent as ind
 import shared
 from codesign import load_problem, parse_problem, size, solve
+from codesign.report.text import solution_summary
 
 # The paper's model only: tasks of the completed plant (*_full.yaml) are checked against their own
 # oracle in tests/test_full_plant.py.
@@ -395,8 +396,18 @@ def test_the_joint_relaxation_for_200_N_per_m_really_works():
     again = solve(_apply(data, relax["joint"]))
     assert again.status == "optimal"
     assert min(ind.log_margins(again.problem, again.analysis.design.to_dict()).values()) >= -1e-9
+    # The closest design misses power too, which is not in conflict (the independent model's margins):
+    # the summary says so, and that any one change meets it, which each re-solve below confirms.
+    closest = ind.log_margins(solution.problem, solution.analysis.design.to_dict())
+    outside = [n for n, m in closest.items() if m < -1e-6 and n not in solution.infeasibility.conflicting]
+    assert outside == ["power"]
+    note = solution.infeasibility.also_short(solution.analysis)
+    assert note.startswith("short at the closest design but not in conflict: power (") and "meets it too" in note
+    assert note in solution_summary(solution).splitlines()
     for path, text in relax["single"].items():
-        assert solve(_apply(data, {path: text})).status == "optimal", path
+        single = solve(_apply(data, {path: text}))
+        assert single.status == "optimal", path
+        assert ind.log_margins(single.problem, single.analysis.design.to_dict())["power"] >= -1e-9, path
 
 
 def test_infeasible_json_has_the_design_md_shape(tmp_path):

@@ -87,6 +87,9 @@ def _recommendation(doc, review):
         if a is not None:
             blocks.append(_p("The closest design (the largest smallest margin over all requirements) for reference:"))
             blocks.append(_margins(review))
+            note = s.infeasibility.also_short(a)
+            if note:
+                blocks.append(_p(note[0].upper() + note[1:] + "."))
         return
     d = a.design
     sp = review.spring

@@ -136,6 +136,8 @@ def solution_summary(solution) -> str:
             lines += ["", "the closest design (largest smallest margin over all requirements):",
                       design_line(solution.analysis.design.to_dict()), "",
                       requirements_table(problem, solution.analysis)]
+            note = solution.infeasibility.also_short(solution.analysis) if solution.infeasibility else None
+            lines += [note] if note else []
         return "\n".join(lines)
     analysis = solution.analysis
     d = analysis.design
