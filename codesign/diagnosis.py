@@ -113,17 +113,20 @@ class Infeasibility:
 
     def also_short(self, analysis) -> str | None:
         """A line for the requirements the closest design (``analysis``) misses without being in
-        conflict, or None: that design shares the shortfall out over every requirement (the largest
-        smallest margin), so one outside the conflict can be short there too, and any one relaxation
-        of :attr:`alone` (each re-solved feasible) meets it."""
-        if analysis is None or not self.alone:
+        conflict, or None.  That design raises its smallest margin as far as it goes, so requirements
+        outside the conflict can be held at that margin beside those in it; each relaxation printed
+        (:attr:`alone`, each re-solved feasible, and :attr:`joint`, re-solved as a whole) meets them."""
+        if analysis is None or not (self.alone or self.joint):
             return None
         short = [name for name, m in analysis.requirements.items() if not m.met and name not in self.conflicting]
         if not short:
             return None
         them = "it" if len(short) == 1 else "them"
-        return (f"short at the closest design but not in conflict: {', '.join(short)} (that design shares the "
-                f"shortfall out over every requirement; any one change above meets {them} too)")
+        change = ("any one change above" if not self.joint else "the joint change above" if not self.alone
+                  else "any one change above, or the joint change,")
+        return (f"short at the closest design but not in conflict: {', '.join(short)} (that design raises its "
+                f"smallest margin as far as it goes, and holds {them} there beside the requirements in conflict; "
+                f"{change} meets {them} too)")
 
     def to_json(self) -> dict:
         """DESIGN.md's infeasible object, with the certificate and the sentences."""

@@ -1121,10 +1121,15 @@ def parse_problem(data: Any, source: str = "<string>", stem: str = "problem", ba
             _build(task, source, stem, base)
         except SpecError as exc:
             errors = list(exc.errors)
-    said = [where for where, _ in empty]
-    errors = [(where, message) for where, message in errors
-              if not any(where == w or where.startswith(w + ".") for w in (_unindexed(w) for w in said))]
-    raise SpecError(source, [(where, no_value(optional)) for where, optional in empty] + errors)
+    def under(where, w):
+        w = _unindexed(w)
+        return where == w or where.startswith(w + ".")
+
+    # An error the file has without an emptied key, at that key (a range's other end, a value another
+    # requirement needs, one of two alternatives), says it cannot simply be left out.
+    needed = {w for w, _ in empty if any(under(where, w) for where, _ in errors)}
+    errors = [(where, message) for where, message in errors if not any(under(where, w) for w, _ in empty)]
+    raise SpecError(source, [(w, no_value(optional and w not in needed)) for w, optional in empty] + errors)
 
 
 def _unindexed(path: str) -> str:

@@ -189,6 +189,33 @@ def test_a_key_written_without_a_value_is_refused_not_dropped(tmp_path, monkeypa
     assert [r.name for r in load_problem(tmp_path / "P.yaml").requirements if r.name in ("force", "speed")] == []
 
 
+@pytest.mark.parametrize("path,optional", [
+    ("design.valve_bandwidth", False),  # one of two alternatives: deleting it leaves neither
+    ("design.spring_rate", False),  # or a spring block instead
+    ("design.sensor_resolution", False),  # requirements.force_resolution needs it
+    ("design.kappa.min", False),  # a range needs both ends
+    ("requirements.force", True),
+    ("requirements.phase_margin", True),  # a default requirement: deleted, its default applies
+])
+def test_deleting_an_empty_key_is_offered_only_where_the_file_then_reads(path, optional):
+    data = yaml.safe_load(Path("problems/mit_leglab_prototype.yaml").read_text(encoding="utf-8"))
+    *parents, key = path.split(".")
+    node = data
+    for part in parents:
+        node = node[part]
+    node[key] = None
+    with pytest.raises(SpecError) as info:
+        parse_problem(data, source="F")
+    hint = ", or delete the key to leave it out" if optional else ""
+    assert info.value.lines() == [f"F: {path}: no value (empty, ~ or null): give one{hint}"]
+    del node[key]  # what the hint offers, or not
+    if optional:
+        parse_problem(data, source="F")
+    else:
+        with pytest.raises(SpecError):
+            parse_problem(data, source="F")
+
+
 @pytest.mark.parametrize("section,key", [("pareto", "points"), ("robust", "samples"), ("robust", "seed"),
                                          ("robust", "target"), ("catalog", "max_in_parallel")])
 def test_a_yaml_boolean_is_not_a_count(section, key):
