@@ -185,8 +185,14 @@ class PartsChoice:
                        key=lambda o: abs(math.log(o.candidate.rate / target)))
         else:
             near = skipped[0] if skipped else None
-        note = ("no catalog combination could be built"
-                + (f"; the closest, {near.candidate.label()}: {near.reason}" if near else ""))
+        nearest = f"; the closest, {near.candidate.label()}: {near.reason}" if near else ""
+        if self.continuous.status != "optimal" and self.continuous.infeasibility is not None:
+            # Infeasible with every part value free: no combination can help, and the continuous task's
+            # own diagnosis (its conflict, its changes, its closest design) is the answer to act on.
+            note = ("no catalog combination meets every requirement, nor does any design with free part values "
+                    "(the task without its catalog)" + nearest)
+            return replace(self.continuous, infeasibility=replace(self.continuous.infeasibility, note=note), parts=self)
+        note = "no catalog combination meets every requirement" + nearest
         inf = Infeasibility((), (), ("catalog",), True, note)
         return replace(self.continuous, status="infeasible", analysis=None, infeasibility=inf, parts=self)
 

@@ -113,8 +113,8 @@ class Infeasibility:
 
     def also_short(self, analysis) -> str | None:
         """A line for the requirements the closest design (``analysis``) misses without being in
-        conflict, or None.  That design raises its smallest margin as far as it goes, so requirements
-        outside the conflict can be held at that margin beside those in it; each relaxation printed
+        conflict, or None.  That design makes its smallest margin as large as it can, not every margin,
+        so requirements outside the conflict can be short there too; each relaxation printed
         (:attr:`alone`, each re-solved feasible, and :attr:`joint`, re-solved as a whole) meets them."""
         if analysis is None or not (self.alone or self.joint):
             return None
@@ -124,9 +124,8 @@ class Infeasibility:
         them = "it" if len(short) == 1 else "them"
         change = ("any one change above" if not self.joint else "the joint change above" if not self.alone
                   else "any one change above, or the joint change,")
-        return (f"short at the closest design but not in conflict: {', '.join(short)} (that design raises its "
-                f"smallest margin as far as it goes, and holds {them} there beside the requirements in conflict; "
-                f"{change} meets {them} too)")
+        return (f"short at the closest design but not in conflict: {', '.join(short)} (that design makes the "
+                f"smallest margin as large as it can, not every margin; {change} meets {them} too)")
 
     def to_json(self) -> dict:
         """DESIGN.md's infeasible object, with the certificate and the sentences."""

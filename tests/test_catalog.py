@@ -12,7 +12,7 @@ import yaml
 
 import independent as ind
 import shared
-from codesign import SpecError, load_problem, solve
+from codesign import SpecError, load_problem, parse_problem, solve
 from codesign.catalog import Candidate, _variant, choose_parts, load_springs, load_valves
 
 TASK = yaml.safe_load(Path("problems/mit_leglab_parts.yaml").read_text())
@@ -66,6 +66,26 @@ def test_no_feasible_combination_is_infeasible_and_names_the_closest(tmp_path):
                            "--no-report"], capture_output=True, text=True)
     assert proc.returncode == 3, proc.stderr
     assert "S-tiny" in proc.stdout and "below the static window" in proc.stdout
+
+
+def test_a_task_infeasible_without_its_catalog_gets_that_task_s_diagnosis(tmp_path):
+    """Every combination skipped because even free part values cannot meet the task: the answer is the
+    task's own conflict and changes (the same task without its catalog, solved alone), not 'catalog'."""
+    path = _task(tmp_path)
+    data = yaml.safe_load(path.read_text())
+    data["requirements"]["large_force_bandwidth"] = "300 Hz"
+    path.write_text(yaml.safe_dump(data))
+    plain = dict(data)
+    plain.pop("catalog")
+    alone = solve(parse_problem(plain))
+    assert alone.status == "infeasible"
+    proc = subprocess.run([sys.executable, "-m", "codesign", "solve", str(path), "-o", str(tmp_path / "o"),
+                           "--no-report", "--json"], capture_output=True, text=True)
+    assert proc.returncode == 3, proc.stderr
+    out = json.loads(proc.stdout)["infeasibility"]
+    assert out["conflicting"] == list(alone.infeasibility.conflicting) and "catalog" not in out["conflicting"]
+    assert out["relaxations"] == alone.infeasibility.to_json()["relaxations"]
+    assert out["note"].startswith("no catalog combination meets every requirement, nor does any design with free")
 
 
 def test_bad_catalog_files_are_refused(tmp_path):
