@@ -264,7 +264,8 @@ def _parts_lines(choice) -> list[str]:
     if c.spring is not None:
         s = c.spring
         each = f" (each {format_quantity(s.rate, 'stiffness')})" if c.count > 1 else ""
-        lines.append(f"  spring: {c.count} × {s.part} in parallel, {format_quantity(c.rate, 'stiffness')}{each}, "
+        stack = f"{c.count} × {s.part} in parallel" if c.count > 1 else s.part
+        lines.append(f"  spring: {stack}, {format_quantity(c.rate, 'stiffness')}{each}, "
                      f"travel {format_quantity(s.max_travel, 'length')}" + (f", {s.standard}" if s.standard else ""))
     if c.valve is not None:
         v = c.valve

@@ -88,6 +88,19 @@ def test_a_task_infeasible_without_its_catalog_gets_that_task_s_diagnosis(tmp_pa
     assert out["note"].startswith("no catalog combination meets every requirement, nor does any design with free")
 
 
+def test_one_spring_is_not_said_to_be_in_parallel(tmp_path):
+    path = _task(tmp_path, n=1)
+    proc = subprocess.run([sys.executable, "-m", "codesign", "solve", str(path), "-o", str(tmp_path / "o")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    design = json.loads((tmp_path / "o" / "design.json").read_text())
+    part = design["spring"]["part"]
+    assert design["spring"]["count"] == 1
+    assert f"  spring: {part}, " in proc.stdout and "in parallel" not in proc.stdout
+    report = (tmp_path / "o" / "report.md").read_text()
+    assert f"| springs | {part} (ISO 10243) |" in report and "in parallel" not in report
+
+
 def test_bad_catalog_files_are_refused(tmp_path):
     bad = {"springs": [{"part": "S", "rate": "3 MPa", "max_travel": "5 mm"}, {"part": "T", "rate": "1 N/mm"}]}
     path = _task(tmp_path, springs=bad)

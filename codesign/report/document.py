@@ -137,7 +137,8 @@ def _parts(blocks, choice):
     rows = []
     if c.spring is not None:
         sp = c.spring
-        rows.append(["springs", f"{c.count} × {sp.part} in parallel" + (f" ({sp.standard})" if sp.standard else "")])
+        stack = f"{c.count} × {sp.part} in parallel" if c.count > 1 else sp.part
+        rows.append(["springs", stack + (f" ({sp.standard})" if sp.standard else "")])
         rows.append(["rate", f"{c.count} × {format_quantity(sp.rate, 'stiffness')} = "
                              f"{format_quantity(c.rate, 'stiffness')}"])
         rows.append(["part's usable travel", format_quantity(sp.max_travel, "length")])

@@ -157,7 +157,8 @@ def _recommendation(doc, sol):
     for name, st in (("soft stage", (sol.parts or {}).get("soft_stage")), ("stiff stage", (sol.parts or {}).get(
             "stiff_stage"))):
         if st is not None:  # a stack of catalog parts
-            rows.append([f"{name} parts", f"{st['count']} × {st['part']} in parallel, usable travel "
+            stack = f"{st['count']} × {st['part']} in parallel" if st["count"] > 1 else st["part"]
+            rows.append([f"{name} parts", f"{stack}, usable travel "
                                           f"{format_quantity(st['usable_travel'], 'length')}"])
     rows += [["k(0), series rate below the transition", _k(prof.rate_at_zero)],
              ["largest k(F) for |F| ≤ stall force", _k(prof.rate_max(F_max))],
