@@ -404,6 +404,7 @@ def test_the_joint_relaxation_for_200_N_per_m_really_works():
     note = solution.infeasibility.also_short(solution.analysis)
     assert note.startswith("short at the closest design but not in conflict: power (") and "meets it too" in note
     assert note in solution_summary(solution).splitlines()
+    assert solution.to_json()["infeasibility"]["sentences"][-1] == note  # design.json and --json say it too
     for path, text in relax["single"].items():
         single = solve(_apply(data, {path: text}))
         assert single.status == "optimal", path
