@@ -69,18 +69,20 @@ def sizing_served():
     assert sizing._REMOTE is None
 
 
-def watch_walked(monkeypatch) -> list[bool]:
-    """Whether each front's later ends' child half was used (True) or walked here instead (False)."""
+def watch_walked(monkeypatch, method: str = "walked") -> list[bool]:
+    """Whether each front's later ends' child answer was used (True) or the work done here instead
+    (False), as ``LaterEnds.<method>`` returns it: the child's half walked (``walked``) or the ends
+    it solved (``result``)."""
     from codesign import pareto_ends
 
     used: list[bool] = []
-    real = pareto_ends.LaterEnds.walked
+    real = getattr(pareto_ends.LaterEnds, method)
 
-    def walked(self, fs):
+    def watched(self, fs):
         got = real(self, fs)
         used.append(got is not None)
         return got
 
-    monkeypatch.setattr(pareto_ends.LaterEnds, "walked", walked)
+    monkeypatch.setattr(pareto_ends.LaterEnds, method, watched)
     return used
 

@@ -41,15 +41,7 @@ def sequential(problem):
 
 
 def test_child_answers_are_the_sequential_ones(problem, sequential, monkeypatch):
-    used = []
-    real = pareto_ends.LaterEnds.result
-
-    def result(self, fs):
-        got = real(self, fs)
-        used.append(got is not None)
-        return got
-
-    monkeypatch.setattr(pareto_ends.LaterEnds, "result", result)
+    used = shared.watch_walked(monkeypatch, "result")
     assert _numbers(pareto_front(problem, points=25, parallel_ends=True)) == sequential
     assert used == [True]
 
