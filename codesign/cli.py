@@ -255,6 +255,7 @@ def _report_files() -> list[str]:
 
 def _parts_lines(choice) -> list[str]:
     """The catalog parts a solve chose, for the terminal."""
+    from .report.text import stack_text
     from .units import format_quantity
 
     if choice.best is None:
@@ -264,8 +265,7 @@ def _parts_lines(choice) -> list[str]:
     if c.spring is not None:
         s = c.spring
         each = f" (each {format_quantity(s.rate, 'stiffness')})" if c.count > 1 else ""
-        stack = f"{c.count} × {s.part} in parallel" if c.count > 1 else s.part
-        lines.append(f"  spring: {stack}, {format_quantity(c.rate, 'stiffness')}{each}, "
+        lines.append(f"  spring: {stack_text(c.count, s.part)}, {format_quantity(c.rate, 'stiffness')}{each}, "
                      f"travel {format_quantity(s.max_travel, 'length')}" + (f", {s.standard}" if s.standard else ""))
     if c.valve is not None:
         v = c.valve

@@ -17,7 +17,7 @@ from ..spec import DESIGN_KEYS as _DIMS
 from ..units import format_quantity
 from . import duty_section, plant_section, tolerance_section
 from .captions import CAPTIONS, SIMULATION
-from .text import achieved_cells, required_text
+from .text import achieved_cells, required_text, stack_text
 
 __all__ = ["Document", "build", "to_markdown", "to_html"]
 
@@ -137,8 +137,7 @@ def _parts(blocks, choice):
     rows = []
     if c.spring is not None:
         sp = c.spring
-        stack = f"{c.count} × {sp.part} in parallel" if c.count > 1 else sp.part
-        rows.append(["springs", stack + (f" ({sp.standard})" if sp.standard else "")])
+        rows.append(["springs", stack_text(c.count, sp.part) + (f" ({sp.standard})" if sp.standard else "")])
         rows.append(["rate", f"{c.count} × {format_quantity(sp.rate, 'stiffness')} = "
                              f"{format_quantity(c.rate, 'stiffness')}"])
         rows.append(["part's usable travel", format_quantity(sp.max_travel, "length")])

@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from ..units import format_quantity
+from .text import stack_text
 
 __all__ = [
     "FIGURES",
@@ -157,8 +158,7 @@ def _recommendation(doc, sol):
     for name, st in (("soft stage", (sol.parts or {}).get("soft_stage")), ("stiff stage", (sol.parts or {}).get(
             "stiff_stage"))):
         if st is not None:  # a stack of catalog parts
-            stack = f"{st['count']} × {st['part']} in parallel" if st["count"] > 1 else st["part"]
-            rows.append([f"{name} parts", f"{stack}, usable travel "
+            rows.append([f"{name} parts", f"{stack_text(st['count'], st['part'])}, usable travel "
                                           f"{format_quantity(st['usable_travel'], 'length')}"])
     rows += [["k(0), series rate below the transition", _k(prof.rate_at_zero)],
              ["largest k(F) for |F| ≤ stall force", _k(prof.rate_max(F_max))],

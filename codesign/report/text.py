@@ -9,7 +9,7 @@ from ..spec import DESIGN_KEYS, Problem
 from ..units import format_quantity
 
 __all__ = ["analysis_table", "design_line", "requirements_table", "metrics_table", "solution_summary",
-           "front_summary", "required_text", "achieved_cells"]
+           "front_summary", "required_text", "achieved_cells", "stack_text"]
 
 _METRIC_DIMENSIONS = {
     "omega_o": "frequency",
@@ -122,6 +122,12 @@ def analysis_table(problem: Problem, analysis: Analysis, title: str = "design") 
 
 def _bore_mm(area: float) -> float:
     return 2.0 * math.sqrt(area / math.pi) * 1e3
+
+
+def stack_text(count: int, part: str) -> str:
+    """Catalog springs as the terminal and the report name them: ``4 × DS-32-blue in parallel``, or the
+    part alone for one."""
+    return f"{count} × {part} in parallel" if count > 1 else part
 
 
 def solution_summary(solution) -> str:
