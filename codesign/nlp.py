@@ -84,13 +84,15 @@ _IPOPT_SCREEN = {**_IPOPT, "ipopt.max_iter": 12, "ipopt.tol": 1e-5, "ipopt.const
                  "ipopt.acceptable_tol": 1e-4}
 
 
-#: IPOPT on one Latin hypercube start of the first leximin stage (:meth:`CoDesignNLP.run` with
-#: ``hypercube``): the cold solve, stopped once it has spent more than 60 successive iterations in
-#: its restoration phase.  Such a start is lost in a region where the rows cannot be met: on every
-#: shipped task, every run that reached a solution left restoration within 32 successive iterations,
-#: while the completed plant's lost starts stayed there for 200-243 iterations and then failed
-#: anyway (benchmarks/nlp_stats.py).  The stage's first start (the GP's) and every other solve keep
-#: IPOPT's default.
+#: IPOPT on one Latin hypercube start of the first leximin stage or of the feasibility phase
+#: (:meth:`CoDesignNLP.run` with ``hypercube``): the cold solve, stopped once it has spent more than
+#: 60 successive iterations in its restoration phase.  Such a start is lost in a region where the rows
+#: cannot be met: on every shipped task, every first-stage run that reached a solution left
+#: restoration within 32 successive iterations, while the completed plant's lost starts stayed there
+#: for 200-243 iterations and then failed anyway (benchmarks/nlp_stats.py); in the feasibility phase
+#: of the infeasible points of the completed plant's sweep, a start so stopped failed by default too,
+#: or ended where another start ended (tests/test_feasibility_resto.py).  The first start (the GP's)
+#: and every other solve keep IPOPT's default.
 _IPOPT_HYPERCUBE = {**_IPOPT, "ipopt.max_resto_iter": 60}
 
 

@@ -239,7 +239,8 @@ def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int, 
                 break
             if restored:
                 return None
-            found = _feasibility(nlp, list(starts) + stager.starts[:1])
+            # Every start after the first is stopped when lost in restoration, as in the first stage.
+            found = _feasibility(nlp, list(starts) + stager.starts[:1], hypercube=[k > 0 for k in range(len(starts))])
             if found is None:
                 return None
             if found[0] < 0.0:

@@ -141,11 +141,14 @@ class _Stager:
         return Stage(float(x[nlp.n_free]), {r: share[r] for r in active}, (x, lam_g, params))
 
 
-def _feasibility(nlp: CoDesignNLP, starts):
+def _feasibility(nlp: CoDesignNLP, starts, hypercube=()):
     """max t with every requirement at ``ln m ≥ t``: t* ≥ 0 iff feasible (the feasibility phase).
 
     A start equal to an earlier one is not run again: IPOPT is deterministic, the
-    same NLP from the same point ends at the same point.
+    same NLP from the same point ends at the same point.  ``hypercube``: per start, whether it is a
+    Latin hypercube point, stopped when lost in IPOPT's restoration phase as in the first leximin
+    stage (:data:`codesign.nlp._IPOPT_HYPERCUBE`); missing flags are False (the GP's start, a
+    previous round's point: IPOPT's defaults).
 
     Returns the best ``(level, x, lam_g, params, lam_x, ends)``, or None when no start
     converged; ``ends`` holds the point every converged start ended at, in start order
@@ -155,13 +158,18 @@ def _feasibility(nlp: CoDesignNLP, starts):
     for j in range(nlp.n_req):
         if nlp.real(j):
             a[j], b[j] = 1.0, 0.0
-    seen = []
-    for x0 in starts:
+    flags = list(hypercube) + [False] * (len(starts) - len(hypercube))
+    seen, capped = [], []
+    for x0, flag in zip(starts, flags):
         if not any(np.array_equal(x0, y) for y in seen):
             seen.append(x0)
+            capped.append(bool(flag))
+    if any(capped):
+        nlp.hypercube_solver()  # built before the runs are forked, so the children share it
     best, ends = None, []
     # The starts are independent: shared out over free cores (codesign.parallel), taken in start order.
-    for (ok, status, x, lam_g, fval, params), lam_x in run_all(nlp, [((x0, a, b), {}) for x0 in seen], lam_x=True):
+    calls = [((x0, a, b), {"hypercube": True} if flag else {}) for x0, flag in zip(seen, capped)]
+    for (ok, status, x, lam_g, fval, params), lam_x in run_all(nlp, calls, lam_x=True):
         if ok:
             ends.append(x)
         if ok and (best is None or x[nlp.n_free] > best[0]):
