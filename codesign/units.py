@@ -192,7 +192,10 @@ def _expected(dim: Dimension, raw: object) -> QuantityError:
 def _needs_unit(dim: Dimension, raw: object) -> QuantityError:
     text = shown(raw)
     why = " (Hz and rad/s differ by 2 pi)" if dim.name == "frequency" else ""
-    return QuantityError(f"expected {_a(dim.name)} with units, e.g. '{text} {dim.si}'{why}, got '{text}'")
+    # The example in the unit such values are usually written in (a supply pressure of 20 is 20 MPa,
+    # not the SI 20 Pa), the one the reports show.
+    unit = _DEFAULT_DISPLAY.get(dim.name, dim.si)
+    return QuantityError(f"expected {_a(dim.name)} with units, e.g. '{text} {unit}'{why}, got '{text}'")
 
 
 def _angular(quantity) -> bool:

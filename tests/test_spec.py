@@ -144,6 +144,10 @@ BAD = [
     ("bare-number frequency", _with("requirements.large_force_bandwidth", 20),
      "F: requirements.large_force_bandwidth: expected a frequency with units, e.g. '20 Hz' "
      "(Hz and rad/s differ by 2 pi), got '20'"),
+    ("bare-number pressure", _with("design.supply_pressure", 20),
+     "F: design.supply_pressure: expected a pressure with units, e.g. '20 MPa', got '20'"),
+    ("bare-number stiffness bound", _with("design.spring_rate", {"min": 20, "max": "2 MN/m"}),
+     "F: design.spring_rate.min: expected a stiffness with units, e.g. '20 kN/m', got '20'"),
 ]
 
 
