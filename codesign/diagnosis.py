@@ -43,6 +43,21 @@ __all__ = ["Relaxation", "Infeasibility", "diagnose", "relaxed_bound", "apply_ch
            "SCREEN_LEVEL"]
 
 
+def _readable(conflicting) -> list[str]:
+    """The conflict's names as a sentence gives them: the power point's force (``power.force``, an item
+    of the ``power`` requirement) is said to be power's, not listed beside it as if another
+    requirement (``conflicting`` itself keeps the names, for design.json)."""
+    names = list(conflicting)
+    if "power.force" not in names:
+        return names
+    if "power" in names:
+        names.remove("power.force")
+        names[names.index("power")] = "power (its speed and its force)"
+    else:
+        names[names.index("power.force")] = "power (its force)"
+    return names
+
+
 @dataclass(frozen=True)
 class Relaxation:
     """How far one item of the task file must move for the task to become feasible.
@@ -104,7 +119,7 @@ class Infeasibility:
     def sentences(self) -> list[str]:
         """Readable lines for the terminal."""
         out = [self.note] if self.note else []
-        out.append(f"the requirements in conflict: {', '.join(self.conflicting)}")
+        out.append(f"the requirements in conflict: {', '.join(_readable(self.conflicting))}")
         if self.alone:
             out.append("any one of these alone would do: " + ", or ".join(r.sentence for r in self.alone))
         if self.joint:

@@ -210,6 +210,23 @@ def test_force_beyond_the_largest_piston_is_infeasible_by_the_gp():
     assert P_S * A_max * (1 - 0.01) <= alone["force"].relaxed <= P_S * A_max
 
 
+def test_a_power_point_beyond_the_supply_is_named_once_as_powers_speed_and_force():
+    # 3000 N at 0.9 m/s is 2.7 kW; eq 7's curve gives at most v = 2/(3√3)·P_s·Q_o/F at F (over every
+    # piston area, the optimum at F = 2/3·P_s·A): 0.415 m/s at 3000 N, whatever the other requirements.
+    problem = _variant(requirements__power={"force": "3000 N", "speed": "0.9 m/s"})
+    solution = solve(problem)
+    inf = solution.infeasibility
+    assert solution.status == "infeasible" and inf.static
+    assert set(inf.conflicting) == {"power", "power.force"}
+    alone = {r.field: r for r in inf.alone}
+    v_max = 2.0 / (3.0 * math.sqrt(3.0)) * P_S * Q_O / 3000.0
+    assert v_max * (1 - 0.01) <= alone["requirements.power.speed"].relaxed <= v_max
+    f_max = 2.0 / (3.0 * math.sqrt(3.0)) * P_S * Q_O / 0.9
+    assert f_max * (1 - 0.01) <= alone["requirements.power.force"].relaxed <= f_max
+    line = next(s for s in inf.sentences() if s.startswith("the requirements in conflict"))
+    assert line == "the requirements in conflict: power (its speed and its force)"
+
+
 def test_issue_example_names_both_conflicting_requirements(tmp_path):
     path = tmp_path / "tight.yaml"
     data = yaml.safe_load(Path(PROTOTYPE).read_text())
