@@ -216,13 +216,14 @@ def _first_then_rest(nlp, calls, lam_x, first_decides) -> list[tuple]:
 def _backend() -> str | None:
     """How a multi-start of several runs shares them out: ``"fork"`` (Linux, this process on one
     thread, a core free by the 1-minute load average unless ``CODESIGN_THREADS`` asks for a
-    number, and not ``CODESIGN_FORK=0``), ``"threads"`` where fork is not the platform's way but
-    ``CODESIGN_THREADS`` asks for more than one, else None (in turn)."""
-    from .pareto_ends import core_free, forkable
+    number or ``CODESIGN_FORK=1`` for children whatever the load, and not ``CODESIGN_FORK=0``),
+    ``"threads"`` where fork is not the platform's way but ``CODESIGN_THREADS`` asks for more than
+    one, else None (in turn)."""
+    from .pareto_ends import core_free, fork_setting, forkable
 
     asked = threads_setting() is not None
     if forkable() and threading.active_count() == 1:
-        return "fork" if asked or core_free(pool_size()) else None
+        return "fork" if asked or fork_setting() == "1" or core_free(pool_size()) else None
     return "threads" if asked and not sys.platform.startswith("linux") else None
 
 

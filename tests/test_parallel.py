@@ -231,6 +231,33 @@ def test_a_bad_setting_of_the_cores_is_one_line_and_exit_2(name, value):
     assert proc.stderr.count("\n") == 1 and name in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_codesign_fork_1_forks_a_multi_start_whatever_the_load(monkeypatch):
+    """README: ``CODESIGN_FORK=1`` forks the starts' children "even when no core is free"; unset, a
+    load average at the core count forks none; ``CODESIGN_FORK=0`` never."""
+    from codesign import pareto_ends
+
+    problem = load_problem(PROTOTYPE)
+    nlp = CoDesignNLP(problem)
+    starts = _starts(nlp, size(problem))[:3]
+    a, b = nlp.base_ab()
+    a[:] = [1.0 if nlp.real(j) else 0.0 for j in range(nlp.n_req)]
+    calls = [((x0, a, b), {}) for x0 in starts]
+    monkeypatch.delenv(parallel.ENV, raising=False)
+    monkeypatch.setattr(os, "getloadavg", lambda: (64.0, 64.0, 64.0))  # every core busy
+    monkeypatch.setattr(parallel, "pool_size", lambda: 2)  # two cores, whatever this machine has
+    in_turn = [nlp.run(*args) for args, _ in calls]
+    for setting, forked in (("1", True), (None, False), ("0", False)):
+        if setting is None:
+            monkeypatch.delenv(pareto_ends.ENV, raising=False)
+        else:
+            monkeypatch.setenv(pareto_ends.ENV, setting)
+        forks = _forks(monkeypatch)
+        got = parallel.run_all(nlp, calls)
+        assert bool(forks) == forked, setting
+        for (ok, status, x, *_), want in zip(got, in_turn):
+            assert status == want[1] and np.array_equal(x, want[2])
+
+
 def test_the_fork_setting_reads_the_usual_words(monkeypatch):
     from codesign import pareto_ends
 
