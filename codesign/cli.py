@@ -331,7 +331,7 @@ def _solve_and_write(args, problem, out, painter) -> int:
     elif problem.tolerances:
         from .robust import solve as solve_robust
 
-        solution = solve_robust(problem)
+        solution = solve_robust(problem, ahead=not args.no_report)
     else:
         # The report's solvers (without the report, the window's) built while the solve waits (parallel.meanwhile).
         with meanwhile(*report_builds(problem, report=not args.no_report)):

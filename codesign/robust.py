@@ -337,10 +337,13 @@ def _preload() -> None:
     import scipy.special  # noqa: F401
 
 
-def _worst_case(problem: Problem, solve_fn, seed: int, nominal=None, start=None):
-    """The cutting-plane loop of ``worst_case`` (module docstring), from ``start`` scenarios if given.
+def _worst_case(problem: Problem, solve_fn, seed: int, nominal=None, start=None, ahead: bool = False):
+    """The cutting-plane loop of ``worst_case`` (module docstring), from ``start`` scenarios if given;
+    ``ahead``: see :func:`solve`.
 
     Returns (solution, nominal solution, scenarios, converged)."""
+    from .parallel import meanwhile
+
     if nominal is None:
         _preload()
     nominal = nominal if nominal is not None else solve_fn(replace(problem, scenarios=()))
@@ -348,7 +351,11 @@ def _worst_case(problem: Problem, solve_fn, seed: int, nominal=None, start=None)
         return nominal, nominal, (), True
     scen = [dict(c) for c in start] if start else _start(problem, nominal.analysis.design.to_dict())
     for k in range(_ROUNDS):
-        sol = solve_fn(replace(problem, scenarios=tuple(scen)))
+        # The report's front solver on this round's scenarios, built while its multi-start's children
+        # take their first runs: the last round's is the one the report takes (a round that adds
+        # scenarios leaves its build unused, in the structure cache).
+        with meanwhile(*([_front_build(problem, tuple(scen))] if ahead else [])):
+            sol = solve_fn(replace(problem, scenarios=tuple(scen)))
         if sol.status != "optimal":
             return sol, nominal, tuple(scen), True
         values = sol.analysis.design.to_dict()
@@ -366,11 +373,23 @@ def _worst_case(problem: Problem, solve_fn, seed: int, nominal=None, start=None)
     return sol, nominal, tuple(scen), False
 
 
-def solve(problem: Problem, *, seed: int | None = None, start=None):
+def _front_build(problem: Problem, scen):
+    """The build of the report's robust front solver on ``scen`` (:func:`codesign.robust_front._prebuild`)."""
+    def build():
+        from .robust_front import _prebuild
+
+        _prebuild(problem, scen)
+
+    return build
+
+
+def solve(problem: Problem, *, seed: int | None = None, start=None, ahead: bool = False):
     """A robust design of a task with tolerances (``robust.method``), see the module docstring.
 
     ``start``: box coordinates of scenarios to begin the cutting planes from (``worst_case``; those of a
     related task's solve, say), instead of the nominal plant and each requirement's worst vertex.
+    ``ahead``: a report follows; its front's solver is built while the solve waits
+    (:func:`codesign.parallel.meanwhile`, ``worst_case`` only): the same solver, built earlier.
 
     Returns
     -------
@@ -384,7 +403,7 @@ def solve(problem: Problem, *, seed: int | None = None, start=None):
     seed = settings.seed if seed is None else seed
     program = None
     if settings.method == "worst_case":
-        sol, nominal, scen, converged = _worst_case(problem, solve_nominal, seed, start=start)
+        sol, nominal, scen, converged = _worst_case(problem, solve_nominal, seed, start=start, ahead=ahead)
     else:
         from .robust_yield import solve_yield
 

@@ -8,7 +8,9 @@ Every check compares against the route without it:
 * the solver built ahead is the one the report's front, its warm variant and the spring window take
   (the same object: no second build), on the paper's model and on the completed plant (whose key holds
   the references' sign), and the fronts solved on it are those solved on a solver built after the solve;
-* ``solve`` with its report (and without) writes the files of the one-process route.
+* ``solve`` with its report (and without) writes the files of the one-process route;
+* a robust solve builds its report's front solver on its final scenarios beside its last round's runs,
+  the one the report then finds built, and answers as without it.
 """
 
 from __future__ import annotations
@@ -200,3 +202,33 @@ def test_the_jobs_left_when_the_answer_comes_run_beside_the_first_forked_runs(mo
         sizing_child.stop()
     assert ran == ["first", "second"]
     _same_runs(got, in_turn)
+
+
+def test_a_robust_solve_builds_its_reports_front_solver_beside_its_runs(monkeypatch, forking):
+    """``robust.solve(..., ahead=True)`` (``solve`` with its report): the report's robust front solver on
+    the final scenarios is built while the last round's multi-start runs, so the report finds it built;
+    the answer is that of the solve without it, to the bit."""
+    from codesign import robust
+    from codesign.robust_front import _prebuild
+
+    problem = load_problem("problems/quadruped_knee_toleranced.yaml")
+    BUILT.clear()
+    plain = robust.solve(problem)
+    BUILT.clear()
+    built = []
+    real = CoDesignNLP._build
+
+    def build(self):
+        built.append(tuple(sorted(self.virtual)))
+        return real(self)
+
+    monkeypatch.setattr(CoDesignNLP, "_build", build)
+    ahead = robust.solve(problem, ahead=True)
+    fronts = [v for v in built if v]
+    assert len(fronts) == 1 and all(name.startswith("objective.") for name in fronts[0])
+    before = len(built)
+    _prebuild(problem, ahead.robust.coords)  # what the report's fronts ask first
+    assert len(built) == before  # found built
+    assert ahead.status == plain.status == "optimal"
+    assert ahead.analysis.design.to_dict() == plain.analysis.design.to_dict()
+    assert dict(ahead.levels) == dict(plain.levels) and ahead.robust.coords == plain.robust.coords
