@@ -15,7 +15,7 @@ from functools import cache
 
 import pytest
 
-__all__ = ["HOP", "fork_spy", "on_hop", "sizing_served", "solved", "watch_walked"]
+__all__ = ["HOP", "Iterations", "fork_spy", "on_hop", "sizing_served", "solved", "watch_walked"]
 
 HOP = "problems/hopping_leg.yaml"
 
@@ -86,3 +86,18 @@ def watch_walked(monkeypatch, method: str = "walked") -> list[bool]:
     monkeypatch.setattr(pareto_ends.LaterEnds, method, watched)
     return used
 
+
+class Iterations:
+    """A CasADi solver that sums its runs' IPOPT iterations in ``iters`` (its ``stats()`` are the last
+    run's); every other attribute is the solver's."""
+
+    def __init__(self, solver):
+        self.solver, self.iters = solver, 0
+
+    def __call__(self, **kwargs):
+        out = self.solver(**kwargs)
+        self.iters += self.solver.stats()["iter_count"]
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self.solver, name)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from shared import Iterations
 
 from codesign import parse_problem, size
 from codesign.diagnosis_screen import distinct
@@ -29,21 +30,6 @@ from codesign.optimize import _starts
 from codesign.stages import _feasibility
 
 FULL = Path("problems/mit_leglab_full.yaml")
-
-
-class _Iterations:
-    """A solver that sums its runs' IPOPT iterations (``stats()`` is the last run's)."""
-
-    def __init__(self, solver):
-        self.solver, self.iters = solver, 0
-
-    def __call__(self, **kwargs):
-        out = self.solver(**kwargs)
-        self.iters += self.solver.stats()["iter_count"]
-        return out
-
-    def __getattr__(self, name):
-        return getattr(self.solver, name)
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +46,7 @@ def phases():
     run = nlp.run
     try:
         for route, flags in (("default", ()), ("capped", capped_flags)):
-            counters = (_Iterations(cold), _Iterations(capped))
+            counters = (Iterations(cold), Iterations(capped))
             nlp.solver, nlp._warm_solver["hypercube"] = counters
             runs = []
 

@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 import pytest
+from shared import Iterations
 
 from codesign import load_problem, parallel, size
 from codesign.nlp import _IPOPT, CoDesignNLP
@@ -26,21 +27,6 @@ from codesign.optimize import _starts
 from codesign.stages import _Stager
 
 FULL = "problems/mit_leglab_full.yaml"
-
-
-class _Iterations:
-    """A solver that sums its runs' IPOPT iterations (``stats()`` is the last run's)."""
-
-    def __init__(self, solver):
-        self.solver, self.iters = solver, 0
-
-    def __call__(self, **kwargs):
-        out = self.solver(**kwargs)
-        self.iters += self.solver.stats()["iter_count"]
-        return out
-
-    def __getattr__(self, name):
-        return getattr(self.solver, name)
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +41,7 @@ def runs():
         for route in ("default", "capped"):
             out[route] = []
             for x0 in starts[1:]:
-                counters = (_Iterations(cold), _Iterations(capped))
+                counters = (Iterations(cold), Iterations(capped))
                 nlp.solver, nlp._warm_solver["hypercube"] = counters
                 before = nlp.solves
                 ok, status, x, *_ = nlp.run(x0, a, b, hypercube=route == "capped")
