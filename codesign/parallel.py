@@ -170,10 +170,10 @@ def run_all(nlp, calls: list[tuple[tuple, dict]], lam_x: bool = False, first_dec
         Return each run's bound multipliers beside it (``last_lam_x`` after that run in turn).
     first_decides : callable, optional
         ``first_decides(run)`` of the first run: False when the others are not wanted (in turn they
-        would not be asked for: the first leximin stage's GP start failing, or meeting no design,
-        sends the task to the feasibility phase).  The first run is solved in this process, the
-        others shared out beside it where children are forked (and dropped unread, uncounted, where
-        it says False), in turn after it otherwise.  The returned list then holds the first run alone.
+        would not be asked for: the first leximin stage's GP start failing sends the task to the
+        feasibility phase).  The first run is solved in this process, the others shared out beside it
+        where children are forked (and dropped unread, uncounted, where it says False), in turn after
+        it otherwise.  The returned list then holds the first run alone.
 
     Returns
     -------

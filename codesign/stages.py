@@ -1,9 +1,9 @@
 """The leximin's stages and the feasibility phase on one NLP (:mod:`codesign.optimize`'s multi-starts).
 
 :class:`_Stager` runs a leximin stage (:func:`codesign.leximin.leximin` calls it): the first from
-every start (the GP's, then the Latin hypercube's, unless the GP's already meets no design), the later
-ones warm from the previous stage's point.  :func:`_feasibility` is the feasibility phase (``max t``
-with every requirement at ``ln m ≥ t``), asked when a first stage meets no design.  The runs of a multi-start are
+every start (the GP's, then the Latin hypercube's), the later ones warm from the previous stage's
+point.  :func:`_feasibility` is the feasibility phase (``max t`` with every requirement at
+``ln m ≥ t``), asked when a first stage fails from every start.  The runs of a multi-start are
 independent and shared out over free cores (:func:`codesign.parallel.run_all`), taken in start order, so every choice is the one in turn.
 """
 
@@ -104,15 +104,14 @@ class _Stager:
         nlp = self.nlp
         a, b = self.ab(fixed, active)
         if warm is None:
-            # The GP's start first: if even it fails or meets no design (a negative level), the
-            # feasibility phase decides (infeasible, or a point from which the leximin restarts, every
-            # start again) before the other starts are spent; shared out, they start beside it and are
-            # dropped unread should it so fail (codesign.parallel.run_all's first_decides).
+            # The GP's start first: if even it fails, the feasibility phase decides (infeasible, or a
+            # point to restart from) before the other starts are spent; shared out, they start beside it
+            # and are dropped unread should it fail (codesign.parallel.run_all's first_decides).
             # The hypercube's starts stop when lost in restoration (codesign.nlp._IPOPT_HYPERCUBE); the
             # variant is built here, before the runs are forked, so the children share it.
             nlp.hypercube_solver()
             runs = run_all(nlp, [((x0, a, b), {"lam": None, "hypercube": k > 0}) for k, x0 in enumerate(self.starts)],
-                           first_decides=lambda run: run[0] and run[2][nlp.n_free] >= 0.0)
+                           first_decides=lambda run: run[0])
             best, statuses = self._best([(self.starts[0], None)], a, b, runs=runs[:1])
             if best is not None:
                 best, more = self._best([(x0, None) for x0 in self.starts[1:]], a, b, incumbent=(best, statuses[0]),
