@@ -30,6 +30,8 @@ from codesign.optimize import _starts
 from codesign.stages import _feasibility
 
 FULL = Path("problems/mit_leglab_full.yaml")
+# One worker runs every test of this file: the module fixture (both phases, ~9 s) is computed once.
+pytestmark = pytest.mark.xdist_group("test_feasibility_resto:phases")
 
 
 @pytest.fixture(scope="module")

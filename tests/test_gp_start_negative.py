@@ -28,11 +28,13 @@ def test_a_negative_gp_start_does_not_send_a_feasible_task_to_the_feasibility_ph
     starts = _starts(nlp, size(problem))
     stager = _Stager(nlp, dict(problem.weights), starts)
     levels = []
-    for x0 in starts:
+    for x0 in starts:  # until a hypercube start meets a design
         got = stager.first_level(x0)
         levels.append(None if got is None else float(got[0][nlp.n_free]))
+        if len(levels) > 1 and levels[-1] is not None and levels[-1] >= 0.0:
+            break
     assert levels[0] is not None and levels[0] < 0.0  # the GP's start: solved, meeting no design
-    assert any(lvl is not None and lvl >= 0.0 for lvl in levels[1:])  # a hypercube start meets one
+    assert levels[-1] is not None and levels[-1] >= 0.0 and len(levels) > 1  # a hypercube start meets one
     asked = []
     real = optimize._feasibility
     monkeypatch.setattr(optimize, "_feasibility", lambda *a, **k: asked.append(1) or real(*a, **k))

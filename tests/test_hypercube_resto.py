@@ -27,6 +27,8 @@ from codesign.optimize import _starts
 from codesign.stages import _Stager
 
 FULL = "problems/mit_leglab_full.yaml"
+# One worker runs every test of this file: the module fixture (every start twice) is computed once.
+pytestmark = pytest.mark.xdist_group("test_hypercube_resto:runs")
 
 
 @pytest.fixture(scope="module")
