@@ -667,10 +667,12 @@ class Problem:
 def _pydantic_errors(exc: ValidationError) -> list[tuple[str, str]]:
     out = []
     for err in exc.errors():
-        loc = [str(part) for part in err["loc"] if not isinstance(part, int)]
+        kind = err["type"]
+        # A key YAML read as null or a number is no name to give: its parent is named instead.
+        parts = err["loc"][:-1] if kind == "invalid_key" else err["loc"]
+        loc = [str(part) for part in parts if not isinstance(part, int)]
         # A field typed "X | None" reports under the branch name; drop it.
         loc = [part for part in loc if not part.startswith(("function-", "union["))]
-        kind = err["type"]
         ctx = err.get("ctx") or {}
         if kind == "codesign":
             if ctx.get("sub"):
@@ -682,8 +684,7 @@ def _pydantic_errors(exc: ValidationError) -> list[tuple[str, str]]:
             message = f"unknown key (expected one of: {keys})" if keys else "unknown key"
         elif kind == "missing":
             message = "missing (required)"
-        elif kind == "invalid_key":  # a key YAML read as null or a number: its parent named instead
-            loc = [str(part) for part in err["loc"][:-1] if not isinstance(part, int)]
+        elif kind == "invalid_key":
             message = f"a key written as '{shown(err['input'])}' (expected a name)"
         elif kind in ("model_type", "model_attributes_type", "dict_type"):
             message = f"expected a mapping, got '{shown(err['input'])}'"
@@ -1121,6 +1122,7 @@ def parse_problem(data: Any, source: str = "<string>", stem: str = "problem", ba
             _build(task, source, stem, base)
         except SpecError as exc:
             errors = list(exc.errors)
+
     def under(where, w):
         w = _unindexed(w)
         return where == w or where.startswith(w + ".")
