@@ -212,7 +212,8 @@ def _levels(problem: Problem, analysis: Analysis, weights) -> dict[str, float]:
     return {n: math.log(analysis.requirements[n].margin) / w for n, w in weights.items()}
 
 
-def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int, stager: "_Stager | None" = None):
+def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int, stager: "_Stager | None" = None,
+              feasibility_first: bool = False):
     """The leximin, refined until the design passes the independent dense check.
 
     Each round's design is analysed by :mod:`codesign.metrics`; a grid row the
@@ -224,7 +225,8 @@ def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int, 
     meeting every requirement from which the leximin restarts.
 
     ``stager`` replaces the plain multi-started one (:mod:`codesign.optimize_warm`'s,
-    started from a neighbouring solution).
+    started from a neighbouring solution).  ``feasibility_first``: the first round asks the
+    feasibility phase at once, as if its first stage had failed from every start (see :func:`solve`).
 
     Returns ``("optimal", analysis, result, stage sensitivities)``,
     ``("infeasible", (level, x, lam_g, params, lam_x, ends))`` (:func:`_feasibility`'s) or None when IPOPT gave no answer.
@@ -233,6 +235,8 @@ def _optimise(problem: Problem, nlp: CoDesignNLP, weights, starts, rounds: int, 
     verified, restored = None, False
     for rnd in range(rounds + 1):
         try:
+            if feasibility_first and rnd == 0:  # the branch below, as a first stage failing from every start
+                raise _StageFailed("the feasibility phase asked first")
             result = leximin(stager, weights)
         except _StageFailed:
             if verified is not None:
@@ -282,7 +286,7 @@ class Deferred:
 
 
 def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing: Sizing | None = None,
-          diagnose: bool = True, first=None, defer: bool = False) -> Solution:
+          diagnose: bool = True, first=None, defer: bool = False, feasibility_first: bool = False) -> Solution:
     """Recommend a design: the leximin of weighted log-margins with every requirement met.
 
     The answer is always optimal (the design passing the independent dense
@@ -314,6 +318,15 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
         An infeasible verdict of the NLP (a dynamic conflict, ``diagnose`` on) is returned as a
         :class:`Deferred` at once, its diagnosis left to ``finish()`` (a sweep computes it beside
         its next points, :mod:`codesign.sweep_local`).
+    feasibility_first : bool
+        The task is expected to be infeasible (a sweep point where a neighbour's design, re-solved
+        here, met no design: :func:`codesign.optimize_warm.solve_near`): the feasibility phase is
+        asked before the first leximin stage, not after it has failed from every start.  Its starts
+        and its NLP are the same, so an infeasible verdict, its closest design and its diagnosis are
+        those of the default route, to the bit, without the first stage's nine runs.  Where the
+        phase meets every requirement, the leximin restarts from its point, then from the default
+        route's starts, as it does when a first stage fails from every start: an optimum verified
+        by the dense check, as always.
 
     Returns
     -------
@@ -357,7 +370,7 @@ def solve(problem: Problem, *, seed: int = _SEED, refine_rounds: int = 8, sizing
 
     if not sizing.feasible:
         return infeasible(static=True)
-    out = _optimise(problem, nlp, weights, starts, refine_rounds)
+    out = _optimise(problem, nlp, weights, starts, refine_rounds, feasibility_first=feasibility_first)
     if out is None:  # restarts: a fresh Latin hypercube, twice as many points
         out = _optimise(problem, nlp, weights, _starts(nlp, sizing, seed + 1, 2 * _N_STARTS)[1:], refine_rounds)
     if out is None:

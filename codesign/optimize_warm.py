@@ -30,7 +30,7 @@ from .optimize import _N_STARTS, _SEED, Solution, _lhs, _optimal, _optimise, _St
 from .sizing import Sizing
 from .spec import Problem
 
-__all__ = ["solve_from", "solve_seeded", "warm_values", "PROBE_TIE"]
+__all__ = ["solve_from", "solve_near", "solve_seeded", "warm_values", "PROBE_TIE"]
 
 #: The first stage from the neighbour is kept unless the cold probe beats it by more than this
 #: (the same margin by which a later start of the cold multi-start must beat the GP's start).
@@ -38,7 +38,12 @@ PROBE_TIE = 1e-9
 
 
 class _Rejected(Exception):
-    """The warm first stage is not trusted: the caller solves cold."""
+    """The warm first stage is not trusted: the caller solves cold.  ``no_design``: it converged,
+    at a level below zero (the start, re-solved here, meets no design)."""
+
+    def __init__(self, message: str, no_design: bool = False):
+        super().__init__(message)
+        self.no_design = no_design
 
 
 class _GuardedStager(_Stager):
@@ -70,7 +75,8 @@ class _GuardedStager(_Stager):
             raise _Rejected(f"the warm first stage failed ({', '.join(statuses)})")
         level = float(best[0][nlp.n_free])
         if level < 0.0:
-            raise _Rejected("the warm first stage meets no design: the cold solve decides (and diagnoses)")
+            raise _Rejected("the warm first stage meets no design: the cold solve decides (and diagnoses)",
+                            no_design=True)
         probe, _ = self._best([(self.probe, None)], a, b, runs=runs[1:] if runs is not None else None)
         if probe is not None and probe[0][nlp.n_free] > level + PROBE_TIE:
             raise _Rejected("the cold probe reached a higher first level than the warm start")
@@ -107,7 +113,14 @@ def _probe(nlp: CoDesignNLP, values: Mapping[str, float], seed: int):
 
 def solve_from(problem: Problem, design: Mapping[str, float], *, seed: int = _SEED,
                refine_rounds: int = 8) -> Solution | None:
-    """The leximin of ``problem`` started from a neighbouring point's ``design``, or None.
+    """The leximin of ``problem`` started from a neighbouring point's ``design``, or None
+    (:func:`solve_near`'s solution, which see)."""
+    return solve_near(problem, design, seed=seed, refine_rounds=refine_rounds)[0]
+
+
+def solve_near(problem: Problem, design: Mapping[str, float], *, seed: int = _SEED,
+               refine_rounds: int = 8) -> tuple[Solution | None, bool]:
+    """The leximin of ``problem`` started from a neighbouring point's ``design``, and why not.
 
     Parameters
     ----------
@@ -120,11 +133,15 @@ def solve_from(problem: Problem, design: Mapping[str, float], *, seed: int = _SE
 
     Returns
     -------
-    Solution or None
+    solution : Solution or None
         ``status == "optimal"``, verified by the dense check like a cold solve's; its
         ``sizing`` holds no GP result (``status`` ``"not solved"``, the task's own bounds as
         windows, the start used).  None when the guard rejects the warm start, or the
         leximin does not end optimal: then the cold :func:`codesign.optimize.solve` answers.
+    no_design : bool
+        The guard rejected the start because its first stage converged at a level below zero:
+        the neighbour's design, re-solved on this task, meets no design.  The cold solve may then
+        ask its feasibility phase first (``feasibility_first``), the likely verdict being infeasible.
     """
     nlp = CoDesignNLP(problem)
     values = warm_values(problem, design)
@@ -132,13 +149,13 @@ def solve_from(problem: Problem, design: Mapping[str, float], *, seed: int = _SE
     stager = _GuardedStager(nlp, weights, nlp.x0(values), _probe(nlp, values, seed))
     try:
         out = _optimise(problem, nlp, weights, list(stager.starts), refine_rounds, stager=stager)
-    except _Rejected:
-        return None
+    except _Rejected as why:
+        return None, why.no_design
     if out is None or out[0] != "optimal":
-        return None
+        return None, False
     sizing = Sizing(True, "not solved", MappingProxyType({p.name: (p.lower, p.upper) for p in problem.parameters}),
                     MappingProxyType(values), MappingProxyType({}))
-    return _optimal(problem, nlp, weights, out, sizing)
+    return _optimal(problem, nlp, weights, out, sizing), False
 
 
 def solve_seeded(problem: Problem, sizing: Sizing, first, *, seed: int = _SEED,

@@ -11,7 +11,9 @@ instead, no cluster started, each from its nearest solved neighbour's design on
 the structure's one NLP (:mod:`codesign.optimize_warm`, guarded by a cold probe
 and falling back to the cold solve): a point then costs a fraction of a solve.
 Before any point is solved, the nearest infeasible point's closest design is
-the start, under the same guard.  An infeasible point's diagnosis (its
+the start, under the same guard.  Where the guard refuses a start because it meets no design on
+this point, the cold solve asks its feasibility phase first (``feasibility_first``: the same
+verdict, without the first stage's failed multi-start).  An infeasible point's diagnosis (its
 relaxations) is computed in a forked child while the next points are solved
 (:mod:`codesign.sweep_local`): the same rows.
 
@@ -264,6 +266,8 @@ def point_solution(problem, start: dict | None = None, defer: bool = False):
 
     ``defer``: an infeasible verdict of the cold solve comes back as a
     :class:`codesign.optimize.Deferred`, its diagnosis not yet computed (:mod:`codesign.sweep_local`).
+    A ``start`` that meets no design here (:func:`codesign.optimize_warm.solve_near`) makes the cold
+    solve ask its feasibility phase first.
     """
     from . import optimize
 
@@ -271,16 +275,18 @@ def point_solution(problem, start: dict | None = None, defer: bool = False):
         from .robust import solve as solve_robust
 
         return solve_robust(problem)
-    sol = None
+    sol, no_design = None, False
     if start is not None:
-        from .optimize_warm import solve_from
+        from .optimize_warm import solve_near
 
         try:
-            sol = solve_from(problem, start)
+            sol, no_design = solve_near(problem, start)
         except Exception:  # noqa: BLE001 - the warm start is an accelerator: the cold solve answers
-            sol = None
+            sol, no_design = None, False
     if sol is None:
-        sol = optimize.solve(problem, defer=True) if defer else optimize.solve(problem)
+        # Where the neighbour's design met no design here, the verdict is likely infeasible: the
+        # feasibility phase is asked before the first stage (the same verdict, without its runs).
+        sol = optimize.solve(problem, defer=defer, feasibility_first=no_design)
     return sol
 
 

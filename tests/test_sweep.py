@@ -213,10 +213,10 @@ def test_a_failing_point_is_a_row_and_the_others_finish(tmp_path, monkeypatch, c
 
     real = optimize.solve
 
-    def solve(problem):
+    def solve(problem, **kwargs):
         if problem.requirement("impedance").required > 15e3:
             raise optimize.SolveError("IPOPT said Restoration_Failed")
-        return real(problem)
+        return real(problem, **kwargs)
 
     monkeypatch.setattr(optimize, "solve", solve)
     # Threads, not processes: the workers see the patched solve.
