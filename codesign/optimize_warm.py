@@ -14,7 +14,9 @@ multi-start's own tie) as the first stage from a cheap cold probe — the first
 point of the cold multi-start's Latin hypercube — and the leximin must end
 verified by the dense check.  Otherwise :func:`solve_from` returns None and the
 caller solves cold (which also gives an infeasible point its GP certificate and
-its diagnosis).
+its diagnosis); :func:`solve_near` says too whether the start met no design there
+(its first stage converged below level zero), so that the cold solve may ask its
+feasibility phase first.
 """
 
 from __future__ import annotations
