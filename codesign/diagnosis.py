@@ -142,6 +142,12 @@ class Infeasibility:
         return (f"short at the closest design but not in conflict: {', '.join(short)} (that design makes the "
                 f"smallest margin as large as it can, not every margin; {change} meets {them} too)")
 
+    def summary(self, analysis) -> list[str]:
+        """:meth:`sentences`, then :meth:`also_short`'s line on the closest design (``analysis``) where
+        there is one: the whole diagnosis as ``design.json`` and a sweep's row give it."""
+        note = self.also_short(analysis)
+        return [*self.sentences(), note] if note else self.sentences()
+
     def to_json(self) -> dict:
         """DESIGN.md's infeasible object, with the certificate and the sentences."""
         row = lambda r: {"requirement": r.requirement, "field": r.field, "required": r.required,

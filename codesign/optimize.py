@@ -118,9 +118,7 @@ class Solution:
         if self.infeasibility is not None:
             # DESIGN.md's infeasible object at the top level, the whole diagnosis beside it.
             diagnosis = self.infeasibility.to_json()
-            note = self.infeasibility.also_short(self.analysis)  # the summary's line on the closest design
-            if note:
-                diagnosis["sentences"] = [*diagnosis["sentences"], note]
+            diagnosis["sentences"] = self.infeasibility.summary(self.analysis)  # with the closest design's line
             out["relaxations"] = diagnosis["relaxations"]
             out["closest_design"] = diagnosis["closest_design"]
             out["infeasibility"] = diagnosis

@@ -305,7 +305,8 @@ def point_row(point, sol) -> dict:
                     for k, v in sol.analysis.metrics.items()})
     row["leximin"] = list(sol.leximin)
     row["levels"] = dict(sol.levels)
-    row["diagnosis"] = " / ".join(sol.infeasibility.sentences()) if sol.infeasibility else ""
+    # design.json's sentences, the closest design's line on requirements short outside the conflict included
+    row["diagnosis"] = " / ".join(sol.infeasibility.summary(sol.analysis)) if sol.infeasibility else ""
     return row
 
 

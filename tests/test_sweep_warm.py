@@ -70,7 +70,7 @@ def test_every_in_process_row_equals_a_cold_solve_of_its_task(swept):
         sol = _cold(task, point)
         _assert_row_is(row, sol)
         if sol.status == "infeasible":
-            assert row["diagnosis"] == " / ".join(sol.infeasibility.sentences())
+            assert row["diagnosis"] == " / ".join(sol.to_json()["infeasibility"]["sentences"])  # design.json's
         statuses.append(sol.status)
     assert statuses == ["optimal"] * 4 + ["infeasible", "optimal"]
     # the optimum's active constraints switch between the ceilings: the first leximin level is the power
@@ -190,7 +190,7 @@ def test_a_point_with_no_solved_neighbour_starts_from_an_infeasible_one_s_closes
         sol = _cold(task, point)
         _assert_row_is(row, sol)
         if sol.status == "infeasible":
-            assert row["diagnosis"] == " / ".join(sol.infeasibility.sentences())
+            assert row["diagnosis"] == " / ".join(sol.to_json()["infeasibility"]["sentences"])  # design.json's
         statuses.append(sol.status)
     assert statuses == ["infeasible", "optimal", "optimal", "optimal"]
     assert len(calls) == 1 and calls[0][0] == 1e3  # the corner alone went cold
