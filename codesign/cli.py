@@ -476,7 +476,8 @@ def _cmd_sweep(args) -> int:
     write_sweep(rows, args.vary, problem.name, out)
     ok = sum(r["status"] == "optimal" for r in rows)
     failed = [r for r in rows if r["status"] == "failed"]
-    print(f"{problem.name} — sweep of {len(rows)} points: {ok} feasible, {len(rows) - ok - len(failed)} infeasible"
+    print(f"{problem.name} — sweep of {len(rows)} point{'s' * (len(rows) != 1)}: {ok} feasible, "
+          f"{len(rows) - ok - len(failed)} infeasible"
           + (f", {len(failed)} failed" if failed else ""))
     for r in failed:
         where = ", ".join(f"{a.path}={r[a.path]:.6g}" for a in args.vary)

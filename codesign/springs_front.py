@@ -264,7 +264,7 @@ def cli_sweep(args, problem, out) -> int:
 
     out = write_atomically(out, fill, merge=True)
     ok = sum(r["status"] == "optimal" for r in rows)
-    print(f"{problem.name} — sweep of {len(rows)} points over the {problem.spring['type']} spring: {ok} feasible, "
-          f"{len(rows) - ok} infeasible")
+    print(f"{problem.name} — sweep of {len(rows)} point{'s' * (len(rows) != 1)} over the {problem.spring['type']} "
+          f"spring: {ok} feasible, {len(rows) - ok} infeasible")
     print(f"\nwritten: {out / 'sweep.csv'}, {out / 'sweep.md'}")
     return 0 if ok else 3

@@ -343,8 +343,11 @@ def _closest_of(row: dict | None) -> dict | None:
 
 
 def _write_point(points_dir: Path, key: str, row: dict) -> None:
+    from .report.files import umask
+
     fd, tmp = tempfile.mkstemp(dir=points_dir, prefix=f".{key}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~umask())  # mkstemp makes it private; a point is as readable as the CSV
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             json.dump(row, fh, allow_nan=True)
             fh.flush()

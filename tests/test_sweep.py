@@ -155,6 +155,22 @@ def test_a_point_file_that_is_not_a_whole_row_is_solved_again(tmp_path, capsys):
     assert all(json.loads(f.read_text())["status"] == "optimal" for f in files)  # rewritten whole
 
 
+def test_a_one_point_sweep_says_one_point_and_its_file_is_as_readable_as_the_csv(tmp_path, capsys):
+    import stat
+
+    from codesign.cli import main
+
+    out = tmp_path / "res"
+    assert main(["sweep", str(PROTOTYPE), "--vary", "requirements.impedance.max=8 kN/m:8 kN/m:1", "--workers", "1",
+                 "-o", str(out)]) == 0
+    assert "sweep of 1 point: 1 feasible" in capsys.readouterr().out
+    (point,) = (out / "points").glob("*.json")
+    mine = tmp_path / "mine.txt"
+    mine.write_text("a file the user writes\n")  # open()'s mode under this process's umask
+    assert stat.S_IMODE(point.stat().st_mode) == stat.S_IMODE(mine.stat().st_mode)
+    assert stat.S_IMODE(point.stat().st_mode) == stat.S_IMODE((out / "sweep.csv").stat().st_mode)
+
+
 def test_bad_vary_is_refused_in_one_line():
     proc = subprocess.run([sys.executable, "-m", "codesign", "sweep", str(PROTOTYPE), "--vary",
                            "requirements.impedance.max=5 MPa:20 kN/m:4"], capture_output=True, text=True)

@@ -47,7 +47,7 @@ from typing import Callable, Iterable
 from ..spec import SpecError
 
 __all__ = ["write_atomically", "write_json", "check_output_dir", "read_manifest", "OutputError",
-           "InterruptedAfterWrite", "MANIFEST", "JOURNAL"]
+           "InterruptedAfterWrite", "MANIFEST", "JOURNAL", "umask"]
 
 MANIFEST = ".codesign-manifest.json"
 JOURNAL = ".codesign-journal.json"
@@ -102,7 +102,7 @@ def _write_file_atomically(path: Path, data: bytes) -> None:
     # The temporary name is a staging name: a run killed here leaves nothing the next run keeps.
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f"{_STAGING}{os.getpid()}-")
     try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; results are not
+        os.chmod(tmp, 0o666 & ~umask())  # mkstemp makes it private; results are not
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -115,7 +115,9 @@ def _write_file_atomically(path: Path, data: bytes) -> None:
     _fsync_dir(path.parent)
 
 
-def _umask() -> int:
+def umask() -> int:
+    """The process's umask (read by setting it and putting it back): the mode a file written by
+    ``open`` gets is ``0o666 & ~umask()``, which a file made by ``tempfile.mkstemp`` (0600) is given."""
     mask = os.umask(0)
     os.umask(mask)
     return mask
@@ -374,7 +376,7 @@ def write_atomically(out_dir: str | os.PathLike, fill: Callable[[Path], None], m
     staging = Path(tempfile.mkdtemp(prefix=f"{_STAGING}{os.getpid()}-", dir=out))
     committed = False
     keep: list[Path] = []  # the staging folder, when a failed commit could not be undone
-    umask = _umask()
+    mask = umask()
     try:
         new_root = staging / "new"
         new_root.mkdir()
@@ -383,7 +385,7 @@ def write_atomically(out_dir: str | os.PathLike, fill: Callable[[Path], None], m
         files = {}
         for rel in rels:
             path = new_root / rel
-            os.chmod(path, 0o666 & ~umask)  # results are as readable as any file the user makes
+            os.chmod(path, 0o666 & ~mask)  # results are as readable as any file the user makes
             with open(path, "rb") as fh:
                 os.fsync(fh.fileno())
             files[rel] = {"sha256": _sha256(path), "bytes": path.stat().st_size}
