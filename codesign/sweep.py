@@ -29,14 +29,11 @@ tries it again); the others finish.  Nothing here plots.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import itertools
 import json
 import math
-import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -343,20 +340,9 @@ def _closest_of(row: dict | None) -> dict | None:
 
 
 def _write_point(points_dir: Path, key: str, row: dict) -> None:
-    from .report.files import umask
+    from .report.files import write_file_atomically
 
-    fd, tmp = tempfile.mkstemp(dir=points_dir, prefix=f".{key}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o666 & ~umask())  # mkstemp makes it private; a point is as readable as the CSV
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(row, fh, allow_nan=True)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, points_dir / f"{key}.json")
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    write_file_atomically(points_dir / f"{key}.json", json.dumps(row, allow_nan=True).encode("utf-8"))
 
 
 def read_points(out_dir: Path, keys: Sequence[str], paths: Sequence[str] = ()) -> list[dict | None]:

@@ -47,7 +47,7 @@ from typing import Callable, Iterable
 from ..spec import SpecError
 
 __all__ = ["write_atomically", "write_json", "check_output_dir", "read_manifest", "OutputError",
-           "InterruptedAfterWrite", "MANIFEST", "JOURNAL", "umask"]
+           "InterruptedAfterWrite", "MANIFEST", "JOURNAL", "write_file_atomically"]
 
 MANIFEST = ".codesign-manifest.json"
 JOURNAL = ".codesign-journal.json"
@@ -98,11 +98,13 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def _write_file_atomically(path: Path, data: bytes) -> None:
+def write_file_atomically(path: Path, data: bytes) -> None:
+    """``data`` into ``path`` whole or not at all: written to a temporary file beside it, fsynced,
+    renamed over it, the folder fsynced; the file gets the mode ``open`` would give it."""
     # The temporary name is a staging name: a run killed here leaves nothing the next run keeps.
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f"{_STAGING}{os.getpid()}-")
     try:
-        os.chmod(tmp, 0o666 & ~umask())  # mkstemp makes it private; results are not
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; results are not
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -115,9 +117,7 @@ def _write_file_atomically(path: Path, data: bytes) -> None:
     _fsync_dir(path.parent)
 
 
-def umask() -> int:
-    """The process's umask (read by setting it and putting it back): the mode a file written by
-    ``open`` gets is ``0o666 & ~umask()``, which a file made by ``tempfile.mkstemp`` (0600) is given."""
+def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
@@ -236,7 +236,7 @@ def _recover(out: Path) -> None:
                     continue
                 path.parent.mkdir(parents=True, exist_ok=True)
                 os.replace(src, path)
-            _write_file_atomically(out / MANIFEST, _manifest_bytes(manifest["files"], manifest["dirs"]))
+            write_file_atomically(out / MANIFEST, _manifest_bytes(manifest["files"], manifest["dirs"]))
             shutil.rmtree(staging, ignore_errors=True)
         journal.unlink()
         _fsync_dir(out)
@@ -376,7 +376,7 @@ def write_atomically(out_dir: str | os.PathLike, fill: Callable[[Path], None], m
     staging = Path(tempfile.mkdtemp(prefix=f"{_STAGING}{os.getpid()}-", dir=out))
     committed = False
     keep: list[Path] = []  # the staging folder, when a failed commit could not be undone
-    mask = umask()
+    umask = _umask()
     try:
         new_root = staging / "new"
         new_root.mkdir()
@@ -385,7 +385,7 @@ def write_atomically(out_dir: str | os.PathLike, fill: Callable[[Path], None], m
         files = {}
         for rel in rels:
             path = new_root / rel
-            os.chmod(path, 0o666 & ~mask)  # results are as readable as any file the user makes
+            os.chmod(path, 0o666 & ~umask)  # results are as readable as any file the user makes
             with open(path, "rb") as fh:
                 os.fsync(fh.fileno())
             files[rel] = {"sha256": _sha256(path), "bytes": path.stat().st_size}
@@ -431,7 +431,7 @@ def _commit(out: Path, staging: Path, files: dict, merge: bool, keep: list) -> N
     moved: list[str] = []  # old files moved aside
     placed: list[str] = []  # new files in place
     with _sigint_held() as pending:
-        _write_file_atomically(out / JOURNAL, (json.dumps(plan) + "\n").encode("utf-8"))
+        write_file_atomically(out / JOURNAL, (json.dumps(plan) + "\n").encode("utf-8"))
         try:
             for rel in sorted(remove) + sorted(r for r in files if r in old_owned):
                 (backup / rel).parent.mkdir(parents=True, exist_ok=True)
@@ -441,7 +441,7 @@ def _commit(out: Path, staging: Path, files: dict, merge: bool, keep: list) -> N
                 (out / rel).parent.mkdir(parents=True, exist_ok=True)
                 os.replace(staging / "new" / rel, out / rel)
                 placed.append(rel)
-            _write_file_atomically(out / MANIFEST, _manifest_bytes(manifest["files"], manifest["dirs"]))
+            write_file_atomically(out / MANIFEST, _manifest_bytes(manifest["files"], manifest["dirs"]))
         except BaseException:
             if not _rollback(out, staging, moved, placed):
                 keep.append(staging)
