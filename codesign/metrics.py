@@ -26,6 +26,7 @@ from .exact_poly import positive_roots as _positive_roots
 from .spec import DESIGN_KEYS, PLANT_KEYS, Problem, Requirement
 
 __all__ = ["Design", "Margin", "Analysis", "METRIC_KEYS", "PLANT_METRIC_KEYS", "PLANT_METRIC_DIMENSIONS", "analyze", "evaluate", "margin_of",
+           "second_wave_columns",
            "FrequencyResponse", "frequency_response", "ForceSpeedCurve", "force_speed_curve"]
 
 METRIC_KEYS = (
@@ -68,6 +69,26 @@ PLANT_METRIC_DIMENSIONS = {
     "no_load_speed_retract": "speed",
     "omega_o_retract": "frequency",
 }
+
+def second_wave_columns(rows) -> tuple[list[str], list[str]]:
+    """The columns a results table (``pareto.csv``, ``sweep.csv``) adds to the first wave's design and
+    metric keys, in the order of their tuples: the completed plant's design keys
+    (:data:`codesign.spec.PLANT_KEYS`) and, where the plant has any, its metrics
+    (:data:`PLANT_METRIC_KEYS`), then the duty cycle's; each only where one of ``rows`` (mappings of
+    keys to values) has a value for it.  A task that uses none of them gets none: the first wave's
+    table; nor does a tolerance scenario's paper loop get the completed plant's (its gain margin,
+    infinite, and its oil terms, none).
+
+    Returns ``(design keys, metric keys)``.
+    """
+    from .duty import DUTY_METRIC_KEYS
+
+    def given(k):
+        return any(row.get(k) is not None for row in rows)
+
+    plant = [k for k in PLANT_KEYS if given(k)]
+    return plant, [k for k in (*(PLANT_METRIC_KEYS if plant else ()), *DUTY_METRIC_KEYS) if given(k)]
+
 
 #: How each dynamic metric is combined over plant instances: the worse one.
 _WORST = {"closed_loop_bandwidth": min, "resonance_peak_db": max, "phase_margin_deg": min,

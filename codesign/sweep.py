@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 
-from .spec import DESIGN_KEYS, REQUIREMENTS, SpecError, parse_problem, read_yaml
+from .spec import DESIGN_KEYS, PLANT_KEYS, REQUIREMENTS, SpecError, parse_problem, read_yaml
 from .units import DIMENSIONS, QuantityError, parse_quantity
 
 __all__ = ["Axis", "parse_vary", "grid", "point_key", "resolved_task", "solve_point", "run_sweep", "read_points",
@@ -54,6 +54,8 @@ CONNECT_TIMEOUT = 3.0
 
 _REQUIREMENT_LEAVES = {
     "power.force": "force", "power.speed": "speed", "impedance.max": "stiffness", "impedance.up_to": "frequency",
+    "passive.up_to": "frequency", "duty_cycle.max_mean_power": "power", "duty_cycle.spring_travel": "length",
+    "duty_cycle.flow_margin": "dimensionless", "duty_cycle.tracking_error": "dimensionless",
 }
 
 
@@ -74,13 +76,13 @@ def _dimension(path: str) -> str | None:
         rest = ".".join(parts[1:])
         if rest in _REQUIREMENT_LEAVES:
             return _REQUIREMENT_LEAVES[rest]
-        if len(parts) == 2 and parts[1] in REQUIREMENTS and parts[1] not in ("power", "impedance"):
+        if len(parts) == 2 and parts[1] in REQUIREMENTS and parts[1] not in ("power", "impedance", "passive"):
             return REQUIREMENTS[parts[1]][2]
     if parts[0] == "design" and len(parts) in (2, 3):
         if len(parts) == 3 and parts[2] not in ("min", "max"):
             return None
         extra = {"valve_bandwidth": "frequency", "valve_rated_current": "current"}
-        return DESIGN_KEYS.get(parts[1]) or extra.get(parts[1])
+        return DESIGN_KEYS.get(parts[1]) or PLANT_KEYS.get(parts[1]) or extra.get(parts[1])
     return None
 
 
@@ -215,12 +217,15 @@ def _assign(task: dict, path: str, text: str) -> dict:
     return data
 
 
-def sweep_columns(paths: Sequence[str]) -> list[str]:
+def sweep_columns(paths: Sequence[str], rows: Sequence[dict] = ()) -> list[str]:
     """CSV columns: the varied paths (SI), status, every design key and metric key (``kappa`` and ``I``,
-    both, once), leximin, diagnosis."""
-    from .metrics import METRIC_KEYS
+    both, once), leximin, diagnosis; the design keys and metrics of the completed plant and of a duty
+    cycle go beside the first wave's where any of ``rows`` holds them (:func:`codesign.metrics.second_wave_columns`):
+    a single rod's ``max_force`` is the extending direction's, its ``max_force_retract`` the other's."""
+    from .metrics import METRIC_KEYS, second_wave_columns
 
-    keys = list(DESIGN_KEYS) + [k for k in METRIC_KEYS if k not in DESIGN_KEYS]  # kappa, I once
+    plant_keys, extra = second_wave_columns([row for row in rows if row])
+    keys = list(DESIGN_KEYS) + plant_keys + [k for k in METRIC_KEYS if k not in DESIGN_KEYS] + extra  # kappa, I once
     return list(paths) + ["status"] + keys + ["leximin", "diagnosis"]
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from ..metrics import METRIC_KEYS
+from ..metrics import METRIC_KEYS, second_wave_columns
 from ..spec import DESIGN_KEYS
 from .files import write_atomically, write_json
 from .text import analysis_table, front_summary, solution_summary
@@ -25,8 +25,9 @@ def pareto_rows(front, problem=None) -> tuple[list[str], list[list]]:
     recommendation's row, else 0)."""
     keys = [k for k in DESIGN_KEYS if front.points and k in front.points[0].design]
     metrics = [k for k in METRIC_KEYS if k not in keys]  # kappa and I are both; one column each
-    if front.points:  # issue 15: a task with a duty cycle has its metrics too
-        metrics += [k for k in front.points[0].analysis.metrics if k.startswith("duty_")]
+    # The completed plant's terms and metrics, a duty cycle's metrics (issues 13 and 15).
+    plant_keys, extra = second_wave_columns([{**p.design, **p.analysis.metrics} for p in front.points])
+    keys, metrics = keys + plant_keys, metrics + extra
     names = [r.name for r in problem.requirements] if problem is not None else []
     if front.points:
         # The front's own requirements: a catalog's chosen part adds a travel row the front never had.
@@ -36,7 +37,7 @@ def pareto_rows(front, problem=None) -> tuple[list[str], list[list]]:
     for i, p in enumerate(front.points):
         d, m = p.design, p.analysis.metrics
         margins = [p.analysis.requirements[n].margin for n in names]
-        rows.append([d[k] for k in keys] + [m[k] if m[k] is not None else "" for k in metrics]
+        rows.append([d[k] for k in keys] + [m[k] if m.get(k) is not None else "" for k in metrics]
                     + ["" if v is None else v for v in margins] + [int(i == front.recommended)])
     return header, rows
 
@@ -161,7 +162,7 @@ def write_sweep(rows, axes, problem_name, out_dir):
     from ..sweep import sweep_columns
     from .figures import render, sweep_figure
 
-    columns = sweep_columns([a.path for a in axes])
+    columns = sweep_columns([a.path for a in axes], rows)
 
     def cell(row, key):
         value = row.get(key, "")
