@@ -19,9 +19,10 @@ Usage: ``python benchmarks/commands.py [--runs N] [--task FILE] [--catalog-task 
 * second-wave: the same targets on the tasks of the second wave (the completed plant, tolerances,
   a duty cycle, a nonlinear spring; :data:`SECOND_WAVE`): ``solve`` with its report / the bare
   import; ``solve --no-report`` / the paper task's (what the features cost); ``pareto --points
-  100`` / the paper task's NSGA-II (the vectorised runner models the paper's plant only, so it is
-  the rival of the paper task, the nearest one there is); on the completed plant, a 16-point
-  sweep / one ``solve --no-report``.
+  100`` / NSGA-II on the same task, where the vectorised runner models it (the completed plant,
+  worst-case tolerances, a periodic duty cycle: ``pareto_vs_nsga2.check_model`` decides), else the
+  paper task's NSGA-II, the nearest rival there is (a nonlinear spring), and said so; on the
+  completed plant, a 16-point sweep / one ``solve --no-report``.
 * breakdown: the stages of ``solve`` with its report inside one process.
 
 codesign's commands run with ``CODESIGN_FORK=1`` unless the environment sets it (:data:`FORK`).
@@ -160,23 +161,31 @@ def second_wave(task, runs):
     from codesign import load_problem
 
     with tempfile.TemporaryDirectory() as tmp:
-        numbers = Path(tmp) / "task.json"
-        numbers.write_text(json.dumps(task_numbers(load_problem(ROOT / task))))
+        paper = Path(tmp) / "task.json"
+        paper.write_text(json.dumps(task_numbers(load_problem(ROOT / task))))
         seeds = iter(range(1, 1000))
 
-        def nsga():
+        def nsga(numbers):
             r = run_runner(numbers, "--generations", 400, "--population", 100, "--seed", next(seeds))
             return r["wall"], r["cpu"], r["load"]
 
         for feature, path in SECOND_WAVE:
+            problem = load_problem(ROOT / path)
+            own = Path(tmp) / f"{Path(path).stem}.json"
+            try:  # NSGA-II on this very task where its vectorised model covers it
+                check_model(problem, task_numbers(problem))
+                own.write_text(json.dumps(task_numbers(problem)))
+                rival, rival_name = own, "NSGA-II on the same task"
+            except SystemExit:
+                rival, rival_name = paper, "NSGA-II on the paper task (no vectorised model of this one)"
             name = Path(path).name
             *t, = pair(lambda: timed([*cs, "solve", path]), lambda: timed([py, "-c", DEPENDENCIES], False), runs)
             yield (f"{feature}: solve with its report / bare import ({name})", *t, "≤ 2")
             *t, = pair(lambda: timed([*cs, "solve", path, "--no-report"]),
                        lambda: timed([*cs, "solve", task, "--no-report"]), runs)
             yield (f"{feature}: solve --no-report / the paper task's", *t, "—")
-            *t, = pair(lambda: timed([*cs, "pareto", path, "--points", "100"]), nsga, runs)
-            yield (f"{feature}: pareto --points 100 / NSGA-II on the paper task", *t, "≤ 0.25")
+            *t, = pair(lambda: timed([*cs, "pareto", path, "--points", "100"]), lambda: nsga(rival), runs)
+            yield (f"{feature}: pareto --points 100 / {rival_name}", *t, "≤ 0.25")
         full = SECOND_WAVE[0][1]
         *t, = pair(lambda: timed([*cs, "sweep", full, *SWEEP, "--workers", "1"]),
                    lambda: timed([*cs, "solve", full, "--no-report"]), runs)

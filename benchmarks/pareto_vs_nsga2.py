@@ -2,7 +2,9 @@
 
 Usage: ``python benchmarks/pareto_vs_nsga2.py [--repeats 5] [--quick] [--task FILE]`` (bench extra:
 pymoo).  Prints a table, asserts nothing; a full run writes
-``benchmarks/results/pareto_vs_nsga2.md``.
+``benchmarks/results/pareto_vs_nsga2.md`` (another task's: ``pareto_vs_nsga2_<stem>.md``; scored here
+are fronts of ω_o and the impedance peak without tolerances, the paper's prototype and the completed
+plant ``problems/mit_leglab_full.yaml``, whose NSGA-II models the completed loop, see ``_nsga2_run.py``).
 
 Both sides run as fresh processes in the same run, interleaved (ours, ours in one process, then each NSGA-II
 budget, repeat after repeat) so that the load of a shared machine falls on both alike; the
@@ -18,7 +20,8 @@ table gives the median wall time, its range and the 1-minute load average around
   is timed beside it;
 * NSGA-II: ``python benchmarks/_nsga2_run.py`` — pymoo's ``Problem`` with ``_evaluate(X, out)``
   on whole populations, the model vectorised in numpy (exact metrics: batched polynomial
-  roots of eqs 13–14's magnitudes), every requirement a constraint, given the task's numbers
+  roots of eqs 13–14's magnitudes; the completed plant's loop sampled on a grid and polished),
+  every requirement a constraint (checked against codesign's analysis first), given the task's numbers
   in SI so that it imports numpy and pymoo only.  Each repeat uses a new seed.
 * random sampling: the same vectorised model on uniform samples of the same unit cube.
 
@@ -53,49 +56,120 @@ RUNNER = ROOT / "benchmarks" / "_nsga2_run.py"
 
 
 def task_numbers(problem) -> dict:
-    """What the NSGA-II process needs, in SI: free bounds, fixed values, requirements."""
-    power, impedance = problem.requirement("power"), problem.requirement("impedance")
-    return {
+    """What the NSGA-II process needs, in SI: free bounds, fixed values, requirements, the pareto
+    objectives as ``[metric, sense]``, and where the task has them its tolerances and its cycle's samples."""
+    from codesign.pareto import OBJECTIVES
+
+    power, impedance, passive = (problem.requirement(n) for n in ("power", "impedance", "passive"))
+    numbers = {
         "free": [{"name": p.name, "lower": p.lower, "upper": p.upper} for p in problem.parameters if not p.fixed],
         "fixed": {p.name: p.value for p in problem.parameters if p.fixed},
         "requirements": [{"name": r.name, "metric": r.metric, "sense": r.sense, "required": r.required,
                           "dimension": r.dimension} for r in problem.requirements],
         "point_force": power.point_force if power else 0.0,
         "band": impedance.band if impedance else None,
+        "passive_band": passive.band if passive else None,
+        "objectives": [list(OBJECTIVES[o][:2]) for o in (problem.pareto_objectives or
+                                                          ("large_force_bandwidth", "impedance"))],
     }
+    if problem.tolerances:
+        numbers["tolerances"] = [{"name": t.name, "relative": t.relative, "lower": t.lower, "upper": t.upper}
+                                 for t in problem.tolerances]
+    if problem.duty_cycle is not None:
+        c = problem.duty_cycle
+        numbers["duty"] = {"time": c.time.tolist(), "force": c.force.tolist(), "position": c.position.tolist()}
+    return numbers
 
 
-def check_model(problem, numbers: dict, n: int = 200) -> None:
-    """Stop unless the vectorised model agrees with ``codesign.metrics.evaluate`` on this task.
-
-    The NSGA-II process models the first wave's plant (eqs 7, 11–14); a task using the
-    second wave's features (rod, oil column, valve dynamics, digital PI, tolerances, nonlinear
-    springs) has other metrics, and a baseline on the wrong model would be no baseline.
-    """
+def load_runner():
+    """The NSGA-II process's module (``_nsga2_run.py``), loaded here to check its model."""
     import importlib.util
-
-    from codesign.metrics import Design, evaluate
 
     spec = importlib.util.spec_from_file_location("_nsga2_run", RUNNER)
     runner = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(runner)
+    return runner
+
+
+def check_model(problem, numbers: dict, n: int = 200, runner=None) -> float:
+    """Stop unless the vectorised model agrees with codesign's own analysis on this task; return the
+    largest difference in a constraint (``ln`` of a margin) over ``n`` random designs.
+
+    The NSGA-II process models the first wave's plant (eqs 7, 11–14), the completed plant (a single
+    rod's two directions, the oil column, the valve's second-order stage, the digital PI's hold and
+    delay), a periodic duty cycle and worst-case tolerances.  A task with another feature (a yield
+    target, a nonlinear spring) has other metrics, and a baseline on the wrong model would be no
+    baseline.  Compared: every constraint NSGA-II sees, ``−ln`` of each requirement's margin (its worst
+    over the directions, and over the tolerance box's vertices by :func:`codesign.robust.margins_at`),
+    with :func:`codesign.metrics.evaluate`'s, to 1e-6 (the first wave's exact roots) or, on the completed
+    plant's sampled loop, to 2e-3 where its closed loop is stable and the margin within a factor e of
+    its bound (beyond it, the side of the bound: a lightly damped peak of 20 dB is sampled short, as
+    it is by any grid); the verdict, feasible or not, on every design; and each objective where the
+    task has no tolerances.
+    """
+    from codesign.metrics import Design, evaluate
+    from codesign.pareto import OBJECTIVES
+
+    runner = runner if runner is not None else load_runner()
     known = {"spring_rate", "piston_area", "supply_pressure", "valve_rated_flow", "valve_time_constant", "kappa",
-             "I", "sensor_resolution"}
-    extra = [p.name for p in problem.parameters if p.name not in known]
-    ev = runner.Evaluator(numbers)
-    U = np.random.default_rng(0).uniform(0.0, 1.0, (n, len(ev.names)))
-    values = ev.values(U)
-    m = runner.metrics(values, numbers["point_force"], numbers["band"])
-    bad = list(extra) + [r["metric"] for r in numbers["requirements"] if r["metric"] not in m]
-    for i in range(n if not bad else 0):
-        a = evaluate(problem, Design.from_mapping({**numbers["fixed"], **{k: values[k][i] for k in ev.names}}))
-        for r in numbers["requirements"]:
-            want, got = a.metrics[r["metric"]], m[r["metric"]][i]
-            if want is not None and math.isfinite(want) and not math.isclose(got, want, rel_tol=1e-6, abs_tol=1e-9):
-                bad.append(r["metric"])
+             "I", "sensor_resolution", *runner.PLANT_KEYS}
+    bad = [p.name for p in problem.parameters if p.name not in known]
+    if problem.spring:
+        bad.append("a spring profile")
+    if problem.tolerances and (problem.robust is None or problem.robust.method != "worst_case"):
+        bad.append("a yield target")
+    if problem.duty_cycle is not None and not problem.duty_cycle.periodic:
+        bad.append("a cycle that is not periodic")
+    full = any(p.name in runner.PLANT_KEYS for p in problem.parameters)
+    if full and problem.duty_cycle is not None:
+        bad.append("a duty cycle on the completed plant")
+    tol = 2e-3 if full else 1e-6
+    worst_seen = 0.0
+    if not bad:
+        from codesign.robust import box_points, margins_at
+
+        ev = runner.Evaluator(numbers)
+        U = np.random.default_rng(0).uniform(0.0, 1.0, (n, len(ev.names)))
+        values = ev.values(U)
+        F, G = ev(U)
+        vertices = box_points(problem, samples=0) if problem.tolerances else None
+        for i in range(n):
+            d = {**numbers["fixed"], **{k: values[k][i] for k in ev.names}}
+            a = evaluate(problem, Design.from_mapping(d))
+            if vertices is not None:
+                worst = np.min(margins_at(problem, d, vertices), axis=0)
+            else:
+                worst = np.array([m.margin if m.margin is not None else 0.0 for m in a.requirements.values()])
+            if bool(np.all(G[i] <= 0.0)) != (bool(np.all(worst >= 1.0)) if vertices is not None else a.feasible):
+                bad.append("the verdict feasible or not")
+            if full and not a.metrics["stable"]:
+                continue  # a closed loop that is not stable: its sharp peaks, beyond the grid's reach, only say how far
+            for j, r in enumerate(numbers["requirements"]):
+                want = min(-math.log(worst[j]), runner.INFEASIBLE) if worst[j] > 0.0 else runner.INFEASIBLE
+                if math.isinf(want) or math.isinf(G[i, j]):
+                    if want != G[i, j]:
+                        bad.append(r["name"])
+                    continue
+                if full and abs(want) > 1.0:  # a factor e from the bound: sampled, only its side is compared
+                    if np.sign(G[i, j]) != np.sign(want):
+                        bad.append(r["name"])
+                    continue
+                worst_seen = max(worst_seen, abs(G[i, j] - want))
+                if not math.isclose(G[i, j], want, rel_tol=tol, abs_tol=tol):
+                    bad.append(r["name"] + (" (worst case)" if vertices is not None else ""))
+            if vertices is None:
+                for k, obj in enumerate(problem.pareto_objectives or ("large_force_bandwidth", "impedance")):
+                    key, sense = OBJECTIVES[obj][:2]
+                    got = a.metrics[key]
+                    if key == "omega_o" and a.metrics.get("omega_o_retract") is not None:
+                        got = min(got, a.metrics["omega_o_retract"])  # the worse direction's
+                    want = -math.log(got) if sense == "max" else math.log(got)
+                    if not math.isclose(F[i, k], want, rel_tol=tol, abs_tol=tol):
+                        bad.append(f"objective {obj}")
     if bad:
-        raise SystemExit(f"{problem.source}: the vectorised NSGA-II model (first-wave plant) does not cover "
-                         f"this task ({', '.join(sorted(set(bad)))}); no fair baseline here")
+        raise SystemExit(f"{problem.source}: the vectorised NSGA-II model does not cover this task "
+                         f"({', '.join(sorted(set(bad)))}); no fair baseline here")
+    return worst_seen
 
 
 def _env():
@@ -141,9 +215,16 @@ def run_ours(task: Path, points: int, fork: str = "1"):
         meta = json.loads((Path(tmp) / "pareto.json").read_text())
         with open(Path(tmp) / "pareto.csv") as fh:
             rows = list(csv.DictReader(fh))
-    y = np.array([[math.log(float(r["omega_o"])), -math.log(float(r["impedance_peak"]))] for r in rows])
+    y = np.array([[math.log(worst_omega(r)), -math.log(float(r["impedance_peak"]))] for r in rows])
     return {"wall": wall, "cpu": cpu, "load": load, "evaluations": meta["solves"], "y": y,
             "reference": meta["reference"]}
+
+
+def worst_omega(metrics) -> float:
+    """ω_o of the worse direction (a single rod's retracting side, where the task has one), rad/s: the
+    front's objective (a row of ``pareto.csv`` or an analysis's metrics)."""
+    back = metrics.get("omega_o_retract")
+    return min(float(metrics["omega_o"]), float(back)) if back not in (None, "") else float(metrics["omega_o"])
 
 
 def run_runner(numbers: Path, *flags):
@@ -167,7 +248,7 @@ def exact_points(problem, X: dict):
         if not a.feasible:
             bad += 1
             continue
-        y.append([math.log(a.metrics["omega_o"]), -math.log(a.metrics["impedance_peak"])])
+        y.append([math.log(worst_omega(a.metrics)), -math.log(a.metrics["impedance_peak"])])
     return np.array(y).reshape(-1, 2), bad
 
 
@@ -200,6 +281,11 @@ def score(y, ours, reference):
             len(gaps))
 
 
+def _shown(path: Path) -> str:
+    path = path.resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
 def _range(values):
     return f"{statistics.median(values):.2f} ({min(values):.2f}–{max(values):.2f})"
 
@@ -213,6 +299,10 @@ def main() -> None:
     from codesign import load_problem
 
     problem = load_problem(args.task)
+    if tuple(problem.pareto_objectives or ("large_force_bandwidth", "impedance")) != (
+            "large_force_bandwidth", "impedance") or problem.tolerances:
+        raise SystemExit(f"{args.task}: scored here are fronts of ω_o (its worse direction) and the impedance peak "
+                         "without tolerances; benchmarks/commands.py --only second-wave times the others")
     compiled()
     points = 30 if args.quick else 100
     gens = [20, 100] if args.quick else [100, 400, 1000]
@@ -281,7 +371,7 @@ def main() -> None:
               f"(one process: wall {one_wall / statistics.median(r[1]):.2f}×, CPU {one_cpu / statistics.median(r[2]):.2f}×)"
               for g, r in zip(gens, rows[2:])]
     target = gens[len(gens) // 2]
-    head = (f"Task: `{args.task.relative_to(ROOT) if args.task.is_relative_to(ROOT) else args.task}` — max ω_o, "
+    head = (f"Task: `{_shown(args.task)}` — max ω_o (of the worse direction, on a single rod), "
             f"min impedance peak, every requirement a constraint. {repeats} repeats, interleaved, each NSGA-II "
             f"repeat with a new seed; wall time = the whole process (Python start, imports, work, output); CPU = its user + system time. "
             f"Machine: {os.cpu_count()} cores shared with other jobs (load = 1-minute load average around the "
@@ -302,8 +392,10 @@ def main() -> None:
     if not args.quick:
         out = ROOT / "benchmarks" / "results"
         out.mkdir(exist_ok=True)
-        (out / "pareto_vs_nsga2.md").write_text("# Our front against NSGA-II\n\n" + text + "\nRegenerate with "
-                                                "`python benchmarks/pareto_vs_nsga2.py`.\n")
+        default = args.task.resolve() == TASK.resolve()
+        name = "pareto_vs_nsga2.md" if default else f"pareto_vs_nsga2_{args.task.stem}.md"
+        again = "`python benchmarks/pareto_vs_nsga2.py`" + ("" if default else f" --task {_shown(args.task)}")
+        (out / name).write_text("# Our front against NSGA-II\n\n" + text + f"\nRegenerate with {again}.\n")
 
 
 if __name__ == "__main__":

@@ -103,6 +103,59 @@ def test_stability_is_the_poles_sign(population):
         assert bool(np.all(poles.real < 0.0)) == bool(stable)
 
 
+def _checker():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from pareto_vs_nsga2 import check_model, task_numbers
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    return check_model, task_numbers
+
+
+@pytest.mark.parametrize("task, within", [("mit_leglab_full.yaml", 2e-3), ("quadruped_knee_toleranced.yaml", 1e-9),
+                                          ("hopping_leg.yaml", 1e-9)])
+def test_the_second_wave_s_baselines_model_their_tasks(task, within):
+    """The NSGA-II model of the completed plant (a numpy grid over both directions' loops), of worst-case
+    tolerances (every vertex of the box, the physical gains kept) and of a duty cycle (numpy's FFT) gives
+    every constraint as codesign's own analysis does (``loopshape``'s bisection, ``robust.margins_at``,
+    ``duty``), on 200 random designs: ``check_model`` stops on a disagreement, else returns the largest
+    difference in ln margin."""
+    check_model, task_numbers = _checker()
+    problem = load_problem(ROOT / "problems" / task)
+    assert check_model(problem, task_numbers(problem)) <= within
+
+
+def test_the_model_check_stops_a_baseline_that_leaves_a_feature_out(monkeypatch):
+    """The same check, on a runner that forgets the retracting direction or the tolerance box, stops."""
+    check_model, task_numbers = _checker()
+    for task, name in (("mit_leglab_full.yaml", "directions"), ("quadruped_knee_toleranced.yaml", "toleranced")):
+        runner = _runner()
+        monkeypatch.setattr(runner, name, lambda *args: [dict(args[-1], cap_area=args[-1]["piston_area"])])
+        problem = load_problem(ROOT / "problems" / task)
+        with pytest.raises(SystemExit, match="does not cover this task"):
+            check_model(problem, task_numbers(problem), runner=runner)
+
+
+def test_the_completed_plant_s_front_meets_the_baseline_s_constraints():
+    """codesign's front of the completed plant (results/, pareto.csv's margins) seen by the NSGA-II model:
+    each constraint within 1e-4 of −ln of the file's margin, so each point feasible there too."""
+    import csv
+
+    check_model, task_numbers = _checker()
+    problem = load_problem(ROOT / "problems" / "mit_leglab_full.yaml")
+    numbers = task_numbers(problem)
+    ev = _runner().Evaluator(numbers)
+    with open(ROOT / "results" / "mit_leglab_full" / "pareto.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    U = np.array([[(math.log(float(r[n])) - lo) / (hi - lo) for n, lo, hi in zip(ev.names, ev.lo, ev.hi)]
+                  for r in rows])
+    _, G = ev(U)
+    for row, g in zip(rows, G):
+        want = [-math.log(float(row[f"margin_{r['name']}"])) for r in numbers["requirements"]]
+        assert np.max(np.abs(g - want)) < 1e-4
+        assert np.all(g <= 1e-6)
+
+
 def test_import_codesign_loads_no_heavy_dependency():
     code = ("import sys, codesign; heavy = [m for m in ('casadi', 'cvxpy', 'matplotlib', 'dask', 'scipy', 'pint') "
             "if m in sys.modules]; print(','.join(heavy)); "
