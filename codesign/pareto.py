@@ -42,7 +42,7 @@ from .optimize import _starts
 from .sizing import size
 from .spec import PARETO_OBJECTIVES, Problem, Requirement
 
-__all__ = ["OBJECTIVES", "ParetoPoint", "ParetoFront", "pareto_front", "front_solver", "nondominated",
+__all__ = ["OBJECTIVES", "ParetoPoint", "ParetoFront", "pareto_front", "front_solver", "nondominated", "front_order",
            "hypervolume", "objective_value"]
 
 #: Objective → (metric key, "max" or "min", dimension of the metric).
@@ -134,6 +134,21 @@ def nondominated(y: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         if not dominated:
             keep.append(i)
     return np.array(keep, dtype=int)
+
+
+def front_order(y: np.ndarray, offered: int | None = None, same: float = 1e-7) -> tuple[list[int], int | None]:
+    """The front's rows of ``y`` (larger is better, ln values) from left to right: the non-dominated ones
+    in order of the first objective; and the place of row ``offered`` (the recommendation) among them.
+
+    A row within ``same`` of the offered one in every objective is the same design found twice (an end of
+    the front that is the recommendation, to the solver's tolerance): the offered row stands for it, so the
+    front lists each design once.
+    """
+    keep = nondominated(y)
+    if offered is not None and offered in keep:
+        keep = [i for i in keep if i == offered or not np.all(np.abs(y[i] - y[offered]) <= same)]
+    order = sorted(keep, key=lambda i: y[i, 0])
+    return order, (order.index(offered) if offered is not None and offered in order else None)
 
 
 def hypervolume(y: np.ndarray, reference: Sequence[float]) -> float:
@@ -474,12 +489,10 @@ def pareto_front(problem: Problem, objectives: Sequence[str] | None = None, poin
         found.append(include)
     values = [tuple(objective_value(a, o) for o in objectives) for a in found]
     y = np.array([_to_y(v, senses) for v in values])
-    keep = nondominated(y)
-    order = sorted(keep, key=lambda i: y[i, 0])
+    order, recommended = front_order(y, offered)
     pts = tuple(ParetoPoint(found[i], values[i]) for i in order)
     yk = y[order]
     span = yk.max(axis=0) - yk.min(axis=0)
     reference = tuple(float(v) for v in yk.min(axis=0) - 0.1 * np.where(span > 0, span, 1.0))
-    recommended = order.index(offered) if offered is not None and offered in order else None
     return ParetoFront(problem.name, objectives, senses, pts, reference, hypervolume(yk, reference),
                        fs.nlp.solves - solves_before, tuple(fs.hold), recommended)

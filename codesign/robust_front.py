@@ -42,8 +42,8 @@ from .pareto import (
     OBJECTIVES,
     ParetoFront,
     ParetoPoint,
+    front_order,
     hypervolume,
-    nondominated,
     pareto_front,
 )
 from .spec import Problem, Requirement
@@ -181,14 +181,12 @@ def robust_front(problem: Problem, objectives: Sequence[str] | None = None, poin
     if not found:
         return ParetoFront(problem.name, objectives, senses, (), (), 0.0, solves)
     y = np.array([_to_y(v, senses) for _, v in found])
-    keep = nondominated(y)
-    order = sorted(keep, key=lambda i: y[i, 0])
+    order, recommended = front_order(y, offered)
     pts = tuple(ParetoPoint(_valued(found[i][0], objectives, found[i][1]), tuple(float(v) for v in found[i][1]))
                 for i in order)
     yk = y[order]
     span = yk.max(axis=0) - yk.min(axis=0)
     reference = tuple(float(v) for v in yk.min(axis=0) - 0.1 * np.where(span > 0, span, 1.0))
-    recommended = order.index(offered) if offered is not None and offered in order else None
     return ParetoFront(problem.name, objectives, senses, pts, reference, hypervolume(yk, reference), solves,
                        tuple(hold or ()), recommended)
 

@@ -230,3 +230,36 @@ def test_review_plain_front_from_the_recommendation_is_the_multi_started_front()
     for a, b in zip(plain.points, multi.points):
         for x, y in zip(a.values, b.values):
             assert math.isclose(x, y, rel_tol=1e-7)
+
+
+def test_a_design_found_twice_is_listed_once_as_the_recommendation():
+    """front_order on rows worked out by hand: (1, 3), (2, 2) and (3, 1) are a front; the offered row
+    (3 + 1e-11, 1 − 1e-11) is the third found again, so it stands for it; an offered row 1e-4 away is a
+    design of its own; a dominated offered row is not on the front."""
+    from codesign.pareto import front_order
+
+    y = np.array([[2.0, 2.0], [3.0, 1.0], [1.0, 3.0], [0.5, 0.5]])
+    assert front_order(y) == ([2, 0, 1], None)
+    again = np.vstack([y, [3.0 + 1e-11, 1.0 - 1e-11]])
+    assert front_order(again, offered=4) == ([2, 0, 4], 2)
+    apart = np.vstack([y, [3.0 - 1e-4, 1.0 + 1e-4]])
+    assert front_order(apart, offered=4) == ([2, 0, 4, 1], 2)
+    assert front_order(y, offered=3) == ([2, 0, 1], None)
+
+
+def test_the_hopping_leg_s_front_lists_each_design_once(tmp_path):
+    """The hopping leg's recommendation is an end of its front: pareto.csv holds it once, marked, and that
+    row is design.json's design."""
+    from codesign.cli import main
+
+    assert main(["solve", "problems/hopping_leg.yaml", "-o", str(tmp_path / "r")]) == 0
+    with open(tmp_path / "r" / "pareto.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    keys = ("spring_rate", "piston_area", "kappa", "I")
+    for a, b in itertools.combinations(rows, 2):
+        assert not all(math.isclose(float(a[k]), float(b[k]), rel_tol=1e-6) for k in keys)
+    (mine,) = [r for r in rows if r["recommended"] == "1"]
+    design = json.loads((tmp_path / "r" / "design.json").read_text())["design"]
+    for k in keys:
+        assert math.isclose(float(mine[k]), design[k], rel_tol=1e-9), k
+    assert len(rows) == load_problem("problems/hopping_leg.yaml").pareto_points
