@@ -70,6 +70,7 @@ PLANT_METRIC_DIMENSIONS = {
     "omega_o_retract": "frequency",
 }
 
+
 def second_wave_columns(rows) -> tuple[list[str], list[str]]:
     """The columns a results table (``pareto.csv``, ``sweep.csv``) adds to the first wave's design and
     metric keys, in the order of their tuples: the completed plant's design keys
