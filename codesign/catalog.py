@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from .catalog_screen import SCREEN_MARGIN, first_stage, screen_level
-from .errors import no_value, printable
+from .errors import SpecErrors, no_value, printable
 from .nlp import CoDesignNLP
 from .optimize import Solution, SolveError, solve
 from .parallel import meanwhile
@@ -295,9 +295,16 @@ def load_valves(path: str | Path) -> tuple[ValvePart, ...]:
 def load_catalogs(problem: Problem) -> tuple[tuple[SpringPart, ...] | None, tuple[ValvePart, ...] | None]:
     """The task's spring and valve catalogs (None where it names none)."""
     cat = problem.catalog or {}
-    springs = load_springs(cat["springs"]) if cat.get("springs") else None
-    valves = load_valves(cat["valves"]) if cat.get("valves") else None
-    return springs, valves
+    found, errors = {"springs": None, "valves": None}, []
+    for key, load in (("springs", load_springs), ("valves", load_valves)):
+        if cat.get(key):
+            try:
+                found[key] = load(cat[key])
+            except SpecError as exc:  # read the other file too: every file's errors in one run
+                errors.append(exc)
+    if errors:
+        raise errors[0] if len(errors) == 1 else SpecErrors(errors)
+    return found["springs"], found["valves"]
 
 
 # ---------------------------------------------------------------------------

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import unicodedata
 
-__all__ = ["SpecError", "no_value", "printable", "shown"]
+__all__ = ["SpecError", "SpecErrors", "no_value", "printable", "shown"]
 
 #: Longest error line printed, in characters (an echoed value is cut, not the file name).
 MAX_LINE = 400
@@ -87,3 +87,17 @@ class SpecError(ValueError):
                 line = line[: MAX_LINE - 1] + "…"
             out.append(line)
         return out
+
+
+class SpecErrors(SpecError):
+    """The errors of several files at once (a task's two catalogs, say), each line naming its own file,
+    so that one run shows every file's problems rather than the first file's alone."""
+
+    def __init__(self, parts: list[SpecError]):
+        self.parts = tuple(parts)
+        self.source = self.parts[0].source
+        self.errors = [e for part in self.parts for e in part.errors]
+        ValueError.__init__(self, "\n".join(self.lines()))
+
+    def lines(self) -> list[str]:
+        return [line for part in self.parts for line in part.lines()]

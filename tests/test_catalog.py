@@ -111,6 +111,20 @@ def test_bad_catalog_files_are_refused(tmp_path):
                                         f"{cat}: springs[1].max_travel: missing (required)"]
 
 
+def test_both_bad_catalog_files_are_refused_in_one_run(tmp_path):
+    springs = {"springs": [{"part": "S", "rate": "3 MPa", "max_travel": "5 mm"}]}
+    valves = {"valves": [{"part": "V", "rated_flow": "3 kg", "rated_pressure_drop": "7 MPa", "bandwidth": "90 Hz"}]}
+    path = _task(tmp_path, springs=springs, valves=valves)
+    out = tmp_path / "out"
+    for cmd in (["validate", str(path)], ["solve", str(path), "-o", str(out)]):
+        proc = subprocess.run([sys.executable, "-m", "codesign", *cmd], capture_output=True, text=True)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr
+        assert proc.stderr.splitlines() == [
+            f"{tmp_path / 'springs.yaml'}: springs[0].rate: expected a stiffness (N/m), got '3 MPa'",
+            f"{tmp_path / 'valves.yaml'}: valves[0].rated_flow: expected a flow (m^3/s), got '3 kg'"]
+    assert not out.exists()
+
+
 def test_a_catalog_value_written_empty_is_refused_not_dropped(tmp_path):
     # `mass: ~` on a part would read as a part without a mass (its moving mass dropped without a word).
     path = tmp_path / "springs.yaml"
