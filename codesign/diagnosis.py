@@ -119,7 +119,12 @@ class Infeasibility:
     def sentences(self) -> list[str]:
         """Readable lines for the terminal."""
         out = [self.note] if self.note else []
-        out.append(f"the requirements in conflict: {', '.join(_readable(self.conflicting))}")
+        if self.conflicting:
+            out.append(f"the requirements in conflict: {', '.join(_readable(self.conflicting))}")
+        else:  # nothing the diagnosis moved, each move re-solved, made the task feasible
+            out.append("no relaxation was found: no one requirement or design bound moved alone, nor the "
+                       "requirements moved together, gave a design the re-solve confirms; a fixed design value "
+                       "(a design: entry without a range) may rule the task out")
         if self.alone:
             out.append("any one of these alone would do: " + ", or ".join(r.sentence for r in self.alone))
         if self.joint:
@@ -131,11 +136,13 @@ class Infeasibility:
         conflict, or None.  That design makes its smallest margin as large as it can, not every margin,
         so requirements outside the conflict can be short there too; each relaxation printed
         (:attr:`alone`, each re-solved feasible, and :attr:`joint`, re-solved as a whole) meets them."""
-        if analysis is None or not (self.alone or self.joint):
+        if analysis is None:
             return None
         short = [name for name, m in analysis.requirements.items() if not m.met and name not in self.conflicting]
         if not short:
             return None
+        if not (self.alone or self.joint):
+            return f"short at the closest design: {', '.join(short)}"
         them = "it" if len(short) == 1 else "them"
         change = ("any one change above" if not self.joint else "the joint change above" if not self.alone
                   else "any one change above, or the joint change,")
@@ -229,7 +236,8 @@ class _Context:
         """
         self.last_level = None
         relaxed = apply_changes(self.problem, self.si_changes(changes))
-        if "power.force" in changes:  # the power point's force is built into the NLP: a new one
+        if "power.force" in changes or "passive" in changes:
+            # The power point's force is built into the NLP, the passive band sets its grid: a new solve.
             sol = _solve_again(relaxed, diagnose=False)
             if sol.status == "optimal":
                 return sol.analysis.design.to_dict()
@@ -444,7 +452,8 @@ def _slacks(ctx: _Context, deltas: Mapping[str, float]) -> dict[str, float] | No
     for j, r in enumerate(nlp.requirements):
         if nlp.real(j):
             b[j] += BACKOFF
-    real = np.array([nlp.real(j) for j in range(nlp.n_req)], dtype=float)
+    # Passivity is held: its bound has no slack to print, its band is moved apart (_bisect_band).
+    real = np.array([nlp.real(j) and r.name != "passive" for j, r in enumerate(nlp.requirements)], dtype=float)
     best = None
     options = {"rho": real, "c_t": 0.0, "t_bounds": (0.0, 0.0), "slack_ub": 50.0 * real, "u_bounds": ub}
     for (ok, status, x, lam_g, fval, params), _ in _runs(nlp, [((x0, a, b), options)
@@ -467,6 +476,12 @@ def _dynamic(ctx: _Context, found):
                                                             if nlp.real(j)]
     ends = distinct(ctx.points[:1] + list(found[5] if found is not None else ctx.starts[:4]))
     for name in names:
+        if name == "passive":  # its bound is a band, lowered (relaxations.task_items), not a margin moved
+            delta = _bisect_band(ctx)
+            settled = ctx.settle({name: delta}) if delta is not None else None
+            if settled:
+                alone += settled
+            continue
         if SCREEN_ALONE and ends:
             # Pushing ``name`` alone cannot help unless the other rows can all be met at once:
             # asked first of the feasibility NLP without that row, from each end of the
@@ -502,6 +517,36 @@ def _dynamic(ctx: _Context, found):
     if joint is None and alone:
         joint = [alone[0]]
     return alone, joint or []
+
+
+def _bisect_band(ctx: _Context, far: float = math.log(100.0), steps: int = 8) -> float | None:
+    """The least log-move down of the passive band that makes the task feasible, or None.
+
+    Bisection in ln(band) on the feasibility level of the task with the band moved: the band is a
+    value of the NLP's structure (``nlp_structure.structure_values``), so each step is the built
+    solver on new values, started from the last point.
+    """
+    item = ctx.items["passive"]
+
+    def level(delta, starts):
+        relaxed = apply_changes(ctx.problem, {"passive": moved(item, delta)})
+        return _Context(relaxed, CoDesignNLP(relaxed), ctx.starts).feasibility({}, starts=starts)
+
+    got = level(far, ctx.points[-1:] + ctx.starts[:2])
+    if got is None or got[0] < 0.0:
+        return None
+    lo, hi, x = 0.0, far, got[1]
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        got = level(mid, [x])
+        if got is not None and got[0] >= 0.0:
+            hi, x = mid, got[1]
+        else:
+            lo = mid
+        if hi - lo < 0.01 * hi:
+            break
+    ctx.points.append(x)
+    return hi + BACKOFF
 
 
 def _bisect_bound(ctx: _Context, key: str, far: float = math.log(100.0), steps: int = 8) -> float | None:

@@ -50,6 +50,11 @@ def relaxed_bound(req, delta: float) -> float:
 def task_items(problem: Problem) -> dict[str, Item]:
     out = {}
     for r in problem.requirements:
+        if r.name == "passive":
+            # A floor at zero on the passivity index has no bound to loosen; its band does: lowered.
+            out[r.name] = Item(r.name, "requirements.passive.up_to", "frequency", unit_of(r.text.split("up to ")[-1]),
+                                r.band, False)
+            continue
         out[r.name] = Item(r.name, "requirements." + _REQ_PATHS.get(r.name, r.name), r.dimension, r.unit,
                             r.required, r.sense == "max", r.dimension == "decibel")
         if r.name == "power":
@@ -162,7 +167,9 @@ def apply_changes(problem: Problem, changes: Mapping[str, float]) -> Problem:
     """The task with each item moved to its SI value (``changes``: item key → value)."""
     reqs = []
     for r in problem.requirements:
-        if r.name in changes:
+        if r.name == "passive" and r.name in changes:  # its item is the band (task_items)
+            r = replace(r, band=changes[r.name], text=f"passive up to {changes[r.name] / (2 * math.pi):.6g} Hz")
+        elif r.name in changes:
             r = replace(r, required=changes[r.name])
         if r.name == "power" and "power.force" in changes:
             r = replace(r, point_force=changes["power.force"])
