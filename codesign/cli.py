@@ -452,12 +452,19 @@ def _cmd_sweep(args) -> int:
     from . import load_problem
     from .report import write_sweep
     from .report.files import check_output_dir
-    from .sweep import SWEEP_FILES, DaskMissing, run_sweep
+    from .sweep import MAX_POINTS, SWEEP_FILES, DaskMissing, run_sweep
 
     problem = load_problem(args.problem)
     paths = [a.path for a in args.vary]
-    if len(set(paths)) != len(paths):
-        _err("codesign sweep: error: --vary names a path twice")
+    twice = sorted({p for p in paths if paths.count(p) > 1})
+    if twice:
+        _err(f"codesign sweep: error: --vary names {', '.join(twice)} twice (one --vary per path)")
+        return EXIT_BAD_INPUT
+    total = math.prod(len(a.values) for a in args.vary)
+    if total > MAX_POINTS:
+        sizes = " × ".join(str(len(a.values)) for a in args.vary)
+        _err(f"codesign sweep: error: --vary: {total} points in all ({sizes}), at most {MAX_POINTS} "
+             "(each point is a solve; sweep a coarser grid, or parts of it one after the other)")
         return EXIT_BAD_INPUT
     out = Path(args.output) if args.output else Path("results") / Path(args.problem).stem / "sweep"
     check_output_dir(out, [*SWEEP_FILES, "points/x"])
@@ -473,7 +480,7 @@ def _cmd_sweep(args) -> int:
     except DaskMissing as exc:
         _err(f"codesign: {exc}")
         return EXIT_INTERNAL
-    write_sweep(rows, args.vary, problem.name, out)
+    write_sweep(rows, args.vary, problem, out)
     ok = sum(r["status"] == "optimal" for r in rows)
     failed = [r for r in rows if r["status"] == "failed"]
     print(f"{problem.name} — sweep of {len(rows)} point{'s' * (len(rows) != 1)}: {ok} feasible, "

@@ -43,7 +43,7 @@ from .spec import DESIGN_KEYS, PLANT_KEYS, REQUIREMENTS, SpecError, parse_proble
 from .units import DIMENSIONS, QuantityError, parse_quantity
 
 __all__ = ["Axis", "parse_vary", "grid", "point_key", "resolved_task", "solve_point", "run_sweep", "read_points",
-           "sweep_columns", "DaskMissing", "SchedulerError", "CONNECT_TIMEOUT", "SWEEP_FILES", "point_solution",
+           "sweep_columns", "DaskMissing", "SchedulerError", "CONNECT_TIMEOUT", "MAX_POINTS", "SWEEP_FILES", "point_solution",
            "point_row", "failed_solve"]
 
 #: The files a sweep writes beside ``points/``.
@@ -51,6 +51,10 @@ SWEEP_FILES = ("sweep.csv", "sweep.png", "sweep.md")
 
 #: Seconds to wait for an external scheduler before giving up (exit 2).
 CONNECT_TIMEOUT = 3.0
+
+#: The most points a sweep takes (the product of its --vary counts): each is a solve of about a second
+#: and its row, so a grid beyond this is a typing error sooner than a plan (a day on one machine).
+MAX_POINTS = 10_000
 
 _REQUIREMENT_LEAVES = {
     "power.force": "force", "power.speed": "speed", "impedance.max": "stiffness", "impedance.up_to": "frequency",
@@ -217,14 +221,17 @@ def _assign(task: dict, path: str, text: str) -> dict:
     return data
 
 
-def sweep_columns(paths: Sequence[str], rows: Sequence[dict] = ()) -> list[str]:
+def sweep_columns(paths: Sequence[str], problem=None) -> list[str]:
     """CSV columns: the varied paths (SI), status, every design key and metric key (``kappa`` and ``I``,
     both, once), leximin, diagnosis; the design keys and metrics of the completed plant and of a duty
-    cycle go beside the first wave's where any of ``rows`` holds them (:func:`codesign.metrics.second_wave_columns`):
-    a single rod's ``max_force`` is the extending direction's, its ``max_force_retract`` the other's."""
+    cycle go beside the first wave's where the task (``problem``, with the varied paths) has them
+    (:func:`codesign.metrics.second_wave_columns`), whichever points solved: a single rod's
+    ``max_force`` is the extending direction's, its ``max_force_retract`` the other's."""
     from .metrics import METRIC_KEYS, second_wave_columns
 
-    plant_keys, extra = second_wave_columns([row for row in rows if row])
+    named = lambda root: {p.split(".")[1] for p in paths if p.split(".")[0] == root and "." in p}
+    plant_keys, extra = (second_wave_columns(problem, design_keys=named("design"), requirements=named("requirements"))
+                         if problem is not None else ([], []))
     keys = list(DESIGN_KEYS) + plant_keys + [k for k in METRIC_KEYS if k not in DESIGN_KEYS] + extra  # kappa, I once
     return list(paths) + ["status"] + keys + ["leximin", "diagnosis"]
 

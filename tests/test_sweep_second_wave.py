@@ -104,3 +104,44 @@ def test_a_completed_plant_front_gives_both_directions_in_pareto_csv(tmp_path):
         assert math.isclose(float(row["no_load_speed_retract"]), Q_o / annulus, rel_tol=1e-9)
         # the force requirement's margin is the weaker direction's (DESIGN.md Part 2)
         assert math.isclose(float(row["margin_force"]), P_s * annulus / force, rel_tol=1e-9)
+
+
+def test_the_columns_follow_the_task_not_the_points_that_solved():
+    """DESIGN.md Part 2's keys, listed here: the completed plant's terms and metrics are columns of its
+    sweep whatever its points gave (every one may fail), and a first-wave task swept over a passive band
+    gets the loop's metrics, passivity_index among them."""
+    from codesign.sweep import sweep_columns
+
+    plant_terms = ["rod_diameter", "bulk_modulus", "oil_volume", "piston_mass", "hydraulic_damping",
+                   "valve_natural_frequency", "valve_damping", "control_rate", "control_delay"]
+    loop = ["gain_margin_db", "hydraulic_stiffness", "oil_resonance", "passivity_index", "max_force_retract",
+            "no_load_speed_retract", "omega_o_retract"]
+    first = ["spring_rate", "piston_area", "supply_pressure", "valve_rated_flow", "valve_time_constant", "kappa",
+             "I", "sensor_resolution"]
+    metrics = ["omega_o", "V", "stable", "closed_loop_bandwidth", "resonance_peak_db", "phase_margin_deg",
+               "impedance_peak", "max_force", "no_load_speed", "speed_at_power_point", "max_power",
+               "hydraulic_power", "force_resolution", "spring_travel"]
+    full = sweep_columns(["design.bulk_modulus"], load_problem(FULL))
+    assert full == ["design.bulk_modulus", "status", *first, *plant_terms, *metrics, *loop, "leximin", "diagnosis"]
+    band = sweep_columns(["requirements.passive.up_to"], load_problem(PROTOTYPE))
+    assert band == ["requirements.passive.up_to", "status", *first, *metrics, *loop, "leximin", "diagnosis"]
+    oil = sweep_columns(["design.bulk_modulus"], load_problem(PROTOTYPE))  # the sweep adds the oil column
+    assert oil == ["design.bulk_modulus", "status", *first, "bulk_modulus", *metrics, *loop, "leximin", "diagnosis"]
+
+
+def test_a_sweep_of_too_many_points_or_a_path_twice_is_refused_in_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "big"
+    for vary, words in ((["design.bulk_modulus=0.5 GPa:2 GPa:1000", "design.oil_volume=2 cm^3:8 cm^3:1000"],
+                         "1000000 points in all (1000 × 1000), at most 10000"),
+                        (["design.bulk_modulus=0.5 GPa:2 GPa:3", "design.bulk_modulus=1 GPa:2 GPa:2"],
+                         "--vary names design.bulk_modulus twice")):
+        cmd = [sys.executable, "-m", "codesign", "sweep", str(FULL), "--workers", "1", "-o", str(out)]
+        for v in vary:
+            cmd += ["--vary", v]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+        assert words in proc.stderr
+        assert not out.exists()

@@ -26,7 +26,8 @@ def pareto_rows(front, problem=None) -> tuple[list[str], list[list]]:
     keys = [k for k in DESIGN_KEYS if front.points and k in front.points[0].design]
     metrics = [k for k in METRIC_KEYS if k not in keys]  # kappa and I are both; one column each
     # The completed plant's terms and metrics, a duty cycle's metrics (issues 13 and 15).
-    plant_keys, extra = second_wave_columns([{**p.design, **p.analysis.metrics} for p in front.points])
+    plant_keys, extra = (second_wave_columns(problem) if problem is not None else
+                         second_wave_columns(rows=[{**p.design, **p.analysis.metrics} for p in front.points]))
     keys, metrics = keys + plant_keys, metrics + extra
     names = [r.name for r in problem.requirements] if problem is not None else []
     if front.points:
@@ -157,12 +158,14 @@ def write_simulation(simulation, out_dir):
     return write_atomically(out_dir, fill, merge=True)
 
 
-def write_sweep(rows, axes, problem_name, out_dir):
-    """Write ``sweep.csv``, ``sweep.png`` and ``sweep.md`` beside the sweep's ``points/``."""
+def write_sweep(rows, axes, problem, out_dir):
+    """Write ``sweep.csv``, ``sweep.png`` and ``sweep.md`` beside the sweep's ``points/`` (``problem``: the
+    task swept, for its name and its columns)."""
     from ..sweep import sweep_columns
     from .figures import render, sweep_figure
 
-    columns = sweep_columns([a.path for a in axes], rows)
+    columns = sweep_columns([a.path for a in axes], problem)
+    problem_name = problem.name
 
     def cell(row, key):
         value = row.get(key, "")
