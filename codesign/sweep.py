@@ -137,6 +137,10 @@ def parse_vary(spec: str) -> Axis:
     path = path.strip()
     dim = _dimension(path)
     if dim is None:
+        leaves = sorted(f"requirements.{k}" for k in _REQUIREMENT_LEAVES if path.startswith("requirements.")
+                        and f"requirements.{k}".startswith(path + "."))
+        if leaves:  # a section of the task file (power, impedance, passive, duty_cycle): its values
+            raise ValueError(f"'{path}' is a section, not a value (expected one of {', '.join(leaves)})")
         raise ValueError(f"unknown path '{path}' (expected e.g. requirements.impedance.max, design.valve_bandwidth)")
     fields = rng.split(":")
     if len(fields) != 3:

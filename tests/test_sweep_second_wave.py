@@ -45,8 +45,11 @@ def test_plant_terms_and_cycle_limits_are_paths_with_their_units():
             assert math.isclose(got, want, rel_tol=1e-12), spec
     with pytest.raises(ValueError, match="expected a pressure with its unit.*Pa"):
         parse_vary("design.bulk_modulus=1:2:2")
-    with pytest.raises(ValueError, match="unknown path 'requirements.passive'"):
+    with pytest.raises(ValueError, match=r"'requirements.passive' is a section, not a value \(expected one of "
+                                         r"requirements.passive.up_to\)"):
         parse_vary("requirements.passive=1:2:2")  # a section ({up_to}), not a value
+    with pytest.raises(ValueError, match="requirements.duty_cycle.flow_margin, requirements.duty_cycle.max_mean_power"):
+        parse_vary("requirements.duty_cycle=1 W:2 W:2")
 
 
 def test_a_completed_plant_sweep_varies_its_oil_and_gives_both_directions(tmp_path):
