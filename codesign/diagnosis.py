@@ -212,7 +212,15 @@ class _Context:
 
     def feasibility(self, deltas, push=None, starts=None):
         """Best (level, x, lam_g, params, lam_x, ends) of the feasibility phase, or None
-        (``ends``: where each converged start ended, in start order)."""
+        (``ends``: where each converged start ended, in start order).  An item the NLP is built on
+        (``Item.in_values``) is moved in the task: the phase runs on its NLP, the same built solver
+        on the moved values, from the same points."""
+        values = {k: d for k, d in deltas.items() if k in self.items and self.items[k].in_values}
+        if values:
+            relaxed = apply_changes(self.problem, {k: moved(self.items[k], d) for k, d in values.items()})
+            moved_ctx = _Context(relaxed, CoDesignNLP(relaxed), self.starts)
+            moved_ctx.points = self.points
+            return moved_ctx.feasibility({k: d for k, d in deltas.items() if k not in values}, push, starts)
         a, b, ub = self.rows(deltas, push)
         best, ends = None, []
         starts = starts if starts is not None else self.points[-1:] + self.starts[:2]
@@ -236,7 +244,7 @@ class _Context:
         """
         self.last_level = None
         relaxed = apply_changes(self.problem, self.si_changes(changes))
-        if "power.force" in changes or "passive" in changes:
+        if "power.force" in changes or any(self.items[k].in_values for k in changes):
             # The power point's force is built into the NLP, the passive band sets its grid: a new solve.
             sol = _solve_again(relaxed, diagnose=False)
             if sol.status == "optimal":
@@ -452,8 +460,10 @@ def _slacks(ctx: _Context, deltas: Mapping[str, float]) -> dict[str, float] | No
     for j, r in enumerate(nlp.requirements):
         if nlp.real(j):
             b[j] += BACKOFF
-    # Passivity is held: its bound has no slack to print, its band is moved apart (_bisect_band).
-    real = np.array([nlp.real(j) and r.name != "passive" for j, r in enumerate(nlp.requirements)], dtype=float)
+    # A requirement whose item is a value of the NLP (the passive band) is held: its row's slack is no move
+    # of that value; the value is moved apart (_bisect_bound).
+    real = np.array([nlp.real(j) and not ctx.items[r.name].in_values for j, r in enumerate(nlp.requirements)],
+                    dtype=float)
     best = None
     options = {"rho": real, "c_t": 0.0, "t_bounds": (0.0, 0.0), "slack_ub": 50.0 * real, "u_bounds": ub}
     for (ok, status, x, lam_g, fval, params), _ in _runs(nlp, [((x0, a, b), options)
@@ -476,8 +486,8 @@ def _dynamic(ctx: _Context, found):
                                                             if nlp.real(j)]
     ends = distinct(ctx.points[:1] + list(found[5] if found is not None else ctx.starts[:4]))
     for name in names:
-        if name == "passive":  # its bound is a band, lowered (relaxations.task_items), not a margin moved
-            delta = _bisect_band(ctx)
+        if ctx.items[name].in_values:  # a value the NLP is built on (the passive band): moved, not pushed
+            delta = _bisect_bound(ctx, name)
             settled = ctx.settle({name: delta}) if delta is not None else None
             if settled:
                 alone += settled
@@ -519,38 +529,9 @@ def _dynamic(ctx: _Context, found):
     return alone, joint or []
 
 
-def _bisect_band(ctx: _Context, far: float = math.log(100.0), steps: int = 8) -> float | None:
-    """The least log-move down of the passive band that makes the task feasible, or None.
-
-    Bisection in ln(band) on the feasibility level of the task with the band moved: the band is a
-    value of the NLP's structure (``nlp_structure.structure_values``), so each step is the built
-    solver on new values, started from the last point.
-    """
-    item = ctx.items["passive"]
-
-    def level(delta, starts):
-        relaxed = apply_changes(ctx.problem, {"passive": moved(item, delta)})
-        return _Context(relaxed, CoDesignNLP(relaxed), ctx.starts).feasibility({}, starts=starts)
-
-    got = level(far, ctx.points[-1:] + ctx.starts[:2])
-    if got is None or got[0] < 0.0:
-        return None
-    lo, hi, x = 0.0, far, got[1]
-    for _ in range(steps):
-        mid = 0.5 * (lo + hi)
-        got = level(mid, [x])
-        if got is not None and got[0] >= 0.0:
-            hi, x = mid, got[1]
-        else:
-            lo = mid
-        if hi - lo < 0.01 * hi:
-            break
-    ctx.points.append(x)
-    return hi + BACKOFF
-
-
 def _bisect_bound(ctx: _Context, key: str, far: float = math.log(100.0), steps: int = 8) -> float | None:
-    """The least log-move of one bound that makes the feasibility level non-negative, or None.
+    """The least log-move of one bound (or a value of the NLP, ``Item.in_values``) that makes the
+    feasibility level non-negative, or None.
 
     Regula falsi (Illinois) on the level, each step warm-started from the last
     feasible point (one IPOPT solve); the outward rounding and the re-solve of

@@ -38,6 +38,7 @@ class Item:
     value: float  # SI now (for a valve bandwidth bound: rad/s)
     rises: bool  # relaxing raises the number
     additive: bool = False  # decibels: the log-relaxation moves the value by 20 δ / ln 10
+    in_values: bool = False  # a value the NLP is built on (the passive band), not a row's margin
 
 
 def relaxed_bound(req, delta: float) -> float:
@@ -53,7 +54,7 @@ def task_items(problem: Problem) -> dict[str, Item]:
         if r.name == "passive":
             # A floor at zero on the passivity index has no bound to loosen; its band does: lowered.
             out[r.name] = Item(r.name, "requirements.passive.up_to", "frequency", unit_of(r.text.split("up to ")[-1]),
-                                r.band, False)
+                                r.band, False, in_values=True)
             continue
         out[r.name] = Item(r.name, "requirements." + _REQ_PATHS.get(r.name, r.name), r.dimension, r.unit,
                             r.required, r.sense == "max", r.dimension == "decibel")
