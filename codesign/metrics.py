@@ -71,8 +71,7 @@ PLANT_METRIC_DIMENSIONS = {
 }
 
 
-def second_wave_columns(problem: Problem | None = None, rows=(), design_keys=(), requirements=()
-                        ) -> tuple[list[str], list[str]]:
+def second_wave_columns(problem: Problem, design_keys=(), requirements=()) -> tuple[list[str], list[str]]:
     """The columns a results table (``pareto.csv``, ``sweep.csv``) adds to the first wave's design and
     metric keys, in the order of their tuples: the completed plant's design keys
     (:data:`codesign.spec.PLANT_KEYS`), its metrics (:data:`PLANT_METRIC_KEYS`) and a duty cycle's.
@@ -81,24 +80,16 @@ def second_wave_columns(problem: Problem | None = None, rows=(), design_keys=(),
     (and ``design_keys``, a sweep's varied ones), the completed loop's metrics wherever that loop is
     analysed (a plant term, or a ``gain_margin`` or ``passive`` requirement, also among
     ``requirements``, a sweep's varied ones), a duty cycle's where it has one.  A task that uses none
-    of them gets none: the first wave's table.  Without ``problem``, they follow from ``rows``
-    (mappings of keys to values): each key one of them has a value for.
+    of them gets none: the first wave's table.
 
     Returns ``(design keys, metric keys)``.
     """
     from .duty import DUTY_METRIC_KEYS
 
-    if problem is not None:
-        plant = [k for k in PLANT_KEYS if problem.parameter(k) is not None or k in design_keys]
-        loop = bool(plant) or any(problem.requirement(n) is not None or n in requirements
-                                  for n in ("gain_margin", "passive"))
-        return plant, [*(PLANT_METRIC_KEYS if loop else ()), *(DUTY_METRIC_KEYS if problem.duty_cycle else ())]
-
-    def given(k):
-        return any(row.get(k) is not None for row in rows)
-
-    plant = [k for k in PLANT_KEYS if given(k)]
-    return plant, [k for k in (*(PLANT_METRIC_KEYS if plant else ()), *DUTY_METRIC_KEYS) if given(k)]
+    plant = [k for k in PLANT_KEYS if problem.parameter(k) is not None or k in design_keys]
+    loop = bool(plant) or any(problem.requirement(n) is not None or n in requirements
+                              for n in ("gain_margin", "passive"))
+    return plant, [*(PLANT_METRIC_KEYS if loop else ()), *(DUTY_METRIC_KEYS if problem.duty_cycle else ())]
 
 
 #: How each dynamic metric is combined over plant instances: the worse one.

@@ -225,7 +225,7 @@ def _assign(task: dict, path: str, text: str) -> dict:
     return data
 
 
-def sweep_columns(paths: Sequence[str], problem=None) -> list[str]:
+def sweep_columns(paths: Sequence[str], problem) -> list[str]:
     """CSV columns: the varied paths (SI), status, every design key and metric key (``kappa`` and ``I``,
     both, once), leximin, diagnosis; the design keys and metrics of the completed plant and of a duty
     cycle go beside the first wave's where the task (``problem``, with the varied paths) has them
@@ -233,9 +233,8 @@ def sweep_columns(paths: Sequence[str], problem=None) -> list[str]:
     ``max_force`` is the extending direction's, its ``max_force_retract`` the other's."""
     from .metrics import METRIC_KEYS, second_wave_columns
 
-    named = lambda root: {p.split(".")[1] for p in paths if p.split(".")[0] == root and "." in p}
-    plant_keys, extra = (second_wave_columns(problem, design_keys=named("design"), requirements=named("requirements"))
-                         if problem is not None else ([], []))
+    named = lambda root: {p.split(".")[1] for p in paths if p.startswith(root + ".")}
+    plant_keys, extra = second_wave_columns(problem, design_keys=named("design"), requirements=named("requirements"))
     keys = list(DESIGN_KEYS) + plant_keys + [k for k in METRIC_KEYS if k not in DESIGN_KEYS] + extra  # kappa, I once
     return list(paths) + ["status"] + keys + ["leximin", "diagnosis"]
 

@@ -26,8 +26,7 @@ def pareto_rows(front, problem=None) -> tuple[list[str], list[list]]:
     keys = [k for k in DESIGN_KEYS if front.points and k in front.points[0].design]
     metrics = [k for k in METRIC_KEYS if k not in keys]  # kappa and I are both; one column each
     # The completed plant's terms and metrics, a duty cycle's metrics (issues 13 and 15).
-    plant_keys, extra = (second_wave_columns(problem) if problem is not None else
-                         second_wave_columns(rows=[{**p.design, **p.analysis.metrics} for p in front.points]))
+    plant_keys, extra = second_wave_columns(problem) if problem is not None else ([], [])
     keys, metrics = keys + plant_keys, metrics + extra
     names = [r.name for r in problem.requirements] if problem is not None else []
     if front.points:
