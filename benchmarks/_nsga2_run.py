@@ -231,13 +231,12 @@ def _polish(fn, lo, hi, f_lo, f_hi, steps=4):
         return np.where(f_hi != f_lo, hi - f_hi * (hi - lo) / (f_hi - f_lo), 0.5 * (lo + hi))
 
 
-def _parabola_top(y0, y1, y2, h):
-    """The top of the parabola through three equally spaced values (spacing ``h``), and its offset."""
+def _parabola_top(y0, y1, y2):
+    """The top of the parabola through three equally spaced values (``y1`` where it opens upwards)."""
     with np.errstate(all="ignore"):
         den = y0 - 2.0 * y1 + y2
-        off = np.where(den < 0.0, 0.5 * h * (y0 - y2) / den, 0.0)
         top = np.where(den < 0.0, y1 - 0.125 * (y0 - y2) ** 2 / den, y1)
-    return np.fmax(top, y1), off
+    return np.fmax(top, y1)
 
 
 def full_metrics(v: dict, point_force: float, band, passive_band) -> dict:
@@ -298,7 +297,7 @@ def full_metrics(v: dict, point_force: float, band, passive_band) -> dict:
 
     w = GRID[None, :] * w_o  # rad/s, each instance's own
     L, Z = responses(np.arange(n)[:, None], w, impedance=True)  # (N, 1) rows: broadcast, not gathered
-    lnW, h, ln_o = np.log(GRID), math.log(GRID[1] / GRID[0]), np.log(omega_o)
+    lnW, ln_o = np.log(GRID), np.log(omega_o)
     T2 = np.abs(L / (1.0 + L)) ** 2
 
     def brackets(f):
@@ -344,7 +343,7 @@ def full_metrics(v: dict, point_force: float, band, passive_band) -> dict:
         j = np.arange(n)
         y0, y1, y2 = yy[j, k - 1], yy[j, k], yy[j, k + 1]
         inner = np.isfinite(y0) & np.isfinite(y2)
-        top, _ = _parabola_top(np.where(inner, y0, y1), y1, np.where(inner, y2, y1), h)
+        top = _parabola_top(np.where(inner, y0, y1), y1, np.where(inner, y2, y1))
         return np.fmax(np.where(inner, top, y1), np.max(yy, axis=1))
 
     resonance = np.fmax(1.0, peak(T2))

@@ -9,7 +9,6 @@ values against :class:`codesign.metrics.Margin`.  The namespace test looks at
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import os
 import subprocess
@@ -25,20 +24,22 @@ from codesign.metrics import Design, evaluate
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _bench():
+    """benchmarks/pareto_vs_nsga2.py, imported from its folder."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import pareto_vs_nsga2
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    return pareto_vs_nsga2
+
+
 def _runner():
-    spec = importlib.util.spec_from_file_location("_nsga2_run", ROOT / "benchmarks" / "_nsga2_run.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return _bench().load_runner()
 
 
 def _numbers(problem):
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        from pareto_vs_nsga2 import task_numbers
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    return task_numbers(problem)
+    return _bench().task_numbers(problem)
 
 
 @pytest.fixture(scope="module")
@@ -104,12 +105,8 @@ def test_stability_is_the_poles_sign(population):
 
 
 def _checker():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        from pareto_vs_nsga2 import check_model, task_numbers
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    return check_model, task_numbers
+    bench = _bench()
+    return bench.check_model, bench.task_numbers
 
 
 @pytest.mark.parametrize("task, within", [("mit_leglab_full.yaml", 2e-3), ("quadruped_knee_toleranced.yaml", 1e-9),
